@@ -1,0 +1,112 @@
+"""Derived parameters of a run (h, dt, c0, particle mass...) computed in one place from the scene."""
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from sim.scene import Scene
+from sim.sph.eos import EOS_NAMES, eos_stiffness
+from sim.sph.kernels import kernel_constants, w_poly6
+from sim.sph.lattice import HCP_VOLUME_PER_PARTICLE, hcp_points, hcp_shells
+
+# Fluid spheres may overlap down to this fraction of the lattice spacing 2r before the pair
+# constraint acts. Below 1 so that the SPH pressure, not the constraint, carries the load in the
+# bulk (a weakly compressible fluid compresses by ~(v/c0)^2, i.e. ~1%); the constraint takes over
+# only where SPH is unreliable: splashes, impacts and the under-sampled layers near walls.
+PAIR_CONTACT_FRACTION = 0.8
+
+# Acoustic Courant number: the step is also bounded by C_ac h / c0 (Monaghan 1992).
+ACOUSTIC_COURANT = 0.4
+# Viscous diffusion bound: dt <= C_nu h^2 / nu (Morris et al. 1997).
+VISCOUS_COURANT = 0.125
+# A particle faster than this fraction of h per step has left its neighbour list: numerical blow-up.
+RUNAWAY_FRACTION_OF_H = 0.9
+
+
+@dataclass(frozen=True)
+class Derived:
+    """Everything the solver derives from the scene; stored in every recording."""
+
+    r: float  # particle radius = spacing/2, m
+    h: float  # SPH support radius, m
+    mass: float  # particle mass rho0 * 4 sqrt(2) r^3 (HCP volume per particle), kg
+    mass_density: float  # mass in the density sum, calibrated so the rest lattice has rho0, kg
+    rho0: float  # rest density, kg/m^3
+    lattice_neighbours: int  # neighbours within h on the HCP lattice
+    v_max: float  # largest speed from the initial potential and kinetic energy, m/s
+    c0: float  # numerical speed of sound, m/s
+    stiffness: float  # EOS constant: k (ideal, m^2/s^2) or B (Tait, Pa)
+    nu: float  # total kinematic viscosity, physical + artificial, m^2/s
+    dt_cfl: float  # eq. (6): C r / v_max, s
+    dt_acoustic: float  # C_ac h / c0, s
+    dt_viscous: float  # C_nu h^2 / nu, s
+    dt: float  # the time step: the smallest of the three, s
+    contact_distance: float  # pair constraint distance, m
+    wall_distance: float  # particle centre to solid surface distance, m (= r)
+    runaway_speed: float  # speed that stops the run as a blow-up, m/s
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def support_radius(r: float, neighbours: int) -> tuple[float, int]:
+    """h for ~`neighbours` neighbours: the continuum ball (3 (N+1) / (4 pi n))^(1/3) for HCP number
+    density n, lowered to just inside the next lattice shell if the HCP lattice would give more
+    than N. Then both the rest lattice and a disordered flow see about N neighbours."""
+    n = 1.0 / (HCP_VOLUME_PER_PARTICLE * r**3)
+    h = (3.0 * (neighbours + 1) / (4.0 * math.pi * n)) ** (1.0 / 3.0)
+    shells, cum = hcp_shells()
+    shells = shells * r
+    inside = cum[shells < h]
+    count = int(inside[-1]) if inside.size else 0
+    if count > neighbours:
+        # the last shell inside h overshoots: stop just below it
+        k = int(np.searchsorted(shells, h)) - 1
+        while k > 0 and cum[k] > neighbours:
+            k -= 1
+        h = 0.995 * shells[k + 1]
+        count = int(cum[k])
+    return h, count
+
+
+def lattice_kernel_sum(r: float, h: float) -> float:
+    """sum_j W_poly6(x_i - x_j) over the HCP lattice around an interior particle (self included)."""
+    c_poly6, _, _ = kernel_constants(h)
+    n = int(math.ceil(h / (2 * r))) + 2
+    pts = hcp_points((-2 * n * r,) * 3, (2 * n * r,) * 3, r)
+    centre = pts[np.argmin(np.linalg.norm(pts - pts.mean(axis=0), axis=1))]
+    r2 = ((pts - centre) ** 2).sum(axis=1)
+    return float(sum(w_poly6(float(q), h * h, c_poly6) for q in r2[r2 < h * h]))
+
+
+def derive(scene: Scene, *, lowest_z: float) -> Derived:
+    """Derived parameters; lowest_z is the lowest point the water can fall to (m)."""
+    f = scene.fluid
+    r = 0.5 * f.spacing
+    h, count = support_radius(r, f.neighbours)
+    rho0 = f.density
+    mass = rho0 * HCP_VOLUME_PER_PARTICLE * r**3
+    mass_density = rho0 / lattice_kernel_sum(r, h)
+    g = float(np.linalg.norm(scene.gravity))
+    top = max(w.max[2] for w in scene.water)
+    speed0 = max(float(np.linalg.norm(w.velocity)) for w in scene.water)
+    # eq. (6): v_max from the largest potential energy and the initial speed
+    v_max = math.sqrt(2.0 * g * max(top - lowest_z, 0.0) + speed0**2)
+    v_max = max(v_max, 1e-6)
+    c0 = f.sound_speed if f.sound_speed is not None else 10.0 * v_max
+    eos = EOS_NAMES[f.eos]
+    stiffness = eos_stiffness(eos, rho0, c0, f.gamma)
+    # artificial viscosity as a Laplacian viscosity: nu = alpha h c0 / (2 (d + 2)), d = 3
+    # (Monaghan 2005, sec. 4.5)
+    nu = f.viscosity + f.artificial_viscosity * h * c0 / 10.0
+    dt_cfl = f.courant * r / v_max
+    dt_acoustic = ACOUSTIC_COURANT * h / c0
+    dt_viscous = VISCOUS_COURANT * h * h / nu if nu > 0 else math.inf
+    dt = min(dt_cfl, dt_acoustic, dt_viscous)
+    return Derived(
+        r=r, h=h, mass=mass, mass_density=mass_density, rho0=rho0, lattice_neighbours=count,
+        v_max=v_max, c0=c0, stiffness=stiffness, nu=nu, dt_cfl=dt_cfl, dt_acoustic=dt_acoustic,
+        dt_viscous=dt_viscous, dt=dt, contact_distance=PAIR_CONTACT_FRACTION * f.spacing,
+        wall_distance=r, runaway_speed=RUNAWAY_FRACTION_OF_H * h / dt,
+    )

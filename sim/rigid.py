@@ -1,0 +1,468 @@
+"""Bullet (pybullet, DIRECT) world: static terrain, walls and structures, dynamic rigid bodies."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pybullet as p
+import trimesh
+
+__all__ = ["COLLISION_MARGIN", "RigidContacts", "RigidWorld"]
+
+# Bullet collision margin (m) for triangle meshes and convex hulls. Bullet pads these shapes by
+# the margin (default 1 mm here, which would leave a hull resting ~2 mm above a mesh floor);
+# 0.1 mm keeps GJK/EPA robust while the rest offset stays far below a particle spacing.
+# GEOM_BOX shapes keep Bullet's default: btBoxShape puts its margin inside the exact box.
+COLLISION_MARGIN = 1e-4
+
+# Bullet combines friction coefficients by product (btManifoldResult::calculateCombinedFriction),
+# so static surfaces get 1.0: a body's contact with them then uses the body's own coefficient.
+STATIC_FRICTION = 1.0
+
+# pybullet's shared-memory command limits for createCollisionShape with vertices/indices
+# (B3_MAX_NUM_VERTICES = 131072, B3_MAX_NUM_INDICES = 524288 in SharedMemoryPublic.h);
+# larger static meshes are split into several static bodies below these sizes.
+_MAX_CHUNK_FACES = 150_000
+_MAX_CHUNK_VERTICES = 120_000
+
+SOLVER_ITERATIONS = 50
+
+
+@dataclass(frozen=True)
+class RigidContacts:
+    """Contact points of the last step that involve at least one dynamic body.
+
+    Canonical order: ``body_a`` is always a dynamic body (a contact reported by Bullet with a
+    static A and dynamic B is swapped, its normal and impulse negated).
+    """
+
+    body_a: tuple[str, ...]  # dynamic body names
+    body_b: tuple[str, ...]  # dynamic body, or "walls"/terrain/structure names
+    position: np.ndarray  # (K,3) float64, contact point on body b, world, m
+    normal: np.ndarray  # (K,3) float64, unit, from b to a (pybullet contactNormalOnB)
+    impulse: np.ndarray  # (K,3) float64, N s, on body a during the last step (b gets -impulse)
+
+    def total_impulse(self, name: str) -> np.ndarray:
+        """Sum of contact impulses (3,) acting on body ``name`` during the last step."""
+        on_a = np.array([a == name for a in self.body_a], dtype=bool)
+        on_b = np.array([b == name for b in self.body_b], dtype=bool)
+        if len(self.body_a) == 0:
+            return np.zeros(3)
+        return self.impulse[on_a].sum(axis=0) - self.impulse[on_b].sum(axis=0)
+
+
+@dataclass
+class _Body:
+    uid: int
+    mass: float
+    inertia_principal: np.ndarray  # (3,) principal moments about the COM, kg m^2
+    principal_axes: np.ndarray  # (3,3) columns = principal axes in the body frame, det +1
+    surface: trimesh.Trimesh  # body-frame mesh (vertices relative to the COM)
+
+
+def _quat_from_matrix(r: np.ndarray) -> np.ndarray:
+    """Unit quaternion (x, y, z, w) of a proper rotation matrix (Shepperd's method)."""
+    m = r
+    tr = np.trace(m)
+    if tr > 0.0:
+        s = 2.0 * np.sqrt(tr + 1.0)
+        q = [(m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, 0.25 * s]
+    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
+        s = 2.0 * np.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
+        q = [0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s, (m[2, 1] - m[1, 2]) / s]
+    elif m[1, 1] > m[2, 2]:
+        s = 2.0 * np.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
+        q = [(m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s, (m[0, 2] - m[2, 0]) / s]
+    else:
+        s = 2.0 * np.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
+        q = [(m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s, (m[1, 0] - m[0, 1]) / s]
+    q = np.asarray(q)
+    return q / np.linalg.norm(q)
+
+
+def _principal_frame(inertia: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Principal moments (3,) and axes (3,3, columns, det +1) of a symmetric inertia tensor."""
+    off = np.abs(inertia - np.diag(np.diag(inertia))).max()
+    if off <= 1e-12 * np.trace(inertia):  # already diagonal in the body (= world) axes
+        return np.diag(inertia).copy(), np.eye(3)
+    moments, axes = np.linalg.eigh(inertia)
+    if np.linalg.det(axes) < 0.0:
+        axes[:, 2] = -axes[:, 2]
+    return moments, axes
+
+
+def _split_faces(faces: np.ndarray) -> list[np.ndarray]:
+    """Face index chunks small enough for one pybullet createCollisionShape call."""
+    if len(faces) <= _MAX_CHUNK_FACES and len(np.unique(faces)) <= _MAX_CHUNK_VERTICES:
+        return [faces]
+    half = len(faces) // 2
+    return _split_faces(faces[:half]) + _split_faces(faces[half:])
+
+
+class RigidWorld:
+    """Bullet world: static terrain, walls and structures, dynamic bodies. One explicit client id,
+    never the default.
+
+    Dynamic body frame: origin at the centre of mass, axes = world axes at t = 0. Bullet itself
+    runs each body in its principal-axes frame (so the inertia is exactly diagonal there); poses()
+    and quaternions() convert back, R_body(t) = R_bullet(t) @ P^T with P the principal axes.
+    """
+
+    def __init__(self, *, gravity=(0.0, 0.0, -9.81), dt: float):
+        dt = float(dt)
+        if not np.isfinite(dt) or dt <= 0.0:
+            msg = f"rigid time step must be positive and finite, got {dt}"
+            raise ValueError(msg)
+        self.dt = dt
+        self._cid = p.connect(p.DIRECT)
+        if self._cid < 0:
+            msg = "could not start a pybullet DIRECT client"
+            raise RuntimeError(msg)
+        p.setGravity(*(float(g) for g in gravity), physicsClientId=self._cid)
+        p.setPhysicsEngineParameter(
+            fixedTimeStep=dt,
+            numSubSteps=0,
+            numSolverIterations=SOLVER_ITERATIONS,
+            physicsClientId=self._cid,
+        )
+        self._names: dict[int, str] = {}  # Bullet uid -> name, static and dynamic
+        self._static_names: set[str] = set()
+        self._bodies: list[_Body] = []
+        self._body_names: list[str] = []
+        self._impulse = np.zeros((0, 3))
+        self._angular_impulse = np.zeros((0, 3))
+
+    # ---------------------------------------------------------------- lifetime
+
+    @property
+    def client_id(self) -> int:
+        return self._cid
+
+    def close(self) -> None:
+        if self._cid is not None and self._cid >= 0:
+            try:
+                p.disconnect(physicsClientId=self._cid)
+            finally:
+                self._cid = None
+
+    def __enter__(self) -> RigidWorld:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __del__(self) -> None:
+        try:
+            self.close()
+        except Exception:  # interpreter shutdown: pybullet may already be gone
+            pass
+
+    def _client(self) -> int:
+        if self._cid is None:
+            msg = "RigidWorld is closed"
+            raise RuntimeError(msg)
+        return self._cid
+
+    def _claim_name(self, name: str, *, static: bool) -> None:
+        if name in self._static_names or name in self._body_names:
+            msg = f"rigid world already has a body or surface named '{name}'"
+            raise ValueError(msg)
+        if static:
+            self._static_names.add(name)
+
+    # ---------------------------------------------------------------- static geometry
+
+    def _add_static(self, name: str, shape: int, position=(0.0, 0.0, 0.0), margin=None) -> None:
+        cid = self._client()
+        if shape < 0:
+            msg = f"pybullet could not create the collision shape of '{name}'"
+            raise RuntimeError(msg)
+        uid = p.createMultiBody(
+            baseMass=0.0,
+            baseCollisionShapeIndex=shape,
+            basePosition=[float(x) for x in position],
+            physicsClientId=cid,
+        )
+        kwargs = {} if margin is None else {"collisionMargin": margin}
+        p.changeDynamics(uid, -1, lateralFriction=STATIC_FRICTION, physicsClientId=cid, **kwargs)
+        self._names[uid] = name
+
+    def add_static_mesh(self, name: str, mesh: trimesh.Trimesh) -> None:
+        """Static concave triangle mesh (world coordinates), e.g. terrain or a structure."""
+        cid = self._client()
+        vertices = np.asarray(mesh.vertices, dtype=np.float64)
+        faces = np.asarray(mesh.faces, dtype=np.int64).reshape(-1, 3)
+        if len(faces) == 0:
+            msg = f"static mesh '{name}' has no faces"
+            raise ValueError(msg)
+        self._claim_name(name, static=True)
+        for chunk in _split_faces(faces):
+            used, local = np.unique(chunk, return_inverse=True)
+            shape = p.createCollisionShape(
+                p.GEOM_MESH,
+                vertices=vertices[used].tolist(),
+                indices=local.reshape(-1).astype(np.int32).tolist(),
+                flags=p.GEOM_FORCE_CONCAVE_TRIMESH,
+                physicsClientId=cid,
+            )
+            self._add_static(name, shape, margin=COLLISION_MARGIN)
+
+    def add_static_box(self, name: str, lo, hi) -> None:
+        """Static axis-aligned box [lo, hi]."""
+        self._claim_name(name, static=True)
+        self._add_box(name, lo, hi)
+
+    def _add_box(self, name: str, lo, hi) -> None:
+        lo = np.asarray(lo, dtype=np.float64)
+        hi = np.asarray(hi, dtype=np.float64)
+        if lo.shape != (3,) or hi.shape != (3,) or not np.all(hi > lo):
+            msg = f"box '{name}' needs lo < hi componentwise, got lo={lo} hi={hi}"
+            raise ValueError(msg)
+        shape = p.createCollisionShape(
+            p.GEOM_BOX, halfExtents=(0.5 * (hi - lo)).tolist(), physicsClientId=self._client()
+        )
+        self._add_static(name, shape, position=0.5 * (lo + hi))
+
+    def add_walls(self, lo, hi, *, thickness: float) -> None:
+        """Domain container: floor and four side walls (open top) just outside [lo, hi], "walls"."""
+        lo = np.asarray(lo, dtype=np.float64)
+        hi = np.asarray(hi, dtype=np.float64)
+        t = float(thickness)
+        if not t > 0.0:
+            msg = f"wall thickness must be positive, got {thickness}"
+            raise ValueError(msg)
+        self._claim_name("walls", static=True)
+        (x0, y0, z0), (x1, y1, z1) = lo, hi
+        boxes = [
+            ((x0 - t, y0 - t, z0 - t), (x1 + t, y1 + t, z0)),  # floor, under z = lo.z
+            ((x0 - t, y0 - t, z0), (x0, y1 + t, z1)),  # x = lo.x
+            ((x1, y0 - t, z0), (x1 + t, y1 + t, z1)),  # x = hi.x
+            ((x0, y0 - t, z0), (x1, y0, z1)),  # y = lo.y
+            ((x0, y1, z0), (x1, y1 + t, z1)),  # y = hi.y
+        ]
+        for blo, bhi in boxes:
+            self._add_box("walls", blo, bhi)
+
+    # ---------------------------------------------------------------- dynamic bodies
+
+    def add_body(
+        self,
+        name: str,
+        mesh: trimesh.Trimesh,
+        *,
+        mass: float,
+        friction: float = 0.5,
+        is_box: bool = False,
+    ) -> int:
+        """Dynamic body from a closed mesh (world coordinates at t = 0); returns its index.
+
+        is_box: the mesh must be an axis-aligned box; Bullet gets an exact GEOM_BOX.
+        Otherwise collisions use the convex hull of the mesh (a concave body collides as its
+        hull) while the inertia comes from the mesh itself (trimesh mass properties, uniform
+        density, scaled to ``mass``). A tensor that is not diagonal in the world axes is
+        diagonalised: Bullet runs the body in its principal frame, converted back in poses().
+        """
+        cid = self._client()
+        mass = float(mass)
+        if not np.isfinite(mass) or mass <= 0.0:
+            msg = f"body '{name}': mass must be positive, got {mass}"
+            raise ValueError(msg)
+        if not mesh.is_watertight or not mesh.volume > 0.0:
+            msg = f"body '{name}': mesh must be closed (watertight) with positive volume"
+            raise ValueError(msg)
+        self._claim_name(name, static=False)
+
+        if is_box:
+            lo, hi = np.asarray(mesh.bounds, dtype=np.float64)
+            ext = hi - lo
+            if abs(mesh.volume - np.prod(ext)) > 1e-6 * np.prod(ext):
+                msg = f"body '{name}': is_box needs an axis-aligned box mesh"
+                raise ValueError(msg)
+            com = 0.5 * (lo + hi)
+            # solid cuboid: I_xx = m (b^2 + c^2) / 12, etc.
+            moments = (
+                mass
+                / 12.0
+                * np.array(
+                    [
+                        ext[1] ** 2 + ext[2] ** 2,
+                        ext[0] ** 2 + ext[2] ** 2,
+                        ext[0] ** 2 + ext[1] ** 2,
+                    ]
+                )
+            )
+            axes = np.eye(3)
+            shape = p.createCollisionShape(
+                p.GEOM_BOX, halfExtents=(0.5 * ext).tolist(), physicsClientId=cid
+            )
+            margin = None
+        else:
+            com = np.asarray(mesh.center_mass, dtype=np.float64)
+            inertia = np.asarray(mesh.moment_inertia, dtype=np.float64) * (mass / mesh.mass)
+            moments, axes = _principal_frame(inertia)
+            hull = mesh.convex_hull
+            hull_principal = (np.asarray(hull.vertices) - com) @ axes  # v_p = P^T (v - com)
+            shape = p.createCollisionShape(
+                p.GEOM_MESH, vertices=hull_principal.tolist(), physicsClientId=cid
+            )
+            margin = COLLISION_MARGIN
+        if shape < 0:
+            msg = f"pybullet could not create the collision shape of body '{name}'"
+            raise RuntimeError(msg)
+        uid = p.createMultiBody(
+            baseMass=mass,
+            baseCollisionShapeIndex=shape,
+            basePosition=com.tolist(),
+            baseOrientation=_quat_from_matrix(axes).tolist(),
+            physicsClientId=cid,
+        )
+        kwargs = {} if margin is None else {"collisionMargin": margin}
+        p.changeDynamics(
+            uid,
+            -1,
+            localInertiaDiagonal=moments.tolist(),
+            linearDamping=0.0,
+            angularDamping=0.0,
+            lateralFriction=float(friction),
+            activationState=p.ACTIVATION_STATE_DISABLE_SLEEPING,
+            physicsClientId=cid,
+            **kwargs,
+        )
+        surface = mesh.copy()
+        surface.apply_translation(-com)
+        self._names[uid] = name
+        self._body_names.append(name)
+        self._bodies.append(_Body(uid, mass, moments, axes, surface))
+        self._impulse = np.vstack([self._impulse, np.zeros(3)])
+        self._angular_impulse = np.vstack([self._angular_impulse, np.zeros(3)])
+        return len(self._bodies) - 1
+
+    @property
+    def body_names(self) -> tuple[str, ...]:
+        return tuple(self._body_names)
+
+    def body_index(self, name: str) -> int:
+        return self._body_names.index(name)
+
+    def body_mass(self, i: int) -> float:
+        return self._bodies[i].mass
+
+    def body_surface_mesh(self, i: int) -> trimesh.Trimesh:
+        """The body's mesh in its body frame (vertices relative to the COM), a copy."""
+        return self._bodies[i].surface.copy()
+
+    def _bullet_pose(self, b: _Body) -> tuple[np.ndarray, np.ndarray]:
+        pos, quat = p.getBasePositionAndOrientation(b.uid, physicsClientId=self._client())
+        rot = np.asarray(p.getMatrixFromQuaternion(quat), dtype=np.float64).reshape(3, 3)
+        return np.asarray(pos, dtype=np.float64), rot
+
+    def poses(self) -> tuple[np.ndarray, np.ndarray]:
+        """COM positions (B,3) and body->world rotation matrices (B,3,3), float64."""
+        pos = np.zeros((len(self._bodies), 3))
+        rot = np.zeros((len(self._bodies), 3, 3))
+        for i, b in enumerate(self._bodies):
+            x, r_bullet = self._bullet_pose(b)
+            pos[i] = x
+            rot[i] = r_bullet @ b.principal_axes.T
+        return pos, rot
+
+    def quaternions(self) -> np.ndarray:
+        """Body->world orientations (B,4) as unit quaternions x, y, z, w (w >= 0)."""
+        _, rot = self.poses()
+        q = np.array([_quat_from_matrix(r) for r in rot]).reshape(-1, 4)
+        return np.where(q[:, 3:4] < 0.0, -q, q)
+
+    def velocities(self) -> tuple[np.ndarray, np.ndarray]:
+        """Linear velocity of the COM (B,3) and angular velocity (B,3), world frame."""
+        lin = np.zeros((len(self._bodies), 3))
+        ang = np.zeros((len(self._bodies), 3))
+        for i, b in enumerate(self._bodies):
+            v, w = p.getBaseVelocity(b.uid, physicsClientId=self._client())
+            lin[i] = v
+            ang[i] = w
+        return lin, ang
+
+    def inertia_world(self) -> np.ndarray:
+        """Inertia tensors about the COM in world axes (B,3,3): I_w = R diag(I_p) R^T."""
+        out = np.zeros((len(self._bodies), 3, 3))
+        for i, b in enumerate(self._bodies):
+            _, r = self._bullet_pose(b)
+            out[i] = (r * b.inertia_principal) @ r.T
+        return out
+
+    def apply_impulse(self, i: int, impulse, angular_impulse) -> None:
+        """Accumulate a linear impulse (N s, world) at the COM and an angular impulse about the
+        COM (N m s, world), delivered by the next step()."""
+        if not 0 <= i < len(self._bodies):
+            msg = f"no dynamic body with index {i} (have {len(self._bodies)})"
+            raise IndexError(msg)
+        self._impulse[i] += np.asarray(impulse, dtype=np.float64).reshape(3)
+        self._angular_impulse[i] += np.asarray(angular_impulse, dtype=np.float64).reshape(3)
+
+    def step(self) -> None:
+        """One Bullet step of dt, delivering the accumulated impulses first.
+
+        The impulses go straight into the velocities, v += J / M and w += I_w^-1 L with I_w at the
+        current pose, before stepSimulation; in Bullet's semi-implicit Euler this equals a force
+        J/dt and torque L/dt over the step (contacts and gravity act on top). Measured as I_w w at
+        the end of the step, this keeps the angular impulse to < 1e-6 relative, while
+        applyExternalTorque(WORLD_FRAME) is off by O(|w| dt) (5e-4 at 0.5 rad/s, dt = 1/240)
+        because Bullet adds it with the pre-step inertia outside its implicit gyroscopic update;
+        pybullet's LINK_FRAME flags have further known quirks, so neither call is used.
+        """
+        cid = self._client()
+        active = np.flatnonzero(
+            np.any(self._impulse != 0.0, axis=1) | np.any(self._angular_impulse != 0.0, axis=1)
+        )
+        for i in active:
+            b = self._bodies[i]
+            v, w = p.getBaseVelocity(b.uid, physicsClientId=cid)
+            _, r = self._bullet_pose(b)
+            dv = self._impulse[i] / b.mass
+            dw = r @ ((r.T @ self._angular_impulse[i]) / b.inertia_principal)
+            p.resetBaseVelocity(
+                b.uid,
+                linearVelocity=(np.asarray(v) + dv).tolist(),
+                angularVelocity=(np.asarray(w) + dw).tolist(),
+                physicsClientId=cid,
+            )
+        self._impulse[:] = 0.0
+        self._angular_impulse[:] = 0.0
+        p.stepSimulation(physicsClientId=cid)
+
+    def contacts(self) -> RigidContacts:
+        """Contact points and impulses of the last step involving at least one dynamic body.
+
+        pybullet reports forces = applied impulse / dt; impulse on A = dt (f_n n + f_1 d_1 +
+        f_2 d_2) with n = contactNormalOnB and d_1, d_2 the lateral friction directions.
+        """
+        dynamic = {b.uid for b in self._bodies}
+        names_a, names_b, pos, nrm, imp = [], [], [], [], []
+        for c in p.getContactPoints(physicsClientId=self._client()):
+            uid_a, uid_b = c[1], c[2]
+            if uid_a not in dynamic and uid_b not in dynamic:
+                continue
+            n = np.asarray(c[7], dtype=np.float64)
+            j = self.dt * (
+                c[9] * n + c[10] * np.asarray(c[11], dtype=np.float64) + c[12] * np.asarray(c[13])
+            )
+            if uid_a in dynamic:
+                names_a.append(self._names[uid_a])
+                names_b.append(self._names[uid_b])
+                pos.append(c[6])
+                nrm.append(n)
+                imp.append(j)
+            else:  # swap so that body a is the dynamic one
+                names_a.append(self._names[uid_b])
+                names_b.append(self._names[uid_a])
+                pos.append(c[5])
+                nrm.append(-n)
+                imp.append(-j)
+        return RigidContacts(
+            body_a=tuple(names_a),
+            body_b=tuple(names_b),
+            position=np.asarray(pos, dtype=np.float64).reshape(-1, 3),
+            normal=np.asarray(nrm, dtype=np.float64).reshape(-1, 3),
+            impulse=np.asarray(imp, dtype=np.float64).reshape(-1, 3),
+        )

@@ -1,0 +1,602 @@
+"""Scene file (TOML, SI units, z up) read into frozen dataclasses and fully validated."""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+import numbers
+import os
+import re
+import tomllib
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal, NoReturn
+
+__all__ = [
+    "DomainConfig",
+    "FluidConfig",
+    "RunConfig",
+    "Scene",
+    "SceneError",
+    "SolidConfig",
+    "TerrainConfig",
+    "WaterConfig",
+    "load_scene",
+    "parse_scene",
+    "scene_to_dict",
+    "with_overrides",
+]
+
+Vec3 = tuple[float, float, float]
+
+_NAME_RE = re.compile(r"[A-Za-z0-9_.-]+")
+_RESERVED_NAMES = ("walls", "terrain")
+_BYTES_PER_PARTICLE = 1200  # rough memory cost of one fluid particle over a whole run, bytes
+_MAX_PARTICLES = 2**31 - 1  # particle indices are int32
+_REQUIRED_HINTS = {
+    "name": "a name of letters, digits, '_', '.', '-'",
+    "duration": "the simulated time to run, s (> 0)",
+    "spacing": "the particle spacing, m (> 0)",
+    "min": "the lower corner [x, y, z], m",
+    "max": "the upper corner [x, y, z], m",
+    "mesh": "a mesh file path (relative to the scene file)",
+}
+_TABLES = ("run", "fluid", "domain", "terrain", "physics", "water", "structure", "body")
+
+
+class SceneError(ValueError):
+    """Bad scene input: the message names the file, the dotted key, the value, the expectation."""
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """[run]: what to simulate for how long and how often to write a frame."""
+
+    name: str  # run name, used for output file names; [A-Za-z0-9_.-]+ only
+    duration: float  # simulated time to run, s (> 0)
+    fps: float = 50.0  # output frames per simulated second, 1/s (> 0)
+
+
+@dataclass(frozen=True)
+class FluidConfig:
+    """[fluid]: SPH discretisation and material parameters."""
+
+    spacing: float  # particle spacing = HCP nearest-neighbour distance 2r, m (> 0)
+    density: float = 1000.0  # rest density rho0, kg/m^3 (> 0)
+    # equation of state: "tait" (paper eq. 11, Becker & Teschner 2007) | "ideal" (eq. 10)
+    eos: Literal["tait", "ideal"] = "tait"
+    gamma: float = 7.0  # Tait exponent, dimensionless (>= 1)
+    viscosity: float = 1.0e-6  # kinematic viscosity nu, m^2/s (>= 0); water 1e-6
+    # Monaghan alpha, dimensionless (>= 0): adds nu_art = alpha*h*c0/10, m^2/s
+    artificial_viscosity: float = 0.02
+    neighbours: int = 50  # target neighbour count that fixes h, dimensionless (int, 10..200)
+    sound_speed: float | None = None  # numerical speed of sound c0, m/s (> 0); None: 10 * v_max
+    courant: float = 0.5  # Courant number C of eq. (6), dimensionless (0 < C <= 1)
+    iterations: int = 2  # constraint projection iterations per step, dimensionless (1..50)
+    # fluid-solid coupling mode: "constraints" | "bullet" (every particle a Bullet sphere;
+    # reserved for a later issue, the value is accepted)
+    coupling: Literal["constraints", "bullet"] = "constraints"
+
+
+@dataclass(frozen=True)
+class DomainConfig:
+    """[domain]: the axis-aligned simulation box."""
+
+    min: Vec3  # lower corner, m
+    max: Vec3  # upper corner, m (each component > min)
+    walls: bool = True  # solid walls on the 4 sides and the floor; the top is open
+
+
+@dataclass(frozen=True)
+class TerrainConfig:
+    """[terrain]: a static triangle mesh for the ground / coastline."""
+
+    mesh: Path  # absolute, resolved path (relative paths: relative to the scene file's folder)
+    scale: float = 1.0  # uniform scale factor, dimensionless (> 0)
+    dock: bool = True  # move the scaled mesh's bounding-box min corner to the origin
+    offset: Vec3 = (0.0, 0.0, 0.0)  # translation applied after docking, m
+
+
+@dataclass(frozen=True)
+class WaterConfig:
+    """[[water]]: one axis-aligned box filled with fluid particles at t = 0."""
+
+    min: Vec3  # lower corner of the volume, m
+    max: Vec3  # upper corner, m (each component > min)
+    velocity: Vec3 = (0.0, 0.0, 0.0)  # initial velocity, m/s
+
+
+@dataclass(frozen=True)
+class SolidConfig:
+    """[[structure]] (static) or [[body]] (dynamic rigid body): a box or a mesh."""
+
+    name: str  # unique among all structures and bodies; not "walls"/"terrain"; [A-Za-z0-9_.-]+
+    min: Vec3 | None = None  # box lower corner, m (box form)
+    max: Vec3 | None = None  # box upper corner, m (box form)
+    mesh: Path | None = None  # mesh form (absolute resolved path), exclusive with min/max
+    scale: float = 1.0  # mesh scale factor, dimensionless (> 0), mesh form only
+    offset: Vec3 = (0.0, 0.0, 0.0)  # mesh translation after scaling, m, mesh form only
+    mass: float | None = None  # bodies only: kg (> 0)
+    # bodies only: kg/m^3 (> 0); exactly one of mass/density for a body, neither for a structure
+    density: float | None = None
+    friction: float = 0.5  # Bullet lateral friction coefficient, dimensionless (>= 0)
+
+    @property
+    def is_box(self) -> bool:
+        """True for the box form (min/max), False for the mesh form."""
+        return self.mesh is None
+
+
+@dataclass(frozen=True)
+class Scene:
+    """A whole validated scene."""
+
+    run: RunConfig  # [run]
+    fluid: FluidConfig  # [fluid]
+    water: tuple[WaterConfig, ...]  # [[water]] volumes, at least one
+    domain: DomainConfig | None = None  # [domain], None: unbounded
+    terrain: TerrainConfig | None = None  # [terrain], None: no terrain mesh
+    structures: tuple[SolidConfig, ...] = ()  # [[structure]] static solids
+    bodies: tuple[SolidConfig, ...] = ()  # [[body]] dynamic rigid bodies
+    gravity: Vec3 = (0.0, 0.0, -9.81)  # gravitational acceleration, m/s^2 ([physics] gravity)
+    source: Path | None = None  # the scene file (absolute), if loaded from one
+
+
+# --------------------------------------------------------------------------- parsing helpers
+
+Converter = Callable[[Any, str], Any]
+
+
+def _vec_repr(value: Any) -> Any:
+    """Show vectors as lists in messages, as the user wrote them."""
+    return list(value) if isinstance(value, tuple) else value
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, numbers.Real) and not isinstance(value, bool)
+
+
+class _Parser:
+    """Validating readers that raise SceneError with the file label and dotted key."""
+
+    def __init__(self, label: str, base_dir: Path) -> None:
+        self.label = label  # file name (or "<scene>") that starts every message
+        self.base_dir = base_dir  # folder relative mesh paths are resolved against
+
+    # ---- errors
+    def fail(self, key: str, value: Any, expected: str) -> NoReturn:
+        msg = f"{self.label}: {key} = {_vec_repr(value)!r}: {expected}"
+        raise SceneError(msg)
+
+    def fail_key(self, key: str, text: str) -> NoReturn:
+        msg = f"{self.label}: {key}: {text}"
+        raise SceneError(msg)
+
+    # ---- scalar converters: (value, key) -> converted value
+    def number(
+        self,
+        value: Any,
+        key: str,
+        *,
+        gt: float | None = None,
+        ge: float | None = None,
+        le: float | None = None,
+    ) -> float:
+        parts = [f"> {gt:g}" if gt is not None else "", f">= {ge:g}" if ge is not None else ""]
+        parts.append(f"<= {le:g}" if le is not None else "")
+        bound = " and ".join(p for p in parts if p)
+        expected = f"expected a number {bound}" if bound else "expected a finite number"
+        if not _is_number(value) or not math.isfinite(value):
+            self.fail(key, value, expected)
+        x = float(value)
+        if (gt is not None and not x > gt) or (ge is not None and not x >= ge):
+            self.fail(key, value, expected)
+        if le is not None and not x <= le:
+            self.fail(key, value, expected)
+        return x
+
+    def positive(self, value: Any, key: str) -> float:
+        return self.number(value, key, gt=0.0)
+
+    def non_negative(self, value: Any, key: str) -> float:
+        return self.number(value, key, ge=0.0)
+
+    def finite(self, value: Any, key: str) -> float:
+        return self.number(value, key)
+
+    def integer_in(self, lo: int, hi: int) -> Converter:
+        def convert(value: Any, key: str) -> int:
+            is_int = isinstance(value, numbers.Integral) and not isinstance(value, bool)
+            if not is_int or not lo <= int(value) <= hi:
+                self.fail(key, value, f"expected an integer in {lo}..{hi}")
+            return int(value)
+
+        return convert
+
+    def boolean(self, value: Any, key: str) -> bool:
+        if not isinstance(value, bool):
+            self.fail(key, value, "expected a boolean (true or false)")
+        return value
+
+    def name(self, value: Any, key: str) -> str:
+        if not isinstance(value, str) or not _NAME_RE.fullmatch(value):
+            self.fail(key, value, "expected a non-empty string of letters, digits, '_', '.', '-'")
+        return value
+
+    def choice(self, *allowed: str) -> Converter:
+        def convert(value: Any, key: str) -> str:
+            if not isinstance(value, str) or value not in allowed:
+                self.fail(key, value, "expected one of " + ", ".join(map(repr, allowed)))
+            return value
+
+        return convert
+
+    def vector(self, value: Any, key: str) -> Vec3:
+        ok = isinstance(value, list | tuple) and len(value) == 3
+        if not ok or not all(_is_number(c) and math.isfinite(c) for c in value):
+            self.fail(key, value, "expected a list of exactly 3 finite numbers [x, y, z]")
+        return (float(value[0]), float(value[1]), float(value[2]))
+
+    def path(self, value: Any, key: str) -> Path:
+        if isinstance(value, str) and value:
+            raw = Path(value)
+        elif isinstance(value, Path):
+            raw = value
+        else:
+            self.fail(key, value, "expected a file path string")
+        raw = raw.expanduser()
+        resolved = (raw if raw.is_absolute() else self.base_dir / raw).resolve()
+        if not resolved.is_file():
+            what = "is not a file" if resolved.exists() else "does not exist"
+            self.fail(key, str(value), f"expected an existing mesh file, but {resolved} {what}")
+        return resolved
+
+    # ---- tables
+    def check_keys(self, table: Mapping[str, Any], key: str, allowed: tuple[str, ...]) -> None:
+        for k in table:
+            if k in allowed:
+                continue
+            where = f"{key}.{k}" if key else str(k)
+            kind = "key" if key else "table"
+            text = f"unknown {kind}; allowed {kind}s: " + ", ".join(allowed)
+            close = difflib.get_close_matches(str(k), allowed, n=1, cutoff=0.6)
+            if close:
+                text += f"; did you mean {close[0]!r}?"
+            self.fail_key(where, text)
+
+    def section(
+        self,
+        value: Any,
+        key: str,
+        spec: Mapping[str, Converter],
+        required: tuple[str, ...] = (),
+    ) -> dict[str, Any]:
+        """Validate one table: type, unknown keys, required keys, each value."""
+        if not isinstance(value, Mapping):
+            self.fail(key, value, "expected a table")
+        self.check_keys(value, key, tuple(spec))
+        for k in required:
+            if k not in value:
+                hint = _REQUIRED_HINTS.get(k, "a value")
+                self.fail_key(f"{key}.{k}", f"missing required key; expected {hint}")
+        return {k: spec[k](v, f"{key}.{k}") for k, v in value.items()}
+
+    def array_of_tables(self, value: Any, key: str) -> list[Mapping[str, Any]]:
+        if not isinstance(value, list | tuple) or not all(isinstance(t, Mapping) for t in value):
+            self.fail(key, value, f"expected an array of tables ([[{key}]])")
+        return list(value)
+
+    def box_order(self, key: str, lo: Vec3, hi: Vec3) -> None:
+        if not all(h > low for low, h in zip(lo, hi, strict=True)):
+            self.fail(f"{key}.max", hi, f"expected each component > {key}.min = {list(lo)}")
+
+
+# --------------------------------------------------------------------------- sections
+
+
+def _parse_run(p: _Parser, value: Any) -> RunConfig:
+    spec = {"name": p.name, "duration": p.positive, "fps": p.positive}
+    return RunConfig(**p.section(value, "run", spec, required=("name", "duration")))
+
+
+def _parse_fluid(p: _Parser, value: Any) -> FluidConfig:
+    spec: dict[str, Converter] = {
+        "spacing": p.positive,
+        "density": p.positive,
+        "eos": p.choice("tait", "ideal"),
+        "gamma": lambda v, k: p.number(v, k, ge=1.0),
+        "viscosity": p.non_negative,
+        "artificial_viscosity": p.non_negative,
+        "neighbours": p.integer_in(10, 200),
+        "sound_speed": p.positive,
+        "courant": lambda v, k: p.number(v, k, gt=0.0, le=1.0),
+        "iterations": p.integer_in(1, 50),
+        "coupling": p.choice("constraints", "bullet"),
+    }
+    return FluidConfig(**p.section(value, "fluid", spec, required=("spacing",)))
+
+
+def _parse_domain(p: _Parser, value: Any) -> DomainConfig:
+    spec = {"min": p.vector, "max": p.vector, "walls": p.boolean}
+    domain = DomainConfig(**p.section(value, "domain", spec, required=("min", "max")))
+    p.box_order("domain", domain.min, domain.max)
+    return domain
+
+
+def _parse_terrain(p: _Parser, value: Any) -> TerrainConfig:
+    spec = {"mesh": p.path, "scale": p.positive, "dock": p.boolean, "offset": p.vector}
+    return TerrainConfig(**p.section(value, "terrain", spec, required=("mesh",)))
+
+
+def _parse_water(p: _Parser, value: Any) -> tuple[WaterConfig, ...]:
+    tables = p.array_of_tables(value, "water")
+    if not tables:
+        p.fail("water", value, "expected at least one [[water]] volume")
+    out = []
+    for i, table in enumerate(tables):
+        key = f"water[{i}]"
+        spec = {"min": p.vector, "max": p.vector, "velocity": p.vector}
+        water = WaterConfig(**p.section(table, key, spec, required=("min", "max")))
+        p.box_order(key, water.min, water.max)
+        out.append(water)
+    return tuple(out)
+
+
+def _parse_solid(p: _Parser, table: Any, key: str, *, body: bool) -> SolidConfig:
+    spec = {
+        "name": p.name,
+        "min": p.vector,
+        "max": p.vector,
+        "mesh": p.path,
+        "scale": p.positive,
+        "offset": p.vector,
+        "mass": p.positive,
+        "density": p.positive,
+        "friction": p.non_negative,
+    }
+    kw = p.section(table, key, spec, required=("name",))
+    has_box = "min" in kw or "max" in kw
+    if has_box and "mesh" in kw:
+        p.fail(
+            f"{key}.mesh", table["mesh"], "expected either a box (min and max) or a mesh, not both"
+        )
+    if not has_box and "mesh" not in kw:
+        p.fail_key(key, "missing geometry; expected either min and max (box form) or mesh")
+    if has_box:
+        for k in ("min", "max"):
+            if k not in kw:
+                p.fail_key(f"{key}.{k}", "missing required key (box form needs min and max)")
+        p.box_order(key, kw["min"], kw["max"])
+        for k in ("scale", "offset"):
+            if k in kw:
+                p.fail(f"{key}.{k}", table[k], "expected no scale/offset on a box (mesh form only)")
+    if body:
+        if "mass" in kw and "density" in kw:
+            p.fail(f"{key}.density", table["density"], "expected exactly one of mass or density")
+        if "mass" not in kw and "density" not in kw:
+            p.fail_key(key, "missing mass; expected exactly one of mass (kg) or density (kg/m^3)")
+    else:
+        for k in ("mass", "density"):
+            if k in kw:
+                p.fail(
+                    f"{key}.{k}",
+                    table[k],
+                    "expected no mass or density on a static structure (use [[body]])",
+                )
+    return SolidConfig(**kw)
+
+
+def _parse_solids(p: _Parser, value: Any, kind: str) -> tuple[SolidConfig, ...]:
+    tables = p.array_of_tables(value, kind)
+    body = kind == "body"
+    return tuple(_parse_solid(p, t, f"{kind}[{i}]", body=body) for i, t in enumerate(tables))
+
+
+# --------------------------------------------------------------------------- cross checks
+
+
+def _available_memory() -> int | None:
+    """Available physical memory in bytes (falls back to total); None if unknown."""
+    try:
+        page = os.sysconf("SC_PAGE_SIZE")
+    except (AttributeError, ValueError, OSError):
+        return None
+    for name in ("SC_AVPHYS_PAGES", "SC_PHYS_PAGES"):
+        try:
+            pages = os.sysconf(name)
+        except (ValueError, OSError):
+            continue
+        if page > 0 and pages > 0:
+            return page * pages
+    return None
+
+
+def _round_up_2sig(x: float) -> float:
+    """Round x > 0 up to two significant digits."""
+    step = 10.0 ** (math.floor(math.log10(x)) - 1)
+    return math.ceil(x / step * (1 - 1e-12)) * step
+
+
+def _check_inside(p: _Parser, key: str, lo: Vec3, hi: Vec3, domain: DomainConfig) -> None:
+    bounds = f"domain.min = {list(domain.min)}, domain.max = {list(domain.max)}"
+    if any(a < b for a, b in zip(lo, domain.min, strict=True)):
+        p.fail(f"{key}.min", lo, f"expected inside the domain ({bounds})")
+    if any(a > b for a, b in zip(hi, domain.max, strict=True)):
+        p.fail(f"{key}.max", hi, f"expected inside the domain ({bounds})")
+
+
+def _check_scene(p: _Parser, scene: Scene) -> None:
+    solids = [("structure", i, s) for i, s in enumerate(scene.structures)]
+    solids += [("body", i, s) for i, s in enumerate(scene.bodies)]
+    seen: dict[str, str] = {}
+    for kind, i, solid in solids:
+        key = f"{kind}[{i}].name"
+        if solid.name in _RESERVED_NAMES:
+            reserved = ", ".join(map(repr, _RESERVED_NAMES))
+            p.fail(key, solid.name, f"expected a name other than the reserved {reserved}")
+        if solid.name in seen:
+            p.fail(key, solid.name, f"expected a unique name (already used by {seen[solid.name]})")
+        seen[solid.name] = f"{kind}[{i}]"
+
+    if scene.domain is not None:
+        for i, w in enumerate(scene.water):
+            _check_inside(p, f"water[{i}]", w.min, w.max, scene.domain)
+        for kind, i, solid in solids:
+            if solid.min is not None and solid.max is not None:
+                _check_inside(p, f"{kind}[{i}]", solid.min, solid.max, scene.domain)
+
+    s = scene.fluid.spacing
+    for i, w in enumerate(scene.water):
+        extent = [h - lo for lo, h in zip(w.min, w.max, strict=True)]
+        if min(extent) < s:
+            p.fail(
+                f"water[{i}].max",
+                w.max,
+                f"expected an extent >= fluid.spacing = {s:g} along every axis "
+                f"(extent {[round(e, 12) for e in extent]} from water[{i}].min = {list(w.min)}); "
+                "a thinner volume holds no particle",
+            )
+
+    volume = sum(math.prod(h - lo for lo, h in zip(w.min, w.max, strict=True)) for w in scene.water)
+    cell = s**3 / math.sqrt(2.0)  # volume per particle of an HCP lattice, m^3
+    count = volume / cell if cell > 0 else math.inf
+    if count > _MAX_PARTICLES:
+        fit = _round_up_2sig((volume * math.sqrt(2.0) / _MAX_PARTICLES) ** (1 / 3))
+        p.fail(
+            "fluid.spacing",
+            s,
+            f"expected at most {_MAX_PARTICLES} particles, but {volume:.3g} m^3 of water gives "
+            f"about {count:.3g} particles; use a spacing >= {fit:.2g} m",
+        )
+    available = _available_memory()
+    needed = count * _BYTES_PER_PARTICLE
+    if available is not None and needed > available:
+        fit = _round_up_2sig((volume * math.sqrt(2.0) * _BYTES_PER_PARTICLE / available) ** (1 / 3))
+        p.fail(
+            "fluid.spacing",
+            s,
+            f"expected a spacing whose particles fit in memory: {volume:.3g} m^3 of water gives "
+            f"about {count:.3g} particles needing ~{needed / 2**30:.3g} GiB, but only "
+            f"{available / 2**30:.3g} GiB is available; use a spacing >= {fit:.2g} m",
+        )
+
+
+# --------------------------------------------------------------------------- public API
+
+
+def parse_scene(
+    data: Mapping[str, Any],
+    *,
+    source: Path | None = None,
+    base_dir: Path | None = None,
+) -> Scene:
+    """Validate a scene dict (as read from TOML) into a Scene.
+
+    Relative mesh paths resolve against base_dir, else the source file's folder, else the
+    current directory. Raises SceneError on any problem.
+    """
+    label = str(source) if source is not None else "<scene>"
+    if base_dir is None:
+        base_dir = Path(source).parent if source is not None else Path.cwd()
+    p = _Parser(label, Path(base_dir).expanduser().resolve())
+    if not isinstance(data, Mapping):
+        p.fail("<top level>", data, "expected a table of tables")
+    p.check_keys(data, "", _TABLES)
+    for k in ("run", "fluid"):
+        if k not in data:
+            p.fail_key(k, f"missing required table [{k}]")
+    if "water" not in data:
+        p.fail_key("water", "missing required array of tables; expected at least one [[water]]")
+
+    kwargs: dict[str, Any] = {
+        "run": _parse_run(p, data["run"]),
+        "fluid": _parse_fluid(p, data["fluid"]),
+        "water": _parse_water(p, data["water"]),
+    }
+    if "domain" in data:
+        kwargs["domain"] = _parse_domain(p, data["domain"])
+    if "terrain" in data:
+        kwargs["terrain"] = _parse_terrain(p, data["terrain"])
+    if "structure" in data:
+        kwargs["structures"] = _parse_solids(p, data["structure"], "structure")
+    if "body" in data:
+        kwargs["bodies"] = _parse_solids(p, data["body"], "body")
+    if "physics" in data:
+        physics = p.section(data["physics"], "physics", {"gravity": p.vector})
+        if "gravity" in physics:
+            kwargs["gravity"] = physics["gravity"]
+    if source is not None:
+        kwargs["source"] = Path(source).expanduser().resolve()
+    scene = Scene(**kwargs)
+    _check_scene(p, scene)
+    return scene
+
+
+def load_scene(path: str | Path) -> Scene:
+    """Read and validate a TOML scene file."""
+    path = Path(path)
+    try:
+        with path.open("rb") as f:
+            data = tomllib.load(f)
+    except FileNotFoundError:
+        msg = f"{path}: scene file not found ({path.expanduser().resolve()})"
+        raise SceneError(msg) from None
+    except tomllib.TOMLDecodeError as exc:
+        msg = f"{path}: TOML syntax error: {exc}"
+        raise SceneError(msg) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        msg = f"{path}: cannot read scene file: {exc}"
+        raise SceneError(msg) from None
+    return parse_scene(data, source=path)
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, tuple | list):
+        return [_plain(v) for v in value]
+    if isinstance(value, Path):
+        return str(value)
+    return value
+
+
+def _fields_dict(obj: Any, skip: tuple[str, ...] = ()) -> dict[str, Any]:
+    """A dataclass as a dict of plain values, None fields and skipped names omitted."""
+    out = {}
+    for field in dataclasses.fields(obj):
+        value = getattr(obj, field.name)
+        if value is not None and field.name not in skip:
+            out[field.name] = _plain(value)
+    return out
+
+
+def scene_to_dict(scene: Scene) -> dict[str, Any]:
+    """The fully resolved scene as plain TOML/JSON-able types (source not included).
+
+    parse_scene(scene_to_dict(s)) == dataclasses.replace(s, source=None).
+    """
+    out: dict[str, Any] = {
+        "run": _fields_dict(scene.run),
+        "fluid": _fields_dict(scene.fluid),
+    }
+    if scene.domain is not None:
+        out["domain"] = _fields_dict(scene.domain)
+    if scene.terrain is not None:
+        out["terrain"] = _fields_dict(scene.terrain)
+    out["physics"] = {"gravity": _plain(scene.gravity)}
+    out["water"] = [_fields_dict(w) for w in scene.water]
+    for key, solids in (("structure", scene.structures), ("body", scene.bodies)):
+        if solids:
+            out[key] = [
+                _fields_dict(s, () if not s.is_box else ("scale", "offset")) for s in solids
+            ]
+    return out
+
+
+def with_overrides(scene: Scene, *, duration: float | None = None) -> Scene:
+    """A copy of scene with the given values replaced (None: keep), re-validated."""
+    if duration is None:
+        return scene
+    changed = dataclasses.replace(scene, run=dataclasses.replace(scene.run, duration=duration))
+    result = parse_scene(scene_to_dict(changed), source=scene.source)
+    return dataclasses.replace(result, source=scene.source)

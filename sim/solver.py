@@ -1,0 +1,561 @@
+"""One run of tsim: set-up as in the paper's section 3.2, then the time step and the output frames."""
+
+import math
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+from numba import njit, prange
+
+from sim.geometry import box_mesh, load_mesh, prepare_surface
+from sim.params import Derived, derive
+from sim.rigid import RigidWorld
+from sim.scene import Scene, SceneError
+from sim.sph.boundary import (
+    MeshSolids,
+    Poses,
+    Walls,
+    compact_contacts,
+    count_contacts,
+    empty_slots,
+    project_solids,
+)
+from sim.sph.colour import colour_field
+from sim.sph.constraints import add_rows, project_pairs, velocity_from_positions
+from sim.sph.eos import EOS_NAMES
+from sim.sph.forces import SPHConstants, accelerations, density_pressure, predict
+from sim.sph.grid import (
+    GridSpec,
+    bin_particles,
+    build_neighbours,
+    counting_sort,
+    gather,
+    gather_rows,
+)
+from sim.sph.kernels import kernel_constants
+from sim.sph.lattice import hcp_points
+from sim.state import (
+    BodyStates,
+    ColourField,
+    ContactLog,
+    FluidState,
+    Frame,
+    FrameStats,
+    RigidContactLog,
+    SurfaceKind,
+)
+
+# Relaxation of the Jacobi pair projection: < 1 so that summed corrections do not overshoot.
+PAIR_RELAXATION = 0.5
+# Auto domain (no [domain]): the bounding box of everything, raised by this factor of its height.
+AUTO_DOMAIN_HEADROOM = 0.5
+
+
+class SimulationBlowup(RuntimeError):
+    """The run became numerically unstable (NaN or runaway speed); frames before it are valid."""
+
+
+@dataclass(frozen=True)
+class Surface:
+    """A named surface that water can hit."""
+
+    id: int
+    name: str
+    kind: SurfaceKind
+
+
+@njit(cache=True, parallel=True)
+def _scan(x: np.ndarray, v: np.ndarray, lo: np.ndarray, hi: np.ndarray, out_flag: np.ndarray):
+    """Flags particles outside [lo, hi] (1) or non-finite (2); returns (max speed^2, flagged)."""
+    n = x.shape[0]
+    v2 = np.zeros(n)
+    for i in prange(n):
+        s = v[i, 0] ** 2 + v[i, 1] ** 2 + v[i, 2] ** 2
+        f = 0
+        if not (np.isfinite(s) and np.isfinite(x[i, 0]) and np.isfinite(x[i, 1])
+                and np.isfinite(x[i, 2])):
+            f = 2
+            s = 0.0
+        elif (x[i, 0] < lo[0] or x[i, 1] < lo[1] or x[i, 2] < lo[2] or x[i, 0] > hi[0]
+              or x[i, 1] > hi[1] or x[i, 2] > hi[2]):
+            f = 1
+        out_flag[i] = f
+        v2[i] = s
+    flagged = 0
+    for i in range(n):
+        if out_flag[i] != 0:
+            flagged += 1
+    return (v2.max() if n else 0.0), flagged
+
+
+class Simulation:
+    """A tsim run: SPH fluid with geometric constraints, solids and bodies in Bullet.
+
+    Construct it from a validated Scene, then iterate `frames()`; `step()` advances one time step.
+    """
+
+    def __init__(self, scene: Scene, *, threads: int | None = None) -> None:
+        if threads is not None:
+            numba.set_num_threads(int(threads))
+        self.scene = scene
+        self._t_start = time.perf_counter()
+        self._build_solids_geometry()
+        self.params: Derived = derive(scene, lowest_z=self._lowest_z)
+        p = self.params
+        self._build_bullet_and_solids()
+        # --- fluid: water volumes filled with the HCP lattice of eq. (5), none inside a solid
+        xs, vs = [], []
+        for i, w in enumerate(scene.water):
+            pts = hcp_points(w.min, w.max, p.r)
+            keep = self._clear_of_solids(pts)
+            pts = pts[keep]
+            if pts.shape[0] == 0:
+                msg = (f"{self._src}: water[{i}] (min = {list(w.min)}, max = {list(w.max)}) lies "
+                       "entirely inside a solid: expected a volume with free space for water")
+                raise SceneError(msg)
+            xs.append(pts)
+            vs.append(np.tile(np.asarray(w.velocity, dtype=np.float64), (pts.shape[0], 1)))
+        x = np.ascontiguousarray(np.concatenate(xs))
+        v = np.ascontiguousarray(np.concatenate(vs))
+        n = x.shape[0]
+        self.initial_particles = n
+        self.state = FluidState(x=x, v=v, rho=np.full(n, p.rho0), p=np.zeros(n),
+                                ids=np.arange(n, dtype=np.int64))
+        # --- LP grid over the domain
+        self.grid = GridSpec.covering(self.domain_lo, self.domain_hi, p.h)
+        c_poly6, c_spiky, c_visc = kernel_constants(p.h)
+        g = scene.gravity
+        self.constants = SPHConstants(
+            h=p.h, c_poly6=c_poly6, c_spiky_grad=c_spiky, c_visc_lap=c_visc, mass=p.mass,
+            mass_density=p.mass_density, rho0=p.rho0, eos=int(EOS_NAMES[scene.fluid.eos]),
+            stiffness=p.stiffness, gamma=scene.fluid.gamma, nu=p.nu, gx=g[0], gy=g[1], gz=g[2])
+        self._k_nbr = max(64, int(1.5 * scene.fluid.neighbours) + 16)
+        self._alloc(n)
+        # --- time: frames every 1/fps, each an integer number of equal steps no longer than dt
+        self.frame_interval = 1.0 / scene.run.fps
+        self.steps_per_frame = max(1, math.ceil(self.frame_interval / p.dt - 1e-9))
+        self.dt = self.frame_interval / self.steps_per_frame
+        self.n_frames = int(math.floor(scene.run.duration * scene.run.fps + 1e-9)) + 1
+        self.time = 0.0
+        self.step_count = 0
+        self.frame_index = 0
+        self.lost = 0
+        self._frame_contacts: list[tuple[np.ndarray, np.ndarray, float]] = []
+        self._frame_rigid: list = []
+        self._surface_impulse = np.zeros((len(self.surfaces), 3))
+
+    # ------------------------------------------------------------------ set-up
+    @property
+    def _src(self) -> str:
+        return str(self.scene.source) if self.scene.source else "<scene>"
+
+    def _build_solids_geometry(self) -> None:
+        """Load terrain and structure meshes (scaled, docked) and fix the domain box."""
+        sc = self.scene
+        self.surfaces: list[Surface] = []
+        self._static_meshes: list[tuple[str, object, bool]] = []  # (name, mesh, is_box)
+        if sc.domain is not None and sc.domain.walls:
+            self.surfaces.append(Surface(0, "walls", SurfaceKind.WALLS))
+        if sc.terrain is not None:
+            t = sc.terrain
+            mesh = load_mesh(t.mesh, key="terrain.mesh", scale=t.scale, offset=t.offset,
+                             dock=t.dock, require_watertight=False)
+            self.surfaces.append(Surface(len(self.surfaces), "terrain", SurfaceKind.TERRAIN))
+            self._static_meshes.append(("terrain", mesh, False))
+        for i, s in enumerate(sc.structures):
+            if s.is_box:
+                mesh = box_mesh(s.min, s.max)
+            else:
+                mesh = load_mesh(s.mesh, key=f"structure[{i}].mesh", scale=s.scale,
+                                 offset=s.offset, require_watertight=True)
+            self.surfaces.append(Surface(len(self.surfaces), s.name, SurfaceKind.STRUCTURE))
+            self._static_meshes.append((s.name, mesh, s.is_box))
+        self._body_meshes = []
+        for i, b in enumerate(sc.bodies):
+            if b.is_box:
+                mesh = box_mesh(b.min, b.max)
+            else:
+                mesh = load_mesh(b.mesh, key=f"body[{i}].mesh", scale=b.scale, offset=b.offset,
+                                 require_watertight=True)
+            self.surfaces.append(Surface(len(self.surfaces), b.name, SurfaceKind.BODY))
+            self._body_meshes.append(mesh)
+        # the domain: given, or the bounding box of everything with headroom
+        if sc.domain is not None:
+            lo = np.array(sc.domain.min, dtype=np.float64)
+            hi = np.array(sc.domain.max, dtype=np.float64)
+        else:
+            boxes = [np.array([w.min, w.max]) for w in sc.water]
+            boxes += [m.bounds for _, m, _ in self._static_meshes]
+            boxes += [m.bounds for m in self._body_meshes]
+            allb = np.concatenate(boxes)
+            lo, hi = allb.min(axis=0), allb.max(axis=0)
+            hi = hi.copy()
+            hi[2] += AUTO_DOMAIN_HEADROOM * (hi[2] - lo[2])
+        self.domain_lo, self.domain_hi = lo, hi
+        lows = [lo[2]] + [m.bounds[0, 2] for _, m, _ in self._static_meshes]
+        self._lowest_z = float(min(min(lows), min(w.min[2] for w in sc.water)))
+
+    def _build_bullet_and_solids(self) -> None:
+        """Bullet owns terrain, walls, structures and bodies; the fluid sees their surfaces."""
+        sc, p = self.scene, self.params
+        self.rigid = RigidWorld(gravity=sc.gravity, dt=p.dt)
+        if sc.domain is not None and sc.domain.walls:
+            self.rigid.add_walls(self.domain_lo, self.domain_hi, thickness=max(4 * p.h, 0.1))
+        for name, mesh, is_box in self._static_meshes:
+            if is_box:
+                lo, hi = mesh.bounds
+                self.rigid.add_static_box(name, lo, hi)
+            else:
+                self.rigid.add_static_mesh(name, mesh)
+        for b, mesh in zip(sc.bodies, self._body_meshes, strict=True):
+            mass = b.mass if b.mass is not None else b.density * float(mesh.volume)
+            self.rigid.add_body(b.name, mesh, mass=mass, friction=b.friction, is_box=b.is_box)
+        surf_ids = {s.name: s.id for s in self.surfaces}
+        surfaces = []
+        for name, mesh, _ in self._static_meshes:
+            surfaces.append(prepare_surface(name, mesh, margin=p.wall_distance))
+        for i in range(len(sc.bodies)):
+            surfaces.append(prepare_surface(sc.bodies[i].name, self.rigid.body_surface_mesh(i),
+                                            margin=p.wall_distance))
+        self._n_static = len(self._static_meshes)
+        self.solids = _concat_surfaces(surfaces, [surf_ids[s.name] for s in surfaces])
+        self._solid_bounds = [s.bounds for s in surfaces]
+        self.walls = Walls(lo=self.domain_lo.copy(), hi=self.domain_hi.copy(),
+                           surface=surf_ids.get("walls", -1))
+        self.poses = Poses(rot=np.tile(np.eye(3), (len(surfaces), 1, 1)),
+                           pos=np.zeros((len(surfaces), 3)),
+                           aabb=np.zeros((len(surfaces), 2, 3)))
+        self._update_poses()
+        self._surface_meshes = surfaces
+
+    def _update_poses(self) -> None:
+        """Body poses from Bullet into the fluid's solid table; world AABBs for the broad phase."""
+        nb = len(self.scene.bodies)
+        if nb:
+            pos, rot = self.rigid.poses()
+            self.poses.rot[self._n_static:] = rot
+            self.poses.pos[self._n_static:] = pos
+        m = self.params.wall_distance * 1.01
+        for s, b in enumerate(self._solid_bounds):
+            corners = np.array([[b[i][0], b[j][1], b[k][2]] for i in (0, 1) for j in (0, 1)
+                                for k in (0, 1)])
+            w = corners @ self.poses.rot[s].T + self.poses.pos[s]
+            self.poses.aabb[s, 0] = w.min(axis=0) - m
+            self.poses.aabb[s, 1] = w.max(axis=0) + m
+
+    def _clear_of_solids(self, pts: np.ndarray) -> np.ndarray:
+        """Mask of lattice points at least r from every solid surface and not inside any solid."""
+        if pts.shape[0] == 0:
+            return np.zeros(0, dtype=bool)
+        probe = pts.copy()
+        slots = empty_slots(pts.shape[0])
+        project_solids(probe, self.walls, self.solids, self.poses, self.params.wall_distance,
+                       0.0, slots)
+        keep = np.all(probe == pts, axis=1)
+        # points deeper inside a solid than the contact margin: ray test (first hit from behind)
+        meshes = [m for _, m, _ in self._static_meshes]
+        meshes += self._body_meshes
+        for mesh in meshes:
+            lo, hi = mesh.bounds
+            cand = np.nonzero(keep & np.all((pts >= lo) & (pts <= hi), axis=1))[0]
+            if cand.size == 0:
+                continue
+            inside = _inside_mesh(mesh, pts[cand])
+            keep[cand[inside]] = False
+        return keep
+
+    def _alloc(self, n: int) -> None:
+        k = self._k_nbr
+        self._cell = np.zeros(n, dtype=np.int64)
+        self._cell_sorted = np.zeros(n, dtype=np.int64)
+        self._order = np.zeros(n, dtype=np.int64)
+        self._cell_start = np.zeros(self.grid.ncells + 1, dtype=np.int64)
+        self._nbr = np.zeros((n, k), dtype=np.int32)
+        self._nbr_count = np.zeros(n, dtype=np.int32)
+        self._a = np.zeros((n, 3))
+        self._xp = np.zeros((n, 3))
+        self._tmp3 = np.zeros((n, 3))
+        self._ids_tmp = np.zeros(n, dtype=np.int64)
+        self._flag = np.zeros(n, dtype=np.int8)
+        self._slots = empty_slots(n)
+
+    # ------------------------------------------------------------------ the time step
+    def _sort(self) -> None:
+        """1. LP grid: bin, counting sort, re-store the particles cell by cell."""
+        st, g = self.state, self.grid
+        bin_particles(st.x, g.origin, g.cell, g.dims, self._cell)
+        counting_sort(self._cell, self._cell_start, self._order)
+        gather_rows(st.x, self._order, self._tmp3)
+        st.x, self._tmp3 = self._tmp3, st.x
+        gather_rows(st.v, self._order, self._tmp3)
+        st.v, self._tmp3 = self._tmp3, st.v
+        gather(st.ids, self._order, self._ids_tmp)
+        st.ids, self._ids_tmp = self._ids_tmp, st.ids
+        gather(self._cell, self._order, self._cell_sorted)
+
+    def _neighbours(self) -> None:
+        st = self.state
+        most = build_neighbours(st.x, self._cell_sorted, self._cell_start, self.grid.dims,
+                                self.params.h, self._nbr, self._nbr_count)
+        if most > self._nbr.shape[1]:
+            self._k_nbr = int(most * 1.25) + 8
+            self._nbr = np.zeros((st.n, self._k_nbr), dtype=np.int32)
+            build_neighbours(st.x, self._cell_sorted, self._cell_start, self.grid.dims,
+                             self.params.h, self._nbr, self._nbr_count)
+
+    def step(self) -> None:
+        """Advance the fluid and the bodies by one time step dt."""
+        st, p, dt = self.state, self.params, self.dt
+        if st.n == 0:
+            self._step_rigid(np.zeros((0, 3), dtype=np.int64), np.zeros((0, 9)))
+            self.time += dt
+            self.step_count += 1
+            return
+        # 1. LP grid and neighbour list (shared by the density, force and constraint passes)
+        self._sort()
+        self._neighbours()
+        # 2.-3. density (eq. 1, poly6) and EOS (eq. 10 / 11)
+        density_pressure(st.x, self._nbr, self._nbr_count, self.constants, st.rho, st.p)
+        # 4. forces: symmetric pressure (eq. 3), viscosity (eq. 4), gravity
+        accelerations(st.x, st.v, st.rho, st.p, self._nbr, self._nbr_count, self.constants,
+                      self._a)
+        # 5. integrate: predicted velocities and positions
+        predict(st.x, st.v, self._a, dt, self._xp)
+        # 6. constraints: sphere non-penetration between particles, then against every solid
+        for _ in range(self.scene.fluid.iterations):
+            project_pairs(self._xp, self._nbr, self._nbr_count, p.contact_distance,
+                          PAIR_RELAXATION, self._tmp3)
+            add_rows(self._xp, self._tmp3)
+            project_solids(self._xp, self.walls, self.solids, self.poses, p.wall_distance,
+                           p.mass / dt, self._slots)
+        velocity_from_positions(st.x, self._xp, 1.0 / dt, st.v)
+        st.x, self._xp = self._xp, st.x
+        # impulses of this step
+        m = count_contacts(self._slots)
+        keys = np.empty((m, 3), dtype=np.int64)
+        vec = np.empty((m, 9))
+        compact_contacts(self._slots, self._cell_sorted, keys, vec)
+        self.time += dt
+        self.step_count += 1
+        if m:
+            self._frame_contacts.append((keys, vec, self.time))
+            np.add.at(self._surface_impulse, keys[:, 0], vec[:, :3])
+        # 7. rigid bodies: the fluid's impulses to Bullet, Bullet steps, new poses
+        self._step_rigid(keys, vec)
+        self._check_particles()
+
+    def _step_rigid(self, keys: np.ndarray, vec: np.ndarray) -> None:
+        nb = len(self.scene.bodies)
+        if nb == 0:
+            return
+        pos, _ = self.rigid.poses()
+        first = self.surfaces[-nb].id
+        for b in range(nb):
+            sel = keys[:, 0] == first + b
+            if np.any(sel):
+                j = vec[sel, :3]
+                arm = vec[sel, 3:6] - pos[b]
+                self.rigid.apply_impulse(b, j.sum(axis=0), np.cross(arm, j).sum(axis=0))
+        self.rigid.step()
+        rc = self.rigid.contacts()
+        if len(rc.body_a):
+            ids = {s.name: s.id for s in self.surfaces}
+            self._frame_rigid.append((self.time, rc, ids))
+        self._update_poses()
+
+    def _check_particles(self) -> None:
+        """Remove particles that left the domain; stop on NaN or runaway speed."""
+        st = self.state
+        vmax2, flagged = _scan(st.x, st.v, self.domain_lo, self.domain_hi, self._flag)
+        if flagged:
+            bad = int(np.count_nonzero(self._flag == 2))
+            if bad:
+                msg = (f"numerical blow-up at t = {self.time:.6g} s (step {self.step_count}): "
+                       f"{bad} particles have non-finite position or velocity; "
+                       f"frames up to {self.frame_index} are valid. Try a smaller fluid.courant "
+                       "or a larger fluid.sound_speed.")
+                raise SimulationBlowup(msg)
+            keep = self._flag[: st.n] == 0
+            self.lost += int(st.n - keep.sum())
+            st.x = np.ascontiguousarray(st.x[keep])
+            st.v = np.ascontiguousarray(st.v[keep])
+            st.rho = st.rho[keep].copy()
+            st.p = st.p[keep].copy()
+            st.ids = st.ids[keep].copy()
+            self._alloc(st.n)
+        if vmax2 > self.params.runaway_speed**2:
+            msg = (f"numerical blow-up at t = {self.time:.6g} s (step {self.step_count}): a "
+                   f"particle reached {math.sqrt(vmax2):.4g} m/s, more than "
+                   f"{self.params.runaway_speed:.4g} m/s (0.9 h per step); frames up to "
+                   f"{self.frame_index} are valid. Try a smaller fluid.courant.")
+            raise SimulationBlowup(msg)
+
+    # ------------------------------------------------------------------ frames
+    def _colour(self) -> ColourField | None:
+        st, g = self.state, self.grid
+        if st.n == 0:
+            return None
+        # the particles are sorted by the cells of the last step's start; re-sort for the field
+        self._sort()
+        dims = g.dims
+        out = np.zeros((dims[0] - 1, dims[1] - 1, dims[2] - 1), dtype=np.float32)
+        colour_field(st.x, st.rho, self._cell_start, dims, g.origin, g.cell, self.params.h,
+                     self.constants.c_poly6, self.params.mass, out)
+        return ColourField(origin=g.origin + g.cell, spacing=g.cell, values=out)
+
+    def _collect_contacts(self) -> ContactLog:
+        """Aggregate the frame's per-step contact records by (surface, face, cell)."""
+        if not self._frame_contacts:
+            return ContactLog.empty()
+        keys = np.concatenate([k for k, _, _ in self._frame_contacts])
+        vec = np.concatenate([v for _, v, _ in self._frame_contacts])
+        tt = np.concatenate([np.full(k.shape[0], t) for k, _, t in self._frame_contacts])
+        self._frame_contacts = []
+        uniq, inv = np.unique(keys, axis=0, return_inverse=True)
+        inv = inv.ravel()
+        m = uniq.shape[0]
+        w = np.linalg.norm(vec[:, :3], axis=1) + 1e-300
+        wsum = np.bincount(inv, weights=w, minlength=m)
+
+        def wmean(col: np.ndarray) -> np.ndarray:
+            return np.bincount(inv, weights=w * col, minlength=m) / wsum
+
+        imp = np.stack([np.bincount(inv, weights=vec[:, d], minlength=m) for d in range(3)], 1)
+        pt = np.stack([wmean(vec[:, 3 + d]) for d in range(3)], 1)
+        nr = np.stack([wmean(vec[:, 6 + d]) for d in range(3)], 1)
+        nr /= np.maximum(np.linalg.norm(nr, axis=1, keepdims=True), 1e-300)
+        return ContactLog(t=wmean(tt), point=pt, normal=nr, impulse=imp,
+                          surface=uniq[:, 0].astype(np.int32), face=uniq[:, 1].astype(np.int32),
+                          count=np.bincount(inv, minlength=m).astype(np.int32))
+
+    def _collect_rigid(self) -> RigidContactLog:
+        if not self._frame_rigid:
+            return RigidContactLog.empty()
+        t, a, b, pt, nr, imp = [], [], [], [], [], []
+        for time_, rc, ids in self._frame_rigid:
+            k = len(rc.body_a)
+            t.append(np.full(k, time_))
+            a.append(np.array([ids.get(n, -1) for n in rc.body_a], dtype=np.int32))
+            b.append(np.array([ids.get(n, -1) for n in rc.body_b], dtype=np.int32))
+            pt.append(rc.position)
+            nr.append(rc.normal)
+            imp.append(rc.impulse)
+        self._frame_rigid = []
+        return RigidContactLog(np.concatenate(t), np.concatenate(a), np.concatenate(b),
+                               np.concatenate(pt), np.concatenate(nr), np.concatenate(imp))
+
+    def _bodies(self) -> BodyStates:
+        names = tuple(b.name for b in self.scene.bodies)
+        if not names:
+            z = np.zeros((0, 3))
+            return BodyStates(names, z, np.zeros((0, 4)), z, z)
+        pos, _ = self.rigid.poses()
+        lin, ang = self.rigid.velocities()
+        return BodyStates(names, pos.copy(), self.rigid.quaternions().copy(), lin.copy(),
+                          ang.copy())
+
+    def _frame(self) -> Frame:
+        st = self.state
+        colour = self._colour()
+        order = np.argsort(st.ids, kind="stable")
+        fluid = FluidState(x=st.x[order], v=st.v[order], rho=st.rho[order], p=st.p[order],
+                           ids=st.ids[order])
+        speed2 = (st.v**2).sum(axis=1) if st.n else np.zeros(1)
+        stats = FrameStats(
+            t=self.time, steps=self.step_count, dt=self.dt, particles=st.n, lost=self.lost,
+            kinetic_energy=float(0.5 * self.params.mass * speed2.sum()),
+            max_speed=float(np.sqrt(speed2.max())), wall_time=time.perf_counter() - self._t_start)
+        frame = Frame(index=self.frame_index, time=self.time, fluid=fluid,
+                      contacts=self._collect_contacts(), rigid_contacts=self._collect_rigid(),
+                      colour=colour, bodies=self._bodies(), stats=stats)
+        return frame
+
+    def frames(self, *, max_frames: int | None = None) -> Iterator[Frame]:
+        """Frame 0 (the initial state), then one frame every 1/fps of simulated time."""
+        total = self.n_frames if max_frames is None else min(self.n_frames, max_frames)
+        while self.frame_index < total:
+            if self.frame_index > 0:
+                for _ in range(self.steps_per_frame):
+                    self.step()
+            frame = self._frame()
+            yield frame
+            self.frame_index += 1
+
+    @property
+    def surface_impulse(self) -> np.ndarray:
+        """(S,3) total impulse each surface has taken from the fluid since the start, N s."""
+        return self._surface_impulse.copy()
+
+    @property
+    def surface_names(self) -> tuple[str, ...]:
+        return tuple(s.name for s in self.surfaces)
+
+    def close(self) -> None:
+        self.rigid.close()
+
+    def __enter__(self) -> "Simulation":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _inside_mesh(mesh, pts: np.ndarray) -> np.ndarray:
+    """Points behind the surface: the first face hit by a ray going up is seen from its back.
+    Works for closed meshes and for open terrain (water below the ground is inside)."""
+    import trimesh
+
+    inter = trimesh.ray.ray_triangle.RayMeshIntersector(mesh)
+    dirs = np.tile([0.0, 0.0, 1.0], (pts.shape[0], 1))
+    tri, ray = inter.intersects_id(pts, dirs, multiple_hits=False)[:2]
+    inside = np.zeros(pts.shape[0], dtype=bool)
+    if len(tri):
+        inside[ray] = mesh.face_normals[tri][:, 2] > 0.0
+    return inside
+
+
+def _concat_surfaces(surfaces: list, ids: list[int]) -> MeshSolids:
+    """Pack prepared surfaces into the flat arrays of the boundary hot loop."""
+    tri, fn, en, vn, fb = [], [], [], [], [0]
+    go, gc, gd, cb, cs, ct = [], [], [], [0], [], []
+    tri_off = 0
+    ct_off = 0
+    for s in surfaces:
+        tri.append(s.vertices[s.faces])
+        fn.append(s.face_normals)
+        en.append(s.edge_normals)
+        vn.append(s.vertex_normals[s.faces])
+        fb.append(fb[-1] + s.faces.shape[0])
+        go.append(s.grid_origin)
+        gc.append(s.grid_cell)
+        gd.append(s.grid_dims)
+        cs.append(s.cell_start[:-1] + ct_off)
+        cb.append(cb[-1] + s.cell_start.shape[0] - 1)
+        ct.append(s.cell_tris.astype(np.int64) + tri_off)
+        tri_off += s.faces.shape[0]
+        ct_off += s.cell_tris.shape[0]
+    cs.append(np.array([ct_off], dtype=np.int64))
+    if not surfaces:
+        z = np.zeros((0, 3))
+        return MeshSolids(
+            tri=np.zeros((0, 3, 3)), fnormal=z, enormal=np.zeros((0, 3, 3)),
+            vnormal=np.zeros((0, 3, 3)), face_base=np.zeros(1, dtype=np.int64), grid_origin=z,
+            grid_cell=np.zeros(0), grid_dims=np.zeros((0, 3), dtype=np.int64),
+            cell_base=np.zeros(1, dtype=np.int64), cell_start=np.zeros(1, dtype=np.int64),
+            cell_tris=np.zeros(0, dtype=np.int64), surface=np.zeros(0, dtype=np.int32))
+    return MeshSolids(
+        tri=np.ascontiguousarray(np.concatenate(tri), dtype=np.float64),
+        fnormal=np.ascontiguousarray(np.concatenate(fn), dtype=np.float64),
+        enormal=np.ascontiguousarray(np.concatenate(en), dtype=np.float64),
+        vnormal=np.ascontiguousarray(np.concatenate(vn), dtype=np.float64),
+        face_base=np.array(fb, dtype=np.int64),
+        grid_origin=np.ascontiguousarray(np.stack(go), dtype=np.float64),
+        grid_cell=np.array(gc, dtype=np.float64),
+        grid_dims=np.ascontiguousarray(np.stack(gd), dtype=np.int64),
+        cell_base=np.array(cb, dtype=np.int64),
+        cell_start=np.ascontiguousarray(np.concatenate(cs), dtype=np.int64),
+        cell_tris=np.ascontiguousarray(np.concatenate(ct), dtype=np.int64),
+        surface=np.array(ids, dtype=np.int32),
+    )

@@ -1,0 +1,321 @@
+"""Particle-solid constraints: the fluid spheres may not penetrate the domain walls, the terrain,
+the structures or the bodies; every correction is logged as an impulse on the surface it hit.
+
+Walls are analytic planes. Meshes are triangle soups in their own frames with a bucket grid
+(sim/geometry.py) and closest-feature queries (Ericson 2004, Real-Time Collision Detection,
+sec. 5.1.5) signed by angle-weighted pseudo-normals (Baerentzen & Aanaes 2005), so that a
+particle that has crossed the surface is pushed back out along the right side.
+"""
+
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit, prange
+
+# Contacts of one particle in one step are accumulated in a few slots keyed by (surface, face);
+# a particle touching more distinct faces than this in one step adds the rest to its last slot
+# (the impulse is kept, only its face attribution is shared).
+MAX_SLOTS = 3
+
+# Regions of a triangle returned by the closest-point query.
+FACE, VERT_A, VERT_B, VERT_C, EDGE_AB, EDGE_BC, EDGE_CA = range(7)
+
+
+class Walls(NamedTuple):
+    """Domain walls: planes of the box [lo, hi] on every side but the top."""
+
+    lo: np.ndarray  # (3,) float64, m
+    hi: np.ndarray  # (3,) float64, m
+    surface: int  # surface-table id of "walls", -1 when there are none
+
+
+class MeshSolids(NamedTuple):
+    """All mesh solids concatenated for the hot loop (S solids, F faces in all)."""
+
+    tri: np.ndarray  # (F,3,3) float64 triangle corners in the solid's own frame, m
+    fnormal: np.ndarray  # (F,3) outward unit face normals
+    enormal: np.ndarray  # (F,3,3) edge pseudo-normals (ab, bc, ca)
+    vnormal: np.ndarray  # (F,3,3) vertex pseudo-normals (a, b, c)
+    face_base: np.ndarray  # (S+1,) int64 offset of each solid's faces
+    grid_origin: np.ndarray  # (S,3) bucket-grid lower corner, local frame
+    grid_cell: np.ndarray  # (S,) bucket cell edge
+    grid_dims: np.ndarray  # (S,3) int64
+    cell_base: np.ndarray  # (S+1,) int64 offset of each solid's cells in cell_start
+    cell_start: np.ndarray  # (sum ncells + S,) int64 CSR into cell_tris (global)
+    cell_tris: np.ndarray  # (M,) int64 global face ids
+    surface: np.ndarray  # (S,) int32 surface-table id of each solid
+
+
+class Poses(NamedTuple):
+    """Where each mesh solid is now: x_world = R @ x_local + t."""
+
+    rot: np.ndarray  # (S,3,3) float64
+    pos: np.ndarray  # (S,3) float64
+    aabb: np.ndarray  # (S,2,3) world bounds inflated by the contact distance
+
+
+class ContactSlots(NamedTuple):
+    """Per-particle contact accumulators of the current step."""
+
+    count: np.ndarray  # (N,) int32
+    key: np.ndarray  # (N,MAX_SLOTS,2) int32: surface id, face id
+    impulse: np.ndarray  # (N,MAX_SLOTS,3) float64, N s, exerted ON the surface
+    point: np.ndarray  # (N,MAX_SLOTS,3) float64, contact point on the surface, world
+    normal: np.ndarray  # (N,MAX_SLOTS,3) float64, outward surface normal, world
+
+
+def empty_slots(n: int) -> ContactSlots:
+    return ContactSlots(
+        count=np.zeros(n, dtype=np.int32),
+        key=np.zeros((n, MAX_SLOTS, 2), dtype=np.int32),
+        impulse=np.zeros((n, MAX_SLOTS, 3)),
+        point=np.zeros((n, MAX_SLOTS, 3)),
+        normal=np.zeros((n, MAX_SLOTS, 3)),
+    )
+
+
+@njit(cache=True, inline="always")
+def _add_slot(count, key, imp, pt, nrm, i, surf, face, j, q, n) -> None:
+    """Add impulse j at point q with normal n to particle i's slot for (surf, face)."""
+    c = count[i]
+    s = -1
+    for k in range(c):
+        if key[i, k, 0] == surf and key[i, k, 1] == face:
+            s = k
+            break
+    if s < 0:
+        if c < MAX_SLOTS:
+            s = c
+            count[i] = c + 1
+            key[i, s, 0] = surf
+            key[i, s, 1] = face
+            imp[i, s, 0] = 0.0
+            imp[i, s, 1] = 0.0
+            imp[i, s, 2] = 0.0
+        else:
+            s = MAX_SLOTS - 1
+    for d in range(3):
+        imp[i, s, d] += j[d]
+        pt[i, s, d] = q[d]
+        nrm[i, s, d] = n[d]
+
+
+@njit(cache=True, inline="always")
+def closest_point_triangle(px, py, pz, t):
+    """Closest point of triangle t (3,3) to p and the feature region it lies on (Ericson 5.1.5)."""
+    ax, ay, az = t[0, 0], t[0, 1], t[0, 2]
+    abx, aby, abz = t[1, 0] - ax, t[1, 1] - ay, t[1, 2] - az
+    acx, acy, acz = t[2, 0] - ax, t[2, 1] - ay, t[2, 2] - az
+    apx, apy, apz = px - ax, py - ay, pz - az
+    d1 = abx * apx + aby * apy + abz * apz
+    d2 = acx * apx + acy * apy + acz * apz
+    if d1 <= 0.0 and d2 <= 0.0:
+        return ax, ay, az, VERT_A
+    bpx, bpy, bpz = px - t[1, 0], py - t[1, 1], pz - t[1, 2]
+    d3 = abx * bpx + aby * bpy + abz * bpz
+    d4 = acx * bpx + acy * bpy + acz * bpz
+    if d3 >= 0.0 and d4 <= d3:
+        return t[1, 0], t[1, 1], t[1, 2], VERT_B
+    vc = d1 * d4 - d3 * d2
+    if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
+        w = d1 / (d1 - d3)
+        return ax + w * abx, ay + w * aby, az + w * abz, EDGE_AB
+    cpx, cpy, cpz = px - t[2, 0], py - t[2, 1], pz - t[2, 2]
+    d5 = abx * cpx + aby * cpy + abz * cpz
+    d6 = acx * cpx + acy * cpy + acz * cpz
+    if d6 >= 0.0 and d5 <= d6:
+        return t[2, 0], t[2, 1], t[2, 2], VERT_C
+    vb = d5 * d2 - d1 * d6
+    if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
+        w = d2 / (d2 - d6)
+        return ax + w * acx, ay + w * acy, az + w * acz, EDGE_CA
+    va = d3 * d6 - d5 * d4
+    if va <= 0.0 and (d4 - d3) >= 0.0 and (d5 - d6) >= 0.0:
+        w = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+        bx, by, bz = t[1, 0], t[1, 1], t[1, 2]
+        return bx + w * (t[2, 0] - bx), by + w * (t[2, 1] - by), bz + w * (t[2, 2] - bz), EDGE_BC
+    denom = 1.0 / (va + vb + vc)
+    v = vb * denom
+    w = vc * denom
+    return (ax + abx * v + acx * w, ay + aby * v + acy * w, az + abz * v + acz * w, FACE)
+
+
+@njit(cache=True, inline="always")
+def _pseudo_normal(fnormal, enormal, vnormal, f: int, region: int):
+    if region == FACE:
+        return fnormal[f, 0], fnormal[f, 1], fnormal[f, 2]
+    if region == VERT_A or region == VERT_B or region == VERT_C:
+        k = region - VERT_A
+        return vnormal[f, k, 0], vnormal[f, k, 1], vnormal[f, k, 2]
+    k = region - EDGE_AB
+    return enormal[f, k, 0], enormal[f, k, 1], enormal[f, k, 2]
+
+
+@njit(cache=True)
+def mesh_query(ms: MeshSolids, s: int, px: float, py: float, pz: float):
+    """Closest surface point of solid s to the local point p, among faces within the bucket margin.
+
+    Returns (found, qx, qy, qz, nx, ny, nz, dist, face, outside): the pseudo-normal n of the
+    closest feature, and whether p lies on the outer side of it.
+    """
+    return _mesh_query(ms.tri, ms.fnormal, ms.enormal, ms.vnormal, ms.grid_origin, ms.grid_cell,
+                       ms.grid_dims, ms.cell_base, ms.cell_start, ms.cell_tris, s, px, py, pz)
+
+
+@njit(cache=True, inline="always")
+def _mesh_query(tri, fnormal, enormal, vnormal, grid_origin, grid_cell, grid_dims, cell_base,
+                cell_start, cell_tris, s, px, py, pz):
+    o = grid_origin[s]
+    cell = grid_cell[s]
+    dims = grid_dims[s]
+    ix = int(np.floor((px - o[0]) / cell))
+    iy = int(np.floor((py - o[1]) / cell))
+    iz = int(np.floor((pz - o[2]) / cell))
+    if ix < 0 or iy < 0 or iz < 0 or ix >= dims[0] or iy >= dims[1] or iz >= dims[2]:
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1, True
+    c = cell_base[s] + ix + dims[0] * (iy + dims[1] * iz)
+    best = np.inf
+    bf = -1
+    br = 0
+    bqx = 0.0
+    bqy = 0.0
+    bqz = 0.0
+    for k in range(cell_start[c], cell_start[c + 1]):
+        f = cell_tris[k]
+        qx, qy, qz, region = closest_point_triangle(px, py, pz, tri[f])
+        d2 = (px - qx) ** 2 + (py - qy) ** 2 + (pz - qz) ** 2
+        if d2 < best:
+            best = d2
+            bf = f
+            br = region
+            bqx, bqy, bqz = qx, qy, qz
+    if bf < 0:
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1, True
+    nx, ny, nz = _pseudo_normal(fnormal, enormal, vnormal, bf, br)
+    outside = (px - bqx) * nx + (py - bqy) * ny + (pz - bqz) * nz >= 0.0
+    return True, bqx, bqy, bqz, nx, ny, nz, np.sqrt(best), bf, outside
+
+
+@njit(cache=True)
+def project_solids(xp: np.ndarray, walls: Walls, ms: MeshSolids, poses: Poses, r: float,
+                   jscale: float, slots: ContactSlots) -> None:
+    """Push every predicted position xp out of the solids to distance r from their surfaces.
+
+    A correction dx of a particle of mass m is the velocity change dx/dt in the position-based
+    update, so the surface receives the impulse -m dx/dt (jscale = m/dt), logged in `slots`.
+    (The parallel kernel takes the arrays one by one: numba's parallel backend copies arrays
+    held in tuples, which would lose the writes to the slots.)
+    """
+    _project_solids(xp, walls.lo, walls.hi, walls.surface, ms.tri, ms.fnormal, ms.enormal,
+                    ms.vnormal, ms.face_base, ms.grid_origin, ms.grid_cell, ms.grid_dims,
+                    ms.cell_base, ms.cell_start, ms.cell_tris, ms.surface, poses.rot, poses.pos,
+                    poses.aabb, r, jscale, slots.count, slots.key, slots.impulse, slots.point,
+                    slots.normal)
+
+
+@njit(cache=True, parallel=True, fastmath=True)
+def _project_solids(xp, wlo, whi, wsurf, tri, fnormal, enormal, vnormal, face_base,
+                    grid_origin, grid_cell, grid_dims, cell_base, cell_start, cell_tris,
+                    surface, prot, ppos, paabb, r, jscale, s_count, s_key, s_imp, s_pt, s_nrm):
+    n = xp.shape[0]
+    nsol = surface.shape[0]
+    has_walls = wsurf >= 0
+    for i in prange(n):
+        px, py, pz = xp[i, 0], xp[i, 1], xp[i, 2]
+        if has_walls:
+            # x and y side walls and the floor; the top is open
+            for face in range(5):
+                ax = face // 2 if face < 4 else 2
+                if face == 4 or face % 2 == 0:
+                    bound = wlo[ax] + r
+                    pen = bound - xp[i, ax]
+                    sgn = 1.0
+                else:
+                    bound = whi[ax] - r
+                    pen = xp[i, ax] - bound
+                    sgn = -1.0
+                if pen > 0.0:
+                    xp[i, ax] = bound
+                    nrm = (sgn if ax == 0 else 0.0, sgn if ax == 1 else 0.0,
+                           sgn if ax == 2 else 0.0)
+                    q0 = xp[i, 0] - r * nrm[0]
+                    q1 = xp[i, 1] - r * nrm[1]
+                    q2 = xp[i, 2] - r * nrm[2]
+                    jm = -jscale * pen
+                    _add_slot(s_count, s_key, s_imp, s_pt, s_nrm, i, wsurf, face,
+                              (jm * nrm[0], jm * nrm[1], jm * nrm[2]), (q0, q1, q2), nrm)
+            px, py, pz = xp[i, 0], xp[i, 1], xp[i, 2]
+        for s in range(nsol):
+            bb = paabb[s]
+            if (px < bb[0, 0] or py < bb[0, 1] or pz < bb[0, 2]
+                    or px > bb[1, 0] or py > bb[1, 1] or pz > bb[1, 2]):
+                continue
+            rot = prot[s]
+            t = ppos[s]
+            # world -> local: R^T (p - t)
+            wx, wy, wz = px - t[0], py - t[1], pz - t[2]
+            lx = rot[0, 0] * wx + rot[1, 0] * wy + rot[2, 0] * wz
+            ly = rot[0, 1] * wx + rot[1, 1] * wy + rot[2, 1] * wz
+            lz = rot[0, 2] * wx + rot[1, 2] * wy + rot[2, 2] * wz
+            found, qx, qy, qz, nx, ny, nz, dist, face, outside = _mesh_query(
+                tri, fnormal, enormal, vnormal, grid_origin, grid_cell, grid_dims, cell_base,
+                cell_start, cell_tris, s, lx, ly, lz)
+            if not found:
+                continue
+            if outside:
+                if dist >= r:
+                    continue
+                if dist > 1e-12 * r:
+                    inv = 1.0 / dist
+                    nx, ny, nz = (lx - qx) * inv, (ly - qy) * inv, (lz - qz) * inv
+                tx, ty, tz = qx + r * nx, qy + r * ny, qz + r * nz
+            else:
+                # the centre crossed the surface: back out along the feature's pseudo-normal
+                tx, ty, tz = qx + r * nx, qy + r * ny, qz + r * nz
+            dlx, dly, dlz = tx - lx, ty - ly, tz - lz
+            # local -> world
+            dx = rot[0, 0] * dlx + rot[0, 1] * dly + rot[0, 2] * dlz
+            dy = rot[1, 0] * dlx + rot[1, 1] * dly + rot[1, 2] * dlz
+            dz = rot[2, 0] * dlx + rot[2, 1] * dly + rot[2, 2] * dlz
+            wnx = rot[0, 0] * nx + rot[0, 1] * ny + rot[0, 2] * nz
+            wny = rot[1, 0] * nx + rot[1, 1] * ny + rot[1, 2] * nz
+            wnz = rot[2, 0] * nx + rot[2, 1] * ny + rot[2, 2] * nz
+            wqx = rot[0, 0] * qx + rot[0, 1] * qy + rot[0, 2] * qz + t[0]
+            wqy = rot[1, 0] * qx + rot[1, 1] * qy + rot[1, 2] * qz + t[1]
+            wqz = rot[2, 0] * qx + rot[2, 1] * qy + rot[2, 2] * qz + t[2]
+            px += dx
+            py += dy
+            pz += dz
+            _add_slot(s_count, s_key, s_imp, s_pt, s_nrm, i, surface[s], face - face_base[s],
+                      (-jscale * dx, -jscale * dy, -jscale * dz), (wqx, wqy, wqz),
+                      (wnx, wny, wnz))
+        xp[i, 0] = px
+        xp[i, 1] = py
+        xp[i, 2] = pz
+
+
+@njit(cache=True)
+def count_contacts(slots: ContactSlots) -> int:
+    total = 0
+    for i in range(slots.count.shape[0]):
+        total += slots.count[i]
+    return total
+
+
+@njit(cache=True)
+def compact_contacts(slots: ContactSlots, cells: np.ndarray, keys: np.ndarray,
+                     vec: np.ndarray) -> None:
+    """Flatten the non-empty slots: keys (M,3) int64 = surface, face, LP cell of the particle;
+    vec (M,9) = impulse, point, normal. Resets the slots for the next step."""
+    m = 0
+    for i in range(slots.count.shape[0]):
+        for k in range(slots.count[i]):
+            keys[m, 0] = slots.key[i, k, 0]
+            keys[m, 1] = slots.key[i, k, 1]
+            keys[m, 2] = cells[i]
+            for d in range(3):
+                vec[m, d] = slots.impulse[i, k, d]
+                vec[m, 3 + d] = slots.point[i, k, d]
+                vec[m, 6 + d] = slots.normal[i, k, d]
+            m += 1
+        slots.count[i] = 0

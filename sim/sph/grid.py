@@ -1,0 +1,126 @@
+"""The LP grid (paper Fig. 1): cells of size h, a locality-preserving cell order, each cell's
+particles stored contiguously and re-sorted in place every step, and the neighbour list built on it.
+
+Cell order: plain row-major (x fastest), on a grid padded by one empty cell on every side. With
+this order the three cells (ix-1, ix, ix+1) of a row are consecutive, so a particle's 27
+neighbouring cells are read as 9 contiguous runs of the particle arrays, with no bounds checks.
+(Measured against Morton order in benchmarks/grid_order.py.)
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit, prange
+
+
+@dataclass(frozen=True)
+class GridSpec:
+    """Geometry of the LP grid."""
+
+    origin: np.ndarray  # (3,) float64, lower corner of the padded grid, m
+    cell: float  # cell edge = h, m
+    dims: np.ndarray  # (3,) int64 cell counts including the one-cell padding on each side
+
+    @property
+    def ncells(self) -> int:
+        return int(self.dims[0] * self.dims[1] * self.dims[2])
+
+    @staticmethod
+    def covering(lo, hi, cell: float) -> "GridSpec":
+        """The padded grid of cells of edge `cell` that covers the box [lo, hi]."""
+        lo = np.asarray(lo, dtype=np.float64)
+        hi = np.asarray(hi, dtype=np.float64)
+        inner = np.maximum(np.ceil((hi - lo) / cell - 1e-9).astype(np.int64), 1)
+        return GridSpec(origin=lo - cell, cell=float(cell), dims=inner + 2)
+
+
+@njit(cache=True, parallel=True)
+def bin_particles(x: np.ndarray, origin: np.ndarray, cell: float, dims: np.ndarray,
+                  out_cell: np.ndarray) -> None:
+    """Linear cell index of every particle (x fastest); clamped into the interior cells."""
+    inv = 1.0 / cell
+    nx, ny, nz = dims[0], dims[1], dims[2]
+    for i in prange(x.shape[0]):
+        ix = min(max(int((x[i, 0] - origin[0]) * inv), 1), nx - 2)
+        iy = min(max(int((x[i, 1] - origin[1]) * inv), 1), ny - 2)
+        iz = min(max(int((x[i, 2] - origin[2]) * inv), 1), nz - 2)
+        out_cell[i] = ix + nx * (iy + ny * iz)
+
+
+@njit(cache=True)
+def counting_sort(cell: np.ndarray, cell_start: np.ndarray, order: np.ndarray) -> None:
+    """Stable counting sort by cell: order[k] is the particle that goes to slot k;
+    cell_start[c]..cell_start[c+1] is cell c's slice of the sorted arrays."""
+    ncells = cell_start.shape[0] - 1
+    cell_start[:] = 0
+    for i in range(cell.shape[0]):
+        cell_start[cell[i] + 1] += 1
+    for c in range(ncells):
+        cell_start[c + 1] += cell_start[c]
+    fill = cell_start[:-1].copy()
+    for i in range(cell.shape[0]):
+        c = cell[i]
+        order[fill[c]] = i
+        fill[c] += 1
+
+
+@njit(cache=True, parallel=True)
+def gather_rows(src: np.ndarray, order: np.ndarray, dst: np.ndarray) -> None:
+    """dst[k] = src[order[k]] for (N, 3) arrays (the in-place re-sort of the LP grid)."""
+    for k in prange(order.shape[0]):
+        i = order[k]
+        dst[k, 0] = src[i, 0]
+        dst[k, 1] = src[i, 1]
+        dst[k, 2] = src[i, 2]
+
+
+@njit(cache=True, parallel=True)
+def gather(src: np.ndarray, order: np.ndarray, dst: np.ndarray) -> None:
+    """dst[k] = src[order[k]] for (N,) arrays."""
+    for k in prange(order.shape[0]):
+        dst[k] = src[order[k]]
+
+
+@njit(cache=True, parallel=True)
+def build_neighbours(x: np.ndarray, cell: np.ndarray, cell_start: np.ndarray, dims: np.ndarray,
+                     h: float, nbr: np.ndarray, nbr_count: np.ndarray) -> int:
+    """Neighbour list of every particle (all j != i with |x_i - x_j| < h) from the sorted arrays.
+
+    nbr is (N, K): if a particle has more than K neighbours its count is still recorded in
+    nbr_count but only K are stored; returns the largest count so the caller can grow K.
+    """
+    h2 = h * h
+    nx = dims[0]
+    nxy = dims[0] * dims[1]
+    cap = nbr.shape[1]
+    n = x.shape[0]
+    most = np.zeros(n, dtype=np.int32)
+    for i in prange(n):
+        xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
+        c = cell[i]
+        cnt = 0
+        for dz in range(-1, 2):
+            for dy in range(-1, 2):
+                base = c + dy * nx + dz * nxy
+                s = cell_start[base - 1]
+                e = cell_start[base + 2]
+                for j in range(s, e):
+                    if j == i:
+                        continue
+                    ddx = xi - x[j, 0]
+                    ddy = yi - x[j, 1]
+                    ddz = zi - x[j, 2]
+                    if ddx * ddx + ddy * ddy + ddz * ddz < h2:
+                        if cnt < cap:
+                            nbr[i, cnt] = j
+                        cnt += 1
+        nbr_count[i] = cnt
+        most[i] = cnt
+    return most.max() if n > 0 else 0
+
+
+def brute_force_neighbours(x: np.ndarray, h: float) -> list[set[int]]:
+    """Reference O(N^2) neighbour sets (tests only)."""
+    d2 = ((x[:, None, :] - x[None, :, :]) ** 2).sum(axis=2)
+    np.fill_diagonal(d2, np.inf)
+    return [set(np.nonzero(row < h * h)[0].tolist()) for row in d2]

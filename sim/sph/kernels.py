@@ -1,0 +1,73 @@
+"""SPH smoothing kernels of the paper, eqs. (7)-(9) (Mueller, Charypar & Gross 2003)."""
+
+import math
+
+from numba import njit
+
+# Each kernel takes the distance r (or its square) and the support radius h; all vanish for r > h.
+# The normalisation constants are passed in precomputed (one per kernel, see `kernel_constants`)
+# so that the hot loops do no divisions by h**9.
+
+
+def kernel_constants(h: float) -> tuple[float, float, float]:
+    """Normalisation constants (poly6, spiky gradient, viscosity Laplacian) for support radius h."""
+    poly6 = 315.0 / (64.0 * math.pi * h**9)  # eq. (7)
+    spiky_grad = -45.0 / (math.pi * h**6)  # gradient of eq. (8)
+    visc_lap = 45.0 / (math.pi * h**6)  # Laplacian of eq. (9)
+    return poly6, spiky_grad, visc_lap
+
+
+@njit(cache=True, fastmath=True, inline="always")
+def w_poly6(r2: float, h2: float, c_poly6: float) -> float:
+    """eq. (7): W_poly6 = 315/(64 pi h^9) (h^2 - r^2)^3, from the squared distance r2."""
+    if r2 >= h2:
+        return 0.0
+    d = h2 - r2
+    return c_poly6 * d * d * d
+
+
+@njit(cache=True, fastmath=True, inline="always")
+def grad_w_poly6_scalar(r2: float, h2: float, c_poly6: float) -> float:
+    """dW_poly6/dr divided by r: grad W = this * (x_i - x_j)."""
+    if r2 >= h2:
+        return 0.0
+    d = h2 - r2
+    return -6.0 * c_poly6 * d * d
+
+
+@njit(cache=True, fastmath=True, inline="always")
+def w_spiky(r: float, h: float) -> float:
+    """eq. (8): W_spiky = 15/(pi h^6) (h - r)^3."""
+    if r >= h:
+        return 0.0
+    d = h - r
+    return 15.0 / (math.pi * h**6) * d * d * d
+
+
+@njit(cache=True, fastmath=True, inline="always")
+def grad_w_spiky_scalar(r: float, h: float, c_spiky_grad: float) -> float:
+    """eq. (8) gradient magnitude, -45/(pi h^6) (h - r)^2, divided by r: grad W = this * (x_i - x_j).
+
+    Returns 0 at r = 0 (the gradient direction is undefined there; the pair exerts no force).
+    """
+    if r >= h or r <= 0.0:
+        return 0.0
+    d = h - r
+    return c_spiky_grad * d * d / r
+
+
+@njit(cache=True, fastmath=True, inline="always")
+def w_viscosity(r: float, h: float) -> float:
+    """eq. (9): W_viscosity = 15/(2 pi h^3) (-r^3/(2h^3) + r^2/h^2 + h/(2r) - 1)."""
+    if r >= h or r <= 0.0:
+        return 0.0
+    q = r / h
+    return 15.0 / (2.0 * math.pi * h**3) * (-0.5 * q * q * q + q * q + 0.5 / q - 1.0)
+
+
+@njit(cache=True, fastmath=True, inline="always")
+def lap_w_viscosity(r: float, h: float, c_visc_lap: float) -> float:
+    """Laplacian of eq. (9): 45/(pi h^6) (h - r)."""
+    if r >= h:
+        return 0.0
+    return c_visc_lap * (h - r)

@@ -1,0 +1,126 @@
+"""What the solver hands out: the fluid state and one output frame (dataclasses of arrays)."""
+
+from dataclasses import dataclass
+from enum import IntEnum
+
+import numpy as np
+
+
+class SurfaceKind(IntEnum):
+    """What a named surface is."""
+
+    WALLS = 0  # the domain's walls
+    TERRAIN = 1  # the scaled, docked coastline mesh
+    STRUCTURE = 2  # a static structure (box or mesh)
+    BODY = 3  # a dynamic rigid body
+
+
+@dataclass
+class FluidState:
+    """Fluid particles, kept sorted by LP-grid cell (the order changes every step)."""
+
+    x: np.ndarray  # (N,3) float64 positions, m
+    v: np.ndarray  # (N,3) float64 velocities, m/s
+    rho: np.ndarray  # (N,) float64 density, kg/m^3
+    p: np.ndarray  # (N,) float64 pressure, Pa
+    ids: np.ndarray  # (N,) int64 particle id, stable over the run
+
+    @property
+    def n(self) -> int:
+        return int(self.x.shape[0])
+
+
+@dataclass(frozen=True)
+class ContactLog:
+    """Particle-solid impulses of one frame, aggregated per (surface, face, LP cell): no impulse is
+    lost, the sum over records is the momentum the solids took from the fluid."""
+
+    t: np.ndarray  # (M,) float64 impulse-weighted mean contact time, s
+    point: np.ndarray  # (M,3) float64 impulse-weighted mean contact point, world, m
+    normal: np.ndarray  # (M,3) float64 unit outward surface normal, world
+    impulse: np.ndarray  # (M,3) float64 impulse exerted on the surface, N s
+    surface: np.ndarray  # (M,) int32 surface-table id
+    face: np.ndarray  # (M,) int32 face of that surface's mesh (walls: 0 x-, 1 x+, 2 y-, 3 y+, 4 floor)
+    count: np.ndarray  # (M,) int32 particle contacts merged into the record
+
+    @property
+    def n(self) -> int:
+        return int(self.t.shape[0])
+
+    def total_by_surface(self, nsurfaces: int) -> np.ndarray:
+        """(S,3) summed impulse on every surface, N s."""
+        out = np.zeros((nsurfaces, 3))
+        np.add.at(out, self.surface, self.impulse)
+        return out
+
+    @staticmethod
+    def empty() -> "ContactLog":
+        z3 = np.zeros((0, 3))
+        zi = np.zeros(0, dtype=np.int32)
+        return ContactLog(np.zeros(0), z3, z3, z3, zi, zi, zi)
+
+
+@dataclass(frozen=True)
+class RigidContactLog:
+    """Rigid-rigid contact impulses (Bullet) of one frame, on body a from body b."""
+
+    t: np.ndarray  # (K,) float64 step end time, s
+    body_a: np.ndarray  # (K,) int32 surface id of a (a dynamic body)
+    body_b: np.ndarray  # (K,) int32 surface id of b
+    point: np.ndarray  # (K,3) contact point on b, world, m
+    normal: np.ndarray  # (K,3) unit normal from b to a
+    impulse: np.ndarray  # (K,3) impulse on a, N s
+
+    @staticmethod
+    def empty() -> "RigidContactLog":
+        z3 = np.zeros((0, 3))
+        zi = np.zeros(0, dtype=np.int32)
+        return RigidContactLog(np.zeros(0), zi, zi, z3, z3, z3)
+
+
+@dataclass(frozen=True)
+class BodyStates:
+    """Pose and velocity of every dynamic body (centre of mass frame)."""
+
+    names: tuple[str, ...]
+    position: np.ndarray  # (B,3) m
+    quaternion: np.ndarray  # (B,4) x, y, z, w
+    velocity: np.ndarray  # (B,3) m/s
+    angular_velocity: np.ndarray  # (B,3) rad/s
+
+
+@dataclass(frozen=True)
+class ColourField:
+    """Smoothed colour field on the LP grid's nodes: values[a, b, c] at origin + (a, b, c) * spacing."""
+
+    origin: np.ndarray  # (3,) m
+    spacing: float  # node spacing = h, m
+    values: np.ndarray  # (nx, ny, nz) float32, dimensionless (1 inside the fluid)
+
+
+@dataclass(frozen=True)
+class FrameStats:
+    """Per-frame run statistics."""
+
+    t: float  # simulated time, s
+    steps: int  # time steps taken since the start
+    dt: float  # time step, s
+    particles: int  # fluid particles alive
+    lost: int  # particles removed so far (left the domain)
+    kinetic_energy: float  # fluid kinetic energy, J
+    max_speed: float  # fastest particle, m/s
+    wall_time: float  # wall-clock seconds since the start of the run
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One output frame: a copy of the fluid, and everything that happened since the last frame."""
+
+    index: int
+    time: float  # simulated time, s
+    fluid: FluidState  # copy, sorted by particle id
+    contacts: ContactLog
+    rigid_contacts: RigidContactLog
+    colour: ColourField | None
+    bodies: BodyStates
+    stats: FrameStats

@@ -1,0 +1,75 @@
+"""The paper's kernels (eqs. 7-9): normalised, non-negative, and their derivatives match finite
+differences."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import quad
+
+from sim.sph.kernels import (
+    grad_w_poly6_scalar,
+    grad_w_spiky_scalar,
+    kernel_constants,
+    lap_w_viscosity,
+    w_poly6,
+    w_spiky,
+    w_viscosity,
+)
+
+H = 0.04
+
+
+def _w(name: str, r: float, h: float = H) -> float:
+    c_poly6, _, _ = kernel_constants(h)
+    if name == "poly6":
+        return w_poly6(r * r, h * h, c_poly6)
+    if name == "spiky":
+        return w_spiky(r, h)
+    return w_viscosity(r, h)
+
+
+@pytest.mark.parametrize("name", ["poly6", "spiky", "viscosity"])
+@pytest.mark.parametrize("h", [0.01, 0.04, 1.0])
+def test_kernel_integrates_to_one(name: str, h: float) -> None:
+    # integral of W over the ball of radius h, 4 pi r^2 dr; quad is accurate to ~1e-10, the
+    # viscosity kernel's integrable 1/r singularity included (r^2 * h/(2r) is finite)
+    val, _ = quad(lambda r: 4 * math.pi * r * r * _w(name, r, h), 0.0, h, limit=200)
+    assert val == pytest.approx(1.0, rel=1e-8)
+
+
+@pytest.mark.parametrize("name", ["poly6", "spiky", "viscosity"])
+def test_kernel_non_negative_and_compact(name: str) -> None:
+    rs = np.linspace(1e-6, 1.5 * H, 400)
+    vals = np.array([_w(name, r) for r in rs])
+    assert np.all(vals >= 0.0)
+    assert np.all(vals[rs >= H] == 0.0)
+
+
+@pytest.mark.parametrize("r", [0.1 * H, 0.37 * H, 0.5 * H, 0.81 * H, 0.99 * H])
+def test_gradients_match_finite_differences(r: float) -> None:
+    # central differences with step 1e-7 h: truncation ~ step^2 * W''' and round-off ~ eps/step;
+    # both well below 1e-5 relative for these smooth polynomials
+    c_poly6, c_spiky, c_visc = kernel_constants(H)
+    e = 1e-7 * H
+    fd_spiky = (w_spiky(r + e, H) - w_spiky(r - e, H)) / (2 * e)
+    assert grad_w_spiky_scalar(r, H, c_spiky) * r == pytest.approx(fd_spiky, rel=1e-5)
+    fd_poly6 = (_w("poly6", r + e) - _w("poly6", r - e)) / (2 * e)
+    assert grad_w_poly6_scalar(r * r, H * H, c_poly6) * r == pytest.approx(fd_poly6, rel=1e-5)
+
+
+@pytest.mark.parametrize("r", [0.2 * H, 0.5 * H, 0.9 * H])
+def test_viscosity_laplacian_matches_finite_differences(r: float) -> None:
+    # radial Laplacian W'' + 2 W'/r from central differences; step 1e-4 h keeps round-off of the
+    # second difference (~eps/step^2 * W) below 1e-4 relative
+    _, _, c_visc = kernel_constants(H)
+    e = 1e-4 * H
+    w0, wp, wm = _w("visc", r), _w("visc", r + e), _w("visc", r - e)
+    lap = (wp - 2 * w0 + wm) / e**2 + 2.0 / r * (wp - wm) / (2 * e)
+    assert lap_w_viscosity(r, H, c_visc) == pytest.approx(lap, rel=1e-4)
+
+
+def test_spiky_gradient_vanishes_at_origin() -> None:
+    # the spiky gradient direction is undefined at r = 0: the pair must exert no force
+    _, c_spiky, _ = kernel_constants(H)
+    assert grad_w_spiky_scalar(0.0, H, c_spiky) == 0.0

@@ -1,0 +1,94 @@
+"""HCP lattice of eq. (5), support radius for ~50 neighbours, and the LP grid's neighbour search."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+from sim.params import support_radius
+from sim.sph.grid import (
+    GridSpec,
+    bin_particles,
+    brute_force_neighbours,
+    build_neighbours,
+    counting_sort,
+    gather_rows,
+)
+from sim.sph.lattice import hcp_points
+
+
+def test_hcp_nearest_neighbour_distance_is_2r() -> None:
+    r = 0.01
+    pts = hcp_points((0, 0, 0), (0.3, 0.3, 0.3), r)
+    d, _ = cKDTree(pts).query(pts, k=2)
+    # every particle's nearest neighbour touches it: exactly 2r up to float round-off
+    assert np.allclose(d[:, 1], 2 * r, rtol=1e-9)
+    # all spheres inside the box
+    assert pts.min() >= r - 1e-12 and pts.max() <= 0.3 - r + 1e-12
+
+
+def test_hcp_number_density() -> None:
+    # HCP packs one sphere per 4 sqrt(2) r^3 (packing fraction pi/(3 sqrt 2) = 0.7405); count in
+    # an interior box far from the edges, where the only error is the box-boundary granularity
+    # (a few particles in ~10^4, hence 1%)
+    r = 0.01
+    pts = hcp_points((0, 0, 0), (0.6, 0.6, 0.6), r)
+    lo, hi = np.array([0.1] * 3), np.array([0.5] * 3)
+    inside = np.all((pts >= lo) & (pts < hi), axis=1).sum()
+    expected = np.prod(hi - lo) / (4 * math.sqrt(2) * r**3)
+    assert inside == pytest.approx(expected, rel=0.01)
+    packing = inside * 4 / 3 * math.pi * r**3 / np.prod(hi - lo)
+    assert packing == pytest.approx(math.pi / (3 * math.sqrt(2)), rel=0.01)
+
+
+def test_support_radius_gives_fifty_neighbours_on_lattice() -> None:
+    r = 0.01
+    h, count = support_radius(r, 50)
+    pts = hcp_points((0, 0, 0), (0.4, 0.4, 0.4), r)
+    centre = np.all(np.abs(pts - 0.2) < 0.1, axis=1)
+    n = np.array([len(x) - 1 for x in cKDTree(pts).query_ball_point(pts[centre], h)])
+    assert count == 50
+    assert np.all(n == 50)
+    # a disordered fluid at the same number density sees n 4/3 pi h^3 - 1 on average
+    cont = 4 / 3 * math.pi * h**3 / (4 * math.sqrt(2) * r**3) - 1
+    assert 45 <= cont <= 55
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_neighbour_list_equals_brute_force(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    h = 0.05
+    x = rng.uniform(0.0, 0.4, size=(1500, 3))
+    x[:100] = x[100:200] + rng.normal(scale=1e-3, size=(100, 3))  # clustered pairs
+    spec = GridSpec.covering((0, 0, 0), (0.4, 0.4, 0.4), h)
+    cell = np.zeros(len(x), dtype=np.int64)
+    bin_particles(x, spec.origin, spec.cell, spec.dims, cell)
+    start = np.zeros(spec.ncells + 1, dtype=np.int64)
+    order = np.zeros(len(x), dtype=np.int64)
+    counting_sort(cell, start, order)
+    xs = np.zeros_like(x)
+    gather_rows(x, order, xs)
+    cs = cell[order]
+    assert np.all(np.diff(cs) >= 0)  # sorted by cell, each cell contiguous
+    nbr = np.zeros((len(x), 128), dtype=np.int32)
+    cnt = np.zeros(len(x), dtype=np.int32)
+    most = build_neighbours(xs, cs, start, spec.dims, h, nbr, cnt)
+    assert most <= 128
+    ref = brute_force_neighbours(xs, h)
+    for i in range(len(x)):
+        assert set(nbr[i, : cnt[i]].tolist()) == ref[i]
+
+
+def test_neighbour_overflow_is_reported() -> None:
+    x = np.random.default_rng(3).uniform(0, 0.01, size=(200, 3))
+    spec = GridSpec.covering((0, 0, 0), (0.1, 0.1, 0.1), 0.05)
+    cell = np.zeros(len(x), dtype=np.int64)
+    bin_particles(x, spec.origin, spec.cell, spec.dims, cell)
+    start = np.zeros(spec.ncells + 1, dtype=np.int64)
+    order = np.zeros(len(x), dtype=np.int64)
+    counting_sort(cell, start, order)
+    xs = x[order]
+    nbr = np.zeros((len(x), 16), dtype=np.int32)
+    cnt = np.zeros(len(x), dtype=np.int32)
+    assert build_neighbours(xs, cell[order], start, spec.dims, 0.05, nbr, cnt) == 199
