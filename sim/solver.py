@@ -101,7 +101,12 @@ class Simulation:
             numba.set_num_threads(int(threads))
         self.scene = scene
         self._t_start = time.perf_counter()
-        self._build_solids_geometry()
+        try:
+            self._build_solids_geometry()
+        except SceneError as e:  # mesh errors name the key and the mesh file; add the scene file
+            if scene.source is None or str(scene.source) in str(e):
+                raise
+            raise SceneError(f"{scene.source}: {e}") from None
         self.params: Derived = derive(scene, lowest_z=self._lowest_z)
         p = self.params
         self._build_bullet_and_solids()
@@ -145,6 +150,7 @@ class Simulation:
         self._frame_contacts: list[tuple[np.ndarray, np.ndarray, float]] = []
         self._frame_rigid: list = []
         self._surface_impulse = np.zeros((len(self.surfaces), 3))
+        self.phase_seconds: dict[str, float] = {}  # wall seconds spent in each phase of step()
 
     # ------------------------------------------------------------------ set-up
     @property
@@ -313,16 +319,23 @@ class Simulation:
             self.time += dt
             self.step_count += 1
             return
+        clock = time.perf_counter
+        tm = self.phase_seconds
+        t0 = clock()
         # 1. LP grid and neighbour list (shared by the density, force and constraint passes)
         self._sort()
+        t1 = clock()
         self._neighbours()
+        t2 = clock()
         # 2.-3. density (eq. 1, poly6) and EOS (eq. 10 / 11)
         density_pressure(st.x, self._nbr, self._nbr_count, self.constants, st.rho, st.p)
+        t3 = clock()
         # 4. forces: symmetric pressure (eq. 3), viscosity (eq. 4), gravity
         accelerations(st.x, st.v, st.rho, st.p, self._nbr, self._nbr_count, self.constants,
                       self._a)
         # 5. integrate: predicted velocities and positions
         predict(st.x, st.v, self._a, dt, self._xp)
+        t4 = clock()
         # 6. constraints: sphere non-penetration between particles, then against every solid
         for _ in range(self.scene.fluid.iterations):
             project_pairs(self._xp, self._nbr, self._nbr_count, p.contact_distance,
@@ -332,6 +345,7 @@ class Simulation:
                            p.mass / dt, self._slots)
         velocity_from_positions(st.x, self._xp, 1.0 / dt, st.v)
         st.x, self._xp = self._xp, st.x
+        t5 = clock()
         # impulses of this step
         m = count_contacts(self._slots)
         keys = np.empty((m, 3), dtype=np.int64)
@@ -342,9 +356,16 @@ class Simulation:
         if m:
             self._frame_contacts.append((keys, vec, self.time))
             np.add.at(self._surface_impulse, keys[:, 0], vec[:, :3])
+        t6 = clock()
         # 7. rigid bodies: the fluid's impulses to Bullet, Bullet steps, new poses
         self._step_rigid(keys, vec)
+        t7 = clock()
         self._check_particles()
+        t8 = clock()
+        for name, a, b in (("sort", t0, t1), ("neighbours", t1, t2), ("density", t2, t3),
+                           ("forces", t3, t4), ("constraints", t4, t5), ("impulses", t5, t6),
+                           ("bullet", t6, t7), ("checks", t7, t8)):
+            tm[name] = tm.get(name, 0.0) + (b - a)
 
     def _step_rigid(self, keys: np.ndarray, vec: np.ndarray) -> None:
         nb = len(self.scene.bodies)

@@ -1,0 +1,8 @@
+"""tsim: tsunami impact on an urban coastline, simulated and recorded."""
+
+from importlib.metadata import PackageNotFoundError, version
+
+try:
+    __version__ = version("tsim")
+except PackageNotFoundError:  # running from a source tree that is not installed
+    __version__ = "0.0.0"

@@ -1,0 +1,67 @@
+"""Solver throughput on a dam break: per-phase breakdown, memory per particle, particle-steps/s.
+
+    python benchmarks/step.py --particles 100000 --threads 2
+
+The flow is first developed for --warmup steps (it must leave its initial lattice: a disordered
+flow is slower), then --steps steps are timed. The last line is `particle_steps_per_s=<number>`.
+"""
+
+import argparse
+import math
+import resource
+import sys
+import time
+
+from sim.scene import parse_scene
+from sim.solver import Simulation
+
+
+def dam_break(particles: int):
+    """A 3D dam break (column 1 x 1 x 2 in units of a, tank 4a long) holding ~`particles`."""
+    # HCP holds sqrt(2)/spacing^3 particles per m^3; the column is a x a x 2a with a = 0.5 m
+    a = 0.5
+    volume = 2 * a**3
+    spacing = (math.sqrt(2) * volume / particles) ** (1 / 3)
+    return parse_scene({
+        "run": {"name": "bench", "duration": 10.0, "fps": 1000},
+        "fluid": {"spacing": spacing},
+        "domain": {"min": [0, 0, 0], "max": [4 * a, a, 3 * a]},
+        "water": [{"min": [0, 0, 0], "max": [a, a, 2 * a]}],
+    })
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--particles", type=int, default=100_000)
+    ap.add_argument("--threads", type=int, default=None)
+    ap.add_argument("--warmup", type=int, default=200, help="steps before timing (>= 200)")
+    ap.add_argument("--steps", type=int, default=100, help="timed steps")
+    args = ap.parse_args()
+    rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    sim = Simulation(dam_break(args.particles), threads=args.threads)
+    n = sim.state.n
+    print(f"particles={n} h={sim.params.h:.4g} dt={sim.dt:.3g} threads={args.threads or 'all'}")
+    for _ in range(args.warmup):
+        sim.step()
+    sim.phase_seconds.clear()
+    t0 = time.perf_counter()
+    for _ in range(args.steps):
+        sim.step()
+    wall = time.perf_counter() - t0
+    rss1 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    total = sum(sim.phase_seconds.values())
+    print(f"simulated t={sim.time:.4f} s after {sim.step_count} steps; front at "
+          f"x={sim.state.x[:, 0].max():.3f} m; lost={sim.lost}")
+    print("phase          ms/step   share")
+    for name, sec in sim.phase_seconds.items():
+        print(f"  {name:<12} {1e3 * sec / args.steps:8.2f}  {100 * sec / total:5.1f}%")
+    print(f"  {'total':<12} {1e3 * wall / args.steps:8.2f}")
+    print(f"peak_rss_bytes_per_particle={(rss1 - 0) * 1024 / n:.0f} "
+          f"(solver-only estimate {(rss1 - rss0) * 1024 / n:.0f})")
+    print(f"particle_steps_per_s={n * args.steps / wall:.0f}")
+    sim.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

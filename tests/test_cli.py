@@ -1,0 +1,96 @@
+"""The command line: a run to completion, and bad input as a clear error with exit code 2."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+from tsim.cli import EXIT_BAD_INPUT, main
+
+GOOD = """
+[run]
+name = "tiny"
+duration = 0.02
+fps = 100
+[fluid]
+spacing = 0.04
+[domain]
+min = [0, 0, 0]
+max = [0.4, 0.2, 0.4]
+[[water]]
+min = [0, 0, 0]
+max = [0.2, 0.2, 0.2]
+"""
+
+
+def _write(tmp_path: Path, text: str, name: str = "scene.toml") -> Path:
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def test_simulate_runs_and_reports_impulses(tmp_path: Path, capsys) -> None:
+    assert main(["simulate", str(_write(tmp_path, GOOD)), "-q"]) == 0
+    out = capsys.readouterr().out
+    assert "tiny: 3 frames" in out
+    assert "walls" in out
+
+
+def _open_mesh(path: Path) -> None:
+    box = trimesh.creation.box(extents=(0.1, 0.1, 0.1))
+    trimesh.Trimesh(box.vertices, box.faces[:-2]).export(path)  # two faces missing: open
+
+
+@pytest.mark.parametrize(
+    ("edit", "fragments"),
+    [
+        (lambda s: s.replace("fps = 100", "fps = 100\nfsp = 3"), ["run.fsp", "unknown"]),
+        (lambda s: s.replace("spacing = 0.04", 'spacing = "fine"'), ["fluid.spacing", "number"]),
+        (lambda s: s.replace("spacing = 0.04", "spacing = 0"), ["fluid.spacing", "> 0"]),
+        (lambda s: s.replace("max = [0.2, 0.2, 0.2]", "max = [0.2, 0.2, 0.6]"),
+         ["water[0]", "domain"]),
+        (lambda s: s + '[[structure]]\nname = "wall"\nmesh = "nothere.stl"\n',
+         ["structure[0].mesh", "nothere.stl"]),
+        (lambda s: s + '[[structure]]\nname = "wall"\nmesh = "open.stl"\n',
+         ["structure[0].mesh", "watertight"]),
+        (lambda s: s + '[[structure]]\nname = "wall"\nmesh = "empty.obj"\n',
+         ["structure[0].mesh"]),
+        (lambda s: s + '[[structure]]\nname = "block"\nmin = [0, 0, 0]\n'
+         "max = [0.3, 0.2, 0.3]\n", ["water[0]", "inside a solid"]),
+        (lambda s: s.replace("spacing = 0.04", "spacing = 1e-6"), ["fluid.spacing"]),
+    ],
+    ids=["unknown-key", "wrong-type", "spacing-zero", "water-outside-domain", "missing-mesh",
+         "non-watertight-mesh", "empty-mesh", "water-inside-solid", "too-many-particles"],
+)
+def test_bad_input_exits_2_naming_the_key(tmp_path: Path, capsys, edit, fragments) -> None:
+    _open_mesh(tmp_path / "open.stl")
+    (tmp_path / "empty.obj").write_text("# no geometry\n")
+    path = _write(tmp_path, edit(GOOD))
+    assert main(["simulate", str(path), "-q"]) == EXIT_BAD_INPUT
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    assert str(path) in err or "nothere.stl" in err
+    for fragment in fragments:
+        assert fragment in err, err
+
+
+def test_bad_option_values(tmp_path: Path, capsys) -> None:
+    path = _write(tmp_path, GOOD)
+    assert main(["simulate", str(path), "--duration", "-1"]) == EXIT_BAD_INPUT
+    assert "--duration" in capsys.readouterr().err
+    assert main(["simulate", str(path), "--frames", "0"]) == EXIT_BAD_INPUT
+
+
+def test_water_partly_inside_a_solid_is_cut_away(tmp_path: Path) -> None:
+    # a structure standing in the water: no particle may start inside it or within r of it
+    from sim.scene import load_scene
+    from sim.solver import Simulation
+
+    text = GOOD + '[[structure]]\nname = "pier"\nmin = [0.05, 0.05, 0.0]\nmax = [0.15, 0.15, 0.3]\n'
+    with Simulation(load_scene(_write(tmp_path, text))) as sim:
+        x, r = sim.state.x, sim.params.r
+        lo, hi = np.array([0.05, 0.05, 0.0]), np.array([0.15, 0.15, 0.3])
+        dist = np.linalg.norm(np.maximum(np.maximum(lo - x, x - hi), 0.0), axis=1)
+        assert dist.min() >= r * (1 - 1e-9)
+        assert sim.state.n > 0

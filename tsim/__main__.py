@@ -1,0 +1,7 @@
+"""python -m tsim."""
+
+import sys
+
+from tsim.cli import main
+
+sys.exit(main())
