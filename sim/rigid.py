@@ -133,6 +133,16 @@ class RigidWorld:
         self._impulse = np.zeros((0, 3))
         self._angular_impulse = np.zeros((0, 3))
 
+    def set_dt(self, dt: float) -> None:
+        """Change the step length (Bullet's fixedTimeStep and the force -> impulse factor of
+        contacts()); the owner must step Bullet with exactly the dt it advances its own clock by."""
+        dt = float(dt)
+        if not np.isfinite(dt) or dt <= 0.0:
+            msg = f"rigid time step must be positive and finite, got {dt}"
+            raise ValueError(msg)
+        self.dt = dt
+        p.setPhysicsEngineParameter(fixedTimeStep=dt, physicsClientId=self._client())
+
     # ---------------------------------------------------------------- lifetime
 
     @property

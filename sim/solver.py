@@ -291,7 +291,7 @@ class Simulation:
     def _sort(self) -> None:
         """1. LP grid: bin, counting sort, re-store the particles cell by cell."""
         st, g = self.state, self.grid
-        bin_particles(st.x, g.origin, g.cell, g.dims, self._cell)
+        bin_particles(st.x, g.origin, g.cell, g.dims, self._cell, g.tile)
         counting_sort(self._cell, self._cell_start, self._order)
         gather_rows(st.x, self._order, self._tmp3)
         st.x, self._tmp3 = self._tmp3, st.x
@@ -303,13 +303,14 @@ class Simulation:
 
     def _neighbours(self) -> None:
         st = self.state
-        most = build_neighbours(st.x, self._cell_sorted, self._cell_start, self.grid.dims,
-                                self.params.h, self._nbr, self._nbr_count)
-        if most > self._nbr.shape[1]:
+        g = self.grid
+        most = build_neighbours(st.x, g.origin, self._cell_start, g.dims, self.params.h,
+                                self._nbr, self._nbr_count, g.tile)
+        if most >= self._nbr.shape[1]:  # the last column is the branch-free scratch slot
             self._k_nbr = int(most * 1.25) + 8
             self._nbr = np.zeros((st.n, self._k_nbr), dtype=np.int32)
-            build_neighbours(st.x, self._cell_sorted, self._cell_start, self.grid.dims,
-                             self.params.h, self._nbr, self._nbr_count)
+            build_neighbours(st.x, g.origin, self._cell_start, g.dims, self.params.h,
+                             self._nbr, self._nbr_count, g.tile)
 
     def step(self) -> None:
         """Advance the fluid and the bodies by one time step dt."""
@@ -379,6 +380,11 @@ class Simulation:
                 j = vec[sel, :3]
                 arm = vec[sel, 3:6] - pos[b]
                 self.rigid.apply_impulse(b, j.sum(axis=0), np.cross(arm, j).sum(axis=0))
+        if self.rigid.dt != self.dt:
+            # Bullet was built with the CFL bound params.dt, but the run steps by self.dt (a
+            # frame split into equal steps, <= params.dt): with the longer Bullet step the
+            # bodies fell by g params.dt per step while the fluid advanced only dt.
+            self.rigid.set_dt(self.dt)
         self.rigid.step()
         rc = self.rigid.contacts()
         if len(rc.body_a):
@@ -420,10 +426,9 @@ class Simulation:
             return None
         # the particles are sorted by the cells of the last step's start; re-sort for the field
         self._sort()
-        dims = g.dims
-        out = np.zeros((dims[0] - 1, dims[1] - 1, dims[2] - 1), dtype=np.float32)
-        colour_field(st.x, st.rho, self._cell_start, dims, g.origin, g.cell, self.params.h,
-                     self.constants.c_poly6, self.params.mass, out)
+        out = np.zeros(tuple(g.inner + 1), dtype=np.float32)
+        colour_field(st.x, st.rho, self._cell_start, g.dims, g.origin, g.cell, self.params.h,
+                     self.constants.c_poly6, self.params.mass, g.tile, out)
         return ColourField(origin=g.origin + g.cell, spacing=g.cell, values=out)
 
     def _collect_contacts(self) -> ContactLog:

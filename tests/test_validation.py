@@ -1,0 +1,84 @@
+"""Validation against published data (shared/validation): the dam-break surge front.
+
+Long runs: marked `validation` (skipped by `pytest -m "not validation"`, run in CI).
+"""
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sim.scene import load_scene
+from sim.solver import Simulation
+
+ROOT = Path(__file__).resolve().parents[1]
+VALIDATION = ROOT.parent / "shared" / "validation"
+G = 9.81
+
+
+def _reference(name: str) -> np.ndarray:
+    path = VALIDATION / name
+    if not path.exists():
+        pytest.skip(f"{path} not present (the shared validation data sit beside the repository)")
+    rows = [line for line in path.read_text().splitlines() if line and not line.startswith("#")]
+    return np.array([[float(v) for v in row.split(",")] for row in rows[1:]])
+
+
+@pytest.fixture(scope="module")
+def dam_break_front():
+    """Front position Z = x/a against T = t sqrt(g/a) for samples/dambreak.toml (a = 0.25 m)."""
+    scene = load_scene(ROOT / "samples" / "dambreak.toml")
+    a = scene.water[0].max[0] - scene.water[0].min[0]
+    assert scene.water[0].max[2] == pytest.approx(a)  # square column, n^2 = 1
+    with Simulation(scene) as sim:
+        t, z, momentum, impulse_log = [], [], [], np.zeros(3)
+        m = sim.params.mass
+        for frame in sim.frames():
+            # the front is the leading edge of the water: the foremost sphere's front
+            t.append(frame.time * math.sqrt(G / a))
+            z.append((frame.fluid.x[:, 0].max() + sim.params.r) / a)
+            momentum.append(m * frame.fluid.v.sum(axis=0))
+            impulse_log += frame.contacts.impulse.sum(axis=0)
+            n = frame.stats.particles
+        assert sim.lost == 0
+        budget = dict(p0=momentum[0], p1=momentum[-1], log=impulse_log, weight=m * n * G,
+                      t=sim.time, total=sim.surface_impulse.sum(axis=0))
+    return np.array(t), np.array(z), budget
+
+
+@pytest.mark.validation
+def test_front_follows_martin_moyce(dam_break_front) -> None:
+    # Martin & Moyce (1952), square column: within 10% at every tabulated time. Real SPH codes
+    # land a few percent behind the experiment (wall friction there, resolution here); a/40
+    # particles across the column is the coarsest that converges to within a few percent (a/20
+    # lags by ~10%), and 10% leaves room for the digitisation of the reference
+    ref = _reference("martin_moyce_1952_front_n2_1.csv")
+    t, z, _ = dam_break_front
+    sim_z = np.interp(ref[:, 0], t, z)
+    err = sim_z / ref[:, 1] - 1.0
+    assert np.all(np.abs(err) < 0.10), dict(zip(ref[:, 0].round(3), err.round(3), strict=True))
+
+
+@pytest.mark.validation
+def test_front_never_outruns_ritter(dam_break_front) -> None:
+    # Ritter (1892): the ideal dry-bed dam break front moves at 2 sqrt(g h0), the upper bound
+    # of any frictionless flow from rest: Z - 1 <= 2 T. Tolerance: one particle radius (the
+    # front is only known to a particle)
+    t, z, _ = dam_break_front
+    a = 0.25
+    assert np.all(z - 1.0 <= 2.0 * t + 0.5 * 0.00625 / a)
+
+
+@pytest.mark.validation
+def test_impulse_log_balances_the_fluid_momentum(dam_break_front) -> None:
+    # Newton on the whole fluid: its momentum change is gravity's impulse minus the impulse it
+    # gave the solids. Pressure, viscosity and pair constraints are internal and cancel, and the
+    # position-based update makes every solid correction exactly the impulse logged, so the log
+    # (aggregated per frame) loses nothing: agreement to round-off (1e-9 of the weight impulse)
+    _, _, b = dam_break_front
+    gravity = np.array([0.0, 0.0, -b["weight"] * b["t"]])
+    change = b["p1"] - b["p0"]
+    scale = b["weight"] * b["t"]
+    assert np.allclose(change, gravity - b["log"], atol=1e-9 * scale, rtol=0)
+    assert np.allclose(b["log"], b["total"], atol=1e-9 * scale, rtol=0)
