@@ -1,9 +1,10 @@
-"""LP-grid cell order: row-major with contiguous runs (tsim's) against Morton (Z-order) cells.
+"""LP-grid cell order: tsim's columns of cells against plain row-major and Morton (Z-order).
 
     python benchmarks/grid_order.py --particles 100000 --threads 2
 
-Both orders sort the same developed dam-break particles by cell and build the same neighbour
-list; row-major reads a particle's 27 neighbour cells as 9 contiguous runs, Morton as 27 cells.
+Every order sorts the same developed dam-break particles by cell and builds the same neighbour
+list: the column orders read a particle's 27 neighbour cells as 9 contiguous runs (split at a
+column side), Morton as 27 separate cells. "one column" is the plain row-major order.
 Prints the neighbour-build and density-pass times of each (the density pass shows the memory
 locality each order gives the hot loops).
 """
@@ -19,7 +20,7 @@ from step import dam_break
 
 from sim.solver import Simulation
 from sim.sph.forces import density_pressure
-from sim.sph.grid import build_neighbours, counting_sort, gather_rows
+from sim.sph.grid import GridSpec, bin_particles, build_neighbours, counting_sort, gather_rows
 
 
 @njit(cache=True)
@@ -90,22 +91,23 @@ def main() -> int:
     g, h, k = sim.grid, sim.params.h, sim.constants
     kcap = sim._nbr.shape[1]
     rho, p = np.zeros(n), np.zeros(n)
-    results = {}
-    # --- row-major (tsim)
     order = np.zeros(n, dtype=np.int64)
     cells = np.zeros(n, dtype=np.int64)
-    start = np.zeros(g.ncells + 1, dtype=np.int64)
-    from sim.sph.grid import bin_particles
-
-    bin_particles(x0, g.origin, g.cell, g.dims, cells)
-    counting_sort(cells, start, order)
-    xr = np.zeros_like(x0)
-    gather_rows(x0, order, xr)
-    cr = cells[order]
     nbr, cnt = np.zeros((n, kcap), dtype=np.int32), np.zeros(n, dtype=np.int32)
-    results["row-major, 9 runs"] = (
-        best_of(lambda: build_neighbours(xr, cr, start, g.dims, h, nbr, cnt)),
-        best_of(lambda: density_pressure(xr, nbr, cnt, k, rho, p)), cnt.sum())
+    results = {}
+    single = int(max(g.inner[0], g.inner[1]) + 2)
+    for name, tile in (("columns 8x8", 8), ("columns 16x16 (tsim)", 16), ("columns 32x32", 32),
+                       ("one column (row-major)", single)):
+        spec = GridSpec.covering(sim.domain_lo, sim.domain_hi, h, tile=tile)
+        start = np.zeros(spec.ncells + 1, dtype=np.int64)
+        bin_particles(x0, spec.origin, spec.cell, spec.dims, cells, spec.tile)
+        counting_sort(cells, start, order)
+        xr = np.zeros_like(x0)
+        gather_rows(x0, order, xr)
+        args_nb = (xr, spec.origin, start, spec.dims, h, nbr, cnt, spec.tile)
+        args_rho = (xr, nbr, cnt, k, rho, p)
+        results[name] = (best_of(lambda a=args_nb: build_neighbours(*a)),
+                         best_of(lambda a=args_rho: density_pressure(*a)), int(cnt.sum()))
     # --- Morton
     bits = int(np.ceil(np.log2(g.dims.max() + 1)))
     mcells = np.zeros(n, dtype=np.int64)
@@ -114,14 +116,13 @@ def main() -> int:
     counting_sort(mcells, mstart, order)
     xm = np.zeros_like(x0)
     gather_rows(x0, order, xm)
-    nbr2, cnt2 = np.zeros((n, kcap), dtype=np.int32), np.zeros(n, dtype=np.int32)
     results["Morton, 27 cells"] = (
-        best_of(lambda: morton_neighbours(xm, g.origin, g.cell, mstart, h, nbr2, cnt2)),
-        best_of(lambda: density_pressure(xm, nbr2, cnt2, k, rho, p)), cnt2.sum())
+        best_of(lambda: morton_neighbours(xm, g.origin, g.cell, mstart, h, nbr, cnt)),
+        best_of(lambda: density_pressure(xm, nbr, cnt, k, rho, p)), int(cnt.sum()))
     print(f"particles={n} threads={numba.get_num_threads()} steps_developed={sim.step_count}")
-    print("order               neighbours_ms  density_ms  pairs")
+    print("order                     neighbours_ms  density_ms  pairs")
     for name, (tn, td, pairs) in results.items():
-        print(f"  {name:<18} {1e3 * tn:12.2f} {1e3 * td:11.2f}  {pairs}")
+        print(f"  {name:<24} {1e3 * tn:12.2f} {1e3 * td:11.2f}  {pairs}")
     sim.close()
     return 0
 
