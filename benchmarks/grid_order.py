@@ -1,10 +1,9 @@
-"""LP-grid cell order: tsim's columns of cells against plain row-major and Morton (Z-order).
+"""LP-grid cell order: tsim's row-major order with contiguous runs against Morton (Z-order).
 
     python benchmarks/grid_order.py --particles 100000 --threads 2
 
-Every order sorts the same developed dam-break particles by cell and builds the same neighbour
-list: the column orders read a particle's 27 neighbour cells as 9 contiguous runs (split at a
-column side), Morton as 27 separate cells. "one column" is the plain row-major order.
+Both orders sort the same developed dam-break particles by cell and build the same neighbour
+list: row-major reads a particle's 27 neighbour cells as 9 contiguous runs, Morton as 27 cells.
 Prints the neighbour-build and density-pass times of each (the density pass shows the memory
 locality each order gives the hot loops).
 """
@@ -20,7 +19,7 @@ from step import dam_break
 
 from sim.solver import Simulation
 from sim.sph.forces import density_pressure
-from sim.sph.grid import GridSpec, bin_particles, build_neighbours, counting_sort, gather_rows
+from sim.sph.grid import bin_particles, build_neighbours, counting_sort, gather_rows
 
 
 @njit(cache=True)
@@ -95,19 +94,17 @@ def main() -> int:
     cells = np.zeros(n, dtype=np.int64)
     nbr, cnt = np.zeros((n, kcap), dtype=np.int32), np.zeros(n, dtype=np.int32)
     results = {}
-    single = int(max(g.inner[0], g.inner[1]) + 2)
-    for name, tile in (("columns 8x8", 8), ("columns 16x16 (tsim)", 16), ("columns 32x32", 32),
-                       ("one column (row-major)", single)):
-        spec = GridSpec.covering(sim.domain_lo, sim.domain_hi, h, tile=tile)
-        start = np.zeros(spec.ncells + 1, dtype=np.int64)
-        bin_particles(x0, spec.origin, spec.cell, spec.dims, cells, spec.tile)
-        counting_sort(cells, start, order)
-        xr = np.zeros_like(x0)
-        gather_rows(x0, order, xr)
-        args_nb = (xr, spec.origin, start, spec.dims, h, nbr, cnt, spec.tile)
-        args_rho = (xr, nbr, cnt, k, rho, p)
-        results[name] = (best_of(lambda a=args_nb: build_neighbours(*a)),
-                         best_of(lambda a=args_rho: density_pressure(*a)), int(cnt.sum()))
+    start = np.zeros(g.ncells + 1, dtype=np.int64)
+    bin_particles(x0, g.origin, g.cell, g.dims, cells)
+    counting_sort(cells, start, order)
+    xr = np.zeros_like(x0)
+    gather_rows(x0, order, xr)
+    cr = cells[order]
+    args_nb = (xr, cr, start, g.dims, h, nbr, cnt)
+    args_rho = (xr, nbr, cnt, k, rho, p)
+    results["row-major, 9 runs (tsim)"] = (best_of(lambda: build_neighbours(*args_nb)),
+                                           best_of(lambda: density_pressure(*args_rho)),
+                                           int(cnt.sum()))
     # --- Morton
     bits = int(np.ceil(np.log2(g.dims.max() + 1)))
     mcells = np.zeros(n, dtype=np.int64)

@@ -291,7 +291,7 @@ class Simulation:
     def _sort(self) -> None:
         """1. LP grid: bin, counting sort, re-store the particles cell by cell."""
         st, g = self.state, self.grid
-        bin_particles(st.x, g.origin, g.cell, g.dims, self._cell, g.tile)
+        bin_particles(st.x, g.origin, g.cell, g.dims, self._cell)
         counting_sort(self._cell, self._cell_start, self._order)
         gather_rows(st.x, self._order, self._tmp3)
         st.x, self._tmp3 = self._tmp3, st.x
@@ -303,14 +303,14 @@ class Simulation:
 
     def _neighbours(self) -> None:
         st = self.state
-        g = self.grid
-        most = build_neighbours(st.x, g.origin, self._cell_start, g.dims, self.params.h,
-                                self._nbr, self._nbr_count, g.tile)
+        dims = self.grid.dims
+        most = build_neighbours(st.x, self._cell_sorted, self._cell_start, dims, self.params.h,
+                                self._nbr, self._nbr_count)
         if most >= self._nbr.shape[1]:  # the last column is the branch-free scratch slot
             self._k_nbr = int(most * 1.25) + 8
             self._nbr = np.zeros((st.n, self._k_nbr), dtype=np.int32)
-            build_neighbours(st.x, g.origin, self._cell_start, g.dims, self.params.h,
-                             self._nbr, self._nbr_count, g.tile)
+            build_neighbours(st.x, self._cell_sorted, self._cell_start, dims, self.params.h,
+                             self._nbr, self._nbr_count)
 
     def step(self) -> None:
         """Advance the fluid and the bodies by one time step dt."""
@@ -428,7 +428,7 @@ class Simulation:
         self._sort()
         out = np.zeros(tuple(g.inner + 1), dtype=np.float32)
         colour_field(st.x, st.rho, self._cell_start, g.dims, g.origin, g.cell, self.params.h,
-                     self.constants.c_poly6, self.params.mass, g.tile, out)
+                     self.constants.c_poly6, self.params.mass, out)
         return ColourField(origin=g.origin + g.cell, spacing=g.cell, values=out)
 
     def _collect_contacts(self) -> ContactLog:

@@ -56,16 +56,14 @@ def test_support_radius_gives_fifty_neighbours_on_lattice() -> None:
 
 
 @pytest.mark.parametrize("seed", [0, 1])
-@pytest.mark.parametrize("tile", [2, 3, 16, 64])
-def test_neighbour_list_equals_brute_force(seed: int, tile: int) -> None:
-    # tile 2 and 3 put most rows across a column side (the split-run path), 64 is row-major
+def test_neighbour_list_equals_brute_force(seed: int) -> None:
     rng = np.random.default_rng(seed)
     h = 0.05
     x = rng.uniform(0.0, 0.4, size=(1500, 3))
     x[:100] = x[100:200] + rng.normal(scale=1e-3, size=(100, 3))  # clustered pairs
-    spec = GridSpec.covering((0, 0, 0), (0.4, 0.4, 0.4), h, tile=tile)
+    spec = GridSpec.covering((0, 0, 0), (0.4, 0.4, 0.4), h)
     cell = np.zeros(len(x), dtype=np.int64)
-    bin_particles(x, spec.origin, spec.cell, spec.dims, cell, spec.tile)
+    bin_particles(x, spec.origin, spec.cell, spec.dims, cell)
     start = np.zeros(spec.ncells + 1, dtype=np.int64)
     order = np.zeros(len(x), dtype=np.int64)
     counting_sort(cell, start, order)
@@ -75,7 +73,7 @@ def test_neighbour_list_equals_brute_force(seed: int, tile: int) -> None:
     assert np.all(np.diff(cs) >= 0)  # sorted by cell, each cell contiguous
     nbr = np.zeros((len(x), 128), dtype=np.int32)
     cnt = np.zeros(len(x), dtype=np.int32)
-    most = build_neighbours(xs, spec.origin, start, spec.dims, h, nbr, cnt, spec.tile)
+    most = build_neighbours(xs, cs, start, spec.dims, h, nbr, cnt)
     assert most < 128
     ref = brute_force_neighbours(xs, h)
     for i in range(len(x)):
@@ -93,4 +91,4 @@ def test_neighbour_overflow_is_reported() -> None:
     xs = x[order]
     nbr = np.zeros((len(x), 16), dtype=np.int32)
     cnt = np.zeros(len(x), dtype=np.int32)
-    assert build_neighbours(xs, spec.origin, start, spec.dims, 0.05, nbr, cnt) == 199
+    assert build_neighbours(xs, cell[order], start, spec.dims, 0.05, nbr, cnt) == 199

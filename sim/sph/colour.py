@@ -4,14 +4,13 @@ for reconstructing the free surface as an isosurface (paper section 3.2)."""
 import numpy as np
 from numba import njit, prange
 
-from sim.sph.grid import cell_id
 from sim.sph.kernels import w_poly6
 
 
 @njit(cache=True, parallel=True, fastmath=True)
 def colour_field(x: np.ndarray, rho: np.ndarray, cell_start: np.ndarray, dims: np.ndarray,
                  origin: np.ndarray, cell: float, h: float, c_poly6: float, m: float,
-                 tile: int, out: np.ndarray) -> None:
+                 out: np.ndarray) -> None:
     """c(node) = sum_j (m / rho_j) W_poly6(node - x_j), eq. (1) with A = 1.
 
     Nodes are the corners of the interior cells: node (a, b, c) of `out` (shape
@@ -19,6 +18,8 @@ def colour_field(x: np.ndarray, rho: np.ndarray, cell_start: np.ndarray, dims: n
     in the 8 cells sharing that corner, read as 4 contiguous runs. k = (origin, cell, h, c_poly6, m).
     """
     h2 = h * h
+    nx = dims[0]
+    nxy = dims[0] * dims[1]
     ax, ay, az = out.shape
     for a in prange(ax):
         for b in range(ay):
@@ -30,12 +31,10 @@ def colour_field(x: np.ndarray, rho: np.ndarray, cell_start: np.ndarray, dims: n
                 s = 0.0
                 for dz in range(-1, 1):
                     for dy in range(-1, 1):
-                        for dx in range(-1, 1):
-                            cc = cell_id(ix + dx, iy + dy, iz + dz, dims, tile)
-                            for j in range(cell_start[cc], cell_start[cc + 1]):
-                                ddx = px - x[j, 0]
-                                ddy = py - x[j, 1]
-                                ddz = pz - x[j, 2]
-                                r2 = ddx * ddx + ddy * ddy + ddz * ddz
-                                s += w_poly6(r2, h2, c_poly6) / rho[j]
+                        base = ix + nx * (iy + dy) + nxy * (iz + dz)
+                        for j in range(cell_start[base - 1], cell_start[base + 1]):
+                            ddx = px - x[j, 0]
+                            ddy = py - x[j, 1]
+                            ddz = pz - x[j, 2]
+                            s += w_poly6(ddx * ddx + ddy * ddy + ddz * ddz, h2, c_poly6) / rho[j]
                 out[a, b, c] = m * s

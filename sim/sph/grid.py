@@ -1,24 +1,18 @@
-"""The LP grid (paper Fig. 1): cells of size h, a locality-preserving mapping of the cells to a
-linear order, each cell's particles stored contiguously and re-sorted in place every step, and
-the neighbour list built on it.
+"""The LP grid (paper Fig. 1): cells of size h, a locality-preserving cell order, each cell's
+particles stored contiguously and re-sorted in place every step, and the neighbour list built on it.
 
-The mapping: the grid (padded by one empty cell on every side) is cut into columns of
-TILE x TILE cells in x and y that run the full height; columns follow each other, and inside a
-column cells go x fastest, then y, then z. Inside a column the three cells (ix-1, ix, ix+1) of a
-row are consecutive, so a particle's 27 neighbouring cells are read as 9 contiguous runs (split
-in two at a column's side). A column's z-layers are small, so the cells a particle's
-neighbours come from stay in cache as the sweep moves on, at a million particles as at ten
-thousand; a plain row-major order (TILE = the whole grid) spills the cache once a z-layer of
-the grid is larger than it. Measured in benchmarks/grid_order.py, also against Morton order.
+Cell order: plain row-major (x fastest), on a grid padded by one empty cell on every side. With
+this order the three cells (ix-1, ix, ix+1) of a row are consecutive, so a particle's 27
+neighbouring cells are read as 9 contiguous runs of the particle arrays, with no bounds checks.
+Measured in benchmarks/grid_order.py: as fast as Morton order at 100k and 1M particles, and
+about 15% faster in the whole step than columns of 16 x 16 cells ordered one after another
+(a variant that keeps the sweep's working set small, but splits the runs at column sides).
 """
 
 from dataclasses import dataclass
 
 import numpy as np
 from numba import njit, prange
-
-# Cells per column side of the locality-preserving cell order (see the module docstring).
-TILE = 16
 
 
 @dataclass(frozen=True)
@@ -27,48 +21,33 @@ class GridSpec:
 
     origin: np.ndarray  # (3,) float64, lower corner of the padded grid, m
     cell: float  # cell edge = h, m
-    dims: np.ndarray  # (3,) int64 cell counts with the padding; x and y multiples of tile
-    inner: np.ndarray  # (3,) int64 cells covering the domain itself
-    tile: int = TILE  # cells per column side in x and y
+    dims: np.ndarray  # (3,) int64 cell counts including the one-cell padding on each side
+    inner: np.ndarray  # (3,) int64 cells covering the domain itself (dims - 2)
 
     @property
     def ncells(self) -> int:
         return int(self.dims[0] * self.dims[1] * self.dims[2])
 
     @staticmethod
-    def covering(lo, hi, cell: float, *, tile: int = TILE) -> "GridSpec":
+    def covering(lo, hi, cell: float) -> "GridSpec":
         """The padded grid of cells of edge `cell` that covers the box [lo, hi]."""
         lo = np.asarray(lo, dtype=np.float64)
         hi = np.asarray(hi, dtype=np.float64)
         inner = np.maximum(np.ceil((hi - lo) / cell - 1e-9).astype(np.int64), 1)
-        dims = inner + 2
-        if tile < 2:
-            msg = f"tile = {tile}: expected at least 2 cells per column side"
-            raise ValueError(msg)
-        dims[:2] = -(-dims[:2] // tile) * tile  # round x and y up to whole columns
-        return GridSpec(origin=lo - cell, cell=float(cell), dims=dims, inner=inner, tile=tile)
-
-
-@njit(cache=True, inline="always")
-def cell_id(ix: int, iy: int, iz: int, dims: np.ndarray, tile: int) -> int:
-    """Linear index of cell (ix, iy, iz): column (tx, ty), then z, then y, then x in the column."""
-    tx = ix // tile
-    ty = iy // tile
-    col = ty * (dims[0] // tile) + tx
-    return ((col * dims[2] + iz) * tile + (iy - ty * tile)) * tile + (ix - tx * tile)
+        return GridSpec(origin=lo - cell, cell=float(cell), dims=inner + 2, inner=inner)
 
 
 @njit(cache=True, parallel=True)
 def bin_particles(x: np.ndarray, origin: np.ndarray, cell: float, dims: np.ndarray,
-                  out_cell: np.ndarray, tile: int = TILE) -> None:
-    """Linear cell index of every particle; positions are clamped into the interior cells."""
+                  out_cell: np.ndarray) -> None:
+    """Linear cell index of every particle (x fastest); clamped into the interior cells."""
     inv = 1.0 / cell
     nx, ny, nz = dims[0], dims[1], dims[2]
     for i in prange(x.shape[0]):
         ix = min(max(int((x[i, 0] - origin[0]) * inv), 1), nx - 2)
         iy = min(max(int((x[i, 1] - origin[1]) * inv), 1), ny - 2)
         iz = min(max(int((x[i, 2] - origin[2]) * inv), 1), nz - 2)
-        out_cell[i] = cell_id(ix, iy, iz, dims, tile)
+        out_cell[i] = ix + nx * (iy + ny * iz)
 
 
 @njit(cache=True)
@@ -105,61 +84,37 @@ def gather(src: np.ndarray, order: np.ndarray, dst: np.ndarray) -> None:
         dst[k] = src[order[k]]
 
 
-@njit(cache=True, inline="always")
-def _scan_run(x, i, xi, yi, zi, s, e, h2, nbr, last, cnt):
-    """Test the sorted particles s..e-1 against particle i; branch-free: the index is always
-    written, the count advances only for a neighbour (about one candidate in six passes, an
-    unpredictable branch)."""
-    for j in range(s, e):
-        ddx = xi - x[j, 0]
-        ddy = yi - x[j, 1]
-        ddz = zi - x[j, 2]
-        r2 = ddx * ddx + ddy * ddy + ddz * ddz
-        nbr[i, min(cnt, last)] = j
-        cnt += (r2 < h2) & (j != i)
-    return cnt
-
-
 @njit(cache=True, parallel=True, fastmath=True)
-def build_neighbours(x: np.ndarray, origin: np.ndarray, cell_start: np.ndarray, dims: np.ndarray,
-                     h: float, nbr: np.ndarray, nbr_count: np.ndarray, tile: int = TILE) -> int:
+def build_neighbours(x: np.ndarray, cell: np.ndarray, cell_start: np.ndarray, dims: np.ndarray,
+                     h: float, nbr: np.ndarray, nbr_count: np.ndarray) -> int:
     """Neighbour list of every particle (all j != i with |x_i - x_j| < h) from the sorted arrays.
 
     nbr is (N, K): a particle with K or more neighbours still has its count recorded in
     nbr_count but only the first K-1 are reliable (column K-1 is the branch-free loop's
     scratch slot); returns the largest count, so the caller grows K while it is >= K.
+    The candidate loop is branch-free (the index is always written, the count advances only
+    for a neighbour): the distance test is unpredictable, about one candidate in six passes.
     """
     h2 = h * h
-    inv = 1.0 / h
-    nx, ny, nz = dims[0], dims[1], dims[2]
+    nx = dims[0]
+    nxy = dims[0] * dims[1]
     last = nbr.shape[1] - 1
     n = x.shape[0]
     most = np.zeros(n, dtype=np.int32)
     for i in prange(n):
         xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
-        ix = min(max(int((xi - origin[0]) * inv), 1), nx - 2)
-        iy = min(max(int((yi - origin[1]) * inv), 1), ny - 2)
-        iz = min(max(int((zi - origin[2]) * inv), 1), nz - 2)
+        c = cell[i]
         cnt = 0
         for dz in range(-1, 2):
             for dy in range(-1, 2):
-                a = cell_id(ix - 1, iy + dy, iz + dz, dims, tile)
-                c = cell_id(ix + 1, iy + dy, iz + dz, dims, tile)
-                if c == a + 2:  # the row's three cells are consecutive: one run
-                    cnt = _scan_run(x, i, xi, yi, zi, cell_start[a], cell_start[c + 1], h2, nbr,
-                                    last, cnt)
-                else:  # the row crosses a column side: two runs
-                    b = cell_id(ix, iy + dy, iz + dz, dims, tile)
-                    if b == a + 1:
-                        cnt = _scan_run(x, i, xi, yi, zi, cell_start[a], cell_start[b + 1], h2,
-                                        nbr, last, cnt)
-                        cnt = _scan_run(x, i, xi, yi, zi, cell_start[c], cell_start[c + 1], h2,
-                                        nbr, last, cnt)
-                    else:
-                        cnt = _scan_run(x, i, xi, yi, zi, cell_start[a], cell_start[a + 1], h2,
-                                        nbr, last, cnt)
-                        cnt = _scan_run(x, i, xi, yi, zi, cell_start[b], cell_start[c + 1], h2,
-                                        nbr, last, cnt)
+                base = c + dy * nx + dz * nxy
+                for j in range(cell_start[base - 1], cell_start[base + 2]):
+                    ddx = xi - x[j, 0]
+                    ddy = yi - x[j, 1]
+                    ddz = zi - x[j, 2]
+                    r2 = ddx * ddx + ddy * ddy + ddz * ddz
+                    nbr[i, min(cnt, last)] = j
+                    cnt += (r2 < h2) & (j != i)
         nbr_count[i] = cnt
         most[i] = cnt
     return most.max() if n > 0 else 0
