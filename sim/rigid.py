@@ -2,11 +2,30 @@
 
 from __future__ import annotations
 
+import os
+import sys
 from dataclasses import dataclass
 
 import numpy as np
-import pybullet as p
 import trimesh
+
+
+def _import_pybullet():
+    """pybullet prints its build time on stdout when imported: keep tsim's output clean."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 1)
+        import pybullet
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+        os.close(devnull)
+    return pybullet
+
+
+p = _import_pybullet()
 
 __all__ = ["COLLISION_MARGIN", "RigidContacts", "RigidWorld"]
 

@@ -4,6 +4,7 @@ import math
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numba
 import numpy as np
@@ -46,6 +47,9 @@ from sim.state import (
     RigidContactLog,
     SurfaceKind,
 )
+
+if TYPE_CHECKING:
+    import trimesh
 
 # Relaxation of the Jacobi pair projection: < 1 so that summed corrections do not overshoot.
 PAIR_RELAXATION = 0.5
@@ -517,6 +521,37 @@ class Simulation:
     @property
     def surface_names(self) -> tuple[str, ...]:
         return tuple(s.name for s in self.surfaces)
+
+    def surface_meshes(self) -> dict[str, "trimesh.Trimesh"]:
+        """Every mesh surface by name: terrain and structures in world coordinates (scaled and
+        docked), bodies in their body frame (centre of mass at the origin; the frame's body pose
+        places them). The walls are the domain box's sides and floor, not a mesh."""
+        out = {name: mesh.copy() for name, mesh, _ in self._static_meshes}
+        for i, b in enumerate(self.scene.bodies):
+            out[b.name] = self.rigid.body_surface_mesh(i).copy()
+        return out
+
+    def metadata(self) -> dict:
+        """Everything a recording stores about the run: the fully resolved scene, the derived
+        parameters, the surface table, the domain, the frame timing (plain JSON-able types)."""
+        from sim.scene import scene_to_dict
+
+        p = self.params.as_dict()
+        return {
+            "scene": scene_to_dict(self.scene),
+            "scene_file": str(self.scene.source) if self.scene.source else None,
+            "derived": {k: float(v) if isinstance(v, (float, np.floating)) else int(v)
+                        for k, v in p.items()},
+            "surfaces": [{"id": s.id, "name": s.name, "kind": s.kind.name.lower()}
+                         for s in self.surfaces],
+            "domain": {"min": self.domain_lo.tolist(), "max": self.domain_hi.tolist(),
+                       "walls": self.walls.surface >= 0},
+            "grid": {"origin": self.grid.origin.tolist(), "cell": self.grid.cell,
+                     "dims": self.grid.dims.tolist()},
+            "time": {"dt": self.dt, "steps_per_frame": self.steps_per_frame,
+                     "frame_interval": self.frame_interval, "frames": self.n_frames},
+            "particles": self.initial_particles,
+        }
 
     def close(self) -> None:
         self.rigid.close()
