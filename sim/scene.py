@@ -33,7 +33,9 @@ Vec3 = tuple[float, float, float]
 
 _NAME_RE = re.compile(r"[A-Za-z0-9_.-]+")
 _RESERVED_NAMES = ("walls", "terrain")
-_BYTES_PER_PARTICLE = 1200  # rough memory cost of one fluid particle over a whole run, bytes
+# memory of one fluid particle over a run, bytes: peak RSS per particle measured by
+# benchmarks/step.py at 1M particles was 1588 (solver arrays, neighbour list, contact slots)
+_BYTES_PER_PARTICLE = 1600
 _MAX_PARTICLES = 2**31 - 1  # particle indices are int32
 _REQUIRED_HINTS = {
     "name": "a name of letters, digits, '_', '.', '-'",

@@ -105,6 +105,10 @@ class Simulation:
             numba.set_num_threads(int(threads))
         self.scene = scene
         self._t_start = time.perf_counter()
+        if scene.fluid.coupling != "constraints":
+            msg = (f"{self._src}: fluid.coupling = {scene.fluid.coupling!r}: the paper's "
+                   "every-particle-a-Bullet-sphere mode is not built yet; expected 'constraints'")
+            raise SceneError(msg)
         try:
             self._build_solids_geometry()
         except SceneError as e:  # mesh errors name the key and the mesh file; add the scene file
@@ -291,6 +295,15 @@ class Simulation:
         self._flag = np.zeros(n, dtype=np.int8)
         self._slots = empty_slots(n)
 
+    def _shrink(self, n: int) -> None:
+        """After particles are removed: the scratch arrays become views of their first n rows
+        (leading rows of C-contiguous arrays stay contiguous), so a steady outflow costs no
+        reallocation."""
+        for name in ("_cell", "_cell_sorted", "_order", "_nbr", "_nbr_count", "_a", "_xp",
+                     "_tmp3", "_ids_tmp", "_flag"):
+            setattr(self, name, getattr(self, name)[:n])
+        self._slots = type(self._slots)(*(a[:n] for a in self._slots))
+
     # ------------------------------------------------------------------ the time step
     def _sort(self) -> None:
         """1. LP grid: bin, counting sort, re-store the particles cell by cell."""
@@ -415,7 +428,7 @@ class Simulation:
             st.rho = st.rho[keep].copy()
             st.p = st.p[keep].copy()
             st.ids = st.ids[keep].copy()
-            self._alloc(st.n)
+            self._shrink(st.n)
         if vmax2 > self.params.runaway_speed**2:
             msg = (f"numerical blow-up at t = {self.time:.6g} s (step {self.step_count}): a "
                    f"particle reached {math.sqrt(vmax2):.4g} m/s, more than "
