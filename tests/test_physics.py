@@ -77,10 +77,10 @@ def test_tank_floor_impulse_equals_weight(settled_tank) -> None:
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "known defect: in the settled tank the SPH pressure of the bulk is ~16-20% above "
-    "hydrostatic (slope 1.16-1.2 rho g, floor value 1.1-1.2 rho g H over 50 frames); the bulk "
-    "settles into a clumped packing (nearest neighbour 0.84 spacing at 0.95 of the HCP number "
-    "density) in which the symmetric spiky gradient under-estimates grad p"))
+    "known defect: with ~50 neighbours the settled bulk clumps (pairing: nearest neighbour at "
+    "the pair-constraint distance, number density 0.88 of HCP) and its SPH pressure is 16-20% "
+    "above hydrostatic (slope 1.19 rho g, floor 1.11 rho g H); with neighbours = 30 the same "
+    "tank gives 1.03 and 0.985"))
 def test_tank_bottom_pressure_is_hydrostatic(settled_tank) -> None:
     # SPH pressure of the particles in the tank's middle, away from the walls (whose
     # under-sampled layers the constraints hold), fitted by p = a + b z in every settled frame

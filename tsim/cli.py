@@ -3,6 +3,7 @@
 import argparse
 import sys
 import time
+import warnings
 from collections.abc import Sequence
 
 import numpy as np
@@ -52,9 +53,118 @@ def _simulate(args: argparse.Namespace) -> int:
     print(f"{scene.run.name}: {total} frames, t = {last.time if last else 0:.4g} s, {steps} steps in "
           f"{wall:.1f} s wall, {last.stats.particles if last else 0} particles "
           f"({last.stats.lost if last else 0} lost)")
+    _print_impulses(sim.surface_names, impulse)
+    return 0
+
+
+class _ParagraphFormatter(argparse.HelpFormatter):
+    """Wraps the description paragraph by paragraph (blank lines kept), unlike the default."""
+
+    def _fill_text(self, text: str, width: int, indent: str) -> str:
+        return "\n\n".join(super(_ParagraphFormatter, self)._fill_text(p, width, indent)
+                           for p in text.split("\n\n"))
+
+
+def _print_impulses(names, impulse) -> None:
     print("impulse on each surface since t = 0 (N s):")
-    for s, j in zip(sim.surfaces, impulse, strict=True):
-        print(f"  {s.name:<16} |J| = {np.linalg.norm(j):10.4g}   J = [{j[0]:.4g}, {j[1]:.4g}, {j[2]:.4g}]")
+    for name, j in zip(names, impulse, strict=True):
+        print(f"  {name:<16} |J| = {np.linalg.norm(j):10.4g}   J = [{j[0]:.4g}, {j[1]:.4g}, {j[2]:.4g}]")
+
+
+def _record(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from record.recorder import record
+    from sim.scene import SceneError, load_scene, with_overrides
+
+    try:
+        scene = with_overrides(load_scene(args.scene), duration=args.duration)
+    except SceneError as e:
+        print(f"tsim: error: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    out = Path(args.output) if args.output else Path("runs") / f"{scene.run.name}.mcap"
+    if out.exists() and out.is_dir():
+        print(f"tsim: error: -o {out}: is a directory, expected an .mcap file path", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    if not args.quiet:
+        print(f"tsim {__version__}: recording {scene.run.name} to {out}"
+              + (f" and {out.with_suffix('.rrd')}" if args.rerun == "save" else "")
+              + (f" (Rerun: {args.rerun})" if args.rerun in ("spawn", "serve") else ""),
+              file=sys.stderr)
+    try:
+        result = record(scene, out=out, rerun=args.rerun, frames=args.frames, threads=args.threads,
+                        progress=not args.quiet)
+    except SceneError as e:
+        print(f"tsim: error: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:  # before the recording started: nothing was written
+        print("tsim: interrupted", file=sys.stderr)
+        return 130
+    except OSError as e:
+        print(f"tsim: error: cannot write {out}: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    files = f"{result.mcap_path}" + (f", {result.rrd_path}" if result.rrd_path else "")
+    if result.status == "blowup":
+        print(f"tsim: error: {result.message}", file=sys.stderr)
+        print(f"tsim: kept the {result.frames} frames before it in {files}", file=sys.stderr)
+        return EXIT_BLOWUP
+    if result.status == "interrupted":
+        print(f"tsim: {result.message}: {result.frames} frames (t = {result.sim_time:.4g} s) kept in "
+              f"{files}", file=sys.stderr)
+        return result.exit_code
+    last = result.last_frame
+    print(f"{scene.run.name}: {result.frames} frames, t = {result.sim_time:.4g} s, "
+          f"{last.stats.steps if last else 0} steps in {result.wall_time:.1f} s wall -> {files}")
+    _print_impulses(result.surface_names, result.surface_impulse)
+    return 0
+
+
+def _view(args: argparse.Namespace) -> int:
+    from record.reader import RecordingWarning
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RecordingWarning)  # printed from run.warnings instead
+        return _view_run(args)
+
+
+def _view_run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from tqdm import tqdm
+
+    from record.reader import RecordingError, RunReader
+
+    try:
+        run = RunReader(args.run)
+    except RecordingError as e:
+        print(f"tsim: error: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    for w in run.warnings:
+        print(f"tsim: warning: {run.path}: {w}", file=sys.stderr)
+    seen = len(run.warnings)
+    with run:
+        from record.rerun_log import RerunLogger, open_stream
+
+        rrd = Path(args.save) if args.save else None
+        if rrd is not None:
+            rrd.parent.mkdir(parents=True, exist_ok=True)
+        name = run.metadata["scene"]["run"]["name"]
+        stream = open_stream("save" if rrd is not None else "spawn", name=name, rrd_path=rrd)
+        logger = RerunLogger(stream, metadata=run.metadata, meshes=run.meshes())
+        try:
+            with tqdm(total=run.frame_count, unit="frame", disable=args.quiet, file=sys.stderr) as bar:
+                for frame in run.frames():
+                    logger.log_frame(frame)
+                    bar.update(1)
+        except KeyboardInterrupt:
+            print("tsim: interrupted", file=sys.stderr)
+            return 130
+        finally:
+            logger.close()
+            for w in run.warnings[seen:]:
+                print(f"tsim: warning: {run.path}: {w}", file=sys.stderr)
+    if rrd is not None:
+        print(f"{run.path}: {run.frame_count} frames -> {rrd}")
     return 0
 
 
@@ -82,16 +192,62 @@ def build_parser() -> argparse.ArgumentParser:
                    help="numba threads (default: all cores)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_simulate)
+
+    p = sub.add_parser(
+        "record",
+        help="run a scene and record every frame to MCAP (and Rerun)",
+        formatter_class=_ParagraphFormatter,
+        description="Run SCENE.toml (to the end, or --duration / --frames) and record every output "
+        "frame to an MCAP file, the source of truth: fluid particles, contact impulses, rigid "
+        "contacts, colour field, body poses and run statistics (Foxglove schemas, log times in "
+        "simulated nanoseconds), with the scene, its meshes and the run's parameters. The same "
+        "frames go to Rerun unless --rerun off.\n\n"
+        "Nothing is lost: Ctrl-C (SIGINT) or SIGTERM stops the run and finishes the files with "
+        "every completed frame; after a numerical blow-up the frames before it are kept; after "
+        "SIGKILL every finished frame is still readable.\n\n"
+        "Exit codes: 0 done, 2 bad scene or output path, 3 numerical blow-up, 130 SIGINT, "
+        "143 SIGTERM (128 + the signal).",
+    )
+    p.add_argument("scene", metavar="SCENE.toml", help="the scene file (TOML, SI units, z up)")
+    p.add_argument("-o", "--output", default=None, metavar="OUT.mcap",
+                   help="the MCAP file to write (default: runs/<run.name>.mcap; folders are created)")
+    p.add_argument("--duration", type=float, default=None, metavar="S",
+                   help="simulated seconds to run instead of the scene's run.duration")
+    p.add_argument("--frames", type=int, default=None, metavar="N",
+                   help="stop after N output frames (frame 0 is the initial state)")
+    p.add_argument("--rerun", choices=("off", "save", "spawn", "serve"), default="save",
+                   help="also log to Rerun: 'save' (default) writes OUT.rrd beside the .mcap; "
+                   "'spawn' opens the Rerun viewer; 'serve' serves the run live with a web viewer on "
+                   "127.0.0.1 and prints its URL; 'off' writes the MCAP file only")
+    p.add_argument("--threads", type=int, default=None, metavar="N",
+                   help="numba threads (default: all cores)")
+    p.add_argument("-q", "--quiet", action="store_true",
+                   help="no progress bar (frames, simulated time, wall time, ETA) and no banner")
+    p.set_defaults(func=_record)
+
+    p = sub.add_parser(
+        "view",
+        help="show a recorded run (MCAP) in Rerun",
+        description="Rebuild the Rerun recording of RUN.mcap (written by `tsim record`) from the "
+        "MCAP file alone and open it in the Rerun viewer, or save it as an .rrd file. A file whose "
+        "writer was killed is read up to its last complete frame. Exit codes: 0 done, 2 not a "
+        "tsim recording.",
+    )
+    p.add_argument("run", metavar="RUN.mcap", help="a recording written by `tsim record`")
+    p.add_argument("--save", default=None, metavar="OUT.rrd",
+                   help="write the Rerun recording to OUT.rrd instead of spawning the viewer")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_view)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if args.duration is not None and not args.duration > 0:
+    if getattr(args, "duration", None) is not None and not args.duration > 0:
         print(f"tsim: error: --duration {args.duration}: expected a number of seconds > 0",
               file=sys.stderr)
         return EXIT_BAD_INPUT
-    if args.frames is not None and args.frames < 1:
+    if getattr(args, "frames", None) is not None and args.frames < 1:
         print(f"tsim: error: --frames {args.frames}: expected an integer >= 1", file=sys.stderr)
         return EXIT_BAD_INPUT
     return args.func(args)
