@@ -2,30 +2,42 @@
 
 from __future__ import annotations
 
+import ctypes
 import os
 import sys
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
 import trimesh
 
+_LIBC = ctypes.CDLL(None)
 
-def _import_pybullet():
-    """pybullet prints its build time on stdout when imported: keep tsim's output clean."""
+
+@contextmanager
+def _quiet_stdout():
+    """pybullet's C side prints its build time when it loads and when a client connects: keep
+    tsim's output (which scripts read) clean by pointing file descriptors 1 and 2 at /dev/null
+    meanwhile."""
     sys.stdout.flush()
-    saved = os.dup(1)
+    sys.stderr.flush()
+    saved = [os.dup(1), os.dup(2)]
     devnull = os.open(os.devnull, os.O_WRONLY)
     try:
         os.dup2(devnull, 1)
-        import pybullet
+        os.dup2(devnull, 2)
+        yield
     finally:
-        os.dup2(saved, 1)
-        os.close(saved)
+        _LIBC.fflush(None)  # C stdio buffers the banner when stdout is not a terminal
+        os.dup2(saved[0], 1)
+        os.dup2(saved[1], 2)
+        for fd in saved:
+            os.close(fd)
         os.close(devnull)
-    return pybullet
 
 
-p = _import_pybullet()
+with _quiet_stdout():
+    import pybullet as p
 
 __all__ = ["COLLISION_MARGIN", "RigidContacts", "RigidWorld"]
 
@@ -134,7 +146,8 @@ class RigidWorld:
             msg = f"rigid time step must be positive and finite, got {dt}"
             raise ValueError(msg)
         self.dt = dt
-        self._cid = p.connect(p.DIRECT)
+        with _quiet_stdout():
+            self._cid = p.connect(p.DIRECT)
         if self._cid < 0:
             msg = "could not start a pybullet DIRECT client"
             raise RuntimeError(msg)

@@ -1,0 +1,419 @@
+"""RunWriter: one tsim run as an MCAP file of Foxglove schemas, one chunk per output frame.
+
+Layout of the file (the names are in record/topics.py):
+
+* header; metadata records `tsim`, `scene`, `derived`, `surfaces`, `run`; one binary-PLY
+  attachment per surface mesh. They come first so that a file whose writer was killed still
+  says what it holds.
+* chunk 1: every schema and channel, and the static `/scene` (foxglove.SceneUpdate) at t = 0.
+* one chunk per frame with exactly one message on every topic of PER_FRAME_TOPICS, all at
+  log_time = publish_time = round(frame.time * 1e9) (simulated time, integer ns), /stats last.
+* on close: a `result` metadata record (status, message, frames), then the summary (schemas,
+  channels, statistics, chunk / attachment / metadata indexes) and the footer.
+
+Chunking: mcap's Writer closes a chunk only when it outgrows `chunk_size`, which would split a
+frame across chunks or merge several. We give it an unreachable chunk_size and end the chunk
+ourselves after every frame with `Writer.flush()` (finishes the chunk in progress, writes its
+message indexes, flushes the Python file object into the OS). So the chunk index finds frame k
+directly, and a writer killed by SIGKILL leaves every finished frame in the OS's page cache,
+readable by the stream reader (record/reader.py) - only a power loss could lose it (no fsync
+unless asked for: it costs a disk round-trip per frame).
+"""
+
+import json
+import math
+import os
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from foxglove_schemas_protobuf.Color_pb2 import Color
+from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
+from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
+from foxglove_schemas_protobuf.KeyValuePair_pb2 import KeyValuePair
+from foxglove_schemas_protobuf.LinePrimitive_pb2 import LinePrimitive
+from foxglove_schemas_protobuf.PackedElementField_pb2 import PackedElementField
+from foxglove_schemas_protobuf.PointCloud_pb2 import PointCloud
+from foxglove_schemas_protobuf.Pose_pb2 import Pose
+from foxglove_schemas_protobuf.Quaternion_pb2 import Quaternion
+from foxglove_schemas_protobuf.SceneEntity_pb2 import SceneEntity
+from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+from foxglove_schemas_protobuf.TriangleListPrimitive_pb2 import TriangleListPrimitive
+from foxglove_schemas_protobuf.Vector3_pb2 import Vector3
+from foxglove_schemas_protobuf.VoxelGrid_pb2 import VoxelGrid
+from google.protobuf.timestamp_pb2 import Timestamp
+from mcap.well_known import MessageEncoding, SchemaEncoding
+from mcap.writer import LIBRARY_IDENTIFIER, CompressionType
+from mcap.writer import Writer as McapWriter
+from mcap_protobuf.schema import build_file_descriptor_set
+
+from record import topics as T
+from sim.state import Frame
+from tsim import __version__
+
+_NT = PackedElementField.NumericType
+_NUMPY_TYPES = {_NT.UINT8: "u1", _NT.INT8: "i1", _NT.UINT16: "<u2", _NT.INT16: "<i2",
+                _NT.UINT32: "<u4", _NT.INT32: "<i4", _NT.FLOAT32: "<f4", _NT.FLOAT64: "<f8"}
+
+# Packed point layouts (name, type), in byte order. Positions and impulses of contacts are
+# float64: the analysis sums impulses over thousands of records and must get the simulator's
+# totals back; normals are unit vectors, float32 is plenty. The fluid is float32 throughout
+# (it is most of the file; float32 resolves 0.1 um at 1 km).
+FLUID_FIELDS = (("x", _NT.FLOAT32), ("y", _NT.FLOAT32), ("z", _NT.FLOAT32),
+                ("vx", _NT.FLOAT32), ("vy", _NT.FLOAT32), ("vz", _NT.FLOAT32),
+                ("rho", _NT.FLOAT32), ("p", _NT.FLOAT32), ("id", _NT.UINT32))
+_CONTACT_HEAD = (("x", _NT.FLOAT64), ("y", _NT.FLOAT64), ("z", _NT.FLOAT64),
+                 ("nx", _NT.FLOAT32), ("ny", _NT.FLOAT32), ("nz", _NT.FLOAT32),
+                 ("jx", _NT.FLOAT64), ("jy", _NT.FLOAT64), ("jz", _NT.FLOAT64), ("j", _NT.FLOAT64))
+CONTACT_FIELDS = (*_CONTACT_HEAD, ("surface", _NT.INT32), ("face", _NT.INT32), ("t", _NT.FLOAT64),
+                  ("count", _NT.INT32))
+RIGID_CONTACT_FIELDS = (*_CONTACT_HEAD, ("body_a", _NT.INT32), ("body_b", _NT.INT32),
+                        ("t", _NT.FLOAT64))
+COLOUR_FIELD = "colour"  # the one float32 field of /colour_field
+
+STATS_JSON_SCHEMA = {
+    "title": T.STATS_SCHEMA,
+    "description": "Per-frame run statistics of tsim (sim.state.FrameStats)",
+    "type": "object",
+    "properties": {
+        "t": {"type": "number", "description": "simulated time, s"},
+        "frame": {"type": "integer", "description": "frame index (0: the initial state)"},
+        "steps": {"type": "integer", "description": "time steps taken since the start"},
+        "dt": {"type": "number", "description": "time step, s"},
+        "particles": {"type": "integer", "description": "fluid particles alive"},
+        "lost": {"type": "integer", "description": "particles removed so far (left the domain)"},
+        "kinetic_energy": {"type": "number", "description": "fluid kinetic energy, J"},
+        "max_speed": {"type": "number", "description": "fastest particle, m/s"},
+        "wall_time": {"type": "number", "description": "wall-clock seconds since the run started"},
+    },
+    "required": ["t", "frame", "steps", "dt", "particles", "lost", "kinetic_energy", "max_speed",
+                 "wall_time"],
+}
+_VEC3_LIST = {"type": "array", "items": {"type": "array", "items": {"type": "number"},
+                                          "minItems": 3, "maxItems": 3}}
+BODY_VELOCITIES_JSON_SCHEMA = {
+    "title": T.BODY_VELOCITIES_SCHEMA,
+    "description": "Velocities of the dynamic bodies (centre of mass), in the order of `names`; "
+    "their poses are on /bodies",
+    "type": "object",
+    "properties": {
+        "names": {"type": "array", "items": {"type": "string"}},
+        "velocity": {**_VEC3_LIST, "description": "linear velocity, world, m/s"},
+        "angular_velocity": {**_VEC3_LIST, "description": "angular velocity, world, rad/s"},
+    },
+    "required": ["names", "velocity", "angular_velocity"],
+}
+
+_COLOURS = {  # RGBA of the scene entities
+    "walls": (0.55, 0.6, 0.65, 1.0),
+    "terrain": (0.76, 0.7, 0.5, 1.0),
+    "structure": (0.6, 0.6, 0.62, 1.0),
+    "body": (0.9, 0.45, 0.15, 1.0),
+}
+# The domain box's 12 edges as corner index pairs; corner i has x from bit 0, y bit 1, z bit 2.
+_BOX_EDGES = ((0, 1), (2, 3), (4, 5), (6, 7), (0, 2), (1, 3), (4, 6), (5, 7),
+              (0, 4), (1, 5), (2, 6), (3, 7))
+
+
+def to_ns(t: float) -> int:
+    """Simulated seconds as the integer nanoseconds of MCAP log / publish times."""
+    return int(round(t * 1e9))
+
+
+def packed_dtype(fields) -> np.dtype:
+    """The numpy structured dtype of a packed (unaligned, little-endian) point layout."""
+    return np.dtype([(name, _NUMPY_TYPES[kind]) for name, kind in fields])
+
+
+def _packed_fields(fields) -> list[PackedElementField]:
+    dt = packed_dtype(fields)
+    return [PackedElementField(name=name, offset=dt.fields[name][1], type=kind)
+            for name, kind in fields]
+
+
+def _timestamp(ns: int) -> Timestamp:
+    return Timestamp(seconds=ns // 1_000_000_000, nanos=ns % 1_000_000_000)
+
+
+def _identity_pose(position=(0.0, 0.0, 0.0)) -> Pose:
+    # always a full pose: a PointCloud without one fails Rerun's MCAP import (`rerun rrd verify`)
+    x, y, z = (float(c) for c in position)
+    return Pose(position=Vector3(x=x, y=y, z=z), orientation=Quaternion(x=0.0, y=0.0, z=0.0, w=1.0))
+
+
+def _color(rgba) -> Color:
+    r, g, b, a = rgba
+    return Color(r=r, g=g, b=b, a=a)
+
+
+def _json_map(values: dict[str, Any]) -> dict[str, str]:
+    """A dict as an mcap metadata map: every value JSON-encoded (exact for floats)."""
+    return {str(k): json.dumps(v) for k, v in values.items()}
+
+
+class RunWriter:
+    """Writes one run as an MCAP file; a context manager that always finishes the file.
+
+        with RunWriter(path, metadata=sim.metadata(), meshes=sim.surface_meshes()) as w:
+            for frame in sim.frames():
+                w.write_frame(frame)
+
+    `metadata` is Simulation.metadata(), `meshes` Simulation.surface_meshes(). Each
+    write_frame() ends in a finished chunk flushed to the OS (see the module docstring).
+    """
+
+    def __init__(self, path: str | Path, *, metadata: dict, meshes: dict, compression: str = "zstd",
+                 fsync: bool = False) -> None:
+        self.path = Path(path)
+        self.frames_written = 0
+        self._fsync = fsync
+        self._closed = False
+        self._stream = open(self.path, "wb")  # closed by close(), or below if set-up fails
+        try:
+            self._writer = McapWriter(
+                self._stream,
+                chunk_size=sys.maxsize,  # never closes a chunk by itself: we end one per frame
+                compression={"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
+                             "none": CompressionType.NONE}[compression],
+            )
+            self._writer.start(profile="", library=f"tsim/{__version__}; {LIBRARY_IDENTIFIER}")
+            self._write_metadata(metadata)
+            for name, mesh in meshes.items():
+                self._add_mesh(name, mesh)
+            self._channels = self._register_channels()
+            self._write_scene(metadata, meshes)
+            self._end_chunk()
+        except BaseException:
+            self._stream.close()
+            raise
+
+    # ------------------------------------------------------------------ set-up
+    def _write_metadata(self, metadata: dict) -> None:
+        md = dict(metadata)
+        self._writer.add_metadata(T.META_TSIM, {"version": __version__, "format": T.FORMAT})
+        self._writer.add_metadata(T.META_SCENE, _json_map(md.pop("scene")))
+        self._writer.add_metadata(T.META_DERIVED, _json_map(md.pop("derived")))
+        surfaces = md.pop("surfaces")
+        self._writer.add_metadata(T.META_SURFACES, {
+            str(s["id"]): json.dumps({"name": s["name"], "kind": s["kind"]}) for s in surfaces})
+        self._writer.add_metadata(T.META_RUN, _json_map(md))
+
+    def _add_mesh(self, name: str, mesh) -> None:
+        from trimesh.exchange.ply import export_ply
+
+        self._writer.add_attachment(create_time=0, log_time=0, name=T.mesh_attachment_name(name),
+                                    media_type=T.MESH_MEDIA_TYPE,
+                                    data=export_ply(mesh, encoding="binary"))
+
+    def _register_channels(self) -> dict[str, int]:
+        w = self._writer
+
+        def proto(cls) -> int:
+            return w.register_schema(name=cls.DESCRIPTOR.full_name, encoding=SchemaEncoding.Protobuf,
+                                     data=build_file_descriptor_set(cls).SerializeToString())
+
+        def jsonschema(schema: dict) -> int:
+            return w.register_schema(name=schema["title"], encoding=SchemaEncoding.JSONSchema,
+                                     data=json.dumps(schema).encode())
+
+        cloud = proto(PointCloud)
+        schemas = {
+            T.SCENE: (proto(SceneUpdate), MessageEncoding.Protobuf),
+            T.FLUID: (cloud, MessageEncoding.Protobuf),
+            T.CONTACTS: (cloud, MessageEncoding.Protobuf),
+            T.RIGID_CONTACTS: (cloud, MessageEncoding.Protobuf),
+            T.COLOUR_FIELD: (proto(VoxelGrid), MessageEncoding.Protobuf),
+            T.BODIES: (proto(FrameTransforms), MessageEncoding.Protobuf),
+            T.BODY_VELOCITIES: (jsonschema(BODY_VELOCITIES_JSON_SCHEMA), MessageEncoding.JSON),
+            T.STATS: (jsonschema(STATS_JSON_SCHEMA), MessageEncoding.JSON),
+        }
+        return {topic: w.register_channel(topic=topic, message_encoding=enc, schema_id=sid)
+                for topic, (sid, enc) in schemas.items()}
+
+    def _write_scene(self, metadata: dict, meshes: dict) -> None:
+        stamp = _timestamp(0)
+        entities = []
+        for s in metadata["surfaces"]:
+            name, kind = s["name"], s["kind"]
+            ent = SceneEntity(timestamp=stamp, frame_id=T.WORLD_FRAME, id=name, metadata=[
+                KeyValuePair(key="surface", value=str(s["id"])), KeyValuePair(key="kind", value=kind)])
+            if kind == "walls":
+                ent.lines.append(_box_lines(metadata["domain"]["min"], metadata["domain"]["max"]))
+            elif name in meshes:
+                if kind == "body":  # bodies' meshes are in their body frame, which /bodies moves
+                    ent.frame_id = T.body_frame(name)
+                    ent.frame_locked = True
+                ent.triangles.append(_triangles(meshes[name], _COLOURS.get(kind, _COLOURS["structure"])))
+            entities.append(ent)
+        self._message(T.SCENE, 0, SceneUpdate(entities=entities).SerializeToString())
+
+    # ------------------------------------------------------------------ frames
+    def _message(self, topic: str, ns: int, data: bytes) -> None:
+        self._writer.add_message(channel_id=self._channels[topic], log_time=ns, data=data,
+                                 publish_time=ns)
+
+    def _end_chunk(self) -> None:
+        if hasattr(self._writer, "flush"):  # mcap >= 1.3: finishes the chunk and flushes the stream
+            self._writer.flush()
+        else:
+            self._writer._Writer__finalize_chunk()  # older mcap: the same, by hand
+            self._stream.flush()
+        if self._fsync:
+            os.fsync(self._stream.fileno())
+
+    def write_frame(self, frame: Frame) -> None:
+        """Write one frame as one chunk: every per-frame topic once, /stats last."""
+        if self._closed:
+            raise ValueError(f"{self.path}: RunWriter is closed")
+        ns = to_ns(frame.time)
+        # serialise everything first: an exception here leaves nothing of the frame in the file
+        msgs = [
+            (T.FLUID, _fluid_cloud(frame, ns)),
+            (T.CONTACTS, _contact_cloud(frame.contacts, ns)),
+            (T.RIGID_CONTACTS, _rigid_cloud(frame.rigid_contacts, ns)),
+            (T.COLOUR_FIELD, _voxel_grid(frame.colour, ns)),
+            (T.BODIES, _transforms(frame.bodies, ns)),
+            (T.BODY_VELOCITIES, json.dumps({
+                "names": list(frame.bodies.names),
+                "velocity": np.asarray(frame.bodies.velocity, dtype=float).tolist(),
+                "angular_velocity": np.asarray(frame.bodies.angular_velocity, dtype=float).tolist(),
+            }).encode()),
+            (T.STATS, json.dumps(_stats_dict(frame)).encode()),
+        ]
+        for topic, data in msgs:
+            self._message(topic, ns, data)
+        self._end_chunk()
+        self.frames_written += 1
+
+    # ------------------------------------------------------------------ finish
+    def close(self, *, status: str = "complete", message: str = "") -> None:
+        """Finish the file: a `result` metadata record, the summary, the footer. Idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self._writer.add_metadata(T.META_RESULT, {"status": status, "message": message,
+                                                 "frames": str(self.frames_written)})
+            self._writer.finish()
+        finally:
+            self._stream.close()
+
+    def __enter__(self) -> "RunWriter":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.close(status="aborted", message=f"{exc_type.__name__}: {exc}")
+
+
+# ---------------------------------------------------------------------- message builders
+def _cloud(arr: np.ndarray, fields, ns: int) -> bytes:
+    return PointCloud(timestamp=_timestamp(ns), frame_id=T.WORLD_FRAME, pose=_identity_pose(),
+                      point_stride=arr.dtype.itemsize, fields=_packed_fields(fields),
+                      data=arr.tobytes()).SerializeToString()
+
+
+def _fluid_cloud(frame: Frame, ns: int) -> bytes:
+    f = frame.fluid
+    arr = np.empty(f.n, dtype=packed_dtype(FLUID_FIELDS))
+    for d, c in enumerate("xyz"):
+        arr[c] = f.x[:, d]
+        arr["v" + c] = f.v[:, d]
+    arr["rho"] = f.rho
+    arr["p"] = f.p
+    arr["id"] = f.ids
+    return _cloud(arr, FLUID_FIELDS, ns)
+
+
+def _contact_head(arr: np.ndarray, point, normal, impulse) -> None:
+    for d, c in enumerate("xyz"):
+        arr[c] = point[:, d]
+        arr["n" + c] = normal[:, d]
+        arr["j" + c] = impulse[:, d]
+    arr["j"] = np.linalg.norm(impulse, axis=1)
+
+
+def _contact_cloud(c, ns: int) -> bytes:
+    arr = np.empty(c.n, dtype=packed_dtype(CONTACT_FIELDS))
+    _contact_head(arr, c.point, c.normal, c.impulse)
+    arr["surface"] = c.surface
+    arr["face"] = c.face
+    arr["t"] = c.t
+    arr["count"] = c.count
+    return _cloud(arr, CONTACT_FIELDS, ns)
+
+
+def _rigid_cloud(rc, ns: int) -> bytes:
+    arr = np.empty(len(rc.t), dtype=packed_dtype(RIGID_CONTACT_FIELDS))
+    _contact_head(arr, np.asarray(rc.point).reshape(-1, 3), np.asarray(rc.normal).reshape(-1, 3),
+                  np.asarray(rc.impulse).reshape(-1, 3))
+    arr["body_a"] = rc.body_a
+    arr["body_b"] = rc.body_b
+    arr["t"] = rc.t
+    return _cloud(arr, RIGID_CONTACT_FIELDS, ns)
+
+
+def _voxel_grid(colour, ns: int) -> bytes:
+    """The colour field as a VoxelGrid: voxel (a, b, c) has its lower corner at the node
+    origin + (a, b, c) * spacing and holds that node's value. No field (a frame without
+    particles): an empty grid, so that every frame still has every topic."""
+    fields = [PackedElementField(name=COLOUR_FIELD, offset=0, type=_NT.FLOAT32)]
+    if colour is None:
+        return VoxelGrid(timestamp=_timestamp(ns), frame_id=T.WORLD_FRAME, pose=_identity_pose(),
+                         cell_size=Vector3(x=0.0, y=0.0, z=0.0), cell_stride=4,
+                         fields=fields).SerializeToString()
+    v = np.asarray(colour.values, dtype="<f4")
+    nx, ny, _ = v.shape
+    s = float(colour.spacing)
+    return VoxelGrid(
+        timestamp=_timestamp(ns), frame_id=T.WORLD_FRAME, pose=_identity_pose(colour.origin),
+        row_count=ny, column_count=nx, cell_size=Vector3(x=s, y=s, z=s),
+        # data in z-y-x order (slices along z, rows along y, cells along x)
+        slice_stride=4 * nx * ny, row_stride=4 * nx, cell_stride=4, fields=fields,
+        data=np.ascontiguousarray(v.transpose(2, 1, 0)).tobytes(),
+    ).SerializeToString()
+
+
+def _transforms(bodies, ns: int) -> bytes:
+    stamp = _timestamp(ns)
+    out = FrameTransforms()
+    for i, name in enumerate(bodies.names):
+        p = [float(c) for c in bodies.position[i]]
+        q = [float(c) for c in bodies.quaternion[i]]  # x, y, z, w
+        out.transforms.append(FrameTransform(
+            timestamp=stamp, parent_frame_id=T.WORLD_FRAME, child_frame_id=T.body_frame(name),
+            translation=Vector3(x=p[0], y=p[1], z=p[2]),
+            rotation=Quaternion(x=q[0], y=q[1], z=q[2], w=q[3])))
+    return out.SerializeToString()
+
+
+def _stats_dict(frame: Frame) -> dict:
+    s = frame.stats
+    return {"t": float(s.t), "frame": int(frame.index), "steps": int(s.steps), "dt": float(s.dt),
+            "particles": int(s.particles), "lost": int(s.lost),
+            "kinetic_energy": float(s.kinetic_energy), "max_speed": float(s.max_speed),
+            "wall_time": float(s.wall_time)}
+
+
+def _triangles(mesh, rgba) -> TriangleListPrimitive:
+    prim = TriangleListPrimitive(pose=_identity_pose(), color=_color(rgba))
+    for x, y, z in np.asarray(mesh.vertices, dtype=float).tolist():
+        prim.points.add(x=x, y=y, z=z)
+    prim.indices.extend(np.asarray(mesh.faces, dtype=np.int64).ravel().tolist())
+    return prim
+
+
+def _box_lines(lo, hi) -> LinePrimitive:
+    corners = [(hi[0] if i & 1 else lo[0], hi[1] if i & 2 else lo[1], hi[2] if i & 4 else lo[2])
+               for i in range(8)]
+    prim = LinePrimitive(type=LinePrimitive.Type.LINE_LIST, pose=_identity_pose(),
+                         thickness=max(1e-3, 0.002 * math.dist(lo, hi)), scale_invariant=False,
+                         color=_color(_COLOURS["walls"]))
+    for a, b in _BOX_EDGES:
+        for i in (a, b):
+            x, y, z = corners[i]
+            prim.points.add(x=float(x), y=float(y), z=float(z))
+    return prim

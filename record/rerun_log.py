@@ -1,0 +1,293 @@
+"""Native Rerun logging of a run: the static scene once, then every frame on `frame` and `sim_time`."""
+
+from __future__ import annotations
+
+import atexit
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+import uuid
+from pathlib import Path
+from typing import TYPE_CHECKING, Literal
+from urllib.parse import quote
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+if TYPE_CHECKING:
+    import trimesh
+
+    from sim.state import Frame
+
+APPLICATION_ID = "tsim"
+LOCALHOST = "127.0.0.1"
+GRPC_PORT = 9876  # rerun's own defaults, so `rerun --connect` and bookmarks work unchanged
+WEB_PORT = 9090
+# the viewer and the in-process gRPC buffer share the machine with the solver, which is the memory hog;
+# both drop their oldest temporal data past the limit (static data is never dropped)
+MEMORY_LIMIT = "25%"
+
+# Turbo (Google, Apache-2.0) sampled at 17 points; linear interpolation is within 7/255 of the full table.
+# Kept here because rerun only ships it in a private module and Points3D takes colours, not a colormap.
+_TURBO = np.array([
+    [48, 18, 59], [64, 64, 161], [70, 107, 227], [66, 147, 255], [41, 187, 236], [24, 220, 195],
+    [49, 242, 153], [107, 253, 100], [163, 253, 60], [204, 237, 52], [237, 208, 58], [253, 174, 53],
+    [251, 128, 34], [236, 82, 15], [210, 49, 5], [172, 23, 1], [122, 4, 3],
+], dtype=np.float64)
+
+TERRAIN_COLOUR = (170, 160, 140)
+STRUCTURE_COLOUR = (190, 190, 195)
+BODY_COLOUR = (200, 140, 80)
+WALL_COLOUR = (120, 120, 130)
+
+# web viewer processes of `serve` streams, by recording id, so close() (or exit) can stop them
+_WEB_VIEWERS: dict[str, subprocess.Popen] = {}
+
+
+def turbo(u: np.ndarray) -> np.ndarray:
+    """(N,3) uint8 Turbo colours of u, clipped to 0..1."""
+    u = np.clip(np.nan_to_num(np.asarray(u, dtype=np.float64)), 0.0, 1.0)
+    xs = np.linspace(0.0, 1.0, len(_TURBO))
+    rgb = np.stack([np.interp(u, xs, _TURBO[:, k]) for k in range(3)], axis=-1)
+    return np.rint(rgb).astype(np.uint8)
+
+
+def open_stream(
+    mode: Literal["save", "spawn", "serve"],
+    *,
+    name: str,
+    rrd_path: Path | None = None,
+    grpc_port: int = GRPC_PORT,
+    web_port: int = WEB_PORT,
+) -> rr.RecordingStream:
+    """A fresh recording stream (never rerun's global one) with its sink attached.
+
+    save: write to rrd_path. spawn: start a native viewer (or reuse the one on grpc_port) and stream to it.
+    serve: host the gRPC stream in this process and a web viewer, both bound to 127.0.0.1 only; the URL to
+    open goes to stderr. The web viewer runs as a `rerun` child process until close()."""
+    if mode == "save" and rrd_path is None:
+        raise ValueError("open_stream('save') needs rrd_path")
+    if mode not in ("save", "spawn", "serve"):
+        raise ValueError(f"unknown rerun mode {mode!r}; expected save, spawn or serve")
+    # a random id per run: two runs of one scene must not merge into one recording in the viewer
+    stream = rr.RecordingStream(application_id=APPLICATION_ID, recording_id=uuid.uuid4())
+    if mode == "save":
+        Path(rrd_path).parent.mkdir(parents=True, exist_ok=True)
+        stream.save(rrd_path)
+    elif mode == "spawn":
+        stream.spawn(port=grpc_port, memory_limit=MEMORY_LIMIT)
+    else:
+        _serve(stream, grpc_port, web_port)
+    stream.send_recording_name(name)
+    return stream
+
+
+def _serve(stream: rr.RecordingStream, grpc_port: int, web_port: int) -> None:
+    # rr.serve_grpc() and rr.serve_web_viewer() bind 0.0.0.0 with no way to narrow it: the gRPC sink
+    # takes an explicit bind_ip, and the web viewer comes from the CLI, which takes --bind
+    sink = rr.GrpcServerSink(bind_ip=LOCALHOST, port=grpc_port, server_memory_limit=MEMORY_LIMIT)
+    stream.set_sinks(sink)
+    grpc_url = f"rerun+http://{LOCALHOST}:{grpc_port}/proxy"
+    log = tempfile.TemporaryFile()
+    # the grpc url as argument: the CLI then serves only the viewer's files, no second gRPC server
+    proc = subprocess.Popen(
+        [_rerun_binary(), "--serve-web", "--bind", LOCALHOST, "--web-viewer-port", str(web_port), grpc_url],
+        stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT)
+    _WEB_VIEWERS[stream.get_recording_id()] = proc
+    deadline = time.monotonic() + 20.0
+    while not _listening(web_port):
+        if proc.poll() is not None or time.monotonic() > deadline:
+            _stop_web_viewer(stream)
+            log.seek(0)
+            tail = log.read()[-2000:].decode(errors="replace")
+            stream.disconnect()
+            raise RuntimeError(f"rerun web viewer did not start on {LOCALHOST}:{web_port}:\n{tail}")
+        time.sleep(0.05)
+    log.close()
+    url = f"http://{LOCALHOST}:{web_port}/?url={quote(grpc_url, safe='')}"
+    print(f"rerun: open {url}", file=sys.stderr, flush=True)
+
+
+def _rerun_binary() -> str:
+    # the native binary itself, not the `rerun` Python shim: terminating the shim would orphan it
+    if "RERUN_CLI_PATH" in os.environ:
+        return os.environ["RERUN_CLI_PATH"]
+    import rerun_cli
+
+    exe = Path(rerun_cli.__file__).parent / ("rerun.exe" if sys.platform.startswith("win") else "rerun")
+    if exe.exists():
+        return str(exe)
+    found = shutil.which("rerun")
+    if found is None:
+        raise RuntimeError("the rerun CLI (rerun-sdk's rerun_cli) is not installed")
+    return found
+
+
+def _listening(port: int) -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.settimeout(0.2)
+        return s.connect_ex((LOCALHOST, port)) == 0
+
+
+def _stop_web_viewer(stream: rr.RecordingStream) -> None:
+    proc = _WEB_VIEWERS.pop(stream.get_recording_id(), None)
+    if proc is None:
+        return
+    proc.terminate()
+    try:
+        proc.wait(timeout=5)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+
+
+@atexit.register
+def _stop_all_web_viewers() -> None:
+    for proc in _WEB_VIEWERS.values():
+        proc.kill()
+
+
+def _path(*parts: str) -> str:
+    return "/".join(rr.escape_entity_path_part(p) for p in parts)
+
+
+def _mesh3d(mesh: trimesh.Trimesh, colour: tuple[int, int, int]) -> rr.Mesh3D:
+    # split vertices at sharp edges: shared corner vertices would give boxes blurred, rounded shading,
+    # while a fine terrain keeps its smooth normals
+    shaded = mesh.smooth_shaded
+    return rr.Mesh3D(vertex_positions=shaded.vertices, triangle_indices=shaded.faces,
+                     vertex_normals=shaded.vertex_normals, albedo_factor=colour)
+
+
+def _box_edges(lo: np.ndarray, hi: np.ndarray) -> list[np.ndarray]:
+    (x0, y0, z0), (x1, y1, z1) = lo, hi
+    bottom = np.array([[x0, y0, z0], [x1, y0, z0], [x1, y1, z0], [x0, y1, z0], [x0, y0, z0]])
+    top = bottom.copy()
+    top[:, 2] = z1
+    verticals = [np.array([bottom[k], top[k]]) for k in range(4)]
+    return [bottom, top, *verticals]
+
+
+class RerunLogger:
+    """Logs one run to a stream: the static scene on construction, then log_frame() per frame."""
+
+    def __init__(self, stream: rr.RecordingStream, *, metadata: dict,
+                 meshes: dict[str, trimesh.Trimesh]) -> None:
+        self.stream = stream
+        d = metadata["derived"]
+        self.r = float(d["r"])
+        self.v_max = float(d["v_max"])
+        # contact arrows on one fixed scale for the whole run: a full-speed impact (dynamic pressure
+        # rho0 v_max^2) on one h x h cell for one frame interval is drawn h long
+        interval = float(metadata.get("time", {}).get("frame_interval", 1.0))
+        self.h = float(d["h"])
+        self.j_ref = max(float(d["rho0"]) * self.v_max**2 * self.h**2 * interval, 1e-30)
+        self.surfaces = {int(s["id"]): str(s["name"]) for s in metadata["surfaces"]}
+        self._impulse_paths = {i: _path("plots", "impulse", n) for i, n in self.surfaces.items()}
+        self._body_paths: dict[str, str] = {}
+        self._log_static(metadata, meshes)
+
+    def _log_static(self, metadata: dict, meshes: dict[str, trimesh.Trimesh]) -> None:
+        s = self.stream
+        s.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        kinds = {str(x["name"]): str(x["kind"]) for x in metadata["surfaces"]}
+        for name, mesh in meshes.items():
+            kind = kinds.get(name, "structure")
+            if kind == "terrain":
+                s.log("world/terrain", _mesh3d(mesh, TERRAIN_COLOUR), static=True)
+            elif kind == "body":
+                # the mesh is in the body frame; the per-frame Transform3D on the same entity places it
+                path = _path("world", "bodies", name)
+                self._body_paths[name] = path
+                s.log(path, _mesh3d(mesh, BODY_COLOUR), static=True)
+            else:
+                s.log(_path("world", "structures", name), _mesh3d(mesh, STRUCTURE_COLOUR), static=True)
+        dom = metadata["domain"]
+        lo, hi = np.asarray(dom["min"], float), np.asarray(dom["max"], float)
+        # the domain is drawn either way; "walls" only when it is closed (sides and floor reflect)
+        path = "world/walls" if dom.get("walls", False) else "world/domain"
+        s.log(path, rr.LineStrips3D(_box_edges(lo, hi), colors=WALL_COLOUR, radii=0.5 * self.r), static=True)
+        # contact class id = surface id: the selection panel names the surface of every arrow
+        s.log("world/contacts", rr.AnnotationContext(
+            [rr.AnnotationInfo(id=i, label=n) for i, n in self.surfaces.items()]), static=True)
+        for i, n in self.surfaces.items():
+            s.log(self._impulse_paths[i], rr.SeriesLines(names=f"{n} |J| (N s)"), static=True)
+        for key, label in (("kinetic_energy", "kinetic energy (J)"), ("particles", "particles"),
+                           ("lost", "particles lost"), ("max_speed", "max speed (m/s)")):
+            s.log(f"plots/stats/{key}", rr.SeriesLines(names=label), static=True)
+        s.send_blueprint(rrb.Blueprint(
+            rrb.Horizontal(
+                rrb.Spatial3DView(origin="/world", name="scene"),
+                rrb.Vertical(
+                    rrb.TimeSeriesView(origin="/plots/impulse", name="impulse per surface (N s per frame)"),
+                    rrb.TimeSeriesView(origin="/plots/stats/kinetic_energy", name="kinetic energy (J)"),
+                    rrb.TimeSeriesView(origin="/plots/stats/max_speed", name="max speed (m/s)"),
+                    rrb.TimeSeriesView(origin="/plots/stats", contents=["/plots/stats/particles",
+                                                                        "/plots/stats/lost"],
+                                       name="particles"),
+                ),
+                column_shares=[3, 2],
+            ),
+            rrb.TimePanel(timeline="sim_time"),
+        ))
+
+    def log_frame(self, frame: Frame) -> None:
+        s = self.stream
+        s.set_time("frame", sequence=int(frame.index))
+        s.set_time("sim_time", duration=float(frame.time))
+
+        f = frame.fluid
+        speed = np.linalg.norm(f.v, axis=1) if f.n else np.zeros(0)
+        # density, pressure, speed and id ride along as per-instance components of the same entity,
+        # so clicking a particle shows them in the selection panel
+        s.log("world/fluid",
+              rr.Points3D(f.x, radii=self.r, colors=turbo(speed / self.v_max)),
+              rr.DynamicArchetype("Fluid", components={
+                  "density": rr.components.ScalarBatch(f.rho),
+                  "pressure": rr.components.ScalarBatch(f.p),
+                  "speed": rr.components.ScalarBatch(speed),
+                  "id": f.ids.astype(np.int64),
+              }))
+
+        c = frame.contacts
+        mag = np.linalg.norm(c.impulse, axis=1) if c.n else np.zeros(0)
+        vec = c.impulse * (self.h / self.j_ref)
+        # the arrow ends at the contact point and points the way the fluid pushed: starting at the point
+        # it would run inside the solid, hidden by the mesh.
+        # logged even when empty, else the viewer would keep showing the last frame's arrows
+        s.log("world/contacts",
+              rr.Arrows3D(origins=c.point - vec, vectors=vec, colors=turbo(mag / self.j_ref),
+                          radii=0.25 * self.r, class_ids=c.surface.astype(np.uint16), show_labels=False),
+              rr.DynamicArchetype("Contact", components={
+                  "impulse": rr.components.ScalarBatch(mag),
+                  "contacts": c.count.astype(np.int64),
+                  "face": c.face.astype(np.int64),
+              }))
+
+        b = frame.bodies
+        for k, name in enumerate(b.names):
+            path = self._body_paths.get(name) or _path("world", "bodies", name)
+            pose = rr.Transform3D(translation=b.position[k], quaternion=rr.Quaternion(xyzw=b.quaternion[k]))
+            s.log(path, pose)
+
+        # the magnitude of the net impulse each surface took this frame: force times the frame interval
+        nsurf = max(self.surfaces, default=-1) + 1
+        totals = np.linalg.norm(c.total_by_surface(nsurf), axis=1)
+        for i, path in self._impulse_paths.items():
+            s.log(path, rr.Scalars(totals[i]))
+        st = frame.stats
+        s.log("plots/stats/kinetic_energy", rr.Scalars(st.kinetic_energy))
+        s.log("plots/stats/particles", rr.Scalars(st.particles))
+        s.log("plots/stats/lost", rr.Scalars(st.lost))
+        s.log("plots/stats/max_speed", rr.Scalars(st.max_speed))
+
+    def close(self) -> None:
+        """Flush everything logged, close the sink (writing an rrd's footer) and stop a web viewer."""
+        self.stream.flush(timeout_sec=60.0)
+        self.stream.disconnect()
+        _stop_web_viewer(self.stream)

@@ -1,0 +1,53 @@
+"""The names in a tsim MCAP recording: topics, schemas, metadata records, attachments, format."""
+
+FORMAT = "tsim-mcap-1"  # the `format` value of the `tsim` metadata record; bump on breaking changes
+
+# --- per-frame topics: every frame writes exactly one message on each, all at log_time = its time
+FLUID = "/fluid/particles"  # foxglove.PointCloud: x y z vx vy vz rho p (float32), id (uint32)
+CONTACTS = "/contacts"  # foxglove.PointCloud: the frame's ContactLog records
+RIGID_CONTACTS = "/rigid_contacts"  # foxglove.PointCloud: the frame's RigidContactLog records
+COLOUR_FIELD = "/colour_field"  # foxglove.VoxelGrid: the colour field on the LP grid's nodes
+BODIES = "/bodies"  # foxglove.FrameTransforms: world -> body/<name> for every dynamic body
+BODY_VELOCITIES = "/bodies/velocity"  # JSON tsim.BodyVelocities: what FrameTransforms cannot hold
+STATS = "/stats"  # JSON tsim.FrameStats; written last in a frame
+
+# --- once, at t = 0
+SCENE = "/scene"  # foxglove.SceneUpdate: walls, terrain, structures, bodies
+
+PER_FRAME_TOPICS = (FLUID, CONTACTS, RIGID_CONTACTS, COLOUR_FIELD, BODIES, BODY_VELOCITIES, STATS)
+ALL_TOPICS = (SCENE, *PER_FRAME_TOPICS)
+
+# --- schema names (the protobuf ones are the message types' full names)
+POINT_CLOUD_SCHEMA = "foxglove.PointCloud"
+VOXEL_GRID_SCHEMA = "foxglove.VoxelGrid"
+FRAME_TRANSFORMS_SCHEMA = "foxglove.FrameTransforms"
+SCENE_UPDATE_SCHEMA = "foxglove.SceneUpdate"
+STATS_SCHEMA = "tsim.FrameStats"
+BODY_VELOCITIES_SCHEMA = "tsim.BodyVelocities"
+
+# --- coordinate frames
+WORLD_FRAME = "world"
+BODY_FRAME_PREFIX = "body/"  # + the body's name: its centre-of-mass frame
+
+# --- metadata records (mcap metadata is a str -> str map: every value is JSON-encoded)
+META_TSIM = "tsim"  # {"version": tsim version, "format": FORMAT} (plain strings)
+META_SCENE = "scene"  # the resolved scene: one key per scene table
+META_DERIVED = "derived"  # derived parameters: one key each
+META_SURFACES = "surfaces"  # surface id -> {"name", "kind"}
+META_RUN = "run"  # the rest of Simulation.metadata(): domain, grid, time, scene_file, particles
+META_RESULT = "result"  # written on close: {"status", "message", "frames"}; absent if the writer was killed
+
+# --- attachments: each surface mesh as binary PLY
+MESH_PREFIX = "meshes/"
+MESH_SUFFIX = ".ply"
+MESH_MEDIA_TYPE = "model/ply"
+
+
+def mesh_attachment_name(surface: str) -> str:
+    """The attachment name of a surface's mesh."""
+    return f"{MESH_PREFIX}{surface}{MESH_SUFFIX}"
+
+
+def body_frame(name: str) -> str:
+    """The coordinate frame of a dynamic body."""
+    return f"{BODY_FRAME_PREFIX}{name}"
