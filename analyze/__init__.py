@@ -1,0 +1,1 @@
+"""analyze/: replays recordings (never the solver): surfaces, histograms, heatmaps, VTK, queries."""
