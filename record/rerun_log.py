@@ -57,6 +57,21 @@ def turbo(u: np.ndarray) -> np.ndarray:
     return np.rint(rgb).astype(np.uint8)
 
 
+class NoDisplayError(RuntimeError):
+    """The Rerun viewer cannot be spawned on this machine (no display)."""
+
+
+def check_can_spawn() -> None:
+    """Raise NoDisplayError where a native viewer cannot open a window: without this check it
+    fails in its own process and the stream waits for it in vain."""
+    if sys.platform.startswith("linux") and not (
+            os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        msg = ("cannot spawn the Rerun viewer: no display (DISPLAY and WAYLAND_DISPLAY are unset); "
+               "save a recording instead (tsim record --rerun save, tsim view RUN.mcap --save "
+               "OUT.rrd) or serve it to a browser (tsim record --rerun serve)")
+        raise NoDisplayError(msg)
+
+
 def open_stream(
     mode: Literal["save", "spawn", "serve"],
     *,
@@ -80,6 +95,7 @@ def open_stream(
         Path(rrd_path).parent.mkdir(parents=True, exist_ok=True)
         stream.save(rrd_path)
     elif mode == "spawn":
+        check_can_spawn()
         stream.spawn(port=grpc_port, memory_limit=MEMORY_LIMIT)
     else:
         _serve(stream, grpc_port, web_port)

@@ -97,3 +97,14 @@ def test_water_partly_inside_a_solid_is_cut_away(tmp_path: Path) -> None:
         dist = np.linalg.norm(np.maximum(np.maximum(lo - x, x - hi), 0.0), axis=1)
         assert dist.min() >= r * (1 - 1e-9)
         assert sim.state.n > 0
+
+
+def test_spawn_without_a_display_is_a_clear_error(tmp_path: Path, capsys, monkeypatch) -> None:
+    # a native viewer cannot open a window here: say so and exit 2 instead of waiting for it
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    path = _write(tmp_path, GOOD)
+    assert main(["record", str(path), "--rerun", "spawn", "-o", str(tmp_path / "x.mcap")]) == 2
+    err = capsys.readouterr().err
+    assert "no display" in err and "--rerun serve" in err
+    assert not (tmp_path / "x.mcap").exists()
