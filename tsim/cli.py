@@ -83,6 +83,14 @@ def _record(args: argparse.Namespace) -> int:
         print(f"tsim: error: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
     out = Path(args.output) if args.output else Path("runs") / f"{scene.run.name}.mcap"
+    if args.rerun == "spawn":
+        from record.rerun_log import NoDisplayError, check_can_spawn
+
+        try:
+            check_can_spawn()
+        except NoDisplayError as e:
+            print(f"tsim: error: --rerun spawn: {e}", file=sys.stderr)
+            return EXIT_BAD_INPUT
     if out.exists() and out.is_dir():
         print(f"tsim: error: -o {out}: is a directory, expected an .mcap file path", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -143,9 +151,15 @@ def _view_run(args: argparse.Namespace) -> int:
         print(f"tsim: warning: {run.path}: {w}", file=sys.stderr)
     seen = len(run.warnings)
     with run:
-        from record.rerun_log import RerunLogger, open_stream
+        from record.rerun_log import NoDisplayError, RerunLogger, check_can_spawn, open_stream
 
         rrd = Path(args.save) if args.save else None
+        if rrd is None:
+            try:
+                check_can_spawn()
+            except NoDisplayError as e:
+                print(f"tsim: error: {e}", file=sys.stderr)
+                return EXIT_BAD_INPUT
         if rrd is not None:
             rrd.parent.mkdir(parents=True, exist_ok=True)
         name = run.metadata["scene"]["run"]["name"]
