@@ -182,6 +182,57 @@ def _view_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _query(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from analyze.query import run_cli
+
+    fmt = "csv" if args.csv else "json" if args.json else "text"
+    return run_cli(args.run, args.sql, fmt, rebuild=args.rebuild,
+                   cache_dir=Path(args.cache_dir) if args.cache_dir else None)
+
+
+def _compare(args: argparse.Namespace) -> int:
+    from analyze.compare import run_cli
+
+    return run_cli(args.a, args.b, args.output)
+
+
+def _analyze(args: argparse.Namespace) -> int:
+    from analyze.run import AnalysisError, analyze
+    from analyze.summary import parse_frames
+    from record.reader import RecordingError, RecordingWarning
+
+    try:
+        frames = parse_frames(args.frame_range)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RecordingWarning)  # printed from result.warnings instead
+            result = analyze(args.run, out_dir=args.output, frames=frames, render=not args.no_render,
+                             progress=not args.quiet)
+    except (RecordingError, AnalysisError) as e:
+        print(f"tsim: error: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("tsim: interrupted", file=sys.stderr)
+        return 130
+    except OSError as e:
+        print(f"tsim: error: cannot write the analysis: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    for w in result.warnings:
+        print(f"tsim: warning: {args.run}: {w}", file=sys.stderr)
+    s = result.summary
+    a = s["analysed"]
+    print(f"{s['name']}: {a['frames']} of {s['frames']} frames analysed (frames {a['first_frame']}.."
+          f"{a['last_frame']}, t = {a['start_time']:.4g} .. {a['end_time']:.4g} s) in "
+          f"{result.seconds['total']:.1f} s -> {result.out_dir}")
+    print("impulse on each surface (N s), peak frame-mean force (N):")
+    for name, v in s["surfaces"].items():
+        peak = f"{v['peak_force']:10.4g}" + (f" at t = {v['peak_force_time']:.4g} s"
+                                               if v["peak_force_time"] is not None else "")
+        print(f"  {name:<16} |J| = {v['impulse_magnitude']:10.4g}   peak {peak}   {v['records']} records")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="tsim",
@@ -252,6 +303,76 @@ def build_parser() -> argparse.ArgumentParser:
                    help="write the Rerun recording to OUT.rrd instead of spawning the viewer")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_view)
+
+    p = sub.add_parser(
+        "analyze",
+        help="analyse a recorded run (MCAP): VTK, impulse heatmap and histogram, summary",
+        formatter_class=_ParagraphFormatter,
+        description="Read RUN.mcap (written by `tsim record`) frame by frame, in bounded memory, "
+        "and write to DIR (default runs/<run name>/): vtk/ with every frame's particles, contacts, "
+        "colour field and free surface (a .pvd time series each, for ParaView) and heatmap.vtp "
+        "(the cumulative impulse on every face of the terrain, the structures, the bodies at "
+        "their last pose and the walls, in tiles); heatmap.png; histogram.png and histogram.csv "
+        "(impulse records by |J|, per surface); summary.json; contacts.parquet (the impulse log)."
+        "\n\nA file whose writer was killed is analysed up to its last complete frame, with a "
+        "warning. Exit codes: 0 done, 2 not a tsim recording, or no frame to analyse.",
+    )
+    p.add_argument("run", metavar="RUN.mcap", help="a recording written by `tsim record`")
+    p.add_argument("-o", "--output", default=None, metavar="DIR",
+                   help="the folder to write (default: runs/<run name>/; created)")
+    p.add_argument("--frames", dest="frame_range", default=None, metavar="A:B",
+                   help="analyse frames A (included) to B (excluded), numbered from 0 as python "
+                   "slices (either side optional, negative from the end, A:B:S every S-th)")
+    p.add_argument("--no-render", action="store_true", help="do not render heatmap.png")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_analyze)
+
+    p = sub.add_parser(
+        "query",
+        help="answer an SQL question about a recorded run (DuckDB, read-only)",
+        formatter_class=_ParagraphFormatter,
+        description="Run one DuckDB SQL query over RUN.mcap and print the result. Tables:\n\n"
+        "contacts: one row per impulse record: frame, t (s), x y z (m), nx ny nz (unit normal), "
+        "jx jy jz (impulse on the surface, N s), j (|J|), surface_id, surface (its name), face "
+        "(of the surface's mesh; walls: 0 x-, 1 x+, 2 y-, 3 y+, 4 floor), count (particle "
+        "contacts merged into the record).\n\n"
+        "frames: frame, t, steps, dt, particles, lost, kinetic_energy, max_speed, wall_time.\n\n"
+        "surfaces: id, name, kind.\n\n"
+        "Example: tsim query run.mcap \"SELECT surface, min(t) FROM contacts GROUP BY surface\"\n\n"
+        "The first query of a recording decodes it into a cache file, RUN.duckdb beside it (or "
+        "under ~/.cache/tsim/query where that folder cannot be written): that takes longer (about "
+        "a second per million contacts); later queries answer from the cache, which is rebuilt "
+        "whenever the recording's size or modification time changes.\n\n"
+        "Queries are read-only: the cache is opened read-only, with no file, network or "
+        "extension access, and the settings locked.\n\n"
+        "Exit codes: 0 done, 2 bad SQL, a forbidden operation or an unreadable recording.",
+    )
+    p.add_argument("run", metavar="RUN.mcap", help="a recording written by `tsim record`")
+    p.add_argument("sql", metavar="SQL", help="the query (DuckDB SQL), quoted")
+    fmt = p.add_mutually_exclusive_group()
+    fmt.add_argument("--csv", action="store_true", help="CSV on stdout (every row)")
+    fmt.add_argument("--json", action="store_true", help="a JSON array of objects on stdout (every row)")
+    p.add_argument("--rebuild", action="store_true", help="rebuild the cache even if it is up to date")
+    p.add_argument("--cache-dir", default=None, metavar="DIR",
+                   help="keep the cache in DIR instead of beside the recording")
+    p.set_defaults(func=_query)
+
+    p = sub.add_parser(
+        "compare",
+        help="compare two runs' impulse per surface, and on a shared terrain",
+        description="Compare run A with run B (e.g. without and with a seawall): per surface the "
+        "total impulse |sum J|, sum |J|, the peak frame-mean force and the first contact, side by "
+        "side with the reduction (A - B) / A in percent; a surface only one run has shows '-' for "
+        "the other. Writes compare.json and compare.csv, and, when both runs have the same "
+        "'terrain' mesh, difference.vtp (per-face |sum J| of A, B and B - A) and difference.png "
+        "(B - A, blue where B took less). Builds each run's query cache if needed (see tsim query). "
+        "Exit codes: 0 done, 2 an unreadable recording or output folder.",
+    )
+    p.add_argument("a", metavar="A.mcap", help="the reference run")
+    p.add_argument("b", metavar="B.mcap", help="the run compared with it")
+    p.add_argument("-o", "--output", default=None, metavar="DIR",
+                   help="folder for the output files (default: the current folder; created)")
+    p.set_defaults(func=_compare)
     return parser
 
 

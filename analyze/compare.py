@@ -1,0 +1,304 @@
+"""tsim compare: two runs' per-surface impulse side by side, and their difference on a shared terrain."""
+
+import csv
+import json
+import os
+import sys
+import warnings
+from contextlib import ExitStack
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import TextIO
+
+import duckdb
+import numpy as np
+
+from analyze.query import QueryError, connect_read_only, ensure_cache
+from record.reader import RecordingError, RecordingWarning, RunReader
+
+TERRAIN = "terrain"
+MESH_TOLERANCE = 1e-9  # m: the two terrains' bounds must agree to this
+METRICS = ("total_impulse", "sum_abs_impulse", "peak_force")
+
+# Per surface, as analyze.summary defines them: |sum J| over the run, sum |J| over the records,
+# the peak frame-mean force (one frame's |sum J| over the run's frame interval) and its frame's
+# time, and the first contact (the earliest record with a particle contact).
+_TOTALS_SQL = """
+WITH per_frame AS (
+    SELECT surface_id, frame, sum(jx) AS jx, sum(jy) AS jy, sum(jz) AS jz FROM contacts GROUP BY ALL
+), peaks AS (
+    SELECT surface_id, max(sqrt(jx * jx + jy * jy + jz * jz)) / $interval AS peak,
+           arg_max(f.t, sqrt(jx * jx + jy * jy + jz * jz)) AS peak_t
+    FROM per_frame JOIN frames f USING (frame) GROUP BY surface_id
+), totals AS (
+    SELECT surface_id, count(*) AS records, sum(jx) AS jx, sum(jy) AS jy, sum(jz) AS jz,
+           sum(j) AS sum_j, min(t) FILTER (WHERE count > 0) AS first_t
+    FROM contacts GROUP BY surface_id
+)
+SELECT s.name, coalesce(records, 0), coalesce(sqrt(jx * jx + jy * jy + jz * jz), 0),
+       coalesce(sum_j, 0), coalesce(peak, 0), peak_t, first_t
+FROM surfaces s LEFT JOIN totals ON totals.surface_id = s.id
+LEFT JOIN peaks ON peaks.surface_id = s.id ORDER BY s.id
+"""
+
+
+@dataclass(frozen=True)
+class SurfaceTotals:
+    """One surface's impulse over a run."""
+
+    records: int  # contact records
+    total_impulse: float  # |sum J|, N s
+    sum_abs_impulse: float  # sum |J|, N s
+    peak_force: float  # max over frames of the frame's |sum J| / the frame interval, N
+    peak_force_t: float | None  # the frame time of that peak, s
+    first_contact: float | None  # earliest contact time (of a record with count > 0), s
+
+
+@dataclass(frozen=True)
+class SurfaceComparison:
+    surface: str
+    a: SurfaceTotals | None  # None: not a surface of run A
+    b: SurfaceTotals | None
+
+    def reduction(self, metric: str) -> float | None:
+        """(A - B) / A in percent; None where a run lacks the surface or A is zero."""
+        if self.a is None or self.b is None:
+            return None
+        va, vb = getattr(self.a, metric), getattr(self.b, metric)
+        return (va - vb) / va * 100.0 if va != 0 else None
+
+    @property
+    def first_contact_delay(self) -> float | None:
+        """B's first contact minus A's, s."""
+        if self.a is None or self.b is None or self.a.first_contact is None \
+                or self.b.first_contact is None:
+            return None
+        return self.b.first_contact - self.a.first_contact
+
+
+def surface_totals(con: duckdb.DuckDBPyConnection, frame_interval: float) -> dict[str, SurfaceTotals]:
+    """Every surface of a query cache, with its totals (zeros for a surface never hit)."""
+    rows = con.execute(_TOTALS_SQL, {"interval": float(frame_interval)}).fetchall()
+    return {name: SurfaceTotals(int(n), float(tot), float(sj), float(pk), pk_t, first)
+            for name, n, tot, sj, pk, pk_t, first in rows}
+
+
+def compare_totals(a: dict[str, SurfaceTotals], b: dict[str, SurfaceTotals]) -> list[SurfaceComparison]:
+    """A's surfaces in A's order, then those only B has."""
+    names = list(a) + [n for n in b if n not in a]
+    return [SurfaceComparison(n, a.get(n), b.get(n)) for n in names]
+
+
+# ---------------------------------------------------------------------------- output
+def _num(v: float | None, fmt: str = ".4g") -> str:
+    return "-" if v is None else format(v, fmt)
+
+
+def format_table(rows: list[SurfaceComparison]) -> str:
+    head = ["surface", "|sum J| A", "|sum J| B", "red %", "sum|J| A", "sum|J| B", "red %",
+            "Fmax A", "Fmax B", "red %", "first A", "first B"]
+    body = []
+    for r in rows:
+        cells = [r.surface]
+        for m in METRICS:
+            cells += [_num(getattr(r.a, m) if r.a else None), _num(getattr(r.b, m) if r.b else None),
+                      _num(r.reduction(m), ".1f")]
+        cells += [_num(r.a.first_contact if r.a else None, ".4f"),
+                  _num(r.b.first_contact if r.b else None, ".4f")]
+        body.append(cells)
+    widths = [max(len(x[i]) for x in [head, *body]) for i in range(len(head))]
+    lines = ["  ".join(c.ljust(w) if i == 0 else c.rjust(w)
+                       for i, (c, w) in enumerate(zip(x, widths, strict=True)))
+             for x in [head, *body]]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    return "\n".join(lines) + ("\nimpulse in N s, peak frame-mean force in N, first contact in s; "
+                               "red % = (A - B) / A")
+
+
+def _totals_json(t: SurfaceTotals | None) -> dict | None:
+    return None if t is None else asdict(t)
+
+
+def to_json(path_a: Path, path_b: Path, rows: list[SurfaceComparison], difference: dict) -> dict:
+    return {
+        "a": str(path_a), "b": str(path_b),
+        "units": {"total_impulse": "N s", "sum_abs_impulse": "N s", "peak_force": "N",
+                  "peak_force_t": "s", "first_contact": "s", "first_contact_delay": "s"},
+        "surfaces": [{"surface": r.surface, "a": _totals_json(r.a), "b": _totals_json(r.b),
+                      "reduction_percent": {m: r.reduction(m) for m in METRICS},
+                      "first_contact_delay": r.first_contact_delay} for r in rows],
+        "difference": difference,
+    }
+
+
+CSV_COLUMNS = ["surface"] + [f"{run}_{m}" for m in (*METRICS, "first_contact") for run in "ab"] \
+    + [f"{m}_reduction_percent" for m in METRICS] + ["first_contact_delay", "a_records", "b_records"]
+
+
+def write_csv(rows: list[SurfaceComparison], out: TextIO) -> None:
+    """One row per surface; an empty cell where a run lacks the surface (or a value is undefined)."""
+    w = csv.writer(out, lineterminator="\n")
+    w.writerow(CSV_COLUMNS)
+    for r in rows:
+        rec: dict[str, object] = {"surface": r.surface}
+        for run, t in (("a", r.a), ("b", r.b)):
+            for m in (*METRICS, "first_contact", "records"):
+                rec[f"{run}_{m}"] = None if t is None else getattr(t, m)
+        for m in METRICS:
+            rec[f"{m}_reduction_percent"] = r.reduction(m)
+        rec["first_contact_delay"] = r.first_contact_delay
+        w.writerow(["" if rec[c] is None else repr(rec[c]) if isinstance(rec[c], float) else rec[c]
+                    for c in CSV_COLUMNS])
+
+
+# ---------------------------------------------------------------------------- the difference map
+def same_mesh(ma, mb, tol: float = MESH_TOLERANCE) -> str | None:
+    """None when two meshes are the same terrain (vertex and face counts, bounds within tol), else why not."""
+    if len(ma.vertices) != len(mb.vertices):
+        return f"vertex counts differ ({len(ma.vertices)} and {len(mb.vertices)})"
+    if len(ma.faces) != len(mb.faces):
+        return f"face counts differ ({len(ma.faces)} and {len(mb.faces)})"
+    dev = float(np.max(np.abs(np.asarray(ma.bounds) - np.asarray(mb.bounds))))
+    if not dev <= tol:
+        return f"bounds differ by {dev:.3g} m (more than {tol:g})"
+    return None
+
+
+def difference_mesh(mesh, ja: np.ndarray, jb: np.ndarray):
+    """pyvista PolyData of `mesh` with per-face cell data: impulse_a, impulse_b (|sum J|, N s),
+    difference (B - A), and the summed vectors impulse_vector_a / _b."""
+    import pyvista as pv
+
+    faces = np.asarray(mesh.faces, dtype=np.int64)
+    cells = np.column_stack([np.full(len(faces), 3, dtype=np.int64), faces]).ravel()
+    poly = pv.PolyData(np.asarray(mesh.vertices, dtype=float), cells)
+    a, b = np.linalg.norm(ja, axis=1), np.linalg.norm(jb, axis=1)
+    poly.cell_data["impulse_a"] = a
+    poly.cell_data["impulse_b"] = b
+    poly.cell_data["difference"] = b - a
+    poly.cell_data["impulse_vector_a"] = ja
+    poly.cell_data["impulse_vector_b"] = jb
+    return poly
+
+
+def render_difference(poly, png: Path, title: str) -> None:
+    """An off-screen render of the `difference` cell data, diverging colours centred on zero
+    (blue: B took less)."""
+    import pyvista as pv
+
+    if not os.environ.get("DISPLAY"):  # VTK tries X first and warns before it falls back to EGL
+        import vtk
+
+        vtk.vtkLogger.SetStderrVerbosity(vtk.vtkLogger.VERBOSITY_ERROR)
+    d = np.asarray(poly.cell_data["difference"])
+    m = float(np.max(np.abs(d))) if d.size else 0.0
+    m = m if m > 0 else 1.0
+    pl = pv.Plotter(off_screen=True, window_size=(1200, 900))
+    try:
+        pl.set_background("white")
+        pl.add_mesh(poly, scalars="difference", cmap="RdBu_r", clim=(-m, m), show_edges=False,
+                    scalar_bar_args={"title": "B - A: norm of sum J per face (N s)", "color": "black",
+                                     "fmt": "%.3g"})
+        pl.add_text(title, font_size=10, color="black")
+        pl.view_isometric()
+        pl.screenshot(str(png))
+    finally:
+        pl.close()
+
+
+# ---------------------------------------------------------------------------- the command
+def _open_run(path: Path, err: TextIO) -> RunReader:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RecordingWarning)
+        run = RunReader(path)
+    for w in run.warnings:
+        print(f"tsim: warning: {path}: {w}", file=err)
+    return run
+
+
+def compare(path_a: str | Path, path_b: str | Path, out_dir: str | Path, *,
+            err: TextIO | None = None) -> tuple[list[SurfaceComparison], dict]:
+    """Compare two recordings; writes compare.json, compare.csv and, for a shared terrain,
+    difference.vtp and difference.png into out_dir. Returns the rows and the compare.json content.
+    Raises QueryError / RecordingError for unreadable input."""
+    err = sys.stderr if err is None else err
+    path_a, path_b, out_dir = Path(path_a), Path(path_b), Path(out_dir)
+    totals = []
+    for p in (path_a, path_b):
+        cache, _ = ensure_cache(p, log=err)
+        with _open_run(p, err) as run:
+            interval = float(run.metadata["time"]["frame_interval"])
+        with connect_read_only(cache) as con:
+            totals.append(surface_totals(con, interval))
+    rows = compare_totals(*totals)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    difference = _difference(path_a, path_b, out_dir, err)
+    result = to_json(path_a, path_b, rows, difference)
+    (out_dir / "compare.json").write_text(json.dumps(result, indent=1, allow_nan=False) + "\n")
+    with open(out_dir / "compare.csv", "w", newline="") as f:
+        write_csv(rows, f)
+    return rows, result
+
+
+def _terrain_mesh(run: RunReader):
+    """The run's terrain mesh, or why it has none."""
+    if TERRAIN not in {s.name for s in run.surfaces}:
+        return f"{run.path.name} has no surface named {TERRAIN!r}"
+    mesh = run.meshes().get(TERRAIN)
+    return mesh if mesh is not None else f"{run.path.name} has no {TERRAIN!r} mesh attachment"
+
+
+def face_impulse(run: RunReader, surface: str = TERRAIN) -> np.ndarray:
+    """(F,3) per-face sum over the run's records of the impulse vector, N s (analyze.heatmap)."""
+    from analyze.heatmap import accumulate_heatmap
+
+    return np.asarray(accumulate_heatmap(run)[surface].impulse, dtype=float)
+
+
+def _difference(path_a: Path, path_b: Path, out_dir: Path, err: TextIO) -> dict:
+    with ExitStack() as stack:
+        runs = [stack.enter_context(_open_run(p, err)) for p in (path_a, path_b)]
+        meshes = [_terrain_mesh(r) for r in runs]
+        for m in meshes:
+            if isinstance(m, str):
+                return {"written": False, "reason": m}
+        why = same_mesh(*meshes)
+        if why is not None:
+            return {"written": False, "reason": f"the terrain meshes differ: {why}"}
+        ja, jb = (face_impulse(r) for r in runs)
+    poly = difference_mesh(meshes[0], ja, jb)
+    vtp, png = out_dir / "difference.vtp", out_dir / "difference.png"
+    poly.save(str(vtp))
+    render_difference(poly, png, f"terrain: B - A\nA: {path_a.name}   B: {path_b.name}")
+    a, b = np.linalg.norm(ja, axis=1), np.linalg.norm(jb, axis=1)
+    return {"written": True, "vtp": str(vtp), "png": str(png), "faces": len(ja),
+            "sum_impulse_a": float(a.sum()), "sum_impulse_b": float(b.sum()),
+            "sum_difference": float((b - a).sum()), "max_abs_difference": float(np.abs(b - a).max())}
+
+
+def run_cli(path_a: str, path_b: str, out_dir: str | None = None, *, out: TextIO | None = None,
+            err: TextIO | None = None) -> int:
+    """`tsim compare`: 0, or 2 with the problem on `err`."""
+    out = sys.stdout if out is None else out
+    err = sys.stderr if err is None else err
+    target = Path(out_dir) if out_dir else Path(".")
+    try:
+        rows, result = compare(path_a, path_b, target, err=err)
+    except (QueryError, RecordingError, ValueError) as e:
+        print(f"tsim: error: compare: {e}", file=err)
+        return 2
+    except OSError as e:
+        print(f"tsim: error: compare: cannot write {target}: {e}", file=err)
+        return 2
+    print(f"A: {path_a}\nB: {path_b}", file=out)
+    print(format_table(rows), file=out)
+    d = result["difference"]
+    files = [target / "compare.json", target / "compare.csv"]
+    if d["written"]:
+        files += [Path(d["vtp"]), Path(d["png"])]
+        print(f"terrain difference (B - A, |sum J| per face, N s): sum {d['sum_difference']:.4g}, "
+              f"largest {d['max_abs_difference']:.4g} over {d['faces']} faces", file=out)
+    else:
+        print(f"no difference heatmap: {d['reason']}", file=out)
+    print("wrote " + ", ".join(str(f) for f in files), file=out)
+    return 0

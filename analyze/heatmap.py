@@ -1,0 +1,299 @@
+"""Cumulative impulse per mesh face (heatmap.vtp) and its off-screen render (heatmap.png)."""
+
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pyvista as pv
+
+from record.reader import RunReader, Surface
+from sim.state import BodyStates, ContactLog, SurfaceKind
+
+WALL_FACES = ("x-", "x+", "y-", "y+", "floor")  # the walls' face numbers, as sim.sph.boundary has them
+_WALL_AXES = ((1, 2), (1, 2), (0, 2), (0, 2), (0, 1))  # the in-plane axes (u, v) of each wall face
+_WALL_PLANE = ((0, 0), (0, 1), (1, 0), (1, 1), (2, 0))  # (normal axis, 0: at lo / 1: at hi)
+_MAX_TILES = 400  # along a wall's edge: keeps a large domain's wall heatmap small
+
+
+class WallTiles:
+    """The domain walls' five faces cut into square tiles, so the walls' heatmap shows where on
+    a wall the water hit and not only which wall: a record goes to the tile under its point.
+    Tile edge: the LP cell (the records are aggregated per cell), larger when a side would
+    exceed _MAX_TILES tiles along an edge. Tile k of face f: base[f] + iu * nv[f] + iv."""
+
+    def __init__(self, lo, hi, size: float) -> None:
+        self.lo, self.hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
+        ext = self.hi - self.lo
+        self.size = max(float(size), float(ext.max()) / _MAX_TILES)
+        self.shape = [tuple(max(1, int(np.ceil(ext[a] / self.size - 1e-9))) for a in ax)
+                      for ax in _WALL_AXES]
+        self.base = np.cumsum([0] + [u * v for u, v in self.shape])
+        self.n_tiles = int(self.base[-1])
+        self.face = np.repeat(np.arange(5, dtype=np.int32), np.diff(self.base))  # face of each tile
+
+    def tile(self, face: np.ndarray, point: np.ndarray) -> np.ndarray:
+        """Tile of each record on wall face `face` (0..4) at `point`."""
+        out = np.empty(face.shape[0], dtype=np.int64)
+        for f, (a, b) in enumerate(_WALL_AXES):
+            m = face == f
+            if not m.any():
+                continue
+            nu, nv = self.shape[f]
+            iu = np.clip(((point[m, a] - self.lo[a]) / self.size).astype(np.int64), 0, nu - 1)
+            iv = np.clip(((point[m, b] - self.lo[b]) / self.size).astype(np.int64), 0, nv - 1)
+            out[m] = self.base[f] + iu * nv + iv
+        return out
+
+    def mesh(self) -> tuple[np.ndarray, np.ndarray]:
+        """(vertices, quads) of every tile, in tile order."""
+        verts, quads, nvert = [], [], 0
+        for f, ((a, b), (n, side)) in enumerate(zip(_WALL_AXES, _WALL_PLANE, strict=True)):
+            nu, nv = self.shape[f]
+            u = np.minimum(self.lo[a] + self.size * np.arange(nu + 1), self.hi[a])
+            v = np.minimum(self.lo[b] + self.size * np.arange(nv + 1), self.hi[b])
+            uu, vv = np.meshgrid(u, v, indexing="ij")
+            p = np.empty((uu.size, 3))
+            p[:, a], p[:, b] = uu.ravel(), vv.ravel()
+            p[:, n] = self.hi[n] if side else self.lo[n]
+            iu, iv = np.meshgrid(np.arange(nu), np.arange(nv), indexing="ij")
+            k = (iu * (nv + 1) + iv).ravel() + nvert
+            quads.append(np.stack([k, k + nv + 1, k + nv + 2, k + 1], axis=1))
+            verts.append(p)
+            nvert += len(p)
+        return np.vstack(verts), np.vstack(quads)
+
+
+@dataclass
+class HeatmapData:
+    """What one surface's faces took over the analysed frames, one row per face (the walls: one
+    per tile of a wall face, see WallTiles)."""
+
+    surface: str
+    surface_id: int
+    impulse: np.ndarray  # (F,3) sum of the records' J, N s
+    abs_impulse: np.ndarray  # (F,) sum of the records' |J|, N s
+    peak: np.ndarray  # (F,) largest |sum of J| in one frame, N s
+    count: np.ndarray  # (F,) int64 particle contacts (sum of the records' `count`)
+    records: np.ndarray  # (F,) int64 impulse records
+    face: np.ndarray  # (F,) int32 the surface's face number of each row (a mesh: 0..F-1)
+    tiles: WallTiles | None = None  # the walls' tiling; None for a mesh
+
+    @property
+    def n_faces(self) -> int:
+        return int(self.abs_impulse.shape[0])
+
+    @property
+    def cum_impulse(self) -> np.ndarray:
+        """(F,) |sum of J|, N s: the cumulative impulse the heatmap shows."""
+        return np.linalg.norm(self.impulse, axis=1)
+
+    @property
+    def total(self) -> np.ndarray:
+        """(3,) the surface's total impulse, N s."""
+        return self.impulse.sum(axis=0)
+
+
+class HeatmapAccumulator:
+    """Streams frames' ContactLogs into per-face sums (memory: a few arrays per mesh face).
+
+    Records on a surface without a mesh here, or with a face number outside its mesh, are not
+    placed; `unplaced` counts them per surface name, so that no impulse disappears silently."""
+
+    def __init__(self, surfaces: tuple[Surface, ...], face_counts: Mapping[str, int],
+                 walls: WallTiles | None = None) -> None:
+        self.data: dict[str, HeatmapData] = {}
+        self._by_id: dict[int, HeatmapData] = {}
+        for s in surfaces:
+            tiles = walls if s.kind == SurfaceKind.WALLS else None
+            if tiles is not None:
+                f, face = tiles.n_tiles, tiles.face
+            elif s.name in face_counts and s.kind != SurfaceKind.WALLS:
+                f = int(face_counts[s.name])
+                face = np.arange(f, dtype=np.int32)
+            else:
+                continue
+            d = HeatmapData(s.name, s.id, np.zeros((f, 3)), np.zeros(f), np.zeros(f),
+                            np.zeros(f, dtype=np.int64), np.zeros(f, dtype=np.int64), face, tiles)
+            self.data[s.name] = d
+            self._by_id[s.id] = d
+        self._names = {s.id: s.name for s in surfaces}
+        self.unplaced: dict[str, int] = {}
+
+    @classmethod
+    def for_reader(cls, reader: RunReader, meshes: Mapping | None = None) -> "HeatmapAccumulator":
+        """Every mesh of the recording, and the walls tiled at the LP cell size."""
+        meshes = reader.meshes() if meshes is None else meshes
+        md = reader.metadata
+        walls = None
+        if any(s.kind == SurfaceKind.WALLS for s in reader.surfaces) and md.get("domain"):
+            walls = WallTiles(md["domain"]["min"], md["domain"]["max"], md["grid"]["cell"])
+        return cls(reader.surfaces, {n: len(m.faces) for n, m in meshes.items()}, walls)
+
+    def add(self, contacts: ContactLog) -> None:
+        if not contacts.n:
+            return
+        order = np.argsort(contacts.surface, kind="stable")
+        bounds = np.flatnonzero(np.diff(contacts.surface[order])) + 1
+        for sel in np.split(order, bounds):
+            s = int(contacts.surface[sel[0]])
+            d = self._by_id.get(s)
+            face = contacts.face[sel].astype(np.int64)
+            nf = (len(WALL_FACES) if d.tiles is not None else d.n_faces) if d is not None else 0
+            ok = (face >= 0) & (face < nf)
+            if not ok.all():
+                name = self._names.get(s, f"#{s}")
+                self.unplaced[name] = self.unplaced.get(name, 0) + int((~ok).sum())
+            if d is None or not ok.any():
+                continue
+            sel, face = sel[ok], face[ok]
+            if d.tiles is not None:
+                face = d.tiles.tile(face, contacts.point[sel])
+            j = contacts.impulse[sel]
+            np.add.at(d.impulse, face, j)
+            np.add.at(d.abs_impulse, face, np.linalg.norm(j, axis=1))
+            np.add.at(d.count, face, contacts.count[sel].astype(np.int64))
+            np.add.at(d.records, face, 1)
+            # a face can hold several records in one frame (one per LP cell): sum them first
+            uf, inv = np.unique(face, return_inverse=True)
+            fj = np.zeros((uf.size, 3))
+            np.add.at(fj, inv, j)
+            np.maximum.at(d.peak, uf, np.linalg.norm(fj, axis=1))
+
+    def result(self) -> dict[str, HeatmapData]:
+        return self.data
+
+
+def accumulate_heatmap(reader: RunReader, frames: slice | None = None) -> dict[str, HeatmapData]:
+    """Per surface name (every mesh surface, and the walls, tiled): the per-face cumulative
+    impulse of the selected frames, streamed one frame at a time."""
+    from analyze.summary import iter_frames
+
+    acc = HeatmapAccumulator.for_reader(reader)
+    for f in iter_frames(reader, frames):
+        acc.add(f.contacts)
+    return acc.result()
+
+
+def body_poses(bodies: BodyStates) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Body name -> (position, quaternion x y z w) of its centre-of-mass frame."""
+    return {n: (bodies.position[i], bodies.quaternion[i]) for i, n in enumerate(bodies.names)}
+
+
+def _rotation(q: np.ndarray) -> np.ndarray:
+    x, y, z, w = np.asarray(q, dtype=float) / np.linalg.norm(q)
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+def heatmap_mesh(meshes: Mapping, data: Mapping[str, HeatmapData], *, surfaces: tuple[Surface, ...],
+                 poses: Mapping[str, tuple[np.ndarray, np.ndarray]] | None = None,
+                 ) -> tuple[pv.PolyData, list[str]]:
+    """Every surface of `data` in world coordinates as one PolyData with cell data per face:
+    cum_impulse |sum J|, abs_impulse sum |J|, impulse (sum J, vector), peak_impulse, count,
+    records (N s, N s, N s, N s, -, -), surface_id and face (the face's number on its surface;
+    the walls come as their tiles, `face` 0..4 the wall face).
+
+    Terrain and structures are recorded in world coordinates; a body's mesh is in its body frame
+    and is placed at its pose in `poses` (the last analysed frame's). A body without a pose, and
+    are left out; the second value lists what was left out, and why."""
+    kinds = {s.name: s.kind for s in surfaces}
+    pts, cells, arrays, skipped = [], [], {k: [] for k in
+                                           ("cum_impulse", "abs_impulse", "impulse", "peak_impulse",
+                                            "count", "records", "surface_id", "face")}, []
+    base = 0
+    for name, d in data.items():
+        if d.tiles is not None:
+            v, faces = d.tiles.mesh()
+        else:
+            m = meshes.get(name)
+            if m is None:
+                skipped.append(f"{name}: no mesh in the recording")
+                continue
+            v = np.asarray(m.vertices, dtype=float)
+            faces = np.asarray(m.faces, dtype=np.int64)
+            if kinds.get(name) == SurfaceKind.BODY:
+                if poses is None or name not in poses:
+                    skipped.append(f"{name}: no pose (a body is placed at its last pose)")
+                    continue
+                pos, quat = poses[name]
+                v = v @ _rotation(quat).T + np.asarray(pos, dtype=float)
+        if len(faces) != d.n_faces:
+            skipped.append(f"{name}: {len(faces)} faces in the mesh, {d.n_faces} in the data")
+            continue
+        pts.append(v)
+        faces = np.asarray(faces, dtype=np.int64)
+        cells.append(np.hstack([np.full((len(faces), 1), faces.shape[1]), faces + base]).ravel())
+        base += len(v)
+        arrays["cum_impulse"].append(d.cum_impulse)
+        arrays["abs_impulse"].append(d.abs_impulse)
+        arrays["impulse"].append(d.impulse)
+        arrays["peak_impulse"].append(d.peak)
+        arrays["count"].append(d.count)
+        arrays["records"].append(d.records)
+        arrays["surface_id"].append(np.full(d.n_faces, d.surface_id, dtype=np.int32))
+        arrays["face"].append(d.face.astype(np.int32))
+    if not pts:
+        return pv.PolyData(), skipped
+    mesh = pv.PolyData(np.vstack(pts), faces=np.concatenate(cells))
+    for k, parts in arrays.items():
+        mesh.cell_data[k] = np.concatenate(parts)
+    return mesh, skipped
+
+
+def _quiet_vtk_logger() -> None:
+    import vtk
+
+    # without a display VTK tries X first and logs a warning before it falls back to EGL/OSMesa
+    if not os.environ.get("DISPLAY"):
+        vtk.vtkLogger.SetStderrVerbosity(vtk.vtkLogger.VERBOSITY_ERROR)
+
+
+def render_heatmap(mesh: pv.PolyData, path: str | Path, *, surfaces: tuple[Surface, ...] = (),
+                   title: str = "", window_size: tuple[int, int] = (1600, 1000)) -> Path:
+    """heatmap.png: `mesh` (from heatmap_mesh) off screen, coloured by cum_impulse on a log scale
+    (faces that took nothing in grey), scalar bar in N s, seen obliquely from above the -x -y side.
+
+    Of the walls only the floor and the two far sides (x+, y+) are drawn, so that the near ones
+    do not hide the scene; the domain box is outlined."""
+    _quiet_vtk_logger()
+    path = Path(path)
+    walls = {s.id for s in surfaces if s.kind == SurfaceKind.WALLS}
+    shown = mesh
+    if walls and mesh.n_cells:
+        near = np.isin(mesh.cell_data["surface_id"], list(walls)) & np.isin(mesh.cell_data["face"], (0, 2))
+        shown = mesh.extract_cells(np.flatnonzero(~near)).extract_surface(algorithm="dataset_surface")
+    pl = pv.Plotter(off_screen=True, window_size=list(window_size))
+    pl.set_background("white")
+    if shown.n_cells:
+        j = np.asarray(shown.cell_data["cum_impulse"], dtype=float)
+        pos = j[j > 0]
+        shown.cell_data["J"] = np.where(j > 0, j, np.nan)  # log scale: the untouched faces are NaN
+        if pos.size:
+            hi = float(pos.max())
+            # six decades: round-off-sized impulses (down to 1e-15 N s) would squeeze the colours
+            lo = max(float(pos.min()), hi * 1e-6)
+            if hi <= lo:
+                lo, hi = lo / 10, hi * 10
+            pl.add_mesh(shown, scalars="J", preference="cell", log_scale=True, clim=(lo, hi),
+                        cmap="inferno", nan_color="lightgrey", show_edges=False,
+                        # mostly ambient light: the colour stays readable on faces seen at a slant
+                        ambient=0.45, diffuse=0.55, specular=0.0,
+                        scalar_bar_args={"title": "cumulative impulse, magnitude of the sum (N s)",
+                                         "color": "black",
+                                         "vertical": False, "fmt": "%.2e", "n_labels": 5,
+                                         "position_x": 0.25, "position_y": 0.04, "width": 0.5,
+                                         "height": 0.06, "title_font_size": 22, "label_font_size": 18})
+        else:
+            pl.add_mesh(shown, color="lightgrey")
+            pl.add_text("no impulse recorded", position="lower_left", color="black", font_size=12)
+        pl.add_mesh(pv.Box(mesh.bounds).outline(), color="black", line_width=1)
+    if title:
+        pl.add_text(title, position="upper_left", color="black", font_size=12)
+    pl.view_vector((-1.0, -1.6, 1.1), viewup=(0.0, 0.0, 1.0))
+    pl.camera.zoom(1.1)
+    pl.screenshot(str(path))
+    pl.close()
+    return path

@@ -1,0 +1,246 @@
+"""`tsim analyze`: one streaming pass over a recording writes VTK, heatmap, histogram, summary, parquet."""
+
+import json
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from analyze import vtk_export
+from analyze.heatmap import (
+    HeatmapAccumulator,
+    HeatmapData,
+    body_poses,
+    heatmap_mesh,
+    render_heatmap,
+)
+from analyze.histogram import ImpulseHistogram
+from analyze.summary import (
+    AnalysisError,
+    SummaryAccumulator,
+    frame_interval,
+    frame_positions,
+    iter_frames,
+)
+from analyze.surface import free_surface
+from record.reader import RunReader
+from sim.state import ContactLog
+
+__all__ = ["AnalysisError", "AnalysisResult", "ContactTable", "analyze"]
+
+SERIES = ("particles", "contacts", "colour", "surface")  # one .pvd each, in vtk/
+_SERIES_EXT = {"particles": ".vtp", "contacts": ".vtp", "colour": ".vti", "surface": ".vtp"}
+PARQUET_COLUMNS = ("frame", "t", "x", "y", "z", "nx", "ny", "nz", "jx", "jy", "jz", "j",
+                   "surface_id", "surface", "face", "count")
+
+
+@dataclass
+class AnalysisResult:
+    """What analyze() wrote and found."""
+
+    out_dir: Path
+    summary: dict  # summary.json's content
+    heatmap: dict[str, HeatmapData]  # per surface name
+    files: dict[str, Path]  # "summary", "parquet", "histogram_csv", "histogram_png", "heatmap_vtp",
+    #                         "heatmap_png" (absent when not rendered), "<series>_pvd"
+    frames: int  # frames analysed
+    warnings: list[str] = field(default_factory=list)  # the reader's, then the analysis's own
+    seconds: dict[str, float] = field(default_factory=dict)  # wall time per stage
+
+
+class ContactTable:
+    """The impulse log streamed into a DuckDB table on disk (bounded memory), then copied to
+    parquet with PARQUET_COLUMNS. Batches of numpy columns go in through duckdb's own numpy
+    scan (a dict of arrays registered as a view): neither pandas nor pyarrow is needed."""
+
+    _SQL_TYPES = {"frame": "INTEGER", "surface_id": "INTEGER", "face": "INTEGER", "count": "INTEGER"}
+    _STORED = tuple(c for c in PARQUET_COLUMNS if c != "surface")  # the name is looked up on COPY
+
+    def __init__(self, path: str | Path, surface_names: dict[int, str], *, batch_rows: int = 500_000):
+        import duckdb
+
+        self.path = Path(path)
+        self.names = dict(surface_names)
+        self.batch_rows = batch_rows
+        self._db = self.path.with_name(f".{self.path.stem}.tmp.duckdb")
+        self._remove_db()
+        self.con = duckdb.connect(str(self._db))
+        cols = ", ".join(f'"{c}" {self._SQL_TYPES.get(c, "DOUBLE")}' for c in self._STORED)
+        self.con.execute(f"CREATE TABLE contacts ({cols})")
+        self._parts: list[dict[str, np.ndarray]] = []
+        self._rows = 0
+        self.rows = 0
+
+    def add(self, frame: int, c: ContactLog) -> None:
+        if not c.n:
+            return
+        self._parts.append({
+            "frame": np.full(c.n, frame, dtype=np.int32), "t": c.t,
+            "x": c.point[:, 0], "y": c.point[:, 1], "z": c.point[:, 2],
+            "nx": c.normal[:, 0], "ny": c.normal[:, 1], "nz": c.normal[:, 2],
+            "jx": c.impulse[:, 0], "jy": c.impulse[:, 1], "jz": c.impulse[:, 2],
+            "j": np.linalg.norm(c.impulse, axis=1), "surface_id": c.surface, "face": c.face,
+            "count": c.count})
+        self._rows += c.n
+        if self._rows >= self.batch_rows:
+            self._flush()
+
+    def _flush(self) -> None:
+        if not self._parts:
+            return
+        batch = {k: np.ascontiguousarray(np.concatenate([p[k] for p in self._parts]))
+                 for k in self._STORED}
+        self.con.register("batch", batch)
+        cols = ", ".join(f'"{c}"' for c in self._STORED)
+        self.con.execute(f"INSERT INTO contacts SELECT {cols} FROM batch")
+        self.con.unregister("batch")
+        self.rows += self._rows
+        self._parts, self._rows = [], 0
+
+    def finish(self) -> Path:
+        """Write the parquet file and drop the temporary database."""
+        self._flush()
+        n = max(self.names, default=-1) + 1
+        names = ", ".join("'" + self.names.get(i, "").replace("'", "''") + "'" for i in range(n))
+        # the name by a list lookup (1-based), not a join: a plain scan keeps the log's row order
+        lookup = f"([{names}])[surface_id + 1]" if n else "CAST(NULL AS VARCHAR)"
+        cols = ", ".join(f'"{c}"' if c != "surface" else f"{lookup} AS surface" for c in PARQUET_COLUMNS)
+        target = str(self.path).replace("'", "''")
+        self.con.execute(f"COPY (SELECT {cols} FROM contacts) TO '{target}' (FORMAT parquet)")
+        self.close()
+        return self.path
+
+    def close(self) -> None:
+        if self.con is not None:
+            self.con.close()
+            self.con = None
+        self._remove_db()
+
+    def _remove_db(self) -> None:
+        for p in (self._db, self._db.with_name(self._db.name + ".wal")):
+            p.unlink(missing_ok=True)
+
+
+def _clear_series(vtk_dir: Path) -> None:
+    """Remove the per-frame files of an earlier analysis, so vtk/ holds exactly this one's."""
+    for s in SERIES:
+        for p in vtk_dir.glob(f"{s}_*{_SERIES_EXT[s]}"):
+            if p.stem[len(s) + 1:].isdigit():
+                p.unlink()
+
+
+def analyze(path: str | Path, *, out_dir: str | Path | None = None, frames: slice | None = None,
+            render: bool = True, progress: bool = False) -> AnalysisResult:
+    """Analyse the recording `path` in one pass, one frame in memory at a time, into `out_dir`
+    (default runs/<run name>/): vtk/ (per frame particles, contacts, colour field, free surface;
+    a .pvd per series; heatmap.vtp), heatmap.png (unless render=False), histogram.csv/.png,
+    summary.json and contacts.parquet. `frames` selects frame positions (a slice; None: all).
+
+    Raises RecordingError (not a tsim recording) and AnalysisError (no frame to analyse). The
+    reader's RecordingWarnings (a truncated file) are left to the caller's warning filters and
+    are in the result's `warnings` and in summary.json."""
+    t_start = time.perf_counter()
+    seconds: dict[str, float] = {}
+    reader = RunReader(path)
+    with reader:
+        name = reader.metadata["scene"]["run"]["name"]
+        out = Path(out_dir) if out_dir is not None else Path("runs") / name
+        vtk_dir = out / "vtk"
+        surfaces = reader.surfaces
+        names = {s.id: s.name for s in surfaces}
+        meshes = reader.meshes()
+        frame_iter = iter_frames(reader, frames)
+        t0 = time.perf_counter()
+        try:
+            first = next(frame_iter)  # AnalysisError now, before any file is written
+        except StopIteration:
+            raise AnalysisError(f"{reader.path}: no complete frame in the selection") from None
+        vtk_dir.mkdir(parents=True, exist_ok=True)
+        _clear_series(vtk_dir)
+
+        heat = HeatmapAccumulator.for_reader(reader, meshes)
+        hist = ImpulseHistogram([s.name for s in surfaces], [s.id for s in surfaces])
+        summ = SummaryAccumulator(surfaces, frame_interval(reader))
+        table = ContactTable(out / "contacts.parquet", names)
+        pvd: dict[str, list[tuple[float, str]]] = {s: [] for s in SERIES}
+        stage = dict.fromkeys(("read", "vtk", "surface", "accumulate"), 0.0)
+        last_bodies = first.bodies
+        bar = None
+        if progress:
+            from tqdm import tqdm
+
+            bar = tqdm(total=len(frame_positions(reader, frames)), unit="frame", file=sys.stderr)
+        try:
+            frame = first
+            while frame is not None:
+                t1 = time.perf_counter()
+                stage["read"] += t1 - t0
+                tag = f"{frame.index:05d}"
+                files = {
+                    "particles": vtk_export.particles_polydata(frame.fluid),
+                    "contacts": vtk_export.contacts_polydata(frame.contacts, names),
+                }
+                if frame.colour is not None:
+                    files["colour"] = vtk_export.colour_image(frame.colour)
+                t2 = time.perf_counter()
+                files["surface"] = free_surface(frame.colour)
+                t3 = time.perf_counter()
+                for s, data in files.items():
+                    fname = f"{s}_{tag}{_SERIES_EXT[s]}"
+                    vtk_export.write_vtk(data, vtk_dir / fname)
+                    pvd[s].append((frame.time, fname))
+                t4 = time.perf_counter()
+                heat.add(frame.contacts)
+                hist.add(frame.contacts)
+                summ.add(frame)
+                table.add(frame.index, frame.contacts)
+                last_bodies = frame.bodies
+                t5 = time.perf_counter()
+                stage["vtk"] += (t2 - t1) + (t4 - t3)
+                stage["surface"] += t3 - t2
+                stage["accumulate"] += t5 - t4
+                if bar is not None:
+                    bar.update(1)
+                t0 = time.perf_counter()
+                frame = next(frame_iter, None)
+            t0 = time.perf_counter()
+            parquet = table.finish()
+            stage["parquet"] = time.perf_counter() - t0
+        finally:
+            table.close()
+            if bar is not None:
+                bar.close()
+        seconds.update(stage)
+
+        t0 = time.perf_counter()
+        files_out: dict[str, Path] = {"parquet": parquet}
+        for s in SERIES:
+            files_out[f"{s}_pvd"] = vtk_export.write_pvd(vtk_dir / f"{s}.pvd", pvd[s])
+        heatmap = heat.result()
+        warnings = list(reader.warnings)
+        for surf, n in heat.unplaced.items():
+            warnings.append(f"{n} impulse records on {surf} give a face its mesh lacks: not in the heatmap")
+        hmesh, skipped = heatmap_mesh(meshes, heatmap, surfaces=surfaces, poses=body_poses(last_bodies))
+        warnings += [f"heatmap: left out {s}" for s in skipped]
+        files_out["heatmap_vtp"] = vtk_export.write_vtk(hmesh, vtk_dir / "heatmap.vtp")
+        hist.write_csv(out / "histogram.csv")
+        files_out["histogram_csv"] = out / "histogram.csv"
+        files_out["histogram_png"] = hist.plot(out / "histogram.png", title=f"{name}: impulse records by |J|")
+        seconds["heatmap_histogram"] = time.perf_counter() - t0
+        if render:
+            t0 = time.perf_counter()
+            try:
+                files_out["heatmap_png"] = render_heatmap(
+                    hmesh, out / "heatmap.png", surfaces=surfaces,
+                    title=f"{name}: cumulative impulse, t = {summ.first.time:.4g} .. {summ.last.time:.4g} s")
+            except Exception as e:  # noqa: BLE001 - no OpenGL here must not cost the other outputs
+                warnings.append(f"heatmap.png not rendered: {type(e).__name__}: {e}")
+            seconds["render"] = time.perf_counter() - t0
+        summary = summ.result(reader, frames, warnings)
+        files_out["summary"] = out / "summary.json"
+        files_out["summary"].write_text(json.dumps(summary, indent=2) + "\n")
+    seconds["total"] = time.perf_counter() - t_start
+    return AnalysisResult(out_dir=out, summary=summary, heatmap=heatmap, files=files_out,
+                          frames=summ.frames, warnings=warnings, seconds=seconds)

@@ -1,0 +1,184 @@
+"""summary.json: per-surface impulse totals, peak force, first contact; the run's frames and losses."""
+
+import math
+from collections.abc import Iterator
+
+import numpy as np
+
+from record.reader import RunReader, Surface, to_ns
+from sim.state import Frame
+
+
+class AnalysisError(Exception):
+    """The recording cannot be analysed as asked (no complete frame, an empty frame range)."""
+
+
+def parse_frames(text: str | None) -> slice | None:
+    """'A:B', 'A:', ':B', 'A:B:S' or 'A' (that one frame) as a slice of frame positions."""
+    if text is None or text.strip() in ("", ":"):
+        return None
+    parts = text.split(":")
+    try:
+        if len(parts) == 1:
+            i = int(parts[0])
+            return slice(i, i + 1 if i != -1 else None)
+        if len(parts) > 3:
+            raise ValueError
+        a, b, *s = (int(p) if p.strip() else None for p in parts)
+    except ValueError:
+        raise AnalysisError(f"--frames {text!r}: expected A:B (python slice of frame numbers, "
+                            "either side optional, e.g. 10:, :50, 0:100:5)") from None
+    step = s[0] if s else None
+    if step is not None and step <= 0:
+        raise AnalysisError(f"--frames {text!r}: the step must be a positive integer")
+    return slice(a, b, step)
+
+
+def frame_positions(reader: RunReader, frames: slice | None = None) -> range:
+    """Positions (0 = the first complete frame) of the frames `frames` selects, in time order."""
+    sel = range(reader.frame_count)[frames if frames is not None else slice(None)]
+    return sel if sel.step > 0 else sel[::-1]
+
+
+def iter_frames(reader: RunReader, frames: slice | None = None) -> Iterator[Frame]:
+    """The selected complete frames, one at a time (never more than one in memory).
+
+    Raises AnalysisError when the selection is empty (a file cut before its first frame ends,
+    or a range past the last frame)."""
+    sel = frame_positions(reader, frames)
+    if not sel:
+        n = reader.frame_count
+        what = "no complete frame" if n == 0 else f"no frame in {_slice_text(frames)} of its {n} frames"
+        raise AnalysisError(f"{reader.path}: {what}")
+    times = reader.frame_times
+    if sel.step == 1:
+        # one pass over the chunks from the first to the last selected frame
+        keep = {to_ns(times[i]) for i in sel}
+        end = (to_ns(times[sel[-1]]) + 1) / 1e9
+        for f in reader.frames(start=times[sel[0]], end=end):
+            if to_ns(f.time) in keep:
+                yield f
+    else:
+        for i in sel:  # a sparse selection: seek to each one through the index
+            yield reader.frame(i)
+
+
+def _slice_text(s: slice | None) -> str:
+    if s is None:
+        return ":"
+    a = "" if s.start is None else str(s.start)
+    b = "" if s.stop is None else str(s.stop)
+    return f"{a}:{b}" + (f":{s.step}" if s.step not in (None, 1) else "")
+
+
+class SummaryAccumulator:
+    """Streams frames into the per-surface figures of summary.json (O(surfaces) memory)."""
+
+    def __init__(self, surfaces: tuple[Surface, ...], frame_interval: float) -> None:
+        self.surfaces = surfaces
+        self.frame_interval = float(frame_interval)
+        n = max((s.id for s in surfaces), default=-1) + 1
+        self._n = n
+        self.impulse = np.zeros((n, 3))
+        self.abs_impulse = np.zeros(n)
+        self.peak_force = np.zeros(n)
+        self.peak_time = np.full(n, np.nan)
+        self.first_contact = np.full(n, np.inf)
+        self.contacts = np.zeros(n, dtype=np.int64)
+        self.records = np.zeros(n, dtype=np.int64)
+        self.frames = 0
+        self.first: Frame | None = None
+        self.last: Frame | None = None
+
+    def add(self, frame: Frame) -> None:
+        c = frame.contacts
+        n = self._n
+        frame_j = c.total_by_surface(n) if c.n else np.zeros((n, 3))
+        self.impulse += frame_j
+        # the frame's impulse was taken over one frame interval: its mean force
+        force = np.linalg.norm(frame_j, axis=1) / self.frame_interval
+        up = force > self.peak_force
+        self.peak_force[up] = force[up]
+        self.peak_time[up] = frame.time
+        if c.n:
+            self.contacts += np.bincount(c.surface, weights=c.count, minlength=n).astype(np.int64)
+            self.records += np.bincount(c.surface, minlength=n)
+            self.abs_impulse += np.bincount(c.surface, weights=np.linalg.norm(c.impulse, axis=1),
+                                            minlength=n)
+            hit = c.count > 0
+            np.minimum.at(self.first_contact, c.surface[hit], c.t[hit])
+        self.frames += 1
+        if self.first is None:
+            self.first = _light(frame)
+        self.last = _light(frame)
+
+    def surfaces_dict(self) -> dict:
+        out = {}
+        for s in self.surfaces:
+            j = self.impulse[s.id]
+            out[s.name] = {
+                "id": s.id,
+                "kind": s.kind.name.lower(),
+                "impulse": [float(x) for x in j],  # N s, sum of every record's J
+                "impulse_magnitude": float(np.linalg.norm(j)),  # N s
+                "sum_abs_impulse": float(self.abs_impulse[s.id]),  # N s, sum of every record's |J|
+                "peak_force": float(self.peak_force[s.id]),  # N, max over frames |frame J| / interval
+                "peak_force_time": _num(self.peak_time[s.id]),  # s, the time of that frame
+                "first_contact_time": _num(self.first_contact[s.id]),  # s, earliest record's t
+                "contacts": int(self.contacts[s.id]),  # particle contacts, sum of `count`
+                "records": int(self.records[s.id]),
+            }
+        return out
+
+    def result(self, reader: RunReader, frames: slice | None = None,
+               warnings: list[str] | None = None) -> dict:
+        """summary.json's content."""
+        md = reader.metadata
+        times = reader.frame_times
+        first, last = self.first, self.last
+        return {
+            "name": md["scene"]["run"]["name"],
+            "file": str(reader.path),
+            "tsim_version": reader.info.get("version"),
+            "status": (reader.result or {}).get("status", "unfinished"),
+            "frames": reader.frame_count,  # complete frames in the file
+            "duration": (times[-1] - times[0]) if times else 0.0,  # s, first to last complete frame
+            "frame_interval": self.frame_interval,
+            "initial_particles": int(md["particles"]),
+            "particles_lost": last.stats.lost if last else 0,  # by the last analysed frame
+            "particles": last.stats.particles if last else 0,  # alive in the last analysed frame
+            "analysed": {
+                "frames": self.frames,
+                "range": _slice_text(frames),
+                "first_frame": first.index if first else None,
+                "last_frame": last.index if last else None,
+                "start_time": first.time if first else None,
+                "end_time": last.time if last else None,
+            },
+            "surfaces": self.surfaces_dict(),
+            "warnings": list(reader.warnings if warnings is None else warnings),
+        }
+
+
+def _light(frame: Frame) -> Frame:
+    """A frame without its arrays: only index, time and stats are kept between frames."""
+    from dataclasses import replace
+
+    return replace(frame, fluid=None, contacts=None, rigid_contacts=None, colour=None, bodies=None)
+
+
+def _num(x: float) -> float | None:
+    return float(x) if math.isfinite(x) else None  # JSON has no NaN or infinity
+
+
+def frame_interval(reader: RunReader) -> float:
+    """Simulated seconds between output frames (the recorded run's)."""
+    return float(reader.metadata["time"]["frame_interval"])
+
+
+def summarize(reader: RunReader, frames: slice | None = None) -> dict:
+    """summary.json's content for the selected frames (streams them; one frame in memory)."""
+    acc = SummaryAccumulator(reader.surfaces, frame_interval(reader))
+    for f in iter_frames(reader, frames):
+        acc.add(f)
+    return acc.result(reader, frames)

@@ -1,0 +1,326 @@
+"""tsim analyze: free surface, heatmap, histogram, summary, VTK series and parquet against the raw log.
+
+One small recording (~1k particles, a wall and a floating crate, 8 frames, one numba thread:
+on a busy 2-core machine several threads wait on each other far longer than they compute) is
+analysed once; the raw MCAP messages are decoded here with mcap's own reader, not RunReader.
+"""
+
+import json
+import math
+import warnings
+from pathlib import Path
+
+import duckdb
+import numba
+import numpy as np
+import pytest
+import pyvista as pv
+from mcap.reader import make_reader
+from mcap_protobuf.decoder import DecoderFactory
+
+from analyze.heatmap import accumulate_heatmap
+from analyze.run import PARQUET_COLUMNS, AnalysisError, analyze
+from analyze.summary import parse_frames, summarize
+from analyze.surface import free_surface
+from record import topics as T
+from record.reader import RecordingWarning, RunReader
+from record.recorder import record
+from sim.scene import parse_scene
+from sim.state import ColourField
+from tsim.cli import EXIT_BAD_INPUT, main
+
+FRAMES = 8
+TABLES = {
+    "run": {"name": "ana", "duration": 0.5, "fps": 50},
+    "fluid": {"spacing": 0.025},
+    "domain": {"min": [0, 0, 0], "max": [0.8, 0.2, 0.4]},
+    # thrown at 1.5 m/s, so that the crate and the wall are both hit within the 8 frames
+    "water": [{"min": [0, 0, 0], "max": [0.25, 0.2, 0.25], "velocity": [1.5, 0, 0]}],
+    "structure": [{"name": "wall", "min": [0.45, 0.0, 0.0], "max": [0.5, 0.2, 0.1]}],
+    "body": [{"name": "crate", "min": [0.3, 0.06, 0.0], "max": [0.38, 0.14, 0.06],
+              "density": 500.0}],
+}
+_TYPES = {5: "<u4", 6: "<i4", 7: "<f4", 8: "<f8"}
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _restore_numba_threads():
+    n = numba.get_num_threads()
+    yield
+    numba.set_num_threads(n)
+
+
+@pytest.fixture(scope="module")
+def mcap(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("ana") / "ana.mcap"
+    result = record(parse_scene(TABLES), out=out, rerun="off", frames=FRAMES, threads=1, progress=False)
+    assert result.status == "complete" and result.frames == FRAMES
+    return out
+
+
+@pytest.fixture(scope="module")
+def analysed(mcap, tmp_path_factory):
+    out = tmp_path_factory.mktemp("out") / "ana"
+    return analyze(mcap, out_dir=out, render=True)
+
+
+def _raw(path: Path):
+    """Per frame from mcap's own reader: (t from /stats, the /contacts records as a structured array)."""
+    factory, decoders, contacts, stats = DecoderFactory(), {}, {}, {}
+    with open(path, "rb") as f:
+        for schema, channel, msg in make_reader(f).iter_messages(topics=[T.CONTACTS, T.STATS]):
+            if channel.topic == T.STATS:
+                stats[msg.log_time] = json.loads(msg.data)
+                continue
+            if channel.id not in decoders:
+                decoders[channel.id] = factory.decoder_for(channel.message_encoding, schema)
+            cloud = decoders[channel.id](msg.data)
+            dt = np.dtype({"names": [fl.name for fl in cloud.fields],
+                           "formats": [_TYPES[fl.type] for fl in cloud.fields],
+                           "offsets": [fl.offset for fl in cloud.fields],
+                           "itemsize": max(cloud.point_stride, 1)})
+            contacts[msg.log_time] = np.frombuffer(cloud.data, dtype=dt)
+    return [(stats[k]["t"], stats[k], contacts[k]) for k in sorted(stats)]
+
+
+def _surfaces(path: Path) -> dict[str, int]:
+    with RunReader(path) as r:
+        return {s.name: s.id for s in r.surfaces}
+
+
+# ---------------------------------------------------------------------- free surface
+def test_free_surface_of_a_sphere_has_its_area() -> None:
+    # a smooth indicator (tanh over a few nodes) of a sphere of radius R: it crosses 0.5 on r = R
+    R, h = 0.3, 0.02
+    centre = np.array([0.41, 0.52, 0.47])
+    origin = np.array([0.0, 0.0, 0.0])
+    n = 48
+    g = origin[0] + h * np.arange(n)
+    x, y, z = np.meshgrid(g, g, g, indexing="ij")
+    r = np.sqrt((x - centre[0]) ** 2 + (y - centre[1]) ** 2 + (z - centre[2]) ** 2)
+    values = (0.5 * (1 - np.tanh((r - R) / (1.5 * h)))).astype(np.float32)
+    surf = free_surface(ColourField(origin=origin, spacing=h, values=values))
+    assert surf.n_cells > 1000
+    assert surf.area == pytest.approx(4 * math.pi * R**2, rel=0.05)
+    # in world coordinates: every vertex on the sphere (to a fraction of a node)
+    d = np.linalg.norm(np.asarray(surf.points) - centre, axis=1)
+    assert np.abs(d - R).max() < 0.1 * h
+    # the iso value is honoured: at 0.2 the sphere is larger
+    assert free_surface(ColourField(origin, h, values), iso=0.2).area > surf.area
+    assert free_surface(None).n_points == 0
+    assert free_surface(ColourField(origin, h, np.zeros((4, 4, 4), np.float32))).n_points == 0
+
+
+def test_free_surface_of_a_recorded_frame(mcap) -> None:
+    with RunReader(mcap) as r:
+        f = r.frame(0)
+        lo, hi = np.array(r.metadata["domain"]["min"]), np.array(r.metadata["domain"]["max"])
+    s = free_surface(f.colour)
+    assert s.n_cells > 0
+    b = np.asarray(s.bounds).reshape(3, 2)
+    assert np.all(b[:, 0] >= lo - 2 * f.colour.spacing) and np.all(b[:, 1] <= hi + 2 * f.colour.spacing)
+    # the initial water column's top (z = 0.25) is in it
+    assert b[2, 1] == pytest.approx(0.25, abs=2 * f.colour.spacing)
+
+
+# ---------------------------------------------------------------------- heatmap
+def test_heatmap_sums_equal_the_logged_totals(mcap, analysed) -> None:
+    raw = _raw(mcap)
+    ids = _surfaces(mcap)
+    recs = np.concatenate([c for _, _, c in raw])
+    with RunReader(mcap) as r:
+        heat = accumulate_heatmap(r)
+        meshes = r.meshes()
+    assert set(heat) == {"walls", "wall", "crate"}
+    for name, d in heat.items():
+        m = recs["surface"] == ids[name]
+        assert m.sum() > 0, name  # every surface was hit: the test means something
+        want = np.stack([recs["jx"][m], recs["jy"][m], recs["jz"][m]], axis=1).sum(axis=0)
+        np.testing.assert_allclose(d.total, want, rtol=1e-9, atol=1e-12 * np.abs(want).max())
+        assert d.records.sum() == m.sum()
+        assert d.count.sum() == recs["count"][m].sum()
+        assert d.abs_impulse.sum() == pytest.approx(recs["j"][m].sum(), rel=1e-9)
+        assert np.all(d.peak <= d.abs_impulse * (1 + 1e-12))
+        assert np.all(d.cum_impulse <= d.abs_impulse * (1 + 1e-12))
+        if name != "walls":
+            assert d.n_faces == len(meshes[name].faces)
+    # heatmap.vtp carries the same sums per surface, as cell data on the placed meshes
+    vtp = pv.read(analysed.files["heatmap_vtp"])
+    for name, d in heat.items():
+        m = vtp.cell_data["surface_id"] == ids[name]
+        np.testing.assert_allclose(vtp.cell_data["impulse"][m].sum(axis=0), d.total, rtol=1e-9)
+        np.testing.assert_allclose(vtp.cell_data["cum_impulse"][m], d.cum_impulse, rtol=1e-12)
+    # the crate sits at its last pose: its faces enclose the last frame's body position
+    with RunReader(mcap) as r:
+        pos = r.frame(-1).bodies.position[0]
+    crate = vtp.extract_cells(np.flatnonzero(vtp.cell_data["surface_id"] == ids["crate"]))
+    assert np.allclose(np.asarray(crate.points).mean(axis=0), pos, atol=0.01)
+
+
+# ---------------------------------------------------------------------- VTK series
+def test_every_pvd_reads_back_with_the_frame_times(mcap, analysed) -> None:
+    raw = _raw(mcap)
+    times = [t for t, _, _ in raw]
+    vtk_dir = analysed.out_dir / "vtk"
+    for series in ("particles", "contacts", "colour", "surface"):
+        reader = pv.get_reader(vtk_dir / f"{series}.pvd")
+        assert reader.time_values == times, series
+        reader.set_active_time_value(times[-1])
+        mesh = reader.read()
+        block = mesh[0] if isinstance(mesh, pv.MultiBlock) else mesh
+        assert block.n_points > 0, series
+    last_t, last_stats, last_contacts = raw[-1]
+    p = pv.read(vtk_dir / f"particles_{FRAMES - 1:05d}.vtp")
+    assert p.n_points == last_stats["particles"] and p.n_cells == p.n_points  # vertex cells
+    assert set(p.point_data.keys()) >= {"velocity", "speed", "rho", "p", "id"}
+    c = pv.read(vtk_dir / f"contacts_{FRAMES - 1:05d}.vtp")
+    assert c.n_points == last_contacts.size
+    np.testing.assert_allclose(c.point_data["impulse"][:, 0], last_contacts["jx"])
+    assert set(c.point_data.keys()) >= {"impulse", "impulse_magnitude", "normal", "surface_id",
+                                        "face", "t", "count"}
+    # appended raw binary: no base64, no compression
+    head = (vtk_dir / f"colour_{FRAMES - 1:05d}.vti").read_bytes()[:2000]
+    assert b'format="appended"' in head and b'encoding="raw"' in head and b"compressor" not in head
+
+
+# ---------------------------------------------------------------------- summary, histogram, parquet
+def test_summary_agrees_with_the_raw_messages(mcap, analysed) -> None:
+    raw = _raw(mcap)
+    ids = _surfaces(mcap)
+    summary = json.loads(analysed.files["summary"].read_text())
+    assert summary == json.loads(json.dumps(analysed.summary))
+    with RunReader(mcap) as r:
+        interval = r.metadata["time"]["frame_interval"]
+        initial = r.metadata["particles"]
+    assert summary["name"] == "ana" and summary["frames"] == FRAMES
+    assert summary["analysed"]["frames"] == FRAMES and summary["analysed"]["range"] == ":"
+    assert summary["duration"] == pytest.approx(raw[-1][0] - raw[0][0], abs=1e-9)
+    assert summary["initial_particles"] == initial
+    assert summary["particles_lost"] == raw[-1][1]["lost"]
+    assert summary["warnings"] == []
+    for name, sid in ids.items():
+        s = summary["surfaces"][name]
+        per_frame = []
+        for t, _, c in raw:
+            m = c["surface"] == sid
+            per_frame.append((t, np.array([c["jx"][m].sum(), c["jy"][m].sum(), c["jz"][m].sum()]), c[m]))
+        total = sum(j for _, j, _ in per_frame)
+        np.testing.assert_allclose(s["impulse"], total, rtol=1e-9, atol=1e-15)
+        assert s["impulse_magnitude"] == pytest.approx(np.linalg.norm(total), rel=1e-9)
+        forces = [np.linalg.norm(j) / interval for _, j, _ in per_frame]
+        k = int(np.argmax(forces))
+        assert s["peak_force"] == pytest.approx(forces[k], rel=1e-9)
+        assert s["peak_force_time"] == pytest.approx(per_frame[k][0], abs=1e-9)
+        recs = np.concatenate([c for _, _, c in per_frame])
+        assert s["records"] == recs.size > 0
+        assert s["contacts"] == int(recs["count"].sum())
+        assert s["sum_abs_impulse"] == pytest.approx(recs["j"].sum(), rel=1e-9)
+        assert s["first_contact_time"] == pytest.approx(recs["t"][recs["count"] > 0].min(), abs=1e-12)
+    # summarize() alone gives the same figures
+    with RunReader(mcap) as r:
+        alone = summarize(r)
+    assert alone["surfaces"] == summary["surfaces"]
+
+
+def test_histogram_counts_every_record_per_surface(mcap, analysed) -> None:
+    raw = _raw(mcap)
+    ids = _surfaces(mcap)
+    recs = np.concatenate([c for _, _, c in raw])
+    lines = analysed.files["histogram_csv"].read_text().splitlines()
+    header = lines[0].split(",")
+    assert header == ["bin_lo", "bin_hi", *ids]
+    rows = np.array([[float(v) for v in line.split(",")] for line in lines[1:]])
+    lo, hi = rows[:, 0], rows[:, 1]
+    assert np.all(lo < hi) and np.allclose(lo[1:], hi[:-1], rtol=1e-5)
+    inner = (lo > 0) & np.isfinite(hi)
+    assert np.allclose(np.log10(hi[inner] / lo[inner]), 0.2, atol=1e-4)  # log-spaced, 5 per decade
+    for i, (name, sid) in enumerate(ids.items()):
+        m = recs["surface"] == sid
+        assert rows[:, 2 + i].sum() == m.sum(), name
+        # and each record is in the bin that holds its |J|
+        j = np.linalg.norm(np.stack([recs["jx"][m], recs["jy"][m], recs["jz"][m]], axis=1), axis=1)
+        big = j >= lo[inner][0]
+        b = np.searchsorted(hi, j[big], side="right")
+        assert np.array_equal(np.bincount(b, minlength=len(rows))[inner], rows[inner, 2 + i])
+    assert analysed.files["histogram_png"].stat().st_size > 10_000
+    assert analysed.files["heatmap_png"].stat().st_size > 10_000
+
+
+def test_parquet_holds_the_whole_log(mcap, analysed) -> None:
+    raw = _raw(mcap)
+    recs = np.concatenate([c for _, _, c in raw])
+    con = duckdb.connect()
+    path = str(analysed.files["parquet"])
+    cols = [r[0] for r in con.execute(f"DESCRIBE SELECT * FROM '{path}'").fetchall()]
+    assert cols == list(PARQUET_COLUMNS)
+    n, jx, cnt = con.execute(f"SELECT count(*), sum(jx), sum(count) FROM '{path}'").fetchone()
+    assert n == recs.size and cnt == recs["count"].sum()
+    assert jx == pytest.approx(recs["jx"].sum(), rel=1e-9)
+    names = dict(con.execute(f"SELECT DISTINCT surface_id, surface FROM '{path}'").fetchall())
+    assert {v: k for k, v in names.items()} == {k: v for k, v in _surfaces(mcap).items() if v in names}
+    frames = [r[0] for r in con.execute(f"SELECT frame FROM '{path}'").fetchall()]
+    assert frames == sorted(frames)  # in log order
+    assert not list(analysed.out_dir.glob("*.duckdb*"))  # the temporary database is gone
+
+
+# ---------------------------------------------------------------------- frames, errors
+def test_frame_range_selects_frames(mcap, tmp_path: Path) -> None:
+    res = analyze(mcap, out_dir=tmp_path / "r", frames=slice(2, 5), render=False)
+    assert res.summary["analysed"] == {"frames": 3, "range": "2:5", "first_frame": 2, "last_frame": 4,
+                                       "start_time": pytest.approx(0.04), "end_time": pytest.approx(0.08)}
+    assert pv.get_reader(tmp_path / "r" / "vtk" / "particles.pvd").time_values == \
+        pytest.approx([0.04, 0.06, 0.08])
+    assert "heatmap_png" not in res.files
+    # an earlier analysis's frame files do not linger
+    analyze(mcap, out_dir=tmp_path / "r", frames=slice(-1, None), render=False)
+    assert sorted(p.name for p in (tmp_path / "r" / "vtk").glob("particles_*")) == [
+        f"particles_{FRAMES - 1:05d}.vtp"]
+    assert parse_frames("3") == slice(3, 4) and parse_frames(":") is None
+    assert parse_frames("::2") == slice(None, None, 2)
+    with pytest.raises(AnalysisError, match="expected A:B"):
+        parse_frames("a:b")
+    with pytest.raises(AnalysisError, match="no frame in 20: of its 8 frames"):
+        analyze(mcap, out_dir=tmp_path / "none", frames=slice(20, None))
+
+
+def test_truncated_file_is_analysed_up_to_its_last_complete_frame(mcap, tmp_path: Path, capsys) -> None:
+    data = mcap.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) * 2 // 3])
+    with pytest.warns(RecordingWarning, match="unfinished recording"):
+        res = analyze(cut, out_dir=tmp_path / "cut", render=False)
+    n = res.summary["analysed"]["frames"]
+    assert 1 <= n < FRAMES and res.summary["frames"] == n
+    assert res.summary["status"] == "unfinished"
+    assert any("unfinished recording" in w for w in res.summary["warnings"])
+    # the figures are those of the complete frames
+    raw = _raw(mcap)[:n]
+    ids = _surfaces(mcap)
+    recs = np.concatenate([c for _, _, c in raw])
+    assert res.summary["surfaces"]["wall"]["records"] == (recs["surface"] == ids["wall"]).sum()
+    capsys.readouterr()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the CLI prints the warning, it does not raise it
+        assert main(["analyze", str(cut), "-o", str(tmp_path / "cli"), "--no-render", "-q"]) == 0
+    err = capsys.readouterr().err
+    assert "tsim: warning:" in err and "unfinished recording" in err
+
+
+def test_not_a_recording_exits_2_with_a_clear_message(tmp_path: Path, capsys) -> None:
+    bad = tmp_path / "notes.mcap"
+    bad.write_text("hello, not an mcap file\n")
+    assert main(["analyze", str(bad), "-o", str(tmp_path / "o")]) == EXIT_BAD_INPUT
+    err = capsys.readouterr().err
+    assert "tsim: error:" in err and "notes.mcap" in err and "not an MCAP file" in err
+    assert main(["analyze", str(tmp_path / "missing.mcap")]) == EXIT_BAD_INPUT
+    assert "no such file" in capsys.readouterr().err
+    from mcap.writer import Writer
+
+    other = tmp_path / "other.mcap"
+    with open(other, "wb") as f:
+        w = Writer(f)
+        w.start()
+        w.finish()
+    assert main(["analyze", str(other)]) == EXIT_BAD_INPUT
+    assert "not a tsim recording" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
