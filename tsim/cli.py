@@ -1,6 +1,7 @@
 """The `tsim` command line."""
 
 import argparse
+import os
 import sys
 import time
 import warnings
@@ -385,7 +386,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     if getattr(args, "frames", None) is not None and args.frames < 1:
         print(f"tsim: error: --frames {args.frames}: expected an integer >= 1", file=sys.stderr)
         return EXIT_BAD_INPUT
-    return args.func(args)
+    try:
+        return args.func(args)
+    except BrokenPipeError:
+        # the reader of our output went away (`tsim query ... | head`): stop quietly, as Unix
+        # tools do, and keep Python from complaining while it flushes stdout at exit
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 128 + 13  # SIGPIPE
 
 
 if __name__ == "__main__":
