@@ -234,6 +234,16 @@ def _analyze(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_run_options(p: argparse.ArgumentParser) -> None:
+    """The options shared by the commands that run a scene."""
+    p.add_argument("--duration", type=float, default=None, metavar="S",
+                   help="simulated seconds to run instead of the scene's run.duration")
+    p.add_argument("--frames", type=int, default=None, metavar="N",
+                   help="stop after N output frames (frame 0 is the initial state)")
+    p.add_argument("--threads", type=int, default=None, metavar="N",
+                   help="numba threads (default: all cores)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="tsim",
@@ -250,12 +260,7 @@ def build_parser() -> argparse.ArgumentParser:
         "blow-up.",
     )
     p.add_argument("scene", metavar="SCENE.toml", help="the scene file (TOML, SI units, z up)")
-    p.add_argument("--duration", type=float, default=None, metavar="S",
-                   help="simulated seconds to run instead of the scene's run.duration")
-    p.add_argument("--frames", type=int, default=None, metavar="N",
-                   help="stop after N output frames (frame 0 is the initial state)")
-    p.add_argument("--threads", type=int, default=None, metavar="N",
-                   help="numba threads (default: all cores)")
+    _add_run_options(p)
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_simulate)
 
@@ -277,16 +282,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("scene", metavar="SCENE.toml", help="the scene file (TOML, SI units, z up)")
     p.add_argument("-o", "--output", default=None, metavar="OUT.mcap",
                    help="the MCAP file to write (default: runs/<run.name>.mcap; folders are created)")
-    p.add_argument("--duration", type=float, default=None, metavar="S",
-                   help="simulated seconds to run instead of the scene's run.duration")
-    p.add_argument("--frames", type=int, default=None, metavar="N",
-                   help="stop after N output frames (frame 0 is the initial state)")
+    _add_run_options(p)
     p.add_argument("--rerun", choices=("off", "save", "spawn", "serve"), default="save",
                    help="also log to Rerun: 'save' (default) writes OUT.rrd beside the .mcap; "
                    "'spawn' opens the Rerun viewer; 'serve' serves the run live with a web viewer on "
                    "127.0.0.1 and prints its URL; 'off' writes the MCAP file only")
-    p.add_argument("--threads", type=int, default=None, metavar="N",
-                   help="numba threads (default: all cores)")
     p.add_argument("-q", "--quiet", action="store_true",
                    help="no progress bar (frames, simulated time, wall time, ETA) and no banner")
     p.set_defaults(func=_record)
