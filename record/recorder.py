@@ -26,7 +26,7 @@ from tqdm import tqdm
 
 from record.mcap_writer import RunWriter
 from sim.scene import Scene, load_scene
-from sim.solver import Simulation, SimulationBlowup
+from sim.solver import SimulationBlowup, make_simulation
 from sim.state import Frame
 
 RerunMode = Literal["off", "save", "spawn", "serve"]
@@ -126,7 +126,7 @@ def record(scene: Scene | str | Path, *, out: Path, rerun: RerunMode, frames: in
     out = Path(out)
     rrd_path = out.with_suffix(".rrd") if rerun == "save" else None
     t0 = time.perf_counter()
-    sim = Simulation(scene, threads=threads)
+    sim = make_simulation(scene, threads=threads)
     total = sim.n_frames if frames is None else min(sim.n_frames, frames)
     status, message, signum = "complete", "", None
     writer = logger = bar = last = None

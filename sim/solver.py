@@ -105,9 +105,9 @@ class Simulation:
             numba.set_num_threads(int(threads))
         self.scene = scene
         self._t_start = time.perf_counter()
-        if scene.fluid.coupling != "constraints":
-            msg = (f"{self._src}: fluid.coupling = {scene.fluid.coupling!r}: the paper's "
-                   "every-particle-a-Bullet-sphere mode is not built yet; expected 'constraints'")
+        if scene.fluid.coupling != "constraints" and type(self) is Simulation:
+            msg = (f"{self._src}: fluid.coupling = {scene.fluid.coupling!r} runs in "
+                   "sim.bullet_coupling.BulletSimulation: build the run with make_simulation()")
             raise SceneError(msg)
         try:
             self._build_solids_geometry()
@@ -574,6 +574,16 @@ class Simulation:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def make_simulation(scene: Scene, *, threads: int | None = None) -> Simulation:
+    """The run of a scene in its fluid.coupling mode: "constraints" (Simulation) or "bullet" (the
+    paper's every-particle-a-Bullet-sphere reference, sim.bullet_coupling)."""
+    if scene.fluid.coupling == "bullet":
+        from sim.bullet_coupling import BulletSimulation
+
+        return BulletSimulation(scene, threads=threads)
+    return Simulation(scene, threads=threads)
 
 
 def _inside_mesh(mesh, pts: np.ndarray) -> np.ndarray:

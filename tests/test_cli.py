@@ -59,12 +59,12 @@ def _open_mesh(path: Path) -> None:
         (lambda s: s + '[[structure]]\nname = "block"\nmin = [0, 0, 0]\n'
          "max = [0.3, 0.2, 0.3]\n", ["water[0]", "inside a solid"]),
         (lambda s: s.replace("spacing = 0.04", "spacing = 1e-6"), ["fluid.spacing"]),
-        (lambda s: s.replace("spacing = 0.04", 'spacing = 0.04\ncoupling = "bullet"'),
-         ["fluid.coupling", "not built yet"]),
+        (lambda s: s.replace("spacing = 0.04", 'spacing = 0.007\ncoupling = "bullet"'),
+         ["fluid.coupling", "particles"]),
     ],
     ids=["unknown-key", "wrong-type", "spacing-zero", "water-outside-domain", "missing-mesh",
          "non-watertight-mesh", "empty-mesh", "water-inside-solid", "too-many-particles",
-         "coupling-not-built"],
+         "bullet-coupling-too-big"],
 )
 def test_bad_input_exits_2_naming_the_key(tmp_path: Path, capsys, edit, fragments) -> None:
     _open_mesh(tmp_path / "open.stl")

@@ -19,11 +19,11 @@ def _simulate(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from sim.scene import SceneError, load_scene, with_overrides
-    from sim.solver import Simulation, SimulationBlowup
+    from sim.solver import SimulationBlowup, make_simulation
 
     try:
         scene = with_overrides(load_scene(args.scene), duration=args.duration)
-        sim = Simulation(scene, threads=args.threads)
+        sim = make_simulation(scene, threads=args.threads)
     except SceneError as e:
         print(f"tsim: error: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT

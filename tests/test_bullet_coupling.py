@@ -1,0 +1,109 @@
+"""The paper's coupling (every particle a Bullet sphere) against the default constraints mode."""
+
+import math
+
+import numpy as np
+import pytest
+
+import sim.bullet_coupling as bc
+from sim.bullet_coupling import BulletSimulation
+from sim.scene import SceneError, parse_scene
+from sim.solver import Simulation, make_simulation
+
+G = 9.81
+DROP = 0.04  # m: the block's bottom starts this far above the floor
+
+
+def _drop(coupling: str, *, spacing: float = 0.025, duration: float = 0.4):
+    """A 0.2 m water cube released DROP above the floor of a tank with the cube's own footprint."""
+    return parse_scene({
+        "run": {"name": "drop", "duration": duration, "fps": 50},
+        "fluid": {"spacing": spacing, "coupling": coupling},
+        "domain": {"min": [0, 0, 0], "max": [0.2, 0.2, 0.5]},
+        "water": [{"min": [0, 0, DROP], "max": [0.2, 0.2, DROP + 0.2]}],
+    })
+
+
+def test_make_simulation_dispatches_on_coupling() -> None:
+    with make_simulation(_drop("constraints", spacing=0.05, duration=0.02), threads=1) as sim:
+        assert type(sim) is Simulation
+    with make_simulation(_drop("bullet", spacing=0.05, duration=0.02), threads=1) as sim:
+        assert isinstance(sim, BulletSimulation)
+        frames = list(sim.frames())
+        assert len(frames) == sim.n_frames == 2
+        assert np.array_equal(frames[-1].fluid.ids, np.arange(sim.initial_particles))
+        assert sim.metadata()["scene"]["fluid"]["coupling"] == "bullet"
+    with pytest.raises(SceneError, match="fluid.coupling"):
+        Simulation(_drop("bullet", spacing=0.05))
+
+
+def test_refuses_more_particles_than_it_takes(monkeypatch) -> None:
+    # the refusal itself, with a lower bound than MAX_BULLET_PARTICLES so that it is quick
+    monkeypatch.setattr(bc, "MAX_BULLET_PARTICLES", 100)
+    with pytest.raises(SceneError, match="fluid.coupling") as err:
+        BulletSimulation(_drop("bullet", spacing=0.04), threads=1)
+    with Simulation(_drop("constraints", spacing=0.04)) as sim:
+        assert str(sim.initial_particles) in str(err.value) and sim.initial_particles > 100
+
+
+def test_logged_impulses_are_the_momentum_the_fluid_lost(monkeypatch) -> None:
+    # a block sliding along the floor into a side wall, with friction on: the fluid's momentum
+    # changes only by gravity and the contacts with the solids (the SPH forces and sphere-sphere
+    # contacts are pairwise equal and opposite), so the logged impulses must balance it to
+    # round-off (~1e-15 N s here). Checks the reading of Bullet's contact forces, the friction
+    # directions and the sign (impulse on the solid) included.
+    monkeypatch.setattr(bc, "SPHERE_FRICTION", 0.5)
+    scene = parse_scene({
+        "run": {"name": "slide", "duration": 0.1, "fps": 50},
+        "fluid": {"spacing": 0.025, "coupling": "bullet"},
+        "domain": {"min": [0, 0, 0], "max": [0.4, 0.2, 0.3]},
+        "water": [{"min": [0.1, 0, 0], "max": [0.3, 0.2, 0.1], "velocity": [1.0, -0.5, 0.0]}],
+    })
+    with make_simulation(scene, threads=1) as sim:
+        m, g = sim.params.mass, np.array(scene.gravity)
+        frames = list(sim.frames())
+    friction = 0.0
+    for a, b in zip(frames, frames[1:], strict=False):
+        assert b.stats.particles == a.stats.particles
+        dp = m * (b.fluid.v.sum(axis=0) - a.fluid.v.sum(axis=0))
+        j = b.contacts.impulse.sum(axis=0)
+        expected = m * b.stats.particles * g * sim.frame_interval - j
+        assert np.all(np.abs(dp - expected) < 1e-9 * (np.abs(j).sum() + 1e-3)), (b.index, dp, expected)
+        floor = b.contacts.face == 4
+        friction += np.abs(b.contacts.impulse[floor, :2]).sum()
+    assert friction > 0.01  # the floor did take tangential impulse: friction was on
+
+
+def _floor_run(coupling: str) -> tuple[float, float, int]:
+    """(floor impulse over the run, M g T, index of the first frame with floor contacts)."""
+    with make_simulation(_drop(coupling), threads=1) as sim:
+        walls = sim.surface_names.index("walls")
+        total, first = 0.0, None
+        for f in sim.frames():
+            c = f.contacts
+            jz = -c.impulse[(c.surface == walls) & (c.face == 4), 2].sum()  # face 4: the floor
+            total += jz
+            if first is None and jz > 0.0:
+                first = f.index
+        weight_time = sim.params.mass * sim.initial_particles * G * sim.time
+    return total, weight_time, first
+
+
+def test_floor_impulse_matches_the_constraints_mode() -> None:
+    # ~540 particles dropped 4 cm: free fall, impact, settling, in both modes over 0.4 s.
+    # Over a window that starts and ends with the water (nearly) at rest, the floor's impulse is
+    # M g T in any momentum-conserving solver, whatever the impact looks like: the two modes'
+    # transients differ (hard Bullet spheres keep the HCP lattice; the constraints let pairs
+    # overlap to 0.8 spacing, so the water sinks further and rings longer), and what is left is
+    # the momentum still moving at T. Measured: bullet 0.9996, constraints 0.9976 of M g T (0.2% apart).
+    # Asserted: the two agree within 10% (the issue's bound) and each is within 3% of M g T
+    # (the settling residual).
+    jb, wt, first_b = _floor_run("bullet")
+    jc, wt_c, first_c = _floor_run("constraints")
+    assert wt == pytest.approx(wt_c, rel=1e-12)
+    assert jb == pytest.approx(jc, rel=0.10)
+    assert jb == pytest.approx(wt, rel=0.03)
+    assert jc == pytest.approx(wt, rel=0.03)
+    # both hit the floor in the frame where free fall brings the bottom layer down: t = 0.090 s
+    hit = math.sqrt(2 * DROP / G)
+    assert first_b == first_c == math.ceil(hit * 50)
