@@ -94,13 +94,14 @@ class BulletSimulation(Simulation):
         mesh_index.update({b.name: self._n_static + i for i, b in enumerate(scene.bodies)})
         self._solid_of_uid: dict[int, tuple[int, int, int]] = {}
         walls_seen = 0
-        for uid, name in rigid._names.items():  # RigidWorld's uid -> name, in creation order
+        for uid, name in rigid.uid_names.items():  # in creation order
             if name == "walls":
                 self._solid_of_uid[uid] = (surf_ids[name], -1, _WALL_FACE_OF_BOX[walls_seen])
                 walls_seen += 1
             else:
                 self._solid_of_uid[uid] = (surf_ids[name], mesh_index[name], -1)
-        self._body_uids = {b.uid for b in rigid._bodies}
+        self._body_uids = set(rigid.body_uids)
+        self._uid_names = rigid.uid_names
 
     # ------------------------------------------------------------------ the time step
     def step(self) -> None:
@@ -203,7 +204,7 @@ class BulletSimulation(Simulation):
         """Contacts between solids with a dynamic body among them, in RigidWorld.contacts()'s
         canonical order (body a dynamic); None when there are none."""
         dyn = self._body_uids
-        names = self.rigid._names  # uid -> name (RigidWorld's table; it has no public accessor)
+        names = self._uid_names
         a_n, b_n, pos, nrm, imp = [], [], [], [], []
         for c in cs:
             ua, ub = c[1], c[2]

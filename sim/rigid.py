@@ -384,6 +384,17 @@ class RigidWorld:
     def body_names(self) -> tuple[str, ...]:
         return tuple(self._body_names)
 
+    @property
+    def uid_names(self) -> dict[int, str]:
+        """Bullet unique id -> surface name of every static and dynamic body, in creation order
+        (several ids share a name: the five walls, a large mesh split in chunks)."""
+        return dict(self._names)
+
+    @property
+    def body_uids(self) -> tuple[int, ...]:
+        """Bullet unique ids of the dynamic bodies, in body-index order."""
+        return tuple(b.uid for b in self._bodies)
+
     def body_index(self, name: str) -> int:
         return self._body_names.index(name)
 
