@@ -218,8 +218,9 @@ def _open_run(path: Path, err: TextIO) -> RunReader:
 
 def compare(path_a: str | Path, path_b: str | Path, out_dir: str | Path, *,
             err: TextIO | None = None) -> tuple[list[SurfaceComparison], dict]:
-    """Compare two recordings; writes compare.json, compare.csv and, for a shared terrain,
-    difference.vtp and difference.png into out_dir. Returns the rows and the compare.json content.
+    """Compare two recordings; writes compare.json, compare.csv, heatmaps.png (both runs'
+    heatmaps side by side on one colour scale) and, for a shared terrain, difference.vtp and
+    difference.png into out_dir. Returns the rows and the compare.json content.
     Raises QueryError / RecordingError for unreadable input."""
     err = sys.stderr if err is None else err
     path_a, path_b, out_dir = Path(path_a), Path(path_b), Path(out_dir)
@@ -233,7 +234,9 @@ def compare(path_a: str | Path, path_b: str | Path, out_dir: str | Path, *,
     rows = compare_totals(*totals)
     out_dir.mkdir(parents=True, exist_ok=True)
     difference = _difference(path_a, path_b, out_dir, err)
+    heatmaps = _heatmaps(path_a, path_b, out_dir, err)
     result = to_json(path_a, path_b, rows, difference)
+    result["heatmaps"] = heatmaps
     (out_dir / "compare.json").write_text(json.dumps(result, indent=1, allow_nan=False) + "\n")
     with open(out_dir / "compare.csv", "w", newline="") as f:
         write_csv(rows, f)
@@ -276,6 +279,40 @@ def _difference(path_a: Path, path_b: Path, out_dir: Path, err: TextIO) -> dict:
             "sum_difference": float((b - a).sum()), "max_abs_difference": float(np.abs(b - a).max())}
 
 
+def _heatmaps(path_a: Path, path_b: Path, out_dir: Path, err: TextIO) -> dict:
+    """heatmaps.png: both runs' cumulative impulse heatmaps (every surface) side by side on one
+    colour scale, A left, B right; heatmaps_structures.png the same, the camera on the structures
+    and bodies of both (when there are any)."""
+    from analyze.heatmap import (
+        accumulate_heatmap,
+        body_poses,
+        heatmap_mesh,
+        render_heatmaps,
+        structure_bounds,
+    )
+
+    panels = []
+    for label, p in (("A", path_a), ("B", path_b)):
+        with _open_run(p, err) as run:
+            poses = body_poses(run.frame(-1).bodies) if run.frame_count else None
+            mesh, _ = heatmap_mesh(run.meshes(), accumulate_heatmap(run), surfaces=run.surfaces, poses=poses)
+            panels.append((mesh, run.surfaces, f"{label}: {p.name}"))
+    png, zoomed = out_dir / "heatmaps.png", out_dir / "heatmaps_structures.png"
+    boxes = [b for b in (structure_bounds(m, s) for m, s, _ in panels) if b is not None]
+    try:
+        render_heatmaps(panels, png)
+        if boxes:
+            b = np.array(boxes).reshape(len(boxes), 3, 2)
+            union = np.stack([b[:, :, 0].min(axis=0), b[:, :, 1].max(axis=0)], axis=1).ravel()
+            render_heatmaps(panels, zoomed, bounds=union)
+    except Exception as e:  # noqa: BLE001 - no OpenGL here must not cost the tables
+        return {"written": False, "reason": f"{type(e).__name__}: {e}"}
+    out = {"written": True, "png": str(png)}
+    if boxes:
+        out["structures_png"] = str(zoomed)
+    return out
+
+
 def run_cli(path_a: str, path_b: str, out_dir: str | None = None, *, out: TextIO | None = None,
             err: TextIO | None = None) -> int:
     """`tsim compare`: 0, or 2 with the problem on `err`."""
@@ -300,5 +337,10 @@ def run_cli(path_a: str, path_b: str, out_dir: str | None = None, *, out: TextIO
               f"largest {d['max_abs_difference']:.4g} over {d['faces']} faces", file=out)
     else:
         print(f"no difference heatmap: {d['reason']}", file=out)
+    h = result["heatmaps"]
+    if h["written"]:
+        files += [Path(h[k]) for k in ("png", "structures_png") if k in h]
+    else:
+        print(f"no side-by-side heatmaps: {h['reason']}", file=out)
     print("wrote " + ", ".join(str(f) for f in files), file=out)
     return 0

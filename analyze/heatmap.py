@@ -23,12 +23,13 @@ class WallTiles:
     Tile edge: the LP cell (the records are aggregated per cell), larger when a side would
     exceed _MAX_TILES tiles along an edge. Tile k of face f: base[f] + iu * nv[f] + iv."""
 
-    def __init__(self, lo, hi, size: float) -> None:
+    def __init__(self, lo, hi, size: float, faces: tuple[str, ...] = WALL_FACES) -> None:
         self.lo, self.hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
         ext = self.hi - self.lo
         self.size = max(float(size), float(ext.max()) / _MAX_TILES)
+        # an open face (not in `faces`) has no tiles
         self.shape = [tuple(max(1, int(np.ceil(ext[a] / self.size - 1e-9))) for a in ax)
-                      for ax in _WALL_AXES]
+                      if name in faces else (0, 0) for ax, name in zip(_WALL_AXES, WALL_FACES, strict=True)]
         self.base = np.cumsum([0] + [u * v for u, v in self.shape])
         self.n_tiles = int(self.base[-1])
         self.face = np.repeat(np.arange(5, dtype=np.int32), np.diff(self.base))  # face of each tile
@@ -51,6 +52,8 @@ class WallTiles:
         verts, quads, nvert = [], [], 0
         for f, ((a, b), (n, side)) in enumerate(zip(_WALL_AXES, _WALL_PLANE, strict=True)):
             nu, nv = self.shape[f]
+            if nu == 0:
+                continue
             u = np.minimum(self.lo[a] + self.size * np.arange(nu + 1), self.hi[a])
             v = np.minimum(self.lo[b] + self.size * np.arange(nv + 1), self.hi[b])
             uu, vv = np.meshgrid(u, v, indexing="ij")
@@ -128,7 +131,8 @@ class HeatmapAccumulator:
         md = reader.metadata
         walls = None
         if any(s.kind == SurfaceKind.WALLS for s in reader.surfaces) and md.get("domain"):
-            walls = WallTiles(md["domain"]["min"], md["domain"]["max"], md["grid"]["cell"])
+            walls = WallTiles(md["domain"]["min"], md["domain"]["max"], md["grid"]["cell"],
+                              tuple(md["domain"].get("wall_faces", WALL_FACES)))
         return cls(reader.surfaces, {n: len(m.faces) for n, m in meshes.items()}, walls)
 
     def add(self, contacts: ContactLog) -> None:
@@ -193,8 +197,9 @@ def heatmap_mesh(meshes: Mapping, data: Mapping[str, HeatmapData], *, surfaces: 
                  ) -> tuple[pv.PolyData, list[str]]:
     """Every surface of `data` in world coordinates as one PolyData with cell data per face:
     cum_impulse |sum J|, abs_impulse sum |J|, impulse (sum J, vector), peak_impulse, count,
-    records (N s, N s, N s, N s, -, -), surface_id and face (the face's number on its surface;
-    the walls come as their tiles, `face` 0..4 the wall face).
+    records (N s, N s, N s, N s, -, -), impulse_per_area (cum_impulse over the face's area,
+    N s/m^2), surface_id and face (the face's number on its surface; the walls come as their
+    tiles, `face` 0..4 the wall face).
 
     Terrain and structures are recorded in world coordinates; a body's mesh is in its body frame
     and is placed at its pose in `poses` (the last analysed frame's). A body without a pose, and
@@ -240,6 +245,11 @@ def heatmap_mesh(meshes: Mapping, data: Mapping[str, HeatmapData], *, surfaces: 
     mesh = pv.PolyData(np.vstack(pts), faces=np.concatenate(cells))
     for k, parts in arrays.items():
         mesh.cell_data[k] = np.concatenate(parts)
+    # per unit area: faces of every size (a terrain's large triangles, a building's small ones, the
+    # wall tiles) become comparable, as pressure impulse (N s/m^2)
+    area = np.asarray(mesh.compute_cell_sizes(length=False, area=True, volume=False).cell_data["Area"])
+    mesh.cell_data["impulse_per_area"] = np.divide(mesh.cell_data["cum_impulse"], area,
+                                                   out=np.zeros_like(area), where=area > 0)
     return mesh, skipped
 
 
@@ -251,49 +261,151 @@ def _quiet_vtk_logger() -> None:
         vtk.vtkLogger.SetStderrVerbosity(vtk.vtkLogger.VERBOSITY_ERROR)
 
 
-def render_heatmap(mesh: pv.PolyData, path: str | Path, *, surfaces: tuple[Surface, ...] = (),
-                   title: str = "", window_size: tuple[int, int] = (1600, 1000)) -> Path:
-    """heatmap.png: `mesh` (from heatmap_mesh) off screen, coloured by cum_impulse on a log scale
-    (faces that took nothing in grey), scalar bar in N s, seen obliquely from above the -x -y side.
+def shown_heatmap(mesh: pv.PolyData, surfaces: tuple[Surface, ...] = ()) -> pv.PolyData:
+    """What a render shows of `mesh`: not the two near walls (x-, y-), which would hide the scene.
+    Where a terrain lies on the floor (a seabed at the floor's height) the two fight for the
+    pixels; there the floor is drawn a hair below the terrain, and the terrain's faces on the
+    floor plane that took nothing are left out, so that whichever of the two took the load shows."""
+    walls = {s.id for s in surfaces if s.kind == SurfaceKind.WALLS}
+    if not (walls and mesh.n_cells):
+        return mesh
+    sid, face = np.asarray(mesh.cell_data["surface_id"]), np.asarray(mesh.cell_data["face"])
+    is_wall = np.isin(sid, list(walls))
+    drop = is_wall & np.isin(face, (0, 2))
+    terrain = [s.id for s in surfaces if s.kind == SurfaceKind.TERRAIN]
+    floor = is_wall & (face == 4)
+    if terrain and floor.any():
+        z_floor = mesh.extract_cells(np.flatnonzero(floor)).bounds[4]
+        tol = 1e-6 * max(mesh.length, 1e-12)
+        cell_zmax = np.asarray(mesh.cell_centers().points[:, 2])  # a face on the plane: centre on it
+        on_floor = np.isin(sid, terrain) & (np.abs(cell_zmax - z_floor) < tol)
+        drop |= on_floor & ~(np.asarray(mesh.cell_data["cum_impulse"]) > 0)
+    shown = mesh.extract_cells(np.flatnonzero(~drop)).extract_surface(algorithm="dataset_surface")
+    if terrain and floor.any():
+        # the floor's points a hair down (they are the floor's own: wall tiles share no points)
+        fl = np.isin(shown.cell_data["surface_id"], list(walls)) & (shown.cell_data["face"] == 4)
+        ids = np.unique(shown.extract_cells(np.flatnonzero(fl))["vtkOriginalPointIds"]) if fl.any() else []
+        if len(ids):
+            pts = shown.points.copy()
+            pts[ids, 2] -= 1e-3 * mesh.length
+            shown.points = pts
+    return shown
 
-    Of the walls only the floor and the two far sides (x+, y+) are drawn, so that the near ones
-    do not hide the scene; the domain box is outlined."""
+
+DECADES = 3  # the colour scale's span below its top: what is 1000 times weaker shows as none
+
+
+def heatmap_range(meshes) -> tuple[float, float] | None:
+    """The log colour range (N s/m^2) of impulse_per_area in `meshes`: from the 99.9th percentile
+    of the faces that took any (a single hot face must not wash the others out) down DECADES
+    decades; None when no face took anything."""
+    pos = [np.asarray(m.cell_data["impulse_per_area"], dtype=float) for m in meshes if m.n_cells]
+    pos = np.concatenate(pos) if pos else np.zeros(0)
+    pos = pos[pos > 0]
+    if not pos.size:
+        return None
+    hi = float(np.percentile(pos, 99.9))
+    lo = max(float(pos.min()), hi * 10.0**-DECADES)
+    return (lo / 10, hi * 10) if hi <= lo else (lo, hi)
+
+
+def add_heatmap(pl: pv.Plotter, mesh: pv.PolyData, *, surfaces: tuple[Surface, ...] = (),
+                clim: tuple[float, float] | None = None, scalar_bar: bool = True) -> None:
+    """Draw `mesh` (from heatmap_mesh) on `pl`: impulse_per_area on a log scale in `clim` (default
+    heatmap_range of this mesh; values past it take its end colours), faces that took nothing in
+    grey, the domain box outlined."""
+    shown = shown_heatmap(mesh, surfaces)
+    if not shown.n_cells:
+        return
+    clim = clim if clim is not None else heatmap_range([shown])
+    if clim is None:
+        pl.add_mesh(shown, color="lightgrey")
+        pl.add_text("no impulse recorded", position="lower_left", color="black", font_size=12)
+    else:
+        j = np.asarray(shown.cell_data["impulse_per_area"], dtype=float)
+        shown.cell_data["J"] = np.where(j > 0, j, np.nan)  # log scale: the untouched faces are NaN
+        pl.add_mesh(shown, scalars="J", preference="cell", log_scale=True, clim=clim,
+                    cmap="inferno", nan_color="lightgrey", show_edges=False, show_scalar_bar=scalar_bar,
+                    # mostly ambient light: the colour stays readable on faces seen at a slant
+                    ambient=0.45, diffuse=0.55, specular=0.0,
+                    scalar_bar_args={"title": "cumulative impulse per area, |sum J| / A (N s/m^2)",
+                                     "color": "black",
+                                     "vertical": False, "fmt": "%.2e", "n_labels": 5,
+                                     "position_x": 0.25, "position_y": 0.04, "width": 0.5,
+                                     "height": 0.06, "title_font_size": 22, "label_font_size": 18})
+    pl.add_mesh(pv.Box(mesh.bounds).outline(), color="black", line_width=1)
+
+
+def oblique_view(pl: pv.Plotter, bounds=None) -> None:
+    """The heatmaps' camera: obliquely from above the -x -y side, on `bounds` (xmin, xmax, ymin,
+    ymax, zmin, zmax; default everything drawn)."""
+    pl.view_vector((-1.0, -1.6, 1.1), viewup=(0.0, 0.0, 1.0))
+    if bounds is not None:
+        pl.reset_camera(bounds=tuple(float(b) for b in bounds))
+    pl.camera.zoom(1.1)
+
+
+def structure_bounds(mesh: pv.PolyData, surfaces: tuple[Surface, ...], margin: float = 0.15):
+    """The bounds of the structures and bodies in `mesh`, grown by `margin` of their size on each
+    side; None when there are none."""
+    ids = [s.id for s in surfaces if s.kind in (SurfaceKind.STRUCTURE, SurfaceKind.BODY)]
+    if not ids or not mesh.n_cells:
+        return None
+    sel = np.flatnonzero(np.isin(mesh.cell_data["surface_id"], ids))
+    if not sel.size:
+        return None
+    b = np.asarray(mesh.extract_cells(sel).bounds, dtype=float).reshape(3, 2)
+    grow = margin * (b[:, 1] - b[:, 0]).max()
+    b[:, 0] -= grow
+    b[:, 1] += grow
+    return b.ravel()
+
+
+def render_heatmap(mesh: pv.PolyData, path: str | Path, *, surfaces: tuple[Surface, ...] = (),
+                   title: str = "", window_size: tuple[int, int] = (1600, 1000),
+                   clim: tuple[float, float] | None = None) -> Path:
+    """heatmap.png: `mesh` (from heatmap_mesh) off screen, coloured by impulse_per_area on a log
+    scale (faces that took nothing in grey; `clim` in N s/m^2, default this mesh's
+    heatmap_range), seen obliquely from above the -x -y side.
+
+    Of the walls only the far sides (x+, y+) and, unless there is a terrain, the floor are drawn
+    (see shown_heatmap); the domain box is outlined."""
     _quiet_vtk_logger()
     path = Path(path)
-    walls = {s.id for s in surfaces if s.kind == SurfaceKind.WALLS}
-    shown = mesh
-    if walls and mesh.n_cells:
-        near = np.isin(mesh.cell_data["surface_id"], list(walls)) & np.isin(mesh.cell_data["face"], (0, 2))
-        shown = mesh.extract_cells(np.flatnonzero(~near)).extract_surface(algorithm="dataset_surface")
     pl = pv.Plotter(off_screen=True, window_size=list(window_size))
-    pl.set_background("white")
-    if shown.n_cells:
-        j = np.asarray(shown.cell_data["cum_impulse"], dtype=float)
-        pos = j[j > 0]
-        shown.cell_data["J"] = np.where(j > 0, j, np.nan)  # log scale: the untouched faces are NaN
-        if pos.size:
-            hi = float(pos.max())
-            # six decades: round-off-sized impulses (down to 1e-15 N s) would squeeze the colours
-            lo = max(float(pos.min()), hi * 1e-6)
-            if hi <= lo:
-                lo, hi = lo / 10, hi * 10
-            pl.add_mesh(shown, scalars="J", preference="cell", log_scale=True, clim=(lo, hi),
-                        cmap="inferno", nan_color="lightgrey", show_edges=False,
-                        # mostly ambient light: the colour stays readable on faces seen at a slant
-                        ambient=0.45, diffuse=0.55, specular=0.0,
-                        scalar_bar_args={"title": "cumulative impulse, magnitude of the sum (N s)",
-                                         "color": "black",
-                                         "vertical": False, "fmt": "%.2e", "n_labels": 5,
-                                         "position_x": 0.25, "position_y": 0.04, "width": 0.5,
-                                         "height": 0.06, "title_font_size": 22, "label_font_size": 18})
-        else:
-            pl.add_mesh(shown, color="lightgrey")
-            pl.add_text("no impulse recorded", position="lower_left", color="black", font_size=12)
-        pl.add_mesh(pv.Box(mesh.bounds).outline(), color="black", line_width=1)
-    if title:
-        pl.add_text(title, position="upper_left", color="black", font_size=12)
-    pl.view_vector((-1.0, -1.6, 1.1), viewup=(0.0, 0.0, 1.0))
-    pl.camera.zoom(1.1)
-    pl.screenshot(str(path))
-    pl.close()
+    try:
+        pl.set_background("white")
+        add_heatmap(pl, mesh, surfaces=surfaces, clim=clim)
+        if title:
+            pl.add_text(title, position="upper_left", color="black", font_size=12)
+        oblique_view(pl)
+        pl.screenshot(str(path))
+    finally:
+        pl.close()
+    return path
+
+
+def render_heatmaps(panels, path: str | Path, *, window_size: tuple[int, int] = (1400, 1000),
+                    bounds=None) -> Path:
+    """Several heatmaps side by side in one PNG, on one colour scale (heatmap_range over all of
+    them) and one camera (on `bounds`, default everything): `panels` is a sequence of (mesh from
+    heatmap_mesh, surfaces, title)."""
+    from matplotlib.image import imsave
+
+    _quiet_vtk_logger()
+    path = Path(path)
+    clim = heatmap_range([shown_heatmap(m, s) for m, s, _ in panels])
+    images = []
+    for mesh, surfaces, title in panels:
+        pl = pv.Plotter(off_screen=True, window_size=list(window_size))
+        try:
+            pl.set_background("white")
+            add_heatmap(pl, mesh, surfaces=surfaces, clim=clim)
+            if title:
+                pl.add_text(title, position="upper_left", color="black", font_size=12)
+            oblique_view(pl, bounds)
+            images.append(pl.screenshot(return_img=True))
+        finally:
+            pl.close()
+    imsave(path, np.concatenate(images, axis=1))
     return path

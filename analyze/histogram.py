@@ -56,16 +56,10 @@ class ImpulseHistogram:
                 w.writerow([f"{a:.6g}", f"{b:.6g}", *(int(c) for c in row)])
         return path
 
-    def plot(self, path: str | Path, *, title: str = "") -> Path:
-        """histogram.png: records per |J| bin, one step line per surface that took any, log axes."""
-        # a bare Figure (no pyplot): no GUI backend is started and the caller's backend is kept
-        from matplotlib.figure import Figure
-
-        path = Path(path)
+    def draw(self, ax, *, title: str = "") -> None:
+        """Records per |J| bin on the Axes `ax`: a step line per surface that took any, log axes."""
         lo, hi, counts = self.table()
         finite = (lo > 0) & np.isfinite(hi)  # the open end bins cannot go on a log axis
-        fig = Figure(figsize=(8, 5), dpi=120)
-        ax = fig.add_subplot()
         edges = np.concatenate([lo[finite], hi[finite][-1:]])
         drawn = False
         for i, name in enumerate(self.names):
@@ -76,7 +70,7 @@ class ImpulseHistogram:
         ax.set_xscale("log")
         if drawn:
             ax.set_yscale("log")
-            ax.legend()
+            ax.legend(fontsize="small")
         else:
             ax.text(0.5, 0.5, "no impulse records", transform=ax.transAxes, ha="center")
         outside = int(counts[~finite].sum())
@@ -84,6 +78,15 @@ class ImpulseHistogram:
         ax.set_ylabel("records")
         ax.set_title(title + (f" ({outside} records outside the axis)" if outside else ""))
         ax.grid(True, which="both", alpha=0.3)
+
+    def plot(self, path: str | Path, *, title: str = "") -> Path:
+        """histogram.png: records per |J| bin, one step line per surface that took any, log axes."""
+        # a bare Figure (no pyplot): no GUI backend is started and the caller's backend is kept
+        from matplotlib.figure import Figure
+
+        path = Path(path)
+        fig = Figure(figsize=(8, 5), dpi=120)
+        self.draw(fig.add_subplot(), title=title)
         fig.tight_layout()
         fig.savefig(path)
         return path

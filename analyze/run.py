@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from analyze import vtk_export
+from analyze.figure import FramePicker, render_overview
 from analyze.heatmap import (
     HeatmapAccumulator,
     HeatmapData,
@@ -132,11 +133,13 @@ def _clear_series(vtk_dir: Path) -> None:
 
 
 def analyze(path: str | Path, *, out_dir: str | Path | None = None, frames: slice | None = None,
-            render: bool = True, progress: bool = False) -> AnalysisResult:
+            render: bool = True, progress: bool = False, figure_frame: int | None = None) -> AnalysisResult:
     """Analyse the recording `path` in one pass, one frame in memory at a time, into `out_dir`
     (default runs/<run name>/): vtk/ (per frame particles, contacts, colour field, free surface;
     a .pvd per series; heatmap.vtp), heatmap.png (unless render=False), histogram.csv/.png,
-    summary.json and contacts.parquet. `frames` selects frame positions (a slice; None: all).
+    summary.json, contacts.parquet and overview.png (unless render=False: the paper's Fig. 2, of
+    frame number `figure_frame`, default the frame with the largest impulse on the solids).
+    `frames` selects frame positions (a slice; None: all).
 
     Raises RecordingError (not a tsim recording) and AnalysisError (no frame to analyse). The
     reader's RecordingWarnings (a truncated file) are left to the caller's warning filters and
@@ -164,6 +167,7 @@ def analyze(path: str | Path, *, out_dir: str | Path | None = None, frames: slic
         hist = ImpulseHistogram([s.name for s in surfaces], [s.id for s in surfaces])
         summ = SummaryAccumulator(surfaces, frame_interval(reader))
         table = ContactTable(out / "contacts.parquet", names)
+        picker = FramePicker(surfaces, figure_frame)
         pvd: dict[str, list[tuple[float, str]]] = {s: [] for s in SERIES}
         stage = dict.fromkeys(("read", "vtk", "surface", "accumulate"), 0.0)
         last_bodies = first.bodies
@@ -196,6 +200,7 @@ def analyze(path: str | Path, *, out_dir: str | Path | None = None, frames: slic
                 hist.add(frame.contacts)
                 summ.add(frame)
                 table.add(frame.index, frame.contacts)
+                picker.add(frame, files["surface"])
                 last_bodies = frame.bodies
                 t5 = time.perf_counter()
                 stage["vtk"] += (t2 - t1) + (t4 - t3)
@@ -237,6 +242,18 @@ def analyze(path: str | Path, *, out_dir: str | Path | None = None, frames: slic
                     title=f"{name}: cumulative impulse, t = {summ.first.time:.4g} .. {summ.last.time:.4g} s")
             except Exception as e:  # noqa: BLE001 - no OpenGL here must not cost the other outputs
                 warnings.append(f"heatmap.png not rendered: {type(e).__name__}: {e}")
+            try:
+                md = reader.metadata
+                domain = (md["domain"]["min"], md["domain"]["max"]) if md.get("domain") else None
+                png = render_overview(out / "overview.png", picker=picker, meshes=meshes, surfaces=surfaces,
+                                      histogram=hist, domain=domain, title=f"{name}")
+                if png is None:
+                    warnings.append(f"overview.png not rendered: frame {figure_frame} is not among the "
+                                    "analysed frames")
+                else:
+                    files_out["overview_png"] = png
+            except Exception as e:  # noqa: BLE001 - as above
+                warnings.append(f"overview.png not rendered: {type(e).__name__}: {e}")
             seconds["render"] = time.perf_counter() - t0
         summary = summ.result(reader, frames, warnings)
         files_out["summary"] = out / "summary.json"

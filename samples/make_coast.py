@@ -12,7 +12,7 @@
 #   x = 2.0 ....... the beach begins, z = 0.08 (seabed slope about 1:15)
 #   x = 2.5 ....... crest of the beach, the promenade at z = 0.16 (beach slope 1:6.25); seawall here
 #   x = 2.8-3.85 .. three rows of buildings with 0.15 m streets between them
-#   x = 4.0 ....... back wall of the flume
+#   x = 4.0 ....... landward end of the flume (left open by the scenes: the water flows out)
 
 from __future__ import annotations
 

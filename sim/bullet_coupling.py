@@ -7,7 +7,7 @@ from numba import njit
 
 from sim.rigid import RigidContacts
 from sim.rigid import p as pb  # pybullet, imported by sim.rigid with its banner silenced
-from sim.scene import Scene, SceneError
+from sim.scene import WALL_FACES, Scene, SceneError
 from sim.solver import Simulation
 from sim.sph.boundary import MeshSolids, mesh_query
 from sim.sph.forces import accelerations, density_pressure
@@ -25,7 +25,8 @@ SPHERE_FRICTION = 0.0
 # createMultiBody(batchPositions=...) in chunks, well inside pybullet's command stream size.
 _BATCH = 4096
 
-# RigidWorld.add_walls creates the five wall boxes in this order (floor, x-, x+, y-, y+); the
+# RigidWorld.add_walls creates the wall boxes in this order (floor, x-, x+, y-, y+; the open faces
+# left out); the
 # default mode numbers the wall faces 0 x-, 1 x+, 2 y-, 3 y+, 4 floor (sim/state.py ContactLog).
 _WALL_FACE_OF_BOX = (4, 0, 1, 2, 3)
 
@@ -94,9 +95,11 @@ class BulletSimulation(Simulation):
         mesh_index.update({b.name: self._n_static + i for i, b in enumerate(scene.bodies)})
         self._solid_of_uid: dict[int, tuple[int, int, int]] = {}
         walls_seen = 0
+        walled = scene.domain.walls if scene.domain is not None else ()
+        wall_boxes = [f for f in _WALL_FACE_OF_BOX if WALL_FACES[f] in walled]  # the boxes made
         for uid, name in rigid.uid_names.items():  # in creation order
             if name == "walls":
-                self._solid_of_uid[uid] = (surf_ids[name], -1, _WALL_FACE_OF_BOX[walls_seen])
+                self._solid_of_uid[uid] = (surf_ids[name], -1, wall_boxes[walls_seen])
                 walls_seen += 1
             else:
                 self._solid_of_uid[uid] = (surf_ids[name], mesh_index[name], -1)

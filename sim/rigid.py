@@ -266,8 +266,11 @@ class RigidWorld:
         )
         self._add_static(name, shape, position=0.5 * (lo + hi))
 
-    def add_walls(self, lo, hi, *, thickness: float) -> None:
-        """Domain container: floor and four side walls (open top) just outside [lo, hi], "walls"."""
+    def add_walls(self, lo, hi, *, thickness: float,
+                  faces: tuple[str, ...] = ("x-", "x+", "y-", "y+", "floor")) -> None:
+        """Domain container just outside [lo, hi], "walls": the floor and side walls named in
+        `faces` (of "x-", "x+", "y-", "y+", "floor"), created in the order floor, x-, x+, y-, y+;
+        the top is open."""
         lo = np.asarray(lo, dtype=np.float64)
         hi = np.asarray(hi, dtype=np.float64)
         t = float(thickness)
@@ -276,15 +279,20 @@ class RigidWorld:
             raise ValueError(msg)
         self._claim_name("walls", static=True)
         (x0, y0, z0), (x1, y1, z1) = lo, hi
-        boxes = [
-            ((x0 - t, y0 - t, z0 - t), (x1 + t, y1 + t, z0)),  # floor, under z = lo.z
-            ((x0 - t, y0 - t, z0), (x0, y1 + t, z1)),  # x = lo.x
-            ((x1, y0 - t, z0), (x1 + t, y1 + t, z1)),  # x = hi.x
-            ((x0, y0 - t, z0), (x1, y0, z1)),  # y = lo.y
-            ((x0, y1, z0), (x1, y1 + t, z1)),  # y = hi.y
-        ]
-        for blo, bhi in boxes:
-            self._add_box("walls", blo, bhi)
+        boxes = {
+            "floor": ((x0 - t, y0 - t, z0 - t), (x1 + t, y1 + t, z0)),  # under z = lo.z
+            "x-": ((x0 - t, y0 - t, z0), (x0, y1 + t, z1)),  # x = lo.x
+            "x+": ((x1, y0 - t, z0), (x1 + t, y1 + t, z1)),  # x = hi.x
+            "y-": ((x0, y0 - t, z0), (x1, y0, z1)),  # y = lo.y
+            "y+": ((x0, y1, z0), (x1, y1 + t, z1)),  # y = hi.y
+        }
+        unknown = set(faces) - set(boxes)
+        if unknown or not faces:
+            msg = f"wall faces must be a non-empty selection of {tuple(boxes)}, got {faces}"
+            raise ValueError(msg)
+        for face, (blo, bhi) in boxes.items():
+            if face in faces:
+                self._add_box("walls", blo, bhi)
 
     # ---------------------------------------------------------------- dynamic bodies
 

@@ -33,6 +33,7 @@ Vec3 = tuple[float, float, float]
 
 _NAME_RE = re.compile(r"[A-Za-z0-9_.-]+")
 _RESERVED_NAMES = ("walls", "terrain")
+WALL_FACES = ("x-", "x+", "y-", "y+", "floor")  # the domain's wall faces, in the solver's face order
 # memory of one fluid particle over a run, bytes: peak RSS per particle measured by
 # benchmarks/step.py at 1M particles was 1588 (solver arrays, neighbour list, contact slots)
 _BYTES_PER_PARTICLE = 1600
@@ -88,7 +89,10 @@ class DomainConfig:
 
     min: Vec3  # lower corner, m
     max: Vec3  # upper corner, m (each component > min)
-    walls: bool = True  # solid walls on the 4 sides and the floor; the top is open
+    # the faces of the box that are solid walls, of WALL_FACES; the top is always open. TOML:
+    # true (all five, the default), false (none) or a list of names, e.g. ["x-", "y-", "y+",
+    # "floor"] leaves the x+ side open: water that crosses it leaves the domain and is counted
+    walls: tuple[str, ...] = ("x-", "x+", "y-", "y+", "floor")
 
 
 @dataclass(frozen=True)
@@ -320,8 +324,20 @@ def _parse_fluid(p: _Parser, value: Any) -> FluidConfig:
     return FluidConfig(**p.section(value, "fluid", spec, required=("spacing",)))
 
 
+def _wall_faces(p: _Parser, value: Any, key: str) -> tuple[str, ...]:
+    if isinstance(value, bool):
+        return WALL_FACES if value else ()
+    expected = ("expected true, false or a list of distinct wall faces from "
+                + ", ".join(map(repr, WALL_FACES)))
+    if not isinstance(value, list | tuple) or not all(isinstance(v, str) for v in value):
+        p.fail(key, value, expected)
+    if any(v not in WALL_FACES for v in value) or len(set(value)) != len(value):
+        p.fail(key, value, expected)
+    return tuple(f for f in WALL_FACES if f in value)  # in the solver's order
+
+
 def _parse_domain(p: _Parser, value: Any) -> DomainConfig:
-    spec = {"min": p.vector, "max": p.vector, "walls": p.boolean}
+    spec = {"min": p.vector, "max": p.vector, "walls": lambda v, k: _wall_faces(p, v, k)}
     domain = DomainConfig(**p.section(value, "domain", spec, required=("min", "max")))
     p.box_order("domain", domain.min, domain.max)
     return domain

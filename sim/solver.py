@@ -13,7 +13,7 @@ from numba import njit, prange
 from sim.geometry import box_mesh, load_mesh, prepare_surface
 from sim.params import Derived, derive
 from sim.rigid import RigidWorld
-from sim.scene import Scene, SceneError
+from sim.scene import WALL_FACES, Scene, SceneError
 from sim.sph.boundary import (
     MeshSolids,
     Poses,
@@ -216,7 +216,8 @@ class Simulation:
         sc, p = self.scene, self.params
         self.rigid = RigidWorld(gravity=sc.gravity, dt=p.dt)
         if sc.domain is not None and sc.domain.walls:
-            self.rigid.add_walls(self.domain_lo, self.domain_hi, thickness=max(4 * p.h, 0.1))
+            self.rigid.add_walls(self.domain_lo, self.domain_hi, thickness=max(4 * p.h, 0.1),
+                                 faces=sc.domain.walls)
         for name, mesh, is_box in self._static_meshes:
             if is_box:
                 lo, hi = mesh.bounds
@@ -236,8 +237,10 @@ class Simulation:
         self._n_static = len(self._static_meshes)
         self.solids = _concat_surfaces(surfaces, [surf_ids[s.name] for s in surfaces])
         self._solid_bounds = [s.bounds for s in surfaces]
+        walled = sc.domain.walls if sc.domain is not None else ()
         self.walls = Walls(lo=self.domain_lo.copy(), hi=self.domain_hi.copy(),
-                           surface=surf_ids.get("walls", -1))
+                           surface=surf_ids.get("walls", -1),
+                           closed=np.array([f in walled for f in WALL_FACES], dtype=np.bool_))
         self.poses = Poses(rot=np.tile(np.eye(3), (len(surfaces), 1, 1)),
                            pos=np.zeros((len(surfaces), 3)),
                            aabb=np.zeros((len(surfaces), 2, 3)))
@@ -558,7 +561,8 @@ class Simulation:
             "surfaces": [{"id": s.id, "name": s.name, "kind": s.kind.name.lower()}
                          for s in self.surfaces],
             "domain": {"min": self.domain_lo.tolist(), "max": self.domain_hi.tolist(),
-                       "walls": self.walls.surface >= 0},
+                       "walls": self.walls.surface >= 0,
+                       "wall_faces": [f for f, c in zip(WALL_FACES, self.walls.closed, strict=True) if c]},
             "grid": {"origin": self.grid.origin.tolist(), "cell": self.grid.cell,
                      "dims": self.grid.dims.tolist()},
             "time": {"dt": self.dt, "steps_per_frame": self.steps_per_frame,

@@ -18,15 +18,16 @@ import pyvista as pv
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
-from analyze.heatmap import accumulate_heatmap
+from analyze.figure import FramePicker
+from analyze.heatmap import accumulate_heatmap, heatmap_range, shown_heatmap
 from analyze.run import PARQUET_COLUMNS, AnalysisError, analyze
 from analyze.summary import parse_frames, summarize
 from analyze.surface import free_surface
 from record import topics as T
-from record.reader import RecordingWarning, RunReader
+from record.reader import RecordingWarning, RunReader, Surface
 from record.recorder import record
 from sim.scene import parse_scene
-from sim.state import ColourField
+from sim.state import ColourField, SurfaceKind
 from tsim.cli import EXIT_BAD_INPUT, main
 
 FRAMES = 8
@@ -155,6 +156,103 @@ def test_heatmap_sums_equal_the_logged_totals(mcap, analysed) -> None:
         pos = r.frame(-1).bodies.position[0]
     crate = vtp.extract_cells(np.flatnonzero(vtp.cell_data["surface_id"] == ids["crate"]))
     assert np.allclose(np.asarray(crate.points).mean(axis=0), pos, atol=0.01)
+
+
+def test_heatmap_per_area_is_the_impulse_over_the_face_area(analysed) -> None:
+    # impulse_per_area is what the pictures show: |sum J| of a face over its area, so that the
+    # terrain's large triangles and a building's small ones compare as pressure impulse
+    vtp = pv.read(analysed.files["heatmap_vtp"])
+    area = np.asarray(vtp.compute_cell_sizes(length=False, area=True, volume=False).cell_data["Area"])
+    assert np.all(area > 0)
+    np.testing.assert_allclose(np.asarray(vtp.cell_data["impulse_per_area"]) * area,
+                               np.asarray(vtp.cell_data["cum_impulse"]), rtol=1e-9, atol=1e-15)
+    lo, hi = heatmap_range([vtp])
+    assert hi == pytest.approx(np.percentile(vtp.cell_data["impulse_per_area"][
+        vtp.cell_data["impulse_per_area"] > 0], 99.9))
+    assert lo >= hi * 1e-3 * (1 - 1e-12)
+
+
+def test_an_open_wall_face_has_no_tiles() -> None:
+    from analyze.heatmap import WallTiles
+
+    full = WallTiles((0, 0, 0), (1, 0.5, 0.5), 0.1)
+    open_x = WallTiles((0, 0, 0), (1, 0.5, 0.5), 0.1, faces=("x-", "y-", "y+", "floor"))
+    assert full.shape[1] == (5, 5) and open_x.shape[1] == (0, 0)
+    assert open_x.n_tiles == full.n_tiles - 25
+    v, quads = open_x.mesh()
+    assert len(quads) == open_x.n_tiles
+    assert not np.any(np.all(v[quads][:, :, 0] == 1.0, axis=1))  # no quad on the plane x = 1
+    # a record on the floor goes to the same tile whatever the open faces
+    pt = np.array([[0.55, 0.25, 0.0]])
+    assert open_x.face[open_x.tile(np.array([4]), pt)[0]] == 4
+
+
+def test_a_seabed_on_the_floor_shows_whichever_took_the_load() -> None:
+    # a terrain square lying on the floor (z = 0), of which one triangle took impulse, over a
+    # floor tile that took some too: the untouched terrain triangle is left out, the touched one
+    # stays, the floor tile stays but is drawn below the terrain; the near walls are left out
+    walls, terrain = Surface(0, "walls", SurfaceKind.WALLS), Surface(1, "terrain", SurfaceKind.TERRAIN)
+    pts = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0],  # terrain
+                    [0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0],  # floor tile
+                    [0, 0, 0], [0, 1, 0], [0, 1, 1], [0, 0, 1]], dtype=float)  # the x- wall
+    faces = np.array([3, 0, 1, 2, 3, 0, 2, 3, 4, 4, 5, 6, 7, 4, 8, 9, 10, 11])
+    mesh = pv.PolyData(pts, faces)
+    mesh.cell_data["surface_id"] = np.array([1, 1, 0, 0], dtype=np.int32)
+    mesh.cell_data["face"] = np.array([0, 1, 4, 0], dtype=np.int32)
+    mesh.cell_data["cum_impulse"] = np.array([2.0, 0.0, 1.0, 1.0])
+    shown = shown_heatmap(mesh, (walls, terrain))
+    kept = sorted(zip(shown.cell_data["surface_id"].tolist(), shown.cell_data["face"].tolist(), strict=True))
+    assert kept == [(0, 4), (1, 0)]
+    floor = shown.extract_cells(np.flatnonzero(shown.cell_data["surface_id"] == 0))
+    ground = shown.extract_cells(np.flatnonzero(shown.cell_data["surface_id"] == 1))
+    assert floor.bounds[5] < ground.bounds[4] == 0.0
+    # without a terrain the floor is drawn where it is
+    only_walls = shown_heatmap(mesh, (walls,))
+    assert only_walls.n_cells == 3 and only_walls.bounds[4] == 0.0
+
+
+def test_overview_shows_the_frame_the_solids_took_the_most(mcap, analysed) -> None:
+    # overview.png (the paper's Fig. 2) shows, by default, the frame in which the structures and
+    # bodies (here the wall and the crate) took the largest impulse, sum of |sum J| per surface
+    with RunReader(mcap) as r:
+        surfaces, frames = r.surfaces, list(r.frames())
+    ids = {s.name: s.id for s in surfaces}
+
+    def solids(f) -> float:
+        c = f.contacts
+        return sum(float(np.linalg.norm(c.impulse[c.surface == ids[n]].sum(axis=0)))
+                   for n in ("wall", "crate"))
+
+    picker = FramePicker(surfaces)
+    for f in frames:
+        picker.add(f, None)
+    want = max(frames, key=solids)
+    assert solids(want) > 0
+    assert picker.best[1] == want.index
+    chosen = FramePicker(surfaces, index=2)
+    for f in frames:
+        chosen.add(f, None)
+    assert chosen.best[1] == 2
+    png = analysed.files["overview_png"]
+    img = matplotlib_image().imread(png)
+    assert img.shape[1] > img.shape[0] > 300  # the 3D view beside the histogram
+    assert img[..., :3].std() > 0.05  # not a blank canvas
+
+
+def matplotlib_image():
+    import matplotlib.image
+
+    return matplotlib.image
+
+
+def test_figure_frame_option_and_a_frame_not_analysed(mcap, tmp_path: Path, capsys) -> None:
+    assert main(["analyze", str(mcap), "-o", str(tmp_path / "a"), "-q", "--figure-frame", "3"]) == 0
+    assert (tmp_path / "a" / "overview.png").stat().st_size > 10_000
+    capsys.readouterr()
+    assert main(["analyze", str(mcap), "-o", str(tmp_path / "b"), "-q", "--frames", "0:2",
+                 "--figure-frame", "5"]) == 0
+    assert "overview.png not rendered: frame 5 is not among the analysed frames" in capsys.readouterr().err
+    assert not (tmp_path / "b" / "overview.png").exists()
 
 
 # ---------------------------------------------------------------------- VTK series

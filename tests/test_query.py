@@ -368,6 +368,19 @@ def test_difference_heatmap_on_the_shared_terrain(runs, raw, tmp_path) -> None:
         raw["a"]["impulse"][raw["a"]["surface"] == raw["a"]["ids"]["terrain"]].sum(axis=0), rel=1e-9)
     assert (b - a).min() < 0 < (b - a).max()
     assert (tmp_path / "difference.png").stat().st_size > 10_000
+    # both runs' whole heatmaps side by side (the paper's Fig. 3), one image of two equal panels
+    import matplotlib.image
+
+    # and again with the camera on the structures (the block; and the seawall of run B)
+    assert result["heatmaps"] == {"written": True, "png": str(tmp_path / "heatmaps.png"),
+                                  "structures_png": str(tmp_path / "heatmaps_structures.png")}
+    whole = matplotlib.image.imread(tmp_path / "heatmaps.png")
+    for name in ("heatmaps.png", "heatmaps_structures.png"):
+        img = matplotlib.image.imread(tmp_path / name)
+        assert img.shape[1] == 2 * 1400 and img.shape[0] == 1000
+        left, right = img[:, :1400, :3], img[:, 1400:, :3]
+        assert left.std() > 0.05 and right.std() > 0.05 and np.abs(left - right).mean() > 1e-3
+    assert np.abs(img[..., :3] - whole[..., :3]).mean() > 1e-2  # a different view
 
 
 def test_compare_a_run_with_itself_and_meshes_that_differ(runs, tmp_path) -> None:

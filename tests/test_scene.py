@@ -10,6 +10,7 @@ import pytest
 
 from sim import scene as scene_mod
 from sim.scene import (
+    WALL_FACES,
     DomainConfig,
     FluidConfig,
     RunConfig,
@@ -120,7 +121,7 @@ def test_minimal_scene_defaults(tmp_path: Path) -> None:
 def test_full_scene_and_mesh_paths(full_scene_path: Path) -> None:
     s = load_scene(full_scene_path)
     folder = full_scene_path.parent.resolve()
-    assert s.domain == DomainConfig(min=(0.0, 0.0, 0.0), max=(3.22, 1.0, 1.0), walls=True)
+    assert s.domain == DomainConfig(min=(0.0, 0.0, 0.0), max=(3.22, 1.0, 1.0), walls=WALL_FACES)
     assert s.terrain is not None
     assert s.terrain.mesh == folder / "coast.obj" and s.terrain.mesh.is_absolute()
     assert s.terrain.scale == 2.0 and s.terrain.dock is False
@@ -167,6 +168,18 @@ def test_round_trip(full_scene_path: Path) -> None:
     assert "sound_speed" not in d["fluid"]
     assert d["fluid"]["gamma"] == 7.0  # defaults are written out
     assert "mass" not in d["structure"][0] and "scale" not in d["structure"][0]
+
+
+def test_walls_as_a_list_of_faces(tmp_path: Path) -> None:
+    # a list names the walled faces (kept in the solver's order); true / false: all / none
+    text = MINIMAL + DOMAIN.replace("max = [1, 1, 1]", 'max = [1, 1, 1]\nwalls = ["floor", "y+", "x-"]')
+    s = load_scene(_write(tmp_path, text))
+    assert s.domain.walls == ("x-", "y+", "floor")
+    assert parse_scene(scene_to_dict(s)) == dataclasses.replace(s, source=None)
+    text = MINIMAL + DOMAIN.replace("max = [1, 1, 1]", "max = [1, 1, 1]\nwalls = false")
+    none = load_scene(_write(tmp_path, text))
+    assert none.domain.walls == ()
+    assert load_scene(_write(tmp_path, MINIMAL + DOMAIN)).domain.walls == WALL_FACES
 
 
 def test_round_trip_minimal(tmp_path: Path) -> None:
@@ -254,7 +267,15 @@ BAD = {
     "bad run name": (_sub('"dambreak"', '"dam break"'), ["run.name", "letters"]),
     "walls not bool": (
         MINIMAL + DOMAIN.replace("max = [1, 1, 1]", "max = [1, 1, 1]\nwalls = 1"),
-        ["domain.walls", "boolean"],
+        ["domain.walls", "true, false or a list of distinct wall faces", "'floor'"],
+    ),
+    "walls unknown face": (
+        MINIMAL + DOMAIN.replace("max = [1, 1, 1]", 'max = [1, 1, 1]\nwalls = ["x-", "top"]'),
+        ["domain.walls", "['x-', 'top']", "'x+'"],
+    ),
+    "walls face twice": (
+        MINIMAL + DOMAIN.replace("max = [1, 1, 1]", 'max = [1, 1, 1]\nwalls = ["floor", "floor"]'),
+        ["domain.walls", "distinct"],
     ),
     "water outside domain": (
         _sub("max = [0.6, 1, 0.6]", "max = [0.6, 1, 1.5]") + DOMAIN,

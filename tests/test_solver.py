@@ -136,6 +136,32 @@ def test_water_runs_down_a_terrain_mesh_without_penetrating(tmp_path) -> None:
         assert f.fluid.v[:, 0].mean() > 0.1
 
 
+def test_an_open_wall_face_lets_the_water_out_and_counts_it() -> None:
+    # the x+ side left open: a block thrown at it leaves through it (removed and counted, the
+    # particle count falls by exactly the lost count), no record is ever logged on that face, and
+    # the closed faces still hold the water (the floor carries it; nothing leaves through y or x-)
+    scene = parse_scene({
+        "run": {"name": "outflow", "duration": 0.3, "fps": 20},
+        "fluid": {"spacing": 0.02},
+        "domain": {"min": [0, 0, 0], "max": [0.4, 0.2, 0.4], "walls": ["x-", "y-", "y+", "floor"]},
+        "water": [{"min": [0.2, 0, 0], "max": [0.36, 0.2, 0.1], "velocity": [2.0, 0, 0]}],
+    })
+    with Simulation(scene, threads=1) as sim:
+        assert sim.metadata()["domain"]["wall_faces"] == ["x-", "y-", "y+", "floor"]
+        frames = list(sim.frames())
+        n0 = sim.initial_particles
+        faces = np.concatenate([f.contacts.face for f in frames])
+        surf = np.concatenate([f.contacts.surface for f in frames])
+        walls = sim.surface_names.index("walls")
+        on_walls = faces[surf == walls]
+        assert 1 not in on_walls.tolist()  # x+ is open
+        assert 4 in on_walls.tolist()  # the floor took the weight
+        last = frames[-1].stats
+        assert last.lost > n0 // 4  # most of the block went out through x+
+        assert last.particles == n0 - last.lost
+        assert np.all(sim.state.x[:, 0] <= 0.4) and np.all(sim.state.x[:, 1] >= 0)
+
+
 def test_body_resting_on_the_floor_logs_rigid_contacts() -> None:
     # a dry box on the floor, water elsewhere: Bullet's contact impulses on the box over a frame
     # balance its weight (2%: Bullet's solver converges to ~1e-3 at 50 iterations)

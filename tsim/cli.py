@@ -209,7 +209,7 @@ def _analyze(args: argparse.Namespace) -> int:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RecordingWarning)  # printed from result.warnings instead
             result = analyze(args.run, out_dir=args.output, frames=frames, render=not args.no_render,
-                             progress=not args.quiet)
+                             progress=not args.quiet, figure_frame=args.figure_frame)
     except (RecordingError, AnalysisError) as e:
         print(f"tsim: error: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -324,7 +324,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--frames", dest="frame_range", default=None, metavar="A:B",
                    help="analyse frames A (included) to B (excluded), numbered from 0 as python "
                    "slices (either side optional, negative from the end, A:B:S every S-th)")
-    p.add_argument("--no-render", action="store_true", help="do not render heatmap.png")
+    p.add_argument("--figure-frame", type=int, default=None, metavar="N",
+                   help="the frame overview.png shows (default: the one with the largest impulse on "
+                   "the terrain, structures and bodies)")
+    p.add_argument("--no-render", action="store_true", help="do not render heatmap.png and overview.png")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_analyze)
 

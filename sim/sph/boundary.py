@@ -22,11 +22,12 @@ FACE, VERT_A, VERT_B, VERT_C, EDGE_AB, EDGE_BC, EDGE_CA = range(7)
 
 
 class Walls(NamedTuple):
-    """Domain walls: planes of the box [lo, hi] on every side but the top."""
+    """Domain walls: planes of the box [lo, hi] on the sides and floor, the top open."""
 
     lo: np.ndarray  # (3,) float64, m
     hi: np.ndarray  # (3,) float64, m
     surface: int  # surface-table id of "walls", -1 when there are none
+    closed: np.ndarray  # (5,) bool, per face 0 x-, 1 x+, 2 y-, 3 y+, 4 floor: a wall
 
 
 class MeshSolids(NamedTuple):
@@ -206,7 +207,7 @@ def project_solids(xp: np.ndarray, walls: Walls, ms: MeshSolids, poses: Poses, r
     (The parallel kernel takes the arrays one by one: numba's parallel backend copies arrays
     held in tuples, which would lose the writes to the slots.)
     """
-    _project_solids(xp, walls.lo, walls.hi, walls.surface, ms.tri, ms.fnormal, ms.enormal,
+    _project_solids(xp, walls.lo, walls.hi, walls.surface, walls.closed, ms.tri, ms.fnormal, ms.enormal,
                     ms.vnormal, ms.face_base, ms.grid_origin, ms.grid_cell, ms.grid_dims,
                     ms.cell_base, ms.cell_start, ms.cell_tris, ms.surface, poses.rot, poses.pos,
                     poses.aabb, r, jscale, slots.count, slots.key, slots.impulse, slots.point,
@@ -214,7 +215,7 @@ def project_solids(xp: np.ndarray, walls: Walls, ms: MeshSolids, poses: Poses, r
 
 
 @njit(cache=True, parallel=True, fastmath=True)
-def _project_solids(xp, wlo, whi, wsurf, tri, fnormal, enormal, vnormal, face_base,
+def _project_solids(xp, wlo, whi, wsurf, wclosed, tri, fnormal, enormal, vnormal, face_base,
                     grid_origin, grid_cell, grid_dims, cell_base, cell_start, cell_tris,
                     surface, prot, ppos, paabb, r, jscale, s_count, s_key, s_imp, s_pt, s_nrm):
     n = xp.shape[0]
@@ -223,8 +224,10 @@ def _project_solids(xp, wlo, whi, wsurf, tri, fnormal, enormal, vnormal, face_ba
     for i in prange(n):
         px, py, pz = xp[i, 0], xp[i, 1], xp[i, 2]
         if has_walls:
-            # x and y side walls and the floor; the top is open
+            # x and y side walls and the floor (those that are closed); the top is open
             for face in range(5):
+                if not wclosed[face]:
+                    continue
                 ax = face // 2 if face < 4 else 2
                 if face == 4 or face % 2 == 0:
                     bound = wlo[ax] + r
