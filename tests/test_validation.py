@@ -1,4 +1,7 @@
-"""Validation against published data (shared/validation): the dam-break surge front.
+"""Validation against published data: the dam-break surge front.
+
+The reference tables are copied, with their source headers, into tests/data/ from the project's
+shared validation set, so that a clean checkout runs them too (a missing table fails, never skips).
 
 Long runs: marked `validation` (skipped by `pytest -m "not validation"`, run in CI).
 """
@@ -13,14 +16,12 @@ from sim.scene import load_scene
 from sim.solver import Simulation
 
 ROOT = Path(__file__).resolve().parents[1]
-VALIDATION = ROOT.parent / "shared" / "validation"
+DATA = Path(__file__).resolve().parent / "data"
 G = 9.81
 
 
 def _reference(name: str) -> np.ndarray:
-    path = VALIDATION / name
-    if not path.exists():
-        pytest.skip(f"{path} not present (the shared validation data sit beside the repository)")
+    path = DATA / name
     rows = [line for line in path.read_text().splitlines() if line and not line.startswith("#")]
     return np.array([[float(v) for v in row.split(",")] for row in rows[1:]])
 
