@@ -1,4 +1,4 @@
-"""VTK XML files for ParaView (appended raw binary): particles, contacts, colour field, PVD series."""
+"""VTK XML files for ParaView (appended binary, LZ4 blocks): particles, contacts, colour field, PVD series."""
 
 from collections.abc import Iterable, Mapping
 from pathlib import Path
@@ -20,11 +20,13 @@ _WRITERS = {
 
 
 def write_vtk(data: vtk.vtkDataObject, path: str | Path) -> Path:
-    """Write `data` as a VTK XML file in appended raw binary: no base64, no compression.
+    """Write `data` as a VTK XML file in appended binary (no base64), LZ4-compressed blocks.
 
     pyvista's save(binary=True) writes inline base64 of zlib blocks: for 100k particles 136 ms
     against 7 ms here (a 3.4M-node colour field: 93 ms against 4 ms), so the VTK writers are
-    driven directly."""
+    driven directly. LZ4 rather than none or zlib: analysing the coast sample's 51 frames wrote
+    161 MB in 4.1 s uncompressed, 116 MB in 3.4 s with LZ4 (less to write), 85 MB in 6.9 s with
+    zlib. ParaView reads LZ4 blocks since 5.5."""
     path = Path(path)
     try:
         cls, ext = _WRITERS[data.GetClassName()]
@@ -37,7 +39,7 @@ def write_vtk(data: vtk.vtkDataObject, path: str | Path) -> Path:
     w.SetInputData(data)
     w.SetDataModeToAppended()
     w.EncodeAppendedDataOff()
-    w.SetCompressorTypeToNone()
+    w.SetCompressorTypeToLZ4()
     w.SetHeaderTypeToUInt64()  # block sizes above 4 GiB stay readable
     if not w.Write():
         raise OSError(f"cannot write {path}")

@@ -276,9 +276,10 @@ def test_every_pvd_reads_back_with_the_frame_times(mcap, analysed) -> None:
     np.testing.assert_allclose(c.point_data["impulse"][:, 0], last_contacts["jx"])
     assert set(c.point_data.keys()) >= {"impulse", "impulse_magnitude", "normal", "surface_id",
                                         "face", "t", "count"}
-    # appended raw binary: no base64, no compression
+    # appended binary, no base64, LZ4 blocks (what write_vtk chose; the reads above decoded them)
     head = (vtk_dir / f"colour_{FRAMES - 1:05d}.vti").read_bytes()[:2000]
-    assert b'format="appended"' in head and b'encoding="raw"' in head and b"compressor" not in head
+    assert b'format="appended"' in head and b'encoding="raw"' in head
+    assert b'compressor="vtkLZ4DataCompressor"' in head
 
 
 # ---------------------------------------------------------------------- summary, histogram, parquet
