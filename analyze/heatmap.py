@@ -277,8 +277,8 @@ def shown_heatmap(mesh: pv.PolyData, surfaces: tuple[Surface, ...] = ()) -> pv.P
     if terrain and floor.any():
         z_floor = mesh.extract_cells(np.flatnonzero(floor)).bounds[4]
         tol = 1e-6 * max(mesh.length, 1e-12)
-        cell_zmax = np.asarray(mesh.cell_centers().points[:, 2])  # a face on the plane: centre on it
-        on_floor = np.isin(sid, terrain) & (np.abs(cell_zmax - z_floor) < tol)
+        centre_z = np.asarray(mesh.cell_centers().points[:, 2])  # a face on the plane: centre on it
+        on_floor = np.isin(sid, terrain) & (np.abs(centre_z - z_floor) < tol)
         drop |= on_floor & ~(np.asarray(mesh.cell_data["cum_impulse"]) > 0)
     shown = mesh.extract_cells(np.flatnonzero(~drop)).extract_surface(algorithm="dataset_surface")
     if terrain and floor.any():
@@ -361,6 +361,21 @@ def structure_bounds(mesh: pv.PolyData, surfaces: tuple[Surface, ...], margin: f
     return b.ravel()
 
 
+def _heatmap_image(mesh: pv.PolyData, surfaces: tuple[Surface, ...], title: str,
+                   window_size: tuple[int, int], clim, bounds) -> np.ndarray:
+    """One off-screen heatmap render (add_heatmap, oblique_view) as an RGB(A) image array."""
+    pl = pv.Plotter(off_screen=True, window_size=list(window_size))
+    try:
+        pl.set_background("white")
+        add_heatmap(pl, mesh, surfaces=surfaces, clim=clim)
+        if title:
+            pl.add_text(title, position="upper_left", color="black", font_size=12)
+        oblique_view(pl, bounds)
+        return pl.screenshot(return_img=True)
+    finally:
+        pl.close()
+
+
 def render_heatmap(mesh: pv.PolyData, path: str | Path, *, surfaces: tuple[Surface, ...] = (),
                    title: str = "", window_size: tuple[int, int] = (1600, 1000),
                    clim: tuple[float, float] | None = None) -> Path:
@@ -370,42 +385,20 @@ def render_heatmap(mesh: pv.PolyData, path: str | Path, *, surfaces: tuple[Surfa
 
     Of the walls only the far sides (x+, y+) and, unless there is a terrain, the floor are drawn
     (see shown_heatmap); the domain box is outlined."""
-    _quiet_vtk_logger()
-    path = Path(path)
-    pl = pv.Plotter(off_screen=True, window_size=list(window_size))
-    try:
-        pl.set_background("white")
-        add_heatmap(pl, mesh, surfaces=surfaces, clim=clim)
-        if title:
-            pl.add_text(title, position="upper_left", color="black", font_size=12)
-        oblique_view(pl)
-        pl.screenshot(str(path))
-    finally:
-        pl.close()
-    return path
+    return render_heatmaps([(mesh, surfaces, title)], path, window_size=window_size, clim=clim)
 
 
 def render_heatmaps(panels, path: str | Path, *, window_size: tuple[int, int] = (1400, 1000),
-                    bounds=None) -> Path:
-    """Several heatmaps side by side in one PNG, on one colour scale (heatmap_range over all of
-    them) and one camera (on `bounds`, default everything): `panels` is a sequence of (mesh from
-    heatmap_mesh, surfaces, title)."""
+                    bounds=None, clim: tuple[float, float] | None = None) -> Path:
+    """Several heatmaps side by side in one PNG, on one colour scale (`clim`, default
+    heatmap_range over all of them) and one camera (on `bounds`, default everything): `panels`
+    is a sequence of (mesh from heatmap_mesh, surfaces, title)."""
     from matplotlib.image import imsave
 
     _quiet_vtk_logger()
     path = Path(path)
-    clim = heatmap_range([shown_heatmap(m, s) for m, s, _ in panels])
-    images = []
-    for mesh, surfaces, title in panels:
-        pl = pv.Plotter(off_screen=True, window_size=list(window_size))
-        try:
-            pl.set_background("white")
-            add_heatmap(pl, mesh, surfaces=surfaces, clim=clim)
-            if title:
-                pl.add_text(title, position="upper_left", color="black", font_size=12)
-            oblique_view(pl, bounds)
-            images.append(pl.screenshot(return_img=True))
-        finally:
-            pl.close()
+    if clim is None:
+        clim = heatmap_range([shown_heatmap(m, s) for m, s, _ in panels])
+    images = [_heatmap_image(m, s, title, window_size, clim, bounds) for m, s, title in panels]
     imsave(path, np.concatenate(images, axis=1))
     return path

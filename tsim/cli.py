@@ -313,8 +313,10 @@ def build_parser() -> argparse.ArgumentParser:
         "and write to DIR (default runs/<run name>/): vtk/ with every frame's particles, contacts, "
         "colour field and free surface (a .pvd time series each, for ParaView) and heatmap.vtp "
         "(the cumulative impulse on every face of the terrain, the structures, the bodies at "
-        "their last pose and the walls, in tiles); heatmap.png; histogram.png and histogram.csv "
-        "(impulse records by |J|, per surface); summary.json; contacts.parquet (the impulse log)."
+        "their last pose and the walls, in tiles); heatmap.png; overview.png (the free surface and "
+        "one frame's impulse records beside the histogram: see --figure-frame); histogram.png and "
+        "histogram.csv (impulse records by |J|, per surface); summary.json; contacts.parquet (the "
+        "impulse log)."
         "\n\nA file whose writer was killed is analysed up to its last complete frame, with a "
         "warning. Exit codes: 0 done, 2 not a tsim recording, or no frame to analyse.",
     )
@@ -367,7 +369,9 @@ def build_parser() -> argparse.ArgumentParser:
         description="Compare run A with run B (e.g. without and with a seawall): per surface the "
         "total impulse |sum J|, sum |J|, the peak frame-mean force and the first contact, side by "
         "side with the reduction (A - B) / A in percent; a surface only one run has shows '-' for "
-        "the other. Writes compare.json and compare.csv, and, when both runs have the same "
+        "the other. Writes compare.json, compare.csv, heatmaps.png (both runs' impulse heatmaps side "
+        "by side on one colour scale) and heatmaps_structures.png (the same, the camera on the "
+        "structures), and, when both runs have the same "
         "'terrain' mesh, difference.vtp (per-face |sum J| of A, B and B - A) and difference.png "
         "(B - A, blue where B took less). Builds each run's query cache if needed (see tsim query). "
         "Exit codes: 0 done, 2 an unreadable recording or output folder.",
