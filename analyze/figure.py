@@ -14,11 +14,10 @@ from sim.state import ContactLog, SurfaceKind
 
 
 class FramePicker:
-    """Keeps the one frame the overview shows: `index` if given, else the frame whose impulse
-    records on the structures and bodies add up to the largest impulse (the sum over those surfaces
-of the magnitude of each one's sum of J; the terrain's, then the
-    walls', when none of those is hit): the moment the water strikes the town. Holds one frame's
-    surface and contacts at a time."""
+    """Keeps the one frame the overview shows: `index` if given, else the frame in which the
+    structures and bodies took the largest impulse (the sum over them of each one's |sum J|; the
+    terrain's, then the walls', when none of those is hit): the moment the water strikes the
+    town. Holds one frame's surface and contacts at a time."""
 
     def __init__(self, surfaces: tuple[Surface, ...], index: int | None = None) -> None:
         self.index = index
@@ -40,7 +39,7 @@ of the magnitude of each one's sum of J; the terrain's, then the
     def add(self, frame, surface: pv.PolyData) -> None:
         if self.index is not None:
             if frame.index == self.index:
-                self.best = ((0.0, 0.0), frame.index, frame.time, surface, frame.contacts, frame.bodies)
+                self.best = ((0.0, 0.0, 0.0), frame.index, frame.time, surface, frame.contacts, frame.bodies)
             return
         score = self._score(frame.contacts)
         if self.best is None or score > self.best[0]:

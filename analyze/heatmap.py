@@ -9,9 +9,9 @@ import numpy as np
 import pyvista as pv
 
 from record.reader import RunReader, Surface
+from sim.scene import WALL_FACES  # the wall face numbers 0..4, as the solver logs them
 from sim.state import BodyStates, ContactLog, SurfaceKind
 
-WALL_FACES = ("x-", "x+", "y-", "y+", "floor")  # the walls' face numbers, as sim.sph.boundary has them
 _WALL_AXES = ((1, 2), (1, 2), (0, 2), (0, 2), (0, 1))  # the in-plane axes (u, v) of each wall face
 _WALL_PLANE = ((0, 0), (0, 1), (1, 0), (1, 1), (2, 0))  # (normal axis, 0: at lo / 1: at hi)
 _MAX_TILES = 400  # along a wall's edge: keeps a large domain's wall heatmap small

@@ -26,8 +26,7 @@ SPHERE_FRICTION = 0.0
 _BATCH = 4096
 
 # RigidWorld.add_walls creates the wall boxes in this order (floor, x-, x+, y-, y+; the open faces
-# left out); the
-# default mode numbers the wall faces 0 x-, 1 x+, 2 y-, 3 y+, 4 floor (sim/state.py ContactLog).
+# left out); the default mode numbers the wall faces 0 x-, 1 x+, 2 y-, 3 y+, 4 floor (WALL_FACES).
 _WALL_FACE_OF_BOX = (4, 0, 1, 2, 3)
 
 

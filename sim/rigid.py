@@ -11,6 +11,8 @@ from dataclasses import dataclass
 import numpy as np
 import trimesh
 
+from sim.scene import WALL_FACES
+
 _LIBC = ctypes.CDLL(None)
 
 
@@ -266,11 +268,9 @@ class RigidWorld:
         )
         self._add_static(name, shape, position=0.5 * (lo + hi))
 
-    def add_walls(self, lo, hi, *, thickness: float,
-                  faces: tuple[str, ...] = ("x-", "x+", "y-", "y+", "floor")) -> None:
+    def add_walls(self, lo, hi, *, thickness: float, faces: tuple[str, ...] = WALL_FACES) -> None:
         """Domain container just outside [lo, hi], "walls": the floor and side walls named in
-        `faces` (of "x-", "x+", "y-", "y+", "floor"), created in the order floor, x-, x+, y-, y+;
-        the top is open."""
+        `faces` (of WALL_FACES), created in the order floor, x-, x+, y-, y+; the top is open."""
         lo = np.asarray(lo, dtype=np.float64)
         hi = np.asarray(hi, dtype=np.float64)
         t = float(thickness)

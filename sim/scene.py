@@ -92,7 +92,7 @@ class DomainConfig:
     # the faces of the box that are solid walls, of WALL_FACES; the top is always open. TOML:
     # true (all five, the default), false (none) or a list of names, e.g. ["x-", "y-", "y+",
     # "floor"] leaves the x+ side open: water that crosses it leaves the domain and is counted
-    walls: tuple[str, ...] = ("x-", "x+", "y-", "y+", "floor")
+    walls: tuple[str, ...] = WALL_FACES
 
 
 @dataclass(frozen=True)
@@ -327,12 +327,10 @@ def _parse_fluid(p: _Parser, value: Any) -> FluidConfig:
 def _wall_faces(p: _Parser, value: Any, key: str) -> tuple[str, ...]:
     if isinstance(value, bool):
         return WALL_FACES if value else ()
-    expected = ("expected true, false or a list of distinct wall faces from "
-                + ", ".join(map(repr, WALL_FACES)))
-    if not isinstance(value, list | tuple) or not all(isinstance(v, str) for v in value):
-        p.fail(key, value, expected)
-    if any(v not in WALL_FACES for v in value) or len(set(value)) != len(value):
-        p.fail(key, value, expected)
+    if (not isinstance(value, list | tuple) or not all(isinstance(v, str) for v in value)
+            or any(v not in WALL_FACES for v in value) or len(set(value)) != len(value)):
+        p.fail(key, value, "expected true, false or a list of distinct wall faces from "
+               + ", ".join(map(repr, WALL_FACES)))
     return tuple(f for f in WALL_FACES if f in value)  # in the solver's order
 
 

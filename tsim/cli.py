@@ -307,7 +307,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser(
         "analyze",
-        help="analyse a recorded run (MCAP): VTK, impulse heatmap and histogram, summary",
+        help="analyse a recorded run (MCAP): VTK, impulse heatmap, overview picture, histogram, summary",
         formatter_class=_ParagraphFormatter,
         description="Read RUN.mcap (written by `tsim record`) frame by frame, in bounded memory, "
         "and write to DIR (default runs/<run name>/): vtk/ with every frame's particles, contacts, "
@@ -365,7 +365,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser(
         "compare",
-        help="compare two runs' impulse per surface, and on a shared terrain",
+        help="compare two runs' impulse per surface, side-by-side heatmaps, terrain difference",
         description="Compare run A with run B (e.g. without and with a seawall): per surface the "
         "total impulse |sum J|, sum |J|, the peak frame-mean force and the first contact, side by "
         "side with the reduction (A - B) / A in percent; a surface only one run has shows '-' for "
