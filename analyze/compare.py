@@ -5,7 +5,8 @@ import json
 import os
 import sys
 import warnings
-from contextlib import ExitStack
+from collections.abc import Iterator
+from contextlib import ExitStack, contextmanager
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import TextIO
@@ -14,7 +15,7 @@ import duckdb
 import numpy as np
 
 from analyze.query import QueryError, connect_read_only, ensure_cache
-from record.reader import RecordingError, RecordingWarning, RunReader
+from record.reader import RecordingError, RecordingWarning, RunReader, printable
 
 TERRAIN = "terrain"
 MESH_TOLERANCE = 1e-9  # m: the two terrains' bounds must agree to this
@@ -99,7 +100,7 @@ def format_table(rows: list[SurfaceComparison]) -> str:
             "Fmax A", "Fmax B", "red %", "first A", "first B"]
     body = []
     for r in rows:
-        cells = [r.surface]
+        cells = [printable(r.surface)]
         for m in METRICS:
             cells += [_num(getattr(r.a, m) if r.a else None), _num(getattr(r.b, m) if r.b else None),
                       _num(r.reduction(m), ".1f")]
@@ -207,26 +208,57 @@ def render_difference(poly, png: Path, title: str) -> None:
 
 
 # ---------------------------------------------------------------------------- the command
-def _open_run(path: Path, err: TextIO) -> RunReader:
+class _Warnings:
+    """Prints each distinct warning about a file once (compare opens each run several times)."""
+
+    def __init__(self, err: TextIO) -> None:
+        self.err = err
+        self.seen: set[tuple[str, str]] = set()
+
+    def __call__(self, path: Path, msg: str) -> None:
+        if (str(path), msg) not in self.seen:
+            self.seen.add((str(path), msg))
+            print(f"tsim: warning: {printable(path)}: {printable(msg)}", file=self.err)
+
+
+_READ_OPTIONS: dict = {}  # max_record_size, strict: set by compare() for every RunReader it opens
+
+
+@contextmanager
+def _open_run(path: Path, err) -> Iterator[RunReader]:
+    """The run, open; every warning it gave (on opening or while read) reported once at the end."""
+    report = err if isinstance(err, _Warnings) else _Warnings(err)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RecordingWarning)
-        run = RunReader(path)
-    for w in run.warnings:
-        print(f"tsim: warning: {path}: {w}", file=err)
-    return run
+        run = RunReader(path, **_READ_OPTIONS)
+    try:
+        with run, warnings.catch_warnings():
+            warnings.simplefilter("ignore", RecordingWarning)
+            yield run
+    finally:
+        for w in run.warnings:
+            report(path, w)
 
 
 def compare(path_a: str | Path, path_b: str | Path, out_dir: str | Path, *,
-            err: TextIO | None = None) -> tuple[list[SurfaceComparison], dict]:
+            err: TextIO | None = None, max_record_size: int | None = None,
+            strict: bool = False) -> tuple[list[SurfaceComparison], dict]:
     """Compare two recordings; writes compare.json, compare.csv, heatmaps.png (both runs'
     heatmaps side by side on one colour scale) and, for a shared terrain, difference.vtp and
     difference.png into out_dir. Returns the rows and the compare.json content.
     Raises QueryError / RecordingError for unreadable input."""
     err = sys.stderr if err is None else err
+    _READ_OPTIONS.clear()
+    _READ_OPTIONS.update(max_record_size=max_record_size, strict=strict)
+    report = _Warnings(err)
+    err_stream = err
+    err = report
     path_a, path_b, out_dir = Path(path_a), Path(path_b), Path(out_dir)
     totals = []
     for p in (path_a, path_b):
-        cache, _ = ensure_cache(p, log=err)
+        cache, warns = ensure_cache(p, log=err_stream, max_record_size=max_record_size, strict=strict)
+        for w in warns:
+            report(p, w)
         with _open_run(p, err) as run:
             interval = float(run.metadata["time"]["frame_interval"])
         with connect_read_only(cache) as con:
@@ -314,15 +346,17 @@ def _heatmaps(path_a: Path, path_b: Path, out_dir: Path, err: TextIO) -> dict:
 
 
 def run_cli(path_a: str, path_b: str, out_dir: str | None = None, *, out: TextIO | None = None,
-            err: TextIO | None = None) -> int:
+            err: TextIO | None = None, max_record_size: int | None = None,
+            strict: bool = False) -> int:
     """`tsim compare`: 0, or 2 with the problem on `err`."""
     out = sys.stdout if out is None else out
     err = sys.stderr if err is None else err
     target = Path(out_dir) if out_dir else Path(".")
     try:
-        rows, result = compare(path_a, path_b, target, err=err)
+        rows, result = compare(path_a, path_b, target, err=err, max_record_size=max_record_size,
+                               strict=strict)
     except (QueryError, RecordingError, ValueError) as e:
-        print(f"tsim: error: compare: {e}", file=err)
+        print(f"tsim: error: compare: {printable(e)}", file=err)
         return 2
     except OSError as e:
         print(f"tsim: error: compare: cannot write {target}: {e}", file=err)
@@ -336,7 +370,7 @@ def run_cli(path_a: str, path_b: str, out_dir: str | None = None, *, out: TextIO
         print(f"terrain difference (B - A, |sum J| per face, N s): sum {d['sum_difference']:.4g}, "
               f"largest {d['max_abs_difference']:.4g} over {d['faces']} faces", file=out)
     else:
-        print(f"no difference heatmap: {d['reason']}", file=out)
+        print(f"no difference heatmap: {printable(d['reason'])}", file=out)
     h = result["heatmaps"]
     if h["written"]:
         files += [Path(h[k]) for k in ("png", "structures_png") if k in h]

@@ -4,11 +4,14 @@ import csv
 import datetime
 import decimal
 import hashlib
+import hmac
 import json
 import math
 import os
+import secrets
 import sys
 import tempfile
+import threading
 import time
 import warnings
 from collections.abc import Iterable, Iterator
@@ -20,10 +23,10 @@ import duckdb
 import numpy as np
 
 from record import topics as T
-from record.reader import RecordingError, RecordingWarning, RunReader, packed_points, to_ns
+from record.reader import RecordingError, RecordingWarning, RunReader, printable, to_ns
 from tsim import __version__
 
-CACHE_VERSION = 1  # bump when the tables' layout changes: older caches are rebuilt
+CACHE_VERSION = 2  # bump when the tables' layout changes: older caches are rebuilt
 CACHE_SUFFIX = ".duckdb"
 BATCH_ROWS = 1 << 20  # contacts appended to DuckDB per batch while building
 
@@ -61,6 +64,55 @@ class QueryError(Exception):
     """A query that cannot run (bad SQL, a forbidden operation, an unreadable recording)."""
 
 
+class QueryTimeout(QueryError):
+    """The query ran past its --timeout and was stopped."""
+
+
+def _interruptible(con: duckdb.DuckDBPyConnection, fn, deadline: float | None):
+    """fn() run in a worker thread while this (main) thread waits in short joins, so that Ctrl-C
+    (KeyboardInterrupt) and the deadline (time.monotonic()) reach it: either calls
+    con.interrupt(), DuckDB stops the query, and KeyboardInterrupt or QueryTimeout is raised."""
+    box: dict[str, Any] = {}
+
+    def work() -> None:
+        try:
+            box["value"] = fn()
+        except BaseException as e:  # noqa: BLE001 - handed to the waiting thread
+            box["error"] = e
+
+    t = threading.Thread(target=work, name="tsim-query", daemon=True)
+    t.start()
+    try:
+        while t.is_alive():
+            wait = 0.05 if deadline is None else max(0.0, min(0.05, deadline - time.monotonic()))
+            t.join(wait)
+            if deadline is not None and t.is_alive() and time.monotonic() >= deadline:
+                con.interrupt()
+                t.join()
+                raise QueryTimeout("the query ran past its time limit (--timeout) and was stopped")
+    except KeyboardInterrupt:
+        con.interrupt()
+        t.join(10.0)
+        raise
+    if "error" in box:
+        e = box["error"]
+        if isinstance(e, duckdb.Error):
+            raise QueryError(_message(e)) from None
+        raise e
+    return box.get("value")
+
+
+def _one_statement(con: duckdb.DuckDBPyConnection, sql: str) -> None:
+    """QueryError unless `sql` is exactly one statement (DuckDB would answer only the last)."""
+    try:
+        n = len(con.extract_statements(sql))
+    except duckdb.Error as e:
+        raise QueryError(_message(e)) from None
+    if n > 1:
+        raise QueryError(f"the query has {n} statements; tsim query answers one at a time "
+                         "(only the last one's result would be shown): run them one by one")
+
+
 @dataclass(frozen=True)
 class BuildStats:
     """What building a cache took."""
@@ -83,10 +135,56 @@ class QueryResult:
 
 
 # ---------------------------------------------------------------------------- the cache
-def _source_key(mcap: Path) -> dict[str, str]:
-    st = mcap.stat()
-    return {"cache_version": str(CACHE_VERSION), "size": str(st.st_size),
-            "mtime_ns": str(st.st_mtime_ns)}
+# A cache is trusted only if it proves it was built by this user's tsim from this recording's
+# content: it stores the recording's content digest (RunReader.content_digest: summary, chunk
+# headers with their CRCs, metadata, attachments) and an HMAC of it under a secret key kept in the
+# user's cache folder (cache.key, mode 0600). A cache that came with the recording (a tar from
+# elsewhere) carries another key's MAC, or none, and is rebuilt; so is one whose recording
+# changed. The digest alone would not do: whoever forges a cache can compute the digest too.
+KEY_NAME = "cache.key"
+
+
+def _cache_key() -> bytes | None:
+    """This user's secret cache key (made on first use), or None if it cannot be kept."""
+    path = default_cache_dir().parent / KEY_NAME
+    for _ in range(2):
+        try:
+            with open(path, "rb") as f:
+                key = f.read(64)
+            if len(key) >= 32:
+                return key
+            return None
+        except FileNotFoundError:
+            try:
+                path.parent.mkdir(parents=True, exist_ok=True)
+                fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+            except FileExistsError:
+                continue
+            except OSError:
+                return None
+            with os.fdopen(fd, "wb") as f:
+                f.write(secrets.token_bytes(32))
+        except OSError:
+            return None
+    return None
+
+
+def _mac(key: bytes, digest: str) -> str:
+    return hmac.new(key, f"tsim-cache:{CACHE_VERSION}:{digest}".encode(), hashlib.sha256).hexdigest()
+
+
+def _source_key(run: RunReader) -> dict[str, str]:
+    """What a cache must hold to be trusted for `run` (the mac is empty without a key)."""
+    digest = run.content_digest()
+    key = _cache_key()
+    return {"cache_version": str(CACHE_VERSION), "digest": digest,
+            "mac": _mac(key, digest) if key is not None else ""}
+
+
+def _trusted(info: dict[str, str] | None, key: dict[str, str]) -> bool:
+    return (info is not None and bool(key["mac"]) and info.get("cache_version") == key["cache_version"]
+            and info.get("digest") == key["digest"]
+            and hmac.compare_digest(info.get("mac", ""), key["mac"]))
 
 
 def default_cache_dir() -> Path:
@@ -157,12 +255,13 @@ def _fill(con: duckdb.DuckDBPyConnection, run: RunReader) -> tuple[int, int]:
             continue
         content = run.decode(schema, channel, msg)
         if channel.topic == T.CONTACTS:
-            pts = packed_points(content)
+            pts = run.contact_points(content, msg.log_time)
             if len(pts):
                 pending.append(pts)
             continue
-        frame = int(content["frame"])
-        stats_rows.append((frame, *(content[k] for k, _ in FRAMES_SCHEMA[1:])))
+        stats = run.stats_of(content, msg.log_time)
+        frame = int(stats["frame"])
+        stats_rows.append((frame, *(stats[k] for k, _ in FRAMES_SCHEMA[1:])))
         for pts in pending:
             parts.append((frame, pts))
             queued += len(pts)
@@ -177,12 +276,12 @@ def _fill(con: duckdb.DuckDBPyConnection, run: RunReader) -> tuple[int, int]:
     return rows, len(stats_rows)
 
 
-def build_cache(mcap: str | Path, out: str | Path) -> BuildStats:
+def build_cache(mcap: str | Path, out: str | Path, *, max_record_size: int | None = None,
+                strict: bool = False) -> BuildStats:
     """Decode `mcap` (only its /contacts and /stats messages) into a new DuckDB file `out`,
     written beside it under a temporary name and moved into place when complete."""
     mcap, out = Path(mcap), Path(out)
     t0 = time.perf_counter()
-    key = _source_key(mcap)
     out.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp_name = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)
     os.close(fd)
@@ -191,16 +290,17 @@ def build_cache(mcap: str | Path, out: str | Path) -> BuildStats:
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RecordingWarning)  # reported by the caller from .warnings
-            run = RunReader(mcap)
+            run = RunReader(mcap, max_record_size=max_record_size, strict=strict)
         with run, duckdb.connect(str(tmp), config={"python_enable_replacements": False}) as con:
             for table, schema in (("contacts", CONTACTS_SCHEMA), ("frames", FRAMES_SCHEMA),
                                   ("surfaces", SURFACES_SCHEMA)):
                 con.execute(f"CREATE TABLE {table} ({', '.join(f'{n} {t}' for n, t in schema)})")
+            key = _source_key(run)
             contacts, frames = _fill(con, run)
             con.execute("CREATE SCHEMA tsim_cache")
             con.execute(f"CREATE TABLE {_INFO} (key VARCHAR, value VARCHAR)")
             info = {**key, "source": str(mcap.resolve()), "tsim_version": __version__,
-                    "warnings": json.dumps(run.warnings)}
+                    "warnings": json.dumps(run.warnings), "corrupt_chunks": str(run.corrupt_chunks)}
             con.executemany(f"INSERT INTO {_INFO} VALUES (?, ?)", list(info.items()))
             con.execute("CHECKPOINT")
         os.replace(tmp, out)
@@ -211,18 +311,29 @@ def build_cache(mcap: str | Path, out: str | Path) -> BuildStats:
 
 
 def ensure_cache(mcap: str | Path, *, cache_dir: Path | None = None, rebuild: bool = False,
-                 log: TextIO | None = None) -> tuple[Path, list[str]]:
-    """The path of an up-to-date cache of `mcap` (built when missing or stale: the recording's
-    size or modification time changed) and the recording's read warnings. Raises QueryError."""
+                 log: TextIO | None = None, max_record_size: int | None = None,
+                 strict: bool = False) -> tuple[Path, list[str]]:
+    """The path of a cache of `mcap` that proves it was built here from this recording's content
+    (see _source_key; built when missing, stale or foreign) and the recording's read warnings.
+    Raises QueryError."""
     mcap = Path(mcap)
     if not mcap.is_file():
         raise QueryError(f"{mcap}: no such file" if not mcap.exists() else f"{mcap}: not a file")
-    key = _source_key(mcap)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RecordingWarning)
+            with RunReader(mcap, max_record_size=max_record_size, strict=strict) as run:
+                key = _source_key(run)
+    except RecordingError as e:
+        raise QueryError(str(e)) from None
     candidates = cache_candidates(mcap, cache_dir)
     if not rebuild:
         for path in candidates:
             info = _cache_info(path)
-            if info is not None and all(info.get(k) == v for k, v in key.items()):
+            if _trusted(info, key):
+                if strict and info.get("corrupt_chunks", "0") != "0":
+                    raise QueryError(f"{mcap}: {info['corrupt_chunks']} corrupt chunk(s) "
+                                     "(stopped: --strict)")
                 return path, json.loads(info.get("warnings", "[]"))
     errors = []
     for path in candidates:
@@ -232,7 +343,7 @@ def ensure_cache(mcap: str | Path, *, cache_dir: Path | None = None, rebuild: bo
         if log is not None:
             print(f"tsim: building the query cache {path} (once per recording)", file=log)
         try:
-            stats = build_cache(mcap, path)
+            stats = build_cache(mcap, path, max_record_size=max_record_size, strict=strict)
         except RecordingError as e:
             raise QueryError(str(e)) from None
         except (OSError, duckdb.IOException, duckdb.PermissionException) as e:
@@ -259,41 +370,43 @@ def _message(e: duckdb.Error) -> str:
     return text
 
 
-def execute(con: duckdb.DuckDBPyConnection, sql: str, fetch: int | None = None) -> QueryResult:
-    """Run `sql` on `con`; up to `fetch` rows (None: all). Raises QueryError with DuckDB's message."""
+def execute(con: duckdb.DuckDBPyConnection, sql: str, fetch: int | None = None,
+            timeout: float | None = None) -> QueryResult:
+    """Run `sql` on `con`; up to `fetch` rows (None: all), within `timeout` seconds (None: no
+    limit). Raises QueryError with DuckDB's message, QueryTimeout; Ctrl-C stops DuckDB too."""
     if not sql.strip():
         raise QueryError("empty query: give an SQL statement, e.g. \"SELECT * FROM surfaces\"")
-    try:
+    deadline = None if timeout is None else time.monotonic() + timeout
+    _one_statement(con, sql)
+
+    def run() -> QueryResult:
         cur = con.execute(sql)
         if cur is None or cur.description is None:
             return QueryResult([], [], [])
         columns = [d[0] for d in cur.description]
         types = [str(d[1]) for d in cur.description]
         rows = cur.fetchall() if fetch is None else cur.fetchmany(fetch)
-    except duckdb.Error as e:
-        raise QueryError(_message(e)) from None
-    return QueryResult(columns, types, rows)
+        return QueryResult(columns, types, rows)
+
+    return _interruptible(con, run, deadline)
 
 
-def iter_rows(con: duckdb.DuckDBPyConnection, sql: str, batch: int = 100_000
-              ) -> tuple[list[str], Iterator[tuple]]:
-    """The columns and a streaming iterator over the rows of `sql` (for CSV and JSON output)."""
+def iter_rows(con: duckdb.DuckDBPyConnection, sql: str, batch: int = 100_000,
+              timeout: float | None = None) -> tuple[list[str], Iterator[tuple]]:
+    """The columns and a streaming iterator over the rows of `sql` (for CSV and JSON output);
+    the whole of it within `timeout` seconds, interruptible as execute()."""
     if not sql.strip():
         raise QueryError("empty query: give an SQL statement, e.g. \"SELECT * FROM surfaces\"")
-    try:
-        cur = con.execute(sql)
-    except duckdb.Error as e:
-        raise QueryError(_message(e)) from None
+    deadline = None if timeout is None else time.monotonic() + timeout
+    _one_statement(con, sql)
+    cur = _interruptible(con, lambda: con.execute(sql), deadline)
     if cur is None or cur.description is None:
         return [], iter(())
     columns = [d[0] for d in cur.description]
 
     def rows() -> Iterator[tuple]:
         while True:
-            try:
-                chunk = cur.fetchmany(batch)
-            except duckdb.Error as e:
-                raise QueryError(_message(e)) from None
+            chunk = _interruptible(con, lambda: cur.fetchmany(batch), deadline)
             if not chunk:
                 return
             yield from chunk
@@ -301,22 +414,25 @@ def iter_rows(con: duckdb.DuckDBPyConnection, sql: str, batch: int = 100_000
     return columns, rows()
 
 
-def query(mcap: str | Path, sql: str, *, cache_dir: Path | None = None) -> QueryResult:
+def query(mcap: str | Path, sql: str, *, cache_dir: Path | None = None,
+          timeout: float | None = None) -> QueryResult:
     """Run `sql` over the recording `mcap` (cache built on first use); every row."""
     path, _ = ensure_cache(mcap, cache_dir=cache_dir)
     with connect_read_only(path) as con:
-        return execute(con, sql)
+        return execute(con, sql, timeout=timeout)
 
 
 # ---------------------------------------------------------------------------- output
 def _text(v: Any) -> str:
+    """A value as a table cell, control characters escaped (a name from a recording cannot drive
+    the terminal)."""
     if v is None:
         return "NULL"
     if isinstance(v, float):
         return f"{v:.6g}"
     if isinstance(v, (list, tuple, dict)):
         return json.dumps(_jsonable(v))
-    return str(v)
+    return printable(v)
 
 
 def _jsonable(v: Any) -> Any:
@@ -351,7 +467,7 @@ def format_table(columns: list[str], rows: list[tuple], more: bool = False) -> s
         return "  ".join(v.rjust(w) if num else v.ljust(w)
                          for v, w, num in zip(vals, widths, numeric, strict=True)).rstrip()
 
-    out = [line(list(columns)), "  ".join("-" * w for w in widths)]
+    out = [line([printable(c) for c in columns]), "  ".join("-" * w for w in widths)]
     out += [line(r) for r in cells]
     n = len(rows)
     out.append(f"({n} row{'s' if n != 1 else ''}"
@@ -388,28 +504,34 @@ TEXT_MAX_ROWS = 1000
 
 
 def run_cli(mcap: str, sql: str, fmt: str = "text", *, cache_dir: Path | None = None,
-            rebuild: bool = False, out: TextIO | None = None, err: TextIO | None = None) -> int:
-    """`tsim query`: 0, or 2 with the problem on `err`."""
+            rebuild: bool = False, out: TextIO | None = None, err: TextIO | None = None,
+            timeout: float | None = None, max_record_size: int | None = None,
+            strict: bool = False) -> int:
+    """`tsim query`: 0, 2 with the problem on `err`, 130 on Ctrl-C (DuckDB stopped too)."""
     out = sys.stdout if out is None else out
     err = sys.stderr if err is None else err
     try:
-        path, warns = ensure_cache(mcap, cache_dir=cache_dir, rebuild=rebuild, log=err)
+        path, warns = ensure_cache(mcap, cache_dir=cache_dir, rebuild=rebuild, log=err,
+                                   max_record_size=max_record_size, strict=strict)
         for w in warns:
-            print(f"tsim: warning: {mcap}: {w}", file=err)
+            print(f"tsim: warning: {printable(mcap)}: {printable(w)}", file=err)
         with connect_read_only(path) as con:
             if fmt == "text":
-                res = execute(con, sql, fetch=TEXT_MAX_ROWS + 1)
+                res = execute(con, sql, fetch=TEXT_MAX_ROWS + 1, timeout=timeout)
                 if res.columns:
                     more = len(res.rows) > TEXT_MAX_ROWS
                     print(format_table(res.columns, res.rows[:TEXT_MAX_ROWS], more), file=out)
             else:
-                columns, rows = iter_rows(con, sql)
+                columns, rows = iter_rows(con, sql, timeout=timeout)
                 if columns:
                     (write_csv if fmt == "csv" else write_json)(columns, rows, out)
     except QueryError as e:
-        print(f"tsim: error: query: {e}", file=err)
+        print(f"tsim: error: query: {printable(e)}", file=err)
         return 2
     except duckdb.Error as e:  # opening the cache
-        print(f"tsim: error: query: {_message(e)}", file=err)
+        print(f"tsim: error: query: {printable(_message(e))}", file=err)
         return 2
+    except KeyboardInterrupt:
+        print("tsim: interrupted", file=err)
+        return 130
     return 0

@@ -1,6 +1,8 @@
 """`tsim analyze`: one streaming pass over a recording writes VTK, heatmap, histogram, summary, parquet."""
 
 import json
+import os
+import re
 import sys
 import time
 from dataclasses import dataclass, field
@@ -26,10 +28,13 @@ from analyze.summary import (
     iter_frames,
 )
 from analyze.surface import free_surface
-from record.reader import RunReader
+from record.reader import RunReader, printable
 from sim.state import ContactLog
 
-__all__ = ["AnalysisError", "AnalysisResult", "ContactTable", "analyze"]
+__all__ = ["AnalysisError", "AnalysisResult", "ContactTable", "analyze", "safe_name"]
+
+DEFAULT_PARENT = Path("runs")  # analyze without -o writes runs/<safe_name(run name)>/
+SERIES_MANIFEST = ".tsim-series.json"  # in vtk/: the per-frame files the last analysis wrote
 
 SERIES = ("particles", "contacts", "colour", "surface")  # one .pvd each, in vtk/
 _SERIES_EXT = {"particles": ".vtp", "contacts": ".vtp", "colour": ".vti", "surface": ".vtp"}
@@ -124,16 +129,64 @@ class ContactTable:
             p.unlink(missing_ok=True)
 
 
-def _clear_series(vtk_dir: Path) -> None:
-    """Remove the per-frame files of an earlier analysis, so vtk/ holds exactly this one's."""
+def safe_name(name: str) -> str:
+    """A run name read from a recording (untrusted) as one harmless path component: every
+    character but ASCII letters, digits, '_', '.', '-' becomes '_', leading dots go (no '..', no
+    hidden folder), at most 100 characters; 'run' if nothing is left."""
+    s = re.sub(r"[^A-Za-z0-9_.-]", "_", str(name)).lstrip(".")[:100]
+    return s or "run"
+
+
+def default_out_dir(name: str) -> Path:
+    """runs/<safe_name(name)>, checked to be inside runs/ (it always is; the check is the proof)."""
+    out = DEFAULT_PARENT / safe_name(name)
+    parent = DEFAULT_PARENT.resolve()
+    if out.resolve().parent != parent:
+        raise AnalysisError(f"run name {name!r}: the output folder {out} would leave {DEFAULT_PARENT}/; "
+                            "give one with -o")
+    return out
+
+
+def _series_file(vtk_dir: Path, name: str) -> Path | None:
+    """`name` from a manifest if it is a per-frame file name tsim writes (series_NNNNN.ext, no
+    folder part) and a regular file (not a link) in vtk/; else None."""
     for s in SERIES:
-        for p in vtk_dir.glob(f"{s}_*{_SERIES_EXT[s]}"):
-            if p.stem[len(s) + 1:].isdigit():
-                p.unlink()
+        stem = name[len(s) + 1:-len(_SERIES_EXT[s])] if name.endswith(_SERIES_EXT[s]) else ""
+        if name.startswith(f"{s}_") and re.fullmatch(r"-?[0-9]+", stem):
+            p = vtk_dir / name
+            return p if p.is_file() and not p.is_symlink() else None
+    return None
+
+
+def _clear_series(vtk_dir: Path) -> None:
+    """Remove the per-frame files of an earlier analysis, so vtk/ holds exactly this one's.
+
+    Only files tsim itself wrote are removed: those listed in vtk/.tsim-series.json, the manifest
+    the earlier analysis wrote after its files, and only names of the form tsim gives them. A file
+    a recording names, or one in vtk/ that no analysis listed, is never touched (files left by an
+    analysis older than the manifest stay; the .pvd series list only the new ones)."""
+    manifest = vtk_dir / SERIES_MANIFEST
+    try:
+        names = json.loads(manifest.read_text())["files"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return
+    for n in names if isinstance(names, list) else []:
+        p = _series_file(vtk_dir, n) if isinstance(n, str) else None
+        if p is not None:
+            p.unlink(missing_ok=True)
+    manifest.unlink(missing_ok=True)
+
+
+def _write_manifest(vtk_dir: Path, pvd: dict[str, list[tuple[float, str]]]) -> None:
+    names = [f for entries in pvd.values() for _, f in entries]
+    tmp = vtk_dir / (SERIES_MANIFEST + ".tmp")
+    tmp.write_text(json.dumps({"files": names}) + "\n")
+    os.replace(tmp, vtk_dir / SERIES_MANIFEST)
 
 
 def analyze(path: str | Path, *, out_dir: str | Path | None = None, frames: slice | None = None,
-            render: bool = True, progress: bool = False, figure_frame: int | None = None) -> AnalysisResult:
+            render: bool = True, progress: bool = False, figure_frame: int | None = None,
+            max_record_size: int | None = None, strict: bool = False) -> AnalysisResult:
     """Analyse the recording `path` in one pass, one frame in memory at a time, into `out_dir`
     (default runs/<run name>/): vtk/ (per frame particles, contacts, colour field, free surface;
     a .pvd per series; heatmap.vtp), heatmap.png (unless render=False), histogram.csv/.png,
@@ -146,10 +199,11 @@ def analyze(path: str | Path, *, out_dir: str | Path | None = None, frames: slic
     are in the result's `warnings` and in summary.json."""
     t_start = time.perf_counter()
     seconds: dict[str, float] = {}
-    reader = RunReader(path)
+    reader = RunReader(path, max_record_size=max_record_size, strict=strict)
     with reader:
-        name = reader.metadata["scene"]["run"]["name"]
-        out = Path(out_dir) if out_dir is not None else Path("runs") / name
+        name = reader.run_name  # from the file: only ever printed (escaped) or passed through safe_name
+        out = Path(out_dir) if out_dir is not None else default_out_dir(name)
+        label = printable(name)
         vtk_dir = out / "vtk"
         surfaces = reader.surfaces
         names = {s.id: s.name for s in surfaces}
@@ -171,6 +225,7 @@ def analyze(path: str | Path, *, out_dir: str | Path | None = None, frames: slic
         pvd: dict[str, list[tuple[float, str]]] = {s: [] for s in SERIES}
         stage = dict.fromkeys(("read", "vtk", "surface", "accumulate"), 0.0)
         last_bodies = first.bodies
+        written: list[str] = []  # the per-frame files, for the manifest even if the run stops
         bar = None
         if progress:
             from tqdm import tqdm
@@ -195,6 +250,7 @@ def analyze(path: str | Path, *, out_dir: str | Path | None = None, frames: slic
                     fname = f"{s}_{tag}{_SERIES_EXT[s]}"
                     vtk_export.write_vtk(data, vtk_dir / fname)
                     pvd[s].append((frame.time, fname))
+                    written.append(fname)
                 t4 = time.perf_counter()
                 heat.add(frame.contacts)
                 hist.add(frame.contacts)
@@ -217,6 +273,10 @@ def analyze(path: str | Path, *, out_dir: str | Path | None = None, frames: slic
             table.close()
             if bar is not None:
                 bar.close()
+            try:
+                _write_manifest(vtk_dir, {"all": [(0.0, f) for f in written]})
+            except OSError:
+                pass  # a full disk: the files stay until removed by hand, never another's
         seconds.update(stage)
 
         t0 = time.perf_counter()
@@ -232,21 +292,22 @@ def analyze(path: str | Path, *, out_dir: str | Path | None = None, frames: slic
         files_out["heatmap_vtp"] = vtk_export.write_vtk(hmesh, vtk_dir / "heatmap.vtp")
         hist.write_csv(out / "histogram.csv")
         files_out["histogram_csv"] = out / "histogram.csv"
-        files_out["histogram_png"] = hist.plot(out / "histogram.png", title=f"{name}: impulse records by |J|")
+        files_out["histogram_png"] = hist.plot(out / "histogram.png",
+                                               title=f"{label}: impulse records by |J|")
         seconds["heatmap_histogram"] = time.perf_counter() - t0
         if render:
             t0 = time.perf_counter()
             try:
                 files_out["heatmap_png"] = render_heatmap(
                     hmesh, out / "heatmap.png", surfaces=surfaces,
-                    title=f"{name}: cumulative impulse, t = {summ.first.time:.4g} .. {summ.last.time:.4g} s")
+                    title=f"{label}: cumulative impulse, t = {summ.first.time:.4g} .. {summ.last.time:.4g} s")
             except Exception as e:  # noqa: BLE001 - no OpenGL here must not cost the other outputs
                 warnings.append(f"heatmap.png not rendered: {type(e).__name__}: {e}")
             try:
                 md = reader.metadata
                 domain = (md["domain"]["min"], md["domain"]["max"]) if md.get("domain") else None
                 png = render_overview(out / "overview.png", picker=picker, meshes=meshes, surfaces=surfaces,
-                                      histogram=hist, domain=domain, title=f"{name}")
+                                      histogram=hist, domain=domain, title=label)
                 if png is None:
                     warnings.append(f"overview.png not rendered: frame {figure_frame} is not among the "
                                     "analysed frames")

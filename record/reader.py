@@ -6,11 +6,13 @@ once record by record: every complete frame is kept, what could not be read is r
 RecordingWarning (and in `.warnings`).
 """
 
-import inspect
 import io
 import json
+import os
 import struct
+import unicodedata
 import warnings
+import zlib
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -19,9 +21,17 @@ from typing import Any
 import numpy as np
 from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
-from mcap.reader import SeekingReader
-from mcap.records import Attachment, Channel, Chunk, Message, MessageIndex, Metadata, Schema
-from mcap.stream_reader import breakup_chunk
+from mcap.reader import _read_summary_from_stream_reader
+from mcap.records import (
+    Attachment,
+    Channel,
+    Chunk,
+    Message,
+    MessageIndex,
+    Metadata,
+    Schema,
+)
+from mcap.stream_reader import StreamReader
 from mcap.well_known import MessageEncoding
 from mcap_protobuf.decoder import DecoderFactory
 
@@ -40,8 +50,46 @@ from sim.state import (
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 _NUMPY_TYPES = {1: "u1", 2: "i1", 3: "<u2", 4: "<i2", 5: "<u4", 6: "<i4", 7: "<f4", 8: "<f8"}
 _FRAME_TOPICS = frozenset(T.PER_FRAME_TOPICS)
-# mcap 1.6 renamed the time bounds (start_time / end_time are deprecated there); older ones lack the new
-_NEW_BOUNDS = "starting_at" in inspect.signature(SeekingReader.iter_messages).parameters
+_FOOTER_SIZE = 1 + 8 + 8 + 8 + 4  # opcode, length, summary_start, summary_offset_start, summary_crc
+_GIB = 1 << 30
+
+
+def default_max_record_size() -> int:
+    """The largest record (declared, compressed or uncompressed) read by default: an eighth of
+    the machine's memory, between 64 MiB and 1 GiB. tsim's own largest record is one frame's
+    chunk: 36 bytes a particle plus the colour field, some 50 MB at a million particles."""
+    try:
+        ram = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):
+        ram = 8 * _GIB
+    return int(max(64 << 20, min(_GIB, ram // 8)))
+
+
+def parse_size(text: str) -> int:
+    """'512M', '2G', '1000000', '64k' as bytes (binary units); ValueError otherwise."""
+    t = str(text).strip().upper().removesuffix("B").removesuffix("I")
+    mult = 1
+    for suffix, m in (("K", 1 << 10), ("M", 1 << 20), ("G", 1 << 30), ("T", 1 << 40)):
+        if t.endswith(suffix):
+            t, mult = t[:-1], m
+            break
+    n = int(float(t) * mult)
+    if n < 1:
+        raise ValueError(text)
+    return n
+
+
+def printable(text: object) -> str:
+    """`text` with control and other non-printing characters escaped (\\x1b, \\u200e): names
+    read from a recording are printed through this, so a file cannot drive the terminal."""
+    out = []
+    for ch in str(text):
+        if unicodedata.category(ch) in ("Cc", "Cf", "Cs", "Co", "Cn", "Zl", "Zp"):
+            o = ord(ch)
+            out.append(f"\\x{o:02x}" if o < 0x100 else f"\\u{o:04x}" if o < 0x10000 else f"\\U{o:08x}")
+        else:
+            out.append(ch)
+    return "".join(out)
 
 
 class RecordingError(Exception):
@@ -74,6 +122,8 @@ class _ChunkRef:
     start: int
     end: int
     topics: dict[int, set[str]] = field(default_factory=dict)
+    channel_ids: set[int] = field(default_factory=set)  # the channels with messages in it
+    index_offsets: dict[int, int] = field(default_factory=dict)  # channel id -> message index (indexed)
 
 
 def to_ns(t: float) -> int:
@@ -81,12 +131,45 @@ def to_ns(t: float) -> int:
     return int(round(t * 1e9))
 
 
-def packed_points(cloud) -> np.ndarray:
-    """A foxglove.PointCloud's points as a numpy structured array (one field per packed field)."""
-    dt = np.dtype({"names": [f.name for f in cloud.fields],
-                   "formats": [_NUMPY_TYPES[f.type] for f in cloud.fields],
-                   "offsets": [f.offset for f in cloud.fields],
-                   "itemsize": cloud.point_stride})
+class _Malformed(ValueError):
+    """A field of a message that is not what tsim wrote: `field` and what is wrong with it."""
+
+    def __init__(self, field: str, what: str) -> None:
+        self.field = field
+        super().__init__(f"field {field!r}: {what}")
+
+
+class _Corrupt(Exception):
+    """A chunk that cannot be trusted (CRC, compression, framing): skipped, or fatal with strict."""
+
+
+def packed_points(cloud, required: Iterable[str] = ()) -> np.ndarray:
+    """A foxglove.PointCloud's points as a numpy structured array (one field per packed field).
+
+    Raises _Malformed (a ValueError naming the field) for an unknown field type, a field outside
+    the point stride, a stride that does not divide the data or a missing `required` field."""
+    names = [f.name for f in cloud.fields]
+    stride = int(cloud.point_stride)
+    formats = []
+    for f in cloud.fields:
+        if f.type not in _NUMPY_TYPES:
+            raise _Malformed(f.name, f"unknown numeric type {f.type} (expected 1..8)")
+        formats.append(_NUMPY_TYPES[f.type])
+        if f.offset + np.dtype(formats[-1]).itemsize > stride:
+            raise _Malformed(f.name, f"offset {f.offset} does not fit the point stride {stride}")
+    if len(set(names)) != len(names):
+        raise _Malformed("fields", f"repeated field names {names}")
+    for r in required:
+        if r not in names:
+            raise _Malformed(r, f"missing (the point cloud has {', '.join(names) or 'no fields'})")
+    if stride == 0:
+        if cloud.data:
+            raise _Malformed("point_stride", f"0 with {len(cloud.data)} bytes of data")
+        stride = 1
+    dt = np.dtype({"names": names, "formats": formats,
+                   "offsets": [f.offset for f in cloud.fields], "itemsize": stride})
+    if len(cloud.data) % stride:
+        raise _Malformed("point_stride", f"{stride} does not divide the {len(cloud.data)} bytes of data")
     if cloud.point_stride == 0:
         return np.zeros(0, dtype=dt)
     return np.frombuffer(cloud.data, dtype=dt)
@@ -96,6 +179,93 @@ def _col(pts: np.ndarray, *names: str, dtype=np.float64) -> np.ndarray:
     if len(names) == 1:
         return pts[names[0]].astype(dtype)
     return np.stack([pts[n].astype(dtype) for n in names], axis=1).reshape(-1, len(names))
+
+
+_FLUID_FIELDS = ("x", "y", "z", "vx", "vy", "vz", "rho", "p", "id")
+_CONTACT_FIELDS = ("x", "y", "z", "nx", "ny", "nz", "jx", "jy", "jz", "surface", "face", "t", "count")
+_RIGID_FIELDS = ("x", "y", "z", "nx", "ny", "nz", "jx", "jy", "jz", "body_a", "body_b", "t")
+_STATS_FIELDS = {"frame": int, "t": float, "steps": int, "dt": float, "particles": int, "lost": int,
+                 "kinetic_energy": float, "max_speed": float, "wall_time": float}
+MAX_SURFACES = 1 << 16  # surface ids index arrays: a forged id of 10^12 must not allocate them
+
+
+def frame_stats(stats: Any) -> dict[str, int | float]:
+    """A /stats message's fields checked and converted (frame, t, steps, ...); raises _Malformed."""
+    if not isinstance(stats, dict):
+        raise _Malformed("(message)", f"expected a JSON object, found {type(stats).__name__}")
+    out: dict[str, int | float] = {}
+    for k, kind in _STATS_FIELDS.items():
+        if k not in stats:
+            raise _Malformed(k, "missing")
+        v = stats[k]
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or (kind is int and v != int(v)):
+            raise _Malformed(k, f"{v!r} is not {'an integer' if kind is int else 'a number'}")
+        out[k] = kind(v)
+    return out
+
+
+def _decompress(chunk: Chunk) -> bytes:
+    """The chunk's records, decompressed without ever producing more than the declared size."""
+    size = chunk.uncompressed_size
+    if chunk.compression == "zstd":
+        import zstandard
+
+        try:
+            reader = zstandard.ZstdDecompressor().stream_reader(io.BytesIO(chunk.data))
+            parts, n = [], 0
+            while n <= size:
+                piece = reader.read(min(size + 1 - n, 1 << 24))
+                if not piece:
+                    break
+                parts.append(piece)
+                n += len(piece)
+            data = b"".join(parts)
+        except zstandard.ZstdError as e:
+            raise _Corrupt(f"its zstd data cannot be decompressed ({e})") from None
+    elif chunk.compression == "lz4":
+        import lz4.frame
+
+        try:
+            data = lz4.frame.LZ4FrameDecompressor().decompress(chunk.data, max_length=size + 1)
+        except RuntimeError as e:
+            raise _Corrupt(f"its lz4 data cannot be decompressed ({e})") from None
+    elif chunk.compression == "":
+        data = chunk.data
+    else:
+        raise _Corrupt(f"unknown compression {printable(chunk.compression)!r}")
+    if len(data) != size:
+        more = "more" if len(data) > size else "less"
+        raise _Corrupt(f"decompresses to {more} than its declared {size} bytes")
+    return data
+
+
+def _chunk_contents(data: bytes) -> list:
+    """Schema, Channel and Message records of a chunk's uncompressed data; _Corrupt when a record
+    runs past the data (every read stays inside `data`)."""
+    out: list = []
+    pos, n = 0, len(data)
+    view = memoryview(data)
+    while pos < n:
+        if n - pos < 9:
+            raise _Corrupt(f"{n - pos} stray bytes at the end of its data")
+        opcode, length = struct.unpack_from("<BQ", data, pos)
+        pos += 9
+        if length > n - pos:
+            raise _Corrupt(f"a record (opcode {opcode:#04x}) claims {length} bytes, {n - pos} are left")
+        body = ReadDataStream(io.BytesIO(view[pos:pos + length]))
+        try:
+            if opcode == Opcode.MESSAGE:
+                if length < 22:
+                    raise ValueError(f"a message record of {length} bytes")
+                out.append(Message.read(body, length))
+            elif opcode == Opcode.CHANNEL:
+                out.append(Channel.read(body))
+            elif opcode == Opcode.SCHEMA:
+                out.append(Schema.read(body))
+        except (ValueError, struct.error, UnicodeDecodeError) as e:
+            raise _Corrupt(f"a damaged record (opcode {opcode:#04x}) in it: {e}") from None
+        pos += length
+    return out
 
 
 class RunReader:
@@ -108,11 +278,23 @@ class RunReader:
 
     Raises RecordingError for a missing file, a file that is not MCAP, an MCAP file that is not
     a tsim recording (no `tsim` metadata record) or one of another format version.
+
+    A recording is untrusted input. Every record's declared size, and every chunk's compressed
+    and uncompressed size, is checked against `max_record_size` (default
+    default_max_record_size()) before it is read or decompressed, and decompression never
+    produces more than the declared size. Every chunk's CRC is checked when it is read: a corrupt
+    chunk is reported (RecordingWarning naming its frame and topics) and its frame left out, or,
+    with strict=True, is a RecordingError. A malformed message (a field that is missing or of the
+    wrong type, a stride that does not divide the data) is a RecordingError naming the topic, the
+    frame and the field. Parsing only ever reads from bytes whose size was checked.
     """
 
-    def __init__(self, path: str | Path) -> None:
+    def __init__(self, path: str | Path, *, max_record_size: int | None = None,
+                 strict: bool = False) -> None:
         self.path = Path(path)
         self.warnings: list[str] = []
+        self.max_record_size = int(max_record_size or default_max_record_size())
+        self.strict = bool(strict)
         try:
             self._file = open(self.path, "rb")  # closed by close()
         except FileNotFoundError:
@@ -138,46 +320,180 @@ class RunReader:
         self._size = size
         self._decoders: dict[int, Any] = {}
         self._factory = DecoderFactory()
-        self._mcap: SeekingReader | None = None
+        self._indexed = False
         self.summary = None
+        self._chunks: list[_ChunkRef] = []
+        self._channels: dict[int, Channel] = {}
+        self._schemas: dict[int, Schema] = {}
+        self._attachment_refs: list[tuple[int, int]] = []
+        self._reported: set[int] = set()  # offsets of the corrupt chunks already reported
         records: list[Metadata] = []
         try:
-            f.seek(-len(MCAP_MAGIC), io.SEEK_END)
-            if f.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
-                raise ValueError("no closing magic")
-            f.seek(0)
-            reader = SeekingReader(f, decoder_factories=[self._factory])
-            summary = reader.get_summary()
-            if summary is None:
-                raise ValueError("no summary section")
-            records = list(reader.iter_metadata())
-            self._mcap, self.summary = reader, summary
-        except Exception as e:  # noqa: BLE001 - anything wrong with the end of the file: scan it
-            self._scan(reason=str(e) or type(e).__name__)
+            summary = self._read_summary()
+        except _Corrupt as e:
+            self._scan(reason=str(e))
             records = self._scan_metadata
+        else:
+            self.summary, self._indexed = summary, True
+            self._channels, self._schemas = dict(summary.channels), dict(summary.schemas)
+            order = sorted(summary.chunk_indexes, key=lambda c: (c.message_start_time, c.chunk_start_offset))
+            for ci in order:
+                ref = _ChunkRef(ci.chunk_start_offset, ci.message_start_time, ci.message_end_time)
+                ref.channel_ids = set(ci.message_index_offsets)
+                ref.index_offsets = dict(ci.message_index_offsets)
+                self._chunks.append(ref)
+            self._attachment_refs = [(a.offset, a.length) for a in summary.attachment_indexes]
+            for mi in summary.metadata_indexes:
+                body = self._record(mi.offset, Opcode.METADATA, f"metadata record {printable(mi.name)!r}")
+                records.append(self._parse(Metadata.read, body, f"metadata record {printable(mi.name)!r}"))
         self._records = {m.name: dict(m.metadata) for m in records}
         if T.META_TSIM not in self._records:
             raise RecordingError(self.path, "an MCAP file, but not a tsim recording: it has no "
                                  f"'{T.META_TSIM}' metadata record")
         self.info = dict(self._records[T.META_TSIM])
         if self.info.get("format") != T.FORMAT:
-            raise RecordingError(self.path, f"tsim recording format {self.info.get('format')!r}: "
+            raise RecordingError(self.path, f"tsim recording format {printable(self.info.get('format'))!r}: "
                                  f"this tsim reads {T.FORMAT!r}")
         try:
             self.metadata = self._decode_metadata()
-        except (KeyError, ValueError) as e:
-            raise RecordingError(self.path, f"bad tsim metadata: {e}") from None
-        self.surfaces = tuple(Surface(s["id"], s["name"], SurfaceKind[s["kind"].upper()])
-                              for s in self.metadata["surfaces"])
+            self.surfaces = self._decode_surfaces()
+        except (KeyError, ValueError, TypeError, AttributeError) as e:
+            raise RecordingError(self.path, f"bad tsim metadata: {printable(e)}") from None
+        self._surface_ids = np.array(sorted(s.id for s in self.surfaces), dtype=np.int64)
         # how the run ended (status, message, frames); None when the writer never finished
         self.result = dict(self._records[T.META_RESULT]) if T.META_RESULT in self._records else None
-        if self._mcap is None:
+        if not self._indexed:
+            if self.strict and self._scan_corrupt:
+                raise RecordingError(self.path, self._scan_corrupt[0])
             self._warn(self._scan_report(), stacklevel=4)  # at the caller of RunReader()
+
+    def _read_summary(self):
+        """The summary section, through the footer; _Corrupt when there is none usable (a killed
+        writer, a damaged end): the file is then scanned. RecordingError when it is over the limit."""
+        f, size = self._file, self._size
+        footer_pos = size - len(MCAP_MAGIC) - _FOOTER_SIZE
+        if footer_pos < len(MCAP_MAGIC):
+            raise _Corrupt("too short for a footer")
+        f.seek(size - len(MCAP_MAGIC))
+        if f.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
+            raise _Corrupt("no closing magic")
+        f.seek(footer_pos)
+        footer = f.read(_FOOTER_SIZE)
+        opcode, length, summary_start, _, summary_crc = struct.unpack("<BQQQI", footer)
+        if opcode != Opcode.FOOTER or length != _FOOTER_SIZE - 9:
+            raise _Corrupt("no footer record before the closing magic")
+        if summary_start == 0:
+            raise _Corrupt("no summary section")
+        if not len(MCAP_MAGIC) <= summary_start <= footer_pos:
+            raise _Corrupt(f"the footer's summary start {summary_start} is outside the file")
+        self._check_size(footer_pos - summary_start, "the summary section", summary_start)
+        f.seek(summary_start)
+        body = f.read(footer_pos - summary_start)
+        if summary_crc and zlib.crc32(body + footer[:-4]) != summary_crc:
+            raise _Corrupt("the summary section fails its CRC")
+        try:
+            summary = _read_summary_from_stream_reader(StreamReader(
+                io.BytesIO(body + footer), skip_magic=True, emit_chunks=True,
+                record_size_limit=self.max_record_size))
+        except Exception as e:  # noqa: BLE001 - an unreadable summary: scan the file instead
+            raise _Corrupt(f"unreadable summary section ({type(e).__name__}: {e})") from None
+        if summary is None:
+            raise _Corrupt("no summary section")
+        for ci in summary.chunk_indexes:
+            if ci.chunk_length > self.max_record_size:
+                self._check_size(ci.chunk_length, f"the chunk of t = {ci.message_start_time / 1e9:.6g} s",
+                                 ci.chunk_start_offset)
+            self._check_size(ci.uncompressed_size, f"the chunk of t = {ci.message_start_time / 1e9:.6g} s "
+                             "(uncompressed)", ci.chunk_start_offset)
+        return summary
+
+    def _check_size(self, n: int, what: str, pos: int) -> None:
+        if n > self.max_record_size:
+            raise RecordingError(self.path, f"{what} at byte {pos} is {n} bytes, more than the "
+                                 f"record size limit of {self.max_record_size} bytes (--max-record-size; "
+                                 "a damaged or forged file?)")
+
+    def _record(self, pos: int, opcode: int, what: str) -> bytes:
+        """The body of the record at `pos`, once its opcode, its length against the file's size
+        and against max_record_size are checked (RecordingError)."""
+        try:
+            return self._record_or_corrupt(pos, opcode, what)
+        except _Corrupt as e:
+            raise RecordingError(self.path, str(e)) from None
+
+    def _record_or_corrupt(self, pos: int, opcode: int, what: str) -> bytes:
+        if not len(MCAP_MAGIC) <= pos <= self._size - 9:
+            raise _Corrupt(f"{what}: byte {pos} is outside the file")
+        self._file.seek(pos)
+        op, length = struct.unpack("<BQ", self._file.read(9))
+        if op != opcode:
+            raise _Corrupt(f"{what} at byte {pos}: expected a record of opcode {opcode:#04x}, "
+                           f"found {op:#04x}")
+        self._check_size(length, what, pos)
+        if pos + 9 + length > self._size:
+            raise _Corrupt(f"{what} at byte {pos}: its {length} bytes run past the end of the file")
+        return self._file.read(length)
+
+    def _parse(self, read, body: bytes, what: str):
+        try:
+            return read(ReadDataStream(io.BytesIO(body)))
+        except (ValueError, struct.error, UnicodeDecodeError) as e:
+            raise RecordingError(self.path, f"{what}: damaged ({e})") from None
 
     @property
     def indexed(self) -> bool:
         """True when the file was read through its summary and index (a finished file)."""
-        return self._mcap is not None
+        return self._indexed
+
+    @property
+    def corrupt_chunks(self) -> int:
+        """How many corrupt chunks (frames left out) were met so far."""
+        return len(self._reported) + len(getattr(self, "_scan_corrupt", []))
+
+    def content_digest(self) -> str:
+        """SHA-256 (hex) that changes with any byte a reader of this file would use: for a
+        finished file, its size, the summary section, every metadata and attachment record, and
+        every chunk's header (times, uncompressed size and CRC, compression, compressed size),
+        with the chunk's whole body where it has no CRC. Chunk CRCs are checked on every read,
+        so a chunk whose content changed either fails its check or changed its header. An
+        unfinished file (no summary) is hashed whole. Cheap: no chunk is decompressed."""
+        import hashlib
+
+        h = hashlib.sha256(b"tsim-recording-digest-1\0")
+        h.update(struct.pack("<Q", self._size))
+        f = self._file
+        if not self._indexed:
+            f.seek(0)
+            while piece := f.read(1 << 24):
+                h.update(piece)
+            return h.hexdigest()
+        f.seek(self._size - len(MCAP_MAGIC) - _FOOTER_SIZE)
+        summary_start = struct.unpack("<BQQQI", f.read(_FOOTER_SIZE))[2]
+        f.seek(summary_start)
+        h.update(f.read(self._size - summary_start))
+        for pos, _ in self._attachment_refs:
+            h.update(self._record(pos, Opcode.ATTACHMENT, "an attachment"))
+        for mi in self.summary.metadata_indexes:
+            h.update(self._record(mi.offset, Opcode.METADATA, "a metadata record"))
+        for ref in self._chunks:
+            f.seek(ref.offset)
+            head = f.read(9 + 28)
+            h.update(head)
+            if len(head) == 37 and struct.unpack_from("<I", head, 9 + 24)[0] == 0:
+                try:
+                    h.update(self._record_or_corrupt(ref.offset, Opcode.CHUNK, "a chunk"))
+                except _Corrupt as e:
+                    h.update(str(e).encode())
+            else:  # compression name and compressed size
+                f.seek(ref.offset + 9 + 24 + 4)
+                n = struct.unpack("<I", f.read(4))[0]
+                h.update(f.read(min(n, 64) + 8))
+        return h.hexdigest()
+
+    @property
+    def run_name(self) -> str:
+        """The recorded run's name as the file gives it (untrusted: see analyze.run.safe_name)."""
+        return self.metadata["scene"]["run"]["name"]
 
     def _warn(self, msg: str, stacklevel: int = 3) -> None:
         self.warnings.append(msg)
@@ -192,17 +508,37 @@ class RunReader:
                          for k, v in sorted(r[T.META_SURFACES].items(), key=lambda kv: int(kv[0]))],
         }
         out.update({k: json.loads(v) for k, v in r[T.META_RUN].items()})
+        name = out["scene"]["run"]["name"]
+        if not isinstance(name, str):
+            raise ValueError(f"scene.run.name: {name!r} is not a string")
+        fi = out["time"]["frame_interval"]
+        if isinstance(fi, bool) or not isinstance(fi, (int, float)) or not 0 < fi < float("inf"):
+            raise ValueError(f"time.frame_interval: {fi!r} is not a positive number of seconds")
         return out
+
+    def _decode_surfaces(self) -> tuple[Surface, ...]:
+        out = []
+        kinds = ", ".join(k.name.lower() for k in SurfaceKind)
+        for s in self.metadata["surfaces"]:
+            sid, name, kind = s["id"], s["name"], s["kind"]
+            if not 0 <= sid < MAX_SURFACES:
+                raise ValueError(f"surface id {sid}: expected 0 .. {MAX_SURFACES - 1}")
+            if not isinstance(name, str) or not isinstance(kind, str):
+                raise ValueError(f"surface {sid}: name and kind must be strings")
+            try:
+                k = SurfaceKind[kind.upper()]
+            except KeyError:
+                raise ValueError(f"surface {sid} ({name!r}): unknown kind {kind!r} (expected one "
+                                 f"of {kinds})") from None
+            out.append(Surface(sid, name, k))
+        return tuple(out)
 
     def _scan(self, reason: str) -> None:
         """No usable summary: read the file record by record, as far as it is whole."""
         f = self._file
         self._scan_reason = reason
-        self._chunks: list[_ChunkRef] = []
         self._scan_metadata: list[Metadata] = []
-        self._attachment_refs: list[tuple[int, int]] = []
-        self._channels: dict[int, Channel] = {}
-        self._schemas: dict[int, Schema] = {}
+        self._scan_corrupt: list[str] = []
         self._scan_stop: str | None = None
         pos = len(MCAP_MAGIC)
         f.seek(pos)
@@ -222,10 +558,12 @@ class RunReader:
             if opcode in (Opcode.DATA_END, Opcode.FOOTER):
                 break  # the data section is whole; only the summary after it was unusable
             if opcode in (Opcode.CHUNK, Opcode.METADATA, Opcode.SCHEMA, Opcode.CHANNEL):
-                body = ReadDataStream(io.BytesIO(f.read(length)))
+                self._check_size(length, f"a record (opcode {opcode:#04x})", pos)
+                data = f.read(length)
+                body = ReadDataStream(io.BytesIO(data))
                 try:
                     if opcode == Opcode.CHUNK:
-                        self._scan_chunk(pos, Chunk.read(body))
+                        self._scan_chunk(pos, data)
                     elif opcode == Opcode.METADATA:
                         self._scan_metadata.append(Metadata.read(body))
                     elif opcode == Opcode.SCHEMA:
@@ -234,27 +572,62 @@ class RunReader:
                     else:
                         c = Channel.read(body)
                         self._channels[c.id] = c
-                except Exception as e:  # noqa: BLE001 - a damaged record ends what we can trust
+                except (ValueError, struct.error, UnicodeDecodeError) as e:
+                    # a damaged record ends what we can trust
                     self._scan_stop = f"a damaged record (opcode {opcode:#04x}) at byte {pos}: {e}"
                     break
+                f.seek(pos + 9 + length)
             else:
                 if opcode == Opcode.ATTACHMENT:
                     self._attachment_refs.append((pos, length))
                 f.seek(length, io.SEEK_CUR)
             pos += 9 + length
 
-    def _scan_chunk(self, offset: int, chunk: Chunk) -> None:
-        ref = _ChunkRef(offset, chunk.message_start_time, chunk.message_end_time)
-        for rec in breakup_chunk(chunk, validate_crc=True):
+    def _scan_chunk(self, offset: int, body: bytes) -> None:
+        ref = _ChunkRef(offset, 0, 0)
+        try:
+            chunk, records = self._chunk_body(body, offset)
+        except _Corrupt as e:
+            start = struct.unpack_from("<Q", body)[0] if len(body) >= 8 else None
+            when = f"the frame at t = {start / 1e9:.6g} s" if start is not None else "a frame"
+            msg = (f"{when} (all its topics) is left out: its chunk at byte {offset} is corrupt: {e}")
+            self._scan_corrupt.append(msg)
+            self._warn(msg, stacklevel=5)
+            return
+        ref.start, ref.end = chunk.message_start_time, chunk.message_end_time
+        for rec in records:
             if isinstance(rec, Schema):
                 self._schemas[rec.id] = rec
             elif isinstance(rec, Channel):
                 self._channels[rec.id] = rec
             elif isinstance(rec, Message):
-                topic = self._channels[rec.channel_id].topic
-                if topic in _FRAME_TOPICS:
-                    ref.topics.setdefault(rec.log_time, set()).add(topic)
+                ref.channel_ids.add(rec.channel_id)
+                channel = self._channels.get(rec.channel_id)
+                if channel is not None and channel.topic in _FRAME_TOPICS:
+                    ref.topics.setdefault(rec.log_time, set()).add(channel.topic)
         self._chunks.append(ref)
+
+    def _chunk_body(self, body: bytes, offset: int) -> tuple[Chunk, list]:
+        """A chunk record's header and records: sizes checked against the limit (RecordingError),
+        CRC and framing checked (_Corrupt)."""
+        try:
+            chunk = Chunk.read(ReadDataStream(io.BytesIO(body)))
+        except (ValueError, struct.error, UnicodeDecodeError) as e:
+            raise _Corrupt(f"unreadable chunk header ({e})") from None
+        if len(body) < 8 + 8 + 8 + 4 + 4 + 8 or chunk.data is None:
+            raise _Corrupt("a truncated chunk header")
+        declared = struct.unpack_from("<Q", body, 32 + len(chunk.compression.encode()))[0]
+        if declared != len(chunk.data):
+            raise _Corrupt(f"its data claims {declared} bytes, the record holds {len(chunk.data)}")
+        self._check_size(chunk.uncompressed_size,
+                         f"the chunk of t = {chunk.message_start_time / 1e9:.6g} s (uncompressed)", offset)
+        data = _decompress(chunk)
+        if chunk.uncompressed_crc != 0:
+            crc = zlib.crc32(data)
+            if crc != chunk.uncompressed_crc:
+                raise _Corrupt(f"CRC mismatch (recorded {chunk.uncompressed_crc:#010x}, "
+                               f"the data's {crc:#010x})")
+        return chunk, _chunk_contents(data)
 
     def _scan_report(self) -> str:
         complete = self._complete_times_scanned()
@@ -269,6 +642,8 @@ class RunReader:
         if partial:
             msg += (f"; skipped {len(partial)} incomplete frame(s) at t = "
                     + ", ".join(f"{t / 1e9:.6g}" for t in partial[:5]) + " s")
+        if self._scan_corrupt:
+            msg += f"; left out {len(self._scan_corrupt)} corrupt chunk(s)"
         return msg
 
     def _complete_times_scanned(self) -> list[int]:
@@ -276,31 +651,63 @@ class RunReader:
                        if tops == _FRAME_TOPICS})
 
     # ------------------------------------------------------------------ messages
+    def _frame_label(self, ns: int) -> str:
+        times = self._frame_ns_cache if getattr(self, "_frame_ns_cache", None) is not None else []
+        i = _index_of(times, ns)
+        return (f"frame {i} (t = {ns / 1e9:.6g} s)" if i is not None
+                else f"the frame at t = {ns / 1e9:.6g} s")
+
+    def _corrupt(self, ref: _ChunkRef, reason: str) -> None:
+        topics = sorted({self._channels[c].topic for c in ref.channel_ids if c in self._channels})
+        msg = (f"{self._frame_label(ref.start)} is left out: its chunk at byte {ref.offset} "
+               f"(topics {', '.join(topics) or 'unknown'}) is corrupt: {reason}")
+        if self.strict:
+            raise RecordingError(self.path, msg + " (stopped: --strict)")
+        if ref.offset not in self._reported:
+            self._reported.add(ref.offset)
+            self._warn(msg, stacklevel=4)
+
+    def _read_chunk(self, ref: _ChunkRef) -> list | None:
+        try:
+            body = self._record_or_corrupt(ref.offset, Opcode.CHUNK, f"the chunk of "
+                                           f"{self._frame_label(ref.start)}")
+            return self._chunk_body(body, ref.offset)[1]
+        except _Corrupt as e:
+            self._corrupt(ref, str(e))
+            return None
+
     def iter_messages(self, topics: Iterable[str] | str | None = None,
                       start_time: int | None = None, end_time: int | None = None,
                       ) -> Iterator[tuple[Schema | None, Channel, Message]]:
         """(schema, channel, message) in log-time order, as mcap's iter_messages: start_time
-        inclusive, end_time exclusive, integer ns. Works on finished and unfinished files."""
+        inclusive, end_time exclusive, integer ns. Works on finished and unfinished files; a
+        corrupt chunk is left out with a RecordingWarning (RecordingError when strict)."""
         if isinstance(topics, str):
             topics = [topics]
         wanted = None if topics is None else set(topics)
-        if self._mcap is not None:
-            bounds = ({"starting_at": start_time, "ending_before": end_time} if _NEW_BOUNDS
-                      else {"start_time": start_time, "end_time": end_time})
-            yield from self._mcap.iter_messages(wanted, log_time_order=True, **bounds)
-            return
+        wanted_ids = None if wanted is None else {c.id for c in self._channels.values() if c.topic in wanted}
         for ref in self._chunks:
             if start_time is not None and ref.end < start_time:
                 continue
             if end_time is not None and ref.start >= end_time:
                 continue
-            self._file.seek(ref.offset + 9)
-            chunk = Chunk.read(ReadDataStream(self._file))
+            if wanted_ids is not None and self._indexed and not (ref.channel_ids & wanted_ids):
+                continue
+            records = self._read_chunk(ref)
+            if records is None:
+                continue
             out = []
-            for rec in breakup_chunk(chunk):
+            for rec in records:
+                if isinstance(rec, Schema):
+                    self._schemas.setdefault(rec.id, rec)
+                elif isinstance(rec, Channel):
+                    self._channels.setdefault(rec.id, rec)
                 if not isinstance(rec, Message):
                     continue
-                channel = self._channels[rec.channel_id]
+                channel = self._channels.get(rec.channel_id)
+                if channel is None:
+                    raise RecordingError(self.path, f"{self._frame_label(rec.log_time)}: a message on "
+                                         f"channel {rec.channel_id}, which the file never declares")
                 if wanted is not None and channel.topic not in wanted:
                     continue
                 if start_time is not None and rec.log_time < start_time:
@@ -312,17 +719,53 @@ class RunReader:
             yield from out
 
     def decode(self, schema: Schema | None, channel: Channel, message: Message) -> Any:
-        """A message's content: a protobuf object, or a dict for JSON channels."""
-        if channel.message_encoding == MessageEncoding.JSON:
-            return json.loads(message.data)
-        dec = self._decoders.get(channel.id)
-        if dec is None:
-            dec = self._factory.decoder_for(channel.message_encoding, schema)
+        """A message's content: a protobuf object, or a dict for JSON channels. RecordingError
+        (naming the topic and the frame) when it cannot be decoded."""
+        try:
+            if channel.message_encoding == MessageEncoding.JSON:
+                return json.loads(message.data)
+            dec = self._decoders.get(channel.id)
             if dec is None:
-                raise RecordingError(self.path, f"cannot decode topic {channel.topic} "
-                                     f"({channel.message_encoding})")
-            self._decoders[channel.id] = dec
-        return dec(message.data)
+                dec = self._factory.decoder_for(channel.message_encoding, schema)
+                if dec is None:
+                    raise ValueError(f"no decoder for encoding {channel.message_encoding!r}")
+                self._decoders[channel.id] = dec
+            return dec(message.data)
+        except RecordingError:
+            raise
+        except Exception as e:  # noqa: BLE001 - protobuf, JSON and schema errors alike
+            raise RecordingError(self.path, f"{self._frame_label(message.log_time)}, topic "
+                                 f"{printable(channel.topic)}: the message cannot be decoded "
+                                 f"({type(e).__name__}: {printable(e)})") from None
+
+    def malformed(self, ns: int, topic: str, e: Exception) -> RecordingError:
+        """The error for a message whose content is not what tsim writes."""
+        what = str(e) if isinstance(e, _Malformed) else (
+            f"field {e.args[0]!r}: missing" if isinstance(e, KeyError) and e.args
+            else f"{type(e).__name__}: {e}")
+        return RecordingError(self.path, f"malformed {self._frame_label(ns)}, topic {topic}: "
+                              f"{printable(what)}")
+
+    def contact_points(self, content, ns: int) -> np.ndarray:
+        """A /contacts message's points, every field checked (RecordingError naming it)."""
+        try:
+            pts = packed_points(content, _CONTACT_FIELDS)
+            self._check_surface_ids(pts["surface"])
+        except (_Malformed, ValueError, TypeError) as e:
+            raise self.malformed(ns, T.CONTACTS, e) from None
+        return pts
+
+    def stats_of(self, content, ns: int) -> dict:
+        """A /stats message's fields, checked (RecordingError naming the field)."""
+        try:
+            return frame_stats(content)
+        except _Malformed as e:
+            raise self.malformed(ns, T.STATS, e) from None
+
+    def _check_surface_ids(self, ids: np.ndarray) -> None:
+        if ids.size and not np.all(np.isin(ids, self._surface_ids)):
+            bad = np.setdiff1d(ids, self._surface_ids)[:5]
+            raise _Malformed("surface", f"ids {bad.tolist()} are not in the surface table")
 
     # ------------------------------------------------------------------ frames
     @property
@@ -337,7 +780,7 @@ class RunReader:
 
     def _frame_ns(self) -> list[int]:
         if getattr(self, "_frame_ns_cache", None) is None:
-            if self._mcap is None:
+            if not self._indexed:
                 self._frame_ns_cache = self._complete_times_scanned()
             else:
                 self._frame_ns_cache = self._indexed_stats_times()
@@ -345,19 +788,20 @@ class RunReader:
 
     def _indexed_stats_times(self) -> list[int]:
         """The /stats log times from the chunks' message indexes (no chunk is decompressed)."""
-        s = self.summary
-        ids = [c.id for c in s.channels.values() if c.topic == T.STATS]
+        ids = {c.id for c in self._channels.values() if c.topic == T.STATS}
         out: set[int] = set()
-        for ci in s.chunk_indexes:
-            for cid in ids:
-                off = ci.message_index_offsets.get(cid)
-                if off is None:
+        for ref in self._chunks:
+            for cid in ids & ref.channel_ids:
+                off = ref.index_offsets[cid]
+                try:
+                    body = self._record_or_corrupt(off, Opcode.MESSAGE_INDEX, "a message index")
+                    times = [t for t, _ in MessageIndex.read(ReadDataStream(io.BytesIO(body))).records]
+                except (_Corrupt, ValueError, struct.error) as e:
+                    self._frame_ns_cache = sorted(out)
+                    self._corrupt(ref, f"its /stats message index is damaged ({e})")
+                    self._frame_ns_cache = None
                     continue
-                self._file.seek(off)
-                opcode, _ = struct.unpack("<BQ", self._file.read(9))
-                if opcode != Opcode.MESSAGE_INDEX:
-                    raise RecordingError(self.path, f"bad message index at byte {off}")
-                out.update(t for t, _ in MessageIndex.read(ReadDataStream(self._file)).records)
+                out.update(t for t in times if ref.start <= t <= ref.end)
         return sorted(out)
 
     def frames(self, start: float | None = None, end: float | None = None) -> Iterator[Frame]:
@@ -373,9 +817,14 @@ class RunReader:
         if not -len(times) <= index < len(times):
             raise IndexError(f"{self.path}: frame {index} of {len(times)}")
         t = times[index]
-        return next(self._frames_ns(t, t + 1))
+        frame = next(self._frames_ns(t, t + 1), None)
+        if frame is None:
+            raise RecordingError(self.path, f"frame {index % len(times)} cannot be read: "
+                                 + (self.warnings[-1] if self.warnings else "it is incomplete"))
+        return frame
 
     def _frames_ns(self, start_ns: int | None, end_ns: int | None) -> Iterator[Frame]:
+        self._frame_ns()  # frame numbers for the messages
         group: dict[str, Any] = {}
         t_group = None
         for schema, channel, msg in self.iter_messages(T.PER_FRAME_TOPICS, start_ns, end_ns):
@@ -397,28 +846,40 @@ class RunReader:
             self._warn(f"frame at t = {ns / 1e9:.6g} s is incomplete (no "
                        f"{', '.join(sorted(missing))}): skipped")
             return None
-        fl = packed_points(m[T.FLUID])
-        fluid = FluidState(x=_col(fl, "x", "y", "z"), v=_col(fl, "vx", "vy", "vz"),
-                           rho=_col(fl, "rho"), p=_col(fl, "p"), ids=_col(fl, "id", dtype=np.int64))
-        if fluid.ids.size > 1 and np.any(np.diff(fluid.ids) < 0):
-            order = np.argsort(fluid.ids, kind="stable")
-            fluid = FluidState(fluid.x[order], fluid.v[order], fluid.rho[order], fluid.p[order],
-                               fluid.ids[order])
-        c = packed_points(m[T.CONTACTS])
-        contacts = ContactLog(
-            t=_col(c, "t"), point=_col(c, "x", "y", "z"), normal=_col(c, "nx", "ny", "nz"),
-            impulse=_col(c, "jx", "jy", "jz"), surface=_col(c, "surface", dtype=np.int32),
-            face=_col(c, "face", dtype=np.int32), count=_col(c, "count", dtype=np.int32))
-        r = packed_points(m[T.RIGID_CONTACTS])
-        rigid = RigidContactLog(
-            t=_col(r, "t"), body_a=_col(r, "body_a", dtype=np.int32),
-            body_b=_col(r, "body_b", dtype=np.int32), point=_col(r, "x", "y", "z"),
-            normal=_col(r, "nx", "ny", "nz"), impulse=_col(r, "jx", "jy", "jz"))
-        stats = m[T.STATS]
+        stats = self.stats_of(m[T.STATS], ns)
+        topic = T.FLUID
+        try:
+            fl = packed_points(m[T.FLUID], _FLUID_FIELDS)
+            extra = {n: _col(fl, n) for n in fl.dtype.names if n not in _FLUID_FIELDS}
+            fluid = _fluid_state(x=_col(fl, "x", "y", "z"), v=_col(fl, "vx", "vy", "vz"),
+                                 rho=_col(fl, "rho"), p=_col(fl, "p"),
+                                 ids=_col(fl, "id", dtype=np.int64), extra=extra)
+            if fluid.ids.size > 1 and np.any(np.diff(fluid.ids) < 0):
+                order = np.argsort(fluid.ids, kind="stable")
+                fluid = _reordered(fluid, order)
+            topic = T.CONTACTS
+            c = packed_points(m[T.CONTACTS], _CONTACT_FIELDS)
+            self._check_surface_ids(c["surface"])
+            contacts = ContactLog(
+                t=_col(c, "t"), point=_col(c, "x", "y", "z"), normal=_col(c, "nx", "ny", "nz"),
+                impulse=_col(c, "jx", "jy", "jz"), surface=_col(c, "surface", dtype=np.int32),
+                face=_col(c, "face", dtype=np.int32), count=_col(c, "count", dtype=np.int32))
+            topic = T.RIGID_CONTACTS
+            r = packed_points(m[T.RIGID_CONTACTS], _RIGID_FIELDS)
+            rigid = RigidContactLog(
+                t=_col(r, "t"), body_a=_col(r, "body_a", dtype=np.int32),
+                body_b=_col(r, "body_b", dtype=np.int32), point=_col(r, "x", "y", "z"),
+                normal=_col(r, "nx", "ny", "nz"), impulse=_col(r, "jx", "jy", "jz"))
+            topic = T.COLOUR_FIELD
+            colour = _colour(m[T.COLOUR_FIELD])
+            topic = T.BODIES
+            bodies = _bodies(m[T.BODIES], m[T.BODY_VELOCITIES])
+        except (_Malformed, KeyError, ValueError, TypeError, IndexError, ZeroDivisionError,
+                OverflowError, AttributeError) as e:
+            raise self.malformed(ns, topic, e) from None
         return Frame(
             index=int(stats["frame"]), time=float(stats["t"]), fluid=fluid, contacts=contacts,
-            rigid_contacts=rigid, colour=_colour(m[T.COLOUR_FIELD]),
-            bodies=_bodies(m[T.BODIES], m[T.BODY_VELOCITIES]),
+            rigid_contacts=rigid, colour=colour, bodies=bodies,
             stats=FrameStats(t=float(stats["t"]), steps=int(stats["steps"]), dt=float(stats["dt"]),
                              particles=int(stats["particles"]), lost=int(stats["lost"]),
                              kinetic_energy=float(stats["kinetic_energy"]),
@@ -427,23 +888,40 @@ class RunReader:
 
     # ------------------------------------------------------------------ meshes
     def attachments(self) -> Iterator[Attachment]:
-        if self._mcap is not None:
-            yield from self._mcap.iter_attachments()
-            return
+        """Every attachment, its size checked against the limit and its CRC checked."""
         for pos, _ in self._attachment_refs:
-            self._file.seek(pos + 9)
-            yield Attachment.read(ReadDataStream(self._file))
+            body = self._record(pos, Opcode.ATTACHMENT, "an attachment")
+            a = self._parse(Attachment.read, body, f"the attachment at byte {pos}")
+            crc = struct.unpack_from("<I", body, len(body) - 4)[0] if len(body) >= 4 else 0
+            if crc and zlib.crc32(body[:-4]) != crc:
+                raise RecordingError(self.path, f"attachment {printable(a.name)!r} at byte {pos} "
+                                     "fails its CRC: the file is corrupt")
+            yield a
 
     def meshes(self) -> dict:
-        """Surface name -> trimesh.Trimesh, from the PLY attachments (as Simulation.surface_meshes())."""
+        """Surface name -> trimesh.Trimesh, from the PLY attachments (as Simulation.surface_meshes()).
+        RecordingError naming the attachment for one that is not a sound PLY mesh."""
         import trimesh
 
         out = {}
         for a in self.attachments():
             if a.name.startswith(T.MESH_PREFIX) and a.name.endswith(T.MESH_SUFFIX):
                 name = a.name[len(T.MESH_PREFIX):-len(T.MESH_SUFFIX)]
-                out[name] = trimesh.load(io.BytesIO(a.data), file_type="ply", process=False,
-                                         force="mesh")
+                what = f"mesh attachment {printable(a.name)!r}"
+                try:
+                    _check_ply(a.data)
+                    mesh = trimesh.load(io.BytesIO(a.data), file_type="ply", process=False, force="mesh")
+                    faces = np.asarray(mesh.faces)
+                    if faces.size and (faces.min() < 0 or faces.max() >= len(mesh.vertices)):
+                        raise ValueError("a face refers to a vertex it does not have")
+                    if not np.all(np.isfinite(np.asarray(mesh.vertices))):
+                        raise ValueError("non-finite vertex coordinates")
+                except RecordingError:
+                    raise
+                except Exception as e:  # noqa: BLE001 - whatever trimesh makes of a bad file
+                    raise RecordingError(self.path, f"{what}: not a readable PLY mesh "
+                                         f"({type(e).__name__}: {printable(e)})") from None
+                out[name] = mesh
         return out
 
     # ------------------------------------------------------------------ closing
@@ -455,6 +933,74 @@ class RunReader:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _index_of(times: list[int], ns: int) -> int | None:
+    import bisect
+
+    i = bisect.bisect_left(times, ns)
+    return i if i < len(times) and times[i] == ns else None
+
+
+_PLY_SIZES = {"char": 1, "uchar": 1, "int8": 1, "uint8": 1, "short": 2, "ushort": 2, "int16": 2,
+              "uint16": 2, "int": 4, "uint": 4, "int32": 4, "uint32": 4, "float": 4, "float32": 4,
+              "double": 8, "float64": 8}
+
+
+def _check_ply(data: bytes) -> None:
+    """A PLY header whose element counts the data can hold (a header claiming 10^11 vertices
+    must not make a reader allocate for them); ValueError otherwise."""
+    if not data.startswith(b"ply"):
+        raise ValueError("no PLY magic ('ply') at its start")
+    end = data.find(b"end_header", 0, 1 << 16)
+    if end < 0:
+        raise ValueError("no end_header in its first 64 KiB")
+    lines = data[:end].decode("ascii", errors="replace").splitlines()
+    binary = any(ln.startswith("format binary") for ln in lines)
+    need = 0
+    elements: list[list] = []
+    for ln in lines:
+        words = ln.split()
+        if words[:1] == ["element"] and len(words) == 3:
+            count = int(words[2])
+            if count < 0:
+                raise ValueError(f"element {words[1]}: negative count {count}")
+            elements.append([words[1], count, 0])
+        elif words[:1] == ["property"] and elements:
+            if len(words) >= 2 and words[1] == "list" and len(words) >= 5:
+                size = _PLY_SIZES.get(words[2])  # the list's count; its items may be none
+            else:
+                size = _PLY_SIZES.get(words[1]) if len(words) >= 3 else None
+            if size is None:
+                raise ValueError(f"property line {ln!r}: unknown type")
+            elements[-1][2] += size
+    for _name, count, size in elements:
+        need += count * (size if binary else 2)  # ascii: at least a digit and a separator
+    if need > len(data) - end:
+        raise ValueError(f"its header declares {', '.join(f'{c} {n}' for n, c, _ in elements)}: "
+                         f"at least {need} bytes, the attachment has {len(data) - end}")
+
+
+def _fluid_state(*, x, v, rho, p, ids, extra):
+    """A FluidState of the recorded fields; extra fields (e.g. a per-particle mass `m`) are passed
+    on where FluidState has them."""
+    import dataclasses
+
+    names = {f.name for f in dataclasses.fields(FluidState)}
+    kw = {k: a for k, a in extra.items() if k in names}
+    return FluidState(x=x, v=v, rho=rho, p=p, ids=ids, **kw)
+
+
+def _reordered(fluid, order):
+    import dataclasses
+
+    if dataclasses.is_dataclass(fluid):
+        kw = {}
+        for f in dataclasses.fields(fluid):
+            a = getattr(fluid, f.name)
+            kw[f.name] = a[order] if isinstance(a, np.ndarray) and a.shape[:1] == order.shape else a
+        return type(fluid)(**kw)
+    return FluidState(fluid.x[order], fluid.v[order], fluid.rho[order], fluid.p[order], fluid.ids[order])
 
 
 def _colour(grid) -> ColourField | None:

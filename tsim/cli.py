@@ -1,15 +1,51 @@
 """The `tsim` command line."""
 
-import argparse
-import os
+import signal
 import sys
-import time
-import warnings
-from collections.abc import Sequence
+import threading
 
-import numpy as np
 
-from tsim import __version__
+class _StartupSigint:
+    """Ctrl-C during start-up (the imports: trimesh's optional imports catch BaseException and
+    would swallow a KeyboardInterrupt raised inside them) is noted, not raised, and acted on
+    (exit 130) once the command's modules are loaded. Installed at import of this module, so that
+    it covers tsim's own imports too; a signal before Python runs this line gets Python's default."""
+
+    def __init__(self) -> None:
+        self.hit = False
+        self.active = False
+        self.old = signal.default_int_handler
+
+    def install(self) -> None:
+        if not self.active and threading.current_thread() is threading.main_thread():
+            self.old = signal.signal(signal.SIGINT, self._handler)
+            self.active = True
+            if self.old is signal.SIG_IGN:  # started with SIGINT ignored (nohup, `&`): keep it so
+                signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+    def _handler(self, _signum, _frame) -> None:
+        self.hit = True
+
+    def release(self) -> bool:
+        """Back to KeyboardInterrupt on SIGINT; True when Ctrl-C came during start-up."""
+        if self.active:
+            signal.signal(signal.SIGINT, self.old if self.old is not None else signal.SIG_DFL)
+            self.active = False
+        return self.hit
+
+
+_STARTUP = _StartupSigint()
+if (sys.argv and (os_path := sys.argv[0]) and (os_path.rsplit("/", 1)[-1] == "tsim"
+                                               or os_path.endswith("tsim/__main__.py"))):
+    _STARTUP.install()  # the tsim command itself (not an import by a test or a notebook)
+
+import argparse  # noqa: E402 - after the start-up handler, on purpose
+import os  # noqa: E402
+import time  # noqa: E402
+import warnings  # noqa: E402
+from collections.abc import Sequence  # noqa: E402
+
+from tsim import __version__  # noqa: E402
 
 EXIT_BAD_INPUT = 2  # the scene (or another input) is wrong: the message says where
 EXIT_BLOWUP = 3  # the run became numerically unstable
@@ -67,6 +103,8 @@ class _ParagraphFormatter(argparse.HelpFormatter):
 
 
 def _print_impulses(names, impulse) -> None:
+    import numpy as np
+
     print("impulse on each surface since t = 0 (N s):")
     for name, j in zip(names, impulse, strict=True):
         print(f"  {name:<16} |J| = {np.linalg.norm(j):10.4g}   J = [{j[0]:.4g}, {j[1]:.4g}, {j[2]:.4g}]")
@@ -141,31 +179,43 @@ def _view_run(args: argparse.Namespace) -> int:
 
     from tqdm import tqdm
 
-    from record.reader import RecordingError, RunReader
+    from record.reader import RecordingError, RunReader, printable
 
+    rrd = Path(args.save) if args.save else None
+    if rrd is not None:
+        why = _unwritable_file(rrd)
+        if why:
+            print(f"tsim: error: --save {printable(rrd)}: {why}", file=sys.stderr)
+            return EXIT_BAD_INPUT
     try:
-        run = RunReader(args.run)
+        run = RunReader(args.run, max_record_size=args.max_record_size, strict=args.strict)
     except RecordingError as e:
-        print(f"tsim: error: {e}", file=sys.stderr)
+        print(f"tsim: error: {printable(e)}", file=sys.stderr)
         return EXIT_BAD_INPUT
     for w in run.warnings:
-        print(f"tsim: warning: {run.path}: {w}", file=sys.stderr)
+        print(f"tsim: warning: {printable(run.path)}: {printable(w)}", file=sys.stderr)
     seen = len(run.warnings)
     with run:
         from record.rerun_log import NoDisplayError, RerunLogger, check_can_spawn, open_stream
 
-        rrd = Path(args.save) if args.save else None
         if rrd is None:
             try:
                 check_can_spawn()
             except NoDisplayError as e:
                 print(f"tsim: error: {e}", file=sys.stderr)
                 return EXIT_BAD_INPUT
-        if rrd is not None:
-            rrd.parent.mkdir(parents=True, exist_ok=True)
-        name = run.metadata["scene"]["run"]["name"]
-        stream = open_stream("save" if rrd is not None else "spawn", name=name, rrd_path=rrd)
-        logger = RerunLogger(stream, metadata=run.metadata, meshes=run.meshes())
+        try:
+            meshes = run.meshes()
+            if rrd is not None:
+                rrd.parent.mkdir(parents=True, exist_ok=True)
+        except RecordingError as e:
+            print(f"tsim: error: {printable(e)}", file=sys.stderr)
+            return EXIT_BAD_INPUT
+        except OSError as e:
+            print(f"tsim: error: --save {printable(rrd)}: {e.strerror or e}", file=sys.stderr)
+            return EXIT_BAD_INPUT
+        stream = open_stream("save" if rrd is not None else "spawn", name=run.run_name, rrd_path=rrd)
+        logger = RerunLogger(stream, metadata=run.metadata, meshes=meshes)
         try:
             with tqdm(total=run.frame_count, unit="frame", disable=args.quiet, file=sys.stderr) as bar:
                 for frame in run.frames():
@@ -174,13 +224,28 @@ def _view_run(args: argparse.Namespace) -> int:
         except KeyboardInterrupt:
             print("tsim: interrupted", file=sys.stderr)
             return 130
+        except RecordingError as e:
+            print(f"tsim: error: {printable(e)}", file=sys.stderr)
+            return EXIT_BAD_INPUT
         finally:
             logger.close()
             for w in run.warnings[seen:]:
-                print(f"tsim: warning: {run.path}: {w}", file=sys.stderr)
+                print(f"tsim: warning: {printable(run.path)}: {printable(w)}", file=sys.stderr)
     if rrd is not None:
-        print(f"{run.path}: {run.frame_count} frames -> {rrd}")
+        print(f"{printable(run.path)}: {run.frame_count} frames -> {printable(rrd)}")
     return 0
+
+
+def _unwritable_file(path) -> str | None:
+    """Why a file cannot be written at `path` (without writing it), or None."""
+    if path.is_dir():
+        return "is a directory, expected a file path"
+    for parent in path.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                return f"{parent} is a file, not a folder"
+            return None
+    return None
 
 
 def _query(args: argparse.Namespace) -> int:
@@ -190,28 +255,31 @@ def _query(args: argparse.Namespace) -> int:
 
     fmt = "csv" if args.csv else "json" if args.json else "text"
     return run_cli(args.run, args.sql, fmt, rebuild=args.rebuild,
-                   cache_dir=Path(args.cache_dir) if args.cache_dir else None)
+                   cache_dir=Path(args.cache_dir) if args.cache_dir else None,
+                   timeout=args.timeout, max_record_size=args.max_record_size, strict=args.strict)
 
 
 def _compare(args: argparse.Namespace) -> int:
     from analyze.compare import run_cli
 
-    return run_cli(args.a, args.b, args.output)
+    return run_cli(args.a, args.b, args.output, max_record_size=args.max_record_size,
+                   strict=args.strict)
 
 
 def _analyze(args: argparse.Namespace) -> int:
     from analyze.run import AnalysisError, analyze
     from analyze.summary import parse_frames
-    from record.reader import RecordingError, RecordingWarning
+    from record.reader import RecordingError, RecordingWarning, printable
 
     try:
         frames = parse_frames(args.frame_range)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RecordingWarning)  # printed from result.warnings instead
             result = analyze(args.run, out_dir=args.output, frames=frames, render=not args.no_render,
-                             progress=not args.quiet, figure_frame=args.figure_frame)
+                             progress=not args.quiet, figure_frame=args.figure_frame,
+                             max_record_size=args.max_record_size, strict=args.strict)
     except (RecordingError, AnalysisError) as e:
-        print(f"tsim: error: {e}", file=sys.stderr)
+        print(f"tsim: error: {printable(e)}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         print("tsim: interrupted", file=sys.stderr)
@@ -220,18 +288,40 @@ def _analyze(args: argparse.Namespace) -> int:
         print(f"tsim: error: cannot write the analysis: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
     for w in result.warnings:
-        print(f"tsim: warning: {args.run}: {w}", file=sys.stderr)
+        print(f"tsim: warning: {printable(args.run)}: {printable(w)}", file=sys.stderr)
     s = result.summary
     a = s["analysed"]
-    print(f"{s['name']}: {a['frames']} of {s['frames']} frames analysed (frames {a['first_frame']}.."
+    print(f"{printable(s['name'])}: {a['frames']} of {s['frames']} frames analysed "
+          f"(frames {a['first_frame']}.."
           f"{a['last_frame']}, t = {a['start_time']:.4g} .. {a['end_time']:.4g} s) in "
-          f"{result.seconds['total']:.1f} s -> {result.out_dir}")
+          f"{result.seconds['total']:.1f} s -> {printable(result.out_dir)}")
     print("impulse on each surface (N s), peak frame-mean force (N):")
     for name, v in s["surfaces"].items():
         peak = f"{v['peak_force']:10.4g}" + (f" at t = {v['peak_force_time']:.4g} s"
                                                if v["peak_force_time"] is not None else "")
-        print(f"  {name:<16} |J| = {v['impulse_magnitude']:10.4g}   peak {peak}   {v['records']} records")
+        print(f"  {printable(name):<16} |J| = {v['impulse_magnitude']:10.4g}   peak {peak}   "
+              f"{v['records']} records")
     return 0
+
+
+def _size(text: str) -> int:
+    from record.reader import parse_size
+
+    try:
+        return parse_size(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a size in bytes, e.g. 512M, 2G") from None
+
+
+def _add_read_options(p: argparse.ArgumentParser) -> None:
+    """The options shared by the commands that read recordings (untrusted input)."""
+    p.add_argument("--max-record-size", type=_size, default=None, metavar="SIZE",
+                   help="refuse any record of the recording (declared, compressed or uncompressed) "
+                   "larger than SIZE, e.g. 512M or 2G (default: an eighth of this machine's memory, "
+                   "at most 1G): a forged file cannot make tsim allocate more")
+    p.add_argument("--strict", action="store_true",
+                   help="stop at a corrupt chunk (CRC mismatch) instead of leaving its frame out "
+                   "with a warning")
 
 
 def _add_run_options(p: argparse.ArgumentParser) -> None:
@@ -303,6 +393,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--save", default=None, metavar="OUT.rrd",
                    help="write the Rerun recording to OUT.rrd instead of spawning the viewer")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    _add_read_options(p)
     p.set_defaults(func=_view)
 
     p = sub.add_parser(
@@ -331,6 +422,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "the terrain, structures and bodies)")
     p.add_argument("--no-render", action="store_true", help="do not render heatmap.png and overview.png")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    _add_read_options(p)
     p.set_defaults(func=_analyze)
 
     p = sub.add_parser(
@@ -347,8 +439,10 @@ def build_parser() -> argparse.ArgumentParser:
         "Example: tsim query run.mcap \"SELECT surface, min(t) FROM contacts GROUP BY surface\"\n\n"
         "The first query of a recording decodes it into a cache file, RUN.duckdb beside it (or "
         "under ~/.cache/tsim/query where that folder cannot be written): that takes longer (about "
-        "a second per million contacts); later queries answer from the cache, which is rebuilt "
-        "whenever the recording's size or modification time changes.\n\n"
+        "a second per million contacts); later queries answer from the cache, which is not trusted "
+        "unless it proves it was built here from this recording's content (a digest of the "
+        "recording, signed with a key kept in the user's cache folder): a cache that came with "
+        "the recording, or whose recording changed, is rebuilt.\n\n"
         "Queries are read-only: the cache is opened read-only, with no file, network or "
         "extension access, and the settings locked.\n\n"
         "Exit codes: 0 done, 2 bad SQL, a forbidden operation or an unreadable recording.",
@@ -361,6 +455,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rebuild", action="store_true", help="rebuild the cache even if it is up to date")
     p.add_argument("--cache-dir", default=None, metavar="DIR",
                    help="keep the cache in DIR instead of beside the recording")
+    p.add_argument("--timeout", type=float, default=None, metavar="S",
+                   help="stop the query after S seconds (exit 2); Ctrl-C stops it at any time (130)")
+    _add_read_options(p)
     p.set_defaults(func=_query)
 
     p = sub.add_parser(
@@ -380,27 +477,85 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("b", metavar="B.mcap", help="the run compared with it")
     p.add_argument("-o", "--output", default=None, metavar="DIR",
                    help="folder for the output files (default: the current folder; created)")
+    _add_read_options(p)
     p.set_defaults(func=_compare)
     return parser
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    if getattr(args, "duration", None) is not None and not args.duration > 0:
-        print(f"tsim: error: --duration {args.duration}: expected a number of seconds > 0",
-              file=sys.stderr)
-        return EXIT_BAD_INPUT
+# what each command imports, loaded during start-up while Ctrl-C is only noted (see _StartupSigint)
+_PRELOAD = {
+    "simulate": ("tqdm", "sim.scene", "sim.solver"),
+    "record": ("tqdm", "sim.scene", "record.recorder"),
+    "view": ("tqdm", "trimesh", "record.reader"),
+    "analyze": ("tqdm", "trimesh", "analyze.run"),
+    "query": ("analyze.query",),
+    "compare": ("trimesh", "analyze.compare", "analyze.heatmap"),
+}
+
+
+def _preload(args: argparse.Namespace) -> None:
+    import importlib
+
+    names = list(_PRELOAD.get(args.command, ()))
+    if args.command == "view" or getattr(args, "rerun", "off") != "off":
+        names.append("record.rerun_log")  # never with --rerun off: recording without rerun
+    for n in names:
+        importlib.import_module(n)
+
+
+def _check_args(args: argparse.Namespace) -> str | None:
+    """Why the options are wrong, or None."""
+    if getattr(args, "duration", None) is not None and not 0 < args.duration < float("inf"):
+        return f"--duration {args.duration}: expected a number of seconds > 0"
     if getattr(args, "frames", None) is not None and args.frames < 1:
-        print(f"tsim: error: --frames {args.frames}: expected an integer >= 1", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        return f"--frames {args.frames}: expected an integer >= 1"
+    if getattr(args, "threads", None) is not None:
+        import numba
+
+        most = int(numba.config.NUMBA_NUM_THREADS)
+        if not 1 <= args.threads <= most:
+            return (f"--threads {args.threads}: expected an integer in 1..{most} (the threads numba "
+                    "may use here: the cores, or NUMBA_NUM_THREADS)")
+    t = getattr(args, "timeout", None)
+    if t is not None and not 0 < t < float("inf"):
+        return f"--timeout {t}: expected a number of seconds > 0"
+    return None
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    _STARTUP.install()
     try:
+        args = build_parser().parse_args(argv)
+        _preload(args)
+    except KeyboardInterrupt:
+        _STARTUP.hit = True
+    finally:
+        interrupted = _STARTUP.release()
+    if interrupted:
+        print("tsim: interrupted", file=sys.stderr)
+        return 130
+    try:
+        why = _check_args(args)
+        if why:
+            print(f"tsim: error: {why}", file=sys.stderr)
+            return EXIT_BAD_INPUT
         return args.func(args)
+    except KeyboardInterrupt:  # wherever it lands: no traceback, the shell's code for SIGINT
+        print("tsim: interrupted", file=sys.stderr)
+        return 130
     except BrokenPipeError:
         # the reader of our output went away (`tsim query ... | head`): stop quietly, as Unix
         # tools do, and keep Python from complaining while it flushes stdout at exit
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
         return 128 + 13  # SIGPIPE
+    except Exception as e:
+        from record.reader import RecordingError, printable
+
+        if isinstance(e, RecordingError):  # a bad recording wherever it is found: exit 2
+            print(f"tsim: error: {printable(e)}", file=sys.stderr)
+            return EXIT_BAD_INPUT
+        raise
 
 
 if __name__ == "__main__":
