@@ -200,7 +200,7 @@ def save(rec: Recording, path: str | Path, *, compression: str = "zstd", finishe
             message_start_time=t, message_end_time=t, chunk_start_offset=chunk_start,
             chunk_length=chunk_end - chunk_start, message_index_offsets=mi_offsets,
             message_index_length=buf.tell() - chunk_end, compression=ch["compression"],
-            compressed_size=len(ch["data"]), uncompressed_size=size))
+            compressed_size=len(ch["data"]), uncompressed_size=ch["uncompressed_size"]))
     if finished:
         buf.write(_bytes(DataEnd(data_section_crc=0)))
         summary_start = buf.tell()
