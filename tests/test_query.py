@@ -258,7 +258,10 @@ def test_the_cache_is_built_once_and_rebuilt_when_stale(runs, tmp_path, capsys, 
     again = capsys.readouterr()
     assert again.err == "" and again.out == first.out
     st = mcap.stat()
-    os.utime(mcap, ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))  # "the recording changed"
+    os.utime(mcap, ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))  # touched: the same content
+    assert main(["query", str(mcap), "SELECT count(*) FROM contacts"]) == 0
+    assert capsys.readouterr().err == ""  # the cache is keyed by content, not by timestamps
+    mcap.write_bytes(runs["b"].read_bytes())  # another recording under the same name
     assert main(["query", str(mcap), "SELECT count(*) FROM contacts"]) == 0
     assert "building the query cache" in capsys.readouterr().err
     # a file of the user's where the cache would go is left alone: the cache goes elsewhere
