@@ -33,6 +33,7 @@ Vec3 = tuple[float, float, float]
 
 _NAME_RE = re.compile(r"[A-Za-z0-9_.-]+")
 _RESERVED_NAMES = ("walls", "terrain")
+MAX_GRAVITY = 1000.0  # m/s^2, about 100 g: [physics] gravity beyond it is refused
 WALL_FACES = ("x-", "x+", "y-", "y+", "floor")  # the domain's wall faces, in the solver's face order
 # memory of one fluid particle over a run, bytes: peak RSS per particle measured by
 # benchmarks/step.py at 1M particles was 1588 (solver arrays, neighbour list, contact slots)
@@ -229,6 +230,8 @@ class _Parser:
     def name(self, value: Any, key: str) -> str:
         if not isinstance(value, str) or not _NAME_RE.fullmatch(value):
             self.fail(key, value, "expected a non-empty string of letters, digits, '_', '.', '-'")
+        if not value.strip("."):  # "." and ".." name folders: runs/.. is not a run's own
+            self.fail(key, value, "expected a name that is not only dots ('.' and '..' are folders)")
         return value
 
     def choice(self, *allowed: str) -> Converter:
@@ -304,7 +307,11 @@ class _Parser:
 
 def _parse_run(p: _Parser, value: Any) -> RunConfig:
     spec = {"name": p.name, "duration": p.positive, "fps": p.positive}
-    return RunConfig(**p.section(value, "run", spec, required=("name", "duration")))
+    run = RunConfig(**p.section(value, "run", spec, required=("name", "duration")))
+    if run.duration * run.fps < 1:  # else the run ends before its first output frame after t = 0
+        p.fail("run.fps", run.fps, f"expected at least one output frame after t = 0: duration * fps "
+               f"= {run.duration:g} s * {run.fps:g}/s = {run.duration * run.fps:.3g} (< 1)")
+    return run
 
 
 def _parse_fluid(p: _Parser, value: Any) -> FluidConfig:
@@ -542,6 +549,11 @@ def parse_scene(
     if "physics" in data:
         physics = p.section(data["physics"], "physics", {"gravity": p.vector})
         if "gravity" in physics:
+            g = math.hypot(*physics["gravity"])
+            if not g <= MAX_GRAVITY:
+                p.fail("physics.gravity", list(physics["gravity"]), f"expected a magnitude of at most "
+                       f"{MAX_GRAVITY:g} m/s^2 (this one's is {g:.3g}): beyond it the time step "
+                       "vanishes and Bullet's solver overflows")
             kwargs["gravity"] = physics["gravity"]
     if source is not None:
         kwargs["source"] = Path(source).expanduser().resolve()
