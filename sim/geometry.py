@@ -20,6 +20,27 @@ __all__ = [
 
 # File formats read through trimesh (GLTF is accepted with GLB; its buffers must sit beside it).
 MESH_SUFFIXES = (".obj", ".stl", ".ply", ".glb", ".gltf", ".off")
+# The most faces a mesh may have: the coast sample's terrain has 2,400; a 2-million-face mesh took
+# 38 s and 3.8 GB to prepare. Files larger than MAX_MESH_FACES * _BYTES_PER_FACE_MAX are refused
+# before reading (ASCII OBJ spends ~60 bytes a face with its vertices, binary STL 50).
+MAX_MESH_FACES = 1_000_000
+_BYTES_PER_FACE_MAX = 120
+
+
+def _check_mesh_size(p: Path, where: str) -> None:
+    """SceneError for a mesh file too large to be taken (cheap: the size, an STL's face count)."""
+    size = p.stat().st_size
+    if size > MAX_MESH_FACES * _BYTES_PER_FACE_MAX:
+        msg = (f"{where} is {size / 1e6:.0f} MB: expected a mesh of at most {MAX_MESH_FACES:,} faces "
+               f"(about {MAX_MESH_FACES * _BYTES_PER_FACE_MAX / 1e6:.0f} MB); simplify it")
+        raise _scene_error(msg)
+    if p.suffix.lower() == ".stl" and size >= 84:
+        with open(p, "rb") as f:
+            head = f.read(84)
+        n = int.from_bytes(head[80:84], "little")
+        if not head.lstrip().startswith(b"solid") and n > MAX_MESH_FACES:
+            msg = f"{where} has {n:,} faces: expected at most {MAX_MESH_FACES:,}; simplify it"
+            raise _scene_error(msg)
 
 
 def _scene_error(msg: str) -> ValueError:
@@ -81,6 +102,7 @@ def load_mesh(
         msg = f"{key}: offset must be 3 finite numbers, got {offset.tolist()}"
         raise _scene_error(msg)
 
+    _check_mesh_size(p, where)
     try:
         loaded = trimesh.load(p, force="mesh")
     except Exception as exc:  # trimesh raises many exception types for unreadable input
@@ -99,6 +121,9 @@ def load_mesh(
     )
     if len(mesh.faces) == 0:
         msg = f"{where} is empty or unreadable: it contains no triangle faces"
+        raise _scene_error(msg)
+    if len(mesh.faces) > MAX_MESH_FACES:
+        msg = f"{where} has {len(mesh.faces):,} faces: expected at most {MAX_MESH_FACES:,}; simplify it"
         raise _scene_error(msg)
     if not np.all(np.isfinite(mesh.vertices)):
         msg = f"{where} has non-finite vertex coordinates"
