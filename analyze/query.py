@@ -87,12 +87,10 @@ def _interruptible(con: duckdb.DuckDBPyConnection, fn, deadline: float | None):
             wait = 0.05 if deadline is None else max(0.0, min(0.05, deadline - time.monotonic()))
             t.join(wait)
             if deadline is not None and t.is_alive() and time.monotonic() >= deadline:
-                con.interrupt()
-                t.join()
+                _stop(con, t)
                 raise QueryTimeout("the query ran past its time limit (--timeout) and was stopped")
     except KeyboardInterrupt:
-        con.interrupt()
-        t.join(10.0)
+        _stop(con, t)
         raise
     if "error" in box:
         e = box["error"]
@@ -100,6 +98,17 @@ def _interruptible(con: duckdb.DuckDBPyConnection, fn, deadline: float | None):
             raise QueryError(_message(e)) from None
         raise e
     return box.get("value")
+
+
+def _stop(con: duckdb.DuckDBPyConnection, t: threading.Thread) -> None:
+    """Interrupt the query running on `con` (a cursor of its own) in thread `t`, and wait for
+    it: the interpreter must not exit while DuckDB still runs in that thread."""
+    while t.is_alive():
+        try:
+            con.interrupt()
+        except duckdb.Error:
+            pass  # between two calls of the worker: try again
+        t.join(0.1)
 
 
 def _one_statement(con: duckdb.DuckDBPyConnection, sql: str) -> None:
@@ -379,8 +388,10 @@ def execute(con: duckdb.DuckDBPyConnection, sql: str, fetch: int | None = None,
     deadline = None if timeout is None else time.monotonic() + timeout
     _one_statement(con, sql)
 
+    q = con.cursor()  # its own cursor: interrupt() reaches the running query through it
+
     def run() -> QueryResult:
-        cur = con.execute(sql)
+        cur = q.execute(sql)
         if cur is None or cur.description is None:
             return QueryResult([], [], [])
         columns = [d[0] for d in cur.description]
@@ -388,7 +399,7 @@ def execute(con: duckdb.DuckDBPyConnection, sql: str, fetch: int | None = None,
         rows = cur.fetchall() if fetch is None else cur.fetchmany(fetch)
         return QueryResult(columns, types, rows)
 
-    return _interruptible(con, run, deadline)
+    return _interruptible(q, run, deadline)
 
 
 def iter_rows(con: duckdb.DuckDBPyConnection, sql: str, batch: int = 100_000,
@@ -399,14 +410,15 @@ def iter_rows(con: duckdb.DuckDBPyConnection, sql: str, batch: int = 100_000,
         raise QueryError("empty query: give an SQL statement, e.g. \"SELECT * FROM surfaces\"")
     deadline = None if timeout is None else time.monotonic() + timeout
     _one_statement(con, sql)
-    cur = _interruptible(con, lambda: con.execute(sql), deadline)
+    q = con.cursor()
+    cur = _interruptible(q, lambda: q.execute(sql), deadline)
     if cur is None or cur.description is None:
         return [], iter(())
     columns = [d[0] for d in cur.description]
 
     def rows() -> Iterator[tuple]:
         while True:
-            chunk = _interruptible(con, lambda: cur.fetchmany(batch), deadline)
+            chunk = _interruptible(q, lambda: cur.fetchmany(batch), deadline)
             if not chunk:
                 return
             yield from chunk
@@ -510,6 +522,54 @@ def run_cli(mcap: str, sql: str, fmt: str = "text", *, cache_dir: Path | None = 
     """`tsim query`: 0, 2 with the problem on `err`, 130 on Ctrl-C (DuckDB stopped too)."""
     out = sys.stdout if out is None else out
     err = sys.stderr if err is None else err
+    with _SigintSeen() as sigint:
+        try:
+            return _run_cli(mcap, sql, fmt, cache_dir, rebuild, out, err, timeout, max_record_size,
+                            strict)
+        except (QueryError, duckdb.Error):
+            if not sigint.seen:
+                raise
+        # Ctrl-C inside a DuckDB call of the binding's own (opening the cache, say) surfaces as
+        # a DuckDB error ("interrupted", "connection is busy"): it is the interrupt all the same
+        print("tsim: interrupted", file=err)
+        return 130
+
+
+def _seen_sigint() -> bool:
+    import signal
+
+    h = signal.getsignal(signal.SIGINT)
+    return isinstance(getattr(h, "__self__", None), _SigintSeen) and h.__self__.seen
+
+
+class _SigintSeen:
+    """Notes whether SIGINT came (still raising KeyboardInterrupt as usual)."""
+
+    def __init__(self) -> None:
+        self.seen = False
+        self.old = None
+
+    def _handler(self, signum, frame) -> None:
+        self.seen = True
+        raise KeyboardInterrupt
+
+    def __enter__(self) -> "_SigintSeen":
+        import signal
+
+        if threading.current_thread() is threading.main_thread():
+            self.old = signal.signal(signal.SIGINT, self._handler)
+            if self.old is signal.SIG_IGN:
+                signal.signal(signal.SIGINT, signal.SIG_IGN)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        import signal
+
+        if self.old is not None:
+            signal.signal(signal.SIGINT, self.old)
+
+
+def _run_cli(mcap, sql, fmt, cache_dir, rebuild, out, err, timeout, max_record_size, strict) -> int:
     try:
         path, warns = ensure_cache(mcap, cache_dir=cache_dir, rebuild=rebuild, log=err,
                                    max_record_size=max_record_size, strict=strict)
@@ -526,9 +586,13 @@ def run_cli(mcap: str, sql: str, fmt: str = "text", *, cache_dir: Path | None = 
                 if columns:
                     (write_csv if fmt == "csv" else write_json)(columns, rows, out)
     except QueryError as e:
+        if _seen_sigint():
+            raise
         print(f"tsim: error: query: {printable(e)}", file=err)
         return 2
     except duckdb.Error as e:  # opening the cache
+        if _seen_sigint():
+            raise
         print(f"tsim: error: query: {printable(_message(e))}", file=err)
         return 2
     except KeyboardInterrupt:

@@ -13,6 +13,7 @@ both are finished with every frame completed before the end:
 With rerun="off" neither record.rerun_log nor rerun is imported.
 """
 
+import os
 import signal
 import sys
 import threading
@@ -34,6 +35,37 @@ RERUN_MODES = ("off", "save", "spawn", "serve")
 EXIT_BLOWUP = 3  # as tsim.cli.EXIT_BLOWUP
 
 
+# Free space kept on the output file systems: a run stops (status "disk_full", exit 2) before the
+# frame that could fill them, so that the MCAP file and the .rrd are finished whole instead of
+# failing half-written (the Rerun writer thread only logs its ENOSPC). At least 1 MiB, and 4 frames'
+# worth at the run's own bytes per frame so far (the .rrd is written asynchronously, so it lags).
+DISK_RESERVE_MIN = 1 << 20
+DISK_RESERVE_FRAMES = 4
+
+
+class DiskFull(Exception):
+    """The disk holding an output file is about to fill up."""
+
+
+def _free_bytes(path: Path) -> int:
+    st = os.statvfs(path)
+    return st.f_bavail * st.f_frsize
+
+
+def _check_disk(paths: list[Path], frames: int) -> None:
+    """DiskFull when a file system holding `paths` has less left than the reserve."""
+    for p in paths:
+        try:
+            written = p.stat().st_size if p.exists() else 0
+            left = _free_bytes(p.parent)
+        except OSError:
+            continue
+        need = max(DISK_RESERVE_MIN, DISK_RESERVE_FRAMES * written // max(frames, 1))
+        if left < need:
+            raise DiskFull(f"the disk holding {p} is nearly full ({left} bytes left, {need} kept in "
+                           f"reserve): stopped before frame {frames} so that the files stay whole")
+
+
 class RecordingInterrupted(BaseException):
     """SIGINT or SIGTERM during a recording. A BaseException, as KeyboardInterrupt, so that no
     `except Exception` on the way swallows it."""
@@ -52,7 +84,7 @@ class RecordResult:
     frames: int  # frames written to the MCAP file
     sim_time: float  # simulated time of the last frame written, s
     wall_time: float  # seconds from the start of the run to the files finished
-    status: Literal["complete", "interrupted", "blowup"]
+    status: Literal["complete", "interrupted", "blowup", "disk_full"]
     message: str  # the blow-up's or the interruption's message; "" when complete
     signal: int | None  # the signal that interrupted the run
     surface_names: tuple[str, ...]
@@ -64,6 +96,8 @@ class RecordResult:
         """The process exit status for this ending: 0, 128 + signal, or EXIT_BLOWUP."""
         if self.status == "interrupted":
             return 128 + (self.signal or signal.SIGINT)
+        if self.status == "disk_full":
+            return 2
         return EXIT_BLOWUP if self.status == "blowup" else 0
 
 
@@ -142,7 +176,9 @@ def record(scene: Scene | str | Path, *, out: Path, rerun: RerunMode, frames: in
                     stream = open_stream(rerun, name=scene.run.name, rrd_path=rrd_path)
                     logger = RerunLogger(stream, metadata=metadata, meshes=meshes)
             bar = tqdm(total=total, unit="frame", disable=not progress, file=sys.stderr)
+            outputs = [out] + ([rrd_path] if rrd_path is not None else [])
             for frame in sim.frames(max_frames=total):
+                _check_disk(outputs, writer.frames_written)
                 with guard.hold():  # a frame is written whole, to both, or not at all
                     writer.write_frame(frame)
                     if logger is not None:
@@ -154,6 +190,8 @@ def record(scene: Scene | str | Path, *, out: Path, rerun: RerunMode, frames: in
                 bar.update(1)
         except SimulationBlowup as e:
             status, message = "blowup", str(e)
+        except DiskFull as e:
+            status, message = "disk_full", str(e)
         except RecordingInterrupted as e:
             status, message, signum = "interrupted", str(e), e.signum
         except KeyboardInterrupt:  # SIGINT outside the guard's reach (not the main thread)

@@ -103,26 +103,109 @@ def open_stream(
     return stream
 
 
+class ServeError(RuntimeError):
+    """--rerun serve cannot serve: a port is taken, or the listener on it is not tsim's own."""
+
+
+def check_can_serve(grpc_port: int = GRPC_PORT, web_port: int = WEB_PORT) -> None:
+    """ServeError unless both ports are free on 127.0.0.1 (checked by binding them), so that a
+    run is never started that would send the user to another program's server."""
+    for port, what in ((grpc_port, "gRPC stream"), (web_port, "web viewer")):
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+            try:
+                s.bind((LOCALHOST, port))
+            except OSError as e:
+                raise ServeError(f"cannot serve the {what} on {LOCALHOST}:{port}: {e.strerror or e} "
+                                 "(another program listens there; stop it, or record with --rerun "
+                                 "save and open the .rrd)") from None
+
+
+def _listener_inodes(port: int) -> set[str]:
+    """Socket inodes listening on 127.0.0.1:`port` (or on any address), from /proc/net/tcp."""
+    out = set()
+    want = {f"0100007F:{port:04X}", f"00000000:{port:04X}"}
+    try:
+        with open("/proc/net/tcp") as f:
+            next(f)
+            for line in f:
+                cols = line.split()
+                if len(cols) > 9 and cols[1] in want and cols[3] == "0A":  # 0A: LISTEN
+                    out.add(cols[9])
+    except OSError:
+        pass
+    return out
+
+
+def _owns_listener(pid: int, port: int) -> bool | None:
+    """Whether process `pid` holds the socket listening on `port` (None: cannot tell here)."""
+    inodes = _listener_inodes(port)
+    if not os.path.isdir(f"/proc/{pid}/fd"):
+        return None
+    if not inodes:
+        return False
+    try:
+        fds = os.listdir(f"/proc/{pid}/fd")
+    except OSError:
+        return None
+    for fd in fds:
+        try:
+            link = os.readlink(f"/proc/{pid}/fd/{fd}")
+        except OSError:
+            continue
+        if link.startswith("socket:[") and link[8:-1] in inodes:
+            return True
+    return False
+
+
+def _die_with_parent() -> None:  # pragma: no cover - runs in the child between fork and exec
+    """The web viewer gets SIGTERM when tsim goes, however it goes (SIGKILL included): Linux's
+    parent-death signal. If tsim is already gone, the child goes at once."""
+    import ctypes
+    import signal
+
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM), 0, 0, 0)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+    if os.getppid() != _PARENT_PID:
+        os._exit(0)
+
+
+_PARENT_PID = os.getpid()
+
+
 def _serve(stream: rr.RecordingStream, grpc_port: int, web_port: int) -> None:
+    global _PARENT_PID
+    check_can_serve(grpc_port, web_port)
     # rr.serve_grpc() and rr.serve_web_viewer() bind 0.0.0.0 with no way to narrow it: the gRPC sink
     # takes an explicit bind_ip, and the web viewer comes from the CLI, which takes --bind
     sink = rr.GrpcServerSink(bind_ip=LOCALHOST, port=grpc_port, server_memory_limit=MEMORY_LIMIT)
     stream.set_sinks(sink)
+    deadline = time.monotonic() + 10.0
+    while _owns_listener(os.getpid(), grpc_port) is False:  # the sink binds in its own thread
+        if time.monotonic() > deadline:
+            stream.disconnect()
+            raise ServeError(f"the gRPC stream did not start on {LOCALHOST}:{grpc_port} (is the port "
+                             "taken by another program?)")
+        time.sleep(0.05)
     grpc_url = f"rerun+http://{LOCALHOST}:{grpc_port}/proxy"
     log = tempfile.TemporaryFile()
+    _PARENT_PID = os.getpid()
     # the grpc url as argument: the CLI then serves only the viewer's files, no second gRPC server
     proc = subprocess.Popen(
         [_rerun_binary(), "--serve-web", "--bind", LOCALHOST, "--web-viewer-port", str(web_port), grpc_url],
-        stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT)
+        stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
+        preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None)
     _WEB_VIEWERS[stream.get_recording_id()] = proc
     deadline = time.monotonic() + 20.0
-    while not _listening(web_port):
+    while not (_listening(web_port) and _owns_listener(proc.pid, web_port) is not False):
         if proc.poll() is not None or time.monotonic() > deadline:
             _stop_web_viewer(stream)
             log.seek(0)
             tail = log.read()[-2000:].decode(errors="replace")
             stream.disconnect()
-            raise RuntimeError(f"rerun web viewer did not start on {LOCALHOST}:{web_port}:\n{tail}")
+            raise ServeError(f"rerun web viewer did not start on {LOCALHOST}:{web_port} (is the port "
+                             f"taken by another program?):\n{tail}")
         time.sleep(0.05)
     log.close()
     url = f"http://{LOCALHOST}:{web_port}/?url={quote(grpc_url, safe='')}"

@@ -130,6 +130,14 @@ def _record(args: argparse.Namespace) -> int:
         except NoDisplayError as e:
             print(f"tsim: error: --rerun spawn: {e}", file=sys.stderr)
             return EXIT_BAD_INPUT
+    if args.rerun == "serve":
+        from record.rerun_log import ServeError, check_can_serve
+
+        try:
+            check_can_serve()
+        except ServeError as e:
+            print(f"tsim: error: --rerun serve: {e}", file=sys.stderr)
+            return EXIT_BAD_INPUT
     if out.exists() and out.is_dir():
         print(f"tsim: error: -o {out}: is a directory, expected an .mcap file path", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -147,6 +155,13 @@ def _record(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:  # before the recording started: nothing was written
         print("tsim: interrupted", file=sys.stderr)
         return 130
+    except RuntimeError as e:
+        from record.rerun_log import ServeError
+
+        if not isinstance(e, ServeError):
+            raise
+        print(f"tsim: error: --rerun serve: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     except OSError as e:
         print(f"tsim: error: cannot write {out}: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -155,6 +170,10 @@ def _record(args: argparse.Namespace) -> int:
         print(f"tsim: error: {result.message}", file=sys.stderr)
         print(f"tsim: kept the {result.frames} frames before it in {files}", file=sys.stderr)
         return EXIT_BLOWUP
+    if result.status == "disk_full":
+        print(f"tsim: error: {result.message}", file=sys.stderr)
+        print(f"tsim: kept the {result.frames} frames before it in {files}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     if result.status == "interrupted":
         print(f"tsim: {result.message}: {result.frames} frames (t = {result.sim_time:.4g} s) kept in "
               f"{files}", file=sys.stderr)

@@ -1,0 +1,283 @@
+"""The environment misbehaving: a full disk, Ctrl-C at every moment, a killed `--rerun serve`,
+ports taken by others, long queries; and the smaller option and scene checks. Real processes,
+real signals, a real tmpfs."""
+
+import os
+import signal
+import socket
+import struct
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from test_hostile import TSIM, tsim
+
+SCENE = """
+[run]
+name = "faults"
+duration = {duration}
+fps = 50
+[fluid]
+spacing = 0.02
+[domain]
+min = [0, 0, 0]
+max = [0.4, 0.12, 0.3]
+[[water]]
+min = [0, 0, 0]
+max = [0.12, 0.12, 0.16]
+[[structure]]
+name = "block"
+min = [0.25, 0.03, 0.0]
+max = [0.3, 0.09, 0.08]
+"""
+ENV = {**os.environ, "NUMBA_NUM_THREADS": "1"}
+
+
+def scene(tmp_path: Path, duration: float = 1.0, extra: str = "") -> Path:
+    p = tmp_path / "scene.toml"
+    p.write_text(SCENE.format(duration=duration) + extra)
+    return p
+
+
+def start(args, cwd: Path) -> tuple[subprocess.Popen, Path]:
+    err = cwd / f"stderr-{time.monotonic_ns()}.txt"
+    p = subprocess.Popen([*TSIM, *map(str, args)], cwd=cwd, env=ENV, stdout=subprocess.DEVNULL,
+                         stderr=open(err, "w"))
+    return p, err
+
+
+def wait_for(pred, timeout: float, what: str) -> None:
+    deadline = time.monotonic() + timeout
+    while not pred():
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        time.sleep(0.05)
+
+
+# ---------------------------------------------------------------------------- 9. a full disk
+@pytest.fixture
+def tiny_fs(tmp_path):
+    """A 2 MiB tmpfs: a recording of this scene needs ~2.5 MB (MCAP and .rrd), so it fills."""
+    d = tmp_path / "tiny"
+    d.mkdir()
+    r = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=2m", "tmpfs", str(d)], capture_output=True)
+    if r.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here (needs root): {r.stderr.decode().strip()}")
+    try:
+        yield d
+    finally:
+        subprocess.run(["umount", "-l", str(d)], check=False)
+
+
+def test_full_disk_stops_the_run_with_both_files_whole(tmp_path, tiny_fs) -> None:
+    rc, out, err, _ = tsim("record", scene(tmp_path), "-o", tiny_fs / "run.mcap", "--threads", "1", "-q",
+                           cwd=tmp_path)
+    assert rc == 2 and "Traceback" not in err and "nearly full" in err, err
+    assert "No space left" not in err  # stopped before the disk filled: nobody met ENOSPC
+    rc, out, err2, _ = tsim("analyze", tiny_fs / "run.mcap", "-o", tmp_path / "a", "--no-render", "-q",
+                            cwd=tmp_path)
+    assert rc == 0 and "warning" not in err2, err2  # a finished file, every frame readable
+    kept = int(err.split("kept the ")[1].split()[0])
+    assert f"{kept} of {kept} frames" in out
+    rerun = Path(sys.executable).with_name("rerun")
+    v = subprocess.run([str(rerun), "rrd", "verify", str(tiny_fs / "run.rrd")], capture_output=True)
+    assert v.returncode == 0, v.stderr
+
+
+def test_already_full_disk_is_a_clean_error(tmp_path, tiny_fs) -> None:
+    with open(tiny_fs / "filler", "wb") as f:
+        try:
+            f.write(bytes(4 << 20))
+        except OSError:
+            pass  # ENOSPC: full, as wanted
+    for rerun in ("save", "off"):
+        rc, out, err, _ = tsim("record", scene(tmp_path), "-o", tiny_fs / "run.mcap", "--threads", "1",
+                               "-q", "--rerun", rerun, cwd=tmp_path)
+        assert rc == 2 and "Traceback" not in err, err
+
+
+def test_full_disk_while_analysing_is_a_clean_error(tmp_path, tiny_fs) -> None:
+    rc, _, err, _ = tsim("record", scene(tmp_path, 0.2), "-o", tmp_path / "run.mcap", "--threads", "1",
+                         "-q", "--rerun", "off", cwd=tmp_path)
+    assert rc == 0, err
+    with open(tiny_fs / "filler", "wb") as f:
+        f.write(bytes(2_000_000))  # ~90 kB left: the first frames' VTK files fit, not the rest
+    rc, out, err, _ = tsim("analyze", tmp_path / "run.mcap", "-o", tiny_fs / "a", "--no-render", "-q",
+                           cwd=tmp_path)
+    assert rc == 2 and "Traceback" not in err and "cannot write" in err, err
+
+
+# ---------------------------------------------------------------------------- 7. Ctrl-C
+# The moments: in the interpreter's start, during the imports (numba, trimesh, pybullet: ~1 s),
+# while the scene is built and numba's cached kernels load, and in the run.
+@pytest.mark.parametrize("delay", [0.05, 0.2, 0.4, 0.7, 1.0, 1.5, 3.0])
+def test_ctrl_c_at_any_moment_of_record_exits_130(tmp_path, delay) -> None:
+    p, err = start(["record", scene(tmp_path, 5.0), "-o", tmp_path / "run.mcap", "--threads", "1", "-q",
+                    "--rerun", "off"], tmp_path)
+    time.sleep(delay)
+    p.send_signal(signal.SIGINT)
+    try:
+        rc = p.wait(timeout=60)
+    except subprocess.TimeoutExpired:
+        p.kill()
+        pytest.fail(f"Ctrl-C at {delay} s was lost: still running 60 s later")
+    text = err.read_text()
+    assert rc in (130, -signal.SIGINT), text  # -2: before Python installed its handler
+    assert "Traceback" not in text, text
+
+
+@pytest.mark.parametrize("command", ["analyze", "query", "view"])
+def test_ctrl_c_during_start_up_of_the_readers(tmp_path, command) -> None:
+    rc, _, err, _ = tsim("record", scene(tmp_path, 0.1), "-o", tmp_path / "run.mcap", "--threads", "1",
+                         "-q", "--rerun", "off", cwd=tmp_path)
+    args = {"analyze": ["analyze", tmp_path / "run.mcap", "-o", tmp_path / "a", "-q"],
+            "query": ["query", tmp_path / "run.mcap", "SELECT 1"],
+            "view": ["view", tmp_path / "run.mcap", "--save", tmp_path / "v.rrd", "-q"]}[command]
+    for delay in (0.3, 0.8):
+        p, err = start(args, tmp_path)
+        time.sleep(delay)
+        p.send_signal(signal.SIGINT)
+        rc = p.wait(timeout=60)
+        text = err.read_text()
+        assert rc in (0, 130), text  # 0: it had already finished
+        assert "Traceback" not in text, text
+
+
+# 10^11 hashes: minutes on 2 cores (DuckDB optimises a plain count(*) of a join away)
+LONG_SQL = "SELECT sum(hash(a.range * b.range)) FROM range(100000000) a, range(1000) b"
+
+
+@pytest.fixture
+def cached(tmp_path) -> Path:
+    rc, _, err, _ = tsim("record", scene(tmp_path, 0.1), "-o", tmp_path / "run.mcap", "--threads", "1",
+                         "-q", "--rerun", "off", cwd=tmp_path)
+    rc, _, err, _ = tsim("query", tmp_path / "run.mcap", "SELECT 1", cwd=tmp_path)  # the cache, built
+    assert rc == 0, err
+    return tmp_path / "run.mcap"
+
+
+@pytest.mark.parametrize("fmt", [[], ["--csv"]])
+def test_ctrl_c_stops_a_long_query(tmp_path, cached, fmt) -> None:
+    sql = LONG_SQL if not fmt else "SELECT range, range * 2 FROM range(1000000000)"  # streams rows
+    p, err = start(["query", cached, sql, *fmt], tmp_path)
+    time.sleep(2.5)  # python and duckdb are up, the query is running (or streaming)
+    t0 = time.monotonic()
+    p.send_signal(signal.SIGINT)
+    rc = p.wait(timeout=30)
+    text = err.read_text()
+    assert rc == 130 and "Traceback" not in text and "interrupted" in text, text
+    assert time.monotonic() - t0 < 5  # DuckDB stopped at once (interrupt()), not when done
+
+
+def test_query_timeout(tmp_path, cached) -> None:
+    t0 = time.monotonic()
+    rc, _, err, _ = tsim("query", cached, LONG_SQL, "--timeout", "1", cwd=tmp_path)
+    assert rc == 2 and "time limit" in err and "Traceback" not in err, err
+    assert time.monotonic() - t0 < 15  # 1 s of query plus python's and duckdb's start-up
+    rc, _, err, _ = tsim("query", cached, "SELECT 1", "--timeout", "0", cwd=tmp_path)
+    assert rc == 2 and "--timeout" in err
+
+
+# ---------------------------------------------------------------------------- 8. serve
+def _listening(port: int) -> bool:
+    with socket.socket() as s:
+        s.settimeout(0.2)
+        return s.connect_ex(("127.0.0.1", port)) == 0
+
+
+@pytest.fixture
+def free_ports():
+    if _listening(9090) or _listening(9876):
+        pytest.skip("ports 9090 / 9876 are in use on this machine by another program")
+
+
+def test_killed_serve_leaves_no_listener(tmp_path, free_ports) -> None:
+    p, err = start(["record", scene(tmp_path, 20.0), "-o", tmp_path / "run.mcap", "--threads", "1", "-q",
+                    "--rerun", "serve"], tmp_path)
+    try:
+        wait_for(lambda: "rerun: open" in err.read_text() or p.poll() is not None, 90, "the serve URL")
+        assert p.poll() is None, err.read_text()
+        assert _listening(9090) and _listening(9876)
+        p.kill()  # SIGKILL: no handler, no atexit
+        p.wait()
+        # the web viewer child gets its parent-death signal; the gRPC server died with tsim
+        wait_for(lambda: not _listening(9090) and not _listening(9876), 10, "the ports to close")
+    finally:
+        if p.poll() is None:
+            p.kill()
+
+
+@pytest.mark.parametrize("port", [9090, 9876])
+def test_serve_refuses_a_port_taken_by_another_program(tmp_path, free_ports, port) -> None:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", port))
+        s.listen()
+        rc, _, err, _ = tsim("record", scene(tmp_path, 0.1), "-o", tmp_path / "run.mcap", "--threads",
+                             "1", "-q", "--rerun", "serve", cwd=tmp_path, timeout=60)
+    assert rc == 2 and f"127.0.0.1:{port}" in err and "Traceback" not in err, err
+    assert "rerun: open" not in err  # the user is never sent to the other program
+    assert not (tmp_path / "run.mcap").exists()  # refused before anything was written
+
+
+# ---------------------------------------------------------------------------- 10. smaller
+@pytest.mark.parametrize("threads", ["0", "-1", "9999"])
+def test_threads_out_of_range(tmp_path, threads) -> None:
+    rc, _, err, _ = tsim("simulate", scene(tmp_path), "--threads", threads, cwd=tmp_path)
+    assert rc == 2 and f"--threads {threads}" in err and "Traceback" not in err, err
+
+
+@pytest.mark.parametrize("extra, fragment", [
+    ("[physics]\ngravity = [0, 0, -1e300]\n", "physics.gravity"),
+    ("", "run.fps"),  # with fps = 1e-9 below
+    ("", "run.name"),  # with name = ".." below
+])
+def test_scene_values_that_used_to_pass(tmp_path, extra, fragment) -> None:
+    text = SCENE.format(duration=1.0) + extra
+    if fragment == "run.fps":
+        text = text.replace("fps = 50", "fps = 1e-9")
+    if fragment == "run.name":
+        text = text.replace('name = "faults"', 'name = ".."')
+    (tmp_path / "s.toml").write_text(text)
+    rc, _, err, _ = tsim("simulate", tmp_path / "s.toml", "--threads", "1", cwd=tmp_path)
+    assert rc == 2 and fragment in err and "Traceback" not in err, err
+
+
+def test_view_save_onto_a_file_as_folder_or_a_directory(tmp_path) -> None:
+    rc, _, err, _ = tsim("record", scene(tmp_path, 0.1), "-o", tmp_path / "run.mcap", "--threads", "1",
+                         "-q", "--rerun", "off", cwd=tmp_path)
+    (tmp_path / "afile").write_text("x")
+    for target, fragment in ((tmp_path / "afile" / "v.rrd", "is a file"), (tmp_path, "is a directory")):
+        rc, _, err, _ = tsim("view", tmp_path / "run.mcap", "--save", target, "-q", cwd=tmp_path)
+        assert rc == 2 and fragment in err and "Traceback" not in err, err
+
+
+def test_huge_mesh_is_refused_before_it_is_read(tmp_path) -> None:
+    # a binary STL of 2 million faces (100 MB), as big as the one that took 38 s and 3.8 GB
+    stl = tmp_path / "big.stl"
+    n = 2_000_000
+    with open(stl, "wb") as f:
+        f.write(bytes(80) + struct.pack("<I", n))
+        f.write(bytes(50 * n))
+    text = SCENE.format(duration=1.0) + f'[terrain]\nmesh = "{stl}"\n'
+    (tmp_path / "s.toml").write_text(text)
+    t0 = time.monotonic()
+    rc, _, err, _ = tsim("simulate", tmp_path / "s.toml", "--threads", "1", cwd=tmp_path)
+    assert rc == 2 and "2,000,000 faces" in err and "terrain.mesh" in err, err
+    assert time.monotonic() - t0 < 30  # start-up only: the faces are never read
+
+
+def test_query_of_several_statements_is_refused(tmp_path, cached) -> None:
+    rc, out, err, _ = tsim("query", cached, "SELECT 1; SELECT 2", cwd=tmp_path)
+    assert rc == 2 and "2 statements" in err, err
+
+
+def test_compare_prints_each_warning_once(tmp_path) -> None:
+    rc, _, err, _ = tsim("record", scene(tmp_path, 0.2), "-o", tmp_path / "run.mcap", "--threads", "1",
+                         "-q", "--rerun", "off", cwd=tmp_path)
+    data = (tmp_path / "run.mcap").read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) * 2 // 3])
+    rc, out, err, _ = tsim("compare", cut, cut, "-o", tmp_path / "cmp", cwd=tmp_path)
+    assert rc == 0, err
+    assert err.count("unfinished recording") == 1, err
