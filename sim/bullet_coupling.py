@@ -10,7 +10,6 @@ from sim.rigid import p as pb  # pybullet, imported by sim.rigid with its banner
 from sim.scene import WALL_FACES, Scene, SceneError
 from sim.solver import Simulation
 from sim.sph.boundary import MeshSolids, mesh_query
-from sim.sph.forces import accelerations, density_pressure
 
 # pybullet costs about 40 us per sphere and step here (a second per step at 27k spheres): above
 # this many particles the reference mode is refused rather than left to run for days.
@@ -80,8 +79,8 @@ class BulletSimulation(Simulation):
                                       useMaximalCoordinates=True, physicsClientId=cid)
             uids.extend([made] if isinstance(made, int) else made)
         self._uid = np.asarray(uids, dtype=np.int64)  # particle id -> Bullet uid (-1: removed)
-        for u, v in zip(uids, st.v.tolist(), strict=True):
-            pb.changeDynamics(u, -1, lateralFriction=SPHERE_FRICTION, rollingFriction=0.0,
+        for u, v, mass in zip(uids, st.v.tolist(), st.m.tolist(), strict=True):
+            pb.changeDynamics(u, -1, mass=mass, lateralFriction=SPHERE_FRICTION, rollingFriction=0.0,
                               spinningFriction=0.0, restitution=0.0, linearDamping=0.0,
                               angularDamping=0.0, activationState=pb.ACTIVATION_STATE_DISABLE_SLEEPING,
                               physicsClientId=cid)
@@ -118,10 +117,9 @@ class BulletSimulation(Simulation):
             self._neighbours()
         t1 = clock()
         if st.n:
-            # density (eq. 1), EOS (eq. 10 / 11), pressure (eq. 3) and viscosity (eq. 4)
-            density_pressure(st.x, self._nbr, self._nbr_count, self._sph, st.rho, st.p)
-            accelerations(st.x, st.v, st.rho, st.p, self._nbr, self._nbr_count, self._sph,
-                          self._a)
+            # density and EOS, pressure (eq. 3) and viscosity (without gravity: Bullet's), as in
+            # the default mode; the solids are Bullet's, so no wall kernel terms
+            self._fluid_rates(self._sph, self.dt, wall_terms=False)
         t2 = clock()
         # the SPH force on every sphere over the tick: Bullet integrates v += dt F/m (exactly
         # v += dt a_sph; applied at the centre, so no torque), adds gravity, then its contact
@@ -130,7 +128,7 @@ class BulletSimulation(Simulation):
         # (measured here, pybullet 3.2.7, on spheres that Bullet has just stepped)
         uids = self._uid[st.ids].tolist()
         self._row_of_uid[uids] = np.arange(st.n)
-        force = (self.params.mass * self._a).tolist()
+        force = (st.m[:, None] * self._a).tolist()
         for u, f, x in zip(uids, force, st.x.tolist(), strict=True):
             pb.applyExternalForce(u, -1, f, x, pb.WORLD_FRAME, physicsClientId=cid)
         t3 = clock()

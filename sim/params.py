@@ -14,7 +14,7 @@ from sim.sph.lattice import HCP_VOLUME_PER_PARTICLE, hcp_points, hcp_shells
 # constraint acts. Below 1 so that the SPH pressure, not the constraint, carries the load in the
 # bulk (a weakly compressible fluid compresses by ~(v/c0)^2, i.e. ~1%); the constraint takes over
 # only where SPH is unreliable: splashes, impacts and the under-sampled layers near walls.
-PAIR_CONTACT_FRACTION = 0.8
+PAIR_CONTACT_FRACTION = 0.87
 
 # Acoustic Courant number: the step is also bounded by C_ac h / c0 (Monaghan 1992).
 ACOUSTIC_COURANT = 0.4
@@ -30,14 +30,17 @@ class Derived:
 
     r: float  # particle radius = spacing/2, m
     h: float  # SPH support radius, m
-    mass: float  # particle mass rho0 * 4 sqrt(2) r^3 (HCP volume per particle), kg
-    mass_density: float  # mass in the density sum, calibrated so the rest lattice has rho0, kg
+    mass: float  # nominal particle mass rho0 * 4 sqrt(2) r^3 (HCP volume per particle), kg; each
+    # particle's own mass is rho0 times the volume it fills at the start (Simulation.state.m)
+    # "paper": nominal mass in the density sum, calibrated so the rest lattice has rho0, kg
+    mass_density: float
     rho0: float  # rest density, kg/m^3
     lattice_neighbours: int  # neighbours within h on the HCP lattice
     v_max: float  # largest speed from the initial potential and kinetic energy, m/s
     c0: float  # numerical speed of sound, m/s
     stiffness: float  # EOS constant: k (ideal, m^2/s^2) or B (Tait, Pa)
     nu: float  # total kinematic viscosity, physical + artificial, m^2/s
+    diffusion: float  # delta-SPH density diffusion delta h c0, m^2/s ("wendland"; 0 for "paper")
     dt_cfl: float  # eq. (6): C r / v_max, s
     dt_acoustic: float  # C_ac h / c0, s
     dt_viscous: float  # C_nu h^2 / nu, s
@@ -104,9 +107,12 @@ def derive(scene: Scene, *, lowest_z: float) -> Derived:
     dt_acoustic = ACOUSTIC_COURANT * h / c0
     dt_viscous = VISCOUS_COURANT * h * h / nu if nu > 0 else math.inf
     dt = min(dt_cfl, dt_acoustic, dt_viscous)
+    # delta-SPH: 2 delta h_s c0 with h_s = h/2 the Wendland smoothing length (Molteni & Colagrossi)
+    diffusion = f.density_diffusion * h * c0 if f.kernel == "wendland" else 0.0
     return Derived(
         r=r, h=h, mass=mass, mass_density=mass_density, rho0=rho0, lattice_neighbours=count,
-        v_max=v_max, c0=c0, stiffness=stiffness, nu=nu, dt_cfl=dt_cfl, dt_acoustic=dt_acoustic,
+        v_max=v_max, c0=c0, stiffness=stiffness, nu=nu, diffusion=diffusion, dt_cfl=dt_cfl,
+        dt_acoustic=dt_acoustic,
         dt_viscous=dt_viscous, dt=dt, contact_distance=PAIR_CONTACT_FRACTION * f.spacing,
         wall_distance=r, runaway_speed=RUNAWAY_FRACTION_OF_H * h / dt,
     )

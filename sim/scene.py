@@ -79,9 +79,15 @@ class FluidConfig:
     sound_speed: float | None = None  # numerical speed of sound c0, m/s (> 0); None: 10 * v_max
     courant: float = 0.5  # Courant number C of eq. (6), dimensionless (0 < C <= 1)
     iterations: int = 2  # constraint projection iterations per step, dimensionless (1..50)
-    # fluid-solid coupling mode: "constraints" | "bullet" (every particle a Bullet sphere;
-    # reserved for a later issue, the value is accepted)
+    # fluid-solid coupling mode: "constraints" (the particles are spheres kept apart and off the
+    # solids by geometric constraints) | "bullet" (the paper's: every particle a Bullet sphere)
     coupling: Literal["constraints", "bullet"] = "constraints"
+    # SPH formulation: "wendland" (Wendland C2 kernel, density by the continuity equation with
+    # delta-SPH diffusion, Morris viscosity) | "paper" (the paper's poly6 summation density, spiky
+    # pressure gradient and viscosity-kernel Laplacian, eqs. 1, 7-9)
+    kernel: Literal["wendland", "paper"] = "wendland"
+    # delta-SPH density diffusion coefficient delta, dimensionless (0..1; "wendland" only)
+    density_diffusion: float = 0.1
 
 
 @dataclass(frozen=True)
@@ -327,6 +333,8 @@ def _parse_fluid(p: _Parser, value: Any) -> FluidConfig:
         "courant": lambda v, k: p.number(v, k, gt=0.0, le=1.0),
         "iterations": p.integer_in(1, 50),
         "coupling": p.choice("constraints", "bullet"),
+        "kernel": p.choice("wendland", "paper"),
+        "density_diffusion": lambda v, k: p.number(v, k, ge=0.0, le=1.0),
     }
     return FluidConfig(**p.section(value, "fluid", spec, required=("spacing",)))
 

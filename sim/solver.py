@@ -22,11 +22,29 @@ from sim.sph.boundary import (
     count_contacts,
     empty_slots,
     project_solids,
+    wall_concentration,
+    wall_density_rate,
+    wall_normalisation,
+    wall_pressure_force,
+    wall_table,
 )
 from sim.sph.colour import colour_field
 from sim.sph.constraints import add_rows, project_pairs, velocity_from_positions
-from sim.sph.eos import EOS_NAMES
-from sim.sph.forces import SPHConstants, accelerations, density_pressure, predict
+from sim.sph.eos import EOS, EOS_NAMES, pressure
+from sim.sph.forces import (
+    KERNEL_NAMES,
+    Kernel,
+    SPHConstants,
+    accelerations,
+    concentration,
+    density_pressure,
+    density_rate,
+    gradient_correction,
+    integrate_density,
+    predict,
+    shift_particles,
+    wendland_accelerations,
+)
 from sim.sph.grid import (
     GridSpec,
     bin_particles,
@@ -35,8 +53,8 @@ from sim.sph.grid import (
     gather,
     gather_rows,
 )
-from sim.sph.kernels import kernel_constants
-from sim.sph.lattice import hcp_points
+from sim.sph.kernels import kernel_constants, wendland_constants
+from sim.sph.lattice import hcp_fill
 from sim.state import (
     BodyStates,
     ColourField,
@@ -55,6 +73,29 @@ if TYPE_CHECKING:
 PAIR_RELAXATION = 0.5
 # Auto domain (no [domain]): the bounding box of everything, raised by this factor of its height.
 AUTO_DOMAIN_HEADROOM = 0.5
+# eta^2 = this h^2 keeps 1/r^2 finite in the viscosity and density-diffusion terms: (0.1 h_s)^2
+# with h_s = h/2 the smoothing length (Morris et al. 1997; Molteni & Colagrossi 2009)
+ETA2_FRACTION = 0.0025
+# the wall kernel terms start this fraction of the spacing in front of a wall: the constraint keeps
+# a centre r = 0.5 spacing from it, half the mean pitch of the HCP lattice is 0.445 spacing
+WALL_GAP_FRACTION = 0.055
+# the initial relaxation's shifting moves a particle by at most this fraction of the spacing a pass
+SHIFT_LIMIT = 0.05
+# the initial positions (_relax_initial): this many shifting passes of coefficient INITIAL_SHIFTING,
+# then the constraints until none is violated, at most INITIAL_RELAXATION_PASSES passes in all
+INITIAL_SHIFT_PASSES = 60
+INITIAL_SHIFTING = 0.05
+INITIAL_RELAXATION_PASSES = 200
+WALL_AXIS = {"x-": 0, "x+": 0, "y-": 1, "y+": 1, "floor": 2}
+
+
+def hydrostatic_density(depth: np.ndarray, scene: Scene, p: Derived) -> np.ndarray:
+    """The density whose pressure by the scene's EOS is rho0 |g| depth (depth >= 0)."""
+    g = float(np.linalg.norm(scene.gravity))
+    load = p.rho0 * g * np.maximum(depth, 0.0)
+    if EOS_NAMES[scene.fluid.eos] == EOS.IDEAL:
+        return p.rho0 + load / p.stiffness
+    return p.rho0 * (1.0 + load / p.stiffness) ** (1.0 / scene.fluid.gamma)
 
 
 class SimulationBlowup(RuntimeError):
@@ -118,34 +159,47 @@ class Simulation:
         self.params: Derived = derive(scene, lowest_z=self._lowest_z)
         p = self.params
         self._build_bullet_and_solids()
-        # --- fluid: water volumes filled with the HCP lattice of eq. (5), none inside a solid
-        xs, vs = [], []
+        # --- fluid: water volumes filled with the HCP lattice of eq. (5), fitted to each volume;
+        # each particle's mass is rho0 times the volume it fills (the volume less the solids in it)
+        xs, vs, ms, rhos = [], [], [], []
+        kernel = KERNEL_NAMES[scene.fluid.kernel]
         for i, w in enumerate(scene.water):
-            pts = hcp_points(w.min, w.max, p.r)
-            keep = self._clear_of_solids(pts)
-            pts = pts[keep]
-            if pts.shape[0] == 0:
-                msg = (f"{self._src}: water[{i}] (min = {list(w.min)}, max = {list(w.max)}) lies "
-                       "entirely inside a solid: expected a volume with free space for water")
-                raise SceneError(msg)
+            pts, mass = self._fill_water(i, w)
             xs.append(pts)
             vs.append(np.tile(np.asarray(w.velocity, dtype=np.float64), (pts.shape[0], 1)))
+            ms.append(np.full(pts.shape[0], mass))
+            # the continuity density starts hydrostatic (the water's own column above each
+            # particle), so that a fluid at rest starts at rest; the summation density needs none
+            depth = max(w.max[2], w.min[2]) - pts[:, 2]
+            rhos.append(hydrostatic_density(depth if kernel == Kernel.WENDLAND else 0.0 * depth,
+                                            scene, p))
         x = np.ascontiguousarray(np.concatenate(xs))
         v = np.ascontiguousarray(np.concatenate(vs))
         n = x.shape[0]
         self.initial_particles = n
-        self.state = FluidState(x=x, v=v, rho=np.full(n, p.rho0), p=np.zeros(n),
-                                ids=np.arange(n, dtype=np.int64))
+        rho = np.ascontiguousarray(np.concatenate(rhos))
+        pres = np.array([pressure(r, int(EOS_NAMES[scene.fluid.eos]), p.rho0, p.stiffness,
+                                  scene.fluid.gamma) for r in rho]) if n else np.zeros(0)
+        self.state = FluidState(x=x, v=v, rho=rho, p=pres, ids=np.arange(n, dtype=np.int64),
+                                m=np.ascontiguousarray(np.concatenate(ms)))
+        self.water_mass = tuple(float(a.sum()) for a in ms)  # kg per [[water]] volume
         # --- LP grid over the domain
         self.grid = GridSpec.covering(self.domain_lo, self.domain_hi, p.h)
         c_poly6, c_spiky, c_visc = kernel_constants(p.h)
         g = scene.gravity
+        self.kernel = kernel
+        # the walls' kernel terms (sim.sph.boundary.wall_table) are those of Wendland C2
+        self._wall_terms = kernel == Kernel.WENDLAND and bool(self.walls.closed.any())
+        self._no_walls = self.walls._replace(surface=-1, closed=np.zeros(5, dtype=np.bool_))
         self.constants = SPHConstants(
-            h=p.h, c_poly6=c_poly6, c_spiky_grad=c_spiky, c_visc_lap=c_visc, mass=p.mass,
-            mass_density=p.mass_density, rho0=p.rho0, eos=int(EOS_NAMES[scene.fluid.eos]),
-            stiffness=p.stiffness, gamma=scene.fluid.gamma, nu=p.nu, gx=g[0], gy=g[1], gz=g[2])
+            h=p.h, c_poly6=c_poly6, c_spiky_grad=c_spiky, c_visc_lap=c_visc,
+            c_wendland_grad=wendland_constants(p.h)[1], density_scale=p.mass_density / p.mass,
+            rho0=p.rho0, c0=p.c0, eos=int(EOS_NAMES[scene.fluid.eos]), stiffness=p.stiffness,
+            gamma=scene.fluid.gamma, nu=p.nu, diffusion=p.diffusion, eta2=ETA2_FRACTION * p.h**2,
+            gx=g[0], gy=g[1], gz=g[2])
         self._k_nbr = max(64, int(1.5 * scene.fluid.neighbours) + 16)
         self._alloc(n)
+        self._relax_initial()
         # --- time: frames every 1/fps, each an integer number of equal steps no longer than dt
         self.frame_interval = 1.0 / scene.run.fps
         self.steps_per_frame = max(1, math.ceil(self.frame_interval / p.dt - 1e-9))
@@ -240,7 +294,8 @@ class Simulation:
         walled = sc.domain.walls if sc.domain is not None else ()
         self.walls = Walls(lo=self.domain_lo.copy(), hi=self.domain_hi.copy(),
                            surface=surf_ids.get("walls", -1),
-                           closed=np.array([f in walled for f in WALL_FACES], dtype=np.bool_))
+                           closed=np.array([f in walled for f in WALL_FACES], dtype=np.bool_),
+                           gap=WALL_GAP_FRACTION * sc.fluid.spacing, table=wall_table(p.h))
         self.poses = Poses(rot=np.tile(np.eye(3), (len(surfaces), 1, 1)),
                            pos=np.zeros((len(surfaces), 3)),
                            aabb=np.zeros((len(surfaces), 2, 3)))
@@ -262,26 +317,96 @@ class Simulation:
             self.poses.aabb[s, 0] = w.min(axis=0) - m
             self.poses.aabb[s, 1] = w.max(axis=0) + m
 
-    def _clear_of_solids(self, pts: np.ndarray) -> np.ndarray:
-        """Mask of lattice points at least r from every solid surface and not inside any solid."""
-        if pts.shape[0] == 0:
-            return np.zeros(0, dtype=bool)
+    def _fill_water(self, i: int, w) -> tuple[np.ndarray, float]:
+        """Lattice points of [[water]] i and their particle mass: the HCP lattice fitted to the
+        volume (clipped to the domain), points nearer a closed wall than the particle radius moved
+        to it (the wall constraint's distance), points inside a solid or nearer its surface than r
+        dropped; the mass is rho0 times the volume of water, the volume less the solids in it,
+        shared by the points kept (so the water weighs what the scene asks for)."""
+        p = self.params
+        lo = np.maximum(np.asarray(w.min, dtype=np.float64), self.domain_lo)
+        hi = np.minimum(np.asarray(w.max, dtype=np.float64), self.domain_hi)
+        where = f"{self._src}: water[{i}] (min = {list(w.min)}, max = {list(w.max)})"
+        if np.any(hi <= lo):
+            raise SceneError(f"{where} lies outside the domain: expected a volume inside it")
+        pts, pitch = hcp_fill(lo, hi, p.r)
+        for face, closed in zip(WALL_FACES, self.walls.closed, strict=True):
+            if closed:
+                ax = WALL_AXIS[face]
+                if face in ("x-", "y-", "floor"):
+                    np.maximum(pts[:, ax], self.domain_lo[ax] + p.r, out=pts[:, ax])
+                else:
+                    np.minimum(pts[:, ax], self.domain_hi[ax] - p.r, out=pts[:, ax])
+        keep, water = self._clear_of_solids(pts, pitch)
+        volume = float(np.prod(hi - lo)) * float(water.sum()) / water.shape[0]
+        if not keep.any():
+            raise SceneError(f"{where} lies entirely inside a solid: expected a volume with free "
+                             "space for water")
+        pts = np.ascontiguousarray(pts[keep])
+        return pts, p.rho0 * volume / pts.shape[0]
+
+    def _clear_of_solids(self, pts: np.ndarray, pitch: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """For lattice points centring cells of size `pitch`: the mask of those at least r from
+        every mesh solid and not inside one, and the fraction of each cell that is water (a cell
+        within r of a surface is sampled at 27 points; one farther is all water or all solid)."""
+        n = pts.shape[0]
+        inside = np.zeros(n, dtype=bool)
+        water = np.ones(n)
+        if n == 0 or self.solids.surface.shape[0] == 0:
+            return ~inside, water
         probe = pts.copy()
-        slots = empty_slots(pts.shape[0])
-        project_solids(probe, self.walls, self.solids, self.poses, self.params.wall_distance,
-                       0.0, slots)
-        keep = np.all(probe == pts, axis=1)
-        # points deeper inside a solid than the contact margin: ray test (first hit from behind)
-        meshes = [m for _, m, _ in self._static_meshes]
-        meshes += self._body_meshes
+        no_walls = self.walls._replace(surface=-1, closed=np.zeros(5, dtype=np.bool_))
+        project_solids(probe, no_walls, self.solids, self.poses, self.params.wall_distance,
+                       np.zeros(n), empty_slots(n))
+        near = np.any(probe != pts, axis=1)
+        meshes = [m for _, m, _ in self._static_meshes] + self._body_meshes
+        off = np.stack(np.meshgrid(*[np.array([-1.0, 0.0, 1.0]) / 3.0] * 3, indexing="ij"),
+                       axis=-1).reshape(-1, 3) * pitch
+        sub = (pts[near][:, None, :] + off[None]).reshape(-1, 3)
+        sub_solid = np.zeros(sub.shape[0], dtype=bool)
         for mesh in meshes:
             lo, hi = mesh.bounds
-            cand = np.nonzero(keep & np.all((pts >= lo) & (pts <= hi), axis=1))[0]
-            if cand.size == 0:
-                continue
-            inside = _inside_mesh(mesh, pts[cand])
-            keep[cand[inside]] = False
-        return keep
+            # points deeper inside a solid than the contact margin: ray test (first hit from behind)
+            cand = np.nonzero(~near & ~inside & np.all((pts >= lo) & (pts <= hi), axis=1))[0]
+            if cand.size:
+                inside[cand[_inside_mesh(mesh, pts[cand])]] = True
+            cand = np.nonzero(~sub_solid & np.all((sub >= lo) & (sub <= hi), axis=1))[0]
+            if cand.size:
+                sub_solid[cand[_inside_mesh(mesh, sub[cand])]] = True
+        water[inside] = 0.0
+        water[near] = 1.0 - sub_solid.reshape(-1, off.shape[0]).mean(axis=1)
+        return ~(near | inside), water
+
+    def _relax_initial(self) -> None:
+        """Before t = 0, the positions alone (no velocity, no impulse): the fitted lattice is
+        relaxed by particle shifting, walls included, to an even concentration (the lattice's row
+        offsets leave cells a third of a pitch from a face, which the SPH sums read as a dent), so
+        that the first step finds the water at rest in balance rather than kicks it; then the
+        pair and solid constraints are projected until none is violated."""
+        st, p = self.state, self.params
+        if st.n == 0:
+            return
+        zeros = np.zeros(st.n)
+        relax = self.kernel == Kernel.WENDLAND
+        for it in range(INITIAL_RELAXATION_PASSES):
+            if it % 10 == 0:
+                self._sort()
+                self._neighbours()
+            if relax and it < INITIAL_SHIFT_PASSES:
+                concentration(st.x, st.m, st.rho, self._nbr, self._nbr_count, self.constants,
+                              self._conc, self._grad_conc)
+                if self._wall_terms:
+                    wall_concentration(st.x, self.walls, p.h, self._conc, self._grad_conc)
+                shift_particles(st.x, self._conc, self._grad_conc,
+                                INITIAL_SHIFTING * p.h * p.h, SHIFT_LIMIT * 2.0 * p.r)
+            moved = project_pairs(st.x, self._nbr, self._nbr_count, p.contact_distance,
+                                  PAIR_RELAXATION, self._tmp3)
+            add_rows(st.x, self._tmp3)
+            project_solids(st.x, self.walls, self.solids, self.poses, p.wall_distance, zeros,
+                           self._slots)
+            if moved == 0 and (not relax or it >= INITIAL_SHIFT_PASSES):
+                break
+        self._slots.count[:] = 0
 
     def _alloc(self, n: int) -> None:
         k = self._k_nbr
@@ -295,6 +420,13 @@ class Simulation:
         self._xp = np.zeros((n, 3))
         self._tmp3 = np.zeros((n, 3))
         self._ids_tmp = np.zeros(n, dtype=np.int64)
+        self._tmp1 = np.zeros(n)
+        self._drho = np.zeros(n)
+        self._conc = np.zeros(n)
+        self._grad_conc = np.zeros((n, 3))
+        self._wall_norm = np.zeros((n, 3))
+        self._corr = np.zeros((n, 6))
+        self._jscale = np.zeros(n)
         self._flag = np.zeros(n, dtype=np.int8)
         self._slots = empty_slots(n)
 
@@ -303,7 +435,8 @@ class Simulation:
         (leading rows of C-contiguous arrays stay contiguous), so a steady outflow costs no
         reallocation."""
         for name in ("_cell", "_cell_sorted", "_order", "_nbr", "_nbr_count", "_a", "_xp",
-                     "_tmp3", "_ids_tmp", "_flag"):
+                     "_tmp3", "_ids_tmp", "_tmp1", "_drho", "_conc", "_grad_conc", "_wall_norm",
+                     "_corr", "_jscale", "_flag"):
             setattr(self, name, getattr(self, name)[:n])
         self._slots = type(self._slots)(*(a[:n] for a in self._slots))
 
@@ -319,6 +452,11 @@ class Simulation:
         st.v, self._tmp3 = self._tmp3, st.v
         gather(st.ids, self._order, self._ids_tmp)
         st.ids, self._ids_tmp = self._ids_tmp, st.ids
+        for name in ("rho", "p", "m"):  # carried from step to step
+            gather(getattr(st, name), self._order, self._tmp1)
+            arr = getattr(st, name)
+            setattr(st, name, self._tmp1)
+            self._tmp1 = arr
         gather(self._cell, self._order, self._cell_sorted)
 
     def _neighbours(self) -> None:
@@ -348,22 +486,20 @@ class Simulation:
         t1 = clock()
         self._neighbours()
         t2 = clock()
-        # 2.-3. density (eq. 1, poly6) and EOS (eq. 10 / 11)
-        density_pressure(st.x, self._nbr, self._nbr_count, self.constants, st.rho, st.p)
+        # 2.-4. density, EOS and the forces (pressure eq. 3, viscosity, gravity) into self._a
+        self._fluid_rates(self.constants, dt, wall_terms=self._wall_terms)
         t3 = clock()
-        # 4. forces: symmetric pressure (eq. 3), viscosity (eq. 4), gravity
-        accelerations(st.x, st.v, st.rho, st.p, self._nbr, self._nbr_count, self.constants,
-                      self._a)
         # 5. integrate: predicted velocities and positions
         predict(st.x, st.v, self._a, dt, self._xp)
         t4 = clock()
         # 6. constraints: sphere non-penetration between particles, then against every solid
+        jscale = np.multiply(st.m, 1.0 / dt, out=self._jscale)
         for _ in range(self.scene.fluid.iterations):
             project_pairs(self._xp, self._nbr, self._nbr_count, p.contact_distance,
                           PAIR_RELAXATION, self._tmp3)
             add_rows(self._xp, self._tmp3)
             project_solids(self._xp, self.walls, self.solids, self.poses, p.wall_distance,
-                           p.mass / dt, self._slots)
+                           jscale, self._slots)
         velocity_from_positions(st.x, self._xp, 1.0 / dt, st.v)
         st.x, self._xp = self._xp, st.x
         t5 = clock()
@@ -387,6 +523,33 @@ class Simulation:
                            ("forces", t3, t4), ("constraints", t4, t5), ("impulses", t5, t6),
                            ("bullet", t6, t7), ("checks", t7, t8)):
             tm[name] = tm.get(name, 0.0) + (b - a)
+
+    def _fluid_rates(self, k: SPHConstants, dt: float, *, wall_terms: bool) -> None:
+        """The density (and pressure) of this step and every particle's acceleration into self._a,
+        by the scene's formulation; with wall_terms, the closed walls' kernel terms too (their
+        impulses go to the contact slots)."""
+        st, h = self.state, self.params.h
+        if self.kernel == Kernel.PAPER:
+            # density by eq. (1) with poly6 (eq. 7), EOS (eq. 10 / 11); forces: symmetric
+            # pressure (eq. 3, spiky), viscosity (eq. 4, 9), gravity
+            density_pressure(st.x, st.m, self._nbr, self._nbr_count, k, st.rho, st.p)
+            accelerations(st.x, st.v, st.m, st.rho, st.p, self._nbr, self._nbr_count, k, self._a)
+            return
+        # density by the continuity equation (with delta-SPH diffusion), EOS
+        density_rate(st.x, st.v, st.m, st.rho, self._nbr, self._nbr_count, k, self._drho)
+        if wall_terms:
+            wall_density_rate(st.x, st.v, st.rho, self.walls, h, self._drho, self._slots)
+        integrate_density(st.rho, self._drho, dt, k, st.p)
+        # forces: symmetric pressure (eq. 3) with the corrected kernel gradient, viscosity,
+        # gravity; the walls' pressure
+        wall_normalisation(st.x, self.walls if wall_terms else self._no_walls, h, self._wall_norm)
+        gradient_correction(st.x, st.m, st.rho, self._nbr, self._nbr_count, k, self._wall_norm,
+                            self._corr)
+        wendland_accelerations(st.x, st.v, st.m, st.rho, st.p, self._nbr, self._nbr_count, k,
+                               self._corr, self._a)
+        if wall_terms:
+            wall_pressure_force(st.x, st.m, st.rho, st.p, self.walls, h, self.scene.gravity, dt,
+                                self._a, self._slots)
 
     def _step_rigid(self, keys: np.ndarray, vec: np.ndarray) -> None:
         nb = len(self.scene.bodies)
@@ -431,6 +594,7 @@ class Simulation:
             st.rho = st.rho[keep].copy()
             st.p = st.p[keep].copy()
             st.ids = st.ids[keep].copy()
+            st.m = st.m[keep].copy()
             self._shrink(st.n)
         if vmax2 > self.params.runaway_speed**2:
             msg = (f"numerical blow-up at t = {self.time:.6g} s (step {self.step_count}): a "
@@ -447,8 +611,8 @@ class Simulation:
         # the particles are sorted by the cells of the last step's start; re-sort for the field
         self._sort()
         out = np.zeros(tuple(g.inner + 1), dtype=np.float32)
-        colour_field(st.x, st.rho, self._cell_start, g.dims, g.origin, g.cell, self.params.h,
-                     self.constants.c_poly6, self.params.mass, out)
+        colour_field(st.x, st.rho, st.m, self._cell_start, g.dims, g.origin, g.cell,
+                     self.params.h, self.constants.c_poly6, out)
         return ColourField(origin=g.origin + g.cell, spacing=g.cell, values=out)
 
     def _collect_contacts(self) -> ContactLog:
@@ -507,11 +671,11 @@ class Simulation:
         colour = self._colour()
         order = np.argsort(st.ids, kind="stable")
         fluid = FluidState(x=st.x[order], v=st.v[order], rho=st.rho[order], p=st.p[order],
-                           ids=st.ids[order])
+                           ids=st.ids[order], m=st.m[order])
         speed2 = (st.v**2).sum(axis=1) if st.n else np.zeros(1)
         stats = FrameStats(
             t=self.time, steps=self.step_count, dt=self.dt, particles=st.n, lost=self.lost,
-            kinetic_energy=float(0.5 * self.params.mass * speed2.sum()),
+            kinetic_energy=float(0.5 * (st.m * speed2).sum()) if st.n else 0.0,
             max_speed=float(np.sqrt(speed2.max())), wall_time=time.perf_counter() - self._t_start)
         frame = Frame(index=self.frame_index, time=self.time, fluid=fluid,
                       contacts=self._collect_contacts(), rigid_contacts=self._collect_rigid(),

@@ -24,6 +24,9 @@ class FluidState:
     rho: np.ndarray  # (N,) float64 density, kg/m^3
     p: np.ndarray  # (N,) float64 pressure, Pa
     ids: np.ndarray  # (N,) int64 particle id, stable over the run
+    # (N,) float64 particle mass, kg: rho0 times the volume it filled at the start (None: read from
+    # a recording that predates per-particle masses; the nominal derived.mass applies)
+    m: np.ndarray | None = None
 
     @property
     def n(self) -> int:

@@ -28,6 +28,10 @@ class Walls(NamedTuple):
     hi: np.ndarray  # (3,) float64, m
     surface: int  # surface-table id of "walls", -1 when there are none
     closed: np.ndarray  # (5,) bool, per face 0 x-, 1 x+, 2 y-, 3 y+, 4 floor: a wall
+    # how far in front of the wall the fluid's SPH volume ends, m: the particles stop at r from a
+    # wall (the constraint), their volumes reach half a pitch (< r) beyond their centres
+    gap: float = 0.0
+    table: np.ndarray = np.zeros((2, 4))  # wall_table(h): the kernel's half-space integrals
 
 
 class MeshSolids(NamedTuple):
@@ -199,11 +203,11 @@ def _mesh_query(tri, fnormal, enormal, vnormal, grid_origin, grid_cell, grid_dim
 
 @njit(cache=True)
 def project_solids(xp: np.ndarray, walls: Walls, ms: MeshSolids, poses: Poses, r: float,
-                   jscale: float, slots: ContactSlots) -> None:
+                   jscale: np.ndarray, slots: ContactSlots) -> None:
     """Push every predicted position xp out of the solids to distance r from their surfaces.
 
-    A correction dx of a particle of mass m is the velocity change dx/dt in the position-based
-    update, so the surface receives the impulse -m dx/dt (jscale = m/dt), logged in `slots`.
+    A correction dx of particle i of mass m_i is the velocity change dx/dt in the position-based
+    update, so the surface receives the impulse -m_i dx/dt (jscale[i] = m_i/dt), logged in `slots`.
     (The parallel kernel takes the arrays one by one: numba's parallel backend copies arrays
     held in tuples, which would lose the writes to the slots.)
     """
@@ -244,7 +248,7 @@ def _project_solids(xp, wlo, whi, wsurf, wclosed, tri, fnormal, enormal, vnormal
                     q0 = xp[i, 0] - r * nrm[0]
                     q1 = xp[i, 1] - r * nrm[1]
                     q2 = xp[i, 2] - r * nrm[2]
-                    jm = -jscale * pen
+                    jm = -jscale[i] * pen
                     _add_slot(s_count, s_key, s_imp, s_pt, s_nrm, i, wsurf, face,
                               (jm * nrm[0], jm * nrm[1], jm * nrm[2]), (q0, q1, q2), nrm)
             px, py, pz = xp[i, 0], xp[i, 1], xp[i, 2]
@@ -290,7 +294,7 @@ def _project_solids(xp, wlo, whi, wsurf, wclosed, tri, fnormal, enormal, vnormal
             py += dy
             pz += dz
             _add_slot(s_count, s_key, s_imp, s_pt, s_nrm, i, surface[s], face - face_base[s],
-                      (-jscale * dx, -jscale * dy, -jscale * dz), (wqx, wqy, wqz),
+                      (-jscale[i] * dx, -jscale[i] * dy, -jscale[i] * dz), (wqx, wqy, wqz),
                       (wnx, wny, wnz))
         xp[i, 0] = px
         xp[i, 1] = py
@@ -322,3 +326,163 @@ def compact_contacts(slots: ContactSlots, cells: np.ndarray, keys: np.ndarray,
                 vec[m, 6 + d] = slots.normal[i, k, d]
             m += 1
         slots.count[i] = 0
+
+
+# --------------------------------------------------------------------------- wall kernel terms
+# A particle within h of a wall misses the neighbours the wall stands in for: its kernel sums are
+# cut, and the symmetric pressure force (eq. 3) of its one-sided neighbourhood pushes it into the
+# wall (with p uniform, -2 p/rho grad(sum_j V_j W_ij) points at the wall: 15 g at the floor of a
+# 0.3 m tank), while the pressure gradient along the wall is felt only by the uncut part of the
+# kernel (so the water along a side wall sinks, and drives a convection cell in a tank at rest).
+# The wall's share is added as the integral over the half-space behind the wall, as if it held
+# fluid mirroring the particle with the pressure continued hydrostatically (Kulasegaram et al.
+# 2004; Ferrand et al. 2013): for a particle at distance d from the plane, with s = y - x_i,
+#     A(d) = |integral of grad W over the half-space| (= the integral of W over the plane)
+#     C(d) = integral of W over the half-space (the wall's share of the concentration)
+#     T_n(d), T_t(d) = -integral of F s_n^2, -integral of F s_t^2 over it (F = W'(r)/r), the
+#                      half-space's share of the kernel's normalisation, normal and along the wall
+# give a_i += (2 p_i / rho_i) A n - (T_n (g.n) n + T_t (g - (g.n) n)), n the wall's normal into
+# the fluid, and the wall takes the opposite impulse. Tabulated for the Wendland C2 kernel.
+WALL_TABLE_SIZE = 513
+
+
+def wall_table(h: float) -> np.ndarray:
+    """(WALL_TABLE_SIZE, 4): A, C, T_n, T_t of the Wendland C2 kernel of support h at d = k h /
+    (WALL_TABLE_SIZE - 1); by quadrature of the plane integrals (half-space = planes z >= d)."""
+    from sim.sph.kernels import wendland_constants
+
+    c_w, _ = wendland_constants(h)
+    r = np.linspace(0.0, h, 4097)
+    q = r / h
+    w = c_w * (1 - q) ** 4 * (1 + 4 * q)
+    dw = -20.0 * c_w * q * (1 - q) ** 3 / h  # W'(r)
+
+    def tail(f):  # integral_z^h f dr for every grid z (trapezoid, from the top)
+        seg = 0.5 * (f[1:] + f[:-1]) * np.diff(r)
+        return np.concatenate([np.cumsum(seg[::-1])[::-1], [0.0]])
+
+    plane_w = 2.0 * np.pi * tail(w * r)  # integral of W over the plane at z: A(z)
+    plane_k = 2.0 * np.pi * tail(-dw * r * r)  # integral of -r W' over the plane at z
+    a_ = plane_w
+    c_ = tail(plane_w)
+    tn = 2.0 * np.pi * tail(r * r * w)  # -int F z^2 = 2 pi int_d^h z^2 W(z) dz
+    k_ = tail(plane_k)
+    tt = 0.5 * (k_ - tn)
+    d = np.linspace(0.0, h, WALL_TABLE_SIZE)
+    return np.ascontiguousarray(np.stack([np.interp(d, r, f) for f in (a_, c_, tn, tt)], axis=1))
+
+
+@njit(cache=True, fastmath=True, inline="always")
+def _wall_lookup(table, d: float, h: float):
+    """A, C, T_n, T_t at distance d (linear interpolation; zero beyond h)."""
+    u = max(d, 0.0) / h * (table.shape[0] - 1)
+    k = int(u)
+    if k >= table.shape[0] - 1:
+        return 0.0, 0.0, 0.0, 0.0
+    f = u - k
+    return ((1 - f) * table[k, 0] + f * table[k + 1, 0], (1 - f) * table[k, 1] + f * table[k + 1, 1],
+            (1 - f) * table[k, 2] + f * table[k + 1, 2], (1 - f) * table[k, 3] + f * table[k + 1, 3])
+
+
+@njit(cache=True, parallel=True, fastmath=True)
+def _wall_terms(x, v, m, rho, p, wlo, whi, wsurf, wclosed, table, h, gap, gx, gy, gz, dt, drho, a,
+                conc, grad_conc, s_count, s_key, s_imp, s_pt, s_nrm):
+    for i in prange(x.shape[0]):
+        for face in range(5):
+            if not wclosed[face]:
+                continue
+            ax = face // 2 if face < 4 else 2
+            if face == 4 or face % 2 == 0:
+                d = x[i, ax] - wlo[ax]
+                sgn = 1.0
+            else:
+                d = whi[ax] - x[i, ax]
+                sgn = -1.0
+            if d - gap >= h:
+                continue
+            aw, cw, tn, tt = _wall_lookup(table, d - gap, h)
+            if drho.shape[0]:
+                # continuity with the mirrored velocity: approaching the wall compresses
+                drho[i] += -2.0 * rho[i] * sgn * v[i, ax] * aw
+            if conc.shape[0]:
+                # the wall's share of the concentration and of its gradient (towards the wall)
+                conc[i] += cw
+                grad_conc[i, ax] -= sgn * aw
+            if a.shape[0]:
+                # (p_i + p_mirror) / rho_i over the half-space, p_mirror = p_i + rho g.(y - x_i)
+                gn = sgn * (gx if ax == 0 else (gy if ax == 1 else gz))  # g . n
+                an = 2.0 * p[i] / rho[i] * aw - tn * gn
+                fx = -tt * gx
+                fy = -tt * gy
+                fz = -tt * gz
+                if ax == 0:
+                    fx = sgn * an
+                elif ax == 1:
+                    fy = sgn * an
+                else:
+                    fz = sgn * an
+                a[i, 0] += fx
+                a[i, 1] += fy
+                a[i, 2] += fz
+                jm = -m[i] * dt  # the wall takes the opposite impulse
+                nrm = (sgn if ax == 0 else 0.0, sgn if ax == 1 else 0.0, sgn if ax == 2 else 0.0)
+                q = (x[i, 0] - d * nrm[0], x[i, 1] - d * nrm[1], x[i, 2] - d * nrm[2])
+                _add_slot(s_count, s_key, s_imp, s_pt, s_nrm, i, wsurf, face,
+                          (jm * fx, jm * fy, jm * fz), q, nrm)
+
+
+def wall_density_rate(x: np.ndarray, v: np.ndarray, rho: np.ndarray, walls: Walls, h: float,
+                      drho: np.ndarray, slots: ContactSlots) -> None:
+    """drho += the continuity equation's share of the closed walls within h (mirrored velocity)."""
+    z = np.zeros((0, 3))
+    _wall_terms(x, v, rho, rho, rho, walls.lo, walls.hi, walls.surface, walls.closed, walls.table,
+                h, walls.gap, 0.0, 0.0, 0.0, 0.0, drho, z, z[:, 0], z, slots.count, slots.key,
+                slots.impulse, slots.point, slots.normal)
+
+
+@njit(cache=True, parallel=True, fastmath=True)
+def _wall_normalisation(x, wlo, whi, wclosed, table, h, gap, out):
+    for i in prange(x.shape[0]):
+        out[i, 0] = 0.0
+        out[i, 1] = 0.0
+        out[i, 2] = 0.0
+        for face in range(5):
+            if not wclosed[face]:
+                continue
+            ax = face // 2 if face < 4 else 2
+            d = x[i, ax] - wlo[ax] if (face == 4 or face % 2 == 0) else whi[ax] - x[i, ax]
+            if d - gap >= h:
+                continue
+            _, _, tn, tt = _wall_lookup(table, d - gap, h)
+            for b in range(3):
+                out[i, b] += tn if b == ax else tt
+
+
+def wall_normalisation(x: np.ndarray, walls: Walls, h: float, out: np.ndarray) -> None:
+    """out (N,3): the diagonal of the closed walls' share of the kernel normalisation matrix
+    (T_n along each wall's normal, T_t along it); zero without walls."""
+    if walls.surface < 0 or not walls.closed.any():
+        out[:] = 0.0
+        return
+    _wall_normalisation(x, walls.lo, walls.hi, walls.closed, walls.table, h, walls.gap, out)
+
+
+def wall_concentration(x: np.ndarray, walls: Walls, h: float, conc: np.ndarray,
+                       grad_conc: np.ndarray) -> None:
+    """conc, grad_conc += the closed walls' share of the particle concentration and its gradient."""
+    z = np.zeros((0, 3))
+    e = empty_slots(0)
+    _wall_terms(x, x, z[:, 0], z[:, 0], z[:, 0], walls.lo, walls.hi, walls.surface, walls.closed,
+                walls.table, h, walls.gap, 0.0, 0.0, 0.0, 0.0, z[:, 0], z, conc, grad_conc,
+                e.count, e.key, e.impulse, e.point, e.normal)
+
+
+def wall_pressure_force(x: np.ndarray, m: np.ndarray, rho: np.ndarray, p: np.ndarray,
+                        walls: Walls, h: float, gravity, dt: float, a: np.ndarray,
+                        slots: ContactSlots) -> None:
+    """a += the pressure force of the closed walls within h on every particle (the half-space
+    integral above); the wall's opposite impulse over the step, -m a_wall dt, is logged in slots."""
+    z = np.zeros((0, 3))
+    _wall_terms(x, x, m, rho, p, walls.lo, walls.hi, walls.surface, walls.closed, walls.table, h,
+                walls.gap, gravity[0], gravity[1], gravity[2], dt, z[:, 0], a, z[:, 0], z,
+                slots.count, slots.key, slots.impulse, slots.point, slots.normal)

@@ -8,14 +8,15 @@ from sim.sph.kernels import w_poly6
 
 
 @njit(cache=True, parallel=True, fastmath=True)
-def colour_field(x: np.ndarray, rho: np.ndarray, cell_start: np.ndarray, dims: np.ndarray,
-                 origin: np.ndarray, cell: float, h: float, c_poly6: float, m: float,
+def colour_field(x: np.ndarray, rho: np.ndarray, m: np.ndarray, cell_start: np.ndarray,
+                 dims: np.ndarray, origin: np.ndarray, cell: float, h: float, c_poly6: float,
                  out: np.ndarray) -> None:
-    """c(node) = sum_j (m / rho_j) W_poly6(node - x_j), eq. (1) with A = 1.
+    """c(node) = sum_j (m_j / rho_j) W_poly6(node - x_j), eq. (1) with A = 1.
 
+    x, rho, m are the particles in LP-grid order (cell_start of the grid of cell size `cell`).
     Nodes are the corners of the interior cells: node (a, b, c) of `out` (shape
     (nx-1, ny-1, nz-1)) sits at origin + (a+1, b+1, c+1) * cell; the particles within h of it lie
-    in the 8 cells sharing that corner, read as 4 contiguous runs. k = (origin, cell, h, c_poly6, m).
+    in the 8 cells sharing that corner, read as 4 contiguous runs.
     """
     h2 = h * h
     nx = dims[0]
@@ -36,5 +37,5 @@ def colour_field(x: np.ndarray, rho: np.ndarray, cell_start: np.ndarray, dims: n
                             ddx = px - x[j, 0]
                             ddy = py - x[j, 1]
                             ddz = pz - x[j, 2]
-                            s += w_poly6(ddx * ddx + ddy * ddy + ddz * ddz, h2, c_poly6) / rho[j]
-                out[a, b, c] = m * s
+                            s += m[j] * w_poly6(ddx * ddx + ddy * ddy + ddz * ddz, h2, c_poly6) / rho[j]
+                out[a, b, c] = s

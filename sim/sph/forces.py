@@ -1,12 +1,44 @@
-"""SPH density, pressure and viscosity forces (paper section 3.1), over the LP-grid neighbour list."""
+"""SPH density, pressure and viscosity (paper section 3.1) over the LP-grid neighbour list, in two
+formulations, both with per-particle masses m_j:
 
+- "wendland" (the default): Wendland C2 kernel for everything, density carried by the continuity
+  equation with a delta-SPH density diffusion (Molteni & Colagrossi 2009) less its hydrostatic part
+  (Fourtakas et al. 2019), the symmetric pressure force of eq. (3) and Morris et al.'s (1997)
+  viscosity.
+- "paper": the paper's own kernels, density by the summation of eq. (1) with poly6 (eq. 7),
+  pressure force with the spiky gradient (eq. 8), viscosity with the viscosity kernel's
+  Laplacian (eqs. 4, 9).
+"""
+
+from enum import IntEnum
 from typing import NamedTuple
 
 import numpy as np
 from numba import njit, prange
 
 from sim.sph.eos import pressure
-from sim.sph.kernels import grad_w_spiky_scalar, lap_w_viscosity, w_poly6
+from sim.sph.kernels import (
+    grad_w_spiky_scalar,
+    grad_w_wendland_scalar,
+    lap_w_viscosity,
+    w_poly6,
+    w_wendland,
+)
+
+# particle shifting: no shift where the concentration is below SHIFT_FREE (free spray), only the
+# part tangent to the surface within SHIFT_SURFACE_BAND of full concentration
+SHIFT_FREE = 0.55
+SHIFT_SURFACE_BAND = 0.05
+
+
+class Kernel(IntEnum):
+    """The SPH formulation (the scene file's [fluid] kernel, lower case)."""
+
+    PAPER = 0  # poly6 summation density, spiky pressure gradient, viscosity-kernel Laplacian
+    WENDLAND = 1  # Wendland C2, continuity density with delta-SPH diffusion, Morris viscosity
+
+
+KERNEL_NAMES = {"paper": Kernel.PAPER, "wendland": Kernel.WENDLAND}
 
 
 class SPHConstants(NamedTuple):
@@ -16,52 +48,55 @@ class SPHConstants(NamedTuple):
     c_poly6: float  # eq. (7) normalisation
     c_spiky_grad: float  # eq. (8) gradient normalisation
     c_visc_lap: float  # eq. (9) Laplacian normalisation
-    mass: float  # particle mass, kg
-    mass_density: float  # mass used in the density sum, kg: calibrated so the rest lattice has rho0
+    c_wendland_grad: float  # Wendland C2 gradient constant, grad W = c (1-q)^3 (x_i - x_j)
+    density_scale: float  # "paper": rho_i = density_scale sum_j m_j W_poly6 (rest lattice -> rho0)
     rho0: float  # rest density, kg/m^3
+    c0: float  # numerical speed of sound, m/s
     eos: int  # EOS enum value
     stiffness: float  # k (ideal, m^2/s^2) or B (Tait, Pa)
     gamma: float  # Tait exponent
     nu: float  # kinematic viscosity (physical + artificial), m^2/s
+    diffusion: float  # delta-SPH coefficient delta * h * c0, m^2/s (h the support = 2 x smoothing length)
+    eta2: float  # regularisation of 1/r^2 in the viscosity and diffusion terms, m^2
     gx: float  # gravity, m/s^2
     gy: float
     gz: float
 
 
 @njit(cache=True, parallel=True, fastmath=True)
-def density_pressure(x: np.ndarray, nbr: np.ndarray, nbr_count: np.ndarray, k: SPHConstants,
-                     rho: np.ndarray, p: np.ndarray) -> None:
-    """Density by eq. (1) with the poly6 kernel (eq. 7) into rho (N,), then pressure by eq. (10)
-    or (11) into p (N,). (Arrays are passed one by one: numba's parallel backend copies arrays
-    packed in a tuple, so writes through a tuple would be lost.)"""
+def density_pressure(x: np.ndarray, m: np.ndarray, nbr: np.ndarray, nbr_count: np.ndarray,
+                     k: SPHConstants, rho: np.ndarray, p: np.ndarray) -> None:
+    """"paper": density by eq. (1) with the poly6 kernel (eq. 7) into rho (N,), then pressure by
+    eq. (10) or (11) into p (N,). (Arrays are passed one by one: numba's parallel backend copies
+    arrays packed in a tuple, so writes through a tuple would be lost.)"""
     h2 = k.h * k.h
     w0 = w_poly6(0.0, h2, k.c_poly6)
     for i in prange(x.shape[0]):
         xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
-        s = w0
+        s = m[i] * w0
         for kk in range(min(nbr_count[i], nbr.shape[1])):
             j = nbr[i, kk]
             dx = xi - x[j, 0]
             dy = yi - x[j, 1]
             dz = zi - x[j, 2]
-            s += w_poly6(dx * dx + dy * dy + dz * dz, h2, k.c_poly6)
-        r = k.mass_density * s
+            s += m[j] * w_poly6(dx * dx + dy * dy + dz * dz, h2, k.c_poly6)
+        r = k.density_scale * s
         rho[i] = r
         p[i] = pressure(r, k.eos, k.rho0, k.stiffness, k.gamma)
 
 
 @njit(cache=True, parallel=True, fastmath=True)
-def accelerations(x: np.ndarray, v: np.ndarray, rho: np.ndarray, p: np.ndarray,
+def accelerations(x: np.ndarray, v: np.ndarray, m: np.ndarray, rho: np.ndarray, p: np.ndarray,
                   nbr: np.ndarray, nbr_count: np.ndarray, k: SPHConstants,
                   a: np.ndarray) -> None:
-    """Acceleration of every particle: symmetric pressure force, viscosity and gravity.
+    """"paper": acceleration of every particle, symmetric pressure force, viscosity and gravity.
 
     Pressure, eq. (3) with the spiky gradient (eq. 8):
-        a_i = -sum_j m (p_i/rho_i^2 + p_j/rho_j^2) grad W_spiky(x_i - x_j)
+        a_i = -sum_j m_j (p_i/rho_i^2 + p_j/rho_j^2) grad W_spiky(x_i - x_j)
     Viscosity, eqs. (4), (9), with the mean density of the pair so that the pair forces are equal
     and opposite (Mueller et al. 2003 symmetrise by the velocity difference):
-        a_i += nu sum_j m (v_j - v_i) / ((rho_i + rho_j)/2) lap W_visc(|x_i - x_j|)
-    Every term is antisymmetric in (i, j), so total momentum is conserved to round-off.
+        a_i += nu sum_j m_j (v_j - v_i) / ((rho_i + rho_j)/2) lap W_visc(|x_i - x_j|)
+    Every term is antisymmetric in (i, j) once multiplied by m_i, so total momentum is conserved.
     """
     h = k.h
     for i in prange(x.shape[0]):
@@ -80,15 +115,233 @@ def accelerations(x: np.ndarray, v: np.ndarray, rho: np.ndarray, p: np.ndarray,
             r = np.sqrt(dx * dx + dy * dy + dz * dz)
             # eq. (3): symmetric pressure term; grad W = g * (x_i - x_j)
             g = grad_w_spiky_scalar(r, h, k.c_spiky_grad)
-            fp = -k.mass * (pi_term + p[j] / (rho[j] * rho[j])) * g
+            fp = -m[j] * (pi_term + p[j] / (rho[j] * rho[j])) * g
             # eq. (4): viscosity with the pair's mean density
-            fv = k.nu * k.mass * lap_w_viscosity(r, h, k.c_visc_lap) * 2.0 / (rhoi + rho[j])
+            fv = k.nu * m[j] * lap_w_viscosity(r, h, k.c_visc_lap) * 2.0 / (rhoi + rho[j])
             ax += fp * dx + fv * (v[j, 0] - vxi)
             ay += fp * dy + fv * (v[j, 1] - vyi)
             az += fp * dz + fv * (v[j, 2] - vzi)
         a[i, 0] = ax + k.gx
         a[i, 1] = ay + k.gy
         a[i, 2] = az + k.gz
+
+
+@njit(cache=True, parallel=True, fastmath=True)
+def density_rate(x: np.ndarray, v: np.ndarray, m: np.ndarray, rho: np.ndarray, nbr: np.ndarray,
+                 nbr_count: np.ndarray, k: SPHConstants, drho: np.ndarray) -> None:
+    """"wendland": the density rate drho (N,) of every particle.
+
+    With grad_i W_ij = F(r) x_ij (Wendland C2, F <= 0), x_ij = x_i - x_j, v_ij = v_i - v_j:
+      continuity:          drho_i = sum_j m_j v_ij . F x_ij
+      density diffusion (delta-SPH, Molteni & Colagrossi 2009), less the hydrostatic density
+      difference so that a fluid at rest is left as it is (Fourtakas et al. 2019):
+                           drho_i += delta h c0 sum_j (m_j/rho_j) psi_ij (-F r^2) / (r^2 + eta^2),
+                           psi_ij = (rho_j - rho_i) + (rho0 / c0^2) g . x_ij
+    Taken with the velocities that moved the particles to x (the last step's), before the forces:
+    the density then lags the velocity by half a step, as the positions do (symplectic Euler;
+    with the velocities of the start of the previous step it would be explicit Euler, unstable).
+    """
+    h = k.h
+    cw = k.c_wendland_grad
+    hydro = k.rho0 / (k.c0 * k.c0)
+    for i in prange(x.shape[0]):
+        xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
+        vxi, vyi, vzi = v[i, 0], v[i, 1], v[i, 2]
+        rhoi = rho[i]
+        dr = 0.0
+        for kk in range(min(nbr_count[i], nbr.shape[1])):
+            j = nbr[i, kk]
+            dx = xi - x[j, 0]
+            dy = yi - x[j, 1]
+            dz = zi - x[j, 2]
+            r2 = dx * dx + dy * dy + dz * dz
+            f = grad_w_wendland_scalar(np.sqrt(r2), h, cw)
+            mj = m[j]
+            div = (vxi - v[j, 0]) * dx + (vyi - v[j, 1]) * dy + (vzi - v[j, 2]) * dz
+            psi = (rho[j] - rhoi) + hydro * (k.gx * dx + k.gy * dy + k.gz * dz)
+            dr += mj * f * (div - k.diffusion / rho[j] * psi * r2 / (r2 + k.eta2))
+        drho[i] = dr
+
+
+@njit(cache=True, parallel=True, fastmath=True)
+def gradient_correction(x: np.ndarray, m: np.ndarray, rho: np.ndarray, nbr: np.ndarray,
+                        nbr_count: np.ndarray, k: SPHConstants, wall_part: np.ndarray,
+                        corr: np.ndarray) -> None:
+    """Kernel gradient correction (Bonet & Lok 1999): corr[i] (the 6 components xx yy zz xy xz yz)
+    = L_i = M_i^-1, M_i = sum_j (m_j/rho_j) (x_j - x_i) (x) grad_i W_ij plus the walls' share
+    wall_part[i] (the same integral over the half-space behind each wall within h), so that
+    sum_j V_j (f_j - f_i) L_i grad W_ij is exact for a linear f. With ~50 neighbours the
+    uncorrected Wendland gradient of a particle glass is a few percent off (a settled tank's
+    pressure slope 0.96 rho g). Where M_i is far from the identity (the free surface: det < 0.5,
+    or an eigen-direction below 0.4) L_i = I: no correction where the estimate is not to be
+    trusted."""
+    h = k.h
+    cw = k.c_wendland_grad
+    for i in prange(x.shape[0]):
+        xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
+        mxx = wall_part[i, 0]
+        myy = wall_part[i, 1]
+        mzz = wall_part[i, 2]
+        mxy = 0.0
+        mxz = 0.0
+        myz = 0.0
+        for kk in range(min(nbr_count[i], nbr.shape[1])):
+            j = nbr[i, kk]
+            dx = xi - x[j, 0]
+            dy = yi - x[j, 1]
+            dz = zi - x[j, 2]
+            f = -m[j] / rho[j] * grad_w_wendland_scalar(np.sqrt(dx * dx + dy * dy + dz * dz), h, cw)
+            mxx += f * dx * dx
+            myy += f * dy * dy
+            mzz += f * dz * dz
+            mxy += f * dx * dy
+            mxz += f * dx * dz
+            myz += f * dy * dz
+        # inverse of the symmetric 3x3 by cofactors
+        c00 = myy * mzz - myz * myz
+        c01 = mxz * myz - mxy * mzz
+        c02 = mxy * myz - mxz * myy
+        det = mxx * c00 + mxy * c01 + mxz * c02
+        ok = det > 0.5 and min(mxx, min(myy, mzz)) > 0.4
+        if ok:
+            inv = 1.0 / det
+            corr[i, 0] = c00 * inv
+            corr[i, 1] = (mxx * mzz - mxz * mxz) * inv
+            corr[i, 2] = (mxx * myy - mxy * mxy) * inv
+            corr[i, 3] = c01 * inv
+            corr[i, 4] = c02 * inv
+            corr[i, 5] = (mxy * mxz - mxx * myz) * inv
+        else:
+            corr[i, 0] = 1.0
+            corr[i, 1] = 1.0
+            corr[i, 2] = 1.0
+            corr[i, 3] = 0.0
+            corr[i, 4] = 0.0
+            corr[i, 5] = 0.0
+
+
+@njit(cache=True, parallel=True, fastmath=True)
+def wendland_accelerations(x: np.ndarray, v: np.ndarray, m: np.ndarray, rho: np.ndarray,
+                           p: np.ndarray, nbr: np.ndarray, nbr_count: np.ndarray, k: SPHConstants,
+                           corr: np.ndarray, a: np.ndarray) -> None:
+    """"wendland": acceleration a (N,3) of every particle, with grad_i W_ij = F(r) x_ij:
+      pressure, eq. (3):   a_i = -sum_j m_j (p_i/rho_i^2 + p_j/rho_j^2) F x_ij
+      viscosity (Morris et al. 1997, the Laplacian of eq. 4 without a second kernel derivative):
+                           a_i += sum_j m_j 4 nu / (rho_i + rho_j) F r^2 / (r^2 + eta^2) v_ij
+      and gravity. The pressure term's gradient is corrected by (L_i + L_j)/2 (gradient_correction):
+      symmetric in (i, j), so the pair terms stay antisymmetric once multiplied by m_i and total
+      momentum is conserved to round-off.
+    """
+    h = k.h
+    cw = k.c_wendland_grad
+    for i in prange(x.shape[0]):
+        xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
+        vxi, vyi, vzi = v[i, 0], v[i, 1], v[i, 2]
+        rhoi = rho[i]
+        pi_term = p[i] / (rhoi * rhoi)
+        ax = 0.0
+        ay = 0.0
+        az = 0.0
+        for kk in range(min(nbr_count[i], nbr.shape[1])):
+            j = nbr[i, kk]
+            dx = xi - x[j, 0]
+            dy = yi - x[j, 1]
+            dz = zi - x[j, 2]
+            r2 = dx * dx + dy * dy + dz * dz
+            f = grad_w_wendland_scalar(np.sqrt(r2), h, cw)
+            mj = m[j]
+            rhoj = rho[j]
+            fp = -0.5 * mj * (pi_term + p[j] / (rhoj * rhoj)) * f
+            lxx = corr[i, 0] + corr[j, 0]
+            lyy = corr[i, 1] + corr[j, 1]
+            lzz = corr[i, 2] + corr[j, 2]
+            lxy = corr[i, 3] + corr[j, 3]
+            lxz = corr[i, 4] + corr[j, 4]
+            lyz = corr[i, 5] + corr[j, 5]
+            fv = mj * 4.0 * k.nu / (rhoi + rhoj) * f * r2 / (r2 + k.eta2)
+            ax += fp * (lxx * dx + lxy * dy + lxz * dz) + fv * (vxi - v[j, 0])
+            ay += fp * (lxy * dx + lyy * dy + lyz * dz) + fv * (vyi - v[j, 1])
+            az += fp * (lxz * dx + lyz * dy + lzz * dz) + fv * (vzi - v[j, 2])
+        a[i, 0] = ax + k.gx
+        a[i, 1] = ay + k.gy
+        a[i, 2] = az + k.gz
+
+
+@njit(cache=True, parallel=True, fastmath=True)
+def concentration(x: np.ndarray, m: np.ndarray, rho: np.ndarray, nbr: np.ndarray,
+                  nbr_count: np.ndarray, k: SPHConstants, conc: np.ndarray,
+                  grad_conc: np.ndarray) -> None:
+    """The particle concentration C_i and its gradient alone (as wendland_accelerations has them)."""
+    h = k.h
+    cw = k.c_wendland_grad
+    c_w = -cw * h * h / 20.0
+    for i in prange(x.shape[0]):
+        xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
+        c = m[i] / rho[i] * c_w
+        cx = 0.0
+        cy = 0.0
+        cz = 0.0
+        for kk in range(min(nbr_count[i], nbr.shape[1])):
+            j = nbr[i, kk]
+            dx = xi - x[j, 0]
+            dy = yi - x[j, 1]
+            dz = zi - x[j, 2]
+            r = np.sqrt(dx * dx + dy * dy + dz * dz)
+            vj = m[j] / rho[j]
+            f = vj * grad_w_wendland_scalar(r, h, cw)
+            c += vj * w_wendland(r, h, c_w)
+            cx += f * dx
+            cy += f * dy
+            cz += f * dz
+        conc[i] = c
+        grad_conc[i, 0] = cx
+        grad_conc[i, 1] = cy
+        grad_conc[i, 2] = cz
+
+
+@njit(cache=True, parallel=True, fastmath=True)
+def shift_particles(x: np.ndarray, conc: np.ndarray, grad_conc: np.ndarray, coefficient: float,
+                    limit: float) -> None:
+    """Particle shifting (Lind et al. 2012; the delta+-SPH of Sun et al. 2017): each particle moves
+    down its concentration gradient, dx = -coefficient grad C (coefficient = beta h^2), at most
+    `limit`, so that the particles keep an even spacing instead of pairing into a glass. Near the
+    free surface (C < 1 - SHIFT_SURFACE_BAND) only the part tangent to it (normal grad C) is kept,
+    and none above it (C < SHIFT_FREE): the surface stays where the flow puts it. Moves positions
+    only, after the velocities are set: no momentum is exchanged."""
+    for i in prange(x.shape[0]):
+        c = conc[i]
+        if c < SHIFT_FREE:
+            continue
+        gx, gy, gz = grad_conc[i, 0], grad_conc[i, 1], grad_conc[i, 2]
+        dx = -coefficient * gx
+        dy = -coefficient * gy
+        dz = -coefficient * gz
+        if c < 1.0 - SHIFT_SURFACE_BAND:
+            g2 = gx * gx + gy * gy + gz * gz
+            if g2 > 0.0:
+                s = (dx * gx + dy * gy + dz * gz) / g2
+                dx -= s * gx
+                dy -= s * gy
+                dz -= s * gz
+        d = np.sqrt(dx * dx + dy * dy + dz * dz)
+        if d > limit:
+            f = limit / d
+            dx *= f
+            dy *= f
+            dz *= f
+        x[i, 0] += dx
+        x[i, 1] += dy
+        x[i, 2] += dz
+
+
+@njit(cache=True, parallel=True, fastmath=True)
+def integrate_density(rho: np.ndarray, drho: np.ndarray, dt: float, k: SPHConstants,
+                      p: np.ndarray) -> None:
+    """"wendland": rho += dt drho, then the pressure by eq. (10) or (11)."""
+    for i in prange(rho.shape[0]):
+        r = rho[i] + dt * drho[i]
+        rho[i] = r
+        p[i] = pressure(r, k.eos, k.rho0, k.stiffness, k.gamma)
 
 
 @njit(cache=True, parallel=True, fastmath=True)

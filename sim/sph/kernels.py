@@ -71,3 +71,37 @@ def lap_w_viscosity(r: float, h: float, c_visc_lap: float) -> float:
     if r >= h:
         return 0.0
     return c_visc_lap * (h - r)
+
+
+# --- Wendland C2 (Wendland 1995; Dehnen & Aly 2012), the default kernel: its Fourier transform is
+# positive, so it has no pairing instability at any neighbour count, which the paper's flat-topped
+# poly6 density has at ~50 neighbours. Support radius h (the same h as the paper's kernels), q = r/h:
+#     W(r, h) = 21 / (2 pi h^3) (1 - q)^4 (1 + 4 q),   q <= 1
+
+
+def wendland_constants(h: float) -> tuple[float, float]:
+    """Normalisation constants (W, gradient) of the Wendland C2 kernel for support radius h:
+    W = c_w (1-q)^4 (1+4q) and grad_i W = c_g (1-q)^3 (x_i - x_j), c_g = -20 c_w / h^2."""
+    c_w = 21.0 / (2.0 * math.pi * h**3)
+    return c_w, -20.0 * c_w / (h * h)
+
+
+@njit(cache=True, fastmath=True, inline="always")
+def w_wendland(r: float, h: float, c_w: float) -> float:
+    """Wendland C2: c_w (1 - q)^4 (1 + 4 q), q = r/h."""
+    if r >= h:
+        return 0.0
+    q = r / h
+    d = 1.0 - q
+    d2 = d * d
+    return c_w * d2 * d2 * (1.0 + 4.0 * q)
+
+
+@njit(cache=True, fastmath=True, inline="always")
+def grad_w_wendland_scalar(r: float, h: float, c_g: float) -> float:
+    """dW/dr divided by r for Wendland C2, c_g (1 - q)^3 (c_g < 0): grad W = this * (x_i - x_j).
+    Smooth at r = 0 (no division by r)."""
+    if r >= h:
+        return 0.0
+    d = 1.0 - r / h
+    return c_g * d * d * d

@@ -47,3 +47,35 @@ def hcp_shells(max_count: int = 400) -> tuple[np.ndarray, np.ndarray]:
     cum = np.cumsum(counts)
     keep = cum <= max_count
     return shells[keep], cum[keep]
+
+
+def hcp_fill(lo, hi, r: float) -> tuple[np.ndarray, np.ndarray]:
+    """The HCP lattice of eq. (5) fitted to the box [lo, hi]: the points and the pitches (3,) of
+    the cells they centre.
+
+    The number of rows, columns and layers is the box's extent over the lattice pitch (2r,
+    sqrt(3) r, 2 sqrt(6)/3 r), rounded, and the pitches are stretched (by at most half a pitch over
+    the extent) so that each point is the centre of one of n_x n_y n_z equal cells that tile the
+    box: the rows start half a pitch from the x faces, the layers half a pitch from the z faces,
+    and the rows of a layer a third and two thirds of a pitch from the y faces (the offsets of
+    eq. 5, centred, so that the lattice is symmetric in the box). Points closer to a face than the
+    particle radius are the caller's to move (a wall) or drop (a solid); the volume each point
+    holds is the box's over their number.
+    """
+    lo = np.asarray(lo, dtype=np.float64)
+    hi = np.asarray(hi, dtype=np.float64)
+    ext = hi - lo
+    pitch = np.array([2.0, math.sqrt(3.0), 2.0 * math.sqrt(6.0) / 3.0]) * r
+    n = np.maximum(1, np.rint(ext / pitch)).astype(np.int64)
+    p = ext / n
+    i, j, k = np.meshgrid(np.arange(n[0]), np.arange(n[1]), np.arange(n[2]), indexing="ij")
+    i, j, k = i.ravel(), j.ravel(), k.ravel()
+    odd = (j + k) % 2 == 1
+    x = (i + 0.5 + 0.5 * odd) * p[0]
+    y = (j + (1.0 + (k % 2)) / 3.0) * p[1]
+    z = (k + 0.5) * p[2]
+    # the odd rows, offset by half a pitch, hold one point fewer (their cells end half a cell
+    # short of both faces; the caller spreads the points over the gaps)
+    keep = (~odd | (i < n[0] - 1)) if n[0] > 1 else np.ones(i.shape, dtype=bool)
+    pts = np.stack([x, y, z], axis=1)[keep] + lo
+    return np.ascontiguousarray(pts), p
