@@ -1,6 +1,21 @@
 """tsim: tsunami impact on an urban coastline, simulated and recorded."""
 
-from importlib.metadata import PackageNotFoundError, version
+import signal as _signal
+import sys as _sys
+
+# The `tsim` command notes a Ctrl-C from its first line on, before any import (see
+# tsim.cli._StartupSigint, which takes the flag over); a library import of tsim changes nothing.
+STARTUP_SIGINT = {"hit": False, "old": None}
+# argv[0]: the console script, or "-m" while `python -m tsim` imports this package
+if _sys.argv and (_sys.argv[0].rsplit("/", 1)[-1] == "tsim" or _sys.argv[0] == "-m"):
+    def _noted(_signum, _frame) -> None:
+        STARTUP_SIGINT["hit"] = True
+
+    try:
+        STARTUP_SIGINT["old"] = _signal.signal(_signal.SIGINT, _noted)
+    except ValueError:  # not the main thread
+        pass
+from importlib.metadata import PackageNotFoundError, version  # noqa: E402 - after the handler
 
 try:
     __version__ = version("tsim")

@@ -35,9 +35,25 @@ class _StartupSigint:
 
 
 _STARTUP = _StartupSigint()
-if (sys.argv and (os_path := sys.argv[0]) and (os_path.rsplit("/", 1)[-1] == "tsim"
-                                               or os_path.endswith("tsim/__main__.py"))):
-    _STARTUP.install()  # the tsim command itself (not an import by a test or a notebook)
+
+
+def _take_over_early_handler() -> None:
+    """tsim/__init__.py noted Ctrl-C from the command's first line: carry on from there."""
+    import tsim
+
+    early = tsim.STARTUP_SIGINT
+    if early["old"] is not None and not _STARTUP.active:
+        _STARTUP.install()
+        _STARTUP.old = early["old"]
+        if early["old"] is signal.SIG_IGN:
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+        _STARTUP.hit = _STARTUP.hit or early["hit"]
+        early["old"] = None
+    elif sys.argv and (sys.argv[0].rsplit("/", 1)[-1] == "tsim" or sys.argv[0].endswith("tsim/__main__.py")):
+        _STARTUP.install()  # the command, imported some other way
+
+
+_take_over_early_handler()
 
 import argparse  # noqa: E402 - after the start-up handler, on purpose
 import os  # noqa: E402
@@ -542,6 +558,7 @@ def _check_args(args: argparse.Namespace) -> str | None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    _take_over_early_handler()
     _STARTUP.install()
     try:
         args = build_parser().parse_args(argv)
@@ -549,7 +566,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         _STARTUP.hit = True
     finally:
-        interrupted = _STARTUP.release()
+        import tsim
+
+        interrupted = _STARTUP.release() or tsim.STARTUP_SIGINT["hit"]
+        tsim.STARTUP_SIGINT["hit"] = False
     if interrupted:
         print("tsim: interrupted", file=sys.stderr)
         return 130
