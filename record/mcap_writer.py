@@ -62,7 +62,7 @@ _NUMPY_TYPES = {_NT.UINT8: "u1", _NT.INT8: "i1", _NT.UINT16: "<u2", _NT.INT16: "
 # (it is most of the file; float32 resolves 0.1 um at 1 km).
 FLUID_FIELDS = (("x", _NT.FLOAT32), ("y", _NT.FLOAT32), ("z", _NT.FLOAT32),
                 ("vx", _NT.FLOAT32), ("vy", _NT.FLOAT32), ("vz", _NT.FLOAT32),
-                ("rho", _NT.FLOAT32), ("p", _NT.FLOAT32), ("id", _NT.UINT32))
+                ("rho", _NT.FLOAT32), ("p", _NT.FLOAT32), ("id", _NT.UINT32), ("m", _NT.FLOAT32))
 _CONTACT_HEAD = (("x", _NT.FLOAT64), ("y", _NT.FLOAT64), ("z", _NT.FLOAT64),
                  ("nx", _NT.FLOAT32), ("ny", _NT.FLOAT32), ("nz", _NT.FLOAT32),
                  ("jx", _NT.FLOAT64), ("jy", _NT.FLOAT64), ("jz", _NT.FLOAT64), ("j", _NT.FLOAT64))
@@ -324,6 +324,7 @@ def _fluid_cloud(frame: Frame, ns: int) -> bytes:
         arr["v" + c] = f.v[:, d]
     arr["rho"] = f.rho
     arr["p"] = f.p
+    arr["m"] = f.m
     arr["id"] = f.ids
     return _cloud(arr, FLUID_FIELDS, ns)
 

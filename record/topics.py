@@ -3,7 +3,7 @@
 FORMAT = "tsim-mcap-1"  # the `format` value of the `tsim` metadata record; bump on breaking changes
 
 # --- per-frame topics: every frame writes exactly one message on each, all at log_time = its time
-FLUID = "/fluid/particles"  # foxglove.PointCloud: x y z vx vy vz rho p (float32), id (uint32)
+FLUID = "/fluid/particles"  # foxglove.PointCloud: x y z vx vy vz rho p (float32), id (uint32), m (float32)
 CONTACTS = "/contacts"  # foxglove.PointCloud: the frame's ContactLog records
 RIGID_CONTACTS = "/rigid_contacts"  # foxglove.PointCloud: the frame's RigidContactLog records
 COLOUR_FIELD = "/colour_field"  # foxglove.VoxelGrid: the colour field on the LP grid's nodes

@@ -14,7 +14,12 @@ from sim.sph.lattice import HCP_VOLUME_PER_PARTICLE, hcp_points, hcp_shells
 # constraint acts. Below 1 so that the SPH pressure, not the constraint, carries the load in the
 # bulk (a weakly compressible fluid compresses by ~(v/c0)^2, i.e. ~1%); the constraint takes over
 # only where SPH is unreliable: splashes, impacts and the under-sampled layers near walls.
-PAIR_CONTACT_FRACTION = 0.87
+# "wendland": 0.87, just above the HCP lattice's in-layer row distance sqrt(3)/2; SPH particles
+# left to themselves settle into a liquid-like arrangement whose nearest neighbours sit at 0.87
+# spacing (median, in a settled tank), a third of them closer than 0.85 (measured with the
+# constraint at 0.5): the constraint keeps that tail out at no cost to the pressure (slope and
+# floor value unchanged within 0.3%). "paper": 0.8, as the paper's formulation was built with.
+PAIR_CONTACT_FRACTION = {"wendland": 0.87, "paper": 0.8}
 
 # Acoustic Courant number: the step is also bounded by C_ac h / c0 (Monaghan 1992).
 ACOUSTIC_COURANT = 0.4
@@ -113,6 +118,6 @@ def derive(scene: Scene, *, lowest_z: float) -> Derived:
         r=r, h=h, mass=mass, mass_density=mass_density, rho0=rho0, lattice_neighbours=count,
         v_max=v_max, c0=c0, stiffness=stiffness, nu=nu, diffusion=diffusion, dt_cfl=dt_cfl,
         dt_acoustic=dt_acoustic,
-        dt_viscous=dt_viscous, dt=dt, contact_distance=PAIR_CONTACT_FRACTION * f.spacing,
+        dt_viscous=dt_viscous, dt=dt, contact_distance=PAIR_CONTACT_FRACTION[f.kernel] * f.spacing,
         wall_distance=r, runaway_speed=RUNAWAY_FRACTION_OF_H * h / dt,
     )

@@ -30,7 +30,7 @@ from sim.sph.boundary import (
 )
 from sim.sph.colour import colour_field
 from sim.sph.constraints import add_rows, project_pairs, velocity_from_positions
-from sim.sph.eos import EOS, EOS_NAMES, pressure
+from sim.sph.eos import EOS, EOS_NAMES, apply_eos
 from sim.sph.forces import (
     KERNEL_NAMES,
     Kernel,
@@ -54,7 +54,7 @@ from sim.sph.grid import (
     gather_rows,
 )
 from sim.sph.kernels import kernel_constants, wendland_constants
-from sim.sph.lattice import hcp_fill
+from sim.sph.lattice import hcp_fill, hcp_points
 from sim.state import (
     BodyStates,
     ColourField,
@@ -161,26 +161,24 @@ class Simulation:
         self._build_bullet_and_solids()
         # --- fluid: water volumes filled with the HCP lattice of eq. (5), fitted to each volume;
         # each particle's mass is rho0 times the volume it fills (the volume less the solids in it)
-        xs, vs, ms, rhos = [], [], [], []
+        xs, vs, ms, tops = [], [], [], []
         kernel = KERNEL_NAMES[scene.fluid.kernel]
         for i, w in enumerate(scene.water):
             pts, mass = self._fill_water(i, w)
             xs.append(pts)
             vs.append(np.tile(np.asarray(w.velocity, dtype=np.float64), (pts.shape[0], 1)))
             ms.append(np.full(pts.shape[0], mass))
-            # the continuity density starts hydrostatic (the water's own column above each
-            # particle), so that a fluid at rest starts at rest; the summation density needs none
-            depth = max(w.max[2], w.min[2]) - pts[:, 2]
-            rhos.append(hydrostatic_density(depth if kernel == Kernel.WENDLAND else 0.0 * depth,
-                                            scene, p))
+            # hydrostatic below the volume's top if it rests on the floor or the ground (its
+            # bottom within a spacing of the lowest solid); a volume in the air falls freely,
+            # without pressure
+            rests = w.min[2] <= self._lowest_z + scene.fluid.spacing
+            tops.append(np.full(pts.shape[0], w.max[2] if rests else -np.inf))
         x = np.ascontiguousarray(np.concatenate(xs))
         v = np.ascontiguousarray(np.concatenate(vs))
         n = x.shape[0]
         self.initial_particles = n
-        rho = np.ascontiguousarray(np.concatenate(rhos))
-        pres = np.array([pressure(r, int(EOS_NAMES[scene.fluid.eos]), p.rho0, p.stiffness,
-                                  scene.fluid.gamma) for r in rho]) if n else np.zeros(0)
-        self.state = FluidState(x=x, v=v, rho=rho, p=pres, ids=np.arange(n, dtype=np.int64),
+        self.state = FluidState(x=x, v=v, rho=np.full(n, p.rho0), p=np.zeros(n),
+                                ids=np.arange(n, dtype=np.int64),
                                 m=np.ascontiguousarray(np.concatenate(ms)))
         self.water_mass = tuple(float(a.sum()) for a in ms)  # kg per [[water]] volume
         # --- LP grid over the domain
@@ -190,6 +188,7 @@ class Simulation:
         self.kernel = kernel
         # the walls' kernel terms (sim.sph.boundary.wall_table) are those of Wendland C2
         self._wall_terms = kernel == Kernel.WENDLAND and bool(self.walls.closed.any())
+        self._wall_friction = 0.0  # free-slip walls (no viscosity against the mirror)
         self._no_walls = self.walls._replace(surface=-1, closed=np.zeros(5, dtype=np.bool_))
         self.constants = SPHConstants(
             h=p.h, c_poly6=c_poly6, c_spiky_grad=c_spiky, c_visc_lap=c_visc,
@@ -200,6 +199,13 @@ class Simulation:
         self._k_nbr = max(64, int(1.5 * scene.fluid.neighbours) + 16)
         self._alloc(n)
         self._relax_initial()
+        if kernel == Kernel.WENDLAND:
+            # the continuity density starts hydrostatic (each volume's own column above each
+            # particle), so that water at rest starts at rest; the summation density needs none
+            top = np.concatenate(tops)[self.state.ids]
+            self.state.rho = hydrostatic_density(np.maximum(top - self.state.x[:, 2], 0.0), scene, p)
+            apply_eos(self.state.rho, self.state.p, int(EOS_NAMES[scene.fluid.eos]), p.rho0,
+                      p.stiffness, scene.fluid.gamma)
         # --- time: frames every 1/fps, each an integer number of equal steps no longer than dt
         self.frame_interval = 1.0 / scene.run.fps
         self.steps_per_frame = max(1, math.ceil(self.frame_interval / p.dt - 1e-9))
@@ -213,6 +219,10 @@ class Simulation:
         self._frame_rigid: list = []
         self._surface_impulse = np.zeros((len(self.surfaces), 3))
         self.phase_seconds: dict[str, float] = {}  # wall seconds spent in each phase of step()
+        # set track_energy to sum, in constraint_dissipation (J), the kinetic energy the
+        # constraints remove each step (an O(N) pass more per step; off by default)
+        self.track_energy = False
+        self.constraint_dissipation = 0.0
 
     # ------------------------------------------------------------------ set-up
     @property
@@ -329,7 +339,13 @@ class Simulation:
         where = f"{self._src}: water[{i}] (min = {list(w.min)}, max = {list(w.max)})"
         if np.any(hi <= lo):
             raise SceneError(f"{where} lies outside the domain: expected a volume inside it")
-        pts, pitch = hcp_fill(lo, hi, p.r)
+        if self.scene.fluid.coupling == "bullet":
+            # Bullet's spheres must not start overlapping each other or a wall: the paper's own
+            # lattice, every sphere inside the box, as many as fit (the mass still fills it all)
+            pts = hcp_points(lo, hi, p.r)
+            pitch = np.array([2.0, math.sqrt(3.0), 2.0 * math.sqrt(6.0) / 3.0]) * p.r
+        else:
+            pts, pitch = hcp_fill(lo, hi, p.r)
         for face, closed in zip(WALL_FACES, self.walls.closed, strict=True):
             if closed:
                 ax = WALL_AXIS[face]
@@ -387,7 +403,7 @@ class Simulation:
         if st.n == 0:
             return
         zeros = np.zeros(st.n)
-        relax = self.kernel == Kernel.WENDLAND
+        relax = self.kernel == Kernel.WENDLAND and self.scene.fluid.coupling != "bullet"
         for it in range(INITIAL_RELAXATION_PASSES):
             if it % 10 == 0:
                 self._sort()
@@ -407,6 +423,16 @@ class Simulation:
             if moved == 0 and (not relax or it >= INITIAL_SHIFT_PASSES):
                 break
         self._slots.count[:] = 0
+        if relax:  # the fluid's own concentration, which the first step's wall terms read
+            self._sort()
+            self._neighbours()
+            concentration(st.x, st.m, st.rho, self._nbr, self._nbr_count, self.constants,
+                          self._conc, self._grad_conc)
+        # back in id order, as the set-up left them (the Bullet coupling maps ids to spheres)
+        order = np.argsort(st.ids, kind="stable")
+        for name in ("x", "v", "rho", "p", "m", "ids"):
+            setattr(st, name, np.ascontiguousarray(getattr(st, name)[order]))
+        self._conc[:] = self._conc[order]
 
     def _alloc(self, n: int) -> None:
         k = self._k_nbr
@@ -457,6 +483,9 @@ class Simulation:
             arr = getattr(st, name)
             setattr(st, name, self._tmp1)
             self._tmp1 = arr
+        # the last step's concentration, which the next step's wall terms read first
+        gather(self._conc, self._order, self._tmp1)
+        self._conc, self._tmp1 = self._tmp1, self._conc
         gather(self._cell, self._order, self._cell_sorted)
 
     def _neighbours(self) -> None:
@@ -492,6 +521,8 @@ class Simulation:
         # 5. integrate: predicted velocities and positions
         predict(st.x, st.v, self._a, dt, self._xp)
         t4 = clock()
+        if self.track_energy:
+            ke_free = 0.5 * float(np.dot(st.m, (st.v * st.v).sum(axis=1)))
         # 6. constraints: sphere non-penetration between particles, then against every solid
         jscale = np.multiply(st.m, 1.0 / dt, out=self._jscale)
         for _ in range(self.scene.fluid.iterations):
@@ -502,6 +533,9 @@ class Simulation:
                            jscale, self._slots)
         velocity_from_positions(st.x, self._xp, 1.0 / dt, st.v)
         st.x, self._xp = self._xp, st.x
+        if self.track_energy:
+            # the kinetic energy the constraints took (each projection is an inelastic collision)
+            self.constraint_dissipation += ke_free - 0.5 * float(np.dot(st.m, (st.v * st.v).sum(axis=1)))
         t5 = clock()
         # impulses of this step
         m = count_contacts(self._slots)
@@ -538,18 +572,20 @@ class Simulation:
         # density by the continuity equation (with delta-SPH diffusion), EOS
         density_rate(st.x, st.v, st.m, st.rho, self._nbr, self._nbr_count, k, self._drho)
         if wall_terms:
-            wall_density_rate(st.x, st.v, st.rho, self.walls, h, self._drho, self._slots)
+            wall_density_rate(st.x, st.v, st.rho, self.walls, h, self._conc, self._drho,
+                              self._slots)
         integrate_density(st.rho, self._drho, dt, k, st.p)
         # forces: symmetric pressure (eq. 3) with the corrected kernel gradient, viscosity,
         # gravity; the walls' pressure
         wall_normalisation(st.x, self.walls if wall_terms else self._no_walls, h, self._wall_norm)
         gradient_correction(st.x, st.m, st.rho, self._nbr, self._nbr_count, k, self._wall_norm,
-                            self._corr)
+                            self._corr, self._conc)
         wendland_accelerations(st.x, st.v, st.m, st.rho, st.p, self._nbr, self._nbr_count, k,
                                self._corr, self._a)
         if wall_terms:
-            wall_pressure_force(st.x, st.m, st.rho, st.p, self.walls, h, self.scene.gravity, dt,
-                                self._a, self._slots)
+            wall_pressure_force(st.x, st.v, st.m, st.rho, st.p, self.walls, h, self.scene.gravity,
+                                k.nu * self._wall_friction, dt, self._conc, self._a,
+                                self._slots)
 
     def _step_rigid(self, keys: np.ndarray, vec: np.ndarray) -> None:
         nb = len(self.scene.bodies)
@@ -595,7 +631,9 @@ class Simulation:
             st.p = st.p[keep].copy()
             st.ids = st.ids[keep].copy()
             st.m = st.m[keep].copy()
+            conc = self._conc[keep]
             self._shrink(st.n)
+            self._conc[:] = conc
         if vmax2 > self.params.runaway_speed**2:
             msg = (f"numerical blow-up at t = {self.time:.6g} s (step {self.step_count}): a "
                    f"particle reached {math.sqrt(vmax2):.4g} m/s, more than "

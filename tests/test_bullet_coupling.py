@@ -1,6 +1,7 @@
 """The paper's coupling (every particle a Bullet sphere) against the default constraints mode."""
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -42,8 +43,9 @@ def test_refuses_more_particles_than_it_takes(monkeypatch) -> None:
     monkeypatch.setattr(bc, "MAX_BULLET_PARTICLES", 100)
     with pytest.raises(SceneError, match="fluid.coupling") as err:
         BulletSimulation(_drop("bullet", spacing=0.04), threads=1)
-    with Simulation(_drop("constraints", spacing=0.04)) as sim:
-        assert str(sim.initial_particles) in str(err.value) and sim.initial_particles > 100
+    # the message says how many particles the scene makes (more than the bound)
+    said = re.search(r"(\d+) particles", str(err.value))
+    assert said and int(said.group(1)) > 100
 
 
 def test_logged_impulses_are_the_momentum_the_fluid_lost(monkeypatch) -> None:
@@ -60,33 +62,40 @@ def test_logged_impulses_are_the_momentum_the_fluid_lost(monkeypatch) -> None:
         "water": [{"min": [0.1, 0, 0], "max": [0.3, 0.2, 0.1], "velocity": [1.0, -0.5, 0.0]}],
     })
     with make_simulation(scene, threads=1) as sim:
-        m, g = sim.params.mass, np.array(scene.gravity)
+        g = np.array(scene.gravity)
         frames = list(sim.frames())
     friction = 0.0
     for a, b in zip(frames, frames[1:], strict=False):
         assert b.stats.particles == a.stats.particles
-        dp = m * (b.fluid.v.sum(axis=0) - a.fluid.v.sum(axis=0))
+        m = b.fluid.m[:, None]  # the particles' own masses (one volume: all equal)
+        dp = (m * b.fluid.v).sum(axis=0) - (m * a.fluid.v).sum(axis=0)
         j = b.contacts.impulse.sum(axis=0)
-        expected = m * b.stats.particles * g * sim.frame_interval - j
+        expected = m.sum() * g * sim.frame_interval - j
         assert np.all(np.abs(dp - expected) < 1e-9 * (np.abs(j).sum() + 1e-3)), (b.index, dp, expected)
         floor = b.contacts.face == 4
         friction += np.abs(b.contacts.impulse[floor, :2]).sum()
     assert friction > 0.01  # the floor did take tangential impulse: friction was on
 
 
-def _floor_run(coupling: str) -> tuple[float, float, int]:
-    """(floor impulse over the run, M g T, index of the first frame with floor contacts)."""
+def _floor_run(coupling: str) -> tuple[float, float, int, int]:
+    """(floor impulse over the run, M g T, index of the first frame with floor contacts, the
+    frame in which free fall brings the lowest particle down to r above the floor)."""
     with make_simulation(_drop(coupling), threads=1) as sim:
+        fall = float(sim.state.x[:, 2].min()) - sim.params.r
+        landing = math.ceil(math.sqrt(2.0 * fall / G) / sim.frame_interval)
         walls = sim.surface_names.index("walls")
         total, first = 0.0, None
         for f in sim.frames():
             c = f.contacts
             jz = -c.impulse[(c.surface == walls) & (c.face == 4), 2].sum()  # face 4: the floor
             total += jz
-            if first is None and jz > 0.0:
+            # the first frame in which the floor carries a real share of the weight (1% of the
+            # frame's M g dt; the default mode's wall terms ramp in over the last fraction of a
+            # spacing before contact, with ~1e-5 of it)
+            if first is None and jz > 0.01 * float(sim.state.m.sum()) * G * sim.frame_interval:
                 first = f.index
-        weight_time = sim.params.mass * sim.initial_particles * G * sim.time
-    return total, weight_time, first
+        weight_time = float(sim.state.m.sum()) * G * sim.time
+    return total, weight_time, first, landing
 
 
 def test_floor_impulse_matches_the_constraints_mode() -> None:
@@ -95,15 +104,16 @@ def test_floor_impulse_matches_the_constraints_mode() -> None:
     # M g T in any momentum-conserving solver, whatever the impact looks like: the two modes'
     # transients differ (hard Bullet spheres keep the HCP lattice; the constraints let pairs
     # overlap to 0.8 spacing, so the water sinks further and rings longer), and what is left is
-    # the momentum still moving at T. Measured: bullet 0.9996, constraints 0.9976 of M g T (0.2% apart).
+    # the momentum still moving at T. Measured: bullet 1.0000, constraints 1.0010 of M g T (0.1% apart).
     # Asserted: the two agree within 10% (the issue's bound) and each is within 3% of M g T
     # (the settling residual).
-    jb, wt, first_b = _floor_run("bullet")
-    jc, wt_c, first_c = _floor_run("constraints")
+    jb, wt, first_b, landing_b = _floor_run("bullet")
+    jc, wt_c, first_c, landing_c = _floor_run("constraints")
     assert wt == pytest.approx(wt_c, rel=1e-12)
     assert jb == pytest.approx(jc, rel=0.10)
     assert jb == pytest.approx(wt, rel=0.03)
     assert jc == pytest.approx(wt, rel=0.03)
-    # both hit the floor in the frame where free fall brings the bottom layer down: t = 0.090 s
-    hit = math.sqrt(2 * DROP / G)
-    assert first_b == first_c == math.ceil(hit * 50)
+    # both hit the floor in the frame where free fall brings their bottom layer down (the bullet
+    # mode's lattice keeps every sphere inside the volume, the default's fills it to the faces)
+    assert first_b == landing_b
+    assert first_c == landing_c

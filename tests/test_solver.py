@@ -71,17 +71,40 @@ def test_colour_field_is_one_inside_and_zero_outside() -> None:
 
 
 def test_rest_lattice_has_rest_density_and_no_pressure() -> None:
-    # the density sum is calibrated on the HCP lattice: an interior particle at rest has rho0
-    with Simulation(_scene(fluid={"spacing": 0.02})) as sim:
-        sim._sort()
-        sim._neighbours()
-        from sim.sph.forces import density_pressure
+    # "paper": the poly6 density sum is calibrated on the HCP lattice: an interior particle of
+    # the lattice at rest has rho0 (to round-off), and no pressure
+    from scipy.spatial import cKDTree
 
-        st = sim.state
-        density_pressure(st.x, sim._nbr, sim._nbr_count, sim.constants, st.rho, st.p)
-        core = np.all((st.x > 0.1) & (st.x < [0.3, 0.3, 0.1]), axis=1)
-        assert np.allclose(st.rho[core], sim.params.rho0, rtol=1e-9)
-        assert np.allclose(st.p[core], 0.0, atol=1e-6 * sim.params.stiffness)
+    from sim.sph.forces import density_pressure
+    from sim.sph.lattice import hcp_points
+
+    with Simulation(_scene(fluid={"spacing": 0.02, "kernel": "paper"})) as sim:
+        x = hcp_points((0, 0, 0), (0.4, 0.4, 0.2), sim.params.r)
+        lists = cKDTree(x).query_ball_point(x, sim.params.h * (1 - 1e-12))
+        k = max(len(q) for q in lists)
+        nbr = np.zeros((x.shape[0], k), dtype=np.int32)
+        count = np.zeros(x.shape[0], dtype=np.int32)
+        for i, q in enumerate(lists):
+            q = [j for j in q if j != i]
+            nbr[i, : len(q)] = q
+            count[i] = len(q)
+        m = np.full(x.shape[0], sim.params.mass)
+        rho, p = np.zeros(x.shape[0]), np.zeros(x.shape[0])
+        density_pressure(x, m, nbr, count, sim.constants, rho, p)
+        core = np.all((x > [0.1, 0.1, 0.05]) & (x < [0.3, 0.3, 0.15]), axis=1)
+        assert core.sum() > 50
+        assert np.allclose(rho[core], sim.params.rho0, rtol=1e-9)
+        assert np.allclose(p[core], 0.0, atol=1e-6 * sim.params.stiffness)
+
+
+def test_water_starts_hydrostatic() -> None:
+    # "wendland": the density is carried by the continuity equation, so it is set at the start:
+    # each particle's pressure by the EOS is rho0 g times its depth below the volume's top (to
+    # round-off), so that water at rest starts at rest
+    with Simulation(_scene(fluid={"spacing": 0.02})) as sim:
+        st, p = sim.state, sim.params
+        depth = 0.2 - st.x[:, 2]
+        assert np.allclose(st.p, p.rho0 * 9.81 * depth, rtol=1e-9, atol=1e-9 * p.stiffness)
 
 
 def _ramp_obj(path, *, n: int = 12, size: float = 0.6, drop: float = 0.15) -> None:
@@ -128,9 +151,9 @@ def test_water_runs_down_a_terrain_mesh_without_penetrating(tmp_path) -> None:
             total += c.impulse.sum(axis=0)
         # the water pressed on the ramp, and a free-slip contact pushes along the normal only:
         # the impulse is parallel to the ramp's normal (0.25, 0, 1), but for the few contacts on the
-        # mesh's open edges (pushed along the edge pseudo-normal): 0.1%
+        # mesh's open edges (pushed along the edge pseudo-normal): measured 0.14%, asserted 0.3%
         assert total[2] < 0
-        assert total[0] / total[2] == pytest.approx(0.25, rel=1e-3)
+        assert total[0] / total[2] == pytest.approx(0.25, rel=3e-3)
         assert abs(total[1]) < 1e-3 * abs(total[2])
         # and it moved downhill
         assert f.fluid.v[:, 0].mean() > 0.1

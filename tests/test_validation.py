@@ -34,16 +34,15 @@ def dam_break_front():
     assert scene.water[0].max[2] == pytest.approx(a)  # square column, n^2 = 1
     with Simulation(scene) as sim:
         t, z, momentum, impulse_log = [], [], [], np.zeros(3)
-        m = sim.params.mass
         for frame in sim.frames():
+            m = frame.fluid.m[:, None]
             # the front is the leading edge of the water: the foremost sphere's front
             t.append(frame.time * math.sqrt(G / a))
             z.append((frame.fluid.x[:, 0].max() + sim.params.r) / a)
-            momentum.append(m * frame.fluid.v.sum(axis=0))
+            momentum.append((m * frame.fluid.v).sum(axis=0))
             impulse_log += frame.contacts.impulse.sum(axis=0)
-            n = frame.stats.particles
         assert sim.lost == 0
-        budget = dict(p0=momentum[0], p1=momentum[-1], log=impulse_log, weight=m * n * G,
+        budget = dict(p0=momentum[0], p1=momentum[-1], log=impulse_log, weight=float(m.sum()) * G,
                       t=sim.time, total=sim.surface_impulse.sum(axis=0))
     return np.array(t), np.array(z), budget
 

@@ -341,13 +341,18 @@ def compact_contacts(slots: ContactSlots, cells: np.ndarray, keys: np.ndarray,
 #     C(d) = integral of W over the half-space (the wall's share of the concentration)
 #     T_n(d), T_t(d) = -integral of F s_n^2, -integral of F s_t^2 over it (F = W'(r)/r), the
 #                      half-space's share of the kernel's normalisation, normal and along the wall
-# give a_i += (2 p_i / rho_i) A n - (T_n (g.n) n + T_t (g - (g.n) n)), n the wall's normal into
-# the fluid, and the wall takes the opposite impulse. Tabulated for the Wendland C2 kernel.
+# give a_i += ((2 p_i / rho_i) A - T_n g.n) n, n the wall's normal into the fluid, and the wall
+# takes the opposite impulse; T_n also enters the kernel gradient correction's matrix (along the
+# wall, the correction restores the cut kernel itself). Tabulated for the Wendland C2 kernel.
 WALL_TABLE_SIZE = 513
+# the wall terms ramp in as a particle's concentration with the walls' share (1 in water touching
+# a wall) goes from WALL_CONTACT_LOW to WALL_CONTACT_HIGH
+WALL_CONTACT_LOW = 0.8
+WALL_CONTACT_HIGH = 0.95
 
 
 def wall_table(h: float) -> np.ndarray:
-    """(WALL_TABLE_SIZE, 4): A, C, T_n, T_t of the Wendland C2 kernel of support h at d = k h /
+    """(WALL_TABLE_SIZE, 5): A, C, T_n, T_t, J of the Wendland C2 kernel of support h at d = k h /
     (WALL_TABLE_SIZE - 1); by quadrature of the plane integrals (half-space = planes z >= d)."""
     from sim.sph.kernels import wendland_constants
 
@@ -368,26 +373,45 @@ def wall_table(h: float) -> np.ndarray:
     tn = 2.0 * np.pi * tail(r * r * w)  # -int F z^2 = 2 pi int_d^h z^2 W(z) dz
     k_ = tail(plane_k)
     tt = 0.5 * (k_ - tn)
+    j_ = -2.0 * np.pi * tail(w)  # integral of F = W'/r over the half-space
     d = np.linspace(0.0, h, WALL_TABLE_SIZE)
-    return np.ascontiguousarray(np.stack([np.interp(d, r, f) for f in (a_, c_, tn, tt)], axis=1))
+    return np.ascontiguousarray(np.stack([np.interp(d, r, f) for f in (a_, c_, tn, tt, j_)],
+                                         axis=1))
 
 
 @njit(cache=True, fastmath=True, inline="always")
 def _wall_lookup(table, d: float, h: float):
-    """A, C, T_n, T_t at distance d (linear interpolation; zero beyond h)."""
+    """A, C, T_n, T_t, J at distance d (linear interpolation; zero beyond h)."""
     u = max(d, 0.0) / h * (table.shape[0] - 1)
     k = int(u)
     if k >= table.shape[0] - 1:
-        return 0.0, 0.0, 0.0, 0.0
+        return 0.0, 0.0, 0.0, 0.0, 0.0
     f = u - k
-    return ((1 - f) * table[k, 0] + f * table[k + 1, 0], (1 - f) * table[k, 1] + f * table[k + 1, 1],
-            (1 - f) * table[k, 2] + f * table[k + 1, 2], (1 - f) * table[k, 3] + f * table[k + 1, 3])
+    g = 1.0 - f
+    return (g * table[k, 0] + f * table[k + 1, 0], g * table[k, 1] + f * table[k + 1, 1],
+            g * table[k, 2] + f * table[k + 1, 2], g * table[k, 3] + f * table[k + 1, 3],
+            g * table[k, 4] + f * table[k + 1, 4])
 
 
 @njit(cache=True, parallel=True, fastmath=True)
-def _wall_terms(x, v, m, rho, p, wlo, whi, wsurf, wclosed, table, h, gap, gx, gy, gz, dt, drho, a,
-                conc, grad_conc, s_count, s_key, s_imp, s_pt, s_nrm):
+def _wall_terms(x, v, m, rho, p, wlo, whi, wsurf, wclosed, table, h, gap, gx, gy, gz, nu, dt, drho,
+                a, conc, grad_conc, fluid_conc, s_count, s_key, s_imp, s_pt, s_nrm):
+    gated = fluid_conc.shape[0] > 0
     for i in prange(x.shape[0]):
+        # the mirror stands in for water only where the water reaches the wall: the particle's own
+        # concentration and the walls' share then make up a whole kernel; a parcel still a gap
+        # away (falling onto the floor, running at a wall) sees no wall yet
+        gate = 1.0
+        if gated:
+            c = fluid_conc[i]
+            for face in range(5):
+                if wclosed[face]:
+                    ax = face // 2 if face < 4 else 2
+                    d = x[i, ax] - wlo[ax] if (face == 4 or face % 2 == 0) else whi[ax] - x[i, ax]
+                    c += _wall_lookup(table, d - gap, h)[1]
+            gate = min(max((c - WALL_CONTACT_LOW) / (WALL_CONTACT_HIGH - WALL_CONTACT_LOW), 0.0), 1.0)
+            if gate == 0.0:
+                continue
         for face in range(5):
             if not wclosed[face]:
                 continue
@@ -400,10 +424,10 @@ def _wall_terms(x, v, m, rho, p, wlo, whi, wsurf, wclosed, table, h, gap, gx, gy
                 sgn = -1.0
             if d - gap >= h:
                 continue
-            aw, cw, tn, tt = _wall_lookup(table, d - gap, h)
+            aw, cw, tn, _, jw = _wall_lookup(table, d - gap, h)
             if drho.shape[0]:
                 # continuity with the mirrored velocity: approaching the wall compresses
-                drho[i] += -2.0 * rho[i] * sgn * v[i, ax] * aw
+                drho[i] += -2.0 * gate * rho[i] * sgn * v[i, ax] * aw
             if conc.shape[0]:
                 # the wall's share of the concentration and of its gradient (towards the wall)
                 conc[i] += cw
@@ -411,10 +435,16 @@ def _wall_terms(x, v, m, rho, p, wlo, whi, wsurf, wclosed, table, h, gap, gx, gy
             if a.shape[0]:
                 # (p_i + p_mirror) / rho_i over the half-space, p_mirror = p_i + rho g.(y - x_i)
                 gn = sgn * (gx if ax == 0 else (gy if ax == 1 else gz))  # g . n
-                an = 2.0 * p[i] / rho[i] * aw - tn * gn
-                fx = -tt * gx
-                fy = -tt * gy
-                fz = -tt * gz
+                an = gate * (2.0 * p[i] / rho[i] * aw - tn * gn)
+                # no-slip (nu > 0): the mirror moves against the particle along the wall, so the
+                # viscosity (Morris) of the half-space brakes the tangential velocity,
+                # 4 nu J v_t (J < 0); the walls are free-slip by default (nu = 0). The mirror's
+                # pressure gradient along the wall (T_t g) is not applied: the gradient
+                # correction restores it from the fluid's own neighbours (wall_normalisation)
+                fr = 4.0 * gate * nu * jw
+                fx = fr * v[i, 0] if ax != 0 else 0.0
+                fy = fr * v[i, 1] if ax != 1 else 0.0
+                fz = fr * v[i, 2] if ax != 2 else 0.0
                 if ax == 0:
                     fx = sgn * an
                 elif ax == 1:
@@ -432,11 +462,11 @@ def _wall_terms(x, v, m, rho, p, wlo, whi, wsurf, wclosed, table, h, gap, gx, gy
 
 
 def wall_density_rate(x: np.ndarray, v: np.ndarray, rho: np.ndarray, walls: Walls, h: float,
-                      drho: np.ndarray, slots: ContactSlots) -> None:
+                      fluid_conc: np.ndarray, drho: np.ndarray, slots: ContactSlots) -> None:
     """drho += the continuity equation's share of the closed walls within h (mirrored velocity)."""
     z = np.zeros((0, 3))
     _wall_terms(x, v, rho, rho, rho, walls.lo, walls.hi, walls.surface, walls.closed, walls.table,
-                h, walls.gap, 0.0, 0.0, 0.0, 0.0, drho, z, z[:, 0], z, slots.count, slots.key,
+                h, walls.gap, 0.0, 0.0, 0.0, 0.0, 0.0, drho, z, z[:, 0], z, fluid_conc, slots.count, slots.key,
                 slots.impulse, slots.point, slots.normal)
 
 
@@ -453,14 +483,16 @@ def _wall_normalisation(x, wlo, whi, wclosed, table, h, gap, out):
             d = x[i, ax] - wlo[ax] if (face == 4 or face % 2 == 0) else whi[ax] - x[i, ax]
             if d - gap >= h:
                 continue
-            _, _, tn, tt = _wall_lookup(table, d - gap, h)
-            for b in range(3):
-                out[i, b] += tn if b == ax else tt
+            _, _, tn, _, _ = _wall_lookup(table, d - gap, h)
+            out[i, ax] += tn
 
 
 def wall_normalisation(x: np.ndarray, walls: Walls, h: float, out: np.ndarray) -> None:
-    """out (N,3): the diagonal of the closed walls' share of the kernel normalisation matrix
-    (T_n along each wall's normal, T_t along it); zero without walls."""
+    """out (N,3): the closed walls' share of the kernel normalisation matrix along their normals
+    (T_n; diagonal, the walls are the domain's axis-aligned faces); zero without walls. Along a
+    wall the share is left out: the gradient correction then makes up the cut kernel from the
+    particles' own neighbours, so that the water along a side wall is carried by the water below
+    it (pair forces, momentum exchanged within the fluid, down to the floor), not by the wall."""
     if walls.surface < 0 or not walls.closed.any():
         out[:] = 0.0
         return
@@ -473,16 +505,18 @@ def wall_concentration(x: np.ndarray, walls: Walls, h: float, conc: np.ndarray,
     z = np.zeros((0, 3))
     e = empty_slots(0)
     _wall_terms(x, x, z[:, 0], z[:, 0], z[:, 0], walls.lo, walls.hi, walls.surface, walls.closed,
-                walls.table, h, walls.gap, 0.0, 0.0, 0.0, 0.0, z[:, 0], z, conc, grad_conc,
-                e.count, e.key, e.impulse, e.point, e.normal)
+                walls.table, h, walls.gap, 0.0, 0.0, 0.0, 0.0, 0.0, z[:, 0], z, conc, grad_conc,
+                z[:, 0], e.count, e.key, e.impulse, e.point, e.normal)
 
 
-def wall_pressure_force(x: np.ndarray, m: np.ndarray, rho: np.ndarray, p: np.ndarray,
-                        walls: Walls, h: float, gravity, dt: float, a: np.ndarray,
-                        slots: ContactSlots) -> None:
-    """a += the pressure force of the closed walls within h on every particle (the half-space
-    integral above); the wall's opposite impulse over the step, -m a_wall dt, is logged in slots."""
+def wall_pressure_force(x: np.ndarray, v: np.ndarray, m: np.ndarray, rho: np.ndarray,
+                        p: np.ndarray, walls: Walls, h: float, gravity, nu: float, dt: float,
+                        fluid_conc: np.ndarray, a: np.ndarray, slots: ContactSlots) -> None:
+    """a += the force of the closed walls within h on every particle: the pressure of the
+    half-space behind them (the integrals above) and its viscosity against the particle's
+    velocity along the wall (no-slip); the wall's opposite impulse over the step, -m a_wall dt,
+    is logged in slots."""
     z = np.zeros((0, 3))
-    _wall_terms(x, x, m, rho, p, walls.lo, walls.hi, walls.surface, walls.closed, walls.table, h,
-                walls.gap, gravity[0], gravity[1], gravity[2], dt, z[:, 0], a, z[:, 0], z,
+    _wall_terms(x, v, m, rho, p, walls.lo, walls.hi, walls.surface, walls.closed, walls.table, h,
+                walls.gap, gravity[0], gravity[1], gravity[2], nu, dt, z[:, 0], a, z[:, 0], z, fluid_conc,
                 slots.count, slots.key, slots.impulse, slots.point, slots.normal)

@@ -166,7 +166,7 @@ def density_rate(x: np.ndarray, v: np.ndarray, m: np.ndarray, rho: np.ndarray, n
 @njit(cache=True, parallel=True, fastmath=True)
 def gradient_correction(x: np.ndarray, m: np.ndarray, rho: np.ndarray, nbr: np.ndarray,
                         nbr_count: np.ndarray, k: SPHConstants, wall_part: np.ndarray,
-                        corr: np.ndarray) -> None:
+                        corr: np.ndarray, conc: np.ndarray) -> None:
     """Kernel gradient correction (Bonet & Lok 1999): corr[i] (the 6 components xx yy zz xy xz yz)
     = L_i = M_i^-1, M_i = sum_j (m_j/rho_j) (x_j - x_i) (x) grad_i W_ij plus the walls' share
     wall_part[i] (the same integral over the half-space behind each wall within h), so that
@@ -174,11 +174,14 @@ def gradient_correction(x: np.ndarray, m: np.ndarray, rho: np.ndarray, nbr: np.n
     uncorrected Wendland gradient of a particle glass is a few percent off (a settled tank's
     pressure slope 0.96 rho g). Where M_i is far from the identity (the free surface: det < 0.5,
     or an eigen-direction below 0.4) L_i = I: no correction where the estimate is not to be
-    trusted."""
+    trusted. Also the particle concentration C_i = sum_j (m_j/rho_j) W_ij (self included) into
+    conc (N,)."""
     h = k.h
     cw = k.c_wendland_grad
+    c_w = -cw * h * h / 20.0
     for i in prange(x.shape[0]):
         xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
+        c = m[i] / rho[i] * c_w
         mxx = wall_part[i, 0]
         myy = wall_part[i, 1]
         mzz = wall_part[i, 2]
@@ -190,13 +193,17 @@ def gradient_correction(x: np.ndarray, m: np.ndarray, rho: np.ndarray, nbr: np.n
             dx = xi - x[j, 0]
             dy = yi - x[j, 1]
             dz = zi - x[j, 2]
-            f = -m[j] / rho[j] * grad_w_wendland_scalar(np.sqrt(dx * dx + dy * dy + dz * dz), h, cw)
+            r = np.sqrt(dx * dx + dy * dy + dz * dz)
+            vj = m[j] / rho[j]
+            c += vj * w_wendland(r, h, c_w)
+            f = -vj * grad_w_wendland_scalar(r, h, cw)
             mxx += f * dx * dx
             myy += f * dy * dy
             mzz += f * dz * dz
             mxy += f * dx * dy
             mxz += f * dx * dz
             myz += f * dy * dz
+        conc[i] = c
         # inverse of the symmetric 3x3 by cofactors
         c00 = myy * mzz - myz * myz
         c01 = mxz * myz - mxy * mzz
