@@ -413,6 +413,9 @@ class Simulation:
                               self._conc, self._grad_conc)
                 if self._wall_terms:
                     wall_concentration(st.x, self.walls, p.h, self._conc, self._grad_conc)
+                # only the particles within h of a closed wall (the dent is there): the free
+                # surfaces stay where the volume put them
+                self._grad_conc[~self._near_closed_wall(st.x, p.h)] = 0.0
                 shift_particles(st.x, self._conc, self._grad_conc,
                                 INITIAL_SHIFTING * p.h * p.h, SHIFT_LIMIT * 2.0 * p.r)
             moved = project_pairs(st.x, self._nbr, self._nbr_count, p.contact_distance,
@@ -433,6 +436,18 @@ class Simulation:
         for name in ("x", "v", "rho", "p", "m", "ids"):
             setattr(st, name, np.ascontiguousarray(getattr(st, name)[order]))
         self._conc[:] = self._conc[order]
+
+    def _near_closed_wall(self, x: np.ndarray, d: float) -> np.ndarray:
+        """Mask of the points nearer than d to a closed wall of the domain."""
+        near = np.zeros(x.shape[0], dtype=bool)
+        for face, closed in zip(WALL_FACES, self.walls.closed, strict=True):
+            if closed:
+                ax = WALL_AXIS[face]
+                if face in ("x-", "y-", "floor"):
+                    near |= x[:, ax] - self.domain_lo[ax] < d
+                else:
+                    near |= self.domain_hi[ax] - x[:, ax] < d
+        return near
 
     def _alloc(self, n: int) -> None:
         k = self._k_nbr

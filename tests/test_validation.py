@@ -82,3 +82,18 @@ def test_impulse_log_balances_the_fluid_momentum(dam_break_front) -> None:
     scale = b["weight"] * b["t"]
     assert np.allclose(change, gravity - b["log"], atol=1e-9 * scale, rtol=0)
     assert np.allclose(b["log"], b["total"], atol=1e-9 * scale, rtol=0)
+
+
+@pytest.mark.validation
+def test_lobovsky_first_impact_on_the_far_wall() -> None:
+    # Lobovsky et al. (2014), H = 300 mm, sensor 1 (far wall, 3 mm up): the water first reaches
+    # it within 5% of the measured time (the bound; measured +3.5% at spacing 0.0125, by
+    # the SPH pressure there and by the wall's logged impulse alike: a 3D dam break that does not
+    # run slower than the experiment). The peak is an acoustic spike of the weakly compressible
+    # fluid (c0 = 10 v_max): compared in the README, not asserted
+    from lobovsky_case import experiment, run
+
+    t_impact, _, _ = experiment()
+    out = run(0.0125)
+    assert out["sph_impact_T"] == pytest.approx(t_impact, rel=0.05)
+    assert out["wall_impact_T"] == pytest.approx(t_impact, rel=0.05)

@@ -28,7 +28,7 @@ from sim.sph.kernels import (
 # particle shifting: no shift where the concentration is below SHIFT_FREE (free spray), only the
 # part tangent to the surface within SHIFT_SURFACE_BAND of full concentration
 SHIFT_FREE = 0.55
-SHIFT_SURFACE_BAND = 0.05
+SHIFT_SURFACE_BAND = 0.02
 
 
 class Kernel(IntEnum):
