@@ -16,7 +16,7 @@ from sim.scene import parse_scene
 from sim.solver import Simulation
 
 
-def dam_break(particles: int):
+def dam_break(particles: int, kernel: str = "wendland"):
     """A 3D dam break (column 1 x 1 x 2 in units of a, tank 4a long) holding ~`particles`."""
     # HCP holds sqrt(2)/spacing^3 particles per m^3; the column is a x a x 2a with a = 0.5 m
     a = 0.5
@@ -24,7 +24,7 @@ def dam_break(particles: int):
     spacing = (math.sqrt(2) * volume / particles) ** (1 / 3)
     return parse_scene({
         "run": {"name": "bench", "duration": 10.0, "fps": 1000},
-        "fluid": {"spacing": spacing},
+        "fluid": {"spacing": spacing, "kernel": kernel},
         "domain": {"min": [0, 0, 0], "max": [4 * a, a, 3 * a]},
         "water": [{"min": [0, 0, 0], "max": [a, a, 2 * a]}],
     })
@@ -36,9 +36,11 @@ def main() -> int:
     ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--warmup", type=int, default=200, help="steps before timing (>= 200)")
     ap.add_argument("--steps", type=int, default=100, help="timed steps")
+    ap.add_argument("--kernel", default="wendland", choices=("wendland", "paper"),
+                    help="the SPH formulation ([fluid] kernel)")
     args = ap.parse_args()
     rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    sim = Simulation(dam_break(args.particles), threads=args.threads)
+    sim = Simulation(dam_break(args.particles, args.kernel), threads=args.threads)
     n = sim.state.n
     print(f"particles={n} h={sim.params.h:.4g} dt={sim.dt:.3g} threads={args.threads or 'all'}")
     for _ in range(args.warmup):

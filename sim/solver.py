@@ -39,7 +39,6 @@ from sim.sph.forces import (
     concentration,
     density_pressure,
     density_rate,
-    gradient_correction,
     integrate_density,
     predict,
     shift_particles,
@@ -463,6 +462,7 @@ class Simulation:
         self._ids_tmp = np.zeros(n, dtype=np.int64)
         self._tmp1 = np.zeros(n)
         self._drho = np.zeros(n)
+        self._drho_wall = np.zeros(n)
         self._conc = np.zeros(n)
         self._grad_conc = np.zeros((n, 3))
         self._wall_norm = np.zeros((n, 3))
@@ -476,8 +476,8 @@ class Simulation:
         (leading rows of C-contiguous arrays stay contiguous), so a steady outflow costs no
         reallocation."""
         for name in ("_cell", "_cell_sorted", "_order", "_nbr", "_nbr_count", "_a", "_xp",
-                     "_tmp3", "_ids_tmp", "_tmp1", "_drho", "_conc", "_grad_conc", "_wall_norm",
-                     "_corr", "_jscale", "_flag"):
+                     "_tmp3", "_ids_tmp", "_tmp1", "_drho", "_drho_wall", "_conc", "_grad_conc",
+                     "_wall_norm", "_corr", "_jscale", "_flag"):
             setattr(self, name, getattr(self, name)[:n])
         self._slots = type(self._slots)(*(a[:n] for a in self._slots))
 
@@ -584,17 +584,19 @@ class Simulation:
             density_pressure(st.x, st.m, self._nbr, self._nbr_count, k, st.rho, st.p)
             accelerations(st.x, st.v, st.m, st.rho, st.p, self._nbr, self._nbr_count, k, self._a)
             return
-        # density by the continuity equation (with delta-SPH diffusion), EOS
-        density_rate(st.x, st.v, st.m, st.rho, self._nbr, self._nbr_count, k, self._drho)
-        if wall_terms:
-            wall_density_rate(st.x, st.v, st.rho, self.walls, h, self._conc, self._drho,
+        # density by the continuity equation (with delta-SPH diffusion), EOS; the kernel
+        # gradient correction and the concentration in the same pass
+        wall_normalisation(st.x, self.walls if wall_terms else self._no_walls, h, self._wall_norm)
+        if wall_terms:  # reads the last step's concentration, before the pass overwrites it
+            wall_density_rate(st.x, st.v, st.rho, self.walls, h, self._conc, self._drho_wall,
                               self._slots)
+        density_rate(st.x, st.v, st.m, st.rho, self._nbr, self._nbr_count, k, self._wall_norm,
+                     self._drho, self._corr, self._conc)
+        if wall_terms:
+            self._drho += self._drho_wall
         integrate_density(st.rho, self._drho, dt, k, st.p)
         # forces: symmetric pressure (eq. 3) with the corrected kernel gradient, viscosity,
         # gravity; the walls' pressure
-        wall_normalisation(st.x, self.walls if wall_terms else self._no_walls, h, self._wall_norm)
-        gradient_correction(st.x, st.m, st.rho, self._nbr, self._nbr_count, k, self._wall_norm,
-                            self._corr, self._conc)
         wendland_accelerations(st.x, st.v, st.m, st.rho, st.p, self._nbr, self._nbr_count, k,
                                self._corr, self._a)
         if wall_terms:

@@ -140,7 +140,9 @@ def test_ctrl_c_during_start_up_of_the_readers(tmp_path, command) -> None:
         p.send_signal(signal.SIGINT)
         rc = p.wait(timeout=60)
         text = err.read_text()
-        assert rc in (0, 130), text  # 0: it had already finished
+        # 0: it had already finished; -2: the signal came as the interpreter was exiting, after
+        # tsim's handler was gone (a shell reports 130 all the same)
+        assert rc in (0, 130, -signal.SIGINT), text
         assert "Traceback" not in text, text
 
 

@@ -150,7 +150,7 @@ def test_point_cloud_fields_and_pose(run) -> None:
     msgs, _ = _raw(result.mcap_path)
     nt = {1: "UINT8", 5: "UINT32", 6: "INT32", 7: "FLOAT32", 8: "FLOAT64"}
     want = {
-        T.FLUID: "x y z vx vy vz rho p id".split(),
+        T.FLUID: "x y z vx vy vz rho p id m".split(),
         T.CONTACTS: "x y z nx ny nz jx jy jz j surface face t count".split(),
         T.RIGID_CONTACTS: "x y z nx ny nz jx jy jz j body_a body_b t".split(),
     }

@@ -21,8 +21,8 @@ COAST_PARTICLES = (30_000, 40_000)
 # Per sample: the surfaces it must have and must not have, and its particle count range (the
 # counts of the HCP fill at the time of writing, give or take a little).
 EXPECTED = {
-    "dambreak": dict(has={"walls"}, lacks={"terrain"}, n=(15_000, 17_000)),
-    "tank": dict(has={"walls"}, lacks={"terrain"}, n=(3_500, 4_200)),
+    "dambreak": dict(has={"walls"}, lacks={"terrain"}, n=(16_000, 19_000)),
+    "tank": dict(has={"walls"}, lacks={"terrain"}, n=(3_900, 4_500)),
     "coast": dict(has={"walls", "terrain", *BUILDINGS}, lacks={"seawall"}, n=COAST_PARTICLES),
     "coast_seawall": dict(has={"walls", "terrain", "seawall", *BUILDINGS}, lacks=set(), n=COAST_PARTICLES),
 }

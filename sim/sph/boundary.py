@@ -463,10 +463,12 @@ def _wall_terms(x, v, m, rho, p, wlo, whi, wsurf, wclosed, table, h, gap, gx, gy
 
 def wall_density_rate(x: np.ndarray, v: np.ndarray, rho: np.ndarray, walls: Walls, h: float,
                       fluid_conc: np.ndarray, drho: np.ndarray, slots: ContactSlots) -> None:
-    """drho += the continuity equation's share of the closed walls within h (mirrored velocity)."""
+    """drho = the continuity equation's share of the closed walls within h (mirrored velocity)."""
+    drho[:] = 0.0
     z = np.zeros((0, 3))
     _wall_terms(x, v, rho, rho, rho, walls.lo, walls.hi, walls.surface, walls.closed, walls.table,
-                h, walls.gap, 0.0, 0.0, 0.0, 0.0, 0.0, drho, z, z[:, 0], z, fluid_conc, slots.count, slots.key,
+                h, walls.gap, 0.0, 0.0, 0.0, 0.0, 0.0, drho, z, z[:, 0], z, fluid_conc, slots.count,
+                slots.key,
                 slots.impulse, slots.point, slots.normal)
 
 

@@ -128,8 +128,10 @@ def accelerations(x: np.ndarray, v: np.ndarray, m: np.ndarray, rho: np.ndarray, 
 
 @njit(cache=True, parallel=True, fastmath=True)
 def density_rate(x: np.ndarray, v: np.ndarray, m: np.ndarray, rho: np.ndarray, nbr: np.ndarray,
-                 nbr_count: np.ndarray, k: SPHConstants, drho: np.ndarray) -> None:
-    """"wendland": the density rate drho (N,) of every particle.
+                 nbr_count: np.ndarray, k: SPHConstants, wall_part: np.ndarray, drho: np.ndarray,
+                 corr: np.ndarray, conc: np.ndarray) -> None:
+    """"wendland", one pass: the density rate drho (N,), the kernel gradient correction corr
+    (N,6) and the particle concentration conc (N,) of every particle.
 
     With grad_i W_ij = F(r) x_ij (Wendland C2, F <= 0), x_ij = x_i - x_j, v_ij = v_i - v_j:
       continuity:          drho_i = sum_j m_j v_ij . F x_ij
@@ -140,48 +142,26 @@ def density_rate(x: np.ndarray, v: np.ndarray, m: np.ndarray, rho: np.ndarray, n
     Taken with the velocities that moved the particles to x (the last step's), before the forces:
     the density then lags the velocity by half a step, as the positions do (symplectic Euler;
     with the velocities of the start of the previous step it would be explicit Euler, unstable).
+
+    Kernel gradient correction (Bonet & Lok 1999): corr[i] (the 6 components xx yy zz xy xz yz)
+    = L_i = M_i^-1, M_i = sum_j (m_j/rho_j) (x_j - x_i) (x) grad_i W_ij plus the walls' share
+    wall_part[i] (the same integral over the half-space behind each wall within h, along its
+    normal), so that sum_j V_j (f_j - f_i) L_i grad W_ij is exact for a linear f. With ~50
+    neighbours the uncorrected Wendland gradient of a particle glass is a few percent off (a
+    settled tank's pressure slope 0.96 rho g). Where M_i is far from the identity (the free
+    surface: det < 0.5, or a diagonal term below 0.4) L_i = I: no correction where the estimate
+    is not to be trusted. The concentration C_i = sum_j (m_j/rho_j) W_ij, self included.
     """
     h = k.h
     cw = k.c_wendland_grad
+    c_w = -cw * h * h / 20.0
     hydro = k.rho0 / (k.c0 * k.c0)
     for i in prange(x.shape[0]):
         xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
         vxi, vyi, vzi = v[i, 0], v[i, 1], v[i, 2]
         rhoi = rho[i]
         dr = 0.0
-        for kk in range(min(nbr_count[i], nbr.shape[1])):
-            j = nbr[i, kk]
-            dx = xi - x[j, 0]
-            dy = yi - x[j, 1]
-            dz = zi - x[j, 2]
-            r2 = dx * dx + dy * dy + dz * dz
-            f = grad_w_wendland_scalar(np.sqrt(r2), h, cw)
-            mj = m[j]
-            div = (vxi - v[j, 0]) * dx + (vyi - v[j, 1]) * dy + (vzi - v[j, 2]) * dz
-            psi = (rho[j] - rhoi) + hydro * (k.gx * dx + k.gy * dy + k.gz * dz)
-            dr += mj * f * (div - k.diffusion / rho[j] * psi * r2 / (r2 + k.eta2))
-        drho[i] = dr
-
-
-@njit(cache=True, parallel=True, fastmath=True)
-def gradient_correction(x: np.ndarray, m: np.ndarray, rho: np.ndarray, nbr: np.ndarray,
-                        nbr_count: np.ndarray, k: SPHConstants, wall_part: np.ndarray,
-                        corr: np.ndarray, conc: np.ndarray) -> None:
-    """Kernel gradient correction (Bonet & Lok 1999): corr[i] (the 6 components xx yy zz xy xz yz)
-    = L_i = M_i^-1, M_i = sum_j (m_j/rho_j) (x_j - x_i) (x) grad_i W_ij plus the walls' share
-    wall_part[i] (the same integral over the half-space behind each wall within h), so that
-    sum_j V_j (f_j - f_i) L_i grad W_ij is exact for a linear f. With ~50 neighbours the
-    uncorrected Wendland gradient of a particle glass is a few percent off (a settled tank's
-    pressure slope 0.96 rho g). Where M_i is far from the identity (the free surface: det < 0.5,
-    or an eigen-direction below 0.4) L_i = I: no correction where the estimate is not to be
-    trusted. Also the particle concentration C_i = sum_j (m_j/rho_j) W_ij (self included) into
-    conc (N,)."""
-    h = k.h
-    cw = k.c_wendland_grad
-    c_w = -cw * h * h / 20.0
-    for i in prange(x.shape[0]):
-        xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
-        c = m[i] / rho[i] * c_w
+        c = m[i] / rhoi * c_w
         mxx = wall_part[i, 0]
         myy = wall_part[i, 1]
         mzz = wall_part[i, 2]
@@ -193,24 +173,31 @@ def gradient_correction(x: np.ndarray, m: np.ndarray, rho: np.ndarray, nbr: np.n
             dx = xi - x[j, 0]
             dy = yi - x[j, 1]
             dz = zi - x[j, 2]
-            r = np.sqrt(dx * dx + dy * dy + dz * dz)
-            vj = m[j] / rho[j]
+            r2 = dx * dx + dy * dy + dz * dz
+            r = np.sqrt(r2)
+            f = grad_w_wendland_scalar(r, h, cw)
+            mj = m[j]
+            rhoj = rho[j]
+            div = (vxi - v[j, 0]) * dx + (vyi - v[j, 1]) * dy + (vzi - v[j, 2]) * dz
+            psi = (rhoj - rhoi) + hydro * (k.gx * dx + k.gy * dy + k.gz * dz)
+            dr += mj * f * (div - k.diffusion / rhoj * psi * r2 / (r2 + k.eta2))
+            vj = mj / rhoj
             c += vj * w_wendland(r, h, c_w)
-            f = -vj * grad_w_wendland_scalar(r, h, cw)
-            mxx += f * dx * dx
-            myy += f * dy * dy
-            mzz += f * dz * dz
-            mxy += f * dx * dy
-            mxz += f * dx * dz
-            myz += f * dy * dz
+            fv = -vj * f
+            mxx += fv * dx * dx
+            myy += fv * dy * dy
+            mzz += fv * dz * dz
+            mxy += fv * dx * dy
+            mxz += fv * dx * dz
+            myz += fv * dy * dz
+        drho[i] = dr
         conc[i] = c
         # inverse of the symmetric 3x3 by cofactors
         c00 = myy * mzz - myz * myz
         c01 = mxz * myz - mxy * mzz
         c02 = mxy * myz - mxz * myy
         det = mxx * c00 + mxy * c01 + mxz * c02
-        ok = det > 0.5 and min(mxx, min(myy, mzz)) > 0.4
-        if ok:
+        if det > 0.5 and min(mxx, min(myy, mzz)) > 0.4:
             inv = 1.0 / det
             corr[i, 0] = c00 * inv
             corr[i, 1] = (mxx * mzz - mxz * mxz) * inv
@@ -235,7 +222,7 @@ def wendland_accelerations(x: np.ndarray, v: np.ndarray, m: np.ndarray, rho: np.
       pressure, eq. (3):   a_i = -sum_j m_j (p_i/rho_i^2 + p_j/rho_j^2) F x_ij
       viscosity (Morris et al. 1997, the Laplacian of eq. 4 without a second kernel derivative):
                            a_i += sum_j m_j 4 nu / (rho_i + rho_j) F r^2 / (r^2 + eta^2) v_ij
-      and gravity. The pressure term's gradient is corrected by (L_i + L_j)/2 (gradient_correction):
+      and gravity. The pressure term's gradient is corrected by (L_i + L_j)/2 (density_rate):
       symmetric in (i, j), so the pair terms stay antisymmetric once multiplied by m_i and total
       momentum is conserved to round-off.
     """
