@@ -45,24 +45,43 @@ def base(tmp_path_factory) -> Path:
     return out
 
 
+# Runs a command as its grandchild and writes its exit code and peak RSS to the file named by
+# argv[1]. Linux carries a process's RSS high-water mark across fork and exec (a child starts
+# with the pytest process's own peak, over 1 GB late in the suite): forked from this small
+# interpreter instead, the command's peak is its own.
+_LAUNCH = """
+import os, sys
+pid = os.fork()
+if pid == 0:
+    os.execv(sys.argv[2], sys.argv[2:])
+_, status, ru = os.wait4(pid, 0)
+with open(sys.argv[1], "w") as f:
+    f.write(f"{os.waitstatus_to_exitcode(status)} {ru.ru_maxrss * 1024}")
+"""
+
+
 def tsim(*args, cwd: Path, env: dict | None = None, timeout: float = 180) -> tuple[int, str, str, int]:
     """(exit code, stdout, stderr, peak RSS in bytes) of a real `tsim` process; the peak is that
-    one child's own, from the rusage wait4 returns when it is reaped."""
+    process's own (see _LAUNCH), from the rusage wait4 returns when it is reaped."""
     e = {**os.environ, "NUMBA_NUM_THREADS": "1", **(env or {})}
-    with tempfile.TemporaryFile() as fo, tempfile.TemporaryFile() as fe:
-        p = subprocess.Popen([*TSIM, *map(str, args)], cwd=cwd, env=e, stdout=fo, stderr=fe)
-        killer = threading.Timer(timeout, p.kill)
+    with tempfile.TemporaryFile() as fo, tempfile.TemporaryFile() as fe, \
+            tempfile.TemporaryDirectory() as d:
+        result = Path(d) / "result"
+        p = subprocess.Popen([sys.executable, "-c", _LAUNCH, str(result), *TSIM, *map(str, args)],
+                             cwd=cwd, env=e, stdout=fo, stderr=fe, start_new_session=True)
+        killer = threading.Timer(timeout, lambda: os.killpg(p.pid, 9))
         killer.start()
         try:
-            _, status, ru = os.wait4(p.pid, 0)
+            p.wait()
         finally:
             killer.cancel()
-        p.returncode = os.waitstatus_to_exitcode(status)
         fo.seek(0)
         fe.seek(0)
         out, err = fo.read().decode(errors="replace"), fe.read().decode(errors="replace")
-    assert p.returncode != -9, f"tsim {args} ran past {timeout} s: {err}"
-    return p.returncode, out, err, ru.ru_maxrss * 1024
+        assert result.exists(), f"tsim {args} ran past {timeout} s: {err}"
+        code, peak = (int(v) for v in result.read_text().split())
+    assert code != -9, f"tsim {args} ran past {timeout} s: {err}"
+    return code, out, err, peak
 
 
 def files_under(root: Path) -> set[Path]:
