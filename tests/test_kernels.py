@@ -73,3 +73,25 @@ def test_spiky_gradient_vanishes_at_origin() -> None:
     # the spiky gradient direction is undefined at r = 0: the pair must exert no force
     _, c_spiky, _ = kernel_constants(H)
     assert grad_w_spiky_scalar(0.0, H, c_spiky) == 0.0
+
+
+def test_wall_half_space_integrals() -> None:
+    # sim.sph.boundary.wall_table, the Wendland C2 kernel's integrals over the half-space behind
+    # a wall, checked against what a half of the whole kernel must give at d = 0: W integrates to
+    # 1/2 over half the space, its normalisation matrix (the identity over all space) to 1/2 along
+    # and across the wall, and the plane integral of W through the centre is 3/(2h) (analytic:
+    # 21/h (1 - 3/2 + 4/7)); and all vanish at d = h. Quadrature on 4097 points: 1e-5
+    from sim.sph.boundary import wall_table
+
+    h = 0.7
+    t = wall_table(h)
+    a, c, tn, tt, j = t[0]
+    assert a == pytest.approx(1.5 / h, rel=1e-5)
+    assert c == pytest.approx(0.5, rel=1e-5)
+    assert tn == pytest.approx(0.5, rel=1e-5)
+    assert tt == pytest.approx(0.5, rel=1e-5)
+    assert j < 0.0
+    assert np.allclose(t[-1], 0.0, atol=1e-12)
+    # A(d) = -dC/dd: the concentration share falls off as the plane integral says
+    d = np.linspace(0.0, h, t.shape[0])
+    assert np.allclose(-np.gradient(t[:, 1], d)[5:-5], t[5:-5, 0], rtol=2e-3, atol=1e-6 / h)
