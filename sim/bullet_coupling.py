@@ -119,7 +119,8 @@ class BulletSimulation(Simulation):
         if st.n:
             # density and EOS, pressure (eq. 3) and viscosity (without gravity: Bullet's), as in
             # the default mode; the solids are Bullet's, so no wall kernel terms
-            self._fluid_rates(self._sph, self.dt, wall_terms=False)
+            self._density(self._sph, self.dt, wall_terms=False)
+            self._forces(self._sph, self.dt, wall_terms=False)
         t2 = clock()
         # the SPH force on every sphere over the tick: Bullet integrates v += dt F/m (exactly
         # v += dt a_sph; applied at the centre, so no torque), adds gravity, then its contact

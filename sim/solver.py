@@ -188,7 +188,6 @@ class Simulation:
         # the walls' kernel terms (sim.sph.boundary.wall_table) are those of Wendland C2
         self._wall_terms = kernel == Kernel.WENDLAND and bool(self.walls.closed.any())
         self._wall_friction = 0.0  # free-slip walls (no viscosity against the mirror)
-        self._no_walls = self.walls._replace(surface=-1, closed=np.zeros(5, dtype=np.bool_))
         self.constants = SPHConstants(
             h=p.h, c_poly6=c_poly6, c_spiky_grad=c_spiky, c_visc_lap=c_visc,
             c_wendland_grad=wendland_constants(p.h)[1], density_scale=p.mass_density / p.mass,
@@ -202,7 +201,7 @@ class Simulation:
             # the continuity density starts hydrostatic (each volume's own column above each
             # particle), so that water at rest starts at rest; the summation density needs none
             top = np.concatenate(tops)[self.state.ids]
-            self.state.rho = hydrostatic_density(np.maximum(top - self.state.x[:, 2], 0.0), scene, p)
+            self.state.rho = hydrostatic_density(top - self.state.x[:, 2], scene, p)
             apply_eos(self.state.rho, self.state.p, int(EOS_NAMES[scene.fluid.eos]), p.rho0,
                       p.stiffness, scene.fluid.gamma)
         # --- time: frames every 1/fps, each an integer number of equal steps no longer than dt
@@ -305,6 +304,8 @@ class Simulation:
                            surface=surf_ids.get("walls", -1),
                            closed=np.array([f in walled for f in WALL_FACES], dtype=np.bool_),
                            gap=WALL_GAP_FRACTION * sc.fluid.spacing, table=wall_table(p.h))
+        # the same walls with none closed: for what the meshes alone decide
+        self._no_walls = self.walls._replace(surface=-1, closed=np.zeros(5, dtype=np.bool_))
         self.poses = Poses(rot=np.tile(np.eye(3), (len(surfaces), 1, 1)),
                            pos=np.zeros((len(surfaces), 3)),
                            aabb=np.zeros((len(surfaces), 2, 3)))
@@ -345,13 +346,11 @@ class Simulation:
             pitch = np.array([2.0, math.sqrt(3.0), 2.0 * math.sqrt(6.0) / 3.0]) * p.r
         else:
             pts, pitch = hcp_fill(lo, hi, p.r)
-        for face, closed in zip(WALL_FACES, self.walls.closed, strict=True):
-            if closed:
-                ax = WALL_AXIS[face]
-                if face in ("x-", "y-", "floor"):
-                    np.maximum(pts[:, ax], self.domain_lo[ax] + p.r, out=pts[:, ax])
-                else:
-                    np.minimum(pts[:, ax], self.domain_hi[ax] - p.r, out=pts[:, ax])
+        for ax, lower, plane in self._closed_faces():
+            if lower:
+                np.maximum(pts[:, ax], plane + p.r, out=pts[:, ax])
+            else:
+                np.minimum(pts[:, ax], plane - p.r, out=pts[:, ax])
         keep, water = self._clear_of_solids(pts, pitch)
         volume = float(np.prod(hi - lo)) * float(water.sum()) / water.shape[0]
         if not keep.any():
@@ -370,8 +369,7 @@ class Simulation:
         if n == 0 or self.solids.surface.shape[0] == 0:
             return ~inside, water
         probe = pts.copy()
-        no_walls = self.walls._replace(surface=-1, closed=np.zeros(5, dtype=np.bool_))
-        project_solids(probe, no_walls, self.solids, self.poses, self.params.wall_distance,
+        project_solids(probe, self._no_walls, self.solids, self.poses, self.params.wall_distance,
                        np.zeros(n), empty_slots(n))
         near = np.any(probe != pts, axis=1)
         meshes = [m for _, m, _ in self._static_meshes] + self._body_meshes
@@ -436,16 +434,19 @@ class Simulation:
             setattr(st, name, np.ascontiguousarray(getattr(st, name)[order]))
         self._conc[:] = self._conc[order]
 
-    def _near_closed_wall(self, x: np.ndarray, d: float) -> np.ndarray:
-        """Mask of the points nearer than d to a closed wall of the domain."""
-        near = np.zeros(x.shape[0], dtype=bool)
+    def _closed_faces(self) -> Iterator[tuple[int, bool, float]]:
+        """(axis, whether it is the lower face, the plane's coordinate) of every closed wall."""
         for face, closed in zip(WALL_FACES, self.walls.closed, strict=True):
             if closed:
                 ax = WALL_AXIS[face]
-                if face in ("x-", "y-", "floor"):
-                    near |= x[:, ax] - self.domain_lo[ax] < d
-                else:
-                    near |= self.domain_hi[ax] - x[:, ax] < d
+                lower = face in ("x-", "y-", "floor")
+                yield ax, lower, float((self.domain_lo if lower else self.domain_hi)[ax])
+
+    def _near_closed_wall(self, x: np.ndarray, d: float) -> np.ndarray:
+        """Mask of the points nearer than d to a closed wall of the domain."""
+        near = np.zeros(x.shape[0], dtype=bool)
+        for ax, lower, plane in self._closed_faces():
+            near |= (x[:, ax] - plane if lower else plane - x[:, ax]) < d
         return near
 
     def _alloc(self, n: int) -> None:
@@ -530,9 +531,11 @@ class Simulation:
         t1 = clock()
         self._neighbours()
         t2 = clock()
-        # 2.-4. density, EOS and the forces (pressure eq. 3, viscosity, gravity) into self._a
-        self._fluid_rates(self.constants, dt, wall_terms=self._wall_terms)
+        # 2.-3. density and EOS
+        self._density(self.constants, dt, wall_terms=self._wall_terms)
         t3 = clock()
+        # 4. forces: pressure (eq. 3), viscosity, gravity
+        self._forces(self.constants, dt, wall_terms=self._wall_terms)
         # 5. integrate: predicted velocities and positions
         predict(st.x, st.v, self._a, dt, self._xp)
         t4 = clock()
@@ -573,19 +576,16 @@ class Simulation:
                            ("bullet", t6, t7), ("checks", t7, t8)):
             tm[name] = tm.get(name, 0.0) + (b - a)
 
-    def _fluid_rates(self, k: SPHConstants, dt: float, *, wall_terms: bool) -> None:
-        """The density (and pressure) of this step and every particle's acceleration into self._a,
-        by the scene's formulation; with wall_terms, the closed walls' kernel terms too (their
-        impulses go to the contact slots)."""
+    def _density(self, k: SPHConstants, dt: float, *, wall_terms: bool) -> None:
+        """This step's density and pressure, by the scene's formulation; with wall_terms, the
+        closed walls' share of the continuity equation too."""
         st, h = self.state, self.params.h
         if self.kernel == Kernel.PAPER:
-            # density by eq. (1) with poly6 (eq. 7), EOS (eq. 10 / 11); forces: symmetric
-            # pressure (eq. 3, spiky), viscosity (eq. 4, 9), gravity
+            # eq. (1) with poly6 (eq. 7), EOS (eq. 10 / 11)
             density_pressure(st.x, st.m, self._nbr, self._nbr_count, k, st.rho, st.p)
-            accelerations(st.x, st.v, st.m, st.rho, st.p, self._nbr, self._nbr_count, k, self._a)
             return
-        # density by the continuity equation (with delta-SPH diffusion), EOS; the kernel
-        # gradient correction and the concentration in the same pass
+        # the continuity equation (with delta-SPH diffusion), EOS; the kernel gradient
+        # correction and the concentration in the same pass
         wall_normalisation(st.x, self.walls if wall_terms else self._no_walls, h, self._wall_norm)
         if wall_terms:  # reads the last step's concentration, before the pass overwrites it
             wall_density_rate(st.x, st.v, st.rho, self.walls, h, self._conc, self._drho_wall,
@@ -595,14 +595,22 @@ class Simulation:
         if wall_terms:
             self._drho += self._drho_wall
         integrate_density(st.rho, self._drho, dt, k, st.p)
-        # forces: symmetric pressure (eq. 3) with the corrected kernel gradient, viscosity,
-        # gravity; the walls' pressure
+
+    def _forces(self, k: SPHConstants, dt: float, *, wall_terms: bool) -> None:
+        """Every particle's acceleration into self._a, by the scene's formulation; with
+        wall_terms, the closed walls' pressure too (its impulses go to the contact slots)."""
+        st = self.state
+        if self.kernel == Kernel.PAPER:
+            # symmetric pressure (eq. 3, spiky), viscosity (eqs. 4, 9), gravity
+            accelerations(st.x, st.v, st.m, st.rho, st.p, self._nbr, self._nbr_count, k, self._a)
+            return
+        # symmetric pressure (eq. 3) with the corrected kernel gradient, viscosity, gravity
         wendland_accelerations(st.x, st.v, st.m, st.rho, st.p, self._nbr, self._nbr_count, k,
                                self._corr, self._a)
         if wall_terms:
-            wall_pressure_force(st.x, st.v, st.m, st.rho, st.p, self.walls, h, self.scene.gravity,
-                                k.nu * self._wall_friction, dt, self._conc, self._a,
-                                self._slots)
+            wall_pressure_force(st.x, st.v, st.m, st.rho, st.p, self.walls, self.params.h,
+                                self.scene.gravity, k.nu * self._wall_friction, dt, self._conc,
+                                self._a, self._slots)
 
     def _step_rigid(self, keys: np.ndarray, vec: np.ndarray) -> None:
         nb = len(self.scene.bodies)
