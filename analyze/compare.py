@@ -14,8 +14,8 @@ from typing import TextIO
 import duckdb
 import numpy as np
 
-from analyze.query import QueryError, connect_read_only, ensure_cache
-from record.reader import RecordingError, RecordingWarning, RunReader, printable
+from tsim.analyze.query import QueryError, connect_read_only, ensure_cache
+from tsim.record.reader import RecordingError, RecordingWarning, RunReader, printable
 
 TERRAIN = "terrain"
 MESH_TOLERANCE = 1e-9  # m: the two terrains' bounds must agree to this
@@ -71,8 +71,7 @@ class SurfaceComparison:
     @property
     def first_contact_delay(self) -> float | None:
         """B's first contact minus A's, s."""
-        if self.a is None or self.b is None or self.a.first_contact is None \
-                or self.b.first_contact is None:
+        if self.a is None or self.b is None or self.a.first_contact is None or self.b.first_contact is None:
             return None
         return self.b.first_contact - self.a.first_contact
 
@@ -80,8 +79,10 @@ class SurfaceComparison:
 def surface_totals(con: duckdb.DuckDBPyConnection, frame_interval: float) -> dict[str, SurfaceTotals]:
     """Every surface of a query cache, with its totals (zeros for a surface never hit)."""
     rows = con.execute(_TOTALS_SQL, {"interval": float(frame_interval)}).fetchall()
-    return {name: SurfaceTotals(int(n), float(tot), float(sj), float(pk), pk_t, first)
-            for name, n, tot, sj, pk, pk_t, first in rows}
+    return {
+        name: SurfaceTotals(int(n), float(tot), float(sj), float(pk), pk_t, first)
+        for name, n, tot, sj, pk, pk_t, first in rows
+    }
 
 
 def compare_totals(a: dict[str, SurfaceTotals], b: dict[str, SurfaceTotals]) -> list[SurfaceComparison]:
@@ -96,24 +97,45 @@ def _num(v: float | None, fmt: str = ".4g") -> str:
 
 
 def format_table(rows: list[SurfaceComparison]) -> str:
-    head = ["surface", "|sum J| A", "|sum J| B", "red %", "sum|J| A", "sum|J| B", "red %",
-            "Fmax A", "Fmax B", "red %", "first A", "first B"]
+    head = [
+        "surface",
+        "|sum J| A",
+        "|sum J| B",
+        "red %",
+        "sum|J| A",
+        "sum|J| B",
+        "red %",
+        "Fmax A",
+        "Fmax B",
+        "red %",
+        "first A",
+        "first B",
+    ]
     body = []
     for r in rows:
         cells = [printable(r.surface)]
         for m in METRICS:
-            cells += [_num(getattr(r.a, m) if r.a else None), _num(getattr(r.b, m) if r.b else None),
-                      _num(r.reduction(m), ".1f")]
-        cells += [_num(r.a.first_contact if r.a else None, ".4f"),
-                  _num(r.b.first_contact if r.b else None, ".4f")]
+            cells += [
+                _num(getattr(r.a, m) if r.a else None),
+                _num(getattr(r.b, m) if r.b else None),
+                _num(r.reduction(m), ".1f"),
+            ]
+        cells += [
+            _num(r.a.first_contact if r.a else None, ".4f"),
+            _num(r.b.first_contact if r.b else None, ".4f"),
+        ]
         body.append(cells)
     widths = [max(len(x[i]) for x in [head, *body]) for i in range(len(head))]
-    lines = ["  ".join(c.ljust(w) if i == 0 else c.rjust(w)
-                       for i, (c, w) in enumerate(zip(x, widths, strict=True)))
-             for x in [head, *body]]
+    lines = [
+        "  ".join(
+            c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(x, widths, strict=True))
+        )
+        for x in [head, *body]
+    ]
     lines.insert(1, "  ".join("-" * w for w in widths))
-    return "\n".join(lines) + ("\nimpulse in N s, peak frame-mean force in N, first contact in s; "
-                               "red % = (A - B) / A")
+    return "\n".join(lines) + (
+        "\nimpulse in N s, peak frame-mean force in N, first contact in s; red % = (A - B) / A"
+    )
 
 
 def _totals_json(t: SurfaceTotals | None) -> dict | None:
@@ -122,18 +144,36 @@ def _totals_json(t: SurfaceTotals | None) -> dict | None:
 
 def to_json(path_a: Path, path_b: Path, rows: list[SurfaceComparison], difference: dict) -> dict:
     return {
-        "a": str(path_a), "b": str(path_b),
-        "units": {"total_impulse": "N s", "sum_abs_impulse": "N s", "peak_force": "N",
-                  "peak_force_t": "s", "first_contact": "s", "first_contact_delay": "s"},
-        "surfaces": [{"surface": r.surface, "a": _totals_json(r.a), "b": _totals_json(r.b),
-                      "reduction_percent": {m: r.reduction(m) for m in METRICS},
-                      "first_contact_delay": r.first_contact_delay} for r in rows],
+        "a": str(path_a),
+        "b": str(path_b),
+        "units": {
+            "total_impulse": "N s",
+            "sum_abs_impulse": "N s",
+            "peak_force": "N",
+            "peak_force_t": "s",
+            "first_contact": "s",
+            "first_contact_delay": "s",
+        },
+        "surfaces": [
+            {
+                "surface": r.surface,
+                "a": _totals_json(r.a),
+                "b": _totals_json(r.b),
+                "reduction_percent": {m: r.reduction(m) for m in METRICS},
+                "first_contact_delay": r.first_contact_delay,
+            }
+            for r in rows
+        ],
         "difference": difference,
     }
 
 
-CSV_COLUMNS = ["surface"] + [f"{run}_{m}" for m in (*METRICS, "first_contact") for run in "ab"] \
-    + [f"{m}_reduction_percent" for m in METRICS] + ["first_contact_delay", "a_records", "b_records"]
+CSV_COLUMNS = (
+    ["surface"]
+    + [f"{run}_{m}" for m in (*METRICS, "first_contact") for run in "ab"]
+    + [f"{m}_reduction_percent" for m in METRICS]
+    + ["first_contact_delay", "a_records", "b_records"]
+)
 
 
 def write_csv(rows: list[SurfaceComparison], out: TextIO) -> None:
@@ -148,8 +188,12 @@ def write_csv(rows: list[SurfaceComparison], out: TextIO) -> None:
         for m in METRICS:
             rec[f"{m}_reduction_percent"] = r.reduction(m)
         rec["first_contact_delay"] = r.first_contact_delay
-        w.writerow(["" if rec[c] is None else repr(rec[c]) if isinstance(rec[c], float) else rec[c]
-                    for c in CSV_COLUMNS])
+        w.writerow(
+            [
+                "" if rec[c] is None else repr(rec[c]) if isinstance(rec[c], float) else rec[c]
+                for c in CSV_COLUMNS
+            ]
+        )
 
 
 # ---------------------------------------------------------------------------- the difference map
@@ -197,9 +241,14 @@ def render_difference(poly, png: Path, title: str) -> None:
     pl = pv.Plotter(off_screen=True, window_size=(1200, 900))
     try:
         pl.set_background("white")
-        pl.add_mesh(poly, scalars="difference", cmap="RdBu_r", clim=(-m, m), show_edges=False,
-                    scalar_bar_args={"title": "B - A: norm of sum J per face (N s)", "color": "black",
-                                     "fmt": "%.3g"})
+        pl.add_mesh(
+            poly,
+            scalars="difference",
+            cmap="RdBu_r",
+            clim=(-m, m),
+            show_edges=False,
+            scalar_bar_args={"title": "B - A: norm of sum J per face (N s)", "color": "black", "fmt": "%.3g"},
+        )
         pl.add_text(title, font_size=10, color="black")
         pl.view_isometric()
         pl.screenshot(str(png))
@@ -240,9 +289,15 @@ def _open_run(path: Path, err) -> Iterator[RunReader]:
             report(path, w)
 
 
-def compare(path_a: str | Path, path_b: str | Path, out_dir: str | Path, *,
-            err: TextIO | None = None, max_record_size: int | None = None,
-            strict: bool = False) -> tuple[list[SurfaceComparison], dict]:
+def compare(
+    path_a: str | Path,
+    path_b: str | Path,
+    out_dir: str | Path,
+    *,
+    err: TextIO | None = None,
+    max_record_size: int | None = None,
+    strict: bool = False,
+) -> tuple[list[SurfaceComparison], dict]:
     """Compare two recordings; writes compare.json, compare.csv, heatmaps.png (both runs'
     heatmaps side by side on one colour scale) and, for a shared terrain, difference.vtp and
     difference.png into out_dir. Returns the rows and the compare.json content.
@@ -285,7 +340,7 @@ def _terrain_mesh(run: RunReader):
 
 def face_impulse(run: RunReader, surface: str = TERRAIN) -> np.ndarray:
     """(F,3) per-face sum over the run's records of the impulse vector, N s (analyze.heatmap)."""
-    from analyze.heatmap import accumulate_heatmap
+    from tsim.analyze.heatmap import accumulate_heatmap
 
     return np.asarray(accumulate_heatmap(run)[surface].impulse, dtype=float)
 
@@ -306,16 +361,23 @@ def _difference(path_a: Path, path_b: Path, out_dir: Path, err: TextIO) -> dict:
     poly.save(str(vtp))
     render_difference(poly, png, f"terrain: B - A\nA: {path_a.name}   B: {path_b.name}")
     a, b = np.linalg.norm(ja, axis=1), np.linalg.norm(jb, axis=1)
-    return {"written": True, "vtp": str(vtp), "png": str(png), "faces": len(ja),
-            "sum_impulse_a": float(a.sum()), "sum_impulse_b": float(b.sum()),
-            "sum_difference": float((b - a).sum()), "max_abs_difference": float(np.abs(b - a).max())}
+    return {
+        "written": True,
+        "vtp": str(vtp),
+        "png": str(png),
+        "faces": len(ja),
+        "sum_impulse_a": float(a.sum()),
+        "sum_impulse_b": float(b.sum()),
+        "sum_difference": float((b - a).sum()),
+        "max_abs_difference": float(np.abs(b - a).max()),
+    }
 
 
 def _heatmaps(path_a: Path, path_b: Path, out_dir: Path, err: TextIO) -> dict:
     """heatmaps.png: both runs' cumulative impulse heatmaps (every surface) side by side on one
     colour scale, A left, B right; heatmaps_structures.png the same, the camera on the structures
     and bodies of both (when there are any)."""
-    from analyze.heatmap import (
+    from tsim.analyze.heatmap import (
         accumulate_heatmap,
         body_poses,
         heatmap_mesh,
@@ -345,16 +407,24 @@ def _heatmaps(path_a: Path, path_b: Path, out_dir: Path, err: TextIO) -> dict:
     return out
 
 
-def run_cli(path_a: str, path_b: str, out_dir: str | None = None, *, out: TextIO | None = None,
-            err: TextIO | None = None, max_record_size: int | None = None,
-            strict: bool = False) -> int:
+def run_cli(
+    path_a: str,
+    path_b: str,
+    out_dir: str | None = None,
+    *,
+    out: TextIO | None = None,
+    err: TextIO | None = None,
+    max_record_size: int | None = None,
+    strict: bool = False,
+) -> int:
     """`tsim compare`: 0, or 2 with the problem on `err`."""
     out = sys.stdout if out is None else out
     err = sys.stderr if err is None else err
     target = Path(out_dir) if out_dir else Path(".")
     try:
-        rows, result = compare(path_a, path_b, target, err=err, max_record_size=max_record_size,
-                               strict=strict)
+        rows, result = compare(
+            path_a, path_b, target, err=err, max_record_size=max_record_size, strict=strict
+        )
     except (QueryError, RecordingError, ValueError) as e:
         print(f"tsim: error: compare: {printable(e)}", file=err)
         return 2
@@ -367,8 +437,11 @@ def run_cli(path_a: str, path_b: str, out_dir: str | None = None, *, out: TextIO
     files = [target / "compare.json", target / "compare.csv"]
     if d["written"]:
         files += [Path(d["vtp"]), Path(d["png"])]
-        print(f"terrain difference (B - A, |sum J| per face, N s): sum {d['sum_difference']:.4g}, "
-              f"largest {d['max_abs_difference']:.4g} over {d['faces']} faces", file=out)
+        print(
+            f"terrain difference (B - A, |sum J| per face, N s): sum {d['sum_difference']:.4g}, "
+            f"largest {d['max_abs_difference']:.4g} over {d['faces']} faces",
+            file=out,
+        )
     else:
         print(f"no difference heatmap: {printable(d['reason'])}", file=out)
     h = result["heatmaps"]

@@ -7,10 +7,10 @@ from pathlib import Path
 import numpy as np
 import pyvista as pv
 
-from analyze.heatmap import _quiet_vtk_logger, _rotation, body_poses, oblique_view
-from analyze.histogram import ImpulseHistogram
-from record.reader import Surface
-from sim.state import ContactLog, SurfaceKind
+from tsim.analyze.heatmap import _quiet_vtk_logger, _rotation, body_poses, oblique_view
+from tsim.analyze.histogram import ImpulseHistogram
+from tsim.record.reader import Surface
+from tsim.sim.state import ContactLog, SurfaceKind
 
 
 class FramePicker:
@@ -67,17 +67,27 @@ def scene_meshes(meshes: Mapping, surfaces: tuple[Surface, ...], bodies) -> pv.P
 
 def _trim(img: np.ndarray, margin: int = 12) -> np.ndarray:
     """The image cropped to what is not background white, plus a margin."""
-    ink = np.flatnonzero((img[..., :3] < 250).any(axis=2).any(axis=0)), np.flatnonzero(
-        (img[..., :3] < 250).any(axis=2).any(axis=1))
+    ink = (
+        np.flatnonzero((img[..., :3] < 250).any(axis=2).any(axis=0)),
+        np.flatnonzero((img[..., :3] < 250).any(axis=2).any(axis=1)),
+    )
     if not ink[0].size:
         return img
     (x0, x1), (y0, y1) = (ink[0][[0, -1]]), (ink[1][[0, -1]])
-    return img[max(y0 - margin, 0):y1 + margin + 1, max(x0 - margin, 0):x1 + margin + 1]
+    return img[max(y0 - margin, 0) : y1 + margin + 1, max(x0 - margin, 0) : x1 + margin + 1]
 
 
-def render_overview(path: str | Path, *, picker: FramePicker, meshes: Mapping, surfaces: tuple[Surface, ...],
-                    histogram: ImpulseHistogram, domain: tuple | None = None, title: str = "",
-                    window_size: tuple[int, int] = (1500, 1100)) -> Path | None:
+def render_overview(
+    path: str | Path,
+    *,
+    picker: FramePicker,
+    meshes: Mapping,
+    surfaces: tuple[Surface, ...],
+    histogram: ImpulseHistogram,
+    domain: tuple | None = None,
+    title: str = "",
+    window_size: tuple[int, int] = (1500, 1100),
+) -> Path | None:
     """overview.png: left, the picked frame's free surface (translucent blue) over the terrain,
     structures and bodies (grey) with that frame's impulse records on them as points coloured by
     |J| (log scale, the walls' records left out); right, the histogram of every analysed record.
@@ -107,15 +117,42 @@ def render_overview(path: str | Path, *, picker: FramePicker, meshes: Mapping, s
             pts.point_data["|J| (N s)"] = np.maximum(j, 1e-30)
             hi = float(j.max()) if j.size else 1.0
             lo = max(float(j[j > 0].min()) if (j > 0).any() else hi, hi * 1e-4)
-            pl.add_mesh(pts, scalars="|J| (N s)", log_scale=True, clim=(lo, max(hi, lo * 10)), cmap="inferno",
-                        render_points_as_spheres=True, point_size=7,
-                        scalar_bar_args={"title": "impulse record |J| (N s)", "color": "black", "fmt": "%.1e",
-                                         "vertical": False, "position_x": 0.25, "position_y": 0.04,
-                                         "width": 0.5, "height": 0.05, "title_font_size": 20,
-                                         "label_font_size": 16})
+            pl.add_mesh(
+                pts,
+                scalars="|J| (N s)",
+                log_scale=True,
+                clim=(lo, max(hi, lo * 10)),
+                cmap="inferno",
+                render_points_as_spheres=True,
+                point_size=7,
+                scalar_bar_args={
+                    "title": "impulse record |J| (N s)",
+                    "color": "black",
+                    "fmt": "%.1e",
+                    "vertical": False,
+                    "position_x": 0.25,
+                    "position_y": 0.04,
+                    "width": 0.5,
+                    "height": 0.05,
+                    "title_font_size": 20,
+                    "label_font_size": 16,
+                },
+            )
         if domain is not None:
-            pl.add_mesh(pv.Box(bounds=(domain[0][0], domain[1][0], domain[0][1], domain[1][1],
-                                       domain[0][2], domain[1][2])).outline(), color="black", line_width=1)
+            pl.add_mesh(
+                pv.Box(
+                    bounds=(
+                        domain[0][0],
+                        domain[1][0],
+                        domain[0][1],
+                        domain[1][1],
+                        domain[0][2],
+                        domain[1][2],
+                    )
+                ).outline(),
+                color="black",
+                line_width=1,
+            )
         oblique_view(pl)
         img = _trim(pl.screenshot(return_img=True))
     finally:
@@ -124,8 +161,9 @@ def render_overview(path: str | Path, *, picker: FramePicker, meshes: Mapping, s
     ax3d, axh = fig.subplots(1, 2, gridspec_kw={"width_ratios": [1.45, 1.0]})
     ax3d.imshow(img)
     ax3d.set_axis_off()
-    ax3d.set_title(f"frame {index}, t = {t:.3g} s: free surface and that frame's impulse records",
-                   fontsize=10)
+    ax3d.set_title(
+        f"frame {index}, t = {t:.3g} s: free surface and that frame's impulse records", fontsize=10
+    )
     histogram.draw(axh, title="every impulse record of the run, by magnitude")
     if title:
         fig.suptitle(title, fontsize=12)

@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pyvista as pv
 
-from record.reader import RunReader, Surface
-from sim.scene import WALL_FACES  # the wall face numbers 0..4, as the solver logs them
-from sim.state import BodyStates, ContactLog, SurfaceKind
+from tsim.record.reader import RunReader, Surface
+from tsim.sim.scene import WALL_FACES  # the wall face numbers 0..4, as the solver logs them
+from tsim.sim.state import BodyStates, ContactLog, SurfaceKind
 
 _WALL_AXES = ((1, 2), (1, 2), (0, 2), (0, 2), (0, 1))  # the in-plane axes (u, v) of each wall face
 _WALL_PLANE = ((0, 0), (0, 1), (1, 0), (1, 1), (2, 0))  # (normal axis, 0: at lo / 1: at hi)
@@ -28,8 +28,10 @@ class WallTiles:
         ext = self.hi - self.lo
         self.size = max(float(size), float(ext.max()) / _MAX_TILES)
         # an open face (not in `faces`) has no tiles
-        self.shape = [tuple(max(1, int(np.ceil(ext[a] / self.size - 1e-9))) for a in ax)
-                      if name in faces else (0, 0) for ax, name in zip(_WALL_AXES, WALL_FACES, strict=True)]
+        self.shape = [
+            tuple(max(1, int(np.ceil(ext[a] / self.size - 1e-9))) for a in ax) if name in faces else (0, 0)
+            for ax, name in zip(_WALL_AXES, WALL_FACES, strict=True)
+        ]
         self.base = np.cumsum([0] + [u * v for u, v in self.shape])
         self.n_tiles = int(self.base[-1])
         self.face = np.repeat(np.arange(5, dtype=np.int32), np.diff(self.base))  # face of each tile
@@ -104,8 +106,9 @@ class HeatmapAccumulator:
     Records on a surface without a mesh here, or with a face number outside its mesh, are not
     placed; `unplaced` counts them per surface name, so that no impulse disappears silently."""
 
-    def __init__(self, surfaces: tuple[Surface, ...], face_counts: Mapping[str, int],
-                 walls: WallTiles | None = None) -> None:
+    def __init__(
+        self, surfaces: tuple[Surface, ...], face_counts: Mapping[str, int], walls: WallTiles | None = None
+    ) -> None:
         self.data: dict[str, HeatmapData] = {}
         self._by_id: dict[int, HeatmapData] = {}
         for s in surfaces:
@@ -117,8 +120,17 @@ class HeatmapAccumulator:
                 face = np.arange(f, dtype=np.int32)
             else:
                 continue
-            d = HeatmapData(s.name, s.id, np.zeros((f, 3)), np.zeros(f), np.zeros(f),
-                            np.zeros(f, dtype=np.int64), np.zeros(f, dtype=np.int64), face, tiles)
+            d = HeatmapData(
+                s.name,
+                s.id,
+                np.zeros((f, 3)),
+                np.zeros(f),
+                np.zeros(f),
+                np.zeros(f, dtype=np.int64),
+                np.zeros(f, dtype=np.int64),
+                face,
+                tiles,
+            )
             self.data[s.name] = d
             self._by_id[s.id] = d
         self._names = {s.id: s.name for s in surfaces}
@@ -131,8 +143,12 @@ class HeatmapAccumulator:
         md = reader.metadata
         walls = None
         if any(s.kind == SurfaceKind.WALLS for s in reader.surfaces) and md.get("domain"):
-            walls = WallTiles(md["domain"]["min"], md["domain"]["max"], md["grid"]["cell"],
-                              tuple(md["domain"].get("wall_faces", WALL_FACES)))
+            walls = WallTiles(
+                md["domain"]["min"],
+                md["domain"]["max"],
+                md["grid"]["cell"],
+                tuple(md["domain"].get("wall_faces", WALL_FACES)),
+            )
         return cls(reader.surfaces, {n: len(m.faces) for n, m in meshes.items()}, walls)
 
     def add(self, contacts: ContactLog) -> None:
@@ -172,7 +188,7 @@ class HeatmapAccumulator:
 def accumulate_heatmap(reader: RunReader, frames: slice | None = None) -> dict[str, HeatmapData]:
     """Per surface name (every mesh surface, and the walls, tiled): the per-face cumulative
     impulse of the selected frames, streamed one frame at a time."""
-    from analyze.summary import iter_frames
+    from tsim.analyze.summary import iter_frames
 
     acc = HeatmapAccumulator.for_reader(reader)
     for f in iter_frames(reader, frames):
@@ -187,14 +203,22 @@ def body_poses(bodies: BodyStates) -> dict[str, tuple[np.ndarray, np.ndarray]]:
 
 def _rotation(q: np.ndarray) -> np.ndarray:
     x, y, z, w = np.asarray(q, dtype=float) / np.linalg.norm(q)
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
-def heatmap_mesh(meshes: Mapping, data: Mapping[str, HeatmapData], *, surfaces: tuple[Surface, ...],
-                 poses: Mapping[str, tuple[np.ndarray, np.ndarray]] | None = None,
-                 ) -> tuple[pv.PolyData, list[str]]:
+def heatmap_mesh(
+    meshes: Mapping,
+    data: Mapping[str, HeatmapData],
+    *,
+    surfaces: tuple[Surface, ...],
+    poses: Mapping[str, tuple[np.ndarray, np.ndarray]] | None = None,
+) -> tuple[pv.PolyData, list[str]]:
     """Every surface of `data` in world coordinates as one PolyData with cell data per face:
     cum_impulse |sum J|, abs_impulse sum |J|, impulse (sum J, vector), peak_impulse, count,
     records (N s, N s, N s, N s, -, -), impulse_per_area (cum_impulse over the face's area,
@@ -205,9 +229,24 @@ def heatmap_mesh(meshes: Mapping, data: Mapping[str, HeatmapData], *, surfaces: 
     and is placed at its pose in `poses` (the last analysed frame's). A body without a pose, and
     are left out; the second value lists what was left out, and why."""
     kinds = {s.name: s.kind for s in surfaces}
-    pts, cells, arrays, skipped = [], [], {k: [] for k in
-                                           ("cum_impulse", "abs_impulse", "impulse", "peak_impulse",
-                                            "count", "records", "surface_id", "face")}, []
+    pts, cells, arrays, skipped = (
+        [],
+        [],
+        {
+            k: []
+            for k in (
+                "cum_impulse",
+                "abs_impulse",
+                "impulse",
+                "peak_impulse",
+                "count",
+                "records",
+                "surface_id",
+                "face",
+            )
+        },
+        [],
+    )
     base = 0
     for name, d in data.items():
         if d.tiles is not None:
@@ -248,8 +287,9 @@ def heatmap_mesh(meshes: Mapping, data: Mapping[str, HeatmapData], *, surfaces: 
     # per unit area: faces of every size (a terrain's large triangles, a building's small ones, the
     # wall tiles) become comparable, as pressure impulse (N s/m^2)
     area = np.asarray(mesh.compute_cell_sizes(length=False, area=True, volume=False).cell_data["Area"])
-    mesh.cell_data["impulse_per_area"] = np.divide(mesh.cell_data["cum_impulse"], area,
-                                                   out=np.zeros_like(area), where=area > 0)
+    mesh.cell_data["impulse_per_area"] = np.divide(
+        mesh.cell_data["cum_impulse"], area, out=np.zeros_like(area), where=area > 0
+    )
     return mesh, skipped
 
 
@@ -309,8 +349,14 @@ def heatmap_range(meshes) -> tuple[float, float] | None:
     return (lo / 10, hi * 10) if hi <= lo else (lo, hi)
 
 
-def add_heatmap(pl: pv.Plotter, mesh: pv.PolyData, *, surfaces: tuple[Surface, ...] = (),
-                clim: tuple[float, float] | None = None, scalar_bar: bool = True) -> None:
+def add_heatmap(
+    pl: pv.Plotter,
+    mesh: pv.PolyData,
+    *,
+    surfaces: tuple[Surface, ...] = (),
+    clim: tuple[float, float] | None = None,
+    scalar_bar: bool = True,
+) -> None:
     """Draw `mesh` (from heatmap_mesh) on `pl`: impulse_per_area on a log scale in `clim` (default
     heatmap_range of this mesh; values past it take its end colours), faces that took nothing in
     grey, the domain box outlined."""
@@ -324,15 +370,34 @@ def add_heatmap(pl: pv.Plotter, mesh: pv.PolyData, *, surfaces: tuple[Surface, .
     else:
         j = np.asarray(shown.cell_data["impulse_per_area"], dtype=float)
         shown.cell_data["J"] = np.where(j > 0, j, np.nan)  # log scale: the untouched faces are NaN
-        pl.add_mesh(shown, scalars="J", preference="cell", log_scale=True, clim=clim,
-                    cmap="inferno", nan_color="lightgrey", show_edges=False, show_scalar_bar=scalar_bar,
-                    # mostly ambient light: the colour stays readable on faces seen at a slant
-                    ambient=0.45, diffuse=0.55, specular=0.0,
-                    scalar_bar_args={"title": "cumulative impulse per area, |sum J| / A (N s/m^2)",
-                                     "color": "black",
-                                     "vertical": False, "fmt": "%.2e", "n_labels": 5,
-                                     "position_x": 0.25, "position_y": 0.04, "width": 0.5,
-                                     "height": 0.06, "title_font_size": 22, "label_font_size": 18})
+        pl.add_mesh(
+            shown,
+            scalars="J",
+            preference="cell",
+            log_scale=True,
+            clim=clim,
+            cmap="inferno",
+            nan_color="lightgrey",
+            show_edges=False,
+            show_scalar_bar=scalar_bar,
+            # mostly ambient light: the colour stays readable on faces seen at a slant
+            ambient=0.45,
+            diffuse=0.55,
+            specular=0.0,
+            scalar_bar_args={
+                "title": "cumulative impulse per area, |sum J| / A (N s/m^2)",
+                "color": "black",
+                "vertical": False,
+                "fmt": "%.2e",
+                "n_labels": 5,
+                "position_x": 0.25,
+                "position_y": 0.04,
+                "width": 0.5,
+                "height": 0.06,
+                "title_font_size": 22,
+                "label_font_size": 18,
+            },
+        )
     pl.add_mesh(pv.Box(mesh.bounds).outline(), color="black", line_width=1)
 
 
@@ -361,8 +426,9 @@ def structure_bounds(mesh: pv.PolyData, surfaces: tuple[Surface, ...], margin: f
     return b.ravel()
 
 
-def _heatmap_image(mesh: pv.PolyData, surfaces: tuple[Surface, ...], title: str,
-                   window_size: tuple[int, int], clim, bounds) -> np.ndarray:
+def _heatmap_image(
+    mesh: pv.PolyData, surfaces: tuple[Surface, ...], title: str, window_size: tuple[int, int], clim, bounds
+) -> np.ndarray:
     """One off-screen heatmap render (add_heatmap, oblique_view) as an RGB(A) image array."""
     pl = pv.Plotter(off_screen=True, window_size=list(window_size))
     try:
@@ -376,9 +442,15 @@ def _heatmap_image(mesh: pv.PolyData, surfaces: tuple[Surface, ...], title: str,
         pl.close()
 
 
-def render_heatmap(mesh: pv.PolyData, path: str | Path, *, surfaces: tuple[Surface, ...] = (),
-                   title: str = "", window_size: tuple[int, int] = (1600, 1000),
-                   clim: tuple[float, float] | None = None) -> Path:
+def render_heatmap(
+    mesh: pv.PolyData,
+    path: str | Path,
+    *,
+    surfaces: tuple[Surface, ...] = (),
+    title: str = "",
+    window_size: tuple[int, int] = (1600, 1000),
+    clim: tuple[float, float] | None = None,
+) -> Path:
     """heatmap.png: `mesh` (from heatmap_mesh) off screen, coloured by impulse_per_area on a log
     scale (faces that took nothing in grey; `clim` in N s/m^2, default this mesh's
     heatmap_range), seen obliquely from above the -x -y side.
@@ -388,8 +460,14 @@ def render_heatmap(mesh: pv.PolyData, path: str | Path, *, surfaces: tuple[Surfa
     return render_heatmaps([(mesh, surfaces, title)], path, window_size=window_size, clim=clim)
 
 
-def render_heatmaps(panels, path: str | Path, *, window_size: tuple[int, int] = (1400, 1000),
-                    bounds=None, clim: tuple[float, float] | None = None) -> Path:
+def render_heatmaps(
+    panels,
+    path: str | Path,
+    *,
+    window_size: tuple[int, int] = (1400, 1000),
+    bounds=None,
+    clim: tuple[float, float] | None = None,
+) -> Path:
     """Several heatmaps side by side in one PNG, on one colour scale (`clim`, default
     heatmap_range over all of them) and one camera (on `bounds`, default everything): `panels`
     is a sequence of (mesh from heatmap_mesh, surfaces, title)."""

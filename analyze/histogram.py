@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.state import ContactLog
+from tsim.sim.state import ContactLog
 
 
 class ImpulseHistogram:
@@ -17,8 +17,15 @@ class ImpulseHistogram:
     frame has to be seen twice to choose them; table() keeps the span that holds records. Below
     the first edge (|J| = 0 included) and above the last there is one open bin each."""
 
-    def __init__(self, surface_names: Sequence[str], surface_ids: Sequence[int] | None = None, *,
-                 per_decade: int = 5, lo_exp: int = -15, hi_exp: int = 8) -> None:
+    def __init__(
+        self,
+        surface_names: Sequence[str],
+        surface_ids: Sequence[int] | None = None,
+        *,
+        per_decade: int = 5,
+        lo_exp: int = -15,
+        hi_exp: int = 8,
+    ) -> None:
         self.names = list(surface_names)
         ids = list(range(len(self.names))) if surface_ids is None else [int(i) for i in surface_ids]
         self._row = np.full(max(ids, default=-1) + 1, -1, dtype=np.int64)
@@ -33,8 +40,7 @@ class ImpulseHistogram:
         mag = np.linalg.norm(contacts.impulse, axis=1)
         b = np.searchsorted(self.edges, mag, side="right")  # 0: below edges[0]; nb-1: >= edges[-1]
         rows = self._row[contacts.surface]
-        self.counts += np.bincount(rows * self._nb + b,
-                                   minlength=self.counts.size).reshape(self.counts.shape)
+        self.counts += np.bincount(rows * self._nb + b, minlength=self.counts.size).reshape(self.counts.shape)
 
     def table(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(bin_lo, bin_hi, counts (bins, surfaces)) over the bins from the first to the last that

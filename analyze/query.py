@@ -22,9 +22,9 @@ from typing import Any, TextIO
 import duckdb
 import numpy as np
 
-from record import topics as T
-from record.reader import RecordingError, RecordingWarning, RunReader, printable, to_ns
 from tsim import __version__
+from tsim.record import topics as T
+from tsim.record.reader import RecordingError, RecordingWarning, RunReader, printable, to_ns
 
 CACHE_VERSION = 2  # bump when the tables' layout changes: older caches are rebuilt
 CACHE_SUFFIX = ".duckdb"
@@ -32,15 +32,33 @@ BATCH_ROWS = 1 << 20  # contacts appended to DuckDB per batch while building
 
 # (name, DuckDB type) in table order; `surface` is the name from the surface table
 CONTACTS_SCHEMA = (
-    ("frame", "INTEGER"), ("t", "DOUBLE"), ("x", "DOUBLE"), ("y", "DOUBLE"), ("z", "DOUBLE"),
-    ("nx", "FLOAT"), ("ny", "FLOAT"), ("nz", "FLOAT"), ("jx", "DOUBLE"), ("jy", "DOUBLE"),
-    ("jz", "DOUBLE"), ("j", "DOUBLE"), ("surface_id", "INTEGER"), ("surface", "VARCHAR"),
-    ("face", "INTEGER"), ("count", "INTEGER"),
+    ("frame", "INTEGER"),
+    ("t", "DOUBLE"),
+    ("x", "DOUBLE"),
+    ("y", "DOUBLE"),
+    ("z", "DOUBLE"),
+    ("nx", "FLOAT"),
+    ("ny", "FLOAT"),
+    ("nz", "FLOAT"),
+    ("jx", "DOUBLE"),
+    ("jy", "DOUBLE"),
+    ("jz", "DOUBLE"),
+    ("j", "DOUBLE"),
+    ("surface_id", "INTEGER"),
+    ("surface", "VARCHAR"),
+    ("face", "INTEGER"),
+    ("count", "INTEGER"),
 )
 FRAMES_SCHEMA = (
-    ("frame", "INTEGER"), ("t", "DOUBLE"), ("steps", "BIGINT"), ("dt", "DOUBLE"),
-    ("particles", "INTEGER"), ("lost", "INTEGER"), ("kinetic_energy", "DOUBLE"),
-    ("max_speed", "DOUBLE"), ("wall_time", "DOUBLE"),
+    ("frame", "INTEGER"),
+    ("t", "DOUBLE"),
+    ("steps", "BIGINT"),
+    ("dt", "DOUBLE"),
+    ("particles", "INTEGER"),
+    ("lost", "INTEGER"),
+    ("kinetic_energy", "DOUBLE"),
+    ("max_speed", "DOUBLE"),
+    ("wall_time", "DOUBLE"),
 )
 SURFACES_SCHEMA = (("id", "INTEGER"), ("name", "VARCHAR"), ("kind", "VARCHAR"))
 _INFO = "tsim_cache.info"  # key/value: what the cache was built from (not in the main schema)
@@ -118,8 +136,10 @@ def _one_statement(con: duckdb.DuckDBPyConnection, sql: str) -> None:
     except duckdb.Error as e:
         raise QueryError(_message(e)) from None
     if n > 1:
-        raise QueryError(f"the query has {n} statements; tsim query answers one at a time "
-                         "(only the last one's result would be shown): run them one by one")
+        raise QueryError(
+            f"the query has {n} statements; tsim query answers one at a time "
+            "(only the last one's result would be shown): run them one by one"
+        )
 
 
 @dataclass(frozen=True)
@@ -186,14 +206,21 @@ def _source_key(run: RunReader) -> dict[str, str]:
     """What a cache must hold to be trusted for `run` (the mac is empty without a key)."""
     digest = run.content_digest()
     key = _cache_key()
-    return {"cache_version": str(CACHE_VERSION), "digest": digest,
-            "mac": _mac(key, digest) if key is not None else ""}
+    return {
+        "cache_version": str(CACHE_VERSION),
+        "digest": digest,
+        "mac": _mac(key, digest) if key is not None else "",
+    }
 
 
 def _trusted(info: dict[str, str] | None, key: dict[str, str]) -> bool:
-    return (info is not None and bool(key["mac"]) and info.get("cache_version") == key["cache_version"]
-            and info.get("digest") == key["digest"]
-            and hmac.compare_digest(info.get("mac", ""), key["mac"]))
+    return (
+        info is not None
+        and bool(key["mac"])
+        and info.get("cache_version") == key["cache_version"]
+        and info.get("digest") == key["digest"]
+        and hmac.compare_digest(info.get("mac", ""), key["mac"])
+    )
 
 
 def default_cache_dir() -> Path:
@@ -224,20 +251,22 @@ def cache_candidates(mcap: Path, cache_dir: Path | None = None) -> list[Path]:
     return [mcap.with_suffix(CACHE_SUFFIX), default_cache_dir() / elsewhere]
 
 
-def _insert_contacts(con: duckdb.DuckDBPyConnection, parts: list[tuple[int, np.ndarray]],
-                     names: list[str | None]) -> int:
+def _insert_contacts(
+    con: duckdb.DuckDBPyConnection, parts: list[tuple[int, np.ndarray]], names: list[str | None]
+) -> int:
     n = sum(len(p) for _, p in parts)
     if n == 0:
         return 0
     batch = {"frame": np.concatenate([np.full(len(p), f, dtype=np.int32) for f, p in parts])}
-    for name in ("t", "x", "y", "z", "nx", "ny", "nz", "jx", "jy", "jz", "j", "surface", "face",
-                 "count"):
+    for name in ("t", "x", "y", "z", "nx", "ny", "nz", "jx", "jy", "jz", "j", "surface", "face", "count"):
         batch[name] = np.concatenate([p[name] for _, p in parts])
     con.register("tsim_batch", batch)
     try:
-        con.execute("INSERT INTO contacts SELECT frame, t, x, y, z, nx, ny, nz, jx, jy, jz, j, "
-                    "surface, ($names::VARCHAR[])[surface + 1], face, count FROM tsim_batch",
-                    {"names": names})
+        con.execute(
+            "INSERT INTO contacts SELECT frame, t, x, y, z, nx, ny, nz, jx, jy, jz, j, "
+            "surface, ($names::VARCHAR[])[surface + 1], face, count FROM tsim_batch",
+            {"names": names},
+        )
     finally:
         con.unregister("tsim_batch")
     return n
@@ -249,8 +278,9 @@ def _fill(con: duckdb.DuckDBPyConnection, run: RunReader) -> tuple[int, int]:
     names: list[str | None] = [None] * (max((s.id for s in surfaces), default=-1) + 1)
     for s in surfaces:
         names[s.id] = s.name
-    con.executemany("INSERT INTO surfaces VALUES (?, ?, ?)",
-                    [(s.id, s.name, s.kind.name.lower()) for s in surfaces])
+    con.executemany(
+        "INSERT INTO surfaces VALUES (?, ?, ?)", [(s.id, s.name, s.kind.name.lower()) for s in surfaces]
+    )
     complete = {to_ns(t) for t in run.frame_times}
     stats_rows: list[tuple] = []
     parts: list[tuple[int, np.ndarray]] = []
@@ -280,13 +310,13 @@ def _fill(con: duckdb.DuckDBPyConnection, run: RunReader) -> tuple[int, int]:
             parts, queued = [], 0
     rows += _insert_contacts(con, parts, names)
     if stats_rows:
-        con.executemany(f"INSERT INTO frames VALUES ({', '.join('?' * len(FRAMES_SCHEMA))})",
-                        stats_rows)
+        con.executemany(f"INSERT INTO frames VALUES ({', '.join('?' * len(FRAMES_SCHEMA))})", stats_rows)
     return rows, len(stats_rows)
 
 
-def build_cache(mcap: str | Path, out: str | Path, *, max_record_size: int | None = None,
-                strict: bool = False) -> BuildStats:
+def build_cache(
+    mcap: str | Path, out: str | Path, *, max_record_size: int | None = None, strict: bool = False
+) -> BuildStats:
     """Decode `mcap` (only its /contacts and /stats messages) into a new DuckDB file `out`,
     written beside it under a temporary name and moved into place when complete."""
     mcap, out = Path(mcap), Path(out)
@@ -301,15 +331,23 @@ def build_cache(mcap: str | Path, out: str | Path, *, max_record_size: int | Non
             warnings.simplefilter("ignore", RecordingWarning)  # reported by the caller from .warnings
             run = RunReader(mcap, max_record_size=max_record_size, strict=strict)
         with run, duckdb.connect(str(tmp), config={"python_enable_replacements": False}) as con:
-            for table, schema in (("contacts", CONTACTS_SCHEMA), ("frames", FRAMES_SCHEMA),
-                                  ("surfaces", SURFACES_SCHEMA)):
+            for table, schema in (
+                ("contacts", CONTACTS_SCHEMA),
+                ("frames", FRAMES_SCHEMA),
+                ("surfaces", SURFACES_SCHEMA),
+            ):
                 con.execute(f"CREATE TABLE {table} ({', '.join(f'{n} {t}' for n, t in schema)})")
             key = _source_key(run)
             contacts, frames = _fill(con, run)
             con.execute("CREATE SCHEMA tsim_cache")
             con.execute(f"CREATE TABLE {_INFO} (key VARCHAR, value VARCHAR)")
-            info = {**key, "source": str(mcap.resolve()), "tsim_version": __version__,
-                    "warnings": json.dumps(run.warnings), "corrupt_chunks": str(run.corrupt_chunks)}
+            info = {
+                **key,
+                "source": str(mcap.resolve()),
+                "tsim_version": __version__,
+                "warnings": json.dumps(run.warnings),
+                "corrupt_chunks": str(run.corrupt_chunks),
+            }
             con.executemany(f"INSERT INTO {_INFO} VALUES (?, ?)", list(info.items()))
             con.execute("CHECKPOINT")
         os.replace(tmp, out)
@@ -319,9 +357,15 @@ def build_cache(mcap: str | Path, out: str | Path, *, max_record_size: int | Non
     return BuildStats(out, contacts, frames, time.perf_counter() - t0)
 
 
-def ensure_cache(mcap: str | Path, *, cache_dir: Path | None = None, rebuild: bool = False,
-                 log: TextIO | None = None, max_record_size: int | None = None,
-                 strict: bool = False) -> tuple[Path, list[str]]:
+def ensure_cache(
+    mcap: str | Path,
+    *,
+    cache_dir: Path | None = None,
+    rebuild: bool = False,
+    log: TextIO | None = None,
+    max_record_size: int | None = None,
+    strict: bool = False,
+) -> tuple[Path, list[str]]:
     """The path of a cache of `mcap` that proves it was built here from this recording's content
     (see _source_key; built when missing, stale or foreign) and the recording's read warnings.
     Raises QueryError."""
@@ -341,8 +385,7 @@ def ensure_cache(mcap: str | Path, *, cache_dir: Path | None = None, rebuild: bo
             info = _cache_info(path)
             if _trusted(info, key):
                 if strict and info.get("corrupt_chunks", "0") != "0":
-                    raise QueryError(f"{mcap}: {info['corrupt_chunks']} corrupt chunk(s) "
-                                     "(stopped: --strict)")
+                    raise QueryError(f"{mcap}: {info['corrupt_chunks']} corrupt chunk(s) (stopped: --strict)")
                 return path, json.loads(info.get("warnings", "[]"))
     errors = []
     for path in candidates:
@@ -359,8 +402,9 @@ def ensure_cache(mcap: str | Path, *, cache_dir: Path | None = None, rebuild: bo
             errors.append(f"{path}: {e}")
             continue
         if log is not None:
-            print(f"tsim: {stats.contacts} contacts, {stats.frames} frames in {stats.seconds:.2f} s",
-                  file=log)
+            print(
+                f"tsim: {stats.contacts} contacts, {stats.frames} frames in {stats.seconds:.2f} s", file=log
+            )
         info = _cache_info(path) or {}
         return path, json.loads(info.get("warnings", "[]"))
     raise QueryError("cannot write a query cache: " + "; ".join(errors))
@@ -379,12 +423,13 @@ def _message(e: duckdb.Error) -> str:
     return text
 
 
-def execute(con: duckdb.DuckDBPyConnection, sql: str, fetch: int | None = None,
-            timeout: float | None = None) -> QueryResult:
+def execute(
+    con: duckdb.DuckDBPyConnection, sql: str, fetch: int | None = None, timeout: float | None = None
+) -> QueryResult:
     """Run `sql` on `con`; up to `fetch` rows (None: all), within `timeout` seconds (None: no
     limit). Raises QueryError with DuckDB's message, QueryTimeout; Ctrl-C stops DuckDB too."""
     if not sql.strip():
-        raise QueryError("empty query: give an SQL statement, e.g. \"SELECT * FROM surfaces\"")
+        raise QueryError('empty query: give an SQL statement, e.g. "SELECT * FROM surfaces"')
     deadline = None if timeout is None else time.monotonic() + timeout
     _one_statement(con, sql)
 
@@ -402,12 +447,13 @@ def execute(con: duckdb.DuckDBPyConnection, sql: str, fetch: int | None = None,
     return _interruptible(q, run, deadline)
 
 
-def iter_rows(con: duckdb.DuckDBPyConnection, sql: str, batch: int = 100_000,
-              timeout: float | None = None) -> tuple[list[str], Iterator[tuple]]:
+def iter_rows(
+    con: duckdb.DuckDBPyConnection, sql: str, batch: int = 100_000, timeout: float | None = None
+) -> tuple[list[str], Iterator[tuple]]:
     """The columns and a streaming iterator over the rows of `sql` (for CSV and JSON output);
     the whole of it within `timeout` seconds, interruptible as execute()."""
     if not sql.strip():
-        raise QueryError("empty query: give an SQL statement, e.g. \"SELECT * FROM surfaces\"")
+        raise QueryError('empty query: give an SQL statement, e.g. "SELECT * FROM surfaces"')
     deadline = None if timeout is None else time.monotonic() + timeout
     _one_statement(con, sql)
     q = con.cursor()
@@ -426,8 +472,9 @@ def iter_rows(con: duckdb.DuckDBPyConnection, sql: str, batch: int = 100_000,
     return columns, rows()
 
 
-def query(mcap: str | Path, sql: str, *, cache_dir: Path | None = None,
-          timeout: float | None = None) -> QueryResult:
+def query(
+    mcap: str | Path, sql: str, *, cache_dir: Path | None = None, timeout: float | None = None
+) -> QueryResult:
     """Run `sql` over the recording `mcap` (cache built on first use); every row."""
     path, _ = ensure_cache(mcap, cache_dir=cache_dir)
     with connect_read_only(path) as con:
@@ -471,20 +518,28 @@ def format_table(columns: list[str], rows: list[tuple], more: bool = False) -> s
     """An aligned text table: numbers right-aligned, the rest left-aligned."""
     cells = [[_text(v) for v in r] for r in rows]
     widths = [max([len(c)] + [len(r[i]) for r in cells]) for i, c in enumerate(columns)]
-    numeric = [bool(rows) and all(isinstance(r[i], (int, float, decimal.Decimal))
-                                  and not isinstance(r[i], bool) for r in rows if r[i] is not None)
-               for i in range(len(columns))]
+    numeric = [
+        bool(rows)
+        and all(
+            isinstance(r[i], (int, float, decimal.Decimal)) and not isinstance(r[i], bool)
+            for r in rows
+            if r[i] is not None
+        )
+        for i in range(len(columns))
+    ]
 
     def line(vals: list[str]) -> str:
-        return "  ".join(v.rjust(w) if num else v.ljust(w)
-                         for v, w, num in zip(vals, widths, numeric, strict=True)).rstrip()
+        return "  ".join(
+            v.rjust(w) if num else v.ljust(w) for v, w, num in zip(vals, widths, numeric, strict=True)
+        ).rstrip()
 
     out = [line([printable(c) for c in columns]), "  ".join("-" * w for w in widths)]
     out += [line(r) for r in cells]
     n = len(rows)
-    out.append(f"({n} row{'s' if n != 1 else ''}"
-               + (" shown; more not shown: add a LIMIT, or use --csv or --json for every row)"
-                  if more else ")"))
+    out.append(
+        f"({n} row{'s' if n != 1 else ''}"
+        + (" shown; more not shown: add a LIMIT, or use --csv or --json for every row)" if more else ")")
+    )
     return "\n".join(out)
 
 
@@ -493,8 +548,18 @@ def write_csv(columns: list[str], rows: Iterable[tuple], out: TextIO) -> int:
     w.writerow(columns)
     n = 0
     for r in rows:
-        w.writerow(["" if v is None else repr(v) if isinstance(v, float)
-                    else json.dumps(_jsonable(v)) if isinstance(v, (list, dict)) else v for v in r])
+        w.writerow(
+            [
+                ""
+                if v is None
+                else repr(v)
+                if isinstance(v, float)
+                else json.dumps(_jsonable(v))
+                if isinstance(v, (list, dict))
+                else v
+                for v in r
+            ]
+        )
         n += 1
     return n
 
@@ -505,8 +570,7 @@ def write_json(columns: list[str], rows: Iterable[tuple], out: TextIO) -> int:
     n = 0
     for r in rows:
         out.write(",\n " if n else "\n ")
-        out.write(json.dumps(dict(zip(columns, (_jsonable(v) for v in r), strict=True)),
-                             allow_nan=False))
+        out.write(json.dumps(dict(zip(columns, (_jsonable(v) for v in r), strict=True)), allow_nan=False))
         n += 1
     out.write("\n]\n" if n else "]\n")
     return n
@@ -515,17 +579,25 @@ def write_json(columns: list[str], rows: Iterable[tuple], out: TextIO) -> int:
 TEXT_MAX_ROWS = 1000
 
 
-def run_cli(mcap: str, sql: str, fmt: str = "text", *, cache_dir: Path | None = None,
-            rebuild: bool = False, out: TextIO | None = None, err: TextIO | None = None,
-            timeout: float | None = None, max_record_size: int | None = None,
-            strict: bool = False) -> int:
+def run_cli(
+    mcap: str,
+    sql: str,
+    fmt: str = "text",
+    *,
+    cache_dir: Path | None = None,
+    rebuild: bool = False,
+    out: TextIO | None = None,
+    err: TextIO | None = None,
+    timeout: float | None = None,
+    max_record_size: int | None = None,
+    strict: bool = False,
+) -> int:
     """`tsim query`: 0, 2 with the problem on `err`, 130 on Ctrl-C (DuckDB stopped too)."""
     out = sys.stdout if out is None else out
     err = sys.stderr if err is None else err
     with _SigintSeen() as sigint:
         try:
-            return _run_cli(mcap, sql, fmt, cache_dir, rebuild, out, err, timeout, max_record_size,
-                            strict)
+            return _run_cli(mcap, sql, fmt, cache_dir, rebuild, out, err, timeout, max_record_size, strict)
         except (QueryError, duckdb.Error):
             if not sigint.seen:
                 raise
@@ -571,8 +643,14 @@ class _SigintSeen:
 
 def _run_cli(mcap, sql, fmt, cache_dir, rebuild, out, err, timeout, max_record_size, strict) -> int:
     try:
-        path, warns = ensure_cache(mcap, cache_dir=cache_dir, rebuild=rebuild, log=err,
-                                   max_record_size=max_record_size, strict=strict)
+        path, warns = ensure_cache(
+            mcap,
+            cache_dir=cache_dir,
+            rebuild=rebuild,
+            log=err,
+            max_record_size=max_record_size,
+            strict=strict,
+        )
         for w in warns:
             print(f"tsim: warning: {printable(mcap)}: {printable(w)}", file=err)
         with connect_read_only(path) as con:

@@ -10,26 +10,26 @@ from pathlib import Path
 
 import numpy as np
 
-from analyze import vtk_export
-from analyze.figure import FramePicker, render_overview
-from analyze.heatmap import (
+from tsim.analyze import vtk_export
+from tsim.analyze.figure import FramePicker, render_overview
+from tsim.analyze.heatmap import (
     HeatmapAccumulator,
     HeatmapData,
     body_poses,
     heatmap_mesh,
     render_heatmap,
 )
-from analyze.histogram import ImpulseHistogram
-from analyze.summary import (
+from tsim.analyze.histogram import ImpulseHistogram
+from tsim.analyze.summary import (
     AnalysisError,
     SummaryAccumulator,
     frame_interval,
     frame_positions,
     iter_frames,
 )
-from analyze.surface import free_surface
-from record.reader import RunReader, printable
-from sim.state import ContactLog
+from tsim.analyze.surface import free_surface
+from tsim.record.reader import RunReader, printable
+from tsim.sim.state import ContactLog
 
 __all__ = ["AnalysisError", "AnalysisResult", "ContactTable", "analyze", "safe_name"]
 
@@ -38,8 +38,24 @@ SERIES_MANIFEST = ".tsim-series.json"  # in vtk/: the per-frame files the last a
 
 SERIES = ("particles", "contacts", "colour", "surface")  # one .pvd each, in vtk/
 _SERIES_EXT = {"particles": ".vtp", "contacts": ".vtp", "colour": ".vti", "surface": ".vtp"}
-PARQUET_COLUMNS = ("frame", "t", "x", "y", "z", "nx", "ny", "nz", "jx", "jy", "jz", "j",
-                   "surface_id", "surface", "face", "count")
+PARQUET_COLUMNS = (
+    "frame",
+    "t",
+    "x",
+    "y",
+    "z",
+    "nx",
+    "ny",
+    "nz",
+    "jx",
+    "jy",
+    "jz",
+    "j",
+    "surface_id",
+    "surface",
+    "face",
+    "count",
+)
 
 
 @dataclass
@@ -82,13 +98,25 @@ class ContactTable:
     def add(self, frame: int, c: ContactLog) -> None:
         if not c.n:
             return
-        self._parts.append({
-            "frame": np.full(c.n, frame, dtype=np.int32), "t": c.t,
-            "x": c.point[:, 0], "y": c.point[:, 1], "z": c.point[:, 2],
-            "nx": c.normal[:, 0], "ny": c.normal[:, 1], "nz": c.normal[:, 2],
-            "jx": c.impulse[:, 0], "jy": c.impulse[:, 1], "jz": c.impulse[:, 2],
-            "j": np.linalg.norm(c.impulse, axis=1), "surface_id": c.surface, "face": c.face,
-            "count": c.count})
+        self._parts.append(
+            {
+                "frame": np.full(c.n, frame, dtype=np.int32),
+                "t": c.t,
+                "x": c.point[:, 0],
+                "y": c.point[:, 1],
+                "z": c.point[:, 2],
+                "nx": c.normal[:, 0],
+                "ny": c.normal[:, 1],
+                "nz": c.normal[:, 2],
+                "jx": c.impulse[:, 0],
+                "jy": c.impulse[:, 1],
+                "jz": c.impulse[:, 2],
+                "j": np.linalg.norm(c.impulse, axis=1),
+                "surface_id": c.surface,
+                "face": c.face,
+                "count": c.count,
+            }
+        )
         self._rows += c.n
         if self._rows >= self.batch_rows:
             self._flush()
@@ -96,8 +124,7 @@ class ContactTable:
     def _flush(self) -> None:
         if not self._parts:
             return
-        batch = {k: np.ascontiguousarray(np.concatenate([p[k] for p in self._parts]))
-                 for k in self._STORED}
+        batch = {k: np.ascontiguousarray(np.concatenate([p[k] for p in self._parts])) for k in self._STORED}
         self.con.register("batch", batch)
         cols = ", ".join(f'"{c}"' for c in self._STORED)
         self.con.execute(f"INSERT INTO contacts SELECT {cols} FROM batch")
@@ -142,8 +169,9 @@ def default_out_dir(name: str) -> Path:
     out = DEFAULT_PARENT / safe_name(name)
     parent = DEFAULT_PARENT.resolve()
     if out.resolve().parent != parent:
-        raise AnalysisError(f"run name {name!r}: the output folder {out} would leave {DEFAULT_PARENT}/; "
-                            "give one with -o")
+        raise AnalysisError(
+            f"run name {name!r}: the output folder {out} would leave {DEFAULT_PARENT}/; give one with -o"
+        )
     return out
 
 
@@ -151,7 +179,7 @@ def _series_file(vtk_dir: Path, name: str) -> Path | None:
     """`name` from a manifest if it is a per-frame file name tsim writes (series_NNNNN.ext, no
     folder part) and a regular file (not a link) in vtk/; else None."""
     for s in SERIES:
-        stem = name[len(s) + 1:-len(_SERIES_EXT[s])] if name.endswith(_SERIES_EXT[s]) else ""
+        stem = name[len(s) + 1 : -len(_SERIES_EXT[s])] if name.endswith(_SERIES_EXT[s]) else ""
         if name.startswith(f"{s}_") and re.fullmatch(r"-?[0-9]+", stem):
             p = vtk_dir / name
             return p if p.is_file() and not p.is_symlink() else None
@@ -184,9 +212,17 @@ def _write_manifest(vtk_dir: Path, pvd: dict[str, list[tuple[float, str]]]) -> N
     os.replace(tmp, vtk_dir / SERIES_MANIFEST)
 
 
-def analyze(path: str | Path, *, out_dir: str | Path | None = None, frames: slice | None = None,
-            render: bool = True, progress: bool = False, figure_frame: int | None = None,
-            max_record_size: int | None = None, strict: bool = False) -> AnalysisResult:
+def analyze(
+    path: str | Path,
+    *,
+    out_dir: str | Path | None = None,
+    frames: slice | None = None,
+    render: bool = True,
+    progress: bool = False,
+    figure_frame: int | None = None,
+    max_record_size: int | None = None,
+    strict: bool = False,
+) -> AnalysisResult:
     """Analyse the recording `path` in one pass, one frame in memory at a time, into `out_dir`
     (default runs/<run name>/): vtk/ (per frame particles, contacts, colour field, free surface;
     a .pvd per series; heatmap.vtp), heatmap.png (unless render=False), histogram.csv/.png,
@@ -292,25 +328,37 @@ def analyze(path: str | Path, *, out_dir: str | Path | None = None, frames: slic
         files_out["heatmap_vtp"] = vtk_export.write_vtk(hmesh, vtk_dir / "heatmap.vtp")
         hist.write_csv(out / "histogram.csv")
         files_out["histogram_csv"] = out / "histogram.csv"
-        files_out["histogram_png"] = hist.plot(out / "histogram.png",
-                                               title=f"{label}: impulse records by |J|")
+        files_out["histogram_png"] = hist.plot(
+            out / "histogram.png", title=f"{label}: impulse records by |J|"
+        )
         seconds["heatmap_histogram"] = time.perf_counter() - t0
         if render:
             t0 = time.perf_counter()
             try:
                 files_out["heatmap_png"] = render_heatmap(
-                    hmesh, out / "heatmap.png", surfaces=surfaces,
-                    title=f"{label}: cumulative impulse, t = {summ.first.time:.4g} .. {summ.last.time:.4g} s")
+                    hmesh,
+                    out / "heatmap.png",
+                    surfaces=surfaces,
+                    title=f"{label}: cumulative impulse, t = {summ.first.time:.4g} .. {summ.last.time:.4g} s",
+                )
             except Exception as e:  # noqa: BLE001 - no OpenGL here must not cost the other outputs
                 warnings.append(f"heatmap.png not rendered: {type(e).__name__}: {e}")
             try:
                 md = reader.metadata
                 domain = (md["domain"]["min"], md["domain"]["max"]) if md.get("domain") else None
-                png = render_overview(out / "overview.png", picker=picker, meshes=meshes, surfaces=surfaces,
-                                      histogram=hist, domain=domain, title=label)
+                png = render_overview(
+                    out / "overview.png",
+                    picker=picker,
+                    meshes=meshes,
+                    surfaces=surfaces,
+                    histogram=hist,
+                    domain=domain,
+                    title=label,
+                )
                 if png is None:
-                    warnings.append(f"overview.png not rendered: frame {figure_frame} is not among the "
-                                    "analysed frames")
+                    warnings.append(
+                        f"overview.png not rendered: frame {figure_frame} is not among the analysed frames"
+                    )
                 else:
                     files_out["overview_png"] = png
             except Exception as e:  # noqa: BLE001 - as above
@@ -320,5 +368,12 @@ def analyze(path: str | Path, *, out_dir: str | Path | None = None, frames: slic
         files_out["summary"] = out / "summary.json"
         files_out["summary"].write_text(json.dumps(summary, indent=2) + "\n")
     seconds["total"] = time.perf_counter() - t_start
-    return AnalysisResult(out_dir=out, summary=summary, heatmap=heatmap, files=files_out,
-                          frames=summ.frames, warnings=warnings, seconds=seconds)
+    return AnalysisResult(
+        out_dir=out,
+        summary=summary,
+        heatmap=heatmap,
+        files=files_out,
+        frames=summ.frames,
+        warnings=warnings,
+        seconds=seconds,
+    )

@@ -5,8 +5,8 @@ from collections.abc import Iterator
 
 import numpy as np
 
-from record.reader import RunReader, Surface, to_ns
-from sim.state import Frame
+from tsim.record.reader import RunReader, Surface, to_ns
+from tsim.sim.state import Frame
 
 
 class AnalysisError(Exception):
@@ -26,8 +26,10 @@ def parse_frames(text: str | None) -> slice | None:
             raise ValueError
         a, b, *s = (int(p) if p.strip() else None for p in parts)
     except ValueError:
-        raise AnalysisError(f"--frames {text!r}: expected A:B (python slice of frame numbers, "
-                            "either side optional, e.g. 10:, :50, 0:100:5)") from None
+        raise AnalysisError(
+            f"--frames {text!r}: expected A:B (python slice of frame numbers, "
+            "either side optional, e.g. 10:, :50, 0:100:5)"
+        ) from None
     step = s[0] if s else None
     if step is not None and step <= 0:
         raise AnalysisError(f"--frames {text!r}: the step must be a positive integer")
@@ -103,8 +105,7 @@ class SummaryAccumulator:
         if c.n:
             self.contacts += np.bincount(c.surface, weights=c.count, minlength=n).astype(np.int64)
             self.records += np.bincount(c.surface, minlength=n)
-            self.abs_impulse += np.bincount(c.surface, weights=np.linalg.norm(c.impulse, axis=1),
-                                            minlength=n)
+            self.abs_impulse += np.bincount(c.surface, weights=np.linalg.norm(c.impulse, axis=1), minlength=n)
             hit = c.count > 0
             np.minimum.at(self.first_contact, c.surface[hit], c.t[hit])
         self.frames += 1
@@ -130,8 +131,9 @@ class SummaryAccumulator:
             }
         return out
 
-    def result(self, reader: RunReader, frames: slice | None = None,
-               warnings: list[str] | None = None) -> dict:
+    def result(
+        self, reader: RunReader, frames: slice | None = None, warnings: list[str] | None = None
+    ) -> dict:
         """summary.json's content."""
         md = reader.metadata
         times = reader.frame_times

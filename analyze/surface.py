@@ -5,7 +5,7 @@ import pyvista as pv
 import vtk
 from vtk.util import numpy_support
 
-from sim.state import ColourField
+from tsim.sim.state import ColourField
 
 
 def free_surface(colour: ColourField | None, *, iso: float = 0.5, normals: bool = True) -> pv.PolyData:

@@ -9,7 +9,7 @@ import pyvista as pv
 import vtk
 from vtk.util import numpy_support
 
-from sim.state import ColourField, ContactLog, FluidState
+from tsim.sim.state import ColourField, ContactLog, FluidState
 
 # one writer per dataset type; XML formats only, since ParaView's PVD reader wants XML files
 _WRITERS = {
@@ -62,8 +62,10 @@ def point_cloud(points: np.ndarray, point_data: Mapping[str, np.ndarray]) -> pv.
     p.SetData(_vtk_array(points.reshape(n, 3), "Points"))
     pd.SetPoints(p)
     verts = vtk.vtkCellArray()
-    verts.SetData(_vtk_array(np.arange(n + 1, dtype=np.int64), "offsets"),
-                  _vtk_array(np.arange(n, dtype=np.int64), "connectivity"))
+    verts.SetData(
+        _vtk_array(np.arange(n + 1, dtype=np.int64), "offsets"),
+        _vtk_array(np.arange(n, dtype=np.int64), "connectivity"),
+    )
     pd.SetVerts(verts)
     for name, a in point_data.items():
         pd.GetPointData().AddArray(_vtk_array(a, name))
@@ -74,9 +76,16 @@ def particles_polydata(fluid: FluidState) -> pv.PolyData:
     """The fluid particles with every field: velocity (vector), speed, rho, p, id. float32: the
     recording's own precision (id int64)."""
     v = fluid.v.astype(np.float32)
-    return point_cloud(fluid.x.astype(np.float32), {
-        "velocity": v, "speed": np.linalg.norm(v, axis=1), "rho": fluid.rho.astype(np.float32),
-        "p": fluid.p.astype(np.float32), "id": fluid.ids.astype(np.int64)})
+    return point_cloud(
+        fluid.x.astype(np.float32),
+        {
+            "velocity": v,
+            "speed": np.linalg.norm(v, axis=1),
+            "rho": fluid.rho.astype(np.float32),
+            "p": fluid.p.astype(np.float32),
+            "id": fluid.ids.astype(np.int64),
+        },
+    )
 
 
 def contacts_polydata(contacts: ContactLog, surface_names: Mapping[int, str] | None = None) -> pv.PolyData:
@@ -84,10 +93,18 @@ def contacts_polydata(contacts: ContactLog, surface_names: Mapping[int, str] | N
     surface_id, face, t, count; the surface table as field data `surface_names` (entry i: the
     name of surface id i)."""
     c = contacts
-    pd = point_cloud(c.point.astype(np.float64), {
-        "impulse": c.impulse.astype(np.float64), "impulse_magnitude": np.linalg.norm(c.impulse, axis=1),
-        "normal": c.normal.astype(np.float32), "surface_id": c.surface.astype(np.int32),
-        "face": c.face.astype(np.int32), "t": c.t.astype(np.float64), "count": c.count.astype(np.int32)})
+    pd = point_cloud(
+        c.point.astype(np.float64),
+        {
+            "impulse": c.impulse.astype(np.float64),
+            "impulse_magnitude": np.linalg.norm(c.impulse, axis=1),
+            "normal": c.normal.astype(np.float32),
+            "surface_id": c.surface.astype(np.int32),
+            "face": c.face.astype(np.int32),
+            "t": c.t.astype(np.float64),
+            "count": c.count.astype(np.int32),
+        },
+    )
     if surface_names:
         names = vtk.vtkStringArray()
         names.SetName("surface_names")
@@ -102,8 +119,11 @@ def contacts_polydata(contacts: ContactLog, surface_names: Mapping[int, str] | N
 
 def colour_image(colour: ColourField) -> pv.ImageData:
     """The smoothed colour field on the LP grid's nodes as image data (point data `colour`)."""
-    img = pv.ImageData(dimensions=colour.values.shape, spacing=(colour.spacing,) * 3,
-                       origin=tuple(float(c) for c in colour.origin))
+    img = pv.ImageData(
+        dimensions=colour.values.shape,
+        spacing=(colour.spacing,) * 3,
+        origin=tuple(float(c) for c in colour.origin),
+    )
     # VTK's point order has x fastest: Fortran order of values[a, b, c]
     img.point_data["colour"] = np.ravel(colour.values, order="F").astype(np.float32, copy=False)
     return img
@@ -113,11 +133,14 @@ def write_pvd(path: str | Path, entries: Iterable[tuple[float, str]]) -> Path:
     """A ParaView collection: (time, file relative to the .pvd's folder) per step, times written
     with repr() so that they read back as the exact floats."""
     path = Path(path)
-    lines = ['<?xml version="1.0"?>',
-             '<VTKFile type="Collection" version="0.1" byte_order="LittleEndian">',
-             "  <Collection>"]
-    lines += [f'    <DataSet timestep="{float(t)!r}" group="" part="0" file={quoteattr(f)}/>'
-              for t, f in entries]
+    lines = [
+        '<?xml version="1.0"?>',
+        '<VTKFile type="Collection" version="0.1" byte_order="LittleEndian">',
+        "  <Collection>",
+    ]
+    lines += [
+        f'    <DataSet timestep="{float(t)!r}" group="" part="0" file={quoteattr(f)}/>' for t, f in entries
+    ]
     lines += ["  </Collection>", "</VTKFile>", ""]
     path.write_text("\n".join(lines))
     return path

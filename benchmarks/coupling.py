@@ -3,22 +3,25 @@
 import argparse
 import time
 
-from sim.scene import Scene, parse_scene
-from sim.solver import make_simulation
+from tsim.sim.scene import Scene, parse_scene
+from tsim.sim.solver import make_simulation
 
 
 def tank(coupling: str, spacing: float) -> Scene:
     """A 0.2 m water cube resting in a tank of its own footprint (the tests' drop, no drop)."""
-    return parse_scene({
-        "run": {"name": "coupling", "duration": 10.0, "fps": 50},
-        "fluid": {"spacing": spacing, "coupling": coupling},
-        "domain": {"min": [0, 0, 0], "max": [0.2, 0.2, 0.5]},
-        "water": [{"min": [0, 0, 0], "max": [0.2, 0.2, 0.2]}],
-    })
+    return parse_scene(
+        {
+            "run": {"name": "coupling", "duration": 10.0, "fps": 50},
+            "fluid": {"spacing": spacing, "coupling": coupling},
+            "domain": {"min": [0, 0, 0], "max": [0.2, 0.2, 0.5]},
+            "water": [{"min": [0, 0, 0], "max": [0.2, 0.2, 0.2]}],
+        }
+    )
 
 
-def seconds_per_step(coupling: str, spacing: float, warmup: int, steps: int,
-                     threads: int) -> tuple[int, float, dict[str, float]]:
+def seconds_per_step(
+    coupling: str, spacing: float, warmup: int, steps: int, threads: int
+) -> tuple[int, float, dict[str, float]]:
     """(particles, wall seconds per step, seconds per step by phase) after `warmup` steps."""
     with make_simulation(tank(coupling, spacing), threads=threads) as sim:
         for _ in range(warmup):  # numba loads its cached kernels; Bullet builds its contacts
@@ -40,12 +43,13 @@ def main() -> None:
     args = ap.parse_args()
     per_step = {}
     for coupling in ("constraints", "bullet"):
-        n, wall, phases = seconds_per_step(coupling, args.spacing, args.warmup, args.steps,
-                                           args.threads)
+        n, wall, phases = seconds_per_step(coupling, args.spacing, args.warmup, args.steps, args.threads)
         per_step[coupling] = wall
         top = ", ".join(f"{k} {1e3 * v:.2f}" for k, v in sorted(phases.items(), key=lambda kv: -kv[1]))
-        print(f"{coupling}: {n} particles, {1e3 * wall:.2f} ms/step ({1e6 * wall / n:.2f} us per "
-              f"particle-step); ms/step by phase: {top}")
+        print(
+            f"{coupling}: {n} particles, {1e3 * wall:.2f} ms/step ({1e6 * wall / n:.2f} us per "
+            f"particle-step); ms/step by phase: {top}"
+        )
     print(f"speed_ratio={per_step['bullet'] / per_step['constraints']:.1f}")
 
 

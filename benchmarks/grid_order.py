@@ -17,9 +17,9 @@ import numpy as np
 from numba import njit, prange
 from step import dam_break
 
-from sim.solver import Simulation
-from sim.sph.forces import density_pressure
-from sim.sph.grid import bin_particles, build_neighbours, counting_sort, gather_rows
+from tsim.sim.solver import Simulation
+from tsim.sim.sph.forces import density_pressure
+from tsim.sim.sph.grid import bin_particles, build_neighbours, counting_sort, gather_rows
 
 
 @njit(cache=True)
@@ -54,8 +54,7 @@ def morton_neighbours(x, origin, cell, cell_start, h, nbr, nbr_count):
         for dz in range(-1, 2):
             for dy in range(-1, 2):
                 for dx in range(-1, 2):
-                    c = (_spread3(ix + dx) | (_spread3(iy + dy) << 1)
-                         | (_spread3(iz + dz) << 2))
+                    c = _spread3(ix + dx) | (_spread3(iy + dy) << 1) | (_spread3(iz + dz) << 2)
                     for j in range(cell_start[c], cell_start[c + 1]):
                         ddx = xi - x[j, 0]
                         ddy = yi - x[j, 1]
@@ -102,9 +101,11 @@ def main() -> int:
     cr = cells[order]
     args_nb = (xr, cr, start, g.dims, h, nbr, cnt)
     args_rho = (xr, nbr, cnt, k, rho, p)
-    results["row-major, 9 runs (tsim)"] = (best_of(lambda: build_neighbours(*args_nb)),
-                                           best_of(lambda: density_pressure(*args_rho)),
-                                           int(cnt.sum()))
+    results["row-major, 9 runs (tsim)"] = (
+        best_of(lambda: build_neighbours(*args_nb)),
+        best_of(lambda: density_pressure(*args_rho)),
+        int(cnt.sum()),
+    )
     # --- Morton
     bits = int(np.ceil(np.log2(g.dims.max() + 1)))
     mcells = np.zeros(n, dtype=np.int64)
@@ -115,7 +116,9 @@ def main() -> int:
     gather_rows(x0, order, xm)
     results["Morton, 27 cells"] = (
         best_of(lambda: morton_neighbours(xm, g.origin, g.cell, mstart, h, nbr, cnt)),
-        best_of(lambda: density_pressure(xm, nbr, cnt, k, rho, p)), int(cnt.sum()))
+        best_of(lambda: density_pressure(xm, nbr, cnt, k, rho, p)),
+        int(cnt.sum()),
+    )
     print(f"particles={n} threads={numba.get_num_threads()} steps_developed={sim.step_count}")
     print("order                     neighbours_ms  density_ms  pairs")
     for name, (tn, td, pairs) in results.items():

@@ -14,25 +14,23 @@ import duckdb
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
-from analyze import query as Q  # noqa: E402
+from tsim.analyze import query as Q  # noqa: E402
 
 SURFACES = ("walls", "terrain", "seawall", "block_a", "block_b", "block_c", "pier", "container")
 KINDS = ("walls", "terrain", "structure", "structure", "structure", "structure", "structure", "body")
 FORENSIC = {
     "first_arrival": "SELECT surface, min(t) AS first_t FROM contacts WHERE surface = 'block_a' "
-                     "GROUP BY surface",
+    "GROUP BY surface",
     "peak_in_box": "SELECT frame, sum(j) AS impulse FROM contacts WHERE x BETWEEN 2 AND 3 "
-                   "AND y BETWEEN 0.5 AND 1.5 AND z < 1 AND t BETWEEN 2 AND 6 "
-                   "GROUP BY frame ORDER BY impulse DESC LIMIT 1",
+    "AND y BETWEEN 0.5 AND 1.5 AND z < 1 AND t BETWEEN 2 AND 6 "
+    "GROUP BY frame ORDER BY impulse DESC LIMIT 1",
     "seawall_faces": "SELECT face, sqrt(sum(jx)^2 + sum(jy)^2 + sum(jz)^2) AS impulse, sum(j) AS sum_j "
-                     "FROM contacts WHERE surface = 'seawall' GROUP BY face ORDER BY impulse DESC "
-                     "LIMIT 10",
+    "FROM contacts WHERE surface = 'seawall' GROUP BY face ORDER BY impulse DESC "
+    "LIMIT 10",
     "per_frame_surface": "SELECT frame, surface, sqrt(sum(jx)^2 + sum(jy)^2 + sum(jz)^2) AS impulse "
-                         "FROM contacts GROUP BY frame, surface ORDER BY frame, surface",
-    "whole_table": "SELECT count(*) AS n, sum(j) AS sum_j, max(j) AS max_j, min(t), max(t) "
-                   "FROM contacts",
+    "FROM contacts GROUP BY frame, surface ORDER BY frame, surface",
+    "whole_table": "SELECT count(*) AS n, sum(j) AS sum_j, max(j) AS max_j, min(t), max(t) FROM contacts",
 }
 
 
@@ -47,12 +45,18 @@ def synthetic_cache(folder: Path, rows: int, frames: int) -> Path:
     n_s = len(SURFACES)
     with duckdb.connect(str(cache)) as con:
         con.execute("SELECT setseed(0.25)")
-        for table, schema in (("contacts", Q.CONTACTS_SCHEMA), ("frames", Q.FRAMES_SCHEMA),
-                              ("surfaces", Q.SURFACES_SCHEMA)):
+        for table, schema in (
+            ("contacts", Q.CONTACTS_SCHEMA),
+            ("frames", Q.FRAMES_SCHEMA),
+            ("surfaces", Q.SURFACES_SCHEMA),
+        ):
             con.execute(f"CREATE TABLE {table} ({', '.join(f'{n} {t}' for n, t in schema)})")
-        con.executemany("INSERT INTO surfaces VALUES (?, ?, ?)",
-                        [(i, n, k) for i, (n, k) in enumerate(zip(SURFACES, KINDS, strict=True))])
-        con.execute(f"""
+        con.executemany(
+            "INSERT INTO surfaces VALUES (?, ?, ?)",
+            [(i, n, k) for i, (n, k) in enumerate(zip(SURFACES, KINDS, strict=True))],
+        )
+        con.execute(
+            f"""
             INSERT INTO contacts
             SELECT f, f * 0.01 + random() * 0.01, random() * 4, random() * 2, random() * 2,
                    0, 0, 1, jx, jy, jz, sqrt(jx * jx + jy * jy + jz * jz), s,
@@ -61,7 +65,9 @@ def synthetic_cache(folder: Path, rows: int, frames: int) -> Path:
                          (random() - 0.5) * 1e-3 AS jx, (random() - 0.5) * 1e-3 AS jy,
                          -random() * 1e-3 AS jz
                   FROM range({rows}) r(i))
-        """, {"names": list(SURFACES)})
+        """,
+            {"names": list(SURFACES)},
+        )
         con.execute(f"""
             INSERT INTO frames SELECT i, i * 0.01, i * 40, 2.5e-4, 1000000, 0, 1.0, 3.0, i * 1.0
             FROM range({frames}) r(i)""")
@@ -82,24 +88,25 @@ def time_queries(mcap: Path, repeats: int) -> dict[str, float]:
         for _ in range(repeats):
             buf, err = io.StringIO(), io.StringIO()
             t0 = time.perf_counter()
-            rc = Q.run_cli(str(mcap), sql, "csv" if name == "per_frame_surface" else "text",
-                           out=buf, err=err)
+            rc = Q.run_cli(str(mcap), sql, "csv" if name == "per_frame_surface" else "text", out=buf, err=err)
             times.append(time.perf_counter() - t0)
             if rc != 0:
                 raise SystemExit(f"{name}: {err.getvalue()}")
         out[name] = max(times)
         first = buf.getvalue().splitlines()
-        print(f"{name:18s} max {max(times):.3f} s, median {statistics.median(times):.3f} s "
-              f"({len(first) - 1} lines out)  {sql}")
+        print(
+            f"{name:18s} max {max(times):.3f} s, median {statistics.median(times):.3f} s "
+            f"({len(first) - 1} lines out)  {sql}"
+        )
     return out
 
 
 def scaled_recording(src: Path, out: Path, contacts_per_frame: int, frames: int) -> int:
     """A recording with the frames of `src` (repeated) carrying `contacts_per_frame` contacts each
     (the real records, tiled): the MCAP -> cache path at scale. Returns the contacts written."""
-    from record.mcap_writer import RunWriter
-    from record.reader import RunReader
-    from sim.state import ContactLog
+    from tsim.record.mcap_writer import RunWriter
+    from tsim.record.reader import RunReader
+    from tsim.sim.state import ContactLog
 
     with RunReader(src) as run:
         md, meshes = run.metadata, run.meshes()
@@ -112,9 +119,15 @@ def scaled_recording(src: Path, out: Path, contacts_per_frame: int, frames: int)
     with RunWriter(out, metadata=md, meshes=meshes) as w:
         for k in range(frames):
             t = k * interval
-            big = ContactLog(t=np.full(contacts_per_frame, t), point=c.point[take],
-                             normal=c.normal[take], impulse=c.impulse[take], surface=c.surface[take],
-                             face=c.face[take], count=c.count[take])
+            big = ContactLog(
+                t=np.full(contacts_per_frame, t),
+                point=c.point[take],
+                normal=c.normal[take],
+                impulse=c.impulse[take],
+                surface=c.surface[take],
+                face=c.face[take],
+                count=c.count[take],
+            )
             stats = dataclasses.replace(base.stats, t=t)
             w.write_frame(dataclasses.replace(base, index=k, time=t, contacts=big, stats=stats))
             total += big.n
@@ -124,8 +137,10 @@ def scaled_recording(src: Path, out: Path, contacts_per_frame: int, frames: int)
 def time_build(mcap: Path, folder: Path) -> Q.BuildStats:
     stats = Q.build_cache(mcap, folder / (mcap.stem + ".duckdb"))
     size = mcap.stat().st_size / 1e6
-    print(f"build {mcap} ({size:.1f} MB): {stats.contacts} contacts, {stats.frames} frames in "
-          f"{stats.seconds:.3f} s = {stats.rows_per_second:,.0f} rows/s")
+    print(
+        f"build {mcap} ({size:.1f} MB): {stats.contacts} contacts, {stats.frames} frames in "
+        f"{stats.seconds:.3f} s = {stats.rows_per_second:,.0f} rows/s"
+    )
     return stats
 
 
@@ -134,10 +149,18 @@ def main() -> None:
     ap.add_argument("--rows", type=int, default=10_000_000, help="synthetic contacts (default 10M)")
     ap.add_argument("--frames", type=int, default=1000, help="synthetic frames")
     ap.add_argument("--repeats", type=int, default=5, help="runs of each query (the worst is reported)")
-    ap.add_argument("--mcap", type=Path, default=ROOT / "runs" / "dambreak.mcap",
-                    help="a real recording to time the cache build on (skipped if missing)")
-    ap.add_argument("--scaled-contacts", type=int, default=100_000,
-                    help="contacts per frame of the scaled recording made from --mcap (0: none)")
+    ap.add_argument(
+        "--mcap",
+        type=Path,
+        default=ROOT / "runs" / "dambreak.mcap",
+        help="a real recording to time the cache build on (skipped if missing)",
+    )
+    ap.add_argument(
+        "--scaled-contacts",
+        type=int,
+        default=100_000,
+        help="contacts per frame of the scaled recording made from --mcap (0: none)",
+    )
     ap.add_argument("--scaled-frames", type=int, default=20, help="frames of the scaled recording")
     ap.add_argument("--dir", type=Path, default=None, help="work folder (default: a temporary one)")
     args = ap.parse_args()
@@ -159,14 +182,22 @@ def main() -> None:
         t0 = time.perf_counter()
         mcap = synthetic_cache(folder, args.rows, args.frames)
         cache = Q.cache_candidates(mcap)[0]
-        print(f"synthetic cache: {args.rows} contacts, {args.frames} frames, "
-              f"{cache.stat().st_size / 1e6:.0f} MB, made in {time.perf_counter() - t0:.1f} s")
+        print(
+            f"synthetic cache: {args.rows} contacts, {args.frames} frames, "
+            f"{cache.stat().st_size / 1e6:.0f} MB, made in {time.perf_counter() - t0:.1f} s"
+        )
         worst = time_queries(mcap, args.repeats)
         t0 = time.perf_counter()
-        subprocess.run([sys.executable, "-m", "tsim.cli", "query", str(mcap),
-                        FORENSIC["seawall_faces"]], check=True, capture_output=True, cwd=ROOT)
-        print(f"cli_seconds={time.perf_counter() - t0:.3f} (a whole `tsim query` process, "
-              "seawall_faces, Python start-up included)")
+        subprocess.run(
+            [sys.executable, "-m", "tsim.cli", "query", str(mcap), FORENSIC["seawall_faces"]],
+            check=True,
+            capture_output=True,
+            cwd=ROOT,
+        )
+        print(
+            f"cli_seconds={time.perf_counter() - t0:.3f} (a whole `tsim query` process, "
+            "seawall_faces, Python start-up included)"
+        )
         print(f"query_seconds={max(worst.values()):.3f}")
 
 

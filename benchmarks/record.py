@@ -17,13 +17,12 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # step.py, when run from elsewhere
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repository, if not installed
 
 from step import dam_break  # noqa: E402
 
-import record.recorder as recorder  # noqa: E402
-from record.mcap_writer import RunWriter  # noqa: E402
-from sim.solver import Simulation  # noqa: E402
+import tsim.record.recorder as recorder  # noqa: E402
+from tsim.record.mcap_writer import RunWriter  # noqa: E402
+from tsim.sim.solver import Simulation  # noqa: E402
 
 _spent = {"mcap": 0.0, "rerun": 0.0}
 
@@ -61,7 +60,7 @@ def main() -> int:
     ap.add_argument("--out", type=Path, default=None, help="folder for the files (default: a temp one)")
     args = ap.parse_args()
     try:
-        import record.rerun_log as rerun_log
+        import tsim.record.rerun_log as rerun_log
 
         rerun = "save"
     except ImportError:
@@ -79,8 +78,10 @@ def main() -> int:
         for _ in sim.frames(max_frames=args.frames):
             pass
     off = time.perf_counter() - t0
-    print(f"particles={n} fps={args.fps:g} frames={args.frames} steps/frame={spf} "
-          f"threads={args.threads or 'all'}")
+    print(
+        f"particles={n} fps={args.fps:g} frames={args.frames} steps/frame={spf} "
+        f"threads={args.threads or 'all'}"
+    )
     print(f"off: {off:.2f} s wall ({off / args.frames:.3f} s/frame)")
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -90,8 +91,9 @@ def main() -> int:
         if rerun_log is not None:
             rerun_log.RerunLogger = _timed_logger(rerun_log.RerunLogger)
         t0 = time.perf_counter()
-        result = recorder.record(scene, out=out, rerun=rerun, frames=args.frames, threads=args.threads,
-                                 progress=False)
+        result = recorder.record(
+            scene, out=out, rerun=rerun, frames=args.frames, threads=args.threads, progress=False
+        )
         on = time.perf_counter() - t0
         assert result.status == "complete", result.message
         sizes = f"mcap {out.stat().st_size / 2**20:.1f} MiB"
@@ -99,10 +101,12 @@ def main() -> int:
             sizes += f", rrd {result.rrd_path.stat().st_size / 2**20:.1f} MiB"
     what = "MCAP + Rerun .rrd" if rerun == "save" else "MCAP only"
     print(f"on ({what}): {on:.2f} s wall ({on / args.frames:.3f} s/frame); {sizes}")
-    print(f"inside the loop: MCAP writer {_spent['mcap']:.2f} s "
-          f"({1e3 * _spent['mcap'] / args.frames:.0f} ms/frame), Rerun logger {_spent['rerun']:.2f} s "
-          f"({1e3 * _spent['rerun'] / args.frames:.0f} ms/frame) = "
-          f"{100 * (_spent['mcap'] + _spent['rerun']) / off:.1f} % of the run without recording")
+    print(
+        f"inside the loop: MCAP writer {_spent['mcap']:.2f} s "
+        f"({1e3 * _spent['mcap'] / args.frames:.0f} ms/frame), Rerun logger {_spent['rerun']:.2f} s "
+        f"({1e3 * _spent['rerun'] / args.frames:.0f} ms/frame) = "
+        f"{100 * (_spent['mcap'] + _spent['rerun']) / off:.1f} % of the run without recording"
+    )
     print(f"recording_overhead_percent={100 * (on - off) / off:.1f}")
     return 0
 

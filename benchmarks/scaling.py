@@ -24,8 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.scene import SceneError, load_scene, parse_scene, scene_to_dict
-from sim.solver import make_simulation
+from tsim.sim.scene import SceneError, load_scene, parse_scene, scene_to_dict
+from tsim.sim.solver import make_simulation
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -95,8 +95,14 @@ def plot(rows: list[dict], b: float, a: float, path: Path, scene_name: str, thre
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
     for ax, log in zip(axes, (False, True), strict=True):
         ax.plot(n, t, "o", color="tab:blue", label="tsim, measured")
-        ax.plot(fine, nlogn, "-", color="k", lw=1,
-                label=r"$O(n \log_2 n)$ through the first point (the paper's curve)")
+        ax.plot(
+            fine,
+            nlogn,
+            "-",
+            color="k",
+            lw=1,
+            label=r"$O(n \log_2 n)$ through the first point (the paper's curve)",
+        )
         ax.plot(fine, a * fine**b, "--", color="tab:orange", lw=1, label=f"fit: $t \\propto n^{{{b:.2f}}}$")
         ax.set_xlabel("particles")
         ax.set_ylabel("mean wall time per output frame (s)")
@@ -152,16 +158,20 @@ def main() -> int:
             spacing *= (n / target) ** (1 / 3)
         r = time_frames(scene_at(base, spacing), args.frames, args.threads)
         rows.append(r)
-        print(f"{r['particles']:>9}  {r['spacing']:.5f}  {r['dt']:.3e}  {r['steps']:>6}  "
-              f"{r['wall_per_frame_s']:8.3f}  {1e3 * r['wall_per_step_s']:8.2f}  "
-              f"{r['particle_steps_per_s']:12.0f}", flush=True)
+        print(
+            f"{r['particles']:>9}  {r['spacing']:.5f}  {r['dt']:.3e}  {r['steps']:>6}  "
+            f"{r['wall_per_frame_s']:8.3f}  {1e3 * r['wall_per_step_s']:8.2f}  "
+            f"{r['particle_steps_per_s']:12.0f}",
+            flush=True,
+        )
     n = np.array([r["particles"] for r in rows], float)
     b_frame, a_frame = fit_exponent(n, np.array([r["wall_per_frame_s"] for r in rows]))
     b_step, _ = fit_exponent(n, np.array([r["wall_per_step_s"] for r in rows]))
     plot(rows, b_frame, a_frame, Path(args.plot), base.run.name, args.threads)
     if args.json:
-        Path(args.json).write_text(json.dumps({"rows": rows, "exponent_per_frame": b_frame,
-                                               "exponent_per_step": b_step}, indent=2))
+        Path(args.json).write_text(
+            json.dumps({"rows": rows, "exponent_per_frame": b_frame, "exponent_per_step": b_step}, indent=2)
+        )
     print(f"plot={args.plot}")
     print(f"exponent_per_frame={b_frame:.3f}")
     print(f"exponent_per_step={b_step:.3f}")

@@ -12,8 +12,8 @@ import resource
 import sys
 import time
 
-from sim.scene import parse_scene
-from sim.solver import Simulation
+from tsim.sim.scene import parse_scene
+from tsim.sim.solver import Simulation
 
 
 def dam_break(particles: int, kernel: str = "wendland"):
@@ -22,12 +22,14 @@ def dam_break(particles: int, kernel: str = "wendland"):
     a = 0.5
     volume = 2 * a**3
     spacing = (math.sqrt(2) * volume / particles) ** (1 / 3)
-    return parse_scene({
-        "run": {"name": "bench", "duration": 10.0, "fps": 1000},
-        "fluid": {"spacing": spacing, "kernel": kernel},
-        "domain": {"min": [0, 0, 0], "max": [4 * a, a, 3 * a]},
-        "water": [{"min": [0, 0, 0], "max": [a, a, 2 * a]}],
-    })
+    return parse_scene(
+        {
+            "run": {"name": "bench", "duration": 10.0, "fps": 1000},
+            "fluid": {"spacing": spacing, "kernel": kernel},
+            "domain": {"min": [0, 0, 0], "max": [4 * a, a, 3 * a]},
+            "water": [{"min": [0, 0, 0], "max": [a, a, 2 * a]}],
+        }
+    )
 
 
 def main() -> int:
@@ -36,8 +38,12 @@ def main() -> int:
     ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--warmup", type=int, default=200, help="steps before timing (>= 200)")
     ap.add_argument("--steps", type=int, default=100, help="timed steps")
-    ap.add_argument("--kernel", default="wendland", choices=("wendland", "paper"),
-                    help="the SPH formulation ([fluid] kernel)")
+    ap.add_argument(
+        "--kernel",
+        default="wendland",
+        choices=("wendland", "paper"),
+        help="the SPH formulation ([fluid] kernel)",
+    )
     args = ap.parse_args()
     rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     sim = Simulation(dam_break(args.particles, args.kernel), threads=args.threads)
@@ -52,14 +58,18 @@ def main() -> int:
     wall = time.perf_counter() - t0
     rss1 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     total = sum(sim.phase_seconds.values())
-    print(f"simulated t={sim.time:.4f} s after {sim.step_count} steps; front at "
-          f"x={sim.state.x[:, 0].max():.3f} m; lost={sim.lost}")
+    print(
+        f"simulated t={sim.time:.4f} s after {sim.step_count} steps; front at "
+        f"x={sim.state.x[:, 0].max():.3f} m; lost={sim.lost}"
+    )
     print("phase          ms/step   share")
     for name, sec in sim.phase_seconds.items():
         print(f"  {name:<12} {1e3 * sec / args.steps:8.2f}  {100 * sec / total:5.1f}%")
     print(f"  {'total':<12} {1e3 * wall / args.steps:8.2f}")
-    print(f"peak_rss_bytes_per_particle={(rss1 - 0) * 1024 / n:.0f} "
-          f"(solver-only estimate {(rss1 - rss0) * 1024 / n:.0f})")
+    print(
+        f"peak_rss_bytes_per_particle={(rss1 - 0) * 1024 / n:.0f} "
+        f"(solver-only estimate {(rss1 - rss0) * 1024 / n:.0f})"
+    )
     print(f"particle_steps_per_s={n * args.steps / wall:.0f}")
     sim.close()
     return 0

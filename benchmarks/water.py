@@ -16,7 +16,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path[:0] = [str(ROOT), str(ROOT / "tests")]
+sys.path.insert(0, str(ROOT / "tests"))  # the shared case set-ups (tests/*_case.py, tank_metrics.py)
 
 from tank_metrics import settle, tank_scene  # noqa: E402
 

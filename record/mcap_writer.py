@@ -48,28 +48,58 @@ from mcap.writer import LIBRARY_IDENTIFIER, CompressionType
 from mcap.writer import Writer as McapWriter
 from mcap_protobuf.schema import build_file_descriptor_set
 
-from record import topics as T
-from sim.state import Frame
 from tsim import __version__
+from tsim.record import topics as T
+from tsim.sim.state import Frame
 
 _NT = PackedElementField.NumericType
-_NUMPY_TYPES = {_NT.UINT8: "u1", _NT.INT8: "i1", _NT.UINT16: "<u2", _NT.INT16: "<i2",
-                _NT.UINT32: "<u4", _NT.INT32: "<i4", _NT.FLOAT32: "<f4", _NT.FLOAT64: "<f8"}
+_NUMPY_TYPES = {
+    _NT.UINT8: "u1",
+    _NT.INT8: "i1",
+    _NT.UINT16: "<u2",
+    _NT.INT16: "<i2",
+    _NT.UINT32: "<u4",
+    _NT.INT32: "<i4",
+    _NT.FLOAT32: "<f4",
+    _NT.FLOAT64: "<f8",
+}
 
 # Packed point layouts (name, type), in byte order. Positions and impulses of contacts are
 # float64: the analysis sums impulses over thousands of records and must get the simulator's
 # totals back; normals are unit vectors, float32 is plenty. The fluid is float32 throughout
 # (it is most of the file; float32 resolves 0.1 um at 1 km).
-FLUID_FIELDS = (("x", _NT.FLOAT32), ("y", _NT.FLOAT32), ("z", _NT.FLOAT32),
-                ("vx", _NT.FLOAT32), ("vy", _NT.FLOAT32), ("vz", _NT.FLOAT32),
-                ("rho", _NT.FLOAT32), ("p", _NT.FLOAT32), ("id", _NT.UINT32), ("m", _NT.FLOAT32))
-_CONTACT_HEAD = (("x", _NT.FLOAT64), ("y", _NT.FLOAT64), ("z", _NT.FLOAT64),
-                 ("nx", _NT.FLOAT32), ("ny", _NT.FLOAT32), ("nz", _NT.FLOAT32),
-                 ("jx", _NT.FLOAT64), ("jy", _NT.FLOAT64), ("jz", _NT.FLOAT64), ("j", _NT.FLOAT64))
-CONTACT_FIELDS = (*_CONTACT_HEAD, ("surface", _NT.INT32), ("face", _NT.INT32), ("t", _NT.FLOAT64),
-                  ("count", _NT.INT32))
-RIGID_CONTACT_FIELDS = (*_CONTACT_HEAD, ("body_a", _NT.INT32), ("body_b", _NT.INT32),
-                        ("t", _NT.FLOAT64))
+FLUID_FIELDS = (
+    ("x", _NT.FLOAT32),
+    ("y", _NT.FLOAT32),
+    ("z", _NT.FLOAT32),
+    ("vx", _NT.FLOAT32),
+    ("vy", _NT.FLOAT32),
+    ("vz", _NT.FLOAT32),
+    ("rho", _NT.FLOAT32),
+    ("p", _NT.FLOAT32),
+    ("id", _NT.UINT32),
+    ("m", _NT.FLOAT32),
+)
+_CONTACT_HEAD = (
+    ("x", _NT.FLOAT64),
+    ("y", _NT.FLOAT64),
+    ("z", _NT.FLOAT64),
+    ("nx", _NT.FLOAT32),
+    ("ny", _NT.FLOAT32),
+    ("nz", _NT.FLOAT32),
+    ("jx", _NT.FLOAT64),
+    ("jy", _NT.FLOAT64),
+    ("jz", _NT.FLOAT64),
+    ("j", _NT.FLOAT64),
+)
+CONTACT_FIELDS = (
+    *_CONTACT_HEAD,
+    ("surface", _NT.INT32),
+    ("face", _NT.INT32),
+    ("t", _NT.FLOAT64),
+    ("count", _NT.INT32),
+)
+RIGID_CONTACT_FIELDS = (*_CONTACT_HEAD, ("body_a", _NT.INT32), ("body_b", _NT.INT32), ("t", _NT.FLOAT64))
 COLOUR_FIELD = "colour"  # the one float32 field of /colour_field
 
 STATS_JSON_SCHEMA = {
@@ -87,11 +117,22 @@ STATS_JSON_SCHEMA = {
         "max_speed": {"type": "number", "description": "fastest particle, m/s"},
         "wall_time": {"type": "number", "description": "wall-clock seconds since the run started"},
     },
-    "required": ["t", "frame", "steps", "dt", "particles", "lost", "kinetic_energy", "max_speed",
-                 "wall_time"],
+    "required": [
+        "t",
+        "frame",
+        "steps",
+        "dt",
+        "particles",
+        "lost",
+        "kinetic_energy",
+        "max_speed",
+        "wall_time",
+    ],
 }
-_VEC3_LIST = {"type": "array", "items": {"type": "array", "items": {"type": "number"},
-                                          "minItems": 3, "maxItems": 3}}
+_VEC3_LIST = {
+    "type": "array",
+    "items": {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3},
+}
 BODY_VELOCITIES_JSON_SCHEMA = {
     "title": T.BODY_VELOCITIES_SCHEMA,
     "description": "Velocities of the dynamic bodies (centre of mass), in the order of `names`; "
@@ -112,8 +153,7 @@ _COLOURS = {  # RGBA of the scene entities
     "body": (0.9, 0.45, 0.15, 1.0),
 }
 # The domain box's 12 edges as corner index pairs; corner i has x from bit 0, y bit 1, z bit 2.
-_BOX_EDGES = ((0, 1), (2, 3), (4, 5), (6, 7), (0, 2), (1, 3), (4, 6), (5, 7),
-              (0, 4), (1, 5), (2, 6), (3, 7))
+_BOX_EDGES = ((0, 1), (2, 3), (4, 5), (6, 7), (0, 2), (1, 3), (4, 6), (5, 7), (0, 4), (1, 5), (2, 6), (3, 7))
 
 
 def to_ns(t: float) -> int:
@@ -128,8 +168,7 @@ def packed_dtype(fields) -> np.dtype:
 
 def _packed_fields(fields) -> list[PackedElementField]:
     dt = packed_dtype(fields)
-    return [PackedElementField(name=name, offset=dt.fields[name][1], type=kind)
-            for name, kind in fields]
+    return [PackedElementField(name=name, offset=dt.fields[name][1], type=kind) for name, kind in fields]
 
 
 def _timestamp(ns: int) -> Timestamp:
@@ -163,8 +202,15 @@ class RunWriter:
     write_frame() ends in a finished chunk flushed to the OS (see the module docstring).
     """
 
-    def __init__(self, path: str | Path, *, metadata: dict, meshes: dict, compression: str = "zstd",
-                 fsync: bool = False) -> None:
+    def __init__(
+        self,
+        path: str | Path,
+        *,
+        metadata: dict,
+        meshes: dict,
+        compression: str = "zstd",
+        fsync: bool = False,
+    ) -> None:
         self.path = Path(path)
         self.frames_written = 0
         self._fsync = fsync
@@ -174,8 +220,11 @@ class RunWriter:
             self._writer = McapWriter(
                 self._stream,
                 chunk_size=sys.maxsize,  # never closes a chunk by itself: we end one per frame
-                compression={"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
-                             "none": CompressionType.NONE}[compression],
+                compression={
+                    "zstd": CompressionType.ZSTD,
+                    "lz4": CompressionType.LZ4,
+                    "none": CompressionType.NONE,
+                }[compression],
             )
             self._writer.start(profile="", library=f"tsim/{__version__}; {LIBRARY_IDENTIFIER}")
             self._write_metadata(metadata)
@@ -195,27 +244,37 @@ class RunWriter:
         self._writer.add_metadata(T.META_SCENE, _json_map(md.pop("scene")))
         self._writer.add_metadata(T.META_DERIVED, _json_map(md.pop("derived")))
         surfaces = md.pop("surfaces")
-        self._writer.add_metadata(T.META_SURFACES, {
-            str(s["id"]): json.dumps({"name": s["name"], "kind": s["kind"]}) for s in surfaces})
+        self._writer.add_metadata(
+            T.META_SURFACES,
+            {str(s["id"]): json.dumps({"name": s["name"], "kind": s["kind"]}) for s in surfaces},
+        )
         self._writer.add_metadata(T.META_RUN, _json_map(md))
 
     def _add_mesh(self, name: str, mesh) -> None:
         from trimesh.exchange.ply import export_ply
 
-        self._writer.add_attachment(create_time=0, log_time=0, name=T.mesh_attachment_name(name),
-                                    media_type=T.MESH_MEDIA_TYPE,
-                                    data=export_ply(mesh, encoding="binary"))
+        self._writer.add_attachment(
+            create_time=0,
+            log_time=0,
+            name=T.mesh_attachment_name(name),
+            media_type=T.MESH_MEDIA_TYPE,
+            data=export_ply(mesh, encoding="binary"),
+        )
 
     def _register_channels(self) -> dict[str, int]:
         w = self._writer
 
         def proto(cls) -> int:
-            return w.register_schema(name=cls.DESCRIPTOR.full_name, encoding=SchemaEncoding.Protobuf,
-                                     data=build_file_descriptor_set(cls).SerializeToString())
+            return w.register_schema(
+                name=cls.DESCRIPTOR.full_name,
+                encoding=SchemaEncoding.Protobuf,
+                data=build_file_descriptor_set(cls).SerializeToString(),
+            )
 
         def jsonschema(schema: dict) -> int:
-            return w.register_schema(name=schema["title"], encoding=SchemaEncoding.JSONSchema,
-                                     data=json.dumps(schema).encode())
+            return w.register_schema(
+                name=schema["title"], encoding=SchemaEncoding.JSONSchema, data=json.dumps(schema).encode()
+            )
 
         cloud = proto(PointCloud)
         schemas = {
@@ -228,16 +287,25 @@ class RunWriter:
             T.BODY_VELOCITIES: (jsonschema(BODY_VELOCITIES_JSON_SCHEMA), MessageEncoding.JSON),
             T.STATS: (jsonschema(STATS_JSON_SCHEMA), MessageEncoding.JSON),
         }
-        return {topic: w.register_channel(topic=topic, message_encoding=enc, schema_id=sid)
-                for topic, (sid, enc) in schemas.items()}
+        return {
+            topic: w.register_channel(topic=topic, message_encoding=enc, schema_id=sid)
+            for topic, (sid, enc) in schemas.items()
+        }
 
     def _write_scene(self, metadata: dict, meshes: dict) -> None:
         stamp = _timestamp(0)
         entities = []
         for s in metadata["surfaces"]:
             name, kind = s["name"], s["kind"]
-            ent = SceneEntity(timestamp=stamp, frame_id=T.WORLD_FRAME, id=name, metadata=[
-                KeyValuePair(key="surface", value=str(s["id"])), KeyValuePair(key="kind", value=kind)])
+            ent = SceneEntity(
+                timestamp=stamp,
+                frame_id=T.WORLD_FRAME,
+                id=name,
+                metadata=[
+                    KeyValuePair(key="surface", value=str(s["id"])),
+                    KeyValuePair(key="kind", value=kind),
+                ],
+            )
             if kind == "walls":
                 ent.lines.append(_box_lines(metadata["domain"]["min"], metadata["domain"]["max"]))
             elif name in meshes:
@@ -250,8 +318,7 @@ class RunWriter:
 
     # ------------------------------------------------------------------ frames
     def _message(self, topic: str, ns: int, data: bytes) -> None:
-        self._writer.add_message(channel_id=self._channels[topic], log_time=ns, data=data,
-                                 publish_time=ns)
+        self._writer.add_message(channel_id=self._channels[topic], log_time=ns, data=data, publish_time=ns)
 
     def _end_chunk(self) -> None:
         if hasattr(self._writer, "flush"):  # mcap >= 1.3: finishes the chunk and flushes the stream
@@ -274,11 +341,16 @@ class RunWriter:
             (T.RIGID_CONTACTS, _rigid_cloud(frame.rigid_contacts, ns)),
             (T.COLOUR_FIELD, _voxel_grid(frame.colour, ns)),
             (T.BODIES, _transforms(frame.bodies, ns)),
-            (T.BODY_VELOCITIES, json.dumps({
-                "names": list(frame.bodies.names),
-                "velocity": np.asarray(frame.bodies.velocity, dtype=float).tolist(),
-                "angular_velocity": np.asarray(frame.bodies.angular_velocity, dtype=float).tolist(),
-            }).encode()),
+            (
+                T.BODY_VELOCITIES,
+                json.dumps(
+                    {
+                        "names": list(frame.bodies.names),
+                        "velocity": np.asarray(frame.bodies.velocity, dtype=float).tolist(),
+                        "angular_velocity": np.asarray(frame.bodies.angular_velocity, dtype=float).tolist(),
+                    }
+                ).encode(),
+            ),
             (T.STATS, json.dumps(_stats_dict(frame)).encode()),
         ]
         for topic, data in msgs:
@@ -293,8 +365,9 @@ class RunWriter:
             return
         self._closed = True
         try:
-            self._writer.add_metadata(T.META_RESULT, {"status": status, "message": message,
-                                                 "frames": str(self.frames_written)})
+            self._writer.add_metadata(
+                T.META_RESULT, {"status": status, "message": message, "frames": str(self.frames_written)}
+            )
             self._writer.finish()
         finally:
             self._stream.close()
@@ -311,9 +384,14 @@ class RunWriter:
 
 # ---------------------------------------------------------------------- message builders
 def _cloud(arr: np.ndarray, fields, ns: int) -> bytes:
-    return PointCloud(timestamp=_timestamp(ns), frame_id=T.WORLD_FRAME, pose=_identity_pose(),
-                      point_stride=arr.dtype.itemsize, fields=_packed_fields(fields),
-                      data=arr.tobytes()).SerializeToString()
+    return PointCloud(
+        timestamp=_timestamp(ns),
+        frame_id=T.WORLD_FRAME,
+        pose=_identity_pose(),
+        point_stride=arr.dtype.itemsize,
+        fields=_packed_fields(fields),
+        data=arr.tobytes(),
+    ).SerializeToString()
 
 
 def _fluid_cloud(frame: Frame, ns: int) -> bytes:
@@ -349,8 +427,12 @@ def _contact_cloud(c, ns: int) -> bytes:
 
 def _rigid_cloud(rc, ns: int) -> bytes:
     arr = np.empty(len(rc.t), dtype=packed_dtype(RIGID_CONTACT_FIELDS))
-    _contact_head(arr, np.asarray(rc.point).reshape(-1, 3), np.asarray(rc.normal).reshape(-1, 3),
-                  np.asarray(rc.impulse).reshape(-1, 3))
+    _contact_head(
+        arr,
+        np.asarray(rc.point).reshape(-1, 3),
+        np.asarray(rc.normal).reshape(-1, 3),
+        np.asarray(rc.impulse).reshape(-1, 3),
+    )
     arr["body_a"] = rc.body_a
     arr["body_b"] = rc.body_b
     arr["t"] = rc.t
@@ -363,17 +445,29 @@ def _voxel_grid(colour, ns: int) -> bytes:
     particles): an empty grid, so that every frame still has every topic."""
     fields = [PackedElementField(name=COLOUR_FIELD, offset=0, type=_NT.FLOAT32)]
     if colour is None:
-        return VoxelGrid(timestamp=_timestamp(ns), frame_id=T.WORLD_FRAME, pose=_identity_pose(),
-                         cell_size=Vector3(x=0.0, y=0.0, z=0.0), cell_stride=4,
-                         fields=fields).SerializeToString()
+        return VoxelGrid(
+            timestamp=_timestamp(ns),
+            frame_id=T.WORLD_FRAME,
+            pose=_identity_pose(),
+            cell_size=Vector3(x=0.0, y=0.0, z=0.0),
+            cell_stride=4,
+            fields=fields,
+        ).SerializeToString()
     v = np.asarray(colour.values, dtype="<f4")
     nx, ny, _ = v.shape
     s = float(colour.spacing)
     return VoxelGrid(
-        timestamp=_timestamp(ns), frame_id=T.WORLD_FRAME, pose=_identity_pose(colour.origin),
-        row_count=ny, column_count=nx, cell_size=Vector3(x=s, y=s, z=s),
+        timestamp=_timestamp(ns),
+        frame_id=T.WORLD_FRAME,
+        pose=_identity_pose(colour.origin),
+        row_count=ny,
+        column_count=nx,
+        cell_size=Vector3(x=s, y=s, z=s),
         # data in z-y-x order (slices along z, rows along y, cells along x)
-        slice_stride=4 * nx * ny, row_stride=4 * nx, cell_stride=4, fields=fields,
+        slice_stride=4 * nx * ny,
+        row_stride=4 * nx,
+        cell_stride=4,
+        fields=fields,
         data=np.ascontiguousarray(v.transpose(2, 1, 0)).tobytes(),
     ).SerializeToString()
 
@@ -384,19 +478,31 @@ def _transforms(bodies, ns: int) -> bytes:
     for i, name in enumerate(bodies.names):
         p = [float(c) for c in bodies.position[i]]
         q = [float(c) for c in bodies.quaternion[i]]  # x, y, z, w
-        out.transforms.append(FrameTransform(
-            timestamp=stamp, parent_frame_id=T.WORLD_FRAME, child_frame_id=T.body_frame(name),
-            translation=Vector3(x=p[0], y=p[1], z=p[2]),
-            rotation=Quaternion(x=q[0], y=q[1], z=q[2], w=q[3])))
+        out.transforms.append(
+            FrameTransform(
+                timestamp=stamp,
+                parent_frame_id=T.WORLD_FRAME,
+                child_frame_id=T.body_frame(name),
+                translation=Vector3(x=p[0], y=p[1], z=p[2]),
+                rotation=Quaternion(x=q[0], y=q[1], z=q[2], w=q[3]),
+            )
+        )
     return out.SerializeToString()
 
 
 def _stats_dict(frame: Frame) -> dict:
     s = frame.stats
-    return {"t": float(s.t), "frame": int(frame.index), "steps": int(s.steps), "dt": float(s.dt),
-            "particles": int(s.particles), "lost": int(s.lost),
-            "kinetic_energy": float(s.kinetic_energy), "max_speed": float(s.max_speed),
-            "wall_time": float(s.wall_time)}
+    return {
+        "t": float(s.t),
+        "frame": int(frame.index),
+        "steps": int(s.steps),
+        "dt": float(s.dt),
+        "particles": int(s.particles),
+        "lost": int(s.lost),
+        "kinetic_energy": float(s.kinetic_energy),
+        "max_speed": float(s.max_speed),
+        "wall_time": float(s.wall_time),
+    }
 
 
 def _triangles(mesh, rgba) -> TriangleListPrimitive:
@@ -408,11 +514,16 @@ def _triangles(mesh, rgba) -> TriangleListPrimitive:
 
 
 def _box_lines(lo, hi) -> LinePrimitive:
-    corners = [(hi[0] if i & 1 else lo[0], hi[1] if i & 2 else lo[1], hi[2] if i & 4 else lo[2])
-               for i in range(8)]
-    prim = LinePrimitive(type=LinePrimitive.Type.LINE_LIST, pose=_identity_pose(),
-                         thickness=max(1e-3, 0.002 * math.dist(lo, hi)), scale_invariant=False,
-                         color=_color(_COLOURS["walls"]))
+    corners = [
+        (hi[0] if i & 1 else lo[0], hi[1] if i & 2 else lo[1], hi[2] if i & 4 else lo[2]) for i in range(8)
+    ]
+    prim = LinePrimitive(
+        type=LinePrimitive.Type.LINE_LIST,
+        pose=_identity_pose(),
+        thickness=max(1e-3, 0.002 * math.dist(lo, hi)),
+        scale_invariant=False,
+        color=_color(_COLOURS["walls"]),
+    )
     for a, b in _BOX_EDGES:
         for i in (a, b):
             x, y, z = corners[i]

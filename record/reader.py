@@ -35,8 +35,8 @@ from mcap.stream_reader import StreamReader
 from mcap.well_known import MessageEncoding
 from mcap_protobuf.decoder import DecoderFactory
 
-from record import topics as T
-from sim.state import (
+from tsim.record import topics as T
+from tsim.sim.state import (
     BodyStates,
     ColourField,
     ContactLog,
@@ -166,8 +166,9 @@ def packed_points(cloud, required: Iterable[str] = ()) -> np.ndarray:
         if cloud.data:
             raise _Malformed("point_stride", f"0 with {len(cloud.data)} bytes of data")
         stride = 1
-    dt = np.dtype({"names": names, "formats": formats,
-                   "offsets": [f.offset for f in cloud.fields], "itemsize": stride})
+    dt = np.dtype(
+        {"names": names, "formats": formats, "offsets": [f.offset for f in cloud.fields], "itemsize": stride}
+    )
     if len(cloud.data) % stride:
         raise _Malformed("point_stride", f"{stride} does not divide the {len(cloud.data)} bytes of data")
     if cloud.point_stride == 0:
@@ -184,8 +185,17 @@ def _col(pts: np.ndarray, *names: str, dtype=np.float64) -> np.ndarray:
 _FLUID_FIELDS = ("x", "y", "z", "vx", "vy", "vz", "rho", "p", "id")
 _CONTACT_FIELDS = ("x", "y", "z", "nx", "ny", "nz", "jx", "jy", "jz", "surface", "face", "t", "count")
 _RIGID_FIELDS = ("x", "y", "z", "nx", "ny", "nz", "jx", "jy", "jz", "body_a", "body_b", "t")
-_STATS_FIELDS = {"frame": int, "t": float, "steps": int, "dt": float, "particles": int, "lost": int,
-                 "kinetic_energy": float, "max_speed": float, "wall_time": float}
+_STATS_FIELDS = {
+    "frame": int,
+    "t": float,
+    "steps": int,
+    "dt": float,
+    "particles": int,
+    "lost": int,
+    "kinetic_energy": float,
+    "max_speed": float,
+    "wall_time": float,
+}
 MAX_SURFACES = 1 << 16  # surface ids index arrays: a forged id of 10^12 must not allocate them
 
 
@@ -252,7 +262,7 @@ def _chunk_contents(data: bytes) -> list:
         pos += 9
         if length > n - pos:
             raise _Corrupt(f"a record (opcode {opcode:#04x}) claims {length} bytes, {n - pos} are left")
-        body = ReadDataStream(io.BytesIO(view[pos:pos + length]))
+        body = ReadDataStream(io.BytesIO(view[pos : pos + length]))
         try:
             if opcode == Opcode.MESSAGE:
                 if length < 22:
@@ -289,8 +299,7 @@ class RunReader:
     frame and the field. Parsing only ever reads from bytes whose size was checked.
     """
 
-    def __init__(self, path: str | Path, *, max_record_size: int | None = None,
-                 strict: bool = False) -> None:
+    def __init__(self, path: str | Path, *, max_record_size: int | None = None, strict: bool = False) -> None:
         self.path = Path(path)
         self.warnings: list[str] = []
         self.max_record_size = int(max_record_size or default_max_record_size())
@@ -348,12 +357,16 @@ class RunReader:
                 records.append(self._parse(Metadata.read, body, f"metadata record {printable(mi.name)!r}"))
         self._records = {m.name: dict(m.metadata) for m in records}
         if T.META_TSIM not in self._records:
-            raise RecordingError(self.path, "an MCAP file, but not a tsim recording: it has no "
-                                 f"'{T.META_TSIM}' metadata record")
+            raise RecordingError(
+                self.path,
+                f"an MCAP file, but not a tsim recording: it has no '{T.META_TSIM}' metadata record",
+            )
         self.info = dict(self._records[T.META_TSIM])
         if self.info.get("format") != T.FORMAT:
-            raise RecordingError(self.path, f"tsim recording format {printable(self.info.get('format'))!r}: "
-                                 f"this tsim reads {T.FORMAT!r}")
+            raise RecordingError(
+                self.path,
+                f"tsim recording format {printable(self.info.get('format'))!r}: this tsim reads {T.FORMAT!r}",
+            )
         try:
             self.metadata = self._decode_metadata()
             self.surfaces = self._decode_surfaces()
@@ -392,26 +405,40 @@ class RunReader:
         if summary_crc and zlib.crc32(body + footer[:-4]) != summary_crc:
             raise _Corrupt("the summary section fails its CRC")
         try:
-            summary = _read_summary_from_stream_reader(StreamReader(
-                io.BytesIO(body + footer), skip_magic=True, emit_chunks=True,
-                record_size_limit=self.max_record_size))
+            summary = _read_summary_from_stream_reader(
+                StreamReader(
+                    io.BytesIO(body + footer),
+                    skip_magic=True,
+                    emit_chunks=True,
+                    record_size_limit=self.max_record_size,
+                )
+            )
         except Exception as e:  # noqa: BLE001 - an unreadable summary: scan the file instead
             raise _Corrupt(f"unreadable summary section ({type(e).__name__}: {e})") from None
         if summary is None:
             raise _Corrupt("no summary section")
         for ci in summary.chunk_indexes:
             if ci.chunk_length > self.max_record_size:
-                self._check_size(ci.chunk_length, f"the chunk of t = {ci.message_start_time / 1e9:.6g} s",
-                                 ci.chunk_start_offset)
-            self._check_size(ci.uncompressed_size, f"the chunk of t = {ci.message_start_time / 1e9:.6g} s "
-                             "(uncompressed)", ci.chunk_start_offset)
+                self._check_size(
+                    ci.chunk_length,
+                    f"the chunk of t = {ci.message_start_time / 1e9:.6g} s",
+                    ci.chunk_start_offset,
+                )
+            self._check_size(
+                ci.uncompressed_size,
+                f"the chunk of t = {ci.message_start_time / 1e9:.6g} s (uncompressed)",
+                ci.chunk_start_offset,
+            )
         return summary
 
     def _check_size(self, n: int, what: str, pos: int) -> None:
         if n > self.max_record_size:
-            raise RecordingError(self.path, f"{what} at byte {pos} is {n} bytes, more than the "
-                                 f"record size limit of {self.max_record_size} bytes (--max-record-size; "
-                                 "a damaged or forged file?)")
+            raise RecordingError(
+                self.path,
+                f"{what} at byte {pos} is {n} bytes, more than the "
+                f"record size limit of {self.max_record_size} bytes (--max-record-size; "
+                "a damaged or forged file?)",
+            )
 
     def _record(self, pos: int, opcode: int, what: str) -> bytes:
         """The body of the record at `pos`, once its opcode, its length against the file's size
@@ -427,8 +454,9 @@ class RunReader:
         self._file.seek(pos)
         op, length = struct.unpack("<BQ", self._file.read(9))
         if op != opcode:
-            raise _Corrupt(f"{what} at byte {pos}: expected a record of opcode {opcode:#04x}, "
-                           f"found {op:#04x}")
+            raise _Corrupt(
+                f"{what} at byte {pos}: expected a record of opcode {opcode:#04x}, found {op:#04x}"
+            )
         self._check_size(length, what, pos)
         if pos + 9 + length > self._size:
             raise _Corrupt(f"{what} at byte {pos}: its {length} bytes run past the end of the file")
@@ -504,8 +532,10 @@ class RunReader:
         out: dict[str, Any] = {
             "scene": {k: json.loads(v) for k, v in r[T.META_SCENE].items()},
             "derived": {k: json.loads(v) for k, v in r[T.META_DERIVED].items()},
-            "surfaces": [{"id": int(k), **json.loads(v)}
-                         for k, v in sorted(r[T.META_SURFACES].items(), key=lambda kv: int(kv[0]))],
+            "surfaces": [
+                {"id": int(k), **json.loads(v)}
+                for k, v in sorted(r[T.META_SURFACES].items(), key=lambda kv: int(kv[0]))
+            ],
         }
         out.update({k: json.loads(v) for k, v in r[T.META_RUN].items()})
         name = out["scene"]["run"]["name"]
@@ -528,8 +558,9 @@ class RunReader:
             try:
                 k = SurfaceKind[kind.upper()]
             except KeyError:
-                raise ValueError(f"surface {sid} ({name!r}): unknown kind {kind!r} (expected one "
-                                 f"of {kinds})") from None
+                raise ValueError(
+                    f"surface {sid} ({name!r}): unknown kind {kind!r} (expected one of {kinds})"
+                ) from None
             out.append(Surface(sid, name, k))
         return tuple(out)
 
@@ -552,8 +583,10 @@ class RunReader:
                 break
             opcode, length = struct.unpack("<BQ", head)
             if pos + 9 + length > self._size:
-                self._scan_stop = (f"an incomplete record (opcode {opcode:#04x}) at byte {pos}: "
-                                   f"{self._size - pos - 9} of its {length} bytes")
+                self._scan_stop = (
+                    f"an incomplete record (opcode {opcode:#04x}) at byte {pos}: "
+                    f"{self._size - pos - 9} of its {length} bytes"
+                )
                 break
             if opcode in (Opcode.DATA_END, Opcode.FOOTER):
                 break  # the data section is whole; only the summary after it was unusable
@@ -590,7 +623,7 @@ class RunReader:
         except _Corrupt as e:
             start = struct.unpack_from("<Q", body)[0] if len(body) >= 8 else None
             when = f"the frame at t = {start / 1e9:.6g} s" if start is not None else "a frame"
-            msg = (f"{when} (all its topics) is left out: its chunk at byte {offset} is corrupt: {e}")
+            msg = f"{when} (all its topics) is left out: its chunk at byte {offset} is corrupt: {e}"
             self._scan_corrupt.append(msg)
             self._warn(msg, stacklevel=5)
             return
@@ -619,48 +652,56 @@ class RunReader:
         declared = struct.unpack_from("<Q", body, 32 + len(chunk.compression.encode()))[0]
         if declared != len(chunk.data):
             raise _Corrupt(f"its data claims {declared} bytes, the record holds {len(chunk.data)}")
-        self._check_size(chunk.uncompressed_size,
-                         f"the chunk of t = {chunk.message_start_time / 1e9:.6g} s (uncompressed)", offset)
+        self._check_size(
+            chunk.uncompressed_size,
+            f"the chunk of t = {chunk.message_start_time / 1e9:.6g} s (uncompressed)",
+            offset,
+        )
         data = _decompress(chunk)
         if chunk.uncompressed_crc != 0:
             crc = zlib.crc32(data)
             if crc != chunk.uncompressed_crc:
-                raise _Corrupt(f"CRC mismatch (recorded {chunk.uncompressed_crc:#010x}, "
-                               f"the data's {crc:#010x})")
+                raise _Corrupt(
+                    f"CRC mismatch (recorded {chunk.uncompressed_crc:#010x}, the data's {crc:#010x})"
+                )
         return chunk, _chunk_contents(data)
 
     def _scan_report(self) -> str:
         complete = self._complete_times_scanned()
-        partial = sorted({t for c in self._chunks for t, tops in c.topics.items()
-                          if tops != _FRAME_TOPICS})
-        msg = (f"unfinished recording ({self._scan_reason}; was its writer killed?): read with the "
-               f"stream reader, {len(complete)} complete frames")
+        partial = sorted({t for c in self._chunks for t, tops in c.topics.items() if tops != _FRAME_TOPICS})
+        msg = (
+            f"unfinished recording ({self._scan_reason}; was its writer killed?): read with the "
+            f"stream reader, {len(complete)} complete frames"
+        )
         if complete:
             msg += f" (t = {complete[0] / 1e9:.6g} .. {complete[-1] / 1e9:.6g} s)"
         if self._scan_stop:
             msg += f"; skipped {self._scan_stop}"
         if partial:
-            msg += (f"; skipped {len(partial)} incomplete frame(s) at t = "
-                    + ", ".join(f"{t / 1e9:.6g}" for t in partial[:5]) + " s")
+            msg += (
+                f"; skipped {len(partial)} incomplete frame(s) at t = "
+                + ", ".join(f"{t / 1e9:.6g}" for t in partial[:5])
+                + " s"
+            )
         if self._scan_corrupt:
             msg += f"; left out {len(self._scan_corrupt)} corrupt chunk(s)"
         return msg
 
     def _complete_times_scanned(self) -> list[int]:
-        return sorted({t for c in self._chunks for t, tops in c.topics.items()
-                       if tops == _FRAME_TOPICS})
+        return sorted({t for c in self._chunks for t, tops in c.topics.items() if tops == _FRAME_TOPICS})
 
     # ------------------------------------------------------------------ messages
     def _frame_label(self, ns: int) -> str:
         times = self._frame_ns_cache if getattr(self, "_frame_ns_cache", None) is not None else []
         i = _index_of(times, ns)
-        return (f"frame {i} (t = {ns / 1e9:.6g} s)" if i is not None
-                else f"the frame at t = {ns / 1e9:.6g} s")
+        return f"frame {i} (t = {ns / 1e9:.6g} s)" if i is not None else f"the frame at t = {ns / 1e9:.6g} s"
 
     def _corrupt(self, ref: _ChunkRef, reason: str) -> None:
         topics = sorted({self._channels[c].topic for c in ref.channel_ids if c in self._channels})
-        msg = (f"{self._frame_label(ref.start)} is left out: its chunk at byte {ref.offset} "
-               f"(topics {', '.join(topics) or 'unknown'}) is corrupt: {reason}")
+        msg = (
+            f"{self._frame_label(ref.start)} is left out: its chunk at byte {ref.offset} "
+            f"(topics {', '.join(topics) or 'unknown'}) is corrupt: {reason}"
+        )
         if self.strict:
             raise RecordingError(self.path, msg + " (stopped: --strict)")
         if ref.offset not in self._reported:
@@ -669,16 +710,20 @@ class RunReader:
 
     def _read_chunk(self, ref: _ChunkRef) -> list | None:
         try:
-            body = self._record_or_corrupt(ref.offset, Opcode.CHUNK, f"the chunk of "
-                                           f"{self._frame_label(ref.start)}")
+            body = self._record_or_corrupt(
+                ref.offset, Opcode.CHUNK, f"the chunk of {self._frame_label(ref.start)}"
+            )
             return self._chunk_body(body, ref.offset)[1]
         except _Corrupt as e:
             self._corrupt(ref, str(e))
             return None
 
-    def iter_messages(self, topics: Iterable[str] | str | None = None,
-                      start_time: int | None = None, end_time: int | None = None,
-                      ) -> Iterator[tuple[Schema | None, Channel, Message]]:
+    def iter_messages(
+        self,
+        topics: Iterable[str] | str | None = None,
+        start_time: int | None = None,
+        end_time: int | None = None,
+    ) -> Iterator[tuple[Schema | None, Channel, Message]]:
         """(schema, channel, message) in log-time order, as mcap's iter_messages: start_time
         inclusive, end_time exclusive, integer ns. Works on finished and unfinished files; a
         corrupt chunk is left out with a RecordingWarning (RecordingError when strict)."""
@@ -706,8 +751,11 @@ class RunReader:
                     continue
                 channel = self._channels.get(rec.channel_id)
                 if channel is None:
-                    raise RecordingError(self.path, f"{self._frame_label(rec.log_time)}: a message on "
-                                         f"channel {rec.channel_id}, which the file never declares")
+                    raise RecordingError(
+                        self.path,
+                        f"{self._frame_label(rec.log_time)}: a message on "
+                        f"channel {rec.channel_id}, which the file never declares",
+                    )
                 if wanted is not None and channel.topic not in wanted:
                     continue
                 if start_time is not None and rec.log_time < start_time:
@@ -734,17 +782,27 @@ class RunReader:
         except RecordingError:
             raise
         except Exception as e:  # noqa: BLE001 - protobuf, JSON and schema errors alike
-            raise RecordingError(self.path, f"{self._frame_label(message.log_time)}, topic "
-                                 f"{printable(channel.topic)}: the message cannot be decoded "
-                                 f"({type(e).__name__}: {printable(e)})") from None
+            raise RecordingError(
+                self.path,
+                f"{self._frame_label(message.log_time)}, topic "
+                f"{printable(channel.topic)}: the message cannot be decoded "
+                f"({type(e).__name__}: {printable(e)})",
+            ) from None
 
     def malformed(self, ns: int, topic: str, e: Exception) -> RecordingError:
         """The error for a message whose content is not what tsim writes."""
-        what = str(e) if isinstance(e, _Malformed) else (
-            f"field {e.args[0]!r}: missing" if isinstance(e, KeyError) and e.args
-            else f"{type(e).__name__}: {e}")
-        return RecordingError(self.path, f"malformed {self._frame_label(ns)}, topic {topic}: "
-                              f"{printable(what)}")
+        what = (
+            str(e)
+            if isinstance(e, _Malformed)
+            else (
+                f"field {e.args[0]!r}: missing"
+                if isinstance(e, KeyError) and e.args
+                else f"{type(e).__name__}: {e}"
+            )
+        )
+        return RecordingError(
+            self.path, f"malformed {self._frame_label(ns)}, topic {topic}: {printable(what)}"
+        )
 
     def contact_points(self, content, ns: int) -> np.ndarray:
         """A /contacts message's points, every field checked (RecordingError naming it)."""
@@ -819,8 +877,11 @@ class RunReader:
         t = times[index]
         frame = next(self._frames_ns(t, t + 1), None)
         if frame is None:
-            raise RecordingError(self.path, f"frame {index % len(times)} cannot be read: "
-                                 + (self.warnings[-1] if self.warnings else "it is incomplete"))
+            raise RecordingError(
+                self.path,
+                f"frame {index % len(times)} cannot be read: "
+                + (self.warnings[-1] if self.warnings else "it is incomplete"),
+            )
         return frame
 
     def _frames_ns(self, start_ns: int | None, end_ns: int | None) -> Iterator[Frame]:
@@ -843,17 +904,23 @@ class RunReader:
     def _assemble(self, ns: int, m: dict[str, Any]) -> Frame | None:
         missing = _FRAME_TOPICS - m.keys()
         if missing:
-            self._warn(f"frame at t = {ns / 1e9:.6g} s is incomplete (no "
-                       f"{', '.join(sorted(missing))}): skipped")
+            self._warn(
+                f"frame at t = {ns / 1e9:.6g} s is incomplete (no {', '.join(sorted(missing))}): skipped"
+            )
             return None
         stats = self.stats_of(m[T.STATS], ns)
         topic = T.FLUID
         try:
             fl = packed_points(m[T.FLUID], _FLUID_FIELDS)
             extra = {n: _col(fl, n) for n in fl.dtype.names if n not in _FLUID_FIELDS}
-            fluid = _fluid_state(x=_col(fl, "x", "y", "z"), v=_col(fl, "vx", "vy", "vz"),
-                                 rho=_col(fl, "rho"), p=_col(fl, "p"),
-                                 ids=_col(fl, "id", dtype=np.int64), extra=extra)
+            fluid = _fluid_state(
+                x=_col(fl, "x", "y", "z"),
+                v=_col(fl, "vx", "vy", "vz"),
+                rho=_col(fl, "rho"),
+                p=_col(fl, "p"),
+                ids=_col(fl, "id", dtype=np.int64),
+                extra=extra,
+            )
             if fluid.ids.size > 1 and np.any(np.diff(fluid.ids) < 0):
                 order = np.argsort(fluid.ids, kind="stable")
                 fluid = _reordered(fluid, order)
@@ -861,30 +928,58 @@ class RunReader:
             c = packed_points(m[T.CONTACTS], _CONTACT_FIELDS)
             self._check_surface_ids(c["surface"])
             contacts = ContactLog(
-                t=_col(c, "t"), point=_col(c, "x", "y", "z"), normal=_col(c, "nx", "ny", "nz"),
-                impulse=_col(c, "jx", "jy", "jz"), surface=_col(c, "surface", dtype=np.int32),
-                face=_col(c, "face", dtype=np.int32), count=_col(c, "count", dtype=np.int32))
+                t=_col(c, "t"),
+                point=_col(c, "x", "y", "z"),
+                normal=_col(c, "nx", "ny", "nz"),
+                impulse=_col(c, "jx", "jy", "jz"),
+                surface=_col(c, "surface", dtype=np.int32),
+                face=_col(c, "face", dtype=np.int32),
+                count=_col(c, "count", dtype=np.int32),
+            )
             topic = T.RIGID_CONTACTS
             r = packed_points(m[T.RIGID_CONTACTS], _RIGID_FIELDS)
             rigid = RigidContactLog(
-                t=_col(r, "t"), body_a=_col(r, "body_a", dtype=np.int32),
-                body_b=_col(r, "body_b", dtype=np.int32), point=_col(r, "x", "y", "z"),
-                normal=_col(r, "nx", "ny", "nz"), impulse=_col(r, "jx", "jy", "jz"))
+                t=_col(r, "t"),
+                body_a=_col(r, "body_a", dtype=np.int32),
+                body_b=_col(r, "body_b", dtype=np.int32),
+                point=_col(r, "x", "y", "z"),
+                normal=_col(r, "nx", "ny", "nz"),
+                impulse=_col(r, "jx", "jy", "jz"),
+            )
             topic = T.COLOUR_FIELD
             colour = _colour(m[T.COLOUR_FIELD])
             topic = T.BODIES
             bodies = _bodies(m[T.BODIES], m[T.BODY_VELOCITIES])
-        except (_Malformed, KeyError, ValueError, TypeError, IndexError, ZeroDivisionError,
-                OverflowError, AttributeError) as e:
+        except (
+            _Malformed,
+            KeyError,
+            ValueError,
+            TypeError,
+            IndexError,
+            ZeroDivisionError,
+            OverflowError,
+            AttributeError,
+        ) as e:
             raise self.malformed(ns, topic, e) from None
         return Frame(
-            index=int(stats["frame"]), time=float(stats["t"]), fluid=fluid, contacts=contacts,
-            rigid_contacts=rigid, colour=colour, bodies=bodies,
-            stats=FrameStats(t=float(stats["t"]), steps=int(stats["steps"]), dt=float(stats["dt"]),
-                             particles=int(stats["particles"]), lost=int(stats["lost"]),
-                             kinetic_energy=float(stats["kinetic_energy"]),
-                             max_speed=float(stats["max_speed"]),
-                             wall_time=float(stats["wall_time"])))
+            index=int(stats["frame"]),
+            time=float(stats["t"]),
+            fluid=fluid,
+            contacts=contacts,
+            rigid_contacts=rigid,
+            colour=colour,
+            bodies=bodies,
+            stats=FrameStats(
+                t=float(stats["t"]),
+                steps=int(stats["steps"]),
+                dt=float(stats["dt"]),
+                particles=int(stats["particles"]),
+                lost=int(stats["lost"]),
+                kinetic_energy=float(stats["kinetic_energy"]),
+                max_speed=float(stats["max_speed"]),
+                wall_time=float(stats["wall_time"]),
+            ),
+        )
 
     # ------------------------------------------------------------------ meshes
     def attachments(self) -> Iterator[Attachment]:
@@ -894,8 +989,10 @@ class RunReader:
             a = self._parse(Attachment.read, body, f"the attachment at byte {pos}")
             crc = struct.unpack_from("<I", body, len(body) - 4)[0] if len(body) >= 4 else 0
             if crc and zlib.crc32(body[:-4]) != crc:
-                raise RecordingError(self.path, f"attachment {printable(a.name)!r} at byte {pos} "
-                                     "fails its CRC: the file is corrupt")
+                raise RecordingError(
+                    self.path,
+                    f"attachment {printable(a.name)!r} at byte {pos} fails its CRC: the file is corrupt",
+                )
             yield a
 
     def meshes(self) -> dict:
@@ -906,7 +1003,7 @@ class RunReader:
         out = {}
         for a in self.attachments():
             if a.name.startswith(T.MESH_PREFIX) and a.name.endswith(T.MESH_SUFFIX):
-                name = a.name[len(T.MESH_PREFIX):-len(T.MESH_SUFFIX)]
+                name = a.name[len(T.MESH_PREFIX) : -len(T.MESH_SUFFIX)]
                 what = f"mesh attachment {printable(a.name)!r}"
                 try:
                     _check_ply(a.data)
@@ -919,8 +1016,9 @@ class RunReader:
                 except RecordingError:
                     raise
                 except Exception as e:  # noqa: BLE001 - whatever trimesh makes of a bad file
-                    raise RecordingError(self.path, f"{what}: not a readable PLY mesh "
-                                         f"({type(e).__name__}: {printable(e)})") from None
+                    raise RecordingError(
+                        self.path, f"{what}: not a readable PLY mesh ({type(e).__name__}: {printable(e)})"
+                    ) from None
                 out[name] = mesh
         return out
 
@@ -942,9 +1040,24 @@ def _index_of(times: list[int], ns: int) -> int | None:
     return i if i < len(times) and times[i] == ns else None
 
 
-_PLY_SIZES = {"char": 1, "uchar": 1, "int8": 1, "uint8": 1, "short": 2, "ushort": 2, "int16": 2,
-              "uint16": 2, "int": 4, "uint": 4, "int32": 4, "uint32": 4, "float": 4, "float32": 4,
-              "double": 8, "float64": 8}
+_PLY_SIZES = {
+    "char": 1,
+    "uchar": 1,
+    "int8": 1,
+    "uint8": 1,
+    "short": 2,
+    "ushort": 2,
+    "int16": 2,
+    "uint16": 2,
+    "int": 4,
+    "uint": 4,
+    "int32": 4,
+    "uint32": 4,
+    "float": 4,
+    "float32": 4,
+    "double": 8,
+    "float64": 8,
+}
 
 
 def _check_ply(data: bytes) -> None:
@@ -977,8 +1090,10 @@ def _check_ply(data: bytes) -> None:
     for _name, count, size in elements:
         need += count * (size if binary else 2)  # ascii: at least a digit and a separator
     if need > len(data) - end:
-        raise ValueError(f"its header declares {', '.join(f'{c} {n}' for n, c, _ in elements)}: "
-                         f"at least {need} bytes, the attachment has {len(data) - end}")
+        raise ValueError(
+            f"its header declares {', '.join(f'{c} {n}' for n, c, _ in elements)}: "
+            f"at least {need} bytes, the attachment has {len(data) - end}"
+        )
 
 
 def _fluid_state(*, x, v, rho, p, ids, extra):
@@ -1012,17 +1127,22 @@ def _colour(grid) -> ColourField | None:
     nz = len(grid.data) // grid.slice_stride
     values = np.frombuffer(grid.data, dtype="<f4").reshape(nz, ny, nx).transpose(2, 1, 0)
     p = grid.pose.position
-    return ColourField(origin=np.array([p.x, p.y, p.z]), spacing=float(grid.cell_size.x),
-                       values=np.ascontiguousarray(values, dtype=np.float32))
+    return ColourField(
+        origin=np.array([p.x, p.y, p.z]),
+        spacing=float(grid.cell_size.x),
+        values=np.ascontiguousarray(values, dtype=np.float32),
+    )
 
 
 def _bodies(transforms, velocities: dict) -> BodyStates:
-    names = tuple(tf.child_frame_id.removeprefix(T.BODY_FRAME_PREFIX)
-                  for tf in transforms.transforms)
-    pos = np.array([[tf.translation.x, tf.translation.y, tf.translation.z]
-                    for tf in transforms.transforms], dtype=float).reshape(-1, 3)
-    quat = np.array([[tf.rotation.x, tf.rotation.y, tf.rotation.z, tf.rotation.w]
-                     for tf in transforms.transforms], dtype=float).reshape(-1, 4)
+    names = tuple(tf.child_frame_id.removeprefix(T.BODY_FRAME_PREFIX) for tf in transforms.transforms)
+    pos = np.array(
+        [[tf.translation.x, tf.translation.y, tf.translation.z] for tf in transforms.transforms], dtype=float
+    ).reshape(-1, 3)
+    quat = np.array(
+        [[tf.rotation.x, tf.rotation.y, tf.rotation.z, tf.rotation.w] for tf in transforms.transforms],
+        dtype=float,
+    ).reshape(-1, 4)
     row = {n: i for i, n in enumerate(velocities["names"])}
     v = np.array(velocities["velocity"], dtype=float).reshape(-1, 3)
     w = np.array(velocities["angular_velocity"], dtype=float).reshape(-1, 3)

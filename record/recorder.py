@@ -25,10 +25,10 @@ from typing import Literal
 import numpy as np
 from tqdm import tqdm
 
-from record.mcap_writer import RunWriter
-from sim.scene import Scene, load_scene
-from sim.solver import SimulationBlowup, make_simulation
-from sim.state import Frame
+from tsim.record.mcap_writer import RunWriter
+from tsim.sim.scene import Scene, load_scene
+from tsim.sim.solver import SimulationBlowup, make_simulation
+from tsim.sim.state import Frame
 
 RerunMode = Literal["off", "save", "spawn", "serve"]
 RERUN_MODES = ("off", "save", "spawn", "serve")
@@ -62,8 +62,10 @@ def _check_disk(paths: list[Path], frames: int) -> None:
             continue
         need = max(DISK_RESERVE_MIN, DISK_RESERVE_FRAMES * written // max(frames, 1))
         if left < need:
-            raise DiskFull(f"the disk holding {p} is nearly full ({left} bytes left, {need} kept in "
-                           f"reserve): stopped before frame {frames} so that the files stay whole")
+            raise DiskFull(
+                f"the disk holding {p} is nearly full ({left} bytes left, {need} kept in "
+                f"reserve): stopped before frame {frames} so that the files stay whole"
+            )
 
 
 class RecordingInterrupted(BaseException):
@@ -147,8 +149,15 @@ class _Hold:
             raise RecordingInterrupted(signum)
 
 
-def record(scene: Scene | str | Path, *, out: Path, rerun: RerunMode, frames: int | None = None,
-           threads: int | None = None, progress: bool = True) -> RecordResult:
+def record(
+    scene: Scene | str | Path,
+    *,
+    out: Path,
+    rerun: RerunMode,
+    frames: int | None = None,
+    threads: int | None = None,
+    progress: bool = True,
+) -> RecordResult:
     """Run `scene` and record every output frame to the MCAP file `out` and, unless rerun is
     "off", to Rerun ("save": `out` with suffix .rrd; "spawn": a viewer; "serve": a gRPC + web
     viewer on 127.0.0.1, URL printed). `frames`: stop after that many frames. Raises SceneError
@@ -171,7 +180,7 @@ def record(scene: Scene | str | Path, *, out: Path, rerun: RerunMode, frames: in
                 metadata, meshes = sim.metadata(), sim.surface_meshes()
                 writer = RunWriter(out, metadata=metadata, meshes=meshes)
                 if rerun != "off":
-                    from record.rerun_log import RerunLogger, open_stream
+                    from tsim.record.rerun_log import RerunLogger, open_stream
 
                     stream = open_stream(rerun, name=scene.run.name, rrd_path=rrd_path)
                     logger = RerunLogger(stream, metadata=metadata, meshes=meshes)
@@ -185,8 +194,9 @@ def record(scene: Scene | str | Path, *, out: Path, rerun: RerunMode, frames: in
                         logger.log_frame(frame)
                     last = frame
                 s = frame.stats
-                bar.set_postfix_str(f"t={s.t:.4g}s n={s.particles} lost={s.lost} "
-                                    f"vmax={s.max_speed:.3g}m/s", refresh=False)
+                bar.set_postfix_str(
+                    f"t={s.t:.4g}s n={s.particles} lost={s.lost} vmax={s.max_speed:.3g}m/s", refresh=False
+                )
                 bar.update(1)
         except SimulationBlowup as e:
             status, message = "blowup", str(e)
@@ -214,8 +224,10 @@ def record(scene: Scene | str | Path, *, out: Path, rerun: RerunMode, frames: in
         # the live stream outlives the run: keep serving the recording until asked to stop
         try:
             if status == "complete":
-                print("tsim: the run is over; still serving it to the web viewer, Ctrl-C to stop",
-                      file=sys.stderr)
+                print(
+                    "tsim: the run is over; still serving it to the web viewer, Ctrl-C to stop",
+                    file=sys.stderr,
+                )
                 while True:
                     time.sleep(0.5)
         except KeyboardInterrupt:
@@ -227,8 +239,15 @@ def record(scene: Scene | str | Path, *, out: Path, rerun: RerunMode, frames: in
             status, signum = "interrupted", guard.held
             message = f"interrupted by {signal.Signals(signum).name}"
     return RecordResult(
-        mcap_path=out, rrd_path=rrd_path if rrd_path is not None and rrd_path.exists() else None,
+        mcap_path=out,
+        rrd_path=rrd_path if rrd_path is not None and rrd_path.exists() else None,
         frames=writer.frames_written if writer is not None else 0,
-        sim_time=last.time if last is not None else 0.0, wall_time=time.perf_counter() - t0,
-        status=status, message=message, signal=signum,
-        surface_names=sim.surface_names, surface_impulse=impulse, last_frame=last)
+        sim_time=last.time if last is not None else 0.0,
+        wall_time=time.perf_counter() - t0,
+        status=status,
+        message=message,
+        signal=signum,
+        surface_names=sim.surface_names,
+        surface_impulse=impulse,
+        last_frame=last,
+    )

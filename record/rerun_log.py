@@ -22,7 +22,7 @@ import rerun.blueprint as rrb
 if TYPE_CHECKING:
     import trimesh
 
-    from sim.state import Frame
+    from tsim.sim.state import Frame
 
 APPLICATION_ID = "tsim"
 LOCALHOST = "127.0.0.1"
@@ -34,11 +34,28 @@ MEMORY_LIMIT = "25%"
 
 # Turbo (Google, Apache-2.0) sampled at 17 points; linear interpolation is within 7/255 of the full table.
 # Kept here because rerun only ships it in a private module and Points3D takes colours, not a colormap.
-_TURBO = np.array([
-    [48, 18, 59], [64, 64, 161], [70, 107, 227], [66, 147, 255], [41, 187, 236], [24, 220, 195],
-    [49, 242, 153], [107, 253, 100], [163, 253, 60], [204, 237, 52], [237, 208, 58], [253, 174, 53],
-    [251, 128, 34], [236, 82, 15], [210, 49, 5], [172, 23, 1], [122, 4, 3],
-], dtype=np.float64)
+_TURBO = np.array(
+    [
+        [48, 18, 59],
+        [64, 64, 161],
+        [70, 107, 227],
+        [66, 147, 255],
+        [41, 187, 236],
+        [24, 220, 195],
+        [49, 242, 153],
+        [107, 253, 100],
+        [163, 253, 60],
+        [204, 237, 52],
+        [237, 208, 58],
+        [253, 174, 53],
+        [251, 128, 34],
+        [236, 82, 15],
+        [210, 49, 5],
+        [172, 23, 1],
+        [122, 4, 3],
+    ],
+    dtype=np.float64,
+)
 
 TERRAIN_COLOUR = (170, 160, 140)
 STRUCTURE_COLOUR = (190, 190, 195)
@@ -65,10 +82,13 @@ def check_can_spawn() -> None:
     """Raise NoDisplayError where a native viewer cannot open a window: without this check it
     fails in its own process and the stream waits for it in vain."""
     if sys.platform.startswith("linux") and not (
-            os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
-        msg = ("cannot spawn the Rerun viewer: no display (DISPLAY and WAYLAND_DISPLAY are unset); "
-               "save a recording instead (tsim record --rerun save, tsim view RUN.mcap --save "
-               "OUT.rrd) or serve it to a browser (tsim record --rerun serve)")
+        os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
+    ):
+        msg = (
+            "cannot spawn the Rerun viewer: no display (DISPLAY and WAYLAND_DISPLAY are unset); "
+            "save a recording instead (tsim record --rerun save, tsim view RUN.mcap --save "
+            "OUT.rrd) or serve it to a browser (tsim record --rerun serve)"
+        )
         raise NoDisplayError(msg)
 
 
@@ -115,9 +135,11 @@ def check_can_serve(grpc_port: int = GRPC_PORT, web_port: int = WEB_PORT) -> Non
             try:
                 s.bind((LOCALHOST, port))
             except OSError as e:
-                raise ServeError(f"cannot serve the {what} on {LOCALHOST}:{port}: {e.strerror or e} "
-                                 "(another program listens there; stop it, or record with --rerun "
-                                 "save and open the .rrd)") from None
+                raise ServeError(
+                    f"cannot serve the {what} on {LOCALHOST}:{port}: {e.strerror or e} "
+                    "(another program listens there; stop it, or record with --rerun "
+                    "save and open the .rrd)"
+                ) from None
 
 
 def _listener_inodes(port: int) -> set[str]:
@@ -185,8 +207,10 @@ def _serve(stream: rr.RecordingStream, grpc_port: int, web_port: int) -> None:
     while _owns_listener(os.getpid(), grpc_port) is False:  # the sink binds in its own thread
         if time.monotonic() > deadline:
             stream.disconnect()
-            raise ServeError(f"the gRPC stream did not start on {LOCALHOST}:{grpc_port} (is the port "
-                             "taken by another program?)")
+            raise ServeError(
+                f"the gRPC stream did not start on {LOCALHOST}:{grpc_port} (is the port "
+                "taken by another program?)"
+            )
         time.sleep(0.05)
     grpc_url = f"rerun+http://{LOCALHOST}:{grpc_port}/proxy"
     log = tempfile.TemporaryFile()
@@ -194,8 +218,11 @@ def _serve(stream: rr.RecordingStream, grpc_port: int, web_port: int) -> None:
     # the grpc url as argument: the CLI then serves only the viewer's files, no second gRPC server
     proc = subprocess.Popen(
         [_rerun_binary(), "--serve-web", "--bind", LOCALHOST, "--web-viewer-port", str(web_port), grpc_url],
-        stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
-        preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None)
+        stdin=subprocess.DEVNULL,
+        stdout=log,
+        stderr=subprocess.STDOUT,
+        preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None,
+    )
     _WEB_VIEWERS[stream.get_recording_id()] = proc
     deadline = time.monotonic() + 20.0
     while not (_listening(web_port) and _owns_listener(proc.pid, web_port) is not False):
@@ -204,8 +231,10 @@ def _serve(stream: rr.RecordingStream, grpc_port: int, web_port: int) -> None:
             log.seek(0)
             tail = log.read()[-2000:].decode(errors="replace")
             stream.disconnect()
-            raise ServeError(f"rerun web viewer did not start on {LOCALHOST}:{web_port} (is the port "
-                             f"taken by another program?):\n{tail}")
+            raise ServeError(
+                f"rerun web viewer did not start on {LOCALHOST}:{web_port} (is the port "
+                f"taken by another program?):\n{tail}"
+            )
         time.sleep(0.05)
     log.close()
     url = f"http://{LOCALHOST}:{web_port}/?url={quote(grpc_url, safe='')}"
@@ -259,8 +288,12 @@ def _mesh3d(mesh: trimesh.Trimesh, colour: tuple[int, int, int]) -> rr.Mesh3D:
     # split vertices at sharp edges: shared corner vertices would give boxes blurred, rounded shading,
     # while a fine terrain keeps its smooth normals
     shaded = mesh.smooth_shaded
-    return rr.Mesh3D(vertex_positions=shaded.vertices, triangle_indices=shaded.faces,
-                     vertex_normals=shaded.vertex_normals, albedo_factor=colour)
+    return rr.Mesh3D(
+        vertex_positions=shaded.vertices,
+        triangle_indices=shaded.faces,
+        vertex_normals=shaded.vertex_normals,
+        albedo_factor=colour,
+    )
 
 
 def _box_edges(lo: np.ndarray, hi: np.ndarray) -> list[np.ndarray]:
@@ -275,8 +308,9 @@ def _box_edges(lo: np.ndarray, hi: np.ndarray) -> list[np.ndarray]:
 class RerunLogger:
     """Logs one run to a stream: the static scene on construction, then log_frame() per frame."""
 
-    def __init__(self, stream: rr.RecordingStream, *, metadata: dict,
-                 meshes: dict[str, trimesh.Trimesh]) -> None:
+    def __init__(
+        self, stream: rr.RecordingStream, *, metadata: dict, meshes: dict[str, trimesh.Trimesh]
+    ) -> None:
         self.stream = stream
         d = metadata["derived"]
         self.r = float(d["r"])
@@ -312,28 +346,41 @@ class RerunLogger:
         path = "world/walls" if dom.get("walls", False) else "world/domain"
         s.log(path, rr.LineStrips3D(_box_edges(lo, hi), colors=WALL_COLOUR, radii=0.5 * self.r), static=True)
         # contact class id = surface id: the selection panel names the surface of every arrow
-        s.log("world/contacts", rr.AnnotationContext(
-            [rr.AnnotationInfo(id=i, label=n) for i, n in self.surfaces.items()]), static=True)
+        s.log(
+            "world/contacts",
+            rr.AnnotationContext([rr.AnnotationInfo(id=i, label=n) for i, n in self.surfaces.items()]),
+            static=True,
+        )
         for i, n in self.surfaces.items():
             s.log(self._impulse_paths[i], rr.SeriesLines(names=f"{n} |J| (N s)"), static=True)
-        for key, label in (("kinetic_energy", "kinetic energy (J)"), ("particles", "particles"),
-                           ("lost", "particles lost"), ("max_speed", "max speed (m/s)")):
+        for key, label in (
+            ("kinetic_energy", "kinetic energy (J)"),
+            ("particles", "particles"),
+            ("lost", "particles lost"),
+            ("max_speed", "max speed (m/s)"),
+        ):
             s.log(f"plots/stats/{key}", rr.SeriesLines(names=label), static=True)
-        s.send_blueprint(rrb.Blueprint(
-            rrb.Horizontal(
-                rrb.Spatial3DView(origin="/world", name="scene"),
-                rrb.Vertical(
-                    rrb.TimeSeriesView(origin="/plots/impulse", name="impulse per surface (N s per frame)"),
-                    rrb.TimeSeriesView(origin="/plots/stats/kinetic_energy", name="kinetic energy (J)"),
-                    rrb.TimeSeriesView(origin="/plots/stats/max_speed", name="max speed (m/s)"),
-                    rrb.TimeSeriesView(origin="/plots/stats", contents=["/plots/stats/particles",
-                                                                        "/plots/stats/lost"],
-                                       name="particles"),
+        s.send_blueprint(
+            rrb.Blueprint(
+                rrb.Horizontal(
+                    rrb.Spatial3DView(origin="/world", name="scene"),
+                    rrb.Vertical(
+                        rrb.TimeSeriesView(
+                            origin="/plots/impulse", name="impulse per surface (N s per frame)"
+                        ),
+                        rrb.TimeSeriesView(origin="/plots/stats/kinetic_energy", name="kinetic energy (J)"),
+                        rrb.TimeSeriesView(origin="/plots/stats/max_speed", name="max speed (m/s)"),
+                        rrb.TimeSeriesView(
+                            origin="/plots/stats",
+                            contents=["/plots/stats/particles", "/plots/stats/lost"],
+                            name="particles",
+                        ),
+                    ),
+                    column_shares=[3, 2],
                 ),
-                column_shares=[3, 2],
-            ),
-            rrb.TimePanel(timeline="sim_time"),
-        ))
+                rrb.TimePanel(timeline="sim_time"),
+            )
+        )
 
     def log_frame(self, frame: Frame) -> None:
         s = self.stream
@@ -344,14 +391,19 @@ class RerunLogger:
         speed = np.linalg.norm(f.v, axis=1) if f.n else np.zeros(0)
         # density, pressure, speed and id ride along as per-instance components of the same entity,
         # so clicking a particle shows them in the selection panel
-        s.log("world/fluid",
-              rr.Points3D(f.x, radii=self.r, colors=turbo(speed / self.v_max)),
-              rr.DynamicArchetype("Fluid", components={
-                  "density": rr.components.ScalarBatch(f.rho),
-                  "pressure": rr.components.ScalarBatch(f.p),
-                  "speed": rr.components.ScalarBatch(speed),
-                  "id": f.ids.astype(np.int64),
-              }))
+        s.log(
+            "world/fluid",
+            rr.Points3D(f.x, radii=self.r, colors=turbo(speed / self.v_max)),
+            rr.DynamicArchetype(
+                "Fluid",
+                components={
+                    "density": rr.components.ScalarBatch(f.rho),
+                    "pressure": rr.components.ScalarBatch(f.p),
+                    "speed": rr.components.ScalarBatch(speed),
+                    "id": f.ids.astype(np.int64),
+                },
+            ),
+        )
 
         c = frame.contacts
         mag = np.linalg.norm(c.impulse, axis=1) if c.n else np.zeros(0)
@@ -359,14 +411,25 @@ class RerunLogger:
         # the arrow ends at the contact point and points the way the fluid pushed: starting at the point
         # it would run inside the solid, hidden by the mesh.
         # logged even when empty, else the viewer would keep showing the last frame's arrows
-        s.log("world/contacts",
-              rr.Arrows3D(origins=c.point - vec, vectors=vec, colors=turbo(mag / self.j_ref),
-                          radii=0.25 * self.r, class_ids=c.surface.astype(np.uint16), show_labels=False),
-              rr.DynamicArchetype("Contact", components={
-                  "impulse": rr.components.ScalarBatch(mag),
-                  "contacts": c.count.astype(np.int64),
-                  "face": c.face.astype(np.int64),
-              }))
+        s.log(
+            "world/contacts",
+            rr.Arrows3D(
+                origins=c.point - vec,
+                vectors=vec,
+                colors=turbo(mag / self.j_ref),
+                radii=0.25 * self.r,
+                class_ids=c.surface.astype(np.uint16),
+                show_labels=False,
+            ),
+            rr.DynamicArchetype(
+                "Contact",
+                components={
+                    "impulse": rr.components.ScalarBatch(mag),
+                    "contacts": c.count.astype(np.int64),
+                    "face": c.face.astype(np.int64),
+                },
+            ),
+        )
 
         b = frame.bodies
         for k, name in enumerate(b.names):

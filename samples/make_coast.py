@@ -158,8 +158,12 @@ def make(out: Path) -> list[Path]:
 
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--out", type=Path, default=Path(__file__).resolve().parent / "coast",
-                    help="output folder (default: samples/coast beside this script)")
+    ap.add_argument(
+        "--out",
+        type=Path,
+        default=Path(__file__).resolve().parent / "coast",
+        help="output folder (default: samples/coast beside this script)",
+    )
     args = ap.parse_args(argv)
     for p in make(args.out):
         print(f"{p}  {p.stat().st_size} bytes")

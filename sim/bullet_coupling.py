@@ -5,11 +5,11 @@ import time
 import numpy as np
 from numba import njit
 
-from sim.rigid import RigidContacts
-from sim.rigid import p as pb  # pybullet, imported by sim.rigid with its banner silenced
-from sim.scene import WALL_FACES, Scene, SceneError
-from sim.solver import Simulation
-from sim.sph.boundary import MeshSolids, mesh_query
+from tsim.sim.rigid import RigidContacts
+from tsim.sim.rigid import p as pb  # pybullet, imported by sim.rigid with its banner silenced
+from tsim.sim.scene import WALL_FACES, Scene, SceneError
+from tsim.sim.solver import Simulation
+from tsim.sim.sph.boundary import MeshSolids, mesh_query
 
 # pybullet costs about 40 us per sphere and step here (a second per step at 27k spheres): above
 # this many particles the reference mode is refused rather than left to run for days.
@@ -30,8 +30,9 @@ _WALL_FACE_OF_BOX = (4, 0, 1, 2, 3)
 
 
 @njit(cache=True)
-def _closest_faces(ms: MeshSolids, solid: np.ndarray, q: np.ndarray, rot: np.ndarray,
-                   pos: np.ndarray, face: np.ndarray) -> None:
+def _closest_faces(
+    ms: MeshSolids, solid: np.ndarray, q: np.ndarray, rot: np.ndarray, pos: np.ndarray, face: np.ndarray
+) -> None:
     """face[k]: the face of mesh solid solid[k] closest to the world point q[k] (skipped where
     solid[k] < 0; -1 if no face is within the bucket margin), local numbering of that solid."""
     for k in range(q.shape[0]):
@@ -58,10 +59,12 @@ class BulletSimulation(Simulation):
         n = self.initial_particles
         if n > MAX_BULLET_PARTICLES:
             self.close()
-            msg = (f"{self._src}: fluid.coupling = 'bullet': {n} particles, more than the "
-                   f"{MAX_BULLET_PARTICLES} this reference mode takes (pybullet needs about a "
-                   "second per step at 27k spheres); use a larger fluid.spacing or "
-                   "coupling = 'constraints'")
+            msg = (
+                f"{self._src}: fluid.coupling = 'bullet': {n} particles, more than the "
+                f"{MAX_BULLET_PARTICLES} this reference mode takes (pybullet needs about a "
+                "second per step at 27k spheres); use a larger fluid.spacing or "
+                "coupling = 'constraints'"
+            )
             raise SceneError(msg)
         p, rigid = self.params, self.rigid
         cid = rigid.client_id
@@ -74,16 +77,29 @@ class BulletSimulation(Simulation):
         st = self.state
         uids: list[int] = []
         for a in range(0, n, _BATCH):
-            made = pb.createMultiBody(baseMass=p.mass, baseCollisionShapeIndex=shape,
-                                      batchPositions=st.x[a:a + _BATCH].tolist(),
-                                      useMaximalCoordinates=True, physicsClientId=cid)
+            made = pb.createMultiBody(
+                baseMass=p.mass,
+                baseCollisionShapeIndex=shape,
+                batchPositions=st.x[a : a + _BATCH].tolist(),
+                useMaximalCoordinates=True,
+                physicsClientId=cid,
+            )
             uids.extend([made] if isinstance(made, int) else made)
         self._uid = np.asarray(uids, dtype=np.int64)  # particle id -> Bullet uid (-1: removed)
         for u, v, mass in zip(uids, st.v.tolist(), st.m.tolist(), strict=True):
-            pb.changeDynamics(u, -1, mass=mass, lateralFriction=SPHERE_FRICTION, rollingFriction=0.0,
-                              spinningFriction=0.0, restitution=0.0, linearDamping=0.0,
-                              angularDamping=0.0, activationState=pb.ACTIVATION_STATE_DISABLE_SLEEPING,
-                              physicsClientId=cid)
+            pb.changeDynamics(
+                u,
+                -1,
+                mass=mass,
+                lateralFriction=SPHERE_FRICTION,
+                rollingFriction=0.0,
+                spinningFriction=0.0,
+                restitution=0.0,
+                linearDamping=0.0,
+                angularDamping=0.0,
+                activationState=pb.ACTIVATION_STATE_DISABLE_SLEEPING,
+                physicsClientId=cid,
+            )
             if any(v):
                 pb.resetBaseVelocity(u, linearVelocity=v, physicsClientId=cid)
         self._row_of_uid = np.full(int(self._uid.max()) + 1, -1, dtype=np.int64)
@@ -154,9 +170,15 @@ class BulletSimulation(Simulation):
         if st.n:
             self._check_particles()
         t7 = clock()
-        for name, a, b in (("neighbours", t0, t1), ("sph", t1, t2), ("forces_to_bullet", t2, t3),
-                           ("bullet", t3, t4), ("state_from_bullet", t4, t5),
-                           ("contacts", t5, t6), ("checks", t6, t7)):
+        for name, a, b in (
+            ("neighbours", t0, t1),
+            ("sph", t1, t2),
+            ("forces_to_bullet", t2, t3),
+            ("bullet", t3, t4),
+            ("state_from_bullet", t4, t5),
+            ("contacts", t5, t6),
+            ("checks", t6, t7),
+        ):
             tm[name] = tm.get(name, 0.0) + (b - a)
 
     def _contacts(self) -> tuple[np.ndarray, np.ndarray, RigidContacts | None]:
@@ -171,8 +193,11 @@ class BulletSimulation(Simulation):
         pybullet 3.2.7), which would turn the friction impulse around."""
         dt = self.dt
         solids = self._solid_of_uid
-        cs = [c for c in pb.getContactPoints(physicsClientId=self.rigid.client_id)
-              if (c[1] in solids or c[2] in solids) and (c[9] or c[10] or c[12])]
+        cs = [
+            c
+            for c in pb.getContactPoints(physicsClientId=self.rigid.client_id)
+            if (c[1] in solids or c[2] in solids) and (c[9] or c[10] or c[12])
+        ]
         fluid = [c for c in cs if not (c[1] in solids and c[2] in solids)]
         rigid = self._rigid_contacts([c for c in cs if c[1] in solids and c[2] in solids])
         m = len(fluid)
@@ -190,13 +215,18 @@ class BulletSimulation(Simulation):
         vec[:, :3] = sgn * j_a  # the impulse on the solid
         vec[:, 3:6] = [c[5] if s else c[6] for c, s in zip(fluid, solid_is_a, strict=True)]
         vec[:, 6:9] = -sgn * n  # outward: from the solid towards the sphere
-        info = np.array([solids[c[1] if s else c[2]] for c, s in zip(fluid, solid_is_a,
-                                                                      strict=True)])
+        info = np.array([solids[c[1] if s else c[2]] for c, s in zip(fluid, solid_is_a, strict=True)])
         sphere = np.array([c[2] if s else c[1] for c, s in zip(fluid, solid_is_a, strict=True)])
         keys[:, 0] = info[:, 0]
         face = info[:, 2].copy()
-        _closest_faces(self.solids, info[:, 1].copy(), np.ascontiguousarray(vec[:, 3:6]),
-                       self.poses.rot, self.poses.pos, face)
+        _closest_faces(
+            self.solids,
+            info[:, 1].copy(),
+            np.ascontiguousarray(vec[:, 3:6]),
+            self.poses.rot,
+            self.poses.pos,
+            face,
+        )
         keys[:, 1] = face
         keys[:, 2] = self._cell_sorted[self._row_of_uid[sphere]]
         return keys, vec, rigid
@@ -221,8 +251,13 @@ class BulletSimulation(Simulation):
             imp.append(-j if swap else j)
         if not a_n:
             return None
-        return RigidContacts(tuple(a_n), tuple(b_n), np.asarray(pos, dtype=np.float64).reshape(-1, 3),
-                             np.asarray(nrm).reshape(-1, 3), np.asarray(imp).reshape(-1, 3))
+        return RigidContacts(
+            tuple(a_n),
+            tuple(b_n),
+            np.asarray(pos, dtype=np.float64).reshape(-1, 3),
+            np.asarray(nrm).reshape(-1, 3),
+            np.asarray(imp).reshape(-1, 3),
+        )
 
     def _check_particles(self) -> None:
         """As Simulation's; a particle removed from the run is removed from Bullet too."""

@@ -31,8 +31,10 @@ def _check_mesh_size(p: Path, where: str) -> None:
     """SceneError for a mesh file too large to be taken (cheap: the size, an STL's face count)."""
     size = p.stat().st_size
     if size > MAX_MESH_FACES * _BYTES_PER_FACE_MAX:
-        msg = (f"{where} is {size / 1e6:.0f} MB: expected a mesh of at most {MAX_MESH_FACES:,} faces "
-               f"(about {MAX_MESH_FACES * _BYTES_PER_FACE_MAX / 1e6:.0f} MB); simplify it")
+        msg = (
+            f"{where} is {size / 1e6:.0f} MB: expected a mesh of at most {MAX_MESH_FACES:,} faces "
+            f"(about {MAX_MESH_FACES * _BYTES_PER_FACE_MAX / 1e6:.0f} MB); simplify it"
+        )
         raise _scene_error(msg)
     if p.suffix.lower() == ".stl" and size >= 84:
         with open(p, "rb") as f:
@@ -45,7 +47,7 @@ def _check_mesh_size(p: Path, where: str) -> None:
 
 def _scene_error(msg: str) -> ValueError:
     # Imported lazily so that sim.scene may import this module without an import cycle.
-    from sim.scene import SceneError
+    from tsim.sim.scene import SceneError
 
     return SceneError(msg)
 
@@ -88,10 +90,7 @@ def load_mesh(
         msg = f"{where} does not exist or is not a file"
         raise _scene_error(msg)
     if p.suffix.lower() not in MESH_SUFFIXES:
-        msg = (
-            f"{where} has unsupported format '{p.suffix}'; expected one of "
-            f"{', '.join(MESH_SUFFIXES)}"
-        )
+        msg = f"{where} has unsupported format '{p.suffix}'; expected one of {', '.join(MESH_SUFFIXES)}"
         raise _scene_error(msg)
     scale = float(scale)
     if not np.isfinite(scale) or scale <= 0.0:
@@ -365,10 +364,7 @@ def prepare_surface(
         entries = int(np.prod(ihi - ilo + 1, axis=1).sum())
         if entries > max_entries:
             if not auto:
-                msg = (
-                    f"{name}: cell {cell:g} m gives {entries} bucket entries > "
-                    f"max_entries={max_entries}"
-                )
+                msg = f"{name}: cell {cell:g} m gives {entries} bucket entries > max_entries={max_entries}"
                 raise ValueError(msg)
             cell *= 1.25
             continue

@@ -5,10 +5,10 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from sim.scene import Scene
-from sim.sph.eos import EOS_NAMES, eos_stiffness
-from sim.sph.kernels import kernel_constants, w_poly6
-from sim.sph.lattice import HCP_VOLUME_PER_PARTICLE, hcp_points, hcp_shells
+from tsim.sim.scene import Scene
+from tsim.sim.sph.eos import EOS_NAMES, eos_stiffness
+from tsim.sim.sph.kernels import kernel_constants, w_poly6
+from tsim.sim.sph.lattice import HCP_VOLUME_PER_PARTICLE, hcp_points, hcp_shells
 
 # Fluid spheres may overlap down to this fraction of the lattice spacing 2r before the pair
 # constraint acts. Below 1 so that the SPH pressure, not the constraint, carries the load in the
@@ -115,9 +115,22 @@ def derive(scene: Scene, *, lowest_z: float) -> Derived:
     # delta-SPH: 2 delta h_s c0 with h_s = h/2 the Wendland smoothing length (Molteni & Colagrossi)
     diffusion = f.density_diffusion * h * c0 if f.kernel == "wendland" else 0.0
     return Derived(
-        r=r, h=h, mass=mass, mass_density=mass_density, rho0=rho0, lattice_neighbours=count,
-        v_max=v_max, c0=c0, stiffness=stiffness, nu=nu, diffusion=diffusion, dt_cfl=dt_cfl,
+        r=r,
+        h=h,
+        mass=mass,
+        mass_density=mass_density,
+        rho0=rho0,
+        lattice_neighbours=count,
+        v_max=v_max,
+        c0=c0,
+        stiffness=stiffness,
+        nu=nu,
+        diffusion=diffusion,
+        dt_cfl=dt_cfl,
         dt_acoustic=dt_acoustic,
-        dt_viscous=dt_viscous, dt=dt, contact_distance=PAIR_CONTACT_FRACTION[f.kernel] * f.spacing,
-        wall_distance=r, runaway_speed=RUNAWAY_FRACTION_OF_H * h / dt,
+        dt_viscous=dt_viscous,
+        dt=dt,
+        contact_distance=PAIR_CONTACT_FRACTION[f.kernel] * f.spacing,
+        wall_distance=r,
+        runaway_speed=RUNAWAY_FRACTION_OF_H * h / dt,
     )

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 import trimesh
 
-from sim.scene import WALL_FACES
+from tsim.sim.scene import WALL_FACES
 
 _LIBC = ctypes.CDLL(None)
 
@@ -343,9 +343,7 @@ class RigidWorld:
                 )
             )
             axes = np.eye(3)
-            shape = p.createCollisionShape(
-                p.GEOM_BOX, halfExtents=(0.5 * ext).tolist(), physicsClientId=cid
-            )
+            shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=(0.5 * ext).tolist(), physicsClientId=cid)
             margin = None
         else:
             com = np.asarray(mesh.center_mass, dtype=np.float64)
@@ -353,9 +351,7 @@ class RigidWorld:
             moments, axes = _principal_frame(inertia)
             hull = mesh.convex_hull
             hull_principal = (np.asarray(hull.vertices) - com) @ axes  # v_p = P^T (v - com)
-            shape = p.createCollisionShape(
-                p.GEOM_MESH, vertices=hull_principal.tolist(), physicsClientId=cid
-            )
+            shape = p.createCollisionShape(p.GEOM_MESH, vertices=hull_principal.tolist(), physicsClientId=cid)
             margin = COLLISION_MARGIN
         if shape < 0:
             msg = f"pybullet could not create the collision shape of body '{name}'"
@@ -505,9 +501,7 @@ class RigidWorld:
             if uid_a not in dynamic and uid_b not in dynamic:
                 continue
             n = np.asarray(c[7], dtype=np.float64)
-            j = self.dt * (
-                c[9] * n + c[10] * np.asarray(c[11], dtype=np.float64) + c[12] * np.asarray(c[13])
-            )
+            j = self.dt * (c[9] * n + c[10] * np.asarray(c[11], dtype=np.float64) + c[12] * np.asarray(c[13]))
             if uid_a in dynamic:
                 names_a.append(self._names[uid_a])
                 names_b.append(self._names[uid_b])

@@ -315,8 +315,12 @@ def _parse_run(p: _Parser, value: Any) -> RunConfig:
     spec = {"name": p.name, "duration": p.positive, "fps": p.positive}
     run = RunConfig(**p.section(value, "run", spec, required=("name", "duration")))
     if run.duration * run.fps < 1:  # else the run ends before its first output frame after t = 0
-        p.fail("run.fps", run.fps, f"expected at least one output frame after t = 0: duration * fps "
-               f"= {run.duration:g} s * {run.fps:g}/s = {run.duration * run.fps:.3g} (< 1)")
+        p.fail(
+            "run.fps",
+            run.fps,
+            f"expected at least one output frame after t = 0: duration * fps "
+            f"= {run.duration:g} s * {run.fps:g}/s = {run.duration * run.fps:.3g} (< 1)",
+        )
     return run
 
 
@@ -342,10 +346,17 @@ def _parse_fluid(p: _Parser, value: Any) -> FluidConfig:
 def _wall_faces(p: _Parser, value: Any, key: str) -> tuple[str, ...]:
     if isinstance(value, bool):
         return WALL_FACES if value else ()
-    if (not isinstance(value, list | tuple) or not all(isinstance(v, str) for v in value)
-            or any(v not in WALL_FACES for v in value) or len(set(value)) != len(value)):
-        p.fail(key, value, "expected true, false or a list of distinct wall faces from "
-               + ", ".join(map(repr, WALL_FACES)))
+    if (
+        not isinstance(value, list | tuple)
+        or not all(isinstance(v, str) for v in value)
+        or any(v not in WALL_FACES for v in value)
+        or len(set(value)) != len(value)
+    ):
+        p.fail(
+            key,
+            value,
+            "expected true, false or a list of distinct wall faces from " + ", ".join(map(repr, WALL_FACES)),
+        )
     return tuple(f for f in WALL_FACES if f in value)  # in the solver's order
 
 
@@ -390,9 +401,7 @@ def _parse_solid(p: _Parser, table: Any, key: str, *, body: bool) -> SolidConfig
     kw = p.section(table, key, spec, required=("name",))
     has_box = "min" in kw or "max" in kw
     if has_box and "mesh" in kw:
-        p.fail(
-            f"{key}.mesh", table["mesh"], "expected either a box (min and max) or a mesh, not both"
-        )
+        p.fail(f"{key}.mesh", table["mesh"], "expected either a box (min and max) or a mesh, not both")
     if not has_box and "mesh" not in kw:
         p.fail_key(key, "missing geometry; expected either min and max (box form) or mesh")
     if has_box:
@@ -559,9 +568,13 @@ def parse_scene(
         if "gravity" in physics:
             g = math.hypot(*physics["gravity"])
             if not g <= MAX_GRAVITY:
-                p.fail("physics.gravity", list(physics["gravity"]), f"expected a magnitude of at most "
-                       f"{MAX_GRAVITY:g} m/s^2 (this one's is {g:.3g}): beyond it the time step "
-                       "vanishes and Bullet's solver overflows")
+                p.fail(
+                    "physics.gravity",
+                    list(physics["gravity"]),
+                    f"expected a magnitude of at most "
+                    f"{MAX_GRAVITY:g} m/s^2 (this one's is {g:.3g}): beyond it the time step "
+                    "vanishes and Bullet's solver overflows",
+                )
             kwargs["gravity"] = physics["gravity"]
     if source is not None:
         kwargs["source"] = Path(source).expanduser().resolve()
@@ -623,9 +636,7 @@ def scene_to_dict(scene: Scene) -> dict[str, Any]:
     out["water"] = [_fields_dict(w) for w in scene.water]
     for key, solids in (("structure", scene.structures), ("body", scene.bodies)):
         if solids:
-            out[key] = [
-                _fields_dict(s, () if not s.is_box else ("scale", "offset")) for s in solids
-            ]
+            out[key] = [_fields_dict(s, () if not s.is_box else ("scale", "offset")) for s in solids]
     return out
 
 

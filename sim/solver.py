@@ -10,11 +10,11 @@ import numba
 import numpy as np
 from numba import njit, prange
 
-from sim.geometry import box_mesh, load_mesh, prepare_surface
-from sim.params import Derived, derive
-from sim.rigid import RigidWorld
-from sim.scene import WALL_FACES, Scene, SceneError
-from sim.sph.boundary import (
+from tsim.sim.geometry import box_mesh, load_mesh, prepare_surface
+from tsim.sim.params import Derived, derive
+from tsim.sim.rigid import RigidWorld
+from tsim.sim.scene import WALL_FACES, Scene, SceneError
+from tsim.sim.sph.boundary import (
     MeshSolids,
     Poses,
     Walls,
@@ -28,10 +28,10 @@ from sim.sph.boundary import (
     wall_pressure_force,
     wall_table,
 )
-from sim.sph.colour import colour_field
-from sim.sph.constraints import add_rows, project_pairs, velocity_from_positions
-from sim.sph.eos import EOS, EOS_NAMES, apply_eos
-from sim.sph.forces import (
+from tsim.sim.sph.colour import colour_field
+from tsim.sim.sph.constraints import add_rows, project_pairs, velocity_from_positions
+from tsim.sim.sph.eos import EOS, EOS_NAMES, apply_eos
+from tsim.sim.sph.forces import (
     KERNEL_NAMES,
     Kernel,
     SPHConstants,
@@ -44,7 +44,7 @@ from sim.sph.forces import (
     shift_particles,
     wendland_accelerations,
 )
-from sim.sph.grid import (
+from tsim.sim.sph.grid import (
     GridSpec,
     bin_particles,
     build_neighbours,
@@ -52,9 +52,9 @@ from sim.sph.grid import (
     gather,
     gather_rows,
 )
-from sim.sph.kernels import kernel_constants, wendland_constants
-from sim.sph.lattice import hcp_fill, hcp_points
-from sim.state import (
+from tsim.sim.sph.kernels import kernel_constants, wendland_constants
+from tsim.sim.sph.lattice import hcp_fill, hcp_points
+from tsim.sim.state import (
     BodyStates,
     ColourField,
     ContactLog,
@@ -118,12 +118,17 @@ def _scan(x: np.ndarray, v: np.ndarray, lo: np.ndarray, hi: np.ndarray, out_flag
     for i in prange(n):
         s = v[i, 0] ** 2 + v[i, 1] ** 2 + v[i, 2] ** 2
         f = 0
-        if not (np.isfinite(s) and np.isfinite(x[i, 0]) and np.isfinite(x[i, 1])
-                and np.isfinite(x[i, 2])):
+        if not (np.isfinite(s) and np.isfinite(x[i, 0]) and np.isfinite(x[i, 1]) and np.isfinite(x[i, 2])):
             f = 2
             s = 0.0
-        elif (x[i, 0] < lo[0] or x[i, 1] < lo[1] or x[i, 2] < lo[2] or x[i, 0] > hi[0]
-              or x[i, 1] > hi[1] or x[i, 2] > hi[2]):
+        elif (
+            x[i, 0] < lo[0]
+            or x[i, 1] < lo[1]
+            or x[i, 2] < lo[2]
+            or x[i, 0] > hi[0]
+            or x[i, 1] > hi[1]
+            or x[i, 2] > hi[2]
+        ):
             f = 1
         out_flag[i] = f
         v2[i] = s
@@ -146,8 +151,10 @@ class Simulation:
         self.scene = scene
         self._t_start = time.perf_counter()
         if scene.fluid.coupling != "constraints" and type(self) is Simulation:
-            msg = (f"{self._src}: fluid.coupling = {scene.fluid.coupling!r} runs in "
-                   "sim.bullet_coupling.BulletSimulation: build the run with make_simulation()")
+            msg = (
+                f"{self._src}: fluid.coupling = {scene.fluid.coupling!r} runs in "
+                "sim.bullet_coupling.BulletSimulation: build the run with make_simulation()"
+            )
             raise SceneError(msg)
         try:
             self._build_solids_geometry()
@@ -176,9 +183,14 @@ class Simulation:
         v = np.ascontiguousarray(np.concatenate(vs))
         n = x.shape[0]
         self.initial_particles = n
-        self.state = FluidState(x=x, v=v, rho=np.full(n, p.rho0), p=np.zeros(n),
-                                ids=np.arange(n, dtype=np.int64),
-                                m=np.ascontiguousarray(np.concatenate(ms)))
+        self.state = FluidState(
+            x=x,
+            v=v,
+            rho=np.full(n, p.rho0),
+            p=np.zeros(n),
+            ids=np.arange(n, dtype=np.int64),
+            m=np.ascontiguousarray(np.concatenate(ms)),
+        )
         self.water_mass = tuple(float(a.sum()) for a in ms)  # kg per [[water]] volume
         # --- LP grid over the domain
         self.grid = GridSpec.covering(self.domain_lo, self.domain_hi, p.h)
@@ -189,11 +201,24 @@ class Simulation:
         self._wall_terms = kernel == Kernel.WENDLAND and bool(self.walls.closed.any())
         self._wall_friction = 0.0  # free-slip walls (no viscosity against the mirror)
         self.constants = SPHConstants(
-            h=p.h, c_poly6=c_poly6, c_spiky_grad=c_spiky, c_visc_lap=c_visc,
-            c_wendland_grad=wendland_constants(p.h)[1], density_scale=p.mass_density / p.mass,
-            rho0=p.rho0, c0=p.c0, eos=int(EOS_NAMES[scene.fluid.eos]), stiffness=p.stiffness,
-            gamma=scene.fluid.gamma, nu=p.nu, diffusion=p.diffusion, eta2=ETA2_FRACTION * p.h**2,
-            gx=g[0], gy=g[1], gz=g[2])
+            h=p.h,
+            c_poly6=c_poly6,
+            c_spiky_grad=c_spiky,
+            c_visc_lap=c_visc,
+            c_wendland_grad=wendland_constants(p.h)[1],
+            density_scale=p.mass_density / p.mass,
+            rho0=p.rho0,
+            c0=p.c0,
+            eos=int(EOS_NAMES[scene.fluid.eos]),
+            stiffness=p.stiffness,
+            gamma=scene.fluid.gamma,
+            nu=p.nu,
+            diffusion=p.diffusion,
+            eta2=ETA2_FRACTION * p.h**2,
+            gx=g[0],
+            gy=g[1],
+            gz=g[2],
+        )
         self._k_nbr = max(64, int(1.5 * scene.fluid.neighbours) + 16)
         self._alloc(n)
         self._relax_initial()
@@ -202,8 +227,14 @@ class Simulation:
             # particle), so that water at rest starts at rest; the summation density needs none
             top = np.concatenate(tops)[self.state.ids]
             self.state.rho = hydrostatic_density(top - self.state.x[:, 2], scene, p)
-            apply_eos(self.state.rho, self.state.p, int(EOS_NAMES[scene.fluid.eos]), p.rho0,
-                      p.stiffness, scene.fluid.gamma)
+            apply_eos(
+                self.state.rho,
+                self.state.p,
+                int(EOS_NAMES[scene.fluid.eos]),
+                p.rho0,
+                p.stiffness,
+                scene.fluid.gamma,
+            )
         # --- time: frames every 1/fps, each an integer number of equal steps no longer than dt
         self.frame_interval = 1.0 / scene.run.fps
         self.steps_per_frame = max(1, math.ceil(self.frame_interval / p.dt - 1e-9))
@@ -236,16 +267,27 @@ class Simulation:
             self.surfaces.append(Surface(0, "walls", SurfaceKind.WALLS))
         if sc.terrain is not None:
             t = sc.terrain
-            mesh = load_mesh(t.mesh, key="terrain.mesh", scale=t.scale, offset=t.offset,
-                             dock=t.dock, require_watertight=False)
+            mesh = load_mesh(
+                t.mesh,
+                key="terrain.mesh",
+                scale=t.scale,
+                offset=t.offset,
+                dock=t.dock,
+                require_watertight=False,
+            )
             self.surfaces.append(Surface(len(self.surfaces), "terrain", SurfaceKind.TERRAIN))
             self._static_meshes.append(("terrain", mesh, False))
         for i, s in enumerate(sc.structures):
             if s.is_box:
                 mesh = box_mesh(s.min, s.max)
             else:
-                mesh = load_mesh(s.mesh, key=f"structure[{i}].mesh", scale=s.scale,
-                                 offset=s.offset, require_watertight=True)
+                mesh = load_mesh(
+                    s.mesh,
+                    key=f"structure[{i}].mesh",
+                    scale=s.scale,
+                    offset=s.offset,
+                    require_watertight=True,
+                )
             self.surfaces.append(Surface(len(self.surfaces), s.name, SurfaceKind.STRUCTURE))
             self._static_meshes.append((s.name, mesh, s.is_box))
         self._body_meshes = []
@@ -253,8 +295,9 @@ class Simulation:
             if b.is_box:
                 mesh = box_mesh(b.min, b.max)
             else:
-                mesh = load_mesh(b.mesh, key=f"body[{i}].mesh", scale=b.scale, offset=b.offset,
-                                 require_watertight=True)
+                mesh = load_mesh(
+                    b.mesh, key=f"body[{i}].mesh", scale=b.scale, offset=b.offset, require_watertight=True
+                )
             self.surfaces.append(Surface(len(self.surfaces), b.name, SurfaceKind.BODY))
             self._body_meshes.append(mesh)
         # the domain: given, or the bounding box of everything with headroom
@@ -278,8 +321,9 @@ class Simulation:
         sc, p = self.scene, self.params
         self.rigid = RigidWorld(gravity=sc.gravity, dt=p.dt)
         if sc.domain is not None and sc.domain.walls:
-            self.rigid.add_walls(self.domain_lo, self.domain_hi, thickness=max(4 * p.h, 0.1),
-                                 faces=sc.domain.walls)
+            self.rigid.add_walls(
+                self.domain_lo, self.domain_hi, thickness=max(4 * p.h, 0.1), faces=sc.domain.walls
+            )
         for name, mesh, is_box in self._static_meshes:
             if is_box:
                 lo, hi = mesh.bounds
@@ -294,21 +338,28 @@ class Simulation:
         for name, mesh, _ in self._static_meshes:
             surfaces.append(prepare_surface(name, mesh, margin=p.wall_distance))
         for i in range(len(sc.bodies)):
-            surfaces.append(prepare_surface(sc.bodies[i].name, self.rigid.body_surface_mesh(i),
-                                            margin=p.wall_distance))
+            surfaces.append(
+                prepare_surface(sc.bodies[i].name, self.rigid.body_surface_mesh(i), margin=p.wall_distance)
+            )
         self._n_static = len(self._static_meshes)
         self.solids = _concat_surfaces(surfaces, [surf_ids[s.name] for s in surfaces])
         self._solid_bounds = [s.bounds for s in surfaces]
         walled = sc.domain.walls if sc.domain is not None else ()
-        self.walls = Walls(lo=self.domain_lo.copy(), hi=self.domain_hi.copy(),
-                           surface=surf_ids.get("walls", -1),
-                           closed=np.array([f in walled for f in WALL_FACES], dtype=np.bool_),
-                           gap=WALL_GAP_FRACTION * sc.fluid.spacing, table=wall_table(p.h))
+        self.walls = Walls(
+            lo=self.domain_lo.copy(),
+            hi=self.domain_hi.copy(),
+            surface=surf_ids.get("walls", -1),
+            closed=np.array([f in walled for f in WALL_FACES], dtype=np.bool_),
+            gap=WALL_GAP_FRACTION * sc.fluid.spacing,
+            table=wall_table(p.h),
+        )
         # the same walls with none closed: for what the meshes alone decide
         self._no_walls = self.walls._replace(surface=-1, closed=np.zeros(5, dtype=np.bool_))
-        self.poses = Poses(rot=np.tile(np.eye(3), (len(surfaces), 1, 1)),
-                           pos=np.zeros((len(surfaces), 3)),
-                           aabb=np.zeros((len(surfaces), 2, 3)))
+        self.poses = Poses(
+            rot=np.tile(np.eye(3), (len(surfaces), 1, 1)),
+            pos=np.zeros((len(surfaces), 3)),
+            aabb=np.zeros((len(surfaces), 2, 3)),
+        )
         self._update_poses()
         self._surface_meshes = surfaces
 
@@ -317,12 +368,11 @@ class Simulation:
         nb = len(self.scene.bodies)
         if nb:
             pos, rot = self.rigid.poses()
-            self.poses.rot[self._n_static:] = rot
-            self.poses.pos[self._n_static:] = pos
+            self.poses.rot[self._n_static :] = rot
+            self.poses.pos[self._n_static :] = pos
         m = self.params.wall_distance * 1.01
         for s, b in enumerate(self._solid_bounds):
-            corners = np.array([[b[i][0], b[j][1], b[k][2]] for i in (0, 1) for j in (0, 1)
-                                for k in (0, 1)])
+            corners = np.array([[b[i][0], b[j][1], b[k][2]] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
             w = corners @ self.poses.rot[s].T + self.poses.pos[s]
             self.poses.aabb[s, 0] = w.min(axis=0) - m
             self.poses.aabb[s, 1] = w.max(axis=0) + m
@@ -354,8 +404,9 @@ class Simulation:
         keep, water = self._clear_of_solids(pts, pitch)
         volume = float(np.prod(hi - lo)) * float(water.sum()) / water.shape[0]
         if not keep.any():
-            raise SceneError(f"{where} lies entirely inside a solid: expected a volume with free "
-                             "space for water")
+            raise SceneError(
+                f"{where} lies entirely inside a solid: expected a volume with free space for water"
+            )
         pts = np.ascontiguousarray(pts[keep])
         return pts, p.rho0 * volume / pts.shape[0]
 
@@ -369,12 +420,23 @@ class Simulation:
         if n == 0 or self.solids.surface.shape[0] == 0:
             return ~inside, water
         probe = pts.copy()
-        project_solids(probe, self._no_walls, self.solids, self.poses, self.params.wall_distance,
-                       np.zeros(n), empty_slots(n))
+        project_solids(
+            probe,
+            self._no_walls,
+            self.solids,
+            self.poses,
+            self.params.wall_distance,
+            np.zeros(n),
+            empty_slots(n),
+        )
         near = np.any(probe != pts, axis=1)
         meshes = [m for _, m, _ in self._static_meshes] + self._body_meshes
-        off = np.stack(np.meshgrid(*[np.array([-1.0, 0.0, 1.0]) / 3.0] * 3, indexing="ij"),
-                       axis=-1).reshape(-1, 3) * pitch
+        off = (
+            np.stack(np.meshgrid(*[np.array([-1.0, 0.0, 1.0]) / 3.0] * 3, indexing="ij"), axis=-1).reshape(
+                -1, 3
+            )
+            * pitch
+        )
         sub = (pts[near][:, None, :] + off[None]).reshape(-1, 3)
         sub_solid = np.zeros(sub.shape[0], dtype=bool)
         for mesh in meshes:
@@ -406,28 +468,38 @@ class Simulation:
                 self._sort()
                 self._neighbours()
             if relax and it < INITIAL_SHIFT_PASSES:
-                concentration(st.x, st.m, st.rho, self._nbr, self._nbr_count, self.constants,
-                              self._conc, self._grad_conc)
+                concentration(
+                    st.x,
+                    st.m,
+                    st.rho,
+                    self._nbr,
+                    self._nbr_count,
+                    self.constants,
+                    self._conc,
+                    self._grad_conc,
+                )
                 if self._wall_terms:
                     wall_concentration(st.x, self.walls, p.h, self._conc, self._grad_conc)
                 # only the particles within h of a closed wall (the dent is there): the free
                 # surfaces stay where the volume put them
                 self._grad_conc[~self._near_closed_wall(st.x, p.h)] = 0.0
-                shift_particles(st.x, self._conc, self._grad_conc,
-                                INITIAL_SHIFTING * p.h * p.h, SHIFT_LIMIT * 2.0 * p.r)
-            moved = project_pairs(st.x, self._nbr, self._nbr_count, p.contact_distance,
-                                  PAIR_RELAXATION, self._tmp3)
+                shift_particles(
+                    st.x, self._conc, self._grad_conc, INITIAL_SHIFTING * p.h * p.h, SHIFT_LIMIT * 2.0 * p.r
+                )
+            moved = project_pairs(
+                st.x, self._nbr, self._nbr_count, p.contact_distance, PAIR_RELAXATION, self._tmp3
+            )
             add_rows(st.x, self._tmp3)
-            project_solids(st.x, self.walls, self.solids, self.poses, p.wall_distance, zeros,
-                           self._slots)
+            project_solids(st.x, self.walls, self.solids, self.poses, p.wall_distance, zeros, self._slots)
             if moved == 0 and (not relax or it >= INITIAL_SHIFT_PASSES):
                 break
         self._slots.count[:] = 0
         if relax:  # the fluid's own concentration, which the first step's wall terms read
             self._sort()
             self._neighbours()
-            concentration(st.x, st.m, st.rho, self._nbr, self._nbr_count, self.constants,
-                          self._conc, self._grad_conc)
+            concentration(
+                st.x, st.m, st.rho, self._nbr, self._nbr_count, self.constants, self._conc, self._grad_conc
+            )
         # back in id order, as the set-up left them (the Bullet coupling maps ids to spheres)
         order = np.argsort(st.ids, kind="stable")
         for name in ("x", "v", "rho", "p", "m", "ids"):
@@ -476,9 +548,26 @@ class Simulation:
         """After particles are removed: the scratch arrays become views of their first n rows
         (leading rows of C-contiguous arrays stay contiguous), so a steady outflow costs no
         reallocation."""
-        for name in ("_cell", "_cell_sorted", "_order", "_nbr", "_nbr_count", "_a", "_xp",
-                     "_tmp3", "_ids_tmp", "_tmp1", "_drho", "_drho_wall", "_conc", "_grad_conc",
-                     "_wall_norm", "_corr", "_jscale", "_flag"):
+        for name in (
+            "_cell",
+            "_cell_sorted",
+            "_order",
+            "_nbr",
+            "_nbr_count",
+            "_a",
+            "_xp",
+            "_tmp3",
+            "_ids_tmp",
+            "_tmp1",
+            "_drho",
+            "_drho_wall",
+            "_conc",
+            "_grad_conc",
+            "_wall_norm",
+            "_corr",
+            "_jscale",
+            "_flag",
+        ):
             setattr(self, name, getattr(self, name)[:n])
         self._slots = type(self._slots)(*(a[:n] for a in self._slots))
 
@@ -507,13 +596,15 @@ class Simulation:
     def _neighbours(self) -> None:
         st = self.state
         dims = self.grid.dims
-        most = build_neighbours(st.x, self._cell_sorted, self._cell_start, dims, self.params.h,
-                                self._nbr, self._nbr_count)
+        most = build_neighbours(
+            st.x, self._cell_sorted, self._cell_start, dims, self.params.h, self._nbr, self._nbr_count
+        )
         if most >= self._nbr.shape[1]:  # the last column is the branch-free scratch slot
             self._k_nbr = int(most * 1.25) + 8
             self._nbr = np.zeros((st.n, self._k_nbr), dtype=np.int32)
-            build_neighbours(st.x, self._cell_sorted, self._cell_start, dims, self.params.h,
-                             self._nbr, self._nbr_count)
+            build_neighbours(
+                st.x, self._cell_sorted, self._cell_start, dims, self.params.h, self._nbr, self._nbr_count
+            )
 
     def step(self) -> None:
         """Advance the fluid and the bodies by one time step dt."""
@@ -544,11 +635,13 @@ class Simulation:
         # 6. constraints: sphere non-penetration between particles, then against every solid
         jscale = np.multiply(st.m, 1.0 / dt, out=self._jscale)
         for _ in range(self.scene.fluid.iterations):
-            project_pairs(self._xp, self._nbr, self._nbr_count, p.contact_distance,
-                          PAIR_RELAXATION, self._tmp3)
+            project_pairs(
+                self._xp, self._nbr, self._nbr_count, p.contact_distance, PAIR_RELAXATION, self._tmp3
+            )
             add_rows(self._xp, self._tmp3)
-            project_solids(self._xp, self.walls, self.solids, self.poses, p.wall_distance,
-                           jscale, self._slots)
+            project_solids(
+                self._xp, self.walls, self.solids, self.poses, p.wall_distance, jscale, self._slots
+            )
         velocity_from_positions(st.x, self._xp, 1.0 / dt, st.v)
         st.x, self._xp = self._xp, st.x
         if self.track_energy:
@@ -571,9 +664,16 @@ class Simulation:
         t7 = clock()
         self._check_particles()
         t8 = clock()
-        for name, a, b in (("sort", t0, t1), ("neighbours", t1, t2), ("density", t2, t3),
-                           ("forces", t3, t4), ("constraints", t4, t5), ("impulses", t5, t6),
-                           ("bullet", t6, t7), ("checks", t7, t8)):
+        for name, a, b in (
+            ("sort", t0, t1),
+            ("neighbours", t1, t2),
+            ("density", t2, t3),
+            ("forces", t3, t4),
+            ("constraints", t4, t5),
+            ("impulses", t5, t6),
+            ("bullet", t6, t7),
+            ("checks", t7, t8),
+        ):
             tm[name] = tm.get(name, 0.0) + (b - a)
 
     def _density(self, k: SPHConstants, dt: float, *, wall_terms: bool) -> None:
@@ -588,10 +688,20 @@ class Simulation:
         # correction and the concentration in the same pass
         wall_normalisation(st.x, self.walls if wall_terms else self._no_walls, h, self._wall_norm)
         if wall_terms:  # reads the last step's concentration, before the pass overwrites it
-            wall_density_rate(st.x, st.v, st.rho, self.walls, h, self._conc, self._drho_wall,
-                              self._slots)
-        density_rate(st.x, st.v, st.m, st.rho, self._nbr, self._nbr_count, k, self._wall_norm,
-                     self._drho, self._corr, self._conc)
+            wall_density_rate(st.x, st.v, st.rho, self.walls, h, self._conc, self._drho_wall, self._slots)
+        density_rate(
+            st.x,
+            st.v,
+            st.m,
+            st.rho,
+            self._nbr,
+            self._nbr_count,
+            k,
+            self._wall_norm,
+            self._drho,
+            self._corr,
+            self._conc,
+        )
         if wall_terms:
             self._drho += self._drho_wall
         integrate_density(st.rho, self._drho, dt, k, st.p)
@@ -605,12 +715,25 @@ class Simulation:
             accelerations(st.x, st.v, st.m, st.rho, st.p, self._nbr, self._nbr_count, k, self._a)
             return
         # symmetric pressure (eq. 3) with the corrected kernel gradient, viscosity, gravity
-        wendland_accelerations(st.x, st.v, st.m, st.rho, st.p, self._nbr, self._nbr_count, k,
-                               self._corr, self._a)
+        wendland_accelerations(
+            st.x, st.v, st.m, st.rho, st.p, self._nbr, self._nbr_count, k, self._corr, self._a
+        )
         if wall_terms:
-            wall_pressure_force(st.x, st.v, st.m, st.rho, st.p, self.walls, self.params.h,
-                                self.scene.gravity, k.nu * self._wall_friction, dt, self._conc,
-                                self._a, self._slots)
+            wall_pressure_force(
+                st.x,
+                st.v,
+                st.m,
+                st.rho,
+                st.p,
+                self.walls,
+                self.params.h,
+                self.scene.gravity,
+                k.nu * self._wall_friction,
+                dt,
+                self._conc,
+                self._a,
+                self._slots,
+            )
 
     def _step_rigid(self, keys: np.ndarray, vec: np.ndarray) -> None:
         nb = len(self.scene.bodies)
@@ -643,10 +766,12 @@ class Simulation:
         if flagged:
             bad = int(np.count_nonzero(self._flag == 2))
             if bad:
-                msg = (f"numerical blow-up at t = {self.time:.6g} s (step {self.step_count}): "
-                       f"{bad} particles have non-finite position or velocity; "
-                       f"frames up to {self.frame_index} are valid. Try a smaller fluid.courant "
-                       "or a larger fluid.sound_speed.")
+                msg = (
+                    f"numerical blow-up at t = {self.time:.6g} s (step {self.step_count}): "
+                    f"{bad} particles have non-finite position or velocity; "
+                    f"frames up to {self.frame_index} are valid. Try a smaller fluid.courant "
+                    "or a larger fluid.sound_speed."
+                )
                 raise SimulationBlowup(msg)
             keep = self._flag[: st.n] == 0
             self.lost += int(st.n - keep.sum())
@@ -660,10 +785,12 @@ class Simulation:
             self._shrink(st.n)
             self._conc[:] = conc
         if vmax2 > self.params.runaway_speed**2:
-            msg = (f"numerical blow-up at t = {self.time:.6g} s (step {self.step_count}): a "
-                   f"particle reached {math.sqrt(vmax2):.4g} m/s, more than "
-                   f"{self.params.runaway_speed:.4g} m/s (0.9 h per step); frames up to "
-                   f"{self.frame_index} are valid. Try a smaller fluid.courant.")
+            msg = (
+                f"numerical blow-up at t = {self.time:.6g} s (step {self.step_count}): a "
+                f"particle reached {math.sqrt(vmax2):.4g} m/s, more than "
+                f"{self.params.runaway_speed:.4g} m/s (0.9 h per step); frames up to "
+                f"{self.frame_index} are valid. Try a smaller fluid.courant."
+            )
             raise SimulationBlowup(msg)
 
     # ------------------------------------------------------------------ frames
@@ -674,8 +801,18 @@ class Simulation:
         # the particles are sorted by the cells of the last step's start; re-sort for the field
         self._sort()
         out = np.zeros(tuple(g.inner + 1), dtype=np.float32)
-        colour_field(st.x, st.rho, st.m, self._cell_start, g.dims, g.origin, g.cell,
-                     self.params.h, self.constants.c_poly6, out)
+        colour_field(
+            st.x,
+            st.rho,
+            st.m,
+            self._cell_start,
+            g.dims,
+            g.origin,
+            g.cell,
+            self.params.h,
+            self.constants.c_poly6,
+            out,
+        )
         return ColourField(origin=g.origin + g.cell, spacing=g.cell, values=out)
 
     def _collect_contacts(self) -> ContactLog:
@@ -699,9 +836,15 @@ class Simulation:
         pt = np.stack([wmean(vec[:, 3 + d]) for d in range(3)], 1)
         nr = np.stack([wmean(vec[:, 6 + d]) for d in range(3)], 1)
         nr /= np.maximum(np.linalg.norm(nr, axis=1, keepdims=True), 1e-300)
-        return ContactLog(t=wmean(tt), point=pt, normal=nr, impulse=imp,
-                          surface=uniq[:, 0].astype(np.int32), face=uniq[:, 1].astype(np.int32),
-                          count=np.bincount(inv, minlength=m).astype(np.int32))
+        return ContactLog(
+            t=wmean(tt),
+            point=pt,
+            normal=nr,
+            impulse=imp,
+            surface=uniq[:, 0].astype(np.int32),
+            face=uniq[:, 1].astype(np.int32),
+            count=np.bincount(inv, minlength=m).astype(np.int32),
+        )
 
     def _collect_rigid(self) -> RigidContactLog:
         if not self._frame_rigid:
@@ -716,8 +859,14 @@ class Simulation:
             nr.append(rc.normal)
             imp.append(rc.impulse)
         self._frame_rigid = []
-        return RigidContactLog(np.concatenate(t), np.concatenate(a), np.concatenate(b),
-                               np.concatenate(pt), np.concatenate(nr), np.concatenate(imp))
+        return RigidContactLog(
+            np.concatenate(t),
+            np.concatenate(a),
+            np.concatenate(b),
+            np.concatenate(pt),
+            np.concatenate(nr),
+            np.concatenate(imp),
+        )
 
     def _bodies(self) -> BodyStates:
         names = tuple(b.name for b in self.scene.bodies)
@@ -726,23 +875,36 @@ class Simulation:
             return BodyStates(names, z, np.zeros((0, 4)), z, z)
         pos, _ = self.rigid.poses()
         lin, ang = self.rigid.velocities()
-        return BodyStates(names, pos.copy(), self.rigid.quaternions().copy(), lin.copy(),
-                          ang.copy())
+        return BodyStates(names, pos.copy(), self.rigid.quaternions().copy(), lin.copy(), ang.copy())
 
     def _frame(self) -> Frame:
         st = self.state
         colour = self._colour()
         order = np.argsort(st.ids, kind="stable")
-        fluid = FluidState(x=st.x[order], v=st.v[order], rho=st.rho[order], p=st.p[order],
-                           ids=st.ids[order], m=st.m[order])
+        fluid = FluidState(
+            x=st.x[order], v=st.v[order], rho=st.rho[order], p=st.p[order], ids=st.ids[order], m=st.m[order]
+        )
         speed2 = (st.v**2).sum(axis=1) if st.n else np.zeros(1)
         stats = FrameStats(
-            t=self.time, steps=self.step_count, dt=self.dt, particles=st.n, lost=self.lost,
+            t=self.time,
+            steps=self.step_count,
+            dt=self.dt,
+            particles=st.n,
+            lost=self.lost,
             kinetic_energy=float(0.5 * (st.m * speed2).sum()) if st.n else 0.0,
-            max_speed=float(np.sqrt(speed2.max())), wall_time=time.perf_counter() - self._t_start)
-        frame = Frame(index=self.frame_index, time=self.time, fluid=fluid,
-                      contacts=self._collect_contacts(), rigid_contacts=self._collect_rigid(),
-                      colour=colour, bodies=self._bodies(), stats=stats)
+            max_speed=float(np.sqrt(speed2.max())),
+            wall_time=time.perf_counter() - self._t_start,
+        )
+        frame = Frame(
+            index=self.frame_index,
+            time=self.time,
+            fluid=fluid,
+            contacts=self._collect_contacts(),
+            rigid_contacts=self._collect_rigid(),
+            colour=colour,
+            bodies=self._bodies(),
+            stats=stats,
+        )
         return frame
 
     def frames(self, *, max_frames: int | None = None) -> Iterator[Frame]:
@@ -777,23 +939,31 @@ class Simulation:
     def metadata(self) -> dict:
         """Everything a recording stores about the run: the fully resolved scene, the derived
         parameters, the surface table, the domain, the frame timing (plain JSON-able types)."""
-        from sim.scene import scene_to_dict
+        from tsim.sim.scene import scene_to_dict
 
         p = self.params.as_dict()
         return {
             "scene": scene_to_dict(self.scene),
             "scene_file": str(self.scene.source) if self.scene.source else None,
-            "derived": {k: float(v) if isinstance(v, (float, np.floating)) else int(v)
-                        for k, v in p.items()},
-            "surfaces": [{"id": s.id, "name": s.name, "kind": s.kind.name.lower()}
-                         for s in self.surfaces],
-            "domain": {"min": self.domain_lo.tolist(), "max": self.domain_hi.tolist(),
-                       "walls": self.walls.surface >= 0,
-                       "wall_faces": [f for f, c in zip(WALL_FACES, self.walls.closed, strict=True) if c]},
-            "grid": {"origin": self.grid.origin.tolist(), "cell": self.grid.cell,
-                     "dims": self.grid.dims.tolist()},
-            "time": {"dt": self.dt, "steps_per_frame": self.steps_per_frame,
-                     "frame_interval": self.frame_interval, "frames": self.n_frames},
+            "derived": {k: float(v) if isinstance(v, (float, np.floating)) else int(v) for k, v in p.items()},
+            "surfaces": [{"id": s.id, "name": s.name, "kind": s.kind.name.lower()} for s in self.surfaces],
+            "domain": {
+                "min": self.domain_lo.tolist(),
+                "max": self.domain_hi.tolist(),
+                "walls": self.walls.surface >= 0,
+                "wall_faces": [f for f, c in zip(WALL_FACES, self.walls.closed, strict=True) if c],
+            },
+            "grid": {
+                "origin": self.grid.origin.tolist(),
+                "cell": self.grid.cell,
+                "dims": self.grid.dims.tolist(),
+            },
+            "time": {
+                "dt": self.dt,
+                "steps_per_frame": self.steps_per_frame,
+                "frame_interval": self.frame_interval,
+                "frames": self.n_frames,
+            },
             "particles": self.initial_particles,
         }
 
@@ -811,7 +981,7 @@ def make_simulation(scene: Scene, *, threads: int | None = None) -> Simulation:
     """The run of a scene in its fluid.coupling mode: "constraints" (Simulation) or "bullet" (the
     paper's every-particle-a-Bullet-sphere reference, sim.bullet_coupling)."""
     if scene.fluid.coupling == "bullet":
-        from sim.bullet_coupling import BulletSimulation
+        from tsim.sim.bullet_coupling import BulletSimulation
 
         return BulletSimulation(scene, threads=threads)
     return Simulation(scene, threads=threads)
@@ -855,11 +1025,19 @@ def _concat_surfaces(surfaces: list, ids: list[int]) -> MeshSolids:
     if not surfaces:
         z = np.zeros((0, 3))
         return MeshSolids(
-            tri=np.zeros((0, 3, 3)), fnormal=z, enormal=np.zeros((0, 3, 3)),
-            vnormal=np.zeros((0, 3, 3)), face_base=np.zeros(1, dtype=np.int64), grid_origin=z,
-            grid_cell=np.zeros(0), grid_dims=np.zeros((0, 3), dtype=np.int64),
-            cell_base=np.zeros(1, dtype=np.int64), cell_start=np.zeros(1, dtype=np.int64),
-            cell_tris=np.zeros(0, dtype=np.int64), surface=np.zeros(0, dtype=np.int32))
+            tri=np.zeros((0, 3, 3)),
+            fnormal=z,
+            enormal=np.zeros((0, 3, 3)),
+            vnormal=np.zeros((0, 3, 3)),
+            face_base=np.zeros(1, dtype=np.int64),
+            grid_origin=z,
+            grid_cell=np.zeros(0),
+            grid_dims=np.zeros((0, 3), dtype=np.int64),
+            cell_base=np.zeros(1, dtype=np.int64),
+            cell_start=np.zeros(1, dtype=np.int64),
+            cell_tris=np.zeros(0, dtype=np.int64),
+            surface=np.zeros(0, dtype=np.int32),
+        )
     return MeshSolids(
         tri=np.ascontiguousarray(np.concatenate(tri), dtype=np.float64),
         fnormal=np.ascontiguousarray(np.concatenate(fn), dtype=np.float64),

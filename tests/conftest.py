@@ -2,7 +2,7 @@
 
 import pytest
 
-from sim.scene import parse_scene
+from tsim.sim.scene import parse_scene
 
 
 def make_scene(**tables):

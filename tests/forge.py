@@ -113,8 +113,9 @@ def _bytes(record) -> bytes:
 
 def _message_bytes(m: Message) -> list[bytes | Zeros]:
     n = m.data.n if isinstance(m.data, Zeros) else len(m.data)
-    head = struct.pack("<BQHIQQ", Opcode.MESSAGE, 22 + n, m.channel_id, m.sequence, m.log_time,
-                       m.publish_time)
+    head = struct.pack(
+        "<BQHIQQ", Opcode.MESSAGE, 22 + n, m.channel_id, m.sequence, m.log_time, m.publish_time
+    )
     return [head, m.data]
 
 
@@ -125,8 +126,11 @@ def _compress(parts: list[bytes | Zeros], compression: str) -> tuple[bytes, int,
     comp = zstandard.ZstdCompressor(level=3).compressobj() if compression == "zstd" else None
     out = io.BytesIO()
     for p in parts:
-        pieces = [p] if isinstance(p, bytes) else \
-            [zeros[:min(len(zeros), p.n - i)] for i in range(0, p.n, len(zeros))]
+        pieces = (
+            [p]
+            if isinstance(p, bytes)
+            else [zeros[: min(len(zeros), p.n - i)] for i in range(0, p.n, len(zeros))]
+        )
         for piece in pieces:
             crc = zlib.crc32(piece, crc)
             size += len(piece)
@@ -139,8 +143,14 @@ def _compress(parts: list[bytes | Zeros], compression: str) -> tuple[bytes, int,
 ChunkHook = Callable[[int, dict], None]
 
 
-def save(rec: Recording, path: str | Path, *, compression: str = "zstd", finished: bool = True,
-         chunk_hook: ChunkHook | None = None) -> Path:
+def save(
+    rec: Recording,
+    path: str | Path,
+    *,
+    compression: str = "zstd",
+    finished: bool = True,
+    chunk_hook: ChunkHook | None = None,
+) -> Path:
     """Write `rec` as MCAP: one chunk per log time, each followed by its message indexes.
 
     `chunk_hook(i, fields)` may change chunk i's fields before it is written: start, end,
@@ -165,9 +175,17 @@ def save(rec: Recording, path: str | Path, *, compression: str = "zstd", finishe
         off = buf.tell()
         b = _bytes(a)
         buf.write(b)
-        att_index.append(AttachmentIndex(offset=off, length=len(b), log_time=a.log_time,
-                                         create_time=a.create_time, data_size=len(a.data),
-                                         name=a.name, media_type=a.media_type))
+        att_index.append(
+            AttachmentIndex(
+                offset=off,
+                length=len(b),
+                log_time=a.log_time,
+                create_time=a.create_time,
+                data_size=len(a.data),
+                name=a.name,
+                media_type=a.media_type,
+            )
+        )
     times = sorted({m.log_time for m in rec.messages})
     chunk_index: list[ChunkIndex] = []
     for i, t in enumerate(times):
@@ -181,13 +199,25 @@ def save(rec: Recording, path: str | Path, *, compression: str = "zstd", finishe
             pos += 9 + 22 + (m.data.n if isinstance(m.data, Zeros) else len(m.data))
             parts += mp
         data, size, crc = _compress(parts, compression)
-        ch = {"start": t, "end": t, "uncompressed_size": size, "crc": crc,
-              "compression": "zstd" if compression == "zstd" else "", "data": data, "length": None}
+        ch = {
+            "start": t,
+            "end": t,
+            "uncompressed_size": size,
+            "crc": crc,
+            "compression": "zstd" if compression == "zstd" else "",
+            "data": data,
+            "length": None,
+        }
         if chunk_hook is not None:
             chunk_hook(i, ch)
         comp = ch["compression"].encode()
-        body = struct.pack("<QQQI", ch["start"], ch["end"], ch["uncompressed_size"], ch["crc"]) \
-            + struct.pack("<I", len(comp)) + comp + struct.pack("<Q", len(ch["data"])) + ch["data"]
+        body = (
+            struct.pack("<QQQI", ch["start"], ch["end"], ch["uncompressed_size"], ch["crc"])
+            + struct.pack("<I", len(comp))
+            + comp
+            + struct.pack("<Q", len(ch["data"]))
+            + ch["data"]
+        )
         length = len(body) if ch["length"] is None else ch["length"]
         chunk_start = buf.tell()
         buf.write(struct.pack("<BQ", Opcode.CHUNK, length) + body)
@@ -196,11 +226,19 @@ def save(rec: Recording, path: str | Path, *, compression: str = "zstd", finishe
         for cid, recs in offsets.items():
             mi_offsets[cid] = buf.tell()
             buf.write(_bytes(MessageIndex(channel_id=cid, records=recs)))
-        chunk_index.append(ChunkIndex(
-            message_start_time=t, message_end_time=t, chunk_start_offset=chunk_start,
-            chunk_length=chunk_end - chunk_start, message_index_offsets=mi_offsets,
-            message_index_length=buf.tell() - chunk_end, compression=ch["compression"],
-            compressed_size=len(ch["data"]), uncompressed_size=ch["uncompressed_size"]))
+        chunk_index.append(
+            ChunkIndex(
+                message_start_time=t,
+                message_end_time=t,
+                chunk_start_offset=chunk_start,
+                chunk_length=chunk_end - chunk_start,
+                message_index_offsets=mi_offsets,
+                message_index_length=buf.tell() - chunk_end,
+                compression=ch["compression"],
+                compressed_size=len(ch["data"]),
+                uncompressed_size=ch["uncompressed_size"],
+            )
+        )
     if finished:
         buf.write(_bytes(DataEnd(data_section_crc=0)))
         summary_start = buf.tell()

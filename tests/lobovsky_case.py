@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.scene import parse_scene
-from sim.solver import Simulation
+from tsim.sim.scene import parse_scene
+from tsim.sim.solver import Simulation
 
 G = 9.81
 H = 0.3
@@ -27,20 +27,25 @@ IMPACT_LEVEL = 0.3  # P = p / (rho g H) that marks the first impact
 
 def experiment() -> tuple[float, float, float]:
     """(first impact T, peak P, T of the peak) of sensor 1 in the digitised record."""
-    rows = [r.split(",") for r in DATA.read_text().splitlines()
-            if r and not r.startswith("#") and r.startswith("sensor1")]
+    rows = [
+        r.split(",")
+        for r in DATA.read_text().splitlines()
+        if r and not r.startswith("#") and r.startswith("sensor1")
+    ]
     t = np.array([float(r[1]) for r in rows])
     p = np.array([float(r[2]) for r in rows])
     return float(t[np.argmax(p > IMPACT_LEVEL)]), float(p.max()), float(t[np.argmax(p)])
 
 
 def scene(spacing: float, kernel: str):
-    return parse_scene({
-        "run": {"name": "lobovsky", "duration": 2.9 * math.sqrt(H / G), "fps": 100},
-        "fluid": {"spacing": spacing, "kernel": kernel},
-        "domain": {"min": [0, 0, 0], "max": [1.61, 0.15, 0.6]},
-        "water": [{"min": [0, 0, 0], "max": [0.6, 0.15, H]}],
-    })
+    return parse_scene(
+        {
+            "run": {"name": "lobovsky", "duration": 2.9 * math.sqrt(H / G), "fps": 100},
+            "fluid": {"spacing": spacing, "kernel": kernel},
+            "domain": {"min": [0, 0, 0], "max": [1.61, 0.15, 0.6]},
+            "water": [{"min": [0, 0, 0], "max": [0.6, 0.15, H]}],
+        }
+    )
 
 
 def run(spacing: float, kernel: str = "wendland", threads: int | None = None) -> dict:
@@ -62,8 +67,12 @@ def run(spacing: float, kernel: str = "wendland", threads: int | None = None) ->
         jx = 0.0  # this step's impulse records (the solver's per-step log, before aggregation)
         if sim._frame_contacts and sim._frame_contacts[-1][2] == sim.time:
             keys, vec, _ = sim._frame_contacts[-1]
-            on = ((keys[:, 0] == walls) & (keys[:, 1] == 1) & (np.abs(vec[:, 4] - SENSOR[1]) < patch)
-                  & (vec[:, 5] < 2 * patch))
+            on = (
+                (keys[:, 0] == walls)
+                & (keys[:, 1] == 1)
+                & (np.abs(vec[:, 4] - SENSOR[1]) < patch)
+                & (vec[:, 5] < 2 * patch)
+            )
             jx = float(vec[on, 0].sum())
         p_wall.append(jx / (sim.dt * (2 * patch) ** 2))
         t_sph.append(sim.time)
@@ -83,5 +92,3 @@ def run(spacing: float, kernel: str = "wendland", threads: int | None = None) ->
         k = max(1, int(round(0.003 / sim.dt)))
         out[f"{name}_peak_P_3ms"] = float(np.convolve(p, np.ones(k) / k, mode="same").max())
     return out
-
-

@@ -9,21 +9,30 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from sim.scene import Scene, parse_scene
-from sim.solver import Simulation
+from tsim.sim.scene import Scene, parse_scene
+from tsim.sim.solver import Simulation
 
 G = 9.81
 
 
-def tank_scene(*, spacing: float, size=(0.6, 0.6), depth: float = 0.4, duration: float = 1.0,
-               kernel: str = "wendland", fps: float = 50.0) -> Scene:
+def tank_scene(
+    *,
+    spacing: float,
+    size=(0.6, 0.6),
+    depth: float = 0.4,
+    duration: float = 1.0,
+    kernel: str = "wendland",
+    fps: float = 50.0,
+) -> Scene:
     """Water `depth` deep at rest in a tank of floor `size`, walled on every side."""
-    return parse_scene({
-        "run": {"name": "tank", "duration": duration, "fps": fps},
-        "fluid": {"spacing": spacing, "kernel": kernel},
-        "domain": {"min": [0, 0, 0], "max": [size[0], size[1], 1.5 * depth]},
-        "water": [{"min": [0, 0, 0], "max": [size[0], size[1], depth]}],
-    })
+    return parse_scene(
+        {
+            "run": {"name": "tank", "duration": duration, "fps": fps},
+            "fluid": {"spacing": spacing, "kernel": kernel},
+            "domain": {"min": [0, 0, 0], "max": [size[0], size[1], 1.5 * depth]},
+            "water": [{"min": [0, 0, 0], "max": [size[0], size[1], depth]}],
+        }
+    )
 
 
 @dataclass
@@ -77,27 +86,41 @@ def settle(scene: Scene, *, settled_after: float = 0.5, threads: int | None = No
             jz += float(f.contacts.impulse[f.contacts.surface == walls, 2].sum())
             x, p = f.fluid.x, f.fluid.p
             # the pressure of the tank's middle, 2 h away from the floor and the surface
-            core = (np.all((x[:, :2] > lo) & (x[:, :2] < hi), axis=1)
-                    & (x[:, 2] > 2 * sim.params.h) & (x[:, 2] < depth - 2 * sim.params.h))
+            core = (
+                np.all((x[:, :2] > lo) & (x[:, :2] < hi), axis=1)
+                & (x[:, 2] > 2 * sim.params.h)
+                & (x[:, 2] < depth - 2 * sim.params.h)
+            )
             b, a = np.polyfit(x[core, 2], p[core], 1)
             slopes.append(-b / (rho0 * G))
             floors.append(a / (rho0 * G * depth))
             levels.append(_level(f, lo, hi, s))
         x = f.fluid.x
         nn = cKDTree(x).query(x, k=2)[0][:, 1] / s
-        to_wall = np.min(np.concatenate([x[:, :2] - w.min[:2], w.max[:2] - x[:, :2], x[:, 2:3]], axis=1),
-                         axis=1) / s
+        to_wall = (
+            np.min(np.concatenate([x[:, :2] - w.min[:2], w.max[:2] - x[:, :2], x[:, 2:3]], axis=1), axis=1)
+            / s
+        )
         bulk = to_wall >= 6.0
         near = to_wall < 2.0
         sim._sort()
         sim._neighbours()
         xs = sim.state.x
-        to_wall_s = np.min(np.concatenate([xs[:, :2] - w.min[:2], w.max[:2] - xs[:, :2], xs[:, 2:3]],
-                                          axis=1), axis=1) / s
+        to_wall_s = (
+            np.min(np.concatenate([xs[:, :2] - w.min[:2], w.max[:2] - xs[:, :2], xs[:, 2:3]], axis=1), axis=1)
+            / s
+        )
         nb = float(np.mean(sim._nbr_count[(to_wall_s >= 6.0) & (xs[:, 2] < depth - 3 * s)]))
         return TankFigures(
-            particles=sim.initial_particles, mass=mass, mass_asked=rho0 * float(np.prod(size)),
-            level=float(np.mean(levels)), close_bulk=float(np.mean(nn[bulk] < 0.85)),
-            close_walls=float(np.mean(nn[near] < 0.85)), slope=float(np.mean(slopes)),
-            floor=float(np.mean(floors)), floor_load=-jz / (mass * G * t_window), lost=sim.lost,
-            neighbours=nb)
+            particles=sim.initial_particles,
+            mass=mass,
+            mass_asked=rho0 * float(np.prod(size)),
+            level=float(np.mean(levels)),
+            close_bulk=float(np.mean(nn[bulk] < 0.85)),
+            close_walls=float(np.mean(nn[near] < 0.85)),
+            slope=float(np.mean(slopes)),
+            floor=float(np.mean(floors)),
+            floor_load=-jz / (mass * G * t_window),
+            lost=sim.lost,
+            neighbours=nb,
+        )

@@ -18,17 +18,17 @@ import pyvista as pv
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
-from analyze.figure import FramePicker
-from analyze.heatmap import accumulate_heatmap, heatmap_range, shown_heatmap
-from analyze.run import PARQUET_COLUMNS, AnalysisError, analyze
-from analyze.summary import parse_frames, summarize
-from analyze.surface import free_surface
-from record import topics as T
-from record.reader import RecordingWarning, RunReader, Surface
-from record.recorder import record
-from sim.scene import parse_scene
-from sim.state import ColourField, SurfaceKind
+from tsim.analyze.figure import FramePicker
+from tsim.analyze.heatmap import accumulate_heatmap, heatmap_range, shown_heatmap
+from tsim.analyze.run import PARQUET_COLUMNS, AnalysisError, analyze
+from tsim.analyze.summary import parse_frames, summarize
+from tsim.analyze.surface import free_surface
 from tsim.cli import EXIT_BAD_INPUT, main
+from tsim.record import topics as T
+from tsim.record.reader import RecordingWarning, RunReader, Surface
+from tsim.record.recorder import record
+from tsim.sim.scene import parse_scene
+from tsim.sim.state import ColourField, SurfaceKind
 
 FRAMES = 8
 TABLES = {
@@ -38,8 +38,7 @@ TABLES = {
     # thrown at 1.5 m/s, so that the crate and the wall are both hit within the 8 frames
     "water": [{"min": [0, 0, 0], "max": [0.25, 0.2, 0.25], "velocity": [1.5, 0, 0]}],
     "structure": [{"name": "wall", "min": [0.45, 0.0, 0.0], "max": [0.5, 0.2, 0.1]}],
-    "body": [{"name": "crate", "min": [0.3, 0.06, 0.0], "max": [0.38, 0.14, 0.06],
-              "density": 500.0}],
+    "body": [{"name": "crate", "min": [0.3, 0.06, 0.0], "max": [0.38, 0.14, 0.06], "density": 500.0}],
 }
 _TYPES = {5: "<u4", 6: "<i4", 7: "<f4", 8: "<f8"}
 
@@ -76,10 +75,14 @@ def _raw(path: Path):
             if channel.id not in decoders:
                 decoders[channel.id] = factory.decoder_for(channel.message_encoding, schema)
             cloud = decoders[channel.id](msg.data)
-            dt = np.dtype({"names": [fl.name for fl in cloud.fields],
-                           "formats": [_TYPES[fl.type] for fl in cloud.fields],
-                           "offsets": [fl.offset for fl in cloud.fields],
-                           "itemsize": max(cloud.point_stride, 1)})
+            dt = np.dtype(
+                {
+                    "names": [fl.name for fl in cloud.fields],
+                    "formats": [_TYPES[fl.type] for fl in cloud.fields],
+                    "offsets": [fl.offset for fl in cloud.fields],
+                    "itemsize": max(cloud.point_stride, 1),
+                }
+            )
             contacts[msg.log_time] = np.frombuffer(cloud.data, dtype=dt)
     return [(stats[k]["t"], stats[k], contacts[k]) for k in sorted(stats)]
 
@@ -164,16 +167,21 @@ def test_heatmap_per_area_is_the_impulse_over_the_face_area(analysed) -> None:
     vtp = pv.read(analysed.files["heatmap_vtp"])
     area = np.asarray(vtp.compute_cell_sizes(length=False, area=True, volume=False).cell_data["Area"])
     assert np.all(area > 0)
-    np.testing.assert_allclose(np.asarray(vtp.cell_data["impulse_per_area"]) * area,
-                               np.asarray(vtp.cell_data["cum_impulse"]), rtol=1e-9, atol=1e-15)
+    np.testing.assert_allclose(
+        np.asarray(vtp.cell_data["impulse_per_area"]) * area,
+        np.asarray(vtp.cell_data["cum_impulse"]),
+        rtol=1e-9,
+        atol=1e-15,
+    )
     lo, hi = heatmap_range([vtp])
-    assert hi == pytest.approx(np.percentile(vtp.cell_data["impulse_per_area"][
-        vtp.cell_data["impulse_per_area"] > 0], 99.9))
+    assert hi == pytest.approx(
+        np.percentile(vtp.cell_data["impulse_per_area"][vtp.cell_data["impulse_per_area"] > 0], 99.9)
+    )
     assert lo >= hi * 1e-3 * (1 - 1e-12)
 
 
 def test_an_open_wall_face_has_no_tiles() -> None:
-    from analyze.heatmap import WallTiles
+    from tsim.analyze.heatmap import WallTiles
 
     full = WallTiles((0, 0, 0), (1, 0.5, 0.5), 0.1)
     open_x = WallTiles((0, 0, 0), (1, 0.5, 0.5), 0.1, faces=("x-", "y-", "y+", "floor"))
@@ -192,9 +200,23 @@ def test_a_seabed_on_the_floor_shows_whichever_took_the_load() -> None:
     # floor tile that took some too: the untouched terrain triangle is left out, the touched one
     # stays, the floor tile stays but is drawn below the terrain; the near walls are left out
     walls, terrain = Surface(0, "walls", SurfaceKind.WALLS), Surface(1, "terrain", SurfaceKind.TERRAIN)
-    pts = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0],  # terrain
-                    [0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0],  # floor tile
-                    [0, 0, 0], [0, 1, 0], [0, 1, 1], [0, 0, 1]], dtype=float)  # the x- wall
+    pts = np.array(
+        [
+            [0, 0, 0],
+            [1, 0, 0],
+            [1, 1, 0],
+            [0, 1, 0],  # terrain
+            [0, 0, 0],
+            [1, 0, 0],
+            [1, 1, 0],
+            [0, 1, 0],  # floor tile
+            [0, 0, 0],
+            [0, 1, 0],
+            [0, 1, 1],
+            [0, 0, 1],
+        ],
+        dtype=float,
+    )  # the x- wall
     faces = np.array([3, 0, 1, 2, 3, 0, 2, 3, 4, 4, 5, 6, 7, 4, 8, 9, 10, 11])
     mesh = pv.PolyData(pts, faces)
     mesh.cell_data["surface_id"] = np.array([1, 1, 0, 0], dtype=np.int32)
@@ -220,8 +242,9 @@ def test_overview_shows_the_frame_the_solids_took_the_most(mcap, analysed) -> No
 
     def solids(f) -> float:
         c = f.contacts
-        return sum(float(np.linalg.norm(c.impulse[c.surface == ids[n]].sum(axis=0)))
-                   for n in ("wall", "crate"))
+        return sum(
+            float(np.linalg.norm(c.impulse[c.surface == ids[n]].sum(axis=0))) for n in ("wall", "crate")
+        )
 
     picker = FramePicker(surfaces)
     for f in frames:
@@ -249,8 +272,12 @@ def test_figure_frame_option_and_a_frame_not_analysed(mcap, tmp_path: Path, caps
     assert main(["analyze", str(mcap), "-o", str(tmp_path / "a"), "-q", "--figure-frame", "3"]) == 0
     assert (tmp_path / "a" / "overview.png").stat().st_size > 10_000
     capsys.readouterr()
-    assert main(["analyze", str(mcap), "-o", str(tmp_path / "b"), "-q", "--frames", "0:2",
-                 "--figure-frame", "5"]) == 0
+    assert (
+        main(
+            ["analyze", str(mcap), "-o", str(tmp_path / "b"), "-q", "--frames", "0:2", "--figure-frame", "5"]
+        )
+        == 0
+    )
     assert "overview.png not rendered: frame 5 is not among the analysed frames" in capsys.readouterr().err
     assert not (tmp_path / "b" / "overview.png").exists()
 
@@ -274,8 +301,15 @@ def test_every_pvd_reads_back_with_the_frame_times(mcap, analysed) -> None:
     c = pv.read(vtk_dir / f"contacts_{FRAMES - 1:05d}.vtp")
     assert c.n_points == last_contacts.size
     np.testing.assert_allclose(c.point_data["impulse"][:, 0], last_contacts["jx"])
-    assert set(c.point_data.keys()) >= {"impulse", "impulse_magnitude", "normal", "surface_id",
-                                        "face", "t", "count"}
+    assert set(c.point_data.keys()) >= {
+        "impulse",
+        "impulse_magnitude",
+        "normal",
+        "surface_id",
+        "face",
+        "t",
+        "count",
+    }
     # appended binary, no base64, LZ4 blocks (what write_vtk chose; the reads above decoded them)
     head = (vtk_dir / f"colour_{FRAMES - 1:05d}.vti").read_bytes()[:2000]
     assert b'format="appended"' in head and b'encoding="raw"' in head
@@ -365,15 +399,23 @@ def test_parquet_holds_the_whole_log(mcap, analysed) -> None:
 # ---------------------------------------------------------------------- frames, errors
 def test_frame_range_selects_frames(mcap, tmp_path: Path) -> None:
     res = analyze(mcap, out_dir=tmp_path / "r", frames=slice(2, 5), render=False)
-    assert res.summary["analysed"] == {"frames": 3, "range": "2:5", "first_frame": 2, "last_frame": 4,
-                                       "start_time": pytest.approx(0.04), "end_time": pytest.approx(0.08)}
-    assert pv.get_reader(tmp_path / "r" / "vtk" / "particles.pvd").time_values == \
-        pytest.approx([0.04, 0.06, 0.08])
+    assert res.summary["analysed"] == {
+        "frames": 3,
+        "range": "2:5",
+        "first_frame": 2,
+        "last_frame": 4,
+        "start_time": pytest.approx(0.04),
+        "end_time": pytest.approx(0.08),
+    }
+    assert pv.get_reader(tmp_path / "r" / "vtk" / "particles.pvd").time_values == pytest.approx(
+        [0.04, 0.06, 0.08]
+    )
     assert "heatmap_png" not in res.files
     # an earlier analysis's frame files do not linger
     analyze(mcap, out_dir=tmp_path / "r", frames=slice(-1, None), render=False)
     assert sorted(p.name for p in (tmp_path / "r" / "vtk").glob("particles_*")) == [
-        f"particles_{FRAMES - 1:05d}.vtp"]
+        f"particles_{FRAMES - 1:05d}.vtp"
+    ]
     assert parse_frames("3") == slice(3, 4) and parse_frames(":") is None
     assert parse_frames("::2") == slice(None, None, 2)
     with pytest.raises(AnalysisError, match="expected A:B"):

@@ -11,10 +11,26 @@ ROOT = Path(__file__).resolve().parent.parent
 def test_scaling_script_measures_fits_and_plots(tmp_path: Path) -> None:
     # two tiny sizes of the coast sample, one frame each: the script's plumbing, not its figures
     out = subprocess.run(
-        [sys.executable, str(ROOT / "benchmarks" / "scaling.py"), "--particles", "1500", "3000",
-         "--frames", "1", "--threads", "1", "--plot", str(tmp_path / "s.png"),
-         "--json", str(tmp_path / "s.json")],
-        capture_output=True, text=True, timeout=600, cwd=tmp_path)
+        [
+            sys.executable,
+            str(ROOT / "benchmarks" / "scaling.py"),
+            "--particles",
+            "1500",
+            "3000",
+            "--frames",
+            "1",
+            "--threads",
+            "1",
+            "--plot",
+            str(tmp_path / "s.png"),
+            "--json",
+            str(tmp_path / "s.json"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        cwd=tmp_path,
+    )
     assert out.returncode == 0, out.stderr
     lines = out.stdout.strip().splitlines()
     assert lines[-2].startswith("exponent_per_frame=") and lines[-1].startswith("exponent_per_step=")
@@ -31,6 +47,10 @@ def test_scaling_script_measures_fits_and_plots(tmp_path: Path) -> None:
 
 
 def test_scaling_script_bad_input_is_exit_2(tmp_path: Path) -> None:
-    out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "scaling.py"), "--scene",
-                          str(tmp_path / "none.toml")], capture_output=True, text=True, timeout=120)
+    out = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "scaling.py"), "--scene", str(tmp_path / "none.toml")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert out.returncode == 2 and "none.toml" in out.stderr

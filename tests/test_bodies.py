@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from sim.scene import parse_scene
-from sim.solver import Simulation
+from tsim.sim.scene import parse_scene
+from tsim.sim.solver import Simulation
 
 G = 9.81
 TANK = 0.4  # m, square tank side
@@ -39,18 +39,22 @@ def _exposed(x: np.ndarray, radius: float) -> np.ndarray:
 @pytest.fixture(scope="module")
 def floating_box():
     top = 0.2
-    scene = parse_scene({
-        "run": {"name": "float", "duration": DURATION, "fps": FPS},
-        "fluid": {"spacing": SPACING},
-        "domain": {"min": [0, 0, 0], "max": [TANK, TANK, 0.5]},
-        "water": [{"min": [0, 0, 0], "max": [TANK, TANK, top]}],
-        "body": [{
-            "name": "box",
-            "min": [0.2 - BOX_HALF, 0.2 - BOX_HALF, top],
-            "max": [0.2 + BOX_HALF, 0.2 + BOX_HALF, top + BOX_H],
-            "density": RHO_BOX,
-        }],
-    })
+    scene = parse_scene(
+        {
+            "run": {"name": "float", "duration": DURATION, "fps": FPS},
+            "fluid": {"spacing": SPACING},
+            "domain": {"min": [0, 0, 0], "max": [TANK, TANK, 0.5]},
+            "water": [{"min": [0, 0, 0], "max": [TANK, TANK, top]}],
+            "body": [
+                {
+                    "name": "box",
+                    "min": [0.2 - BOX_HALF, 0.2 - BOX_HALF, top],
+                    "max": [0.2 + BOX_HALF, 0.2 + BOX_HALF, top + BOX_H],
+                    "density": RHO_BOX,
+                }
+            ],
+        }
+    )
     with Simulation(scene) as sim:
         r = sim.params.r
         box = next(s.id for s in sim.surfaces if s.name == "box")
@@ -65,18 +69,29 @@ def floating_box():
             skin = _exposed(x, 2 * r) & (to_wall > 0.02) & (to_box > 0.02)
             on_box = f.contacts.surface == box
             qx, qy = f.bodies.quaternion[0, :2]
-            rows.append(np.concatenate([
-                [f.time, c[2] - 0.5 * BOX_H, x[skin, 2].mean() + r],
-                f.contacts.impulse[on_box].sum(axis=0),
-                f.bodies.velocity[0],
-                [np.degrees(np.arccos(1.0 - 2.0 * (qx * qx + qy * qy)))],  # tilt of the box's z
-            ]))
+            rows.append(
+                np.concatenate(
+                    [
+                        [f.time, c[2] - 0.5 * BOX_H, x[skin, 2].mean() + r],
+                        f.contacts.impulse[on_box].sum(axis=0),
+                        f.bodies.velocity[0],
+                        [np.degrees(np.arccos(1.0 - 2.0 * (qx * qx + qy * qy)))],  # tilt of the box's z
+                    ]
+                )
+            )
             rigid_contacts += f.rigid_contacts.t.shape[0]
         mass = sim.rigid.body_mass(0)
     a = np.array(rows)
-    return {"t": a[:, 0], "bottom": a[:, 1], "surface": a[:, 2], "impulse": a[:, 3:6],
-            "velocity": a[:, 6:9], "tilt_deg": a[:, 9], "mass": mass,
-            "rigid_contacts": rigid_contacts}
+    return {
+        "t": a[:, 0],
+        "bottom": a[:, 1],
+        "surface": a[:, 2],
+        "impulse": a[:, 3:6],
+        "velocity": a[:, 6:9],
+        "tilt_deg": a[:, 9],
+        "mass": mass,
+        "rigid_contacts": rigid_contacts,
+    }
 
 
 @pytest.mark.validation
@@ -121,5 +136,4 @@ def test_fluid_impulse_on_floating_box_balances_its_weight(floating_box):
     # With Bullet stepping params.dt instead of the run's dt this was off by dt ratio - 1 = 0.5 %.
     assert d["rigid_contacts"] == 0
     dp = m * (d["velocity"][-1] - d["velocity"][0])
-    np.testing.assert_allclose(j + np.array([0.0, 0.0, -m * G * t_window]), dp,
-                               atol=1e-6 * m * G * t_window)
+    np.testing.assert_allclose(j + np.array([0.0, 0.0, -m * G * t_window]), dp, atol=1e-6 * m * G * t_window)

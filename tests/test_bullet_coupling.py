@@ -6,10 +6,10 @@ import re
 import numpy as np
 import pytest
 
-import sim.bullet_coupling as bc
-from sim.bullet_coupling import BulletSimulation
-from sim.scene import SceneError, parse_scene
-from sim.solver import Simulation, make_simulation
+import tsim.sim.bullet_coupling as bc
+from tsim.sim.bullet_coupling import BulletSimulation
+from tsim.sim.scene import SceneError, parse_scene
+from tsim.sim.solver import Simulation, make_simulation
 
 G = 9.81
 DROP = 0.04  # m: the block's bottom starts this far above the floor
@@ -17,12 +17,14 @@ DROP = 0.04  # m: the block's bottom starts this far above the floor
 
 def _drop(coupling: str, *, spacing: float = 0.025, duration: float = 0.4):
     """A 0.2 m water cube released DROP above the floor of a tank with the cube's own footprint."""
-    return parse_scene({
-        "run": {"name": "drop", "duration": duration, "fps": 50},
-        "fluid": {"spacing": spacing, "coupling": coupling},
-        "domain": {"min": [0, 0, 0], "max": [0.2, 0.2, 0.5]},
-        "water": [{"min": [0, 0, DROP], "max": [0.2, 0.2, DROP + 0.2]}],
-    })
+    return parse_scene(
+        {
+            "run": {"name": "drop", "duration": duration, "fps": 50},
+            "fluid": {"spacing": spacing, "coupling": coupling},
+            "domain": {"min": [0, 0, 0], "max": [0.2, 0.2, 0.5]},
+            "water": [{"min": [0, 0, DROP], "max": [0.2, 0.2, DROP + 0.2]}],
+        }
+    )
 
 
 def test_make_simulation_dispatches_on_coupling() -> None:
@@ -55,12 +57,14 @@ def test_logged_impulses_are_the_momentum_the_fluid_lost(monkeypatch) -> None:
     # round-off (~1e-15 N s here). Checks the reading of Bullet's contact forces, the friction
     # directions and the sign (impulse on the solid) included.
     monkeypatch.setattr(bc, "SPHERE_FRICTION", 0.5)
-    scene = parse_scene({
-        "run": {"name": "slide", "duration": 0.1, "fps": 50},
-        "fluid": {"spacing": 0.025, "coupling": "bullet"},
-        "domain": {"min": [0, 0, 0], "max": [0.4, 0.2, 0.3]},
-        "water": [{"min": [0.1, 0, 0], "max": [0.3, 0.2, 0.1], "velocity": [1.0, -0.5, 0.0]}],
-    })
+    scene = parse_scene(
+        {
+            "run": {"name": "slide", "duration": 0.1, "fps": 50},
+            "fluid": {"spacing": 0.025, "coupling": "bullet"},
+            "domain": {"min": [0, 0, 0], "max": [0.4, 0.2, 0.3]},
+            "water": [{"min": [0.1, 0, 0], "max": [0.3, 0.2, 0.1], "velocity": [1.0, -0.5, 0.0]}],
+        }
+    )
     with make_simulation(scene, threads=1) as sim:
         g = np.array(scene.gravity)
         frames = list(sim.frames())

@@ -48,23 +48,38 @@ def _open_mesh(path: Path) -> None:
         (lambda s: s.replace("fps = 100", "fps = 100\nfsp = 3"), ["run.fsp", "unknown"]),
         (lambda s: s.replace("spacing = 0.04", 'spacing = "fine"'), ["fluid.spacing", "number"]),
         (lambda s: s.replace("spacing = 0.04", "spacing = 0"), ["fluid.spacing", "> 0"]),
-        (lambda s: s.replace("max = [0.2, 0.2, 0.2]", "max = [0.2, 0.2, 0.6]"),
-         ["water[0]", "domain"]),
-        (lambda s: s + '[[structure]]\nname = "wall"\nmesh = "nothere.stl"\n',
-         ["structure[0].mesh", "nothere.stl"]),
-        (lambda s: s + '[[structure]]\nname = "wall"\nmesh = "open.stl"\n',
-         ["structure[0].mesh", "watertight"]),
-        (lambda s: s + '[[structure]]\nname = "wall"\nmesh = "empty.obj"\n',
-         ["structure[0].mesh"]),
-        (lambda s: s + '[[structure]]\nname = "block"\nmin = [0, 0, 0]\n'
-         "max = [0.3, 0.2, 0.3]\n", ["water[0]", "inside a solid"]),
+        (lambda s: s.replace("max = [0.2, 0.2, 0.2]", "max = [0.2, 0.2, 0.6]"), ["water[0]", "domain"]),
+        (
+            lambda s: s + '[[structure]]\nname = "wall"\nmesh = "nothere.stl"\n',
+            ["structure[0].mesh", "nothere.stl"],
+        ),
+        (
+            lambda s: s + '[[structure]]\nname = "wall"\nmesh = "open.stl"\n',
+            ["structure[0].mesh", "watertight"],
+        ),
+        (lambda s: s + '[[structure]]\nname = "wall"\nmesh = "empty.obj"\n', ["structure[0].mesh"]),
+        (
+            lambda s: s + '[[structure]]\nname = "block"\nmin = [0, 0, 0]\nmax = [0.3, 0.2, 0.3]\n',
+            ["water[0]", "inside a solid"],
+        ),
         (lambda s: s.replace("spacing = 0.04", "spacing = 1e-6"), ["fluid.spacing"]),
-        (lambda s: s.replace("spacing = 0.04", 'spacing = 0.007\ncoupling = "bullet"'),
-         ["fluid.coupling", "particles"]),
+        (
+            lambda s: s.replace("spacing = 0.04", 'spacing = 0.007\ncoupling = "bullet"'),
+            ["fluid.coupling", "particles"],
+        ),
     ],
-    ids=["unknown-key", "wrong-type", "spacing-zero", "water-outside-domain", "missing-mesh",
-         "non-watertight-mesh", "empty-mesh", "water-inside-solid", "too-many-particles",
-         "bullet-coupling-too-big"],
+    ids=[
+        "unknown-key",
+        "wrong-type",
+        "spacing-zero",
+        "water-outside-domain",
+        "missing-mesh",
+        "non-watertight-mesh",
+        "empty-mesh",
+        "water-inside-solid",
+        "too-many-particles",
+        "bullet-coupling-too-big",
+    ],
 )
 def test_bad_input_exits_2_naming_the_key(tmp_path: Path, capsys, edit, fragments) -> None:
     _open_mesh(tmp_path / "open.stl")
@@ -87,8 +102,8 @@ def test_bad_option_values(tmp_path: Path, capsys) -> None:
 
 def test_water_partly_inside_a_solid_is_cut_away(tmp_path: Path) -> None:
     # a structure standing in the water: no particle may start inside it or within r of it
-    from sim.scene import load_scene
-    from sim.solver import Simulation
+    from tsim.sim.scene import load_scene
+    from tsim.sim.solver import Simulation
 
     text = GOOD + '[[structure]]\nname = "pier"\nmin = [0.05, 0.05, 0.0]\nmax = [0.15, 0.15, 0.3]\n'
     with Simulation(load_scene(_write(tmp_path, text))) as sim:

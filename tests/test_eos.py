@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from sim.sph.eos import EOS, apply_eos, eos_stiffness, pressure
+from tsim.sim.sph.eos import EOS, apply_eos, eos_stiffness, pressure
 
 RHO0 = 1000.0
 C0 = 25.0

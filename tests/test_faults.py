@@ -43,8 +43,9 @@ def scene(tmp_path: Path, duration: float = 1.0, extra: str = "") -> Path:
 
 def start(args, cwd: Path) -> tuple[subprocess.Popen, Path]:
     err = cwd / f"stderr-{time.monotonic_ns()}.txt"
-    p = subprocess.Popen([*TSIM, *map(str, args)], cwd=cwd, env=ENV, stdout=subprocess.DEVNULL,
-                         stderr=open(err, "w"))
+    p = subprocess.Popen(
+        [*TSIM, *map(str, args)], cwd=cwd, env=ENV, stdout=subprocess.DEVNULL, stderr=open(err, "w")
+    )
     return p, err
 
 
@@ -71,12 +72,14 @@ def tiny_fs(tmp_path):
 
 
 def test_full_disk_stops_the_run_with_both_files_whole(tmp_path, tiny_fs) -> None:
-    rc, out, err, _ = tsim("record", scene(tmp_path), "-o", tiny_fs / "run.mcap", "--threads", "1", "-q",
-                           cwd=tmp_path)
+    rc, out, err, _ = tsim(
+        "record", scene(tmp_path), "-o", tiny_fs / "run.mcap", "--threads", "1", "-q", cwd=tmp_path
+    )
     assert rc == 2 and "Traceback" not in err and "nearly full" in err, err
     assert "No space left" not in err  # stopped before the disk filled: nobody met ENOSPC
-    rc, out, err2, _ = tsim("analyze", tiny_fs / "run.mcap", "-o", tmp_path / "a", "--no-render", "-q",
-                            cwd=tmp_path)
+    rc, out, err2, _ = tsim(
+        "analyze", tiny_fs / "run.mcap", "-o", tmp_path / "a", "--no-render", "-q", cwd=tmp_path
+    )
     assert rc == 0 and "warning" not in err2, err2  # a finished file, every frame readable
     kept = int(err.split("kept the ")[1].split()[0])
     assert f"{kept} of {kept} frames" in out
@@ -92,19 +95,40 @@ def test_already_full_disk_is_a_clean_error(tmp_path, tiny_fs) -> None:
         except OSError:
             pass  # ENOSPC: full, as wanted
     for rerun in ("save", "off"):
-        rc, out, err, _ = tsim("record", scene(tmp_path), "-o", tiny_fs / "run.mcap", "--threads", "1",
-                               "-q", "--rerun", rerun, cwd=tmp_path)
+        rc, out, err, _ = tsim(
+            "record",
+            scene(tmp_path),
+            "-o",
+            tiny_fs / "run.mcap",
+            "--threads",
+            "1",
+            "-q",
+            "--rerun",
+            rerun,
+            cwd=tmp_path,
+        )
         assert rc == 2 and "Traceback" not in err, err
 
 
 def test_full_disk_while_analysing_is_a_clean_error(tmp_path, tiny_fs) -> None:
-    rc, _, err, _ = tsim("record", scene(tmp_path, 0.2), "-o", tmp_path / "run.mcap", "--threads", "1",
-                         "-q", "--rerun", "off", cwd=tmp_path)
+    rc, _, err, _ = tsim(
+        "record",
+        scene(tmp_path, 0.2),
+        "-o",
+        tmp_path / "run.mcap",
+        "--threads",
+        "1",
+        "-q",
+        "--rerun",
+        "off",
+        cwd=tmp_path,
+    )
     assert rc == 0, err
     with open(tiny_fs / "filler", "wb") as f:
         f.write(bytes(2_000_000))  # ~90 kB left: the first frames' VTK files fit, not the rest
-    rc, out, err, _ = tsim("analyze", tmp_path / "run.mcap", "-o", tiny_fs / "a", "--no-render", "-q",
-                           cwd=tmp_path)
+    rc, out, err, _ = tsim(
+        "analyze", tmp_path / "run.mcap", "-o", tiny_fs / "a", "--no-render", "-q", cwd=tmp_path
+    )
     assert rc == 2 and "Traceback" not in err and "cannot write" in err, err
 
 
@@ -113,8 +137,20 @@ def test_full_disk_while_analysing_is_a_clean_error(tmp_path, tiny_fs) -> None:
 # while the scene is built and numba's cached kernels load, and in the run.
 @pytest.mark.parametrize("delay", [0.05, 0.2, 0.4, 0.7, 1.0, 1.5, 3.0])
 def test_ctrl_c_at_any_moment_of_record_exits_130(tmp_path, delay) -> None:
-    p, err = start(["record", scene(tmp_path, 5.0), "-o", tmp_path / "run.mcap", "--threads", "1", "-q",
-                    "--rerun", "off"], tmp_path)
+    p, err = start(
+        [
+            "record",
+            scene(tmp_path, 5.0),
+            "-o",
+            tmp_path / "run.mcap",
+            "--threads",
+            "1",
+            "-q",
+            "--rerun",
+            "off",
+        ],
+        tmp_path,
+    )
     time.sleep(delay)
     p.send_signal(signal.SIGINT)
     try:
@@ -129,11 +165,23 @@ def test_ctrl_c_at_any_moment_of_record_exits_130(tmp_path, delay) -> None:
 
 @pytest.mark.parametrize("command", ["analyze", "query", "view"])
 def test_ctrl_c_during_start_up_of_the_readers(tmp_path, command) -> None:
-    rc, _, err, _ = tsim("record", scene(tmp_path, 0.1), "-o", tmp_path / "run.mcap", "--threads", "1",
-                         "-q", "--rerun", "off", cwd=tmp_path)
-    args = {"analyze": ["analyze", tmp_path / "run.mcap", "-o", tmp_path / "a", "-q"],
-            "query": ["query", tmp_path / "run.mcap", "SELECT 1"],
-            "view": ["view", tmp_path / "run.mcap", "--save", tmp_path / "v.rrd", "-q"]}[command]
+    rc, _, err, _ = tsim(
+        "record",
+        scene(tmp_path, 0.1),
+        "-o",
+        tmp_path / "run.mcap",
+        "--threads",
+        "1",
+        "-q",
+        "--rerun",
+        "off",
+        cwd=tmp_path,
+    )
+    args = {
+        "analyze": ["analyze", tmp_path / "run.mcap", "-o", tmp_path / "a", "-q"],
+        "query": ["query", tmp_path / "run.mcap", "SELECT 1"],
+        "view": ["view", tmp_path / "run.mcap", "--save", tmp_path / "v.rrd", "-q"],
+    }[command]
     for delay in (0.3, 0.8):
         p, err = start(args, tmp_path)
         time.sleep(delay)
@@ -152,8 +200,18 @@ LONG_SQL = "SELECT sum(hash(a.range * b.range)) FROM range(100000000) a, range(1
 
 @pytest.fixture
 def cached(tmp_path) -> Path:
-    rc, _, err, _ = tsim("record", scene(tmp_path, 0.1), "-o", tmp_path / "run.mcap", "--threads", "1",
-                         "-q", "--rerun", "off", cwd=tmp_path)
+    rc, _, err, _ = tsim(
+        "record",
+        scene(tmp_path, 0.1),
+        "-o",
+        tmp_path / "run.mcap",
+        "--threads",
+        "1",
+        "-q",
+        "--rerun",
+        "off",
+        cwd=tmp_path,
+    )
     rc, _, err, _ = tsim("query", tmp_path / "run.mcap", "SELECT 1", cwd=tmp_path)  # the cache, built
     assert rc == 0, err
     return tmp_path / "run.mcap"
@@ -195,8 +253,20 @@ def free_ports():
 
 
 def test_killed_serve_leaves_no_listener(tmp_path, free_ports) -> None:
-    p, err = start(["record", scene(tmp_path, 20.0), "-o", tmp_path / "run.mcap", "--threads", "1", "-q",
-                    "--rerun", "serve"], tmp_path)
+    p, err = start(
+        [
+            "record",
+            scene(tmp_path, 20.0),
+            "-o",
+            tmp_path / "run.mcap",
+            "--threads",
+            "1",
+            "-q",
+            "--rerun",
+            "serve",
+        ],
+        tmp_path,
+    )
     try:
         wait_for(lambda: "rerun: open" in err.read_text() or p.poll() is not None, 90, "the serve URL")
         assert p.poll() is None, err.read_text()
@@ -215,8 +285,19 @@ def test_serve_refuses_a_port_taken_by_another_program(tmp_path, free_ports, por
     with socket.socket() as s:
         s.bind(("127.0.0.1", port))
         s.listen()
-        rc, _, err, _ = tsim("record", scene(tmp_path, 0.1), "-o", tmp_path / "run.mcap", "--threads",
-                             "1", "-q", "--rerun", "serve", cwd=tmp_path, timeout=60)
+        rc, _, err, _ = tsim(
+            "record",
+            scene(tmp_path, 0.1),
+            "-o",
+            tmp_path / "run.mcap",
+            "--threads",
+            "1",
+            "-q",
+            "--rerun",
+            "serve",
+            cwd=tmp_path,
+            timeout=60,
+        )
     assert rc == 2 and f"127.0.0.1:{port}" in err and "Traceback" not in err, err
     assert "rerun: open" not in err  # the user is never sent to the other program
     assert not (tmp_path / "run.mcap").exists()  # refused before anything was written
@@ -229,11 +310,14 @@ def test_threads_out_of_range(tmp_path, threads) -> None:
     assert rc == 2 and f"--threads {threads}" in err and "Traceback" not in err, err
 
 
-@pytest.mark.parametrize("extra, fragment", [
-    ("[physics]\ngravity = [0, 0, -1e300]\n", "physics.gravity"),
-    ("", "run.fps"),  # with fps = 1e-9 below
-    ("", "run.name"),  # with name = ".." below
-])
+@pytest.mark.parametrize(
+    "extra, fragment",
+    [
+        ("[physics]\ngravity = [0, 0, -1e300]\n", "physics.gravity"),
+        ("", "run.fps"),  # with fps = 1e-9 below
+        ("", "run.name"),  # with name = ".." below
+    ],
+)
 def test_scene_values_that_used_to_pass(tmp_path, extra, fragment) -> None:
     text = SCENE.format(duration=1.0) + extra
     if fragment == "run.fps":
@@ -246,8 +330,18 @@ def test_scene_values_that_used_to_pass(tmp_path, extra, fragment) -> None:
 
 
 def test_view_save_onto_a_file_as_folder_or_a_directory(tmp_path) -> None:
-    rc, _, err, _ = tsim("record", scene(tmp_path, 0.1), "-o", tmp_path / "run.mcap", "--threads", "1",
-                         "-q", "--rerun", "off", cwd=tmp_path)
+    rc, _, err, _ = tsim(
+        "record",
+        scene(tmp_path, 0.1),
+        "-o",
+        tmp_path / "run.mcap",
+        "--threads",
+        "1",
+        "-q",
+        "--rerun",
+        "off",
+        cwd=tmp_path,
+    )
     (tmp_path / "afile").write_text("x")
     for target, fragment in ((tmp_path / "afile" / "v.rrd", "is a file"), (tmp_path, "is a directory")):
         rc, _, err, _ = tsim("view", tmp_path / "run.mcap", "--save", target, "-q", cwd=tmp_path)
@@ -275,8 +369,18 @@ def test_query_of_several_statements_is_refused(tmp_path, cached) -> None:
 
 
 def test_compare_prints_each_warning_once(tmp_path) -> None:
-    rc, _, err, _ = tsim("record", scene(tmp_path, 0.2), "-o", tmp_path / "run.mcap", "--threads", "1",
-                         "-q", "--rerun", "off", cwd=tmp_path)
+    rc, _, err, _ = tsim(
+        "record",
+        scene(tmp_path, 0.2),
+        "-o",
+        tmp_path / "run.mcap",
+        "--threads",
+        "1",
+        "-q",
+        "--rerun",
+        "off",
+        cwd=tmp_path,
+    )
     data = (tmp_path / "run.mcap").read_bytes()
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(data[: len(data) * 2 // 3])

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from sim.geometry import box_mesh, closest_point_reference, load_mesh, prepare_surface
-from sim.scene import SceneError
+from tsim.sim.geometry import box_mesh, closest_point_reference, load_mesh, prepare_surface
+from tsim.sim.scene import SceneError
 
 
 def _terrain(n=24, size=4.0, amp=0.4, seed=1):

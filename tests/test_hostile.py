@@ -16,8 +16,8 @@ import forge
 import numba
 import pytest
 
-from record.recorder import record
-from sim.scene import parse_scene
+from tsim.record.recorder import record
+from tsim.sim.scene import parse_scene
 
 TSIM = [sys.executable, "-m", "tsim"]
 GIB = 1 << 30
@@ -32,11 +32,13 @@ def base(tmp_path_factory) -> Path:
     """A 4-frame recording of ~420 particles with a structure (a mesh attachment) and contacts."""
     n = numba.get_num_threads()
     out = tmp_path_factory.mktemp("hostile") / "base.mcap"
-    tables = {"run": {"name": "hostile", "duration": 0.1, "fps": 50},
-              "fluid": {"spacing": 0.02},
-              "domain": {"min": [0, 0, 0], "max": [0.4, 0.12, 0.3]},
-              "water": [{"min": [0, 0, 0], "max": [0.12, 0.12, 0.16]}],
-              "structure": [{"name": "block", "min": [0.25, 0.03, 0.0], "max": [0.3, 0.09, 0.08]}]}
+    tables = {
+        "run": {"name": "hostile", "duration": 0.1, "fps": 50},
+        "fluid": {"spacing": 0.02},
+        "domain": {"min": [0, 0, 0], "max": [0.4, 0.12, 0.3]},
+        "water": [{"min": [0, 0, 0], "max": [0.12, 0.12, 0.16]}],
+        "structure": [{"name": "block", "min": [0.25, 0.03, 0.0], "max": [0.3, 0.09, 0.08]}],
+    }
     try:
         r = record(parse_scene(tables), out=out, rerun="off", frames=4, progress=False, threads=1)
     finally:
@@ -64,11 +66,16 @@ def tsim(*args, cwd: Path, env: dict | None = None, timeout: float = 180) -> tup
     """(exit code, stdout, stderr, peak RSS in bytes) of a real `tsim` process; the peak is that
     process's own (see _LAUNCH), from the rusage wait4 returns when it is reaped."""
     e = {**os.environ, "NUMBA_NUM_THREADS": "1", **(env or {})}
-    with tempfile.TemporaryFile() as fo, tempfile.TemporaryFile() as fe, \
-            tempfile.TemporaryDirectory() as d:
+    with tempfile.TemporaryFile() as fo, tempfile.TemporaryFile() as fe, tempfile.TemporaryDirectory() as d:
         result = Path(d) / "result"
-        p = subprocess.Popen([sys.executable, "-c", _LAUNCH, str(result), *TSIM, *map(str, args)],
-                             cwd=cwd, env=e, stdout=fo, stderr=fe, start_new_session=True)
+        p = subprocess.Popen(
+            [sys.executable, "-c", _LAUNCH, str(result), *TSIM, *map(str, args)],
+            cwd=cwd,
+            env=e,
+            stdout=fo,
+            stderr=fe,
+            start_new_session=True,
+        )
         killer = threading.Timer(timeout, lambda: os.killpg(p.pid, 9))
         killer.start()
         try:
@@ -140,8 +147,9 @@ def test_manifest_cannot_point_outside_vtk(base, tmp_path) -> None:
     (out / "vtk").mkdir(parents=True)
     victim = tmp_path / "particles_00001.vtp"
     victim.write_text("mine")
-    (out / "vtk" / ".tsim-series.json").write_text(json.dumps({"files": ["../particles_00001.vtp",
-                                                                         str(victim)]}))
+    (out / "vtk" / ".tsim-series.json").write_text(
+        json.dumps({"files": ["../particles_00001.vtp", str(victim)]})
+    )
     rc, _, err, _ = tsim("analyze", base, "-o", out, "--no-render", "-q", cwd=tmp_path)
     assert rc == 0, err
     assert victim.read_text() == "mine"
@@ -152,21 +160,31 @@ def _bomb(base: Path, path: Path, *, finished: bool, declared: int | None = None
     """A 2 GiB message of zeros on /fluid/particles after the last frame (~70 kB of zstd)."""
     rec = forge.load(base)
     t = rec.frame_times()[-1]  # in the last frame's chunk
-    rec.messages.append(forge.Message(channel_id=rec.channel_id("/fluid/particles"), log_time=t,
-                                      data=forge.Zeros(2 * GIB), publish_time=t, sequence=0))
+    rec.messages.append(
+        forge.Message(
+            channel_id=rec.channel_id("/fluid/particles"),
+            log_time=t,
+            data=forge.Zeros(2 * GIB),
+            publish_time=t,
+            sequence=0,
+        )
+    )
 
     def lie(i, ch):
         if declared is not None and ch["start"] == t:
             ch["uncompressed_size"] = declared
+
     return forge.save(rec, path, finished=finished, chunk_hook=lie)
 
 
 @pytest.fixture(scope="module")
 def bombs(base, tmp_path_factory) -> dict[str, Path]:
     d = tmp_path_factory.mktemp("bombs")
-    out = {"finished": _bomb(base, d / "finished.mcap", finished=True),
-           "unfinished": _bomb(base, d / "unfinished.mcap", finished=False),
-           "lying": _bomb(base, d / "lying.mcap", finished=True, declared=1000)}
+    out = {
+        "finished": _bomb(base, d / "finished.mcap", finished=True),
+        "unfinished": _bomb(base, d / "unfinished.mcap", finished=False),
+        "lying": _bomb(base, d / "lying.mcap", finished=True, declared=1000),
+    }
     assert all(p.stat().st_size < 1 << 20 for p in out.values())  # the bomb is small on disk
     return out
 
@@ -175,26 +193,30 @@ def bombs(base, tmp_path_factory) -> dict[str, Path]:
 @pytest.mark.parametrize("command", ["analyze", "query", "view", "compare"])
 def test_decompression_bomb_is_refused_in_bounded_memory(bombs, tmp_path, kind, command) -> None:
     f = bombs[kind]
-    args = {"analyze": ["analyze", f, "-o", tmp_path / "out", "--no-render", "-q"],
-            "query": ["query", f, "SELECT count(*) FROM contacts", "--cache-dir", tmp_path],
-            "view": ["view", f, "--save", tmp_path / "x.rrd", "-q"],
-            "compare": ["compare", f, f, "-o", tmp_path / "cmp"]}[command]
+    args = {
+        "analyze": ["analyze", f, "-o", tmp_path / "out", "--no-render", "-q"],
+        "query": ["query", f, "SELECT count(*) FROM contacts", "--cache-dir", tmp_path],
+        "view": ["view", f, "--save", tmp_path / "x.rrd", "-q"],
+        "compare": ["compare", f, f, "-o", tmp_path / "cmp"],
+    }[command]
     rc, out, err, peak = tsim(*args, cwd=tmp_path)
     assert_clean_error(rc, err, "record size limit", "--max-record-size")
     assert 0 < peak < BOMB_PEAK_LIMIT, peak
 
 
 def test_bomb_with_a_lying_declared_size_is_a_corrupt_frame(bombs, tmp_path) -> None:
-    rc, out, err, peak = tsim("analyze", bombs["lying"], "-o", tmp_path / "out", "--no-render", "-q",
-                              cwd=tmp_path)
+    rc, out, err, peak = tsim(
+        "analyze", bombs["lying"], "-o", tmp_path / "out", "--no-render", "-q", cwd=tmp_path
+    )
     assert rc == 0, err  # the three frames before the bomb's are analysed, its frame left out, said so
     assert "decompresses to more than its declared 1000 bytes" in err
     assert 0 < peak < BOMB_PEAK_LIMIT, peak
 
 
 def test_max_record_size_option(base, tmp_path) -> None:
-    rc, _, err, _ = tsim("analyze", base, "-o", tmp_path / "o", "--no-render", "-q",
-                         "--max-record-size", "1k", cwd=tmp_path)
+    rc, _, err, _ = tsim(
+        "analyze", base, "-o", tmp_path / "o", "--no-render", "-q", "--max-record-size", "1k", cwd=tmp_path
+    )
     assert_clean_error(rc, err, "1024 bytes")
     rc, _, err, _ = tsim("analyze", base, "--max-record-size", "lots", cwd=tmp_path)
     assert rc == 2 and "expected a size" in err
@@ -252,7 +274,7 @@ def test_cache_of_a_changed_recording_is_rebuilt(base, tmp_path) -> None:
 
 
 def _double_jx(c) -> None:
-    from record.reader import packed_points
+    from tsim.record.reader import packed_points
 
     pts = packed_points(c).copy()
     pts["jx"] *= 2
@@ -284,8 +306,9 @@ def test_flipped_byte_is_reported_by_frame_and_topic(base, tmp_path, compression
     assert summary["analysed"]["frames"] == 3  # the other three frames, analysed
     rc, _, err, _ = tsim("analyze", f, "-o", tmp_path / "out2", "--no-render", "-q", "--strict", cwd=tmp_path)
     assert_clean_error(rc, err, "corrupt")
-    rc, out, err, _ = tsim("query", f, "SELECT count(*) FROM frames", "--csv", "--cache-dir", tmp_path,
-                           cwd=tmp_path)
+    rc, out, err, _ = tsim(
+        "query", f, "SELECT count(*) FROM frames", "--csv", "--cache-dir", tmp_path, cwd=tmp_path
+    )
     assert rc == 0 and out.strip().splitlines()[-1] == "3" and "corrupt" in err, err
 
 
@@ -293,6 +316,7 @@ def test_flipped_byte_is_reported_by_frame_and_topic(base, tmp_path, compression
 def _points(topic: str, fn, i: int = 1):
     def edit(rec):
         forge.edit_cloud(rec, rec.on(topic)[i], fn)
+
     return edit
 
 
@@ -316,6 +340,7 @@ def _mesh(data: bytes):
     def edit(rec):
         a = next(a for a in rec.attachments if a.name.endswith(".ply"))
         a.data = data
+
     return edit
 
 
@@ -328,7 +353,7 @@ def _field_type(c):
 
 
 def _contact_surface(c):  # a contact on surface 7, which the surface table does not have
-    from record.reader import packed_points
+    from tsim.record.reader import packed_points
 
     pts = packed_points(c).copy()
     pts["surface"] = 7
@@ -354,9 +379,13 @@ MALFORMED = {
     "surface_id": (_huge_surface_id, ["surface id 1000000000000"]),
     "contact_surface": (_points("/contacts", _contact_surface, -1), ["/contacts", "'surface'", "[7]"]),
     "not_ply": (_mesh(b"this is not a mesh"), ["meshes/block.ply", "PLY"]),
-    "huge_ply": (_mesh(b"ply\nformat binary_little_endian 1.0\nelement vertex 100000000000\n"
-                       b"property float x\nproperty float y\nproperty float z\nend_header\n" + bytes(64)),
-                 ["meshes/block.ply", "100000000000 vertex"]),
+    "huge_ply": (
+        _mesh(
+            b"ply\nformat binary_little_endian 1.0\nelement vertex 100000000000\n"
+            b"property float x\nproperty float y\nproperty float z\nend_header\n" + bytes(64)
+        ),
+        ["meshes/block.ply", "100000000000 vertex"],
+    ),
     "not_json": (_not_json, ["/stats", "cannot be decoded"]),
 }
 
@@ -374,8 +403,10 @@ def test_malformed_content_is_exit_2_naming_it(base, tmp_path, case) -> None:
 def test_chunk_length_of_2_pow_60(base, tmp_path) -> None:
     f = forge.save(forge.load(base), tmp_path / "f.mcap")
     _chunk_length(f)
-    for args in (["analyze", f, "-o", tmp_path / "out", "--no-render", "-q"],
-                 ["query", f, "SELECT count(*) FROM frames", "--cache-dir", tmp_path]):
+    for args in (
+        ["analyze", f, "-o", tmp_path / "out", "--no-render", "-q"],
+        ["query", f, "SELECT count(*) FROM frames", "--cache-dir", tmp_path],
+    ):
         rc, out, err, peak = tsim(*args, cwd=tmp_path)
         assert_clean_error(rc, err, "record size limit")
         assert peak < BOMB_PEAK_LIMIT
@@ -404,9 +435,11 @@ def test_names_from_the_file_are_printed_escaped(base, tmp_path) -> None:
     scene["name"] = "run\x1b[2J"
     forge.set_meta(rec, "scene", "run", scene)
     f = forge.save(rec, tmp_path / "f.mcap")
-    for args in (["analyze", f, "-o", tmp_path / "out", "--no-render", "-q"],
-                 ["query", f, "SELECT name FROM surfaces", "--cache-dir", tmp_path],
-                 ["compare", f, f, "-o", tmp_path / "cmp"]):
+    for args in (
+        ["analyze", f, "-o", tmp_path / "out", "--no-render", "-q"],
+        ["query", f, "SELECT name FROM surfaces", "--cache-dir", tmp_path],
+        ["compare", f, f, "-o", tmp_path / "cmp"],
+    ):
         rc, out, err, _ = tsim(*args, cwd=tmp_path)
         assert rc == 0, err
         assert "\x1b" not in out + err and "\x07" not in out + err

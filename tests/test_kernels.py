@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
-from sim.sph.kernels import (
+from tsim.sim.sph.kernels import (
     grad_w_poly6_scalar,
     grad_w_spiky_scalar,
     kernel_constants,
@@ -81,7 +81,7 @@ def test_wall_half_space_integrals() -> None:
     # 1/2 over half the space, its normalisation matrix (the identity over all space) to 1/2 along
     # and across the wall, and the plane integral of W through the centre is 3/(2h) (analytic:
     # 21/h (1 - 3/2 + 4/7)); and all vanish at d = h. Quadrature on 4097 points: 1e-5
-    from sim.sph.boundary import wall_table
+    from tsim.sim.sph.boundary import wall_table
 
     h = 0.7
     t = wall_table(h)

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from sim.params import support_radius
-from sim.sph.grid import (
+from tsim.sim.params import support_radius
+from tsim.sim.sph.grid import (
     GridSpec,
     bin_particles,
     brute_force_neighbours,
@@ -15,7 +15,7 @@ from sim.sph.grid import (
     counting_sort,
     gather_rows,
 )
-from sim.sph.lattice import hcp_points
+from tsim.sim.sph.lattice import hcp_points
 
 
 def test_hcp_nearest_neighbour_distance_is_2r() -> None:

@@ -14,12 +14,12 @@ import numpy as np
 import pytest
 import trimesh
 
-from analyze import compare as C
-from analyze import query as Q
-from record.reader import RunReader
-from record.recorder import record
-from sim.scene import parse_scene
+from tsim.analyze import compare as C
+from tsim.analyze import query as Q
 from tsim.cli import main
+from tsim.record.reader import RunReader
+from tsim.record.recorder import record
+from tsim.sim.scene import parse_scene
 
 FRAMES = 16
 
@@ -39,12 +39,14 @@ def _tables(beach: Path, seawall: bool) -> dict:
     structures = [{"name": "block", "min": [0.6, 0.06, 0.0], "max": [0.68, 0.14, 0.12]}]
     if seawall:
         structures.insert(0, {"name": "seawall", "min": [0.38, 0.0, 0.0], "max": [0.42, 0.2, 0.1]})
-    return {"run": {"name": "surge", "duration": 0.3, "fps": 50},
-            "fluid": {"spacing": 0.025},
-            "domain": {"min": [0, 0, 0], "max": [0.8, 0.2, 0.4]},
-            "terrain": {"mesh": str(beach)},
-            "water": [{"min": [0, 0, 0], "max": [0.25, 0.2, 0.25]}],
-            "structure": structures}
+    return {
+        "run": {"name": "surge", "duration": 0.3, "fps": 50},
+        "fluid": {"spacing": 0.025},
+        "domain": {"min": [0, 0, 0], "max": [0.8, 0.2, 0.4]},
+        "terrain": {"mesh": str(beach)},
+        "water": [{"min": [0, 0, 0], "max": [0.25, 0.2, 0.25]}],
+        "structure": structures,
+    }
 
 
 @pytest.fixture(scope="module")
@@ -55,8 +57,14 @@ def runs(tmp_path_factory) -> dict[str, Path]:
     out = {}
     try:
         for name, seawall in (("a", False), ("b", True)):
-            r = record(parse_scene(_tables(folder / "beach.obj", seawall)), out=folder / f"{name}.mcap",
-                       rerun="off", frames=FRAMES, progress=False, threads=1)
+            r = record(
+                parse_scene(_tables(folder / "beach.obj", seawall)),
+                out=folder / f"{name}.mcap",
+                rerun="off",
+                frames=FRAMES,
+                progress=False,
+                threads=1,
+            )
             assert r.status == "complete" and r.frames == FRAMES
             out[name] = r.mcap_path
     finally:
@@ -73,8 +81,10 @@ def raw(runs) -> dict[str, dict]:
             frames = list(run.frames())
             ids = {s.name: s.id for s in run.surfaces}
             interval = float(run.metadata["time"]["frame_interval"])
-        cat = {k: np.concatenate([getattr(f.contacts, k) for f in frames])
-               for k in ("t", "point", "impulse", "surface", "face", "count")}
+        cat = {
+            k: np.concatenate([getattr(f.contacts, k) for f in frames])
+            for k in ("t", "point", "impulse", "surface", "face", "count")
+        }
         cat["frame"] = np.concatenate([np.full(f.contacts.n, f.index) for f in frames])
         out[name] = {"frames": frames, "ids": ids, "interval": interval, **cat}
     return out
@@ -91,28 +101,54 @@ def _snapshot(folder: Path) -> dict:
 # ---------------------------------------------------------------------------- the tables
 def test_tables_hold_every_record_stat_and_surface(runs, raw) -> None:
     r = raw["a"]
-    n, sj, sx, sy, sz, scount, sframe = _q(runs["a"], "SELECT count(*), sum(j), sum(jx), sum(jy), "
-                                           "sum(jz), sum(count), sum(frame) FROM contacts")[0]
+    n, sj, sx, sy, sz, scount, sframe = _q(
+        runs["a"], "SELECT count(*), sum(j), sum(jx), sum(jy), sum(jz), sum(count), sum(frame) FROM contacts"
+    )[0]
     assert n == len(r["t"]) > 100
     assert sj == pytest.approx(np.linalg.norm(r["impulse"], axis=1).sum(), rel=1e-12)
     assert [sx, sy, sz] == pytest.approx(r["impulse"].sum(axis=0), rel=1e-12, abs=1e-15)
     assert scount == r["count"].sum() and sframe == r["frame"].sum()
-    stats = _q(runs["a"], "SELECT frame, t, steps, dt, particles, lost, kinetic_energy, max_speed, "
-               "wall_time FROM frames ORDER BY frame")
-    assert stats == [(f.index, f.stats.t, f.stats.steps, f.stats.dt, f.stats.particles, f.stats.lost,
-                      f.stats.kinetic_energy, f.stats.max_speed, f.stats.wall_time) for f in r["frames"]]
+    stats = _q(
+        runs["a"],
+        "SELECT frame, t, steps, dt, particles, lost, kinetic_energy, max_speed, "
+        "wall_time FROM frames ORDER BY frame",
+    )
+    assert stats == [
+        (
+            f.index,
+            f.stats.t,
+            f.stats.steps,
+            f.stats.dt,
+            f.stats.particles,
+            f.stats.lost,
+            f.stats.kinetic_energy,
+            f.stats.max_speed,
+            f.stats.wall_time,
+        )
+        for f in r["frames"]
+    ]
     assert _q(runs["b"], "SELECT id, name, kind FROM surfaces ORDER BY id") == [
-        (0, "walls", "walls"), (1, "terrain", "terrain"), (2, "seawall", "structure"),
-        (3, "block", "structure")]
+        (0, "walls", "walls"),
+        (1, "terrain", "terrain"),
+        (2, "seawall", "structure"),
+        (3, "block", "structure"),
+    ]
     # `surface` is the name of `surface_id`, on every row
-    assert _q(runs["b"], "SELECT count(*) FROM contacts c JOIN surfaces s ON s.id = c.surface_id "
-              "WHERE s.name <> c.surface")[0][0] == 0
+    assert (
+        _q(
+            runs["b"],
+            "SELECT count(*) FROM contacts c JOIN surfaces s ON s.id = c.surface_id "
+            "WHERE s.name <> c.surface",
+        )[0][0]
+        == 0
+    )
 
 
 def test_first_arrival_at_a_building(runs, raw) -> None:
     r = raw["a"]
-    rows = _q(runs["a"], "SELECT surface, min(t) AS first_t FROM contacts WHERE surface = 'block' "
-              "GROUP BY surface")
+    rows = _q(
+        runs["a"], "SELECT surface, min(t) AS first_t FROM contacts WHERE surface = 'block' GROUP BY surface"
+    )
     hit = r["surface"] == r["ids"]["block"]
     assert hit.any()
     assert rows == [("block", r["t"][hit].min())]
@@ -120,8 +156,11 @@ def test_first_arrival_at_a_building(runs, raw) -> None:
 
 def test_peak_impulse_in_a_box_and_a_time_window(runs, raw) -> None:
     r = raw["a"]
-    rows = _q(runs["a"], "SELECT frame, sum(j) AS impulse FROM contacts WHERE x BETWEEN 0.55 AND 0.7 "
-              "AND z < 0.1 AND t BETWEEN 0.2 AND 0.3 GROUP BY frame ORDER BY impulse DESC LIMIT 1")
+    rows = _q(
+        runs["a"],
+        "SELECT frame, sum(j) AS impulse FROM contacts WHERE x BETWEEN 0.55 AND 0.7 "
+        "AND z < 0.1 AND t BETWEEN 0.2 AND 0.3 GROUP BY frame ORDER BY impulse DESC LIMIT 1",
+    )
     x = r["point"]
     sel = (x[:, 0] >= 0.55) & (x[:, 0] <= 0.7) & (x[:, 2] < 0.1) & (r["t"] >= 0.2) & (r["t"] <= 0.3)
     j = np.linalg.norm(r["impulse"], axis=1)
@@ -133,8 +172,11 @@ def test_peak_impulse_in_a_box_and_a_time_window(runs, raw) -> None:
 
 def test_which_faces_of_the_seawall_took_the_most(runs, raw) -> None:
     r = raw["b"]
-    rows = _q(runs["b"], "SELECT face, sqrt(sum(jx)^2 + sum(jy)^2 + sum(jz)^2) AS impulse, sum(j) AS "
-              "sum_j FROM contacts WHERE surface = 'seawall' GROUP BY face ORDER BY impulse DESC")
+    rows = _q(
+        runs["b"],
+        "SELECT face, sqrt(sum(jx)^2 + sum(jy)^2 + sum(jz)^2) AS impulse, sum(j) AS "
+        "sum_j FROM contacts WHERE surface = 'seawall' GROUP BY face ORDER BY impulse DESC",
+    )
     sel = r["surface"] == r["ids"]["seawall"]
     want = {}
     for f in np.unique(r["face"][sel]):
@@ -147,8 +189,11 @@ def test_which_faces_of_the_seawall_took_the_most(runs, raw) -> None:
 
 def test_impulse_per_frame_per_surface(runs, raw) -> None:
     r = raw["b"]
-    rows = _q(runs["b"], "SELECT frame, surface, sum(jx), sum(jy), sum(jz) FROM contacts "
-              "GROUP BY frame, surface ORDER BY frame, surface")
+    rows = _q(
+        runs["b"],
+        "SELECT frame, surface, sum(jx), sum(jy), sum(jz) FROM contacts "
+        "GROUP BY frame, surface ORDER BY frame, surface",
+    )
     names = {i: n for n, i in r["ids"].items()}
     want = {}
     for f in r["frames"]:
@@ -161,21 +206,24 @@ def test_impulse_per_frame_per_surface(runs, raw) -> None:
 
 
 # ---------------------------------------------------------------------------- read-only
-@pytest.mark.parametrize("sql, says", [
-    ("COPY contacts TO '{target}'", "Permission Error"),
-    ("COPY (SELECT 1) TO '/tmp/x.csv'", "Permission Error"),
-    ("EXPORT DATABASE '{dir}'", "Permission Error"),
-    ("INSTALL httpfs", "Permission Error"),
-    ("LOAD httpfs", "Permission Error"),
-    ("ATTACH '{target}' AS other", "Permission Error"),
-    ("SELECT * FROM read_csv('/etc/passwd')", "Permission Error"),
-    ("SELECT * FROM read_text('/etc/hostname')", "Permission Error"),
-    ("SELECT * FROM 'https://example.com/x.parquet'", "Permission Error"),
-    ("SET enable_external_access = true", "locked"),
-    ("SET temp_directory = '{dir}'", "locked"),
-    ("CREATE TABLE x AS SELECT 1", "read-only"),
-    ("DELETE FROM contacts", "read-only"),
-])
+@pytest.mark.parametrize(
+    "sql, says",
+    [
+        ("COPY contacts TO '{target}'", "Permission Error"),
+        ("COPY (SELECT 1) TO '/tmp/x.csv'", "Permission Error"),
+        ("EXPORT DATABASE '{dir}'", "Permission Error"),
+        ("INSTALL httpfs", "Permission Error"),
+        ("LOAD httpfs", "Permission Error"),
+        ("ATTACH '{target}' AS other", "Permission Error"),
+        ("SELECT * FROM read_csv('/etc/passwd')", "Permission Error"),
+        ("SELECT * FROM read_text('/etc/hostname')", "Permission Error"),
+        ("SELECT * FROM 'https://example.com/x.parquet'", "Permission Error"),
+        ("SET enable_external_access = true", "locked"),
+        ("SET temp_directory = '{dir}'", "locked"),
+        ("CREATE TABLE x AS SELECT 1", "read-only"),
+        ("DELETE FROM contacts", "read-only"),
+    ],
+)
 def test_a_query_cannot_write_or_reach_out(runs, tmp_path, capsys, sql, says) -> None:
     folder = runs["a"].parent
     assert main(["query", str(runs["a"]), "SELECT 1"]) == 0  # the cache exists
@@ -191,17 +239,28 @@ def test_a_query_cannot_write_or_reach_out(runs, tmp_path, capsys, sql, says) ->
 
 
 def test_the_settings_are_locked_off(runs) -> None:
-    rows = dict(_q(runs["a"], "SELECT name, value FROM duckdb_settings() WHERE name IN "
-                   "('enable_external_access', 'lock_configuration', 'access_mode', "
-                   "'autoinstall_known_extensions', 'python_enable_replacements')"))
-    assert rows == {"enable_external_access": "false", "lock_configuration": "true",
-                    "access_mode": "read_only", "autoinstall_known_extensions": "false",
-                    "python_enable_replacements": "false"}
+    rows = dict(
+        _q(
+            runs["a"],
+            "SELECT name, value FROM duckdb_settings() WHERE name IN "
+            "('enable_external_access', 'lock_configuration', 'access_mode', "
+            "'autoinstall_known_extensions', 'python_enable_replacements')",
+        )
+    )
+    assert rows == {
+        "enable_external_access": "false",
+        "lock_configuration": "true",
+        "access_mode": "read_only",
+        "autoinstall_known_extensions": "false",
+        "python_enable_replacements": "false",
+    }
 
 
 # ---------------------------------------------------------------------------- output and errors
-SQL = ("SELECT surface, count(*) AS n, min(t) AS first_t, sum(j) AS sum_j FROM contacts "
-       "GROUP BY surface ORDER BY n")
+SQL = (
+    "SELECT surface, count(*) AS n, min(t) AS first_t, sum(j) AS sum_j FROM contacts "
+    "GROUP BY surface ORDER BY n"
+)
 
 
 def test_text_csv_and_json_output(runs, capsys) -> None:
@@ -226,13 +285,16 @@ def test_text_csv_and_json_output(runs, capsys) -> None:
     assert json.loads(capsys.readouterr().out) == []
 
 
-@pytest.mark.parametrize("sql, says", [
-    ("SELEC 1", "Parser Error"),
-    ("SELECT nope FROM contacts", 'column "nope" not found'),
-    ("SELECT * FROM particles", "Table with name particles does not exist"),
-    ("SELECT 1 / 0::INTEGER + 'x'::INTEGER", "Conversion Error"),
-    ("  ", "empty query"),
-])
+@pytest.mark.parametrize(
+    "sql, says",
+    [
+        ("SELEC 1", "Parser Error"),
+        ("SELECT nope FROM contacts", 'column "nope" not found'),
+        ("SELECT * FROM particles", "Table with name particles does not exist"),
+        ("SELECT 1 / 0::INTEGER + 'x'::INTEGER", "Conversion Error"),
+        ("  ", "empty query"),
+    ],
+)
 def test_bad_sql_is_a_clear_error_with_exit_2(runs, capsys, sql, says) -> None:
     assert main(["query", str(runs["a"]), sql]) == 2
     cap = capsys.readouterr()
@@ -296,10 +358,12 @@ def _totals(r: dict, name: str) -> dict:
     j = r["impulse"][sel]
     per_frame = [np.linalg.norm(j[r["frame"][sel] == f.index].sum(axis=0)) for f in r["frames"]]
     hit = sel & (r["count"] > 0)
-    return {"total_impulse": np.linalg.norm(j.sum(axis=0)),
-            "sum_abs_impulse": np.linalg.norm(j, axis=1).sum(),
-            "peak_force": max(per_frame) / r["interval"],
-            "first_contact": r["t"][hit].min() if hit.any() else None}
+    return {
+        "total_impulse": np.linalg.norm(j.sum(axis=0)),
+        "sum_abs_impulse": np.linalg.norm(j, axis=1).sum(),
+        "peak_force": max(per_frame) / r["interval"],
+        "first_contact": r["t"][hit].min() if hit.any() else None,
+    }
 
 
 def test_compare_totals_and_reductions(runs, raw, tmp_path, capsys) -> None:
@@ -325,14 +389,18 @@ def test_compare_totals_and_reductions(runs, raw, tmp_path, capsys) -> None:
     seawall_line = next(line for line in out.splitlines() if line.startswith("seawall"))
     assert seawall_line.split()[1] == "-" and seawall_line.split()[3] == "-"
     rows = {r["surface"]: r for r in csv.DictReader(open(tmp_path / "cmp" / "compare.csv"))}
-    assert rows["seawall"]["a_total_impulse"] == "" and float(rows["seawall"]["b_total_impulse"]) == \
-        by["seawall"]["b"]["total_impulse"]
-    assert float(rows["walls"]["sum_abs_impulse_reduction_percent"]) == \
-        by["walls"]["reduction_percent"]["sum_abs_impulse"]
+    assert (
+        rows["seawall"]["a_total_impulse"] == ""
+        and float(rows["seawall"]["b_total_impulse"]) == by["seawall"]["b"]["total_impulse"]
+    )
+    assert (
+        float(rows["walls"]["sum_abs_impulse_reduction_percent"])
+        == by["walls"]["reduction_percent"]["sum_abs_impulse"]
+    )
 
 
 def test_compare_agrees_with_the_summary(runs, tmp_path) -> None:
-    summary = pytest.importorskip("analyze.summary")
+    summary = pytest.importorskip("tsim.analyze.summary")
     rows, _ = C.compare(runs["a"], runs["b"], tmp_path, err=io.StringIO())
     for run, key in ((runs["a"], "a"), (runs["b"], "b")):
         with RunReader(run) as reader:
@@ -368,15 +436,19 @@ def test_difference_heatmap_on_the_shared_terrain(runs, raw, tmp_path) -> None:
     # the faces' impulse adds up to the terrain's total in compare.json (its sum |J| is |sum J| here:
     # every terrain record pushes the same way, up the beach)
     assert np.asarray(poly.cell_data["impulse_vector_a"]).sum(axis=0) == pytest.approx(
-        raw["a"]["impulse"][raw["a"]["surface"] == raw["a"]["ids"]["terrain"]].sum(axis=0), rel=1e-9)
+        raw["a"]["impulse"][raw["a"]["surface"] == raw["a"]["ids"]["terrain"]].sum(axis=0), rel=1e-9
+    )
     assert (b - a).min() < 0 < (b - a).max()
     assert (tmp_path / "difference.png").stat().st_size > 10_000
     # both runs' whole heatmaps side by side (the paper's Fig. 3), one image of two equal panels
     import matplotlib.image
 
     # and again with the camera on the structures (the block; and the seawall of run B)
-    assert result["heatmaps"] == {"written": True, "png": str(tmp_path / "heatmaps.png"),
-                                  "structures_png": str(tmp_path / "heatmaps_structures.png")}
+    assert result["heatmaps"] == {
+        "written": True,
+        "png": str(tmp_path / "heatmaps.png"),
+        "structures_png": str(tmp_path / "heatmaps_structures.png"),
+    }
     whole = matplotlib.image.imread(tmp_path / "heatmaps.png")
     for name in ("heatmaps.png", "heatmaps_structures.png"):
         img = matplotlib.image.imread(tmp_path / name)

@@ -21,13 +21,13 @@ import pytest
 from mcap.reader import _chunks_matching_topics, make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
-from record import topics as T
-from record.mcap_writer import RunWriter, to_ns
-from record.reader import RecordingError, RecordingWarning, RunReader
-from record.recorder import record
-from sim.scene import parse_scene
-from sim.solver import Simulation, SimulationBlowup
 from tsim.cli import EXIT_BAD_INPUT, EXIT_BLOWUP, main
+from tsim.record import topics as T
+from tsim.record.mcap_writer import RunWriter, to_ns
+from tsim.record.reader import RecordingError, RecordingWarning, RunReader
+from tsim.record.recorder import record
+from tsim.sim.scene import parse_scene
+from tsim.sim.solver import Simulation, SimulationBlowup
 
 FRAMES = 8
 TABLES = {
@@ -36,8 +36,7 @@ TABLES = {
     "domain": {"min": [0, 0, 0], "max": [0.8, 0.2, 0.4]},
     "water": [{"min": [0, 0, 0], "max": [0.25, 0.2, 0.25]}],
     "structure": [{"name": "wall", "min": [0.6, 0.0, 0.0], "max": [0.65, 0.2, 0.1]}],
-    "body": [{"name": "crate", "min": [0.3, 0.06, 0.0], "max": [0.38, 0.14, 0.06],
-              "density": 500.0}],
+    "body": [{"name": "crate", "min": [0.3, 0.06, 0.0], "max": [0.38, 0.14, 0.06], "density": 500.0}],
 }
 TOML = """
 [run]
@@ -94,9 +93,8 @@ def run(tmp_path_factory):
     out = tmp_path_factory.mktemp("rec") / "run.mcap"
     _Capture.written = []
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr("record.recorder.RunWriter", _Capture)
-        result = record(parse_scene(TABLES), out=out, rerun="off", frames=FRAMES, threads=1,
-                        progress=False)
+        mp.setattr("tsim.record.recorder.RunWriter", _Capture)
+        result = record(parse_scene(TABLES), out=out, rerun="off", frames=FRAMES, threads=1, progress=False)
     assert result.status == "complete" and result.frames == FRAMES
     return result, list(_Capture.written), _Capture.metadata, _Capture.meshes
 
@@ -121,10 +119,16 @@ def _raw(path: Path):
 def test_every_frame_on_every_topic_with_simulated_ns_times(run) -> None:
     result, frames, _, _ = run
     msgs, summary = _raw(result.mcap_path)
-    schema = {"/scene": "foxglove.SceneUpdate", T.FLUID: "foxglove.PointCloud",
-              T.CONTACTS: "foxglove.PointCloud", T.RIGID_CONTACTS: "foxglove.PointCloud",
-              T.COLOUR_FIELD: "foxglove.VoxelGrid", T.BODIES: "foxglove.FrameTransforms",
-              T.BODY_VELOCITIES: "tsim.BodyVelocities", T.STATS: "tsim.FrameStats"}
+    schema = {
+        "/scene": "foxglove.SceneUpdate",
+        T.FLUID: "foxglove.PointCloud",
+        T.CONTACTS: "foxglove.PointCloud",
+        T.RIGID_CONTACTS: "foxglove.PointCloud",
+        T.COLOUR_FIELD: "foxglove.VoxelGrid",
+        T.BODIES: "foxglove.FrameTransforms",
+        T.BODY_VELOCITIES: "tsim.BodyVelocities",
+        T.STATS: "tsim.FrameStats",
+    }
     times = [round(f.time * 1e9) for f in frames]
     for topic in T.PER_FRAME_TOPICS:
         mine = [m for m in msgs if m[0] == topic]
@@ -186,8 +190,12 @@ def test_rerun_imports_the_mcap(run, tmp_path: Path) -> None:
         pytest.skip("no rerun CLI")
     result = run[0]
     rrd = tmp_path / "imported.rrd"
-    subprocess.run([rerun, "mcap", "convert", str(result.mcap_path), "-o", str(rrd)], check=True,
-                   capture_output=True, timeout=120)
+    subprocess.run(
+        [rerun, "mcap", "convert", str(result.mcap_path), "-o", str(rrd)],
+        check=True,
+        capture_output=True,
+        timeout=120,
+    )
     v = subprocess.run([rerun, "rrd", "verify", str(rrd)], capture_output=True, text=True, timeout=120)
     assert v.returncode == 0, v.stdout + v.stderr
 
@@ -239,7 +247,10 @@ def test_metadata_and_meshes_come_back(run) -> None:
         assert r.metadata == json.loads(json.dumps(metadata))
         assert r.info["format"] == T.FORMAT
         assert [(s.id, s.name, s.kind.name) for s in r.surfaces] == [
-            (0, "walls", "WALLS"), (1, "wall", "STRUCTURE"), (2, "crate", "BODY")]
+            (0, "walls", "WALLS"),
+            (1, "wall", "STRUCTURE"),
+            (2, "crate", "BODY"),
+        ]
         back = r.meshes()
     assert set(back) == set(meshes) == {"wall", "crate"}
     for name, mesh in meshes.items():
@@ -309,15 +320,20 @@ def test_truncated_file_gives_every_complete_frame(run, tmp_path: Path) -> None:
 
 def test_frame_without_particles_or_bodies_round_trips(run, tmp_path: Path) -> None:
     # every water particle lost: no colour field, empty clouds; still one message per topic
-    from sim.state import BodyStates, ContactLog, FluidState, Frame, FrameStats, RigidContactLog
+    from tsim.sim.state import BodyStates, ContactLog, FluidState, Frame, FrameStats, RigidContactLog
 
     _, _, metadata, meshes = run
     z3 = np.zeros((0, 3))
-    frame = Frame(index=0, time=0.25, fluid=FluidState(z3, z3, np.zeros(0), np.zeros(0),
-                                                        np.zeros(0, dtype=np.int64)),
-                  contacts=ContactLog.empty(), rigid_contacts=RigidContactLog.empty(), colour=None,
-                  bodies=BodyStates((), z3, np.zeros((0, 4)), z3, z3),
-                  stats=FrameStats(0.25, 10, 0.025, 0, 972, 0.0, 0.0, 1.5))
+    frame = Frame(
+        index=0,
+        time=0.25,
+        fluid=FluidState(z3, z3, np.zeros(0), np.zeros(0), np.zeros(0, dtype=np.int64)),
+        contacts=ContactLog.empty(),
+        rigid_contacts=RigidContactLog.empty(),
+        colour=None,
+        bodies=BodyStates((), z3, np.zeros((0, 4)), z3, z3),
+        stats=FrameStats(0.25, 10, 0.025, 0, 972, 0.0, 0.0, 1.5),
+    )
     with RunWriter(tmp_path / "e.mcap", metadata=metadata, meshes=meshes) as w:
         w.write_frame(frame)
     with RunReader(tmp_path / "e.mcap") as r:
@@ -332,9 +348,27 @@ def _start(tmp_path: Path) -> tuple[subprocess.Popen, Path]:
     scene.write_text(TOML.format(duration=30.0))  # 1500 frames: still running when signalled
     out = tmp_path / "out.mcap"
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    proc = subprocess.Popen([sys.executable, "-m", "tsim", "record", str(scene), "-o", str(out),
-                             "--rerun", "off", "-q", "--threads", "1"], cwd=tmp_path, env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "tsim",
+            "record",
+            str(scene),
+            "-o",
+            str(out),
+            "--rerun",
+            "off",
+            "-q",
+            "--threads",
+            "1",
+        ],
+        cwd=tmp_path,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     return proc, out
 
 
@@ -362,8 +396,9 @@ def _wait_for_frames(proc: subprocess.Popen, out: Path, n: int, timeout: float =
     raise AssertionError(f"no {n} frames in {timeout} s")
 
 
-@pytest.mark.parametrize(("sig", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)],
-                         ids=["SIGINT", "SIGTERM"])
+@pytest.mark.parametrize(
+    ("sig", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)], ids=["SIGINT", "SIGTERM"]
+)
 def test_signal_finishes_the_file_with_every_frame(tmp_path: Path, sig, code) -> None:
     proc, out = _start(tmp_path)
     seen = _wait_for_frames(proc, out, 3)
@@ -403,9 +438,15 @@ def test_signal_during_a_write_is_held_until_the_frame_is_written(tmp_path: Path
             super().write_frame(frame)
 
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr("record.recorder.RunWriter", Interrupting)
-        result = record(parse_scene(TABLES), out=tmp_path / "i.mcap", rerun="off", frames=FRAMES,
-                        threads=1, progress=False)
+        mp.setattr("tsim.record.recorder.RunWriter", Interrupting)
+        result = record(
+            parse_scene(TABLES),
+            out=tmp_path / "i.mcap",
+            rerun="off",
+            frames=FRAMES,
+            threads=1,
+            progress=False,
+        )
     assert result.status == "interrupted" and result.exit_code == 130
     assert result.frames == 3
     with RunReader(tmp_path / "i.mcap") as r:
@@ -424,8 +465,9 @@ def test_blowup_keeps_the_frames_before_it_and_exits_3(tmp_path: Path, monkeypat
         step(self)
 
     monkeypatch.setattr(Simulation, "step", failing_step)
-    result = record(parse_scene(TABLES), out=tmp_path / "b.mcap", rerun="off", frames=FRAMES,
-                    threads=1, progress=False)
+    result = record(
+        parse_scene(TABLES), out=tmp_path / "b.mcap", rerun="off", frames=FRAMES, threads=1, progress=False
+    )
     assert result.status == "blowup" and "injected" in result.message and result.exit_code == 3
     with RunReader(tmp_path / "b.mcap") as r:
         assert r.indexed and [f.index for f in r.frames()] == [0, 1, 2]
@@ -434,8 +476,9 @@ def test_blowup_keeps_the_frames_before_it_and_exits_3(tmp_path: Path, monkeypat
     calls["n"] = 0
     scene = tmp_path / "s.toml"
     scene.write_text(TOML.format(duration=0.5))
-    code = main(["record", str(scene), "-o", str(tmp_path / "c.mcap"), "--rerun", "off", "-q",
-                 "--threads", "1"])
+    code = main(
+        ["record", str(scene), "-o", str(tmp_path / "c.mcap"), "--rerun", "off", "-q", "--threads", "1"]
+    )
     assert code == EXIT_BLOWUP
     err = capsys.readouterr().err
     assert "injected" in err and "kept the 3 frames" in err
@@ -462,22 +505,27 @@ def test_record_cli_default_path_and_bad_input(tmp_path: Path, monkeypatch, caps
 
 def test_recording_without_rerun_never_imports_it(tmp_path: Path) -> None:
     code = (
-        "import sys\nfrom record.recorder import record\nfrom sim.scene import parse_scene\n"
+        "import sys\nfrom tsim.record.recorder import record\nfrom tsim.sim.scene import parse_scene\n"
         f"r = record(parse_scene({TABLES!r}), out={str(tmp_path / 'o.mcap')!r}, rerun='off', "
         "frames=2, threads=1, progress=False)\n"
         "assert r.frames == 2\n"
         "print(sorted(m for m in sys.modules if m.split('.')[0] in ('rerun', 'rerun_bindings') "
-        "or m == 'record.rerun_log'))\n"
+        "or m == 'tsim.record.rerun_log'))\n"
     )
-    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
-                       env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    p = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=dict(os.environ, PYTHONPATH=str(ROOT)),
+    )
     assert p.returncode == 0, p.stderr
     assert p.stdout.strip().splitlines()[-1] == "[]"
 
 
 # ---------------------------------------------------------------------- with Rerun
 def test_record_save_and_view_rebuild_the_rrd(tmp_path: Path, capsys) -> None:
-    pytest.importorskip("record.rerun_log")
+    pytest.importorskip("tsim.record.rerun_log")
     scene = tmp_path / "s.toml"
     scene.write_text(TOML.format(duration=0.5))
     out = tmp_path / "r.mcap"
@@ -489,8 +537,9 @@ def test_record_save_and_view_rebuild_the_rrd(tmp_path: Path, capsys) -> None:
     rerun = shutil.which("rerun", path=str(Path(sys.executable).parent)) or shutil.which("rerun")
     if rerun is not None:
         for rrd in (out.with_suffix(".rrd"), rebuilt):
-            v = subprocess.run([rerun, "rrd", "verify", str(rrd)], capture_output=True, text=True,
-                               timeout=120)
+            v = subprocess.run(
+                [rerun, "rrd", "verify", str(rrd)], capture_output=True, text=True, timeout=120
+            )
             assert v.returncode == 0, v.stdout + v.stderr
 
 

@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 import rerun as rr
 
-from record.rerun_log import RerunLogger, open_stream, turbo
-from sim.scene import parse_scene
-from sim.solver import Simulation
+from tsim.record.rerun_log import RerunLogger, open_stream, turbo
+from tsim.sim.scene import parse_scene
+from tsim.sim.solver import Simulation
 
 RERUN = Path(sys.executable).parent / "rerun"
 NFRAMES = 3
@@ -24,14 +24,16 @@ NFRAMES = 3
 
 def _scene():
     # every entity kind: walls, fluid, a static structure the water reaches and a dynamic body
-    return parse_scene({
-        "run": {"name": "rr", "duration": (NFRAMES - 1) / 50, "fps": 50},
-        "fluid": {"spacing": 0.04},
-        "domain": {"min": [0, 0, 0], "max": [0.4, 0.2, 0.3]},
-        "water": [{"min": [0, 0, 0], "max": [0.2, 0.2, 0.15]}],
-        "structure": [{"name": "pier", "min": [0.3, 0.05, 0.0], "max": [0.36, 0.11, 0.1]}],
-        "body": [{"name": "crate", "min": [0.25, 0.06, 0.0], "max": [0.29, 0.1, 0.04], "mass": 0.05}],
-    })
+    return parse_scene(
+        {
+            "run": {"name": "rr", "duration": (NFRAMES - 1) / 50, "fps": 50},
+            "fluid": {"spacing": 0.04},
+            "domain": {"min": [0, 0, 0], "max": [0.4, 0.2, 0.3]},
+            "water": [{"min": [0, 0, 0], "max": [0.2, 0.2, 0.15]}],
+            "structure": [{"name": "pier", "min": [0.3, 0.05, 0.0], "max": [0.36, 0.11, 0.1]}],
+            "body": [{"name": "crate", "min": [0.25, 0.06, 0.0], "max": [0.29, 0.1, 0.04], "mass": 0.05}],
+        }
+    )
 
 
 @pytest.fixture()
@@ -79,12 +81,21 @@ def test_rrd_holds_scene_frames_and_timelines(rrd, run) -> None:
     metadata, _, frames = run
     chunks = _chunks(rrd)
     static = {e for e, cs in chunks.items() if all(c.is_static for c in cs)}
-    assert {"/world", "/world/terrain" if "terrain" in chunks else "/world/structures/pier",
-            "/world/walls"} <= static
+    assert {
+        "/world",
+        "/world/terrain" if "terrain" in chunks else "/world/structures/pier",
+        "/world/walls",
+    } <= static
     names = {s["name"] for s in metadata["surfaces"]}
-    temporal = {"/world/fluid", "/world/contacts", "/world/bodies/crate",
-                "/plots/stats/kinetic_energy", "/plots/stats/particles", "/plots/stats/max_speed",
-                *(f"/plots/impulse/{n}" for n in names)}
+    temporal = {
+        "/world/fluid",
+        "/world/contacts",
+        "/world/bodies/crate",
+        "/plots/stats/kinetic_energy",
+        "/plots/stats/particles",
+        "/plots/stats/max_speed",
+        *(f"/plots/impulse/{n}" for n in names),
+    }
     assert temporal <= set(chunks)
     for e in temporal:
         timed = [c for c in chunks[e] if not c.is_static]
@@ -142,7 +153,7 @@ def _listeners(port: int) -> list[ipaddress._BaseAddress]:
             addr, p = local.split(":")
             if state != "0A" or int(p, 16) != port:  # 0A: LISTEN
                 continue
-            words = [int(addr[i:i + 8], 16) for i in range(0, len(addr), 8)]
+            words = [int(addr[i : i + 8], 16) for i in range(0, len(addr), 8)]
             raw = b"".join(struct.pack("=I", w) for w in words)
             assert len(raw) == width
             out.append(ipaddress.ip_address(raw))
@@ -157,7 +168,9 @@ def test_serve_listens_on_localhost_only(run, strict, capsys) -> None:
     logger = RerunLogger(stream, metadata=metadata, meshes=meshes)
     try:
         url = re.search(r"http://\S+", capsys.readouterr().err).group(0)
-        assert url.startswith(f"http://127.0.0.1:{web_port}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{grpc_port}")
+        assert url.startswith(
+            f"http://127.0.0.1:{web_port}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{grpc_port}"
+        )
         for port in (grpc_port, web_port):
             addrs = _listeners(port)
             assert addrs and all(a.is_loopback for a in addrs), (port, addrs)

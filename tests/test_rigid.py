@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from sim.geometry import box_mesh
-from sim.rigid import RigidWorld
+from tsim.sim.geometry import box_mesh
+from tsim.sim.rigid import RigidWorld
 
 DT = 1.0 / 240.0
 G = 9.81
@@ -34,9 +34,7 @@ def test_box_comes_to_rest(floor):
             world.add_static_box("ground", (-5, -5, -1), (5, 5, 0))
         else:
             world.add_static_mesh("ground", box_mesh((-5, -5, -1), (5, 5, 0)))
-        world.add_body(
-            "crate", box_mesh((-0.5, -0.4, 0.5), (0.5, 0.4, 1.0)), mass=mass, is_box=True
-        )
+        world.add_body("crate", box_mesh((-0.5, -0.4, 0.5), (0.5, 0.4, 1.0)), mass=mass, is_box=True)
         for _ in range(360):
             world.step()
         pos, rot = world.poses()
@@ -139,9 +137,7 @@ def test_mesh_body_mass_com_and_frame():
             rot[1],
             atol=1e-12,
         )
-        np.testing.assert_allclose(
-            pos[1], ell.center_mass + np.array([0.1, 0, 0]) * 50 * DT, atol=1e-9
-        )
+        np.testing.assert_allclose(pos[1], ell.center_mass + np.array([0.1, 0, 0]) * 50 * DT, atol=1e-9)
 
 
 def _l_shape():
@@ -199,9 +195,7 @@ def test_errors():
         with pytest.raises(ValueError, match="mass"):
             world.add_body("y", box_mesh((0, 0, 0), (1, 1, 1)), mass=0.0)
         with pytest.raises(ValueError, match="watertight"):
-            world.add_body(
-                "y", trimesh.Trimesh([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]]), mass=1.0
-            )
+            world.add_body("y", trimesh.Trimesh([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]]), mass=1.0)
         with pytest.raises(IndexError):
             world.apply_impulse(3, (1, 0, 0), (0, 0, 0))
     with pytest.raises(ValueError, match="time step"):

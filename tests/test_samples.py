@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from sim.scene import load_scene
-from sim.solver import Simulation
+from tsim.sim.scene import load_scene
+from tsim.sim.solver import Simulation
 
 SAMPLES = Path(__file__).resolve().parents[1] / "samples"
 SCENES = sorted(SAMPLES.glob("*.toml"))
@@ -93,8 +93,11 @@ def test_coast_water_is_above_the_ground_and_headed_ashore(name):
 
 def test_make_coast_reproduces_the_committed_meshes(tmp_path):
     committed = sorted((SAMPLES / "coast").iterdir())
-    subprocess.run([sys.executable, str(SAMPLES / "make_coast.py"), "--out", str(tmp_path)], check=True,
-                   capture_output=True)
+    subprocess.run(
+        [sys.executable, str(SAMPLES / "make_coast.py"), "--out", str(tmp_path)],
+        check=True,
+        capture_output=True,
+    )
     made = sorted(tmp_path.iterdir())
     assert [p.name for p in made] == [p.name for p in committed]
     names = {p.name for p in committed}

@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from sim import scene as scene_mod
-from sim.scene import (
+from tsim.sim import scene as scene_mod
+from tsim.sim.scene import (
     WALL_FACES,
     DomainConfig,
     FluidConfig,
@@ -131,9 +131,7 @@ def test_full_scene_and_mesh_paths(full_scene_path: Path) -> None:
     assert not wall.is_box and wall.mesh == folder / "wall.stl"
     assert wall.scale == 0.5 and wall.offset == (1.0, 0.0, 0.0)
     container, crate = s.bodies
-    assert container == SolidConfig(
-        name="container", min=(1.5, 0.4, 0.0), max=(1.7, 0.6, 0.2), mass=500.0
-    )
+    assert container == SolidConfig(name="container", min=(1.5, 0.4, 0.0), max=(1.7, 0.6, 0.2), mass=500.0)
     assert crate.mesh == folder / "meshes" / "crate.obj"
     assert crate.density == 300.0 and crate.mass is None and crate.friction == 0.8
 

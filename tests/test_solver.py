@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from sim.scene import parse_scene
-from sim.solver import Simulation, SimulationBlowup
+from tsim.sim.scene import parse_scene
+from tsim.sim.solver import Simulation, SimulationBlowup
 
 
 def _scene(**over):
@@ -31,8 +31,7 @@ def test_frames_are_evenly_timed() -> None:
 
 def test_particles_leaving_the_domain_are_removed_and_counted() -> None:
     # a jet shot through the open top leaves the domain: every particle is either alive or lost
-    scene = _scene(water=[{"min": [0.1, 0.1, 0.25], "max": [0.3, 0.3, 0.38],
-                           "velocity": [0.0, 0.0, 3.0]}])
+    scene = _scene(water=[{"min": [0.1, 0.1, 0.25], "max": [0.3, 0.3, 0.38], "velocity": [0.0, 0.0, 3.0]}])
     with Simulation(scene) as sim:
         n0 = sim.initial_particles
         for f in sim.frames():
@@ -61,8 +60,11 @@ def test_colour_field_is_one_inside_and_zero_outside() -> None:
     with Simulation(_scene(fluid={"spacing": 0.02})) as sim:
         frame = next(iter(sim.frames()))
         c = frame.colour
-        nodes = c.origin + np.stack(np.meshgrid(*[np.arange(s) for s in c.values.shape],
-                                                indexing="ij"), axis=-1) * c.spacing
+        nodes = (
+            c.origin
+            + np.stack(np.meshgrid(*[np.arange(s) for s in c.values.shape], indexing="ij"), axis=-1)
+            * c.spacing
+        )
         bulk = np.all((nodes > [0.1, 0.1, 0.05]) & (nodes < [0.3, 0.3, 0.15]), axis=-1)
         air = nodes[..., 2] > 0.2 + c.spacing
         assert bulk.sum() > 10 and air.sum() > 10
@@ -75,8 +77,8 @@ def test_rest_lattice_has_rest_density_and_no_pressure() -> None:
     # the lattice at rest has rho0 (to round-off), and no pressure
     from scipy.spatial import cKDTree
 
-    from sim.sph.forces import density_pressure
-    from sim.sph.lattice import hcp_points
+    from tsim.sim.sph.forces import density_pressure
+    from tsim.sim.sph.lattice import hcp_points
 
     with Simulation(_scene(fluid={"spacing": 0.02, "kernel": "paper"})) as sim:
         x = hcp_points((0, 0, 0), (0.4, 0.4, 0.2), sim.params.r)
@@ -128,12 +130,14 @@ def test_water_runs_down_a_terrain_mesh_without_penetrating(tmp_path) -> None:
     # may end closer than r to the surface from above, nor below it, and every terrain impulse
     # names a real face
     _ramp_obj(tmp_path / "ramp.obj")
-    scene = parse_scene({
-        "run": {"name": "ramp", "duration": 0.2, "fps": 25},
-        "fluid": {"spacing": 0.02},
-        "terrain": {"mesh": str(tmp_path / "ramp.obj"), "dock": True},
-        "water": [{"min": [0.02, 0.02, 0.16], "max": [0.2, 0.28, 0.26]}],
-    })
+    scene = parse_scene(
+        {
+            "run": {"name": "ramp", "duration": 0.2, "fps": 25},
+            "fluid": {"spacing": 0.02},
+            "terrain": {"mesh": str(tmp_path / "ramp.obj"), "dock": True},
+            "water": [{"min": [0.02, 0.02, 0.16], "max": [0.2, 0.28, 0.26]}],
+        }
+    )
     with Simulation(scene) as sim:
         assert sim.surface_names == ("terrain",)
         r = sim.params.r
@@ -163,12 +167,14 @@ def test_an_open_wall_face_lets_the_water_out_and_counts_it() -> None:
     # the x+ side left open: a block thrown at it leaves through it (removed and counted, the
     # particle count falls by exactly the lost count), no record is ever logged on that face, and
     # the closed faces still hold the water (the floor carries it; nothing leaves through y or x-)
-    scene = parse_scene({
-        "run": {"name": "outflow", "duration": 0.3, "fps": 20},
-        "fluid": {"spacing": 0.02},
-        "domain": {"min": [0, 0, 0], "max": [0.4, 0.2, 0.4], "walls": ["x-", "y-", "y+", "floor"]},
-        "water": [{"min": [0.2, 0, 0], "max": [0.36, 0.2, 0.1], "velocity": [2.0, 0, 0]}],
-    })
+    scene = parse_scene(
+        {
+            "run": {"name": "outflow", "duration": 0.3, "fps": 20},
+            "fluid": {"spacing": 0.02},
+            "domain": {"min": [0, 0, 0], "max": [0.4, 0.2, 0.4], "walls": ["x-", "y-", "y+", "floor"]},
+            "water": [{"min": [0.2, 0, 0], "max": [0.36, 0.2, 0.1], "velocity": [2.0, 0, 0]}],
+        }
+    )
     with Simulation(scene, threads=1) as sim:
         assert sim.metadata()["domain"]["wall_faces"] == ["x-", "y-", "y+", "floor"]
         frames = list(sim.frames())
@@ -188,14 +194,15 @@ def test_an_open_wall_face_lets_the_water_out_and_counts_it() -> None:
 def test_body_resting_on_the_floor_logs_rigid_contacts() -> None:
     # a dry box on the floor, water elsewhere: Bullet's contact impulses on the box over a frame
     # balance its weight (2%: Bullet's solver converges to ~1e-3 at 50 iterations)
-    scene = parse_scene({
-        "run": {"name": "crate", "duration": 0.2, "fps": 10},
-        "fluid": {"spacing": 0.04},
-        "domain": {"min": [0, 0, 0], "max": [0.8, 0.4, 0.4]},
-        "water": [{"min": [0, 0, 0], "max": [0.2, 0.4, 0.1]}],
-        "body": [{"name": "crate", "min": [0.5, 0.1, 0.0], "max": [0.7, 0.3, 0.1],
-                  "mass": 20.0}],
-    })
+    scene = parse_scene(
+        {
+            "run": {"name": "crate", "duration": 0.2, "fps": 10},
+            "fluid": {"spacing": 0.04},
+            "domain": {"min": [0, 0, 0], "max": [0.8, 0.4, 0.4]},
+            "water": [{"min": [0, 0, 0], "max": [0.2, 0.4, 0.1]}],
+            "body": [{"name": "crate", "min": [0.5, 0.1, 0.0], "max": [0.7, 0.3, 0.1], "mass": 20.0}],
+        }
+    )
     with Simulation(scene) as sim:
         crate = sim.surface_names.index("crate")
         walls = sim.surface_names.index("walls")

@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sim.scene import load_scene
-from sim.solver import Simulation
+from tsim.sim.scene import load_scene
+from tsim.sim.solver import Simulation
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = Path(__file__).resolve().parent / "data"
@@ -42,8 +42,14 @@ def dam_break_front():
             momentum.append((m * frame.fluid.v).sum(axis=0))
             impulse_log += frame.contacts.impulse.sum(axis=0)
         assert sim.lost == 0
-        budget = dict(p0=momentum[0], p1=momentum[-1], log=impulse_log, weight=float(m.sum()) * G,
-                      t=sim.time, total=sim.surface_impulse.sum(axis=0))
+        budget = dict(
+            p0=momentum[0],
+            p1=momentum[-1],
+            log=impulse_log,
+            weight=float(m.sum()) * G,
+            t=sim.time,
+            total=sim.surface_impulse.sum(axis=0),
+        )
     return np.array(t), np.array(z), budget
 
 

@@ -5,20 +5,22 @@ import pytest
 import trimesh
 from tank_metrics import settle, tank_scene
 
-from sim.scene import parse_scene
-from sim.solver import Simulation
+from tsim.sim.scene import parse_scene
+from tsim.sim.solver import Simulation
 
 RHO = 1000.0
 
 
 def _box(lo, hi, spacing, **extra):
-    return parse_scene({
-        "run": {"name": "fill", "duration": 0.1, "fps": 10},
-        "fluid": {"spacing": spacing},
-        "domain": {"min": [0, 0, 0], "max": [1.0, 1.0, 1.0]},
-        "water": [{"min": lo, "max": hi}],
-        **extra,
-    })
+    return parse_scene(
+        {
+            "run": {"name": "fill", "duration": 0.1, "fps": 10},
+            "fluid": {"spacing": spacing},
+            "domain": {"min": [0, 0, 0], "max": [1.0, 1.0, 1.0]},
+            "water": [{"min": lo, "max": hi}],
+            **extra,
+        }
+    )
 
 
 @pytest.mark.parametrize("spacing", [0.02, 0.031, 0.047])
@@ -63,8 +65,9 @@ def test_terrain_under_a_volume_is_not_water(tmp_path) -> None:
             a, b = i * (n + 1) + j, (i + 1) * (n + 1) + j
             faces += [[a, b, b + 1], [a, b + 1, a + 1]]
     trimesh.Trimesh(verts, np.array(faces), process=False).export(tmp_path / "ramp.obj")
-    scene = _box([0.0, 0.0, 0.0], [0.6, 0.4, 0.25], 0.02,
-                 terrain={"mesh": str(tmp_path / "ramp.obj"), "dock": False})
+    scene = _box(
+        [0.0, 0.0, 0.0], [0.6, 0.4, 0.25], 0.02, terrain={"mesh": str(tmp_path / "ramp.obj"), "dock": False}
+    )
     with Simulation(scene) as sim:
         water = 0.6 * 0.4 * 0.25 - 0.5 * 0.6 * 0.1 * 0.4
         assert sim.state.m.sum() == pytest.approx(RHO * water, rel=0.01)

@@ -8,6 +8,7 @@ import sys as _sys
 STARTUP_SIGINT = {"hit": False, "old": None}
 # argv[0]: the console script, or "-m" while `python -m tsim` imports this package
 if _sys.argv and (_sys.argv[0].rsplit("/", 1)[-1] == "tsim" or _sys.argv[0] == "-m"):
+
     def _noted(_signum, _frame) -> None:
         STARTUP_SIGINT["hit"] = True
 

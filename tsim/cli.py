@@ -70,8 +70,8 @@ EXIT_BLOWUP = 3  # the run became numerically unstable
 def _simulate(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from sim.scene import SceneError, load_scene, with_overrides
-    from sim.solver import SimulationBlowup, make_simulation
+    from tsim.sim.scene import SceneError, load_scene, with_overrides
+    from tsim.sim.solver import SimulationBlowup, make_simulation
 
     try:
         scene = with_overrides(load_scene(args.scene), duration=args.duration)
@@ -81,17 +81,22 @@ def _simulate(args: argparse.Namespace) -> int:
         return EXIT_BAD_INPUT
     p = sim.params
     total = sim.n_frames if args.frames is None else min(sim.n_frames, args.frames)
-    print(f"tsim {__version__}: {scene.run.name}: {sim.state.n} particles, h = {p.h:.4g} m, "
-          f"dt = {sim.dt:.3g} s ({sim.steps_per_frame} steps/frame), c0 = {p.c0:.3g} m/s, "
-          f"{total} frames", file=sys.stderr)
+    print(
+        f"tsim {__version__}: {scene.run.name}: {sim.state.n} particles, h = {p.h:.4g} m, "
+        f"dt = {sim.dt:.3g} s ({sim.steps_per_frame} steps/frame), c0 = {p.c0:.3g} m/s, "
+        f"{total} frames",
+        file=sys.stderr,
+    )
     t0 = time.perf_counter()
     last = None
     try:
         with sim, tqdm(total=total, unit="frame", disable=args.quiet, file=sys.stderr) as bar:
             for frame in sim.frames(max_frames=total):
                 s = frame.stats
-                bar.set_postfix_str(f"t={s.t:.3f}s n={s.particles} lost={s.lost} "
-                                    f"dt={s.dt:.2e}s vmax={s.max_speed:.3g}m/s", refresh=False)
+                bar.set_postfix_str(
+                    f"t={s.t:.3f}s n={s.particles} lost={s.lost} dt={s.dt:.2e}s vmax={s.max_speed:.3g}m/s",
+                    refresh=False,
+                )
                 bar.update(1)
                 last = frame
             impulse = sim.surface_impulse
@@ -103,9 +108,11 @@ def _simulate(args: argparse.Namespace) -> int:
         return 130
     wall = time.perf_counter() - t0
     steps = last.stats.steps if last else 0
-    print(f"{scene.run.name}: {total} frames, t = {last.time if last else 0:.4g} s, {steps} steps in "
-          f"{wall:.1f} s wall, {last.stats.particles if last else 0} particles "
-          f"({last.stats.lost if last else 0} lost)")
+    print(
+        f"{scene.run.name}: {total} frames, t = {last.time if last else 0:.4g} s, {steps} steps in "
+        f"{wall:.1f} s wall, {last.stats.particles if last else 0} particles "
+        f"({last.stats.lost if last else 0} lost)"
+    )
     _print_impulses(sim.surface_names, impulse)
     return 0
 
@@ -114,8 +121,9 @@ class _ParagraphFormatter(argparse.HelpFormatter):
     """Wraps the description paragraph by paragraph (blank lines kept), unlike the default."""
 
     def _fill_text(self, text: str, width: int, indent: str) -> str:
-        return "\n\n".join(super(_ParagraphFormatter, self)._fill_text(p, width, indent)
-                           for p in text.split("\n\n"))
+        return "\n\n".join(
+            super(_ParagraphFormatter, self)._fill_text(p, width, indent) for p in text.split("\n\n")
+        )
 
 
 def _print_impulses(names, impulse) -> None:
@@ -129,8 +137,8 @@ def _print_impulses(names, impulse) -> None:
 def _record(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from record.recorder import record
-    from sim.scene import SceneError, load_scene, with_overrides
+    from tsim.record.recorder import record
+    from tsim.sim.scene import SceneError, load_scene, with_overrides
 
     try:
         scene = with_overrides(load_scene(args.scene), duration=args.duration)
@@ -139,7 +147,7 @@ def _record(args: argparse.Namespace) -> int:
         return EXIT_BAD_INPUT
     out = Path(args.output) if args.output else Path("runs") / f"{scene.run.name}.mcap"
     if args.rerun == "spawn":
-        from record.rerun_log import NoDisplayError, check_can_spawn
+        from tsim.record.rerun_log import NoDisplayError, check_can_spawn
 
         try:
             check_can_spawn()
@@ -147,7 +155,7 @@ def _record(args: argparse.Namespace) -> int:
             print(f"tsim: error: --rerun spawn: {e}", file=sys.stderr)
             return EXIT_BAD_INPUT
     if args.rerun == "serve":
-        from record.rerun_log import ServeError, check_can_serve
+        from tsim.record.rerun_log import ServeError, check_can_serve
 
         try:
             check_can_serve()
@@ -158,13 +166,21 @@ def _record(args: argparse.Namespace) -> int:
         print(f"tsim: error: -o {out}: is a directory, expected an .mcap file path", file=sys.stderr)
         return EXIT_BAD_INPUT
     if not args.quiet:
-        print(f"tsim {__version__}: recording {scene.run.name} to {out}"
-              + (f" and {out.with_suffix('.rrd')}" if args.rerun == "save" else "")
-              + (f" (Rerun: {args.rerun})" if args.rerun in ("spawn", "serve") else ""),
-              file=sys.stderr)
+        print(
+            f"tsim {__version__}: recording {scene.run.name} to {out}"
+            + (f" and {out.with_suffix('.rrd')}" if args.rerun == "save" else "")
+            + (f" (Rerun: {args.rerun})" if args.rerun in ("spawn", "serve") else ""),
+            file=sys.stderr,
+        )
     try:
-        result = record(scene, out=out, rerun=args.rerun, frames=args.frames, threads=args.threads,
-                        progress=not args.quiet)
+        result = record(
+            scene,
+            out=out,
+            rerun=args.rerun,
+            frames=args.frames,
+            threads=args.threads,
+            progress=not args.quiet,
+        )
     except SceneError as e:
         print(f"tsim: error: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -172,7 +188,7 @@ def _record(args: argparse.Namespace) -> int:
         print("tsim: interrupted", file=sys.stderr)
         return 130
     except RuntimeError as e:
-        from record.rerun_log import ServeError
+        from tsim.record.rerun_log import ServeError
 
         if not isinstance(e, ServeError):
             raise
@@ -191,18 +207,22 @@ def _record(args: argparse.Namespace) -> int:
         print(f"tsim: kept the {result.frames} frames before it in {files}", file=sys.stderr)
         return EXIT_BAD_INPUT
     if result.status == "interrupted":
-        print(f"tsim: {result.message}: {result.frames} frames (t = {result.sim_time:.4g} s) kept in "
-              f"{files}", file=sys.stderr)
+        print(
+            f"tsim: {result.message}: {result.frames} frames (t = {result.sim_time:.4g} s) kept in {files}",
+            file=sys.stderr,
+        )
         return result.exit_code
     last = result.last_frame
-    print(f"{scene.run.name}: {result.frames} frames, t = {result.sim_time:.4g} s, "
-          f"{last.stats.steps if last else 0} steps in {result.wall_time:.1f} s wall -> {files}")
+    print(
+        f"{scene.run.name}: {result.frames} frames, t = {result.sim_time:.4g} s, "
+        f"{last.stats.steps if last else 0} steps in {result.wall_time:.1f} s wall -> {files}"
+    )
     _print_impulses(result.surface_names, result.surface_impulse)
     return 0
 
 
 def _view(args: argparse.Namespace) -> int:
-    from record.reader import RecordingWarning
+    from tsim.record.reader import RecordingWarning
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RecordingWarning)  # printed from run.warnings instead
@@ -214,7 +234,7 @@ def _view_run(args: argparse.Namespace) -> int:
 
     from tqdm import tqdm
 
-    from record.reader import RecordingError, RunReader, printable
+    from tsim.record.reader import RecordingError, RunReader, printable
 
     rrd = Path(args.save) if args.save else None
     if rrd is not None:
@@ -231,7 +251,7 @@ def _view_run(args: argparse.Namespace) -> int:
         print(f"tsim: warning: {printable(run.path)}: {printable(w)}", file=sys.stderr)
     seen = len(run.warnings)
     with run:
-        from record.rerun_log import NoDisplayError, RerunLogger, check_can_spawn, open_stream
+        from tsim.record.rerun_log import NoDisplayError, RerunLogger, check_can_spawn, open_stream
 
         if rrd is None:
             try:
@@ -286,33 +306,46 @@ def _unwritable_file(path) -> str | None:
 def _query(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from analyze.query import run_cli
+    from tsim.analyze.query import run_cli
 
     fmt = "csv" if args.csv else "json" if args.json else "text"
-    return run_cli(args.run, args.sql, fmt, rebuild=args.rebuild,
-                   cache_dir=Path(args.cache_dir) if args.cache_dir else None,
-                   timeout=args.timeout, max_record_size=args.max_record_size, strict=args.strict)
+    return run_cli(
+        args.run,
+        args.sql,
+        fmt,
+        rebuild=args.rebuild,
+        cache_dir=Path(args.cache_dir) if args.cache_dir else None,
+        timeout=args.timeout,
+        max_record_size=args.max_record_size,
+        strict=args.strict,
+    )
 
 
 def _compare(args: argparse.Namespace) -> int:
-    from analyze.compare import run_cli
+    from tsim.analyze.compare import run_cli
 
-    return run_cli(args.a, args.b, args.output, max_record_size=args.max_record_size,
-                   strict=args.strict)
+    return run_cli(args.a, args.b, args.output, max_record_size=args.max_record_size, strict=args.strict)
 
 
 def _analyze(args: argparse.Namespace) -> int:
-    from analyze.run import AnalysisError, analyze
-    from analyze.summary import parse_frames
-    from record.reader import RecordingError, RecordingWarning, printable
+    from tsim.analyze.run import AnalysisError, analyze
+    from tsim.analyze.summary import parse_frames
+    from tsim.record.reader import RecordingError, RecordingWarning, printable
 
     try:
         frames = parse_frames(args.frame_range)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RecordingWarning)  # printed from result.warnings instead
-            result = analyze(args.run, out_dir=args.output, frames=frames, render=not args.no_render,
-                             progress=not args.quiet, figure_frame=args.figure_frame,
-                             max_record_size=args.max_record_size, strict=args.strict)
+            result = analyze(
+                args.run,
+                out_dir=args.output,
+                frames=frames,
+                render=not args.no_render,
+                progress=not args.quiet,
+                figure_frame=args.figure_frame,
+                max_record_size=args.max_record_size,
+                strict=args.strict,
+            )
     except (RecordingError, AnalysisError) as e:
         print(f"tsim: error: {printable(e)}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -326,21 +359,26 @@ def _analyze(args: argparse.Namespace) -> int:
         print(f"tsim: warning: {printable(args.run)}: {printable(w)}", file=sys.stderr)
     s = result.summary
     a = s["analysed"]
-    print(f"{printable(s['name'])}: {a['frames']} of {s['frames']} frames analysed "
-          f"(frames {a['first_frame']}.."
-          f"{a['last_frame']}, t = {a['start_time']:.4g} .. {a['end_time']:.4g} s) in "
-          f"{result.seconds['total']:.1f} s -> {printable(result.out_dir)}")
+    print(
+        f"{printable(s['name'])}: {a['frames']} of {s['frames']} frames analysed "
+        f"(frames {a['first_frame']}.."
+        f"{a['last_frame']}, t = {a['start_time']:.4g} .. {a['end_time']:.4g} s) in "
+        f"{result.seconds['total']:.1f} s -> {printable(result.out_dir)}"
+    )
     print("impulse on each surface (N s), peak frame-mean force (N):")
     for name, v in s["surfaces"].items():
-        peak = f"{v['peak_force']:10.4g}" + (f" at t = {v['peak_force_time']:.4g} s"
-                                               if v["peak_force_time"] is not None else "")
-        print(f"  {printable(name):<16} |J| = {v['impulse_magnitude']:10.4g}   peak {peak}   "
-              f"{v['records']} records")
+        peak = f"{v['peak_force']:10.4g}" + (
+            f" at t = {v['peak_force_time']:.4g} s" if v["peak_force_time"] is not None else ""
+        )
+        print(
+            f"  {printable(name):<16} |J| = {v['impulse_magnitude']:10.4g}   peak {peak}   "
+            f"{v['records']} records"
+        )
     return 0
 
 
 def _size(text: str) -> int:
-    from record.reader import parse_size
+    from tsim.record.reader import parse_size
 
     try:
         return parse_size(text)
@@ -350,23 +388,41 @@ def _size(text: str) -> int:
 
 def _add_read_options(p: argparse.ArgumentParser) -> None:
     """The options shared by the commands that read recordings (untrusted input)."""
-    p.add_argument("--max-record-size", type=_size, default=None, metavar="SIZE",
-                   help="refuse any record of the recording (declared, compressed or uncompressed) "
-                   "larger than SIZE, e.g. 512M or 2G (default: an eighth of this machine's memory, "
-                   "at most 1G): a forged file cannot make tsim allocate more")
-    p.add_argument("--strict", action="store_true",
-                   help="stop at a corrupt chunk (CRC mismatch) instead of leaving its frame out "
-                   "with a warning")
+    p.add_argument(
+        "--max-record-size",
+        type=_size,
+        default=None,
+        metavar="SIZE",
+        help="refuse any record of the recording (declared, compressed or uncompressed) "
+        "larger than SIZE, e.g. 512M or 2G (default: an eighth of this machine's memory, "
+        "at most 1G): a forged file cannot make tsim allocate more",
+    )
+    p.add_argument(
+        "--strict",
+        action="store_true",
+        help="stop at a corrupt chunk (CRC mismatch) instead of leaving its frame out with a warning",
+    )
 
 
 def _add_run_options(p: argparse.ArgumentParser) -> None:
     """The options shared by the commands that run a scene."""
-    p.add_argument("--duration", type=float, default=None, metavar="S",
-                   help="simulated seconds to run instead of the scene's run.duration")
-    p.add_argument("--frames", type=int, default=None, metavar="N",
-                   help="stop after N output frames (frame 0 is the initial state)")
-    p.add_argument("--threads", type=int, default=None, metavar="N",
-                   help="numba threads (default: all cores)")
+    p.add_argument(
+        "--duration",
+        type=float,
+        default=None,
+        metavar="S",
+        help="simulated seconds to run instead of the scene's run.duration",
+    )
+    p.add_argument(
+        "--frames",
+        type=int,
+        default=None,
+        metavar="N",
+        help="stop after N output frames (frame 0 is the initial state)",
+    )
+    p.add_argument(
+        "--threads", type=int, default=None, metavar="N", help="numba threads (default: all cores)"
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -405,15 +461,28 @@ def build_parser() -> argparse.ArgumentParser:
         "143 SIGTERM (128 + the signal).",
     )
     p.add_argument("scene", metavar="SCENE.toml", help="the scene file (TOML, SI units, z up)")
-    p.add_argument("-o", "--output", default=None, metavar="OUT.mcap",
-                   help="the MCAP file to write (default: runs/<run.name>.mcap; folders are created)")
+    p.add_argument(
+        "-o",
+        "--output",
+        default=None,
+        metavar="OUT.mcap",
+        help="the MCAP file to write (default: runs/<run.name>.mcap; folders are created)",
+    )
     _add_run_options(p)
-    p.add_argument("--rerun", choices=("off", "save", "spawn", "serve"), default="save",
-                   help="also log to Rerun: 'save' (default) writes OUT.rrd beside the .mcap; "
-                   "'spawn' opens the Rerun viewer; 'serve' serves the run live with a web viewer on "
-                   "127.0.0.1 and prints its URL; 'off' writes the MCAP file only")
-    p.add_argument("-q", "--quiet", action="store_true",
-                   help="no progress bar (frames, simulated time, wall time, ETA) and no banner")
+    p.add_argument(
+        "--rerun",
+        choices=("off", "save", "spawn", "serve"),
+        default="save",
+        help="also log to Rerun: 'save' (default) writes OUT.rrd beside the .mcap; "
+        "'spawn' opens the Rerun viewer; 'serve' serves the run live with a web viewer on "
+        "127.0.0.1 and prints its URL; 'off' writes the MCAP file only",
+    )
+    p.add_argument(
+        "-q",
+        "--quiet",
+        action="store_true",
+        help="no progress bar (frames, simulated time, wall time, ETA) and no banner",
+    )
     p.set_defaults(func=_record)
 
     p = sub.add_parser(
@@ -425,8 +494,12 @@ def build_parser() -> argparse.ArgumentParser:
         "tsim recording.",
     )
     p.add_argument("run", metavar="RUN.mcap", help="a recording written by `tsim record`")
-    p.add_argument("--save", default=None, metavar="OUT.rrd",
-                   help="write the Rerun recording to OUT.rrd instead of spawning the viewer")
+    p.add_argument(
+        "--save",
+        default=None,
+        metavar="OUT.rrd",
+        help="write the Rerun recording to OUT.rrd instead of spawning the viewer",
+    )
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     _add_read_options(p)
     p.set_defaults(func=_view)
@@ -447,14 +520,29 @@ def build_parser() -> argparse.ArgumentParser:
         "warning. Exit codes: 0 done, 2 not a tsim recording, or no frame to analyse.",
     )
     p.add_argument("run", metavar="RUN.mcap", help="a recording written by `tsim record`")
-    p.add_argument("-o", "--output", default=None, metavar="DIR",
-                   help="the folder to write (default: runs/<run name>/; created)")
-    p.add_argument("--frames", dest="frame_range", default=None, metavar="A:B",
-                   help="analyse frames A (included) to B (excluded), numbered from 0 as python "
-                   "slices (either side optional, negative from the end, A:B:S every S-th)")
-    p.add_argument("--figure-frame", type=int, default=None, metavar="N",
-                   help="the frame overview.png shows (default: the one with the largest impulse on "
-                   "the terrain, structures and bodies)")
+    p.add_argument(
+        "-o",
+        "--output",
+        default=None,
+        metavar="DIR",
+        help="the folder to write (default: runs/<run name>/; created)",
+    )
+    p.add_argument(
+        "--frames",
+        dest="frame_range",
+        default=None,
+        metavar="A:B",
+        help="analyse frames A (included) to B (excluded), numbered from 0 as python "
+        "slices (either side optional, negative from the end, A:B:S every S-th)",
+    )
+    p.add_argument(
+        "--figure-frame",
+        type=int,
+        default=None,
+        metavar="N",
+        help="the frame overview.png shows (default: the one with the largest impulse on "
+        "the terrain, structures and bodies)",
+    )
     p.add_argument("--no-render", action="store_true", help="do not render heatmap.png and overview.png")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     _add_read_options(p)
@@ -471,7 +559,7 @@ def build_parser() -> argparse.ArgumentParser:
         "contacts merged into the record).\n\n"
         "frames: frame, t, steps, dt, particles, lost, kinetic_energy, max_speed, wall_time.\n\n"
         "surfaces: id, name, kind.\n\n"
-        "Example: tsim query run.mcap \"SELECT surface, min(t) FROM contacts GROUP BY surface\"\n\n"
+        'Example: tsim query run.mcap "SELECT surface, min(t) FROM contacts GROUP BY surface"\n\n'
         "The first query of a recording decodes it into a cache file, RUN.duckdb beside it (or "
         "under ~/.cache/tsim/query where that folder cannot be written): that takes longer (about "
         "a second per million contacts); later queries answer from the cache, which is not trusted "
@@ -488,10 +576,19 @@ def build_parser() -> argparse.ArgumentParser:
     fmt.add_argument("--csv", action="store_true", help="CSV on stdout (every row)")
     fmt.add_argument("--json", action="store_true", help="a JSON array of objects on stdout (every row)")
     p.add_argument("--rebuild", action="store_true", help="rebuild the cache even if it is up to date")
-    p.add_argument("--cache-dir", default=None, metavar="DIR",
-                   help="keep the cache in DIR instead of beside the recording")
-    p.add_argument("--timeout", type=float, default=None, metavar="S",
-                   help="stop the query after S seconds (exit 2); Ctrl-C stops it at any time (130)")
+    p.add_argument(
+        "--cache-dir",
+        default=None,
+        metavar="DIR",
+        help="keep the cache in DIR instead of beside the recording",
+    )
+    p.add_argument(
+        "--timeout",
+        type=float,
+        default=None,
+        metavar="S",
+        help="stop the query after S seconds (exit 2); Ctrl-C stops it at any time (130)",
+    )
     _add_read_options(p)
     p.set_defaults(func=_query)
 
@@ -510,8 +607,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("a", metavar="A.mcap", help="the reference run")
     p.add_argument("b", metavar="B.mcap", help="the run compared with it")
-    p.add_argument("-o", "--output", default=None, metavar="DIR",
-                   help="folder for the output files (default: the current folder; created)")
+    p.add_argument(
+        "-o",
+        "--output",
+        default=None,
+        metavar="DIR",
+        help="folder for the output files (default: the current folder; created)",
+    )
     _add_read_options(p)
     p.set_defaults(func=_compare)
     return parser
@@ -519,12 +621,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 # what each command imports, loaded during start-up while Ctrl-C is only noted (see _StartupSigint)
 _PRELOAD = {
-    "simulate": ("tqdm", "sim.scene", "sim.solver"),
-    "record": ("tqdm", "sim.scene", "record.recorder"),
-    "view": ("tqdm", "trimesh", "record.reader"),
-    "analyze": ("tqdm", "trimesh", "analyze.run"),
-    "query": ("analyze.query",),
-    "compare": ("trimesh", "analyze.compare", "analyze.heatmap"),
+    "simulate": ("tqdm", "tsim.sim.scene", "tsim.sim.solver"),
+    "record": ("tqdm", "tsim.sim.scene", "tsim.record.recorder"),
+    "view": ("tqdm", "trimesh", "tsim.record.reader"),
+    "analyze": ("tqdm", "trimesh", "tsim.analyze.run"),
+    "query": ("tsim.analyze.query",),
+    "compare": ("trimesh", "tsim.analyze.compare", "tsim.analyze.heatmap"),
 }
 
 
@@ -533,7 +635,7 @@ def _preload(args: argparse.Namespace) -> None:
 
     names = list(_PRELOAD.get(args.command, ()))
     if args.command == "view" or getattr(args, "rerun", "off") != "off":
-        names.append("record.rerun_log")  # never with --rerun off: recording without rerun
+        names.append("tsim.record.rerun_log")  # never with --rerun off: recording without rerun
     for n in names:
         importlib.import_module(n)
 
@@ -549,8 +651,10 @@ def _check_args(args: argparse.Namespace) -> str | None:
 
         most = int(numba.config.NUMBA_NUM_THREADS)
         if not 1 <= args.threads <= most:
-            return (f"--threads {args.threads}: expected an integer in 1..{most} (the threads numba "
-                    "may use here: the cores, or NUMBA_NUM_THREADS)")
+            return (
+                f"--threads {args.threads}: expected an integer in 1..{most} (the threads numba "
+                "may use here: the cores, or NUMBA_NUM_THREADS)"
+            )
     t = getattr(args, "timeout", None)
     if t is not None and not 0 < t < float("inf"):
         return f"--timeout {t}: expected a number of seconds > 0"
@@ -589,7 +693,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         os.dup2(devnull, sys.stdout.fileno())
         return 128 + 13  # SIGPIPE
     except Exception as e:
-        from record.reader import RecordingError, printable
+        from tsim.record.reader import RecordingError, printable
 
         if isinstance(e, RecordingError):  # a bad recording wherever it is found: exit 2
             print(f"tsim: error: {printable(e)}", file=sys.stderr)

@@ -163,13 +163,41 @@ def mesh_query(ms: MeshSolids, s: int, px: float, py: float, pz: float):
     Returns (found, qx, qy, qz, nx, ny, nz, dist, face, outside): the pseudo-normal n of the
     closest feature, and whether p lies on the outer side of it.
     """
-    return _mesh_query(ms.tri, ms.fnormal, ms.enormal, ms.vnormal, ms.grid_origin, ms.grid_cell,
-                       ms.grid_dims, ms.cell_base, ms.cell_start, ms.cell_tris, s, px, py, pz)
+    return _mesh_query(
+        ms.tri,
+        ms.fnormal,
+        ms.enormal,
+        ms.vnormal,
+        ms.grid_origin,
+        ms.grid_cell,
+        ms.grid_dims,
+        ms.cell_base,
+        ms.cell_start,
+        ms.cell_tris,
+        s,
+        px,
+        py,
+        pz,
+    )
 
 
 @njit(cache=True, inline="always")
-def _mesh_query(tri, fnormal, enormal, vnormal, grid_origin, grid_cell, grid_dims, cell_base,
-                cell_start, cell_tris, s, px, py, pz):
+def _mesh_query(
+    tri,
+    fnormal,
+    enormal,
+    vnormal,
+    grid_origin,
+    grid_cell,
+    grid_dims,
+    cell_base,
+    cell_start,
+    cell_tris,
+    s,
+    px,
+    py,
+    pz,
+):
     o = grid_origin[s]
     cell = grid_cell[s]
     dims = grid_dims[s]
@@ -202,8 +230,15 @@ def _mesh_query(tri, fnormal, enormal, vnormal, grid_origin, grid_cell, grid_dim
 
 
 @njit(cache=True)
-def project_solids(xp: np.ndarray, walls: Walls, ms: MeshSolids, poses: Poses, r: float,
-                   jscale: np.ndarray, slots: ContactSlots) -> None:
+def project_solids(
+    xp: np.ndarray,
+    walls: Walls,
+    ms: MeshSolids,
+    poses: Poses,
+    r: float,
+    jscale: np.ndarray,
+    slots: ContactSlots,
+) -> None:
     """Push every predicted position xp out of the solids to distance r from their surfaces.
 
     A correction dx of particle i of mass m_i is the velocity change dx/dt in the position-based
@@ -211,17 +246,67 @@ def project_solids(xp: np.ndarray, walls: Walls, ms: MeshSolids, poses: Poses, r
     (The parallel kernel takes the arrays one by one: numba's parallel backend copies arrays
     held in tuples, which would lose the writes to the slots.)
     """
-    _project_solids(xp, walls.lo, walls.hi, walls.surface, walls.closed, ms.tri, ms.fnormal, ms.enormal,
-                    ms.vnormal, ms.face_base, ms.grid_origin, ms.grid_cell, ms.grid_dims,
-                    ms.cell_base, ms.cell_start, ms.cell_tris, ms.surface, poses.rot, poses.pos,
-                    poses.aabb, r, jscale, slots.count, slots.key, slots.impulse, slots.point,
-                    slots.normal)
+    _project_solids(
+        xp,
+        walls.lo,
+        walls.hi,
+        walls.surface,
+        walls.closed,
+        ms.tri,
+        ms.fnormal,
+        ms.enormal,
+        ms.vnormal,
+        ms.face_base,
+        ms.grid_origin,
+        ms.grid_cell,
+        ms.grid_dims,
+        ms.cell_base,
+        ms.cell_start,
+        ms.cell_tris,
+        ms.surface,
+        poses.rot,
+        poses.pos,
+        poses.aabb,
+        r,
+        jscale,
+        slots.count,
+        slots.key,
+        slots.impulse,
+        slots.point,
+        slots.normal,
+    )
 
 
 @njit(cache=True, parallel=True, fastmath=True)
-def _project_solids(xp, wlo, whi, wsurf, wclosed, tri, fnormal, enormal, vnormal, face_base,
-                    grid_origin, grid_cell, grid_dims, cell_base, cell_start, cell_tris,
-                    surface, prot, ppos, paabb, r, jscale, s_count, s_key, s_imp, s_pt, s_nrm):
+def _project_solids(
+    xp,
+    wlo,
+    whi,
+    wsurf,
+    wclosed,
+    tri,
+    fnormal,
+    enormal,
+    vnormal,
+    face_base,
+    grid_origin,
+    grid_cell,
+    grid_dims,
+    cell_base,
+    cell_start,
+    cell_tris,
+    surface,
+    prot,
+    ppos,
+    paabb,
+    r,
+    jscale,
+    s_count,
+    s_key,
+    s_imp,
+    s_pt,
+    s_nrm,
+):
     n = xp.shape[0]
     nsol = surface.shape[0]
     has_walls = wsurf >= 0
@@ -243,19 +328,35 @@ def _project_solids(xp, wlo, whi, wsurf, wclosed, tri, fnormal, enormal, vnormal
                     sgn = -1.0
                 if pen > 0.0:
                     xp[i, ax] = bound
-                    nrm = (sgn if ax == 0 else 0.0, sgn if ax == 1 else 0.0,
-                           sgn if ax == 2 else 0.0)
+                    nrm = (sgn if ax == 0 else 0.0, sgn if ax == 1 else 0.0, sgn if ax == 2 else 0.0)
                     q0 = xp[i, 0] - r * nrm[0]
                     q1 = xp[i, 1] - r * nrm[1]
                     q2 = xp[i, 2] - r * nrm[2]
                     jm = -jscale[i] * pen
-                    _add_slot(s_count, s_key, s_imp, s_pt, s_nrm, i, wsurf, face,
-                              (jm * nrm[0], jm * nrm[1], jm * nrm[2]), (q0, q1, q2), nrm)
+                    _add_slot(
+                        s_count,
+                        s_key,
+                        s_imp,
+                        s_pt,
+                        s_nrm,
+                        i,
+                        wsurf,
+                        face,
+                        (jm * nrm[0], jm * nrm[1], jm * nrm[2]),
+                        (q0, q1, q2),
+                        nrm,
+                    )
             px, py, pz = xp[i, 0], xp[i, 1], xp[i, 2]
         for s in range(nsol):
             bb = paabb[s]
-            if (px < bb[0, 0] or py < bb[0, 1] or pz < bb[0, 2]
-                    or px > bb[1, 0] or py > bb[1, 1] or pz > bb[1, 2]):
+            if (
+                px < bb[0, 0]
+                or py < bb[0, 1]
+                or pz < bb[0, 2]
+                or px > bb[1, 0]
+                or py > bb[1, 1]
+                or pz > bb[1, 2]
+            ):
                 continue
             rot = prot[s]
             t = ppos[s]
@@ -265,8 +366,21 @@ def _project_solids(xp, wlo, whi, wsurf, wclosed, tri, fnormal, enormal, vnormal
             ly = rot[0, 1] * wx + rot[1, 1] * wy + rot[2, 1] * wz
             lz = rot[0, 2] * wx + rot[1, 2] * wy + rot[2, 2] * wz
             found, qx, qy, qz, nx, ny, nz, dist, face, outside = _mesh_query(
-                tri, fnormal, enormal, vnormal, grid_origin, grid_cell, grid_dims, cell_base,
-                cell_start, cell_tris, s, lx, ly, lz)
+                tri,
+                fnormal,
+                enormal,
+                vnormal,
+                grid_origin,
+                grid_cell,
+                grid_dims,
+                cell_base,
+                cell_start,
+                cell_tris,
+                s,
+                lx,
+                ly,
+                lz,
+            )
             if not found:
                 continue
             if outside:
@@ -293,9 +407,19 @@ def _project_solids(xp, wlo, whi, wsurf, wclosed, tri, fnormal, enormal, vnormal
             px += dx
             py += dy
             pz += dz
-            _add_slot(s_count, s_key, s_imp, s_pt, s_nrm, i, surface[s], face - face_base[s],
-                      (-jscale[i] * dx, -jscale[i] * dy, -jscale[i] * dz), (wqx, wqy, wqz),
-                      (wnx, wny, wnz))
+            _add_slot(
+                s_count,
+                s_key,
+                s_imp,
+                s_pt,
+                s_nrm,
+                i,
+                surface[s],
+                face - face_base[s],
+                (-jscale[i] * dx, -jscale[i] * dy, -jscale[i] * dz),
+                (wqx, wqy, wqz),
+                (wnx, wny, wnz),
+            )
         xp[i, 0] = px
         xp[i, 1] = py
         xp[i, 2] = pz
@@ -310,8 +434,7 @@ def count_contacts(slots: ContactSlots) -> int:
 
 
 @njit(cache=True)
-def compact_contacts(slots: ContactSlots, cells: np.ndarray, keys: np.ndarray,
-                     vec: np.ndarray) -> None:
+def compact_contacts(slots: ContactSlots, cells: np.ndarray, keys: np.ndarray, vec: np.ndarray) -> None:
     """Flatten the non-empty slots: keys (M,3) int64 = surface, face, LP cell of the particle;
     vec (M,9) = impulse, point, normal. Resets the slots for the next step."""
     m = 0
@@ -354,7 +477,7 @@ WALL_CONTACT_HIGH = 0.95
 def wall_table(h: float) -> np.ndarray:
     """(WALL_TABLE_SIZE, 5): A, C, T_n, T_t, J of the Wendland C2 kernel of support h at d = k h /
     (WALL_TABLE_SIZE - 1); by quadrature of the plane integrals (half-space = planes z >= d)."""
-    from sim.sph.kernels import wendland_constants
+    from tsim.sim.sph.kernels import wendland_constants
 
     c_w, _ = wendland_constants(h)
     r = np.linspace(0.0, h, 4097)
@@ -375,8 +498,7 @@ def wall_table(h: float) -> np.ndarray:
     tt = 0.5 * (k_ - tn)
     j_ = -2.0 * np.pi * tail(w)  # integral of F = W'/r over the half-space
     d = np.linspace(0.0, h, WALL_TABLE_SIZE)
-    return np.ascontiguousarray(np.stack([np.interp(d, r, f) for f in (a_, c_, tn, tt, j_)],
-                                         axis=1))
+    return np.ascontiguousarray(np.stack([np.interp(d, r, f) for f in (a_, c_, tn, tt, j_)], axis=1))
 
 
 @njit(cache=True, fastmath=True, inline="always")
@@ -388,14 +510,45 @@ def _wall_lookup(table, d: float, h: float):
         return 0.0, 0.0, 0.0, 0.0, 0.0
     f = u - k
     g = 1.0 - f
-    return (g * table[k, 0] + f * table[k + 1, 0], g * table[k, 1] + f * table[k + 1, 1],
-            g * table[k, 2] + f * table[k + 1, 2], g * table[k, 3] + f * table[k + 1, 3],
-            g * table[k, 4] + f * table[k + 1, 4])
+    return (
+        g * table[k, 0] + f * table[k + 1, 0],
+        g * table[k, 1] + f * table[k + 1, 1],
+        g * table[k, 2] + f * table[k + 1, 2],
+        g * table[k, 3] + f * table[k + 1, 3],
+        g * table[k, 4] + f * table[k + 1, 4],
+    )
 
 
 @njit(cache=True, parallel=True, fastmath=True)
-def _wall_terms(x, v, m, rho, p, wlo, whi, wsurf, wclosed, table, h, gap, gx, gy, gz, nu, dt, drho,
-                a, conc, grad_conc, fluid_conc, s_count, s_key, s_imp, s_pt, s_nrm):
+def _wall_terms(
+    x,
+    v,
+    m,
+    rho,
+    p,
+    wlo,
+    whi,
+    wsurf,
+    wclosed,
+    table,
+    h,
+    gap,
+    gx,
+    gy,
+    gz,
+    nu,
+    dt,
+    drho,
+    a,
+    conc,
+    grad_conc,
+    fluid_conc,
+    s_count,
+    s_key,
+    s_imp,
+    s_pt,
+    s_nrm,
+):
     gated = fluid_conc.shape[0] > 0
     for i in prange(x.shape[0]):
         # the mirror stands in for water only where the water reaches the wall: the particle's own
@@ -457,19 +610,53 @@ def _wall_terms(x, v, m, rho, p, wlo, whi, wsurf, wclosed, table, h, gap, gx, gy
                 jm = -m[i] * dt  # the wall takes the opposite impulse
                 nrm = (sgn if ax == 0 else 0.0, sgn if ax == 1 else 0.0, sgn if ax == 2 else 0.0)
                 q = (x[i, 0] - d * nrm[0], x[i, 1] - d * nrm[1], x[i, 2] - d * nrm[2])
-                _add_slot(s_count, s_key, s_imp, s_pt, s_nrm, i, wsurf, face,
-                          (jm * fx, jm * fy, jm * fz), q, nrm)
+                _add_slot(
+                    s_count, s_key, s_imp, s_pt, s_nrm, i, wsurf, face, (jm * fx, jm * fy, jm * fz), q, nrm
+                )
 
 
-def wall_density_rate(x: np.ndarray, v: np.ndarray, rho: np.ndarray, walls: Walls, h: float,
-                      fluid_conc: np.ndarray, drho: np.ndarray, slots: ContactSlots) -> None:
+def wall_density_rate(
+    x: np.ndarray,
+    v: np.ndarray,
+    rho: np.ndarray,
+    walls: Walls,
+    h: float,
+    fluid_conc: np.ndarray,
+    drho: np.ndarray,
+    slots: ContactSlots,
+) -> None:
     """drho = the continuity equation's share of the closed walls within h (mirrored velocity)."""
     drho[:] = 0.0
     z = np.zeros((0, 3))
-    _wall_terms(x, v, rho, rho, rho, walls.lo, walls.hi, walls.surface, walls.closed, walls.table,
-                h, walls.gap, 0.0, 0.0, 0.0, 0.0, 0.0, drho, z, z[:, 0], z, fluid_conc, slots.count,
-                slots.key,
-                slots.impulse, slots.point, slots.normal)
+    _wall_terms(
+        x,
+        v,
+        rho,
+        rho,
+        rho,
+        walls.lo,
+        walls.hi,
+        walls.surface,
+        walls.closed,
+        walls.table,
+        h,
+        walls.gap,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        drho,
+        z,
+        z[:, 0],
+        z,
+        fluid_conc,
+        slots.count,
+        slots.key,
+        slots.impulse,
+        slots.point,
+        slots.normal,
+    )
 
 
 @njit(cache=True, parallel=True, fastmath=True)
@@ -501,24 +688,89 @@ def wall_normalisation(x: np.ndarray, walls: Walls, h: float, out: np.ndarray) -
     _wall_normalisation(x, walls.lo, walls.hi, walls.closed, walls.table, h, walls.gap, out)
 
 
-def wall_concentration(x: np.ndarray, walls: Walls, h: float, conc: np.ndarray,
-                       grad_conc: np.ndarray) -> None:
+def wall_concentration(
+    x: np.ndarray, walls: Walls, h: float, conc: np.ndarray, grad_conc: np.ndarray
+) -> None:
     """conc, grad_conc += the closed walls' share of the particle concentration and its gradient."""
     z = np.zeros((0, 3))
     e = empty_slots(0)
-    _wall_terms(x, x, z[:, 0], z[:, 0], z[:, 0], walls.lo, walls.hi, walls.surface, walls.closed,
-                walls.table, h, walls.gap, 0.0, 0.0, 0.0, 0.0, 0.0, z[:, 0], z, conc, grad_conc,
-                z[:, 0], e.count, e.key, e.impulse, e.point, e.normal)
+    _wall_terms(
+        x,
+        x,
+        z[:, 0],
+        z[:, 0],
+        z[:, 0],
+        walls.lo,
+        walls.hi,
+        walls.surface,
+        walls.closed,
+        walls.table,
+        h,
+        walls.gap,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        z[:, 0],
+        z,
+        conc,
+        grad_conc,
+        z[:, 0],
+        e.count,
+        e.key,
+        e.impulse,
+        e.point,
+        e.normal,
+    )
 
 
-def wall_pressure_force(x: np.ndarray, v: np.ndarray, m: np.ndarray, rho: np.ndarray,
-                        p: np.ndarray, walls: Walls, h: float, gravity, nu: float, dt: float,
-                        fluid_conc: np.ndarray, a: np.ndarray, slots: ContactSlots) -> None:
+def wall_pressure_force(
+    x: np.ndarray,
+    v: np.ndarray,
+    m: np.ndarray,
+    rho: np.ndarray,
+    p: np.ndarray,
+    walls: Walls,
+    h: float,
+    gravity,
+    nu: float,
+    dt: float,
+    fluid_conc: np.ndarray,
+    a: np.ndarray,
+    slots: ContactSlots,
+) -> None:
     """a += the force of the closed walls within h on every particle: the pressure of the
     half-space behind them (the integrals above) and its viscosity against the particle's
     velocity along the wall (no-slip); the wall's opposite impulse over the step, -m a_wall dt,
     is logged in slots."""
     z = np.zeros((0, 3))
-    _wall_terms(x, v, m, rho, p, walls.lo, walls.hi, walls.surface, walls.closed, walls.table, h,
-                walls.gap, gravity[0], gravity[1], gravity[2], nu, dt, z[:, 0], a, z[:, 0], z, fluid_conc,
-                slots.count, slots.key, slots.impulse, slots.point, slots.normal)
+    _wall_terms(
+        x,
+        v,
+        m,
+        rho,
+        p,
+        walls.lo,
+        walls.hi,
+        walls.surface,
+        walls.closed,
+        walls.table,
+        h,
+        walls.gap,
+        gravity[0],
+        gravity[1],
+        gravity[2],
+        nu,
+        dt,
+        z[:, 0],
+        a,
+        z[:, 0],
+        z,
+        fluid_conc,
+        slots.count,
+        slots.key,
+        slots.impulse,
+        slots.point,
+        slots.normal,
+    )

@@ -4,13 +4,22 @@ for reconstructing the free surface as an isosurface (paper section 3.2)."""
 import numpy as np
 from numba import njit, prange
 
-from sim.sph.kernels import w_poly6
+from tsim.sim.sph.kernels import w_poly6
 
 
 @njit(cache=True, parallel=True, fastmath=True)
-def colour_field(x: np.ndarray, rho: np.ndarray, m: np.ndarray, cell_start: np.ndarray,
-                 dims: np.ndarray, origin: np.ndarray, cell: float, h: float, c_poly6: float,
-                 out: np.ndarray) -> None:
+def colour_field(
+    x: np.ndarray,
+    rho: np.ndarray,
+    m: np.ndarray,
+    cell_start: np.ndarray,
+    dims: np.ndarray,
+    origin: np.ndarray,
+    cell: float,
+    h: float,
+    c_poly6: float,
+    out: np.ndarray,
+) -> None:
     """c(node) = sum_j (m_j / rho_j) W_poly6(node - x_j), eq. (1) with A = 1.
 
     x, rho, m are the particles in LP-grid order (cell_start of the grid of cell size `cell`).

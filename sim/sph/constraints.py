@@ -6,8 +6,9 @@ from numba import njit, prange
 
 
 @njit(cache=True, parallel=True, fastmath=True)
-def project_pairs(xp: np.ndarray, nbr: np.ndarray, nbr_count: np.ndarray, d: float,
-                  omega: float, corr: np.ndarray) -> int:
+def project_pairs(
+    xp: np.ndarray, nbr: np.ndarray, nbr_count: np.ndarray, d: float, omega: float, corr: np.ndarray
+) -> int:
     """One Jacobi pass of the pair constraint |x_i - x_j| >= d on predicted positions xp.
 
     Each violated pair is corrected symmetrically: both particles (equal masses) move by half of
@@ -57,8 +58,7 @@ def add_rows(xp: np.ndarray, corr: np.ndarray) -> None:
 
 
 @njit(cache=True, parallel=True, fastmath=True)
-def velocity_from_positions(x_old: np.ndarray, x_new: np.ndarray, inv_dt: float,
-                            v: np.ndarray) -> None:
+def velocity_from_positions(x_old: np.ndarray, x_new: np.ndarray, inv_dt: float, v: np.ndarray) -> None:
     """Position-based velocity update v = (x_new - x_old)/dt: every constraint correction becomes
     the momentum change that produced it (Macklin & Mueller 2013, Alg. 1)."""
     for i in prange(x_old.shape[0]):

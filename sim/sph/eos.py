@@ -43,8 +43,7 @@ def pressure(rho: float, eos: int, rho0: float, stiffness: float, gamma: float) 
 
 
 @njit(cache=True, parallel=True)
-def apply_eos(rho: np.ndarray, p: np.ndarray, eos: int, rho0: float, stiffness: float,
-              gamma: float) -> None:
+def apply_eos(rho: np.ndarray, p: np.ndarray, eos: int, rho0: float, stiffness: float, gamma: float) -> None:
     """Fill p (N,) from rho (N,) with the chosen equation of state."""
     for i in prange(rho.shape[0]):
         p[i] = pressure(rho[i], eos, rho0, stiffness, gamma)

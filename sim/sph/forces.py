@@ -16,8 +16,8 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit, prange
 
-from sim.sph.eos import pressure
-from sim.sph.kernels import (
+from tsim.sim.sph.eos import pressure
+from tsim.sim.sph.kernels import (
     grad_w_spiky_scalar,
     grad_w_wendland_scalar,
     lap_w_viscosity,
@@ -64,9 +64,16 @@ class SPHConstants(NamedTuple):
 
 
 @njit(cache=True, parallel=True, fastmath=True)
-def density_pressure(x: np.ndarray, m: np.ndarray, nbr: np.ndarray, nbr_count: np.ndarray,
-                     k: SPHConstants, rho: np.ndarray, p: np.ndarray) -> None:
-    """"paper": density by eq. (1) with the poly6 kernel (eq. 7) into rho (N,), then pressure by
+def density_pressure(
+    x: np.ndarray,
+    m: np.ndarray,
+    nbr: np.ndarray,
+    nbr_count: np.ndarray,
+    k: SPHConstants,
+    rho: np.ndarray,
+    p: np.ndarray,
+) -> None:
+    """ "paper": density by eq. (1) with the poly6 kernel (eq. 7) into rho (N,), then pressure by
     eq. (10) or (11) into p (N,). (Arrays are passed one by one: numba's parallel backend copies
     arrays packed in a tuple, so writes through a tuple would be lost.)"""
     h2 = k.h * k.h
@@ -86,10 +93,18 @@ def density_pressure(x: np.ndarray, m: np.ndarray, nbr: np.ndarray, nbr_count: n
 
 
 @njit(cache=True, parallel=True, fastmath=True)
-def accelerations(x: np.ndarray, v: np.ndarray, m: np.ndarray, rho: np.ndarray, p: np.ndarray,
-                  nbr: np.ndarray, nbr_count: np.ndarray, k: SPHConstants,
-                  a: np.ndarray) -> None:
-    """"paper": acceleration of every particle, symmetric pressure force, viscosity and gravity.
+def accelerations(
+    x: np.ndarray,
+    v: np.ndarray,
+    m: np.ndarray,
+    rho: np.ndarray,
+    p: np.ndarray,
+    nbr: np.ndarray,
+    nbr_count: np.ndarray,
+    k: SPHConstants,
+    a: np.ndarray,
+) -> None:
+    """ "paper": acceleration of every particle, symmetric pressure force, viscosity and gravity.
 
     Pressure, eq. (3) with the spiky gradient (eq. 8):
         a_i = -sum_j m_j (p_i/rho_i^2 + p_j/rho_j^2) grad W_spiky(x_i - x_j)
@@ -127,10 +142,20 @@ def accelerations(x: np.ndarray, v: np.ndarray, m: np.ndarray, rho: np.ndarray, 
 
 
 @njit(cache=True, parallel=True, fastmath=True)
-def density_rate(x: np.ndarray, v: np.ndarray, m: np.ndarray, rho: np.ndarray, nbr: np.ndarray,
-                 nbr_count: np.ndarray, k: SPHConstants, wall_part: np.ndarray, drho: np.ndarray,
-                 corr: np.ndarray, conc: np.ndarray) -> None:
-    """"wendland", one pass: the density rate drho (N,), the kernel gradient correction corr
+def density_rate(
+    x: np.ndarray,
+    v: np.ndarray,
+    m: np.ndarray,
+    rho: np.ndarray,
+    nbr: np.ndarray,
+    nbr_count: np.ndarray,
+    k: SPHConstants,
+    wall_part: np.ndarray,
+    drho: np.ndarray,
+    corr: np.ndarray,
+    conc: np.ndarray,
+) -> None:
+    """ "wendland", one pass: the density rate drho (N,), the kernel gradient correction corr
     (N,6) and the particle concentration conc (N,) of every particle.
 
     With grad_i W_ij = F(r) x_ij (Wendland C2, F <= 0), x_ij = x_i - x_j, v_ij = v_i - v_j:
@@ -215,16 +240,25 @@ def density_rate(x: np.ndarray, v: np.ndarray, m: np.ndarray, rho: np.ndarray, n
 
 
 @njit(cache=True, parallel=True, fastmath=True)
-def wendland_accelerations(x: np.ndarray, v: np.ndarray, m: np.ndarray, rho: np.ndarray,
-                           p: np.ndarray, nbr: np.ndarray, nbr_count: np.ndarray, k: SPHConstants,
-                           corr: np.ndarray, a: np.ndarray) -> None:
-    """"wendland": acceleration a (N,3) of every particle, with grad_i W_ij = F(r) x_ij:
-      pressure, eq. (3):   a_i = -sum_j m_j (p_i/rho_i^2 + p_j/rho_j^2) F x_ij
-      viscosity (Morris et al. 1997, the Laplacian of eq. 4 without a second kernel derivative):
-                           a_i += sum_j m_j 4 nu / (rho_i + rho_j) F r^2 / (r^2 + eta^2) v_ij
-      and gravity. The pressure term's gradient is corrected by (L_i + L_j)/2 (density_rate):
-      symmetric in (i, j), so the pair terms stay antisymmetric once multiplied by m_i and total
-      momentum is conserved to round-off.
+def wendland_accelerations(
+    x: np.ndarray,
+    v: np.ndarray,
+    m: np.ndarray,
+    rho: np.ndarray,
+    p: np.ndarray,
+    nbr: np.ndarray,
+    nbr_count: np.ndarray,
+    k: SPHConstants,
+    corr: np.ndarray,
+    a: np.ndarray,
+) -> None:
+    """ "wendland": acceleration a (N,3) of every particle, with grad_i W_ij = F(r) x_ij:
+    pressure, eq. (3):   a_i = -sum_j m_j (p_i/rho_i^2 + p_j/rho_j^2) F x_ij
+    viscosity (Morris et al. 1997, the Laplacian of eq. 4 without a second kernel derivative):
+                         a_i += sum_j m_j 4 nu / (rho_i + rho_j) F r^2 / (r^2 + eta^2) v_ij
+    and gravity. The pressure term's gradient is corrected by (L_i + L_j)/2 (density_rate):
+    symmetric in (i, j), so the pair terms stay antisymmetric once multiplied by m_i and total
+    momentum is conserved to round-off.
     """
     h = k.h
     cw = k.c_wendland_grad
@@ -262,9 +296,16 @@ def wendland_accelerations(x: np.ndarray, v: np.ndarray, m: np.ndarray, rho: np.
 
 
 @njit(cache=True, parallel=True, fastmath=True)
-def concentration(x: np.ndarray, m: np.ndarray, rho: np.ndarray, nbr: np.ndarray,
-                  nbr_count: np.ndarray, k: SPHConstants, conc: np.ndarray,
-                  grad_conc: np.ndarray) -> None:
+def concentration(
+    x: np.ndarray,
+    m: np.ndarray,
+    rho: np.ndarray,
+    nbr: np.ndarray,
+    nbr_count: np.ndarray,
+    k: SPHConstants,
+    conc: np.ndarray,
+    grad_conc: np.ndarray,
+) -> None:
     """The particle concentration C_i and its gradient alone (as wendland_accelerations has them)."""
     h = k.h
     cw = k.c_wendland_grad
@@ -294,8 +335,9 @@ def concentration(x: np.ndarray, m: np.ndarray, rho: np.ndarray, nbr: np.ndarray
 
 
 @njit(cache=True, parallel=True, fastmath=True)
-def shift_particles(x: np.ndarray, conc: np.ndarray, grad_conc: np.ndarray, coefficient: float,
-                    limit: float) -> None:
+def shift_particles(
+    x: np.ndarray, conc: np.ndarray, grad_conc: np.ndarray, coefficient: float, limit: float
+) -> None:
     """Particle shifting (Lind et al. 2012; the delta+-SPH of Sun et al. 2017): each particle moves
     down its concentration gradient, dx = -coefficient grad C (coefficient = beta h^2), at most
     `limit`, so that the particles keep an even spacing instead of pairing into a glass. Near the
@@ -329,9 +371,8 @@ def shift_particles(x: np.ndarray, conc: np.ndarray, grad_conc: np.ndarray, coef
 
 
 @njit(cache=True, parallel=True, fastmath=True)
-def integrate_density(rho: np.ndarray, drho: np.ndarray, dt: float, k: SPHConstants,
-                      p: np.ndarray) -> None:
-    """"wendland": rho += dt drho, then the pressure by eq. (10) or (11)."""
+def integrate_density(rho: np.ndarray, drho: np.ndarray, dt: float, k: SPHConstants, p: np.ndarray) -> None:
+    """ "wendland": rho += dt drho, then the pressure by eq. (10) or (11)."""
     for i in prange(rho.shape[0]):
         r = rho[i] + dt * drho[i]
         rho[i] = r

@@ -38,8 +38,9 @@ class GridSpec:
 
 
 @njit(cache=True, parallel=True)
-def bin_particles(x: np.ndarray, origin: np.ndarray, cell: float, dims: np.ndarray,
-                  out_cell: np.ndarray) -> None:
+def bin_particles(
+    x: np.ndarray, origin: np.ndarray, cell: float, dims: np.ndarray, out_cell: np.ndarray
+) -> None:
     """Linear cell index of every particle (x fastest); clamped into the interior cells."""
     inv = 1.0 / cell
     nx, ny, nz = dims[0], dims[1], dims[2]
@@ -85,8 +86,15 @@ def gather(src: np.ndarray, order: np.ndarray, dst: np.ndarray) -> None:
 
 
 @njit(cache=True, parallel=True, fastmath=True)
-def build_neighbours(x: np.ndarray, cell: np.ndarray, cell_start: np.ndarray, dims: np.ndarray,
-                     h: float, nbr: np.ndarray, nbr_count: np.ndarray) -> int:
+def build_neighbours(
+    x: np.ndarray,
+    cell: np.ndarray,
+    cell_start: np.ndarray,
+    dims: np.ndarray,
+    h: float,
+    nbr: np.ndarray,
+    nbr_count: np.ndarray,
+) -> int:
     """Neighbour list of every particle (all j != i with |x_i - x_j| < h) from the sorted arrays.
 
     nbr is (N, K): a particle with K or more neighbours still has its count recorded in
