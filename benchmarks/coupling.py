@@ -4,7 +4,7 @@ import argparse
 import time
 
 from tsim.sim.scene import Scene, parse_scene
-from tsim.sim.solver import make_simulation
+from tsim.sim.solver import Simulation
 
 
 def tank(coupling: str, spacing: float) -> Scene:
@@ -23,7 +23,7 @@ def seconds_per_step(
     coupling: str, spacing: float, warmup: int, steps: int, threads: int
 ) -> tuple[int, float, dict[str, float]]:
     """(particles, wall seconds per step, seconds per step by phase) after `warmup` steps."""
-    with make_simulation(tank(coupling, spacing), threads=threads) as sim:
+    with Simulation(tank(coupling, spacing), threads=threads) as sim:
         for _ in range(warmup):  # numba loads its cached kernels; Bullet builds its contacts
             sim.step()
         sim.phase_seconds.clear()

@@ -87,7 +87,7 @@ def main() -> int:
     x0 = sim.state.x.copy()
     n = x0.shape[0]
     g, h, k = sim.grid, sim.params.h, sim.constants
-    kcap = sim._nbr.shape[1]
+    kcap = sim.lp.capacity
     rho, p = np.zeros(n), np.zeros(n)
     order = np.zeros(n, dtype=np.int64)
     cells = np.zeros(n, dtype=np.int64)

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from tsim.sim.scene import SceneError, load_scene, parse_scene, scene_to_dict
-from tsim.sim.solver import make_simulation
+from tsim.sim.solver import Simulation
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -40,14 +40,14 @@ def scene_at(base, spacing: float):
 
 def particle_count(scene) -> int:
     """Particles the scene's set-up places (water volumes less what lies inside solids)."""
-    sim = make_simulation(scene, threads=1)
+    sim = Simulation(scene, threads=1)
     n = sim.state.n
     sim.close()
     return n
 
 
 def time_frames(scene, frames: int, threads: int | None) -> dict:
-    sim = make_simulation(scene, threads=threads)
+    sim = Simulation(scene, threads=threads)
     n0 = sim.state.n
     frame_walls, steps = [], []
     it = sim.frames(max_frames=frames + 1)

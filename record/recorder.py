@@ -27,7 +27,7 @@ from tqdm import tqdm
 
 from tsim.record.mcap_writer import RunWriter
 from tsim.sim.scene import Scene, load_scene
-from tsim.sim.solver import SimulationBlowup, make_simulation
+from tsim.sim.solver import Simulation, SimulationBlowup
 from tsim.sim.state import Frame
 
 RerunMode = Literal["off", "save", "spawn", "serve"]
@@ -169,7 +169,7 @@ def record(
     out = Path(out)
     rrd_path = out.with_suffix(".rrd") if rerun == "save" else None
     t0 = time.perf_counter()
-    sim = make_simulation(scene, threads=threads)
+    sim = Simulation(scene, threads=threads)
     total = sim.n_frames if frames is None else min(sim.n_frames, frames)
     status, message, signum = "complete", "", None
     writer = logger = bar = last = None

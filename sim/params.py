@@ -37,8 +37,9 @@ class Derived:
     h: float  # SPH support radius, m
     mass: float  # nominal particle mass rho0 * 4 sqrt(2) r^3 (HCP volume per particle), kg; each
     # particle's own mass is rho0 times the volume it fills at the start (Simulation.state.m)
-    # "paper": nominal mass in the density sum, calibrated so the rest lattice has rho0, kg
-    mass_density: float
+    # "paper": the mass the density sum of eq. (1) takes, calibrated so that the rest lattice
+    # sums to rho0 (a mass, kg)
+    summation_mass: float
     rho0: float  # rest density, kg/m^3
     lattice_neighbours: int  # neighbours within h on the HCP lattice
     v_max: float  # largest speed from the initial potential and kinetic energy, m/s
@@ -49,10 +50,13 @@ class Derived:
     dt_cfl: float  # eq. (6): C r / v_max, s
     dt_acoustic: float  # C_ac h / c0, s
     dt_viscous: float  # C_nu h^2 / nu, s
-    dt: float  # the time step: the smallest of the three, s
+    dt_max: float  # the longest stable step: the smallest of the three, s
+    frame_interval: float  # simulated time between output frames, 1 / run.fps, s
+    steps_per_frame: int  # equal steps a frame: ceil(frame_interval / dt_max)
+    dt: float  # the time step the run takes, fluid and Bullet alike: frame_interval / steps_per_frame, s
     contact_distance: float  # pair constraint distance, m
     wall_distance: float  # particle centre to solid surface distance, m (= r)
-    runaway_speed: float  # speed that stops the run as a blow-up, m/s
+    runaway_speed: float  # speed that stops the run as a blow-up (0.9 h per dt_max), m/s
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -95,7 +99,7 @@ def derive(scene: Scene, *, lowest_z: float) -> Derived:
     h, count = support_radius(r, f.neighbours)
     rho0 = f.density
     mass = rho0 * HCP_VOLUME_PER_PARTICLE * r**3
-    mass_density = rho0 / lattice_kernel_sum(r, h)
+    summation_mass = rho0 / lattice_kernel_sum(r, h)
     g = float(np.linalg.norm(scene.gravity))
     top = max(w.max[2] for w in scene.water)
     speed0 = max(float(np.linalg.norm(w.velocity)) for w in scene.water)
@@ -111,14 +115,17 @@ def derive(scene: Scene, *, lowest_z: float) -> Derived:
     dt_cfl = f.courant * r / v_max
     dt_acoustic = ACOUSTIC_COURANT * h / c0
     dt_viscous = VISCOUS_COURANT * h * h / nu if nu > 0 else math.inf
-    dt = min(dt_cfl, dt_acoustic, dt_viscous)
+    dt_max = min(dt_cfl, dt_acoustic, dt_viscous)
+    # frames every 1/fps, each an integer number of equal steps no longer than dt_max
+    frame_interval = 1.0 / scene.run.fps
+    steps_per_frame = max(1, math.ceil(frame_interval / dt_max - 1e-9))
     # delta-SPH: 2 delta h_s c0 with h_s = h/2 the Wendland smoothing length (Molteni & Colagrossi)
     diffusion = f.density_diffusion * h * c0 if f.kernel == "wendland" else 0.0
     return Derived(
         r=r,
         h=h,
         mass=mass,
-        mass_density=mass_density,
+        summation_mass=summation_mass,
         rho0=rho0,
         lattice_neighbours=count,
         v_max=v_max,
@@ -129,8 +136,11 @@ def derive(scene: Scene, *, lowest_z: float) -> Derived:
         dt_cfl=dt_cfl,
         dt_acoustic=dt_acoustic,
         dt_viscous=dt_viscous,
-        dt=dt,
+        dt_max=dt_max,
+        frame_interval=frame_interval,
+        steps_per_frame=steps_per_frame,
+        dt=frame_interval / steps_per_frame,
         contact_distance=PAIR_CONTACT_FRACTION[f.kernel] * f.spacing,
         wall_distance=r,
-        runaway_speed=RUNAWAY_FRACTION_OF_H * h / dt,
+        runaway_speed=RUNAWAY_FRACTION_OF_H * h / dt_max,
     )

@@ -38,10 +38,23 @@ def _quiet_stdout():
         os.close(devnull)
 
 
-with _quiet_stdout():
-    import pybullet as p
+# pybullet, imported by the first RigidWorld (pybullet() below) with its banner silenced: importing
+# this module changes no file descriptor
+p = None
 
-__all__ = ["COLLISION_MARGIN", "RigidContacts", "RigidWorld"]
+
+def pybullet():
+    """The pybullet module, imported on first use with its start-up banner kept off stdout."""
+    global p
+    if p is None:
+        with _quiet_stdout():
+            import pybullet
+
+        p = pybullet
+    return p
+
+
+__all__ = ["COLLISION_MARGIN", "ContactPoints", "RigidContacts", "RigidWorld", "contact_points", "pybullet"]
 
 # Bullet collision margin (m) for triangle meshes and convex hulls. Bullet pads these shapes by
 # the margin (default 1 mm here, which would leave a hull resting ~2 mm above a mesh floor);
@@ -92,6 +105,50 @@ class _Body:
     inertia_principal: np.ndarray  # (3,) principal moments about the COM, kg m^2
     principal_axes: np.ndarray  # (3,3) columns = principal axes in the body frame, det +1
     surface: trimesh.Trimesh  # body-frame mesh (vertices relative to the COM)
+
+
+@dataclass(frozen=True)
+class ContactPoints:
+    """pybullet's getContactPoints() of the last step, decoded once: one row a contact point, in
+    Bullet's own (A, B) order (a query filtered by body swaps A and B and flips the normal but
+    not the friction directions, measured with pybullet 3.2.7, so only the unfiltered one is
+    decoded)."""
+
+    uid_a: np.ndarray  # (K,) int64 Bullet uid of body A
+    uid_b: np.ndarray  # (K,) int64 Bullet uid of body B
+    position_a: np.ndarray  # (K,3) contact point on A, world, m
+    position_b: np.ndarray  # (K,3) contact point on B, world, m
+    normal: np.ndarray  # (K,3) unit contactNormalOnB, from B to A
+    impulse: np.ndarray  # (K,3) impulse on A over the step, N s
+    active: np.ndarray  # (K,) bool: a normal or friction force acted
+
+    @property
+    def n(self) -> int:
+        return int(self.uid_a.shape[0])
+
+
+def contact_points(client: int, dt: float) -> ContactPoints:
+    """Decode the contact points of the last step of Bullet client `client` (step dt, s).
+
+    pybullet reports forces = applied impulse / dt: the impulse on A is dt (f_n n + f_1 d_1 +
+    f_2 d_2), n = contactNormalOnB, d_1 and d_2 the lateral friction directions (tuple fields
+    1, 2 the uids, 5, 6 the points on A and B, 7 n, 9 f_n, 10 f_1, 11 d_1, 12 f_2, 13 d_2)."""
+    cs = p.getContactPoints(physicsClientId=client)
+    k = len(cs)
+    if k == 0:
+        z = np.zeros((0, 3))
+        zi = np.zeros(0, dtype=np.int64)
+        return ContactPoints(zi, zi, z, z, z, z, np.zeros(0, dtype=bool))
+    uid = np.array([(c[1], c[2]) for c in cs], dtype=np.int64)
+    pos_a = np.array([c[5] for c in cs], dtype=np.float64)
+    pos_b = np.array([c[6] for c in cs], dtype=np.float64)
+    n = np.array([c[7] for c in cs], dtype=np.float64)
+    f = np.array([(c[9], c[10], c[12]) for c in cs], dtype=np.float64)
+    d1 = np.array([c[11] for c in cs], dtype=np.float64)
+    d2 = np.array([c[13] for c in cs], dtype=np.float64)
+    j = dt * (f[:, 0:1] * n + f[:, 1:2] * d1 + f[:, 2:3] * d2)
+    active = np.any(f != 0.0, axis=1)
+    return ContactPoints(uid[:, 0], uid[:, 1], pos_a, pos_b, n, j, active)
 
 
 def _quat_from_matrix(r: np.ndarray) -> np.ndarray:
@@ -148,6 +205,7 @@ class RigidWorld:
             msg = f"rigid time step must be positive and finite, got {dt}"
             raise ValueError(msg)
         self.dt = dt
+        pybullet()
         with _quiet_stdout():
             self._cid = p.connect(p.DIRECT)
         if self._cid < 0:
@@ -495,25 +553,23 @@ class RigidWorld:
         f_2 d_2) with n = contactNormalOnB and d_1, d_2 the lateral friction directions.
         """
         dynamic = {b.uid for b in self._bodies}
+        cp = contact_points(self._client(), self.dt)
+        keep = [k for k in range(cp.n) if cp.uid_a[k] in dynamic or cp.uid_b[k] in dynamic]
         names_a, names_b, pos, nrm, imp = [], [], [], [], []
-        for c in p.getContactPoints(physicsClientId=self._client()):
-            uid_a, uid_b = c[1], c[2]
-            if uid_a not in dynamic and uid_b not in dynamic:
-                continue
-            n = np.asarray(c[7], dtype=np.float64)
-            j = self.dt * (c[9] * n + c[10] * np.asarray(c[11], dtype=np.float64) + c[12] * np.asarray(c[13]))
+        for k in keep:
+            uid_a, uid_b = int(cp.uid_a[k]), int(cp.uid_b[k])
             if uid_a in dynamic:
                 names_a.append(self._names[uid_a])
                 names_b.append(self._names[uid_b])
-                pos.append(c[6])
-                nrm.append(n)
-                imp.append(j)
+                pos.append(cp.position_b[k])
+                nrm.append(cp.normal[k])
+                imp.append(cp.impulse[k])
             else:  # swap so that body a is the dynamic one
                 names_a.append(self._names[uid_b])
                 names_b.append(self._names[uid_a])
-                pos.append(c[5])
-                nrm.append(-n)
-                imp.append(-j)
+                pos.append(cp.position_a[k])
+                nrm.append(-cp.normal[k])
+                imp.append(-cp.impulse[k])
         return RigidContacts(
             body_a=tuple(names_a),
             body_b=tuple(names_b),

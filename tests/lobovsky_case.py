@@ -65,8 +65,9 @@ def run(spacing: float, kernel: str = "wendland", threads: int | None = None) ->
         w = (1 - q) ** 4 * (1 + 4 * q) * st.m[near] / st.rho[near]
         p_sph.append(float((w * st.p[near]).sum() / w.sum()) if w.sum() > 0 else 0.0)
         jx = 0.0  # this step's impulse records (the solver's per-step log, before aggregation)
-        if sim._frame_contacts and sim._frame_contacts[-1][2] == sim.time:
-            keys, vec, _ = sim._frame_contacts[-1]
+        last = sim.last_step_contacts
+        if last is not None and last[2] == sim.time:
+            keys, vec, _ = last
             on = (
                 (keys[:, 0] == walls)
                 & (keys[:, 1] == 1)
@@ -76,8 +77,8 @@ def run(spacing: float, kernel: str = "wendland", threads: int | None = None) ->
             jx = float(vec[on, 0].sum())
         p_wall.append(jx / (sim.dt * (2 * patch) ** 2))
         t_sph.append(sim.time)
-        if len(sim._frame_contacts) > 64:
-            sim._frame_contacts.clear()
+        if sim.step_count % 64 == 0:
+            sim.frame(outputs={"contacts"})  # hands the records over as a frame: they do not pile up
     wall = time.perf_counter() - t0
     sim.close()
     T = np.array(t_sph) * math.sqrt(G / H)

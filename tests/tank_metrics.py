@@ -103,14 +103,14 @@ def settle(scene: Scene, *, settled_after: float = 0.5, threads: int | None = No
         )
         bulk = to_wall >= 6.0
         near = to_wall < 2.0
-        sim._sort()
-        sim._neighbours()
+        sim.frame(outputs=())  # a frame sorts the particles by cell; then their neighbour list
+        sim.lp.build(sim.state.x, sim.params.h)
         xs = sim.state.x
         to_wall_s = (
             np.min(np.concatenate([xs[:, :2] - w.min[:2], w.max[:2] - xs[:, :2], xs[:, 2:3]], axis=1), axis=1)
             / s
         )
-        nb = float(np.mean(sim._nbr_count[(to_wall_s >= 6.0) & (xs[:, 2] < depth - 3 * s)]))
+        nb = float(np.mean(sim.lp.count[(to_wall_s >= 6.0) & (xs[:, 2] < depth - 3 * s)]))
         return TankFigures(
             particles=sim.initial_particles,
             mass=mass,

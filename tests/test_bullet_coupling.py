@@ -7,9 +7,10 @@ import numpy as np
 import pytest
 
 import tsim.sim.bullet_coupling as bc
-from tsim.sim.bullet_coupling import BulletSimulation
+from tsim.sim.bullet_coupling import BulletSpheres
+from tsim.sim.coupling import ConstraintCoupling
 from tsim.sim.scene import SceneError, parse_scene
-from tsim.sim.solver import Simulation, make_simulation
+from tsim.sim.solver import Simulation
 
 G = 9.81
 DROP = 0.04  # m: the block's bottom starts this far above the floor
@@ -27,24 +28,22 @@ def _drop(coupling: str, *, spacing: float = 0.025, duration: float = 0.4):
     )
 
 
-def test_make_simulation_dispatches_on_coupling() -> None:
-    with make_simulation(_drop("constraints", spacing=0.05, duration=0.02), threads=1) as sim:
-        assert type(sim) is Simulation
-    with make_simulation(_drop("bullet", spacing=0.05, duration=0.02), threads=1) as sim:
-        assert isinstance(sim, BulletSimulation)
+def test_the_scene_chooses_the_coupling() -> None:
+    with Simulation(_drop("constraints", spacing=0.05, duration=0.02), threads=1) as sim:
+        assert type(sim.coupling) is ConstraintCoupling
+    with Simulation(_drop("bullet", spacing=0.05, duration=0.02), threads=1) as sim:
+        assert isinstance(sim.coupling, BulletSpheres)
         frames = list(sim.frames())
         assert len(frames) == sim.n_frames == 2
         assert np.array_equal(frames[-1].fluid.ids, np.arange(sim.initial_particles))
         assert sim.metadata()["scene"]["fluid"]["coupling"] == "bullet"
-    with pytest.raises(SceneError, match="fluid.coupling"):
-        Simulation(_drop("bullet", spacing=0.05))
 
 
 def test_refuses_more_particles_than_it_takes(monkeypatch) -> None:
     # the refusal itself, with a lower bound than MAX_BULLET_PARTICLES so that it is quick
     monkeypatch.setattr(bc, "MAX_BULLET_PARTICLES", 100)
     with pytest.raises(SceneError, match="fluid.coupling") as err:
-        BulletSimulation(_drop("bullet", spacing=0.04), threads=1)
+        Simulation(_drop("bullet", spacing=0.04), threads=1)
     # the message says how many particles the scene makes (more than the bound)
     said = re.search(r"(\d+) particles", str(err.value))
     assert said and int(said.group(1)) > 100
@@ -65,7 +64,7 @@ def test_logged_impulses_are_the_momentum_the_fluid_lost(monkeypatch) -> None:
             "water": [{"min": [0.1, 0, 0], "max": [0.3, 0.2, 0.1], "velocity": [1.0, -0.5, 0.0]}],
         }
     )
-    with make_simulation(scene, threads=1) as sim:
+    with Simulation(scene, threads=1) as sim:
         g = np.array(scene.gravity)
         frames = list(sim.frames())
     friction = 0.0
@@ -84,7 +83,7 @@ def test_logged_impulses_are_the_momentum_the_fluid_lost(monkeypatch) -> None:
 def _floor_run(coupling: str) -> tuple[float, float, int, int]:
     """(floor impulse over the run, M g T, index of the first frame with floor contacts, the
     frame in which free fall brings the lowest particle down to r above the floor)."""
-    with make_simulation(_drop(coupling), threads=1) as sim:
+    with Simulation(_drop(coupling), threads=1) as sim:
         fall = float(sim.state.x[:, 2].min()) - sim.params.r
         landing = math.ceil(math.sqrt(2.0 * fall / G) / sim.frame_interval)
         walls = sim.surface_names.index("walls")

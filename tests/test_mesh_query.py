@@ -62,11 +62,10 @@ def assert_rows_close(actual: np.ndarray, desired: np.ndarray, tol) -> None:
 
 
 def pack_solids(surfaces: list, ids: list[int]) -> MeshSolids:
-    """The solver's packing of prepared surfaces into the boundary hot loop's table."""
-    # sim/solver.py's module-level packer; if the solver's refactor moves it, change this import
-    from tsim.sim.solver import _concat_surfaces
+    """The set-up's packing of prepared surfaces into the boundary hot loop's table."""
+    from tsim.sim.world import concat_surfaces
 
-    return _concat_surfaces(surfaces, ids)
+    return concat_surfaces(surfaces, ids)
 
 
 def world_aabbs(surfaces: list, rot: np.ndarray, pos: np.ndarray) -> np.ndarray:

@@ -1,4 +1,10 @@
-"""tsim: tsunami impact on an urban coastline, simulated and recorded."""
+"""tsim: tsunami impact on an urban coastline, simulated and recorded.
+
+One installed package with three layers, each in its own folder of the source tree:
+tsim.sim (sim/: the physics), tsim.record (record/: runs a scene into an MCAP recording and
+Rerun), tsim.analyze (analyze/: replays recordings); the command line is tsim.cli. Each layer
+imports only those before it; `tsim.__version__` is here, for all of them, without the CLI.
+"""
 
 import signal as _signal
 import sys as _sys

@@ -7,6 +7,7 @@ sec. 5.1.5) signed by angle-weighted pseudo-normals (Baerentzen & Aanaes 2005), 
 particle that has crossed the surface is pushed back out along the right side.
 """
 
+from enum import IntEnum
 from typing import NamedTuple
 
 import numpy as np
@@ -19,6 +20,32 @@ MAX_SLOTS = 3
 
 # Regions of a triangle returned by the closest-point query.
 FACE, VERT_A, VERT_B, VERT_C, EDGE_AB, EDGE_BC, EDGE_CA = range(7)
+
+
+class WallFace(IntEnum):
+    """The domain's wall faces, as the contact records number them (sim.scene.WALL_FACES names
+    them in this order); the top is always open."""
+
+    X_MINUS = 0
+    X_PLUS = 1
+    Y_MINUS = 2
+    Y_PLUS = 3
+    FLOOR = 4
+
+
+N_WALL_FACES = len(WallFace)
+
+
+@njit(cache=True, inline="always")
+def _face_axis(face: int) -> int:
+    """The axis a wall face is normal to: x for 0, 1; y for 2, 3; z for the floor."""
+    return 2 if face == WallFace.FLOOR else face // 2
+
+
+@njit(cache=True, inline="always")
+def _is_lower(face: int) -> bool:
+    """Whether a wall face bounds the domain from below on its axis (x-, y-, floor)."""
+    return face == WallFace.FLOOR or face % 2 == 0
 
 
 class Walls(NamedTuple):
@@ -314,11 +341,11 @@ def _project_solids(
         px, py, pz = xp[i, 0], xp[i, 1], xp[i, 2]
         if has_walls:
             # x and y side walls and the floor (those that are closed); the top is open
-            for face in range(5):
+            for face in range(N_WALL_FACES):
                 if not wclosed[face]:
                     continue
-                ax = face // 2 if face < 4 else 2
-                if face == 4 or face % 2 == 0:
+                ax = _face_axis(face)
+                if _is_lower(face):
                     bound = wlo[ax] + r
                     pen = bound - xp[i, ax]
                     sgn = 1.0
@@ -557,19 +584,19 @@ def _wall_terms(
         gate = 1.0
         if gated:
             c = fluid_conc[i]
-            for face in range(5):
+            for face in range(N_WALL_FACES):
                 if wclosed[face]:
-                    ax = face // 2 if face < 4 else 2
-                    d = x[i, ax] - wlo[ax] if (face == 4 or face % 2 == 0) else whi[ax] - x[i, ax]
+                    ax = _face_axis(face)
+                    d = x[i, ax] - wlo[ax] if _is_lower(face) else whi[ax] - x[i, ax]
                     c += _wall_lookup(table, d - gap, h)[1]
             gate = min(max((c - WALL_CONTACT_LOW) / (WALL_CONTACT_HIGH - WALL_CONTACT_LOW), 0.0), 1.0)
             if gate == 0.0:
                 continue
-        for face in range(5):
+        for face in range(N_WALL_FACES):
             if not wclosed[face]:
                 continue
-            ax = face // 2 if face < 4 else 2
-            if face == 4 or face % 2 == 0:
+            ax = _face_axis(face)
+            if _is_lower(face):
                 d = x[i, ax] - wlo[ax]
                 sgn = 1.0
             else:
@@ -665,11 +692,11 @@ def _wall_normalisation(x, wlo, whi, wclosed, table, h, gap, out):
         out[i, 0] = 0.0
         out[i, 1] = 0.0
         out[i, 2] = 0.0
-        for face in range(5):
+        for face in range(N_WALL_FACES):
             if not wclosed[face]:
                 continue
-            ax = face // 2 if face < 4 else 2
-            d = x[i, ax] - wlo[ax] if (face == 4 or face % 2 == 0) else whi[ax] - x[i, ax]
+            ax = _face_axis(face)
+            d = x[i, ax] - wlo[ax] if _is_lower(face) else whi[ax] - x[i, ax]
             if d - gap >= h:
                 continue
             _, _, tn, _, _ = _wall_lookup(table, d - gap, h)

@@ -31,7 +31,7 @@ def pressure(rho: float, eos: int, rho0: float, stiffness: float, gamma: float) 
     The clamp keeps the under-sampled free surface from pulling (tensile instability); the
     geometric constraints hold the fluid together there instead (paper, section 3.2).
     """
-    if eos == 0:
+    if eos == EOS.IDEAL:
         return max(stiffness * (rho - rho0), 0.0)
     x = rho / rho0
     if gamma == 7.0:

@@ -52,7 +52,7 @@ class SPHConstants(NamedTuple):
     density_scale: float  # "paper": rho_i = density_scale sum_j m_j W_poly6 (rest lattice -> rho0)
     rho0: float  # rest density, kg/m^3
     c0: float  # numerical speed of sound, m/s
-    eos: int  # EOS enum value
+    eos: int  # the equation of state, an EOS (sim.sph.eos) as int
     stiffness: float  # k (ideal, m^2/s^2) or B (Tait, Pa)
     gamma: float  # Tait exponent
     nu: float  # kinematic viscosity (physical + artificial), m^2/s
@@ -69,15 +69,15 @@ def density_pressure(
     m: np.ndarray,
     nbr: np.ndarray,
     nbr_count: np.ndarray,
-    k: SPHConstants,
+    sph: SPHConstants,
     rho: np.ndarray,
     p: np.ndarray,
 ) -> None:
     """ "paper": density by eq. (1) with the poly6 kernel (eq. 7) into rho (N,), then pressure by
     eq. (10) or (11) into p (N,). (Arrays are passed one by one: numba's parallel backend copies
     arrays packed in a tuple, so writes through a tuple would be lost.)"""
-    h2 = k.h * k.h
-    w0 = w_poly6(0.0, h2, k.c_poly6)
+    h2 = sph.h * sph.h
+    w0 = w_poly6(0.0, h2, sph.c_poly6)
     for i in prange(x.shape[0]):
         xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
         s = m[i] * w0
@@ -86,10 +86,10 @@ def density_pressure(
             dx = xi - x[j, 0]
             dy = yi - x[j, 1]
             dz = zi - x[j, 2]
-            s += m[j] * w_poly6(dx * dx + dy * dy + dz * dz, h2, k.c_poly6)
-        r = k.density_scale * s
+            s += m[j] * w_poly6(dx * dx + dy * dy + dz * dz, h2, sph.c_poly6)
+        r = sph.density_scale * s
         rho[i] = r
-        p[i] = pressure(r, k.eos, k.rho0, k.stiffness, k.gamma)
+        p[i] = pressure(r, sph.eos, sph.rho0, sph.stiffness, sph.gamma)
 
 
 @njit(cache=True, parallel=True, fastmath=True)
@@ -101,7 +101,7 @@ def accelerations(
     p: np.ndarray,
     nbr: np.ndarray,
     nbr_count: np.ndarray,
-    k: SPHConstants,
+    sph: SPHConstants,
     a: np.ndarray,
 ) -> None:
     """ "paper": acceleration of every particle, symmetric pressure force, viscosity and gravity.
@@ -113,7 +113,7 @@ def accelerations(
         a_i += nu sum_j m_j (v_j - v_i) / ((rho_i + rho_j)/2) lap W_visc(|x_i - x_j|)
     Every term is antisymmetric in (i, j) once multiplied by m_i, so total momentum is conserved.
     """
-    h = k.h
+    h = sph.h
     for i in prange(x.shape[0]):
         xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
         vxi, vyi, vzi = v[i, 0], v[i, 1], v[i, 2]
@@ -129,16 +129,16 @@ def accelerations(
             dz = zi - x[j, 2]
             r = np.sqrt(dx * dx + dy * dy + dz * dz)
             # eq. (3): symmetric pressure term; grad W = g * (x_i - x_j)
-            g = grad_w_spiky_scalar(r, h, k.c_spiky_grad)
+            g = grad_w_spiky_scalar(r, h, sph.c_spiky_grad)
             fp = -m[j] * (pi_term + p[j] / (rho[j] * rho[j])) * g
             # eq. (4): viscosity with the pair's mean density
-            fv = k.nu * m[j] * lap_w_viscosity(r, h, k.c_visc_lap) * 2.0 / (rhoi + rho[j])
+            fv = sph.nu * m[j] * lap_w_viscosity(r, h, sph.c_visc_lap) * 2.0 / (rhoi + rho[j])
             ax += fp * dx + fv * (v[j, 0] - vxi)
             ay += fp * dy + fv * (v[j, 1] - vyi)
             az += fp * dz + fv * (v[j, 2] - vzi)
-        a[i, 0] = ax + k.gx
-        a[i, 1] = ay + k.gy
-        a[i, 2] = az + k.gz
+        a[i, 0] = ax + sph.gx
+        a[i, 1] = ay + sph.gy
+        a[i, 2] = az + sph.gz
 
 
 @njit(cache=True, parallel=True, fastmath=True)
@@ -149,7 +149,7 @@ def density_rate(
     rho: np.ndarray,
     nbr: np.ndarray,
     nbr_count: np.ndarray,
-    k: SPHConstants,
+    sph: SPHConstants,
     wall_part: np.ndarray,
     drho: np.ndarray,
     corr: np.ndarray,
@@ -177,10 +177,10 @@ def density_rate(
     surface: det < 0.5, or a diagonal term below 0.4) L_i = I: no correction where the estimate
     is not to be trusted. The concentration C_i = sum_j (m_j/rho_j) W_ij, self included.
     """
-    h = k.h
-    cw = k.c_wendland_grad
+    h = sph.h
+    cw = sph.c_wendland_grad
     c_w = -cw * h * h / 20.0
-    hydro = k.rho0 / (k.c0 * k.c0)
+    hydro = sph.rho0 / (sph.c0 * sph.c0)
     for i in prange(x.shape[0]):
         xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
         vxi, vyi, vzi = v[i, 0], v[i, 1], v[i, 2]
@@ -204,8 +204,8 @@ def density_rate(
             mj = m[j]
             rhoj = rho[j]
             div = (vxi - v[j, 0]) * dx + (vyi - v[j, 1]) * dy + (vzi - v[j, 2]) * dz
-            psi = (rhoj - rhoi) + hydro * (k.gx * dx + k.gy * dy + k.gz * dz)
-            dr += mj * f * (div - k.diffusion / rhoj * psi * r2 / (r2 + k.eta2))
+            psi = (rhoj - rhoi) + hydro * (sph.gx * dx + sph.gy * dy + sph.gz * dz)
+            dr += mj * f * (div - sph.diffusion / rhoj * psi * r2 / (r2 + sph.eta2))
             vj = mj / rhoj
             c += vj * w_wendland(r, h, c_w)
             fv = -vj * f
@@ -248,7 +248,7 @@ def wendland_accelerations(
     p: np.ndarray,
     nbr: np.ndarray,
     nbr_count: np.ndarray,
-    k: SPHConstants,
+    sph: SPHConstants,
     corr: np.ndarray,
     a: np.ndarray,
 ) -> None:
@@ -260,8 +260,8 @@ def wendland_accelerations(
     symmetric in (i, j), so the pair terms stay antisymmetric once multiplied by m_i and total
     momentum is conserved to round-off.
     """
-    h = k.h
-    cw = k.c_wendland_grad
+    h = sph.h
+    cw = sph.c_wendland_grad
     for i in prange(x.shape[0]):
         xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
         vxi, vyi, vzi = v[i, 0], v[i, 1], v[i, 2]
@@ -286,13 +286,13 @@ def wendland_accelerations(
             lxy = corr[i, 3] + corr[j, 3]
             lxz = corr[i, 4] + corr[j, 4]
             lyz = corr[i, 5] + corr[j, 5]
-            fv = mj * 4.0 * k.nu / (rhoi + rhoj) * f * r2 / (r2 + k.eta2)
+            fv = mj * 4.0 * sph.nu / (rhoi + rhoj) * f * r2 / (r2 + sph.eta2)
             ax += fp * (lxx * dx + lxy * dy + lxz * dz) + fv * (vxi - v[j, 0])
             ay += fp * (lxy * dx + lyy * dy + lyz * dz) + fv * (vyi - v[j, 1])
             az += fp * (lxz * dx + lyz * dy + lzz * dz) + fv * (vzi - v[j, 2])
-        a[i, 0] = ax + k.gx
-        a[i, 1] = ay + k.gy
-        a[i, 2] = az + k.gz
+        a[i, 0] = ax + sph.gx
+        a[i, 1] = ay + sph.gy
+        a[i, 2] = az + sph.gz
 
 
 @njit(cache=True, parallel=True, fastmath=True)
@@ -302,13 +302,13 @@ def concentration(
     rho: np.ndarray,
     nbr: np.ndarray,
     nbr_count: np.ndarray,
-    k: SPHConstants,
+    sph: SPHConstants,
     conc: np.ndarray,
     grad_conc: np.ndarray,
 ) -> None:
     """The particle concentration C_i and its gradient alone (as wendland_accelerations has them)."""
-    h = k.h
-    cw = k.c_wendland_grad
+    h = sph.h
+    cw = sph.c_wendland_grad
     c_w = -cw * h * h / 20.0
     for i in prange(x.shape[0]):
         xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
@@ -371,12 +371,12 @@ def shift_particles(
 
 
 @njit(cache=True, parallel=True, fastmath=True)
-def integrate_density(rho: np.ndarray, drho: np.ndarray, dt: float, k: SPHConstants, p: np.ndarray) -> None:
+def integrate_density(rho: np.ndarray, drho: np.ndarray, dt: float, sph: SPHConstants, p: np.ndarray) -> None:
     """ "wendland": rho += dt drho, then the pressure by eq. (10) or (11)."""
     for i in prange(rho.shape[0]):
         r = rho[i] + dt * drho[i]
         rho[i] = r
-        p[i] = pressure(r, k.eos, k.rho0, k.stiffness, k.gamma)
+        p[i] = pressure(r, sph.eos, sph.rho0, sph.stiffness, sph.gamma)
 
 
 @njit(cache=True, parallel=True, fastmath=True)

@@ -133,3 +133,64 @@ def brute_force_neighbours(x: np.ndarray, h: float) -> list[set[int]]:
     d2 = ((x[:, None, :] - x[None, :, :]) ** 2).sum(axis=2)
     np.fill_diagonal(d2, np.inf)
     return [set(np.nonzero(row < h * h)[0].tolist()) for row in d2]
+
+
+class LPGrid:
+    """The LP grid's state in a run: every particle's cell, the cells' slices of the sorted
+    particle arrays (cell_start), the neighbour list within h (nbr, count), and the buffers the
+    re-sort gathers into. One instance a run; the arrays are reused from step to step."""
+
+    def __init__(self, spec: GridSpec, n: int, capacity: int) -> None:
+        self.spec = spec
+        self.cell = np.zeros(n, dtype=np.int64)  # before the sort, by particle
+        self.cell_sorted = np.zeros(n, dtype=np.int64)  # after it: the cell of row i
+        self.order = np.zeros(n, dtype=np.int64)
+        self.cell_start = np.zeros(spec.ncells + 1, dtype=np.int64)
+        self.nbr = np.zeros((n, capacity), dtype=np.int32)  # the last column is build_neighbours' scratch
+        self.count = np.zeros(n, dtype=np.int32)
+        self._rows = np.zeros((n, 3))
+        self._ids = np.zeros(n, dtype=np.int64)
+        self._values = np.zeros(n)
+        self._carry = np.zeros(n)
+
+    def sort(self, st, carried: np.ndarray) -> np.ndarray:
+        """1. Bin the particles, counting-sort them by cell and re-store the fluid state `st`
+        (x, v, ids, rho, p, m) cell by cell; `carried` (N,), a per-particle value the caller keeps
+        from step to step, is re-stored the same way and returned."""
+        g = self.spec
+        bin_particles(st.x, g.origin, g.cell, g.dims, self.cell)
+        counting_sort(self.cell, self.cell_start, self.order)
+        for name in ("x", "v"):
+            gather_rows(getattr(st, name), self.order, self._rows)
+            self._rows, sorted_rows = getattr(st, name), self._rows
+            setattr(st, name, sorted_rows)
+        gather(st.ids, self.order, self._ids)
+        st.ids, self._ids = self._ids, st.ids
+        for name in ("rho", "p", "m"):
+            gather(getattr(st, name), self.order, self._values)
+            self._values, sorted_values = getattr(st, name), self._values
+            setattr(st, name, sorted_values)
+        gather(carried, self.order, self._carry)
+        self._carry, out = carried, self._carry
+        gather(self.cell, self.order, self.cell_sorted)
+        return out
+
+    def build(self, x: np.ndarray, h: float) -> None:
+        """The neighbour list of the sorted particles; grown (and rebuilt) when a particle has
+        as many neighbours as it has columns."""
+        dims = self.spec.dims
+        most = build_neighbours(x, self.cell_sorted, self.cell_start, dims, h, self.nbr, self.count)
+        if most >= self.nbr.shape[1]:
+            self.nbr = np.zeros((x.shape[0], int(most * 1.25) + 8), dtype=np.int32)
+            build_neighbours(x, self.cell_sorted, self.cell_start, dims, h, self.nbr, self.count)
+
+    @property
+    def capacity(self) -> int:
+        """Neighbour columns a particle has (one of them build_neighbours' scratch)."""
+        return int(self.nbr.shape[1])
+
+    def shrink(self, n: int) -> None:
+        """After particles are removed: the arrays become views of their first n rows (leading
+        rows of C-contiguous arrays stay contiguous), so a steady outflow costs no reallocation."""
+        for name in ("cell", "cell_sorted", "order", "nbr", "count", "_rows", "_ids", "_values", "_carry"):
+            setattr(self, name, getattr(self, name)[:n])

@@ -1,0 +1,138 @@
+"""How the fluid meets the solids: the part of the time step after the SPH forces.
+
+A coupling takes the fluid with its SPH accelerations and advances it, with the rigid bodies,
+by one step; it returns the step's contact records. Two implement the same small interface:
+
+- `ConstraintCoupling` (`[fluid] coupling = "constraints"`, the default): the particles are
+  spheres kept apart and off every solid by geometric constraints on their predicted positions
+  (sim.sph.constraints, sim.sph.boundary); every correction is an impulse on the solid it hit,
+  which Bullet then applies to the bodies before it steps them.
+- `BulletSpheres` (`coupling = "bullet"`, sim.bullet_coupling): the paper's section 3.2, every
+  particle a Bullet sphere pushed by the SPH forces; Bullet's contact solver keeps them apart.
+"""
+
+from typing import NamedTuple, Protocol
+
+import numpy as np
+
+from tsim.sim.fill import PAIR_RELAXATION
+from tsim.sim.rigid import RigidContacts, RigidWorld
+from tsim.sim.sph.boundary import ContactSlots, compact_contacts, count_contacts, project_solids
+from tsim.sim.sph.constraints import add_rows, project_pairs, velocity_from_positions
+from tsim.sim.sph.forces import predict
+from tsim.sim.sph.grid import LPGrid
+from tsim.sim.state import FluidState
+from tsim.sim.world import SolidPoses, World
+
+
+class StepContacts(NamedTuple):
+    """One step's contacts: fluid-solid records keys (M,3) int64 = surface, face, LP cell and
+    vec (M,9) = impulse on the solid (N s), contact point, outward normal; and the contacts of
+    the bodies among the solids (None: none)."""
+
+    keys: np.ndarray
+    vec: np.ndarray
+    rigid: RigidContacts | None
+
+
+class Coupling(Protocol):
+    """The interface the solver steps a coupling by."""
+
+    # whether the SPH forces carry gravity (Bullet's spheres get it from Bullet), and whether
+    # the closed domain walls' kernel terms act (their impulses go to the contact slots)
+    sph_gravity: bool
+    wall_terms: bool
+    # the fill: the paper's lattice of touching spheres instead of the one fitted to each volume,
+    # and whether the set-up may shift particles (False: spheres must start where they are put)
+    touching_lattice: bool
+    initial_shifting: bool
+
+    def start(self, st: FluidState) -> None:
+        """The fluid at t = 0 (in id order) is set: take it over."""
+
+    def advance(
+        self, st: FluidState, a: np.ndarray, lp: LPGrid, slots: ContactSlots, dt: float, lap
+    ) -> StepContacts:
+        """Advance the fluid (accelerations a, the particles in lp's order) and the bodies by dt;
+        lap(name) closes a phase of the step's timing."""
+
+    def remove(self, keep: np.ndarray, gone: np.ndarray) -> None:
+        """Particles left the run: keep (N,) the mask of the rows kept, gone their ids."""
+
+
+class ConstraintCoupling:
+    """The default coupling: symplectic Euler prediction, then `iterations` Jacobi passes of the
+    pair constraint (spheres of contact_distance) and the solid constraints (walls and meshes,
+    each correction logged as an impulse m_i dx / dt on the solid), velocities from the
+    corrected positions; the solids' impulses go to Bullet's bodies, Bullet steps them."""
+
+    sph_gravity = True
+    touching_lattice = False
+    initial_shifting = True
+
+    def __init__(self, world: World, rigid: RigidWorld, poses: SolidPoses) -> None:
+        self.world, self.rigid, self.poses = world, rigid, poses
+        self.wall_terms = bool(world.walls.closed.any())  # whether any wall is closed
+        # set track_energy to sum, in dissipation (J), the kinetic energy the constraints remove
+        # each step (an O(N) pass more per step; off by default)
+        self.track_energy = False
+        self.dissipation = 0.0
+        self._xp = self._corr = self._jscale = np.zeros(0)
+
+    def start(self, st: FluidState) -> None:
+        n = st.n
+        self._xp = np.zeros((n, 3))
+        self._corr = np.zeros((n, 3))
+        self._jscale = np.zeros(n)
+
+    def advance(
+        self, st: FluidState, a: np.ndarray, lp: LPGrid, slots: ContactSlots, dt: float, lap
+    ) -> StepContacts:
+        w, p = self.world, self.world.params
+        predict(st.x, st.v, a, dt, self._xp)
+        lap("forces")
+        if self.track_energy:
+            ke_free = 0.5 * float(np.dot(st.m, (st.v * st.v).sum(axis=1)))
+        # sphere non-penetration between particles, then against every solid
+        jscale = np.multiply(st.m, 1.0 / dt, out=self._jscale)
+        for _ in range(w.scene.fluid.iterations):
+            project_pairs(self._xp, lp.nbr, lp.count, p.contact_distance, PAIR_RELAXATION, self._corr)
+            add_rows(self._xp, self._corr)
+            project_solids(self._xp, w.walls, w.solids, self.poses.poses, p.wall_distance, jscale, slots)
+        velocity_from_positions(st.x, self._xp, 1.0 / dt, st.v)
+        st.x, self._xp = self._xp, st.x
+        if self.track_energy:
+            # the kinetic energy the constraints took (each projection is an inelastic collision)
+            self.dissipation += ke_free - 0.5 * float(np.dot(st.m, (st.v * st.v).sum(axis=1)))
+        lap("constraints")
+        m = count_contacts(slots)
+        keys = np.empty((m, 3), dtype=np.int64)
+        vec = np.empty((m, 9))
+        compact_contacts(slots, lp.cell_sorted, keys, vec)
+        lap("impulses")
+        rigid = self._step_bodies(keys, vec)
+        lap("bullet")
+        return StepContacts(keys, vec, rigid)
+
+    def _step_bodies(self, keys: np.ndarray, vec: np.ndarray) -> RigidContacts | None:
+        """The fluid's impulses to Bullet's bodies (force and torque about the COM), Bullet's
+        step, the bodies' contacts and new poses."""
+        bodies = self.world.scene.bodies
+        if not bodies:
+            return None
+        pos, _ = self.rigid.poses()
+        first = self.world.surfaces[-len(bodies)].id
+        for b in range(len(bodies)):
+            sel = keys[:, 0] == first + b
+            if np.any(sel):
+                j = vec[sel, :3]
+                arm = vec[sel, 3:6] - pos[b]
+                self.rigid.apply_impulse(b, j.sum(axis=0), np.cross(arm, j).sum(axis=0))
+        self.rigid.step()
+        rc = self.rigid.contacts()
+        self.poses.update()
+        return rc
+
+    def remove(self, keep: np.ndarray, gone: np.ndarray) -> None:
+        n = int(keep.sum())
+        self._xp, self._corr, self._jscale = self._xp[:n], self._corr[:n], self._jscale[:n]

@@ -1,0 +1,206 @@
+"""The water at t = 0 (paper section 3.2): each [[water]] volume filled with the HCP lattice of
+eq. (5), each particle weighing rho0 times the volume it fills, relaxed to rest before the first
+step, with a hydrostatic density where the water rests on the floor or the ground."""
+
+import math
+
+import numpy as np
+
+from tsim.sim.params import Derived
+from tsim.sim.scene import Scene, SceneError
+from tsim.sim.sph.boundary import Poses, empty_slots, project_solids, wall_concentration
+from tsim.sim.sph.constraints import add_rows, project_pairs
+from tsim.sim.sph.eos import EOS, EOS_NAMES
+from tsim.sim.sph.forces import Kernel, concentration, shift_particles
+from tsim.sim.sph.grid import LPGrid
+from tsim.sim.sph.lattice import hcp_fill, hcp_points
+from tsim.sim.state import FluidState
+from tsim.sim.world import World
+
+# Relaxation of the Jacobi pair projection: < 1 so that summed corrections do not overshoot.
+PAIR_RELAXATION = 0.5
+# the initial relaxation's shifting moves a particle by at most this fraction of the spacing a pass
+SHIFT_LIMIT = 0.05
+# the initial positions (relax): this many shifting passes of coefficient INITIAL_SHIFTING, then
+# the constraints until none is violated, at most INITIAL_RELAXATION_PASSES passes in all
+INITIAL_SHIFT_PASSES = 60
+INITIAL_SHIFTING = 0.05
+INITIAL_RELAXATION_PASSES = 200
+
+
+def hydrostatic_density(depth: np.ndarray, scene: Scene, p: Derived) -> np.ndarray:
+    """The density whose pressure by the scene's EOS is rho0 |g| depth (depth >= 0)."""
+    g = float(np.linalg.norm(scene.gravity))
+    load = p.rho0 * g * np.maximum(depth, 0.0)
+    if EOS_NAMES[scene.fluid.eos] == EOS.IDEAL:
+        return p.rho0 + load / p.stiffness
+    return p.rho0 * (1.0 + load / p.stiffness) ** (1.0 / scene.fluid.gamma)
+
+
+def fill(world: World, poses: Poses, *, touching: bool) -> tuple[FluidState, tuple[float, ...], np.ndarray]:
+    """The particles of every [[water]] volume, in id order: (state, kg of water per volume, the
+    top of the resting column above each particle, -inf for a volume in the air).
+
+    touching: the paper's lattice of touching spheres (every sphere inside the volume; Bullet's
+    spheres must not start overlapping) instead of the lattice fitted to the volume."""
+    xs, vs, ms, tops = [], [], [], []
+    for i, w in enumerate(world.scene.water):
+        pts, mass = _fill_volume(world, poses, i, w, touching=touching)
+        xs.append(pts)
+        vs.append(np.tile(np.asarray(w.velocity, dtype=np.float64), (pts.shape[0], 1)))
+        ms.append(np.full(pts.shape[0], mass))
+        # hydrostatic below the volume's top if it rests on the floor or the ground (its bottom
+        # within a spacing of the lowest solid); a volume in the air falls freely, without pressure
+        rests = w.min[2] <= world.lowest_z + world.scene.fluid.spacing
+        tops.append(np.full(pts.shape[0], w.max[2] if rests else -np.inf))
+    x = np.ascontiguousarray(np.concatenate(xs))
+    n = x.shape[0]
+    state = FluidState(
+        x=x,
+        v=np.ascontiguousarray(np.concatenate(vs)),
+        rho=np.full(n, world.params.rho0),
+        p=np.zeros(n),
+        ids=np.arange(n, dtype=np.int64),
+        m=np.ascontiguousarray(np.concatenate(ms)),
+    )
+    return state, tuple(float(a.sum()) for a in ms), np.concatenate(tops)
+
+
+def _fill_volume(world: World, poses: Poses, i: int, w, *, touching: bool) -> tuple[np.ndarray, float]:
+    """Lattice points of [[water]] i and their particle mass: the HCP lattice fitted to the
+    volume (clipped to the domain), points nearer a closed wall than the particle radius moved
+    to it (the wall constraint's distance), points inside a solid or nearer its surface than r
+    dropped; the mass is rho0 times the volume of water, the volume less the solids in it,
+    shared by the points kept (so the water weighs what the scene asks for)."""
+    p = world.params
+    lo = np.maximum(np.asarray(w.min, dtype=np.float64), world.lo)
+    hi = np.minimum(np.asarray(w.max, dtype=np.float64), world.hi)
+    where = f"{world.source}: water[{i}] (min = {list(w.min)}, max = {list(w.max)})"
+    if np.any(hi <= lo):
+        raise SceneError(f"{where} lies outside the domain: expected a volume inside it")
+    if touching:
+        pts = hcp_points(lo, hi, p.r)
+        pitch = np.array([2.0, math.sqrt(3.0), 2.0 * math.sqrt(6.0) / 3.0]) * p.r
+    else:
+        pts, pitch = hcp_fill(lo, hi, p.r)
+    for ax, lower, plane in world.closed_faces():
+        if lower:
+            np.maximum(pts[:, ax], plane + p.r, out=pts[:, ax])
+        else:
+            np.minimum(pts[:, ax], plane - p.r, out=pts[:, ax])
+    keep, water = _clear_of_solids(world, poses, pts, pitch)
+    volume = float(np.prod(hi - lo)) * float(water.sum()) / water.shape[0]
+    if not keep.any():
+        raise SceneError(f"{where} lies entirely inside a solid: expected a volume with free space for water")
+    pts = np.ascontiguousarray(pts[keep])
+    return pts, p.rho0 * volume / pts.shape[0]
+
+
+def _clear_of_solids(
+    world: World, poses: Poses, pts: np.ndarray, pitch: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """For lattice points centring cells of size `pitch`: the mask of those at least r from
+    every mesh solid and not inside one, and the fraction of each cell that is water (a cell
+    within r of a surface is sampled at 27 points; one farther is all water or all solid)."""
+    n = pts.shape[0]
+    inside = np.zeros(n, dtype=bool)
+    water = np.ones(n)
+    if n == 0 or world.solids.surface.shape[0] == 0:
+        return ~inside, water
+    probe = pts.copy()
+    project_solids(
+        probe, world.no_walls, world.solids, poses, world.params.wall_distance, np.zeros(n), empty_slots(n)
+    )
+    near = np.any(probe != pts, axis=1)
+    off = (
+        np.stack(np.meshgrid(*[np.array([-1.0, 0.0, 1.0]) / 3.0] * 3, indexing="ij"), axis=-1).reshape(-1, 3)
+        * pitch
+    )
+    sub = (pts[near][:, None, :] + off[None]).reshape(-1, 3)
+    sub_solid = np.zeros(sub.shape[0], dtype=bool)
+    for mesh in world.meshes:
+        lo, hi = mesh.bounds
+        # points deeper inside a solid than the contact margin: ray test (first hit from behind)
+        cand = np.nonzero(~near & ~inside & np.all((pts >= lo) & (pts <= hi), axis=1))[0]
+        if cand.size:
+            inside[cand[_inside_mesh(mesh, pts[cand])]] = True
+        cand = np.nonzero(~sub_solid & np.all((sub >= lo) & (sub <= hi), axis=1))[0]
+        if cand.size:
+            sub_solid[cand[_inside_mesh(mesh, sub[cand])]] = True
+    water[inside] = 0.0
+    water[near] = 1.0 - sub_solid.reshape(-1, off.shape[0]).mean(axis=1)
+    return ~(near | inside), water
+
+
+def _inside_mesh(mesh, pts: np.ndarray) -> np.ndarray:
+    """Points behind the surface: the first face hit by a ray going up is seen from its back.
+    Works for closed meshes and for open terrain (water below the ground is inside)."""
+    import trimesh
+
+    inter = trimesh.ray.ray_triangle.RayMeshIntersector(mesh)
+    dirs = np.tile([0.0, 0.0, 1.0], (pts.shape[0], 1))
+    tri, ray = inter.intersects_id(pts, dirs, multiple_hits=False)[:2]
+    inside = np.zeros(pts.shape[0], dtype=bool)
+    if len(tri):
+        inside[ray] = mesh.face_normals[tri][:, 2] > 0.0
+    return inside
+
+
+def relax(
+    world: World, poses: Poses, st: FluidState, lp: LPGrid, *, shifting: bool, wall_terms: bool
+) -> np.ndarray:
+    """Before t = 0, the positions alone (no velocity, no impulse): with `shifting`, the fitted
+    lattice is relaxed by particle shifting, walls included, to an even concentration (the
+    lattice's row offsets leave cells a third of a pitch from a face, which the SPH sums read as
+    a dent), so that the first step finds the water at rest in balance rather than kicks it;
+    then the pair and solid constraints are projected until none is violated. Leaves the state
+    in id order and returns each particle's concentration (zeros without shifting), which the
+    first step's wall terms read."""
+    p, sph = world.params, world.constants
+    n = st.n
+    conc = np.zeros(n)
+    if n == 0:
+        return conc
+    grad_conc = np.zeros((n, 3))
+    corr = np.zeros((n, 3))
+    slots = empty_slots(n)
+    zeros = np.zeros(n)
+    for it in range(INITIAL_RELAXATION_PASSES):
+        if it % 10 == 0:
+            conc = lp.sort(st, conc)
+            lp.build(st.x, p.h)
+        if shifting and it < INITIAL_SHIFT_PASSES:
+            concentration(st.x, st.m, st.rho, lp.nbr, lp.count, sph, conc, grad_conc)
+            if wall_terms:
+                wall_concentration(st.x, world.walls, p.h, conc, grad_conc)
+            # only the particles within h of a closed wall (the dent is there): the free
+            # surfaces stay where the volume put them
+            grad_conc[~world.near_closed_wall(st.x, p.h)] = 0.0
+            shift_particles(st.x, conc, grad_conc, INITIAL_SHIFTING * p.h * p.h, SHIFT_LIMIT * 2.0 * p.r)
+        moved = project_pairs(st.x, lp.nbr, lp.count, p.contact_distance, PAIR_RELAXATION, corr)
+        add_rows(st.x, corr)
+        project_solids(st.x, world.walls, world.solids, poses, p.wall_distance, zeros, slots)
+        if moved == 0 and (not shifting or it >= INITIAL_SHIFT_PASSES):
+            break
+    if shifting:  # the fluid's own concentration, which the first step's wall terms read
+        conc = lp.sort(st, conc)
+        lp.build(st.x, p.h)
+        concentration(st.x, st.m, st.rho, lp.nbr, lp.count, sph, conc, grad_conc)
+    # back in id order, as the set-up left them (the Bullet coupling maps ids to spheres)
+    order = np.argsort(st.ids, kind="stable")
+    for name in ("x", "v", "rho", "p", "m", "ids"):
+        setattr(st, name, np.ascontiguousarray(getattr(st, name)[order]))
+    return np.ascontiguousarray(conc[order])
+
+
+def initial_density(world: World, st: FluidState, tops: np.ndarray) -> None:
+    """ "wendland": the continuity density starts hydrostatic (each volume's own column above each
+    particle, tops by particle id), so that water at rest starts at rest; the summation density
+    of "paper" needs none."""
+    if world.kernel != Kernel.WENDLAND:
+        return
+    from tsim.sim.sph.eos import apply_eos
+
+    p, sc = world.params, world.scene
+    st.rho = hydrostatic_density(tops[st.ids] - st.x[:, 2], sc, p)
+    apply_eos(st.rho, st.p, int(EOS_NAMES[sc.fluid.eos]), p.rho0, p.stiffness, sc.fluid.gamma)

@@ -1,0 +1,316 @@
+"""The set-up of a run, before its first step: the world the water moves in.
+
+`build_world(scene)` loads the terrain, structure and body meshes (scaled, docked), fixes the
+domain, derives the run's parameters once (sim.params.derive: h, c0, the time step...), builds
+the Bullet world (terrain, walls, structures, bodies) and the fluid's view of the same solids:
+the mesh table of the constraint queries, the domain walls and the LP grid. The `World` it
+returns does not change during the run; what moves (the bodies' poses) is in `SolidPoses`.
+"""
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from tsim.sim.geometry import box_mesh, load_mesh, prepare_surface
+from tsim.sim.params import Derived, derive
+from tsim.sim.rigid import RigidWorld
+from tsim.sim.scene import WALL_FACES, Scene, SceneError
+from tsim.sim.sph.boundary import MeshSolids, Poses, WallFace, Walls, wall_table
+from tsim.sim.sph.eos import EOS_NAMES
+from tsim.sim.sph.forces import KERNEL_NAMES, Kernel, SPHConstants
+from tsim.sim.sph.grid import GridSpec
+from tsim.sim.sph.kernels import kernel_constants, wendland_constants
+from tsim.sim.state import SurfaceKind
+
+if TYPE_CHECKING:
+    import trimesh
+
+# Auto domain (no [domain]): the bounding box of everything, raised by this factor of its height.
+AUTO_DOMAIN_HEADROOM = 0.5
+# eta^2 = this h^2 keeps 1/r^2 finite in the viscosity and density-diffusion terms: (0.1 h_s)^2
+# with h_s = h/2 the smoothing length (Morris et al. 1997; Molteni & Colagrossi 2009)
+ETA2_FRACTION = 0.0025
+# the wall kernel terms start this fraction of the spacing in front of a wall: the constraint keeps
+# a centre r = 0.5 spacing from it, half the mean pitch of the HCP lattice is 0.445 spacing
+WALL_GAP_FRACTION = 0.055
+# the axis each wall face is normal to, and whether it bounds the domain from below
+_FACE_AXIS = {
+    WallFace.X_MINUS: 0,
+    WallFace.X_PLUS: 0,
+    WallFace.Y_MINUS: 1,
+    WallFace.Y_PLUS: 1,
+    WallFace.FLOOR: 2,
+}
+_LOWER_FACES = (WallFace.X_MINUS, WallFace.Y_MINUS, WallFace.FLOOR)
+
+
+@dataclass(frozen=True)
+class Surface:
+    """A named surface that water can hit."""
+
+    id: int
+    name: str
+    kind: SurfaceKind
+
+
+@dataclass(frozen=True)
+class World:
+    """Everything about a run that its steps do not change."""
+
+    scene: Scene
+    params: Derived  # derived once, the time step included
+    surfaces: tuple[Surface, ...]  # the surface table: walls, terrain, structures, bodies
+    static_meshes: tuple[tuple[str, "trimesh.Trimesh", bool], ...]  # (name, mesh, is a box), world
+    body_meshes: tuple["trimesh.Trimesh", ...]  # the bodies at t = 0, world coordinates
+    lo: np.ndarray  # (3,) the domain box, m
+    hi: np.ndarray  # (3,)
+    lowest_z: float  # the lowest point the water can fall to, m
+    walls: Walls  # the domain walls as the fluid sees them
+    no_walls: Walls  # the same box with no wall closed (for what the meshes alone decide)
+    solids: MeshSolids  # every mesh solid (static first, then bodies) in its own frame
+    solid_bounds: tuple[np.ndarray, ...]  # (2,3) each solid's bounds in its own frame
+    n_static: int  # solids before the first body's
+    grid: GridSpec  # the LP grid over the domain
+    kernel: Kernel  # the SPH formulation
+    constants: SPHConstants  # the hot loops' constants
+
+    @property
+    def source(self) -> str:
+        """The scene file, for messages."""
+        return str(self.scene.source) if self.scene.source else "<scene>"
+
+    @property
+    def meshes(self) -> list["trimesh.Trimesh"]:
+        """Every mesh solid at t = 0 in world coordinates, static ones first."""
+        return [m for _, m, _ in self.static_meshes] + list(self.body_meshes)
+
+    def closed_faces(self) -> Iterator[tuple[int, bool, float]]:
+        """(axis, whether it is the lower face, the plane's coordinate) of every closed wall."""
+        for face in WallFace:
+            if self.walls.closed[face]:
+                lower = face in _LOWER_FACES
+                ax = _FACE_AXIS[face]
+                yield ax, lower, float((self.lo if lower else self.hi)[ax])
+
+    def near_closed_wall(self, x: np.ndarray, d: float) -> np.ndarray:
+        """Mask of the points nearer than d to a closed wall of the domain."""
+        near = np.zeros(x.shape[0], dtype=bool)
+        for ax, lower, plane in self.closed_faces():
+            near |= (x[:, ax] - plane if lower else plane - x[:, ax]) < d
+        return near
+
+
+class SolidPoses:
+    """The poses of the mesh solids as the fluid's queries read them: static ones fixed, bodies
+    from Bullet after every step, with each solid's world AABB for the broad phase."""
+
+    def __init__(self, world: World, rigid: RigidWorld) -> None:
+        self._world, self._rigid = world, rigid
+        k = len(world.solid_bounds)
+        self.poses = Poses(rot=np.tile(np.eye(3), (k, 1, 1)), pos=np.zeros((k, 3)), aabb=np.zeros((k, 2, 3)))
+        self.update()
+
+    def update(self) -> None:
+        """Body poses from Bullet into the solid table; world AABBs grown by the contact margin."""
+        w = self._world
+        if w.scene.bodies:
+            pos, rot = self._rigid.poses()
+            self.poses.rot[w.n_static :] = rot
+            self.poses.pos[w.n_static :] = pos
+        m = w.params.wall_distance * 1.01
+        for s, b in enumerate(w.solid_bounds):
+            corners = np.array([[b[i][0], b[j][1], b[k][2]] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
+            c = corners @ self.poses.rot[s].T + self.poses.pos[s]
+            self.poses.aabb[s, 0] = c.min(axis=0) - m
+            self.poses.aabb[s, 1] = c.max(axis=0) + m
+
+
+def build_world(scene: Scene) -> tuple[World, RigidWorld]:
+    """The world of a scene and its Bullet world (which the caller closes)."""
+    try:
+        surfaces, static_meshes, body_meshes = _load_solids(scene)
+    except SceneError as e:  # mesh errors name the key and the mesh file; add the scene file
+        if scene.source is None or str(scene.source) in str(e):
+            raise
+        raise SceneError(f"{scene.source}: {e}") from None
+    lo, hi = _domain(scene, static_meshes, body_meshes)
+    lows = [lo[2]] + [m.bounds[0, 2] for _, m, _ in static_meshes]
+    lowest_z = float(min(min(lows), min(w.min[2] for w in scene.water)))
+    p = derive(scene, lowest_z=lowest_z)
+    rigid = RigidWorld(gravity=scene.gravity, dt=p.dt)
+    try:
+        if scene.domain is not None and scene.domain.walls:
+            rigid.add_walls(lo, hi, thickness=max(4 * p.h, 0.1), faces=scene.domain.walls)
+        for name, mesh, is_box in static_meshes:
+            if is_box:
+                rigid.add_static_box(name, *mesh.bounds)
+            else:
+                rigid.add_static_mesh(name, mesh)
+        for b, mesh in zip(scene.bodies, body_meshes, strict=True):
+            mass = b.mass if b.mass is not None else b.density * float(mesh.volume)
+            rigid.add_body(b.name, mesh, mass=mass, friction=b.friction, is_box=b.is_box)
+        # the fluid's solids: static meshes as placed, bodies in their body frame (Bullet's COM)
+        prepared = [prepare_surface(name, mesh, margin=p.wall_distance) for name, mesh, _ in static_meshes]
+        for i, b in enumerate(scene.bodies):
+            prepared.append(prepare_surface(b.name, rigid.body_surface_mesh(i), margin=p.wall_distance))
+    except BaseException:
+        rigid.close()
+        raise
+    ids = {s.name: s.id for s in surfaces}
+    walled = scene.domain.walls if scene.domain is not None else ()
+    walls = Walls(
+        lo=lo.copy(),
+        hi=hi.copy(),
+        surface=ids.get("walls", -1),
+        closed=np.array([f in walled for f in WALL_FACES], dtype=np.bool_),
+        gap=WALL_GAP_FRACTION * scene.fluid.spacing,
+        table=wall_table(p.h),
+    )
+    kernel = KERNEL_NAMES[scene.fluid.kernel]
+    world = World(
+        scene=scene,
+        params=p,
+        surfaces=tuple(surfaces),
+        static_meshes=tuple(static_meshes),
+        body_meshes=tuple(body_meshes),
+        lo=lo,
+        hi=hi,
+        lowest_z=lowest_z,
+        walls=walls,
+        no_walls=walls._replace(surface=-1, closed=np.zeros(len(WallFace), dtype=np.bool_)),
+        solids=concat_surfaces(prepared, [ids[s.name] for s in prepared]),
+        solid_bounds=tuple(s.bounds for s in prepared),
+        n_static=len(static_meshes),
+        grid=GridSpec.covering(lo, hi, p.h),
+        kernel=kernel,
+        constants=sph_constants(scene, p),
+    )
+    return world, rigid
+
+
+def sph_constants(scene: Scene, p: Derived) -> SPHConstants:
+    """The constants the SPH hot loops take (gravity included)."""
+    c_poly6, c_spiky, c_visc = kernel_constants(p.h)
+    g = scene.gravity
+    return SPHConstants(
+        h=p.h,
+        c_poly6=c_poly6,
+        c_spiky_grad=c_spiky,
+        c_visc_lap=c_visc,
+        c_wendland_grad=wendland_constants(p.h)[1],
+        density_scale=p.summation_mass / p.mass,
+        rho0=p.rho0,
+        c0=p.c0,
+        eos=int(EOS_NAMES[scene.fluid.eos]),
+        stiffness=p.stiffness,
+        gamma=scene.fluid.gamma,
+        nu=p.nu,
+        diffusion=p.diffusion,
+        eta2=ETA2_FRACTION * p.h**2,
+        gx=g[0],
+        gy=g[1],
+        gz=g[2],
+    )
+
+
+def _load_solids(scene: Scene):
+    """The surface table and the meshes of terrain, structures and bodies (world coordinates)."""
+    surfaces: list[Surface] = []
+    static_meshes: list[tuple[str, object, bool]] = []
+    if scene.domain is not None and scene.domain.walls:
+        surfaces.append(Surface(0, "walls", SurfaceKind.WALLS))
+    if scene.terrain is not None:
+        t = scene.terrain
+        mesh = load_mesh(
+            t.mesh, key="terrain.mesh", scale=t.scale, offset=t.offset, dock=t.dock, require_watertight=False
+        )
+        surfaces.append(Surface(len(surfaces), "terrain", SurfaceKind.TERRAIN))
+        static_meshes.append(("terrain", mesh, False))
+    body_meshes = []
+    for kind, solids, key in (
+        (SurfaceKind.STRUCTURE, scene.structures, "structure"),
+        (SurfaceKind.BODY, scene.bodies, "body"),
+    ):
+        for i, s in enumerate(solids):
+            if s.is_box:
+                mesh = box_mesh(s.min, s.max)
+            else:
+                mesh = load_mesh(
+                    s.mesh, key=f"{key}[{i}].mesh", scale=s.scale, offset=s.offset, require_watertight=True
+                )
+            surfaces.append(Surface(len(surfaces), s.name, kind))
+            if kind == SurfaceKind.BODY:
+                body_meshes.append(mesh)
+            else:
+                static_meshes.append((s.name, mesh, s.is_box))
+    return surfaces, static_meshes, body_meshes
+
+
+def _domain(scene: Scene, static_meshes, body_meshes) -> tuple[np.ndarray, np.ndarray]:
+    """The domain box: given, or the bounding box of everything with headroom."""
+    if scene.domain is not None:
+        return np.array(scene.domain.min, dtype=np.float64), np.array(scene.domain.max, dtype=np.float64)
+    boxes = [np.array([w.min, w.max]) for w in scene.water]
+    boxes += [m.bounds for _, m, _ in static_meshes]
+    boxes += [m.bounds for m in body_meshes]
+    allb = np.concatenate(boxes)
+    lo, hi = allb.min(axis=0), allb.max(axis=0).copy()
+    hi[2] += AUTO_DOMAIN_HEADROOM * (hi[2] - lo[2])
+    return lo, hi
+
+
+def concat_surfaces(surfaces: list, ids: list[int]) -> MeshSolids:
+    """Pack prepared surfaces (sim.geometry.prepare_surface) into the flat arrays of the
+    constraint hot loop; ids[k] is surface k's id in the surface table."""
+    if not surfaces:
+        z = np.zeros((0, 3))
+        return MeshSolids(
+            tri=np.zeros((0, 3, 3)),
+            fnormal=z,
+            enormal=np.zeros((0, 3, 3)),
+            vnormal=np.zeros((0, 3, 3)),
+            face_base=np.zeros(1, dtype=np.int64),
+            grid_origin=z,
+            grid_cell=np.zeros(0),
+            grid_dims=np.zeros((0, 3), dtype=np.int64),
+            cell_base=np.zeros(1, dtype=np.int64),
+            cell_start=np.zeros(1, dtype=np.int64),
+            cell_tris=np.zeros(0, dtype=np.int64),
+            surface=np.zeros(0, dtype=np.int32),
+        )
+    tri, fn, en, vn, fb = [], [], [], [], [0]
+    go, gc, gd, cb, cs, ct = [], [], [], [0], [], []
+    tri_off = 0
+    ct_off = 0
+    for s in surfaces:
+        tri.append(s.vertices[s.faces])
+        fn.append(s.face_normals)
+        en.append(s.edge_normals)
+        vn.append(s.vertex_normals[s.faces])
+        fb.append(fb[-1] + s.faces.shape[0])
+        go.append(s.grid_origin)
+        gc.append(s.grid_cell)
+        gd.append(s.grid_dims)
+        cs.append(s.cell_start[:-1] + ct_off)
+        cb.append(cb[-1] + s.cell_start.shape[0] - 1)
+        ct.append(s.cell_tris.astype(np.int64) + tri_off)
+        tri_off += s.faces.shape[0]
+        ct_off += s.cell_tris.shape[0]
+    cs.append(np.array([ct_off], dtype=np.int64))
+    f64 = np.float64
+    return MeshSolids(
+        tri=np.ascontiguousarray(np.concatenate(tri), dtype=f64),
+        fnormal=np.ascontiguousarray(np.concatenate(fn), dtype=f64),
+        enormal=np.ascontiguousarray(np.concatenate(en), dtype=f64),
+        vnormal=np.ascontiguousarray(np.concatenate(vn), dtype=f64),
+        face_base=np.array(fb, dtype=np.int64),
+        grid_origin=np.ascontiguousarray(np.stack(go), dtype=f64),
+        grid_cell=np.array(gc, dtype=f64),
+        grid_dims=np.ascontiguousarray(np.stack(gd), dtype=np.int64),
+        cell_base=np.array(cb, dtype=np.int64),
+        cell_start=np.ascontiguousarray(np.concatenate(cs), dtype=np.int64),
+        cell_tris=np.ascontiguousarray(np.concatenate(ct), dtype=np.int64),
+        surface=np.array(ids, dtype=np.int32),
+    )
