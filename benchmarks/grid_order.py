@@ -86,7 +86,7 @@ def main() -> int:
         sim.step()
     x0 = sim.state.x.copy()
     n = x0.shape[0]
-    g, h, k = sim.grid, sim.params.h, sim.constants
+    g, h, k = sim.world.grid, sim.params.h, sim.world.constants
     kcap = sim.lp.capacity
     rho, p = np.zeros(n), np.zeros(n)
     order = np.zeros(n, dtype=np.int64)

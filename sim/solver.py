@@ -155,7 +155,9 @@ class Simulation:
         cls = BulletSpheres if self.scene.fluid.coupling == "bullet" else ConstraintCoupling
         self.coupling: Coupling = cls(w, self.rigid, self._solid_poses)
         # the water: the lattice of eq. (5), every particle rho0 times the volume it fills
-        self.state, self.water_mass, tops = fill.fill(w, self.poses, touching=self.coupling.touching_lattice)
+        self.state, self.water_mass, tops = fill.fill(
+            w, self._solid_poses.poses, touching=self.coupling.touching_lattice
+        )
         self.initial_particles = self.state.n
         self.lp = LPGrid(w.grid, self.state.n, max(64, int(1.5 * self.scene.fluid.neighbours) + 16))
         self._buf = _SPHBuffers(self.state.n)
@@ -164,7 +166,7 @@ class Simulation:
         self._wall_friction = 0.0  # free-slip walls (no viscosity against the mirror)
         shifting = w.kernel == Kernel.WENDLAND and self.coupling.initial_shifting
         self._buf.conc = fill.relax(
-            w, self.poses, self.state, self.lp, shifting=shifting, wall_terms=self._wall_terms
+            w, self._solid_poses.poses, self.state, self.lp, shifting=shifting, wall_terms=self._wall_terms
         )
         fill.initial_density(w, self.state, tops)
         self.coupling.start(self.state)
@@ -404,14 +406,6 @@ class Simulation:
         return self.world.params
 
     @property
-    def constants(self) -> SPHConstants:
-        return self.world.constants
-
-    @property
-    def kernel(self) -> Kernel:
-        return self.world.kernel
-
-    @property
     def dt(self) -> float:
         """The time step, s: params.dt (a frame split into equal steps no longer than dt_max)."""
         return self.world.params.dt
@@ -423,35 +417,6 @@ class Simulation:
     @property
     def frame_interval(self) -> float:
         return self.world.params.frame_interval
-
-    @property
-    def grid(self):
-        return self.world.grid
-
-    @property
-    def walls(self):
-        return self.world.walls
-
-    @property
-    def solids(self):
-        return self.world.solids
-
-    @property
-    def poses(self):
-        """The mesh solids' present poses (sim.sph.boundary.Poses)."""
-        return self._solid_poses.poses
-
-    @property
-    def surfaces(self) -> tuple[Surface, ...]:
-        return self.world.surfaces
-
-    @property
-    def domain_lo(self) -> np.ndarray:
-        return self.world.lo
-
-    @property
-    def domain_hi(self) -> np.ndarray:
-        return self.world.hi
 
     @property
     def phase_seconds(self) -> dict[str, float]:
@@ -484,7 +449,7 @@ class Simulation:
 
     @property
     def surface_names(self) -> tuple[str, ...]:
-        return tuple(s.name for s in self.surfaces)
+        return tuple(s.name for s in self.world.surfaces)
 
     def surface_meshes(self) -> dict[str, "trimesh.Trimesh"]:
         """Every mesh surface by name: terrain and structures in world coordinates (scaled and

@@ -190,22 +190,13 @@ def mesh_query(ms: MeshSolids, s: int, px: float, py: float, pz: float):
     Returns (found, qx, qy, qz, nx, ny, nz, dist, face, outside): the pseudo-normal n of the
     closest feature, and whether p lies on the outer side of it.
     """
+    # the mesh table's arrays one by one (numba's parallel backend copies arrays in tuples)
+    # fmt: off
     return _mesh_query(
-        ms.tri,
-        ms.fnormal,
-        ms.enormal,
-        ms.vnormal,
-        ms.grid_origin,
-        ms.grid_cell,
-        ms.grid_dims,
-        ms.cell_base,
-        ms.cell_start,
-        ms.cell_tris,
-        s,
-        px,
-        py,
-        pz,
+        ms.tri, ms.fnormal, ms.enormal, ms.vnormal, ms.grid_origin, ms.grid_cell, ms.grid_dims,
+        ms.cell_base, ms.cell_start, ms.cell_tris, s, px, py, pz
     )
+    # fmt: on
 
 
 @njit(cache=True, inline="always")
@@ -392,22 +383,13 @@ def _project_solids(
             lx = rot[0, 0] * wx + rot[1, 0] * wy + rot[2, 0] * wz
             ly = rot[0, 1] * wx + rot[1, 1] * wy + rot[2, 1] * wz
             lz = rot[0, 2] * wx + rot[1, 2] * wy + rot[2, 2] * wz
+            # the mesh table's arrays one by one (numba's parallel backend copies arrays in tuples)
+            # fmt: off
             found, qx, qy, qz, nx, ny, nz, dist, face, outside = _mesh_query(
-                tri,
-                fnormal,
-                enormal,
-                vnormal,
-                grid_origin,
-                grid_cell,
-                grid_dims,
-                cell_base,
-                cell_start,
-                cell_tris,
-                s,
-                lx,
-                ly,
-                lz,
+                tri, fnormal, enormal, vnormal, grid_origin, grid_cell, grid_dims, cell_base, cell_start,
+                cell_tris, s, lx, ly, lz
             )
+            # fmt: on
             if not found:
                 continue
             if outside:
@@ -546,6 +528,12 @@ def _wall_lookup(table, d: float, h: float):
     )
 
 
+def _walls(walls: Walls, h: float) -> tuple:
+    """The walls' arguments of _wall_terms, in its order (numba's parallel backend copies arrays
+    held in tuples, so the kernel takes them one by one)."""
+    return walls.lo, walls.hi, walls.surface, walls.closed, walls.table, h, walls.gap
+
+
 @njit(cache=True, parallel=True, fastmath=True)
 def _wall_terms(
     x,
@@ -661,13 +649,7 @@ def wall_density_rate(
         rho,
         rho,
         rho,
-        walls.lo,
-        walls.hi,
-        walls.surface,
-        walls.closed,
-        walls.table,
-        h,
-        walls.gap,
+        *_walls(walls, h),
         0.0,
         0.0,
         0.0,
@@ -678,11 +660,7 @@ def wall_density_rate(
         z[:, 0],
         z,
         fluid_conc,
-        slots.count,
-        slots.key,
-        slots.impulse,
-        slots.point,
-        slots.normal,
+        *slots,
     )
 
 
@@ -727,13 +705,7 @@ def wall_concentration(
         z[:, 0],
         z[:, 0],
         z[:, 0],
-        walls.lo,
-        walls.hi,
-        walls.surface,
-        walls.closed,
-        walls.table,
-        h,
-        walls.gap,
+        *_walls(walls, h),
         0.0,
         0.0,
         0.0,
@@ -744,11 +716,7 @@ def wall_concentration(
         conc,
         grad_conc,
         z[:, 0],
-        e.count,
-        e.key,
-        e.impulse,
-        e.point,
-        e.normal,
+        *e,
     )
 
 
@@ -778,13 +746,7 @@ def wall_pressure_force(
         m,
         rho,
         p,
-        walls.lo,
-        walls.hi,
-        walls.surface,
-        walls.closed,
-        walls.table,
-        h,
-        walls.gap,
+        *_walls(walls, h),
         gravity[0],
         gravity[1],
         gravity[2],
@@ -795,9 +757,5 @@ def wall_pressure_force(
         z[:, 0],
         z,
         fluid_conc,
-        slots.count,
-        slots.key,
-        slots.impulse,
-        slots.point,
-        slots.normal,
+        *slots,
     )
