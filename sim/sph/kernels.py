@@ -1,4 +1,5 @@
-"""SPH smoothing kernels of the paper, eqs. (7)-(9) (Mueller, Charypar & Gross 2003)."""
+"""SPH smoothing kernels: the paper's eqs. (7)-(9) (Mueller, Charypar & Gross 2003) and Wendland's
+C2 (Wendland 1995), each inlined into the hot loops of tsim.sim.sph.forces and .colour."""
 
 import math
 
