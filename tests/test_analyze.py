@@ -17,6 +17,7 @@ import pytest
 import pyvista as pv
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
+from scenes import crate_run
 
 from tsim.analyze.figure import FramePicker
 from tsim.analyze.heatmap import accumulate_heatmap, heatmap_range, shown_heatmap
@@ -31,15 +32,8 @@ from tsim.sim.scene import parse_scene
 from tsim.sim.state import ColourField, SurfaceKind
 
 FRAMES = 8
-TABLES = {
-    "run": {"name": "ana", "duration": 0.5, "fps": 50},
-    "fluid": {"spacing": 0.025},
-    "domain": {"min": [0, 0, 0], "max": [0.8, 0.2, 0.4]},
-    # thrown at 1.5 m/s, so that the crate and the wall are both hit within the 8 frames
-    "water": [{"min": [0, 0, 0], "max": [0.25, 0.2, 0.25], "velocity": [1.5, 0, 0]}],
-    "structure": [{"name": "wall", "min": [0.45, 0.0, 0.0], "max": [0.5, 0.2, 0.1]}],
-    "body": [{"name": "crate", "min": [0.3, 0.06, 0.0], "max": [0.38, 0.14, 0.06], "density": 500.0}],
-}
+# the water thrown at 1.5 m/s, so that the crate and the wall are both hit within the 8 frames
+TABLES = crate_run("ana", wall_x=(0.45, 0.5), velocity=(1.5, 0, 0))
 _TYPES = {5: "<u4", 6: "<i4", 7: "<f4", 8: "<f8"}
 
 

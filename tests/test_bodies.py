@@ -7,6 +7,7 @@ settles within ~0.8 s; the checks average over the last second.
 
 import numpy as np
 import pytest
+from scenes import box_table, scene_tables
 from scipy.spatial import cKDTree
 
 from tsim.sim.scene import parse_scene
@@ -39,21 +40,17 @@ def _exposed(x: np.ndarray, radius: float) -> np.ndarray:
 @pytest.fixture(scope="module")
 def floating_box():
     top = 0.2
+    lo, hi = (0.2 - BOX_HALF, 0.2 - BOX_HALF, top), (0.2 + BOX_HALF, 0.2 + BOX_HALF, top + BOX_H)
     scene = parse_scene(
-        {
-            "run": {"name": "float", "duration": DURATION, "fps": FPS},
-            "fluid": {"spacing": SPACING},
-            "domain": {"min": [0, 0, 0], "max": [TANK, TANK, 0.5]},
-            "water": [{"min": [0, 0, 0], "max": [TANK, TANK, top]}],
-            "body": [
-                {
-                    "name": "box",
-                    "min": [0.2 - BOX_HALF, 0.2 - BOX_HALF, top],
-                    "max": [0.2 + BOX_HALF, 0.2 + BOX_HALF, top + BOX_H],
-                    "density": RHO_BOX,
-                }
-            ],
-        }
+        scene_tables(
+            "float",
+            duration=DURATION,
+            fps=FPS,
+            spacing=SPACING,
+            domain=((0, 0, 0), (TANK, TANK, 0.5)),
+            water=[((0, 0, 0), (TANK, TANK, top))],
+            body=[box_table("box", lo, hi, density=RHO_BOX)],
+        )
     )
     with Simulation(scene) as sim:
         r = sim.params.r

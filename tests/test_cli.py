@@ -5,33 +5,22 @@ from pathlib import Path
 import numpy as np
 import pytest
 import trimesh
+from scenes import box_table, edited, scene_tables, write_scene
 
 from tsim.cli import EXIT_BAD_INPUT, main
 
-GOOD = """
-[run]
-name = "tiny"
-duration = 0.02
-fps = 100
-[fluid]
-spacing = 0.04
-[domain]
-min = [0, 0, 0]
-max = [0.4, 0.2, 0.4]
-[[water]]
-min = [0, 0, 0]
-max = [0.2, 0.2, 0.2]
-"""
-
-
-def _write(tmp_path: Path, text: str, name: str = "scene.toml") -> Path:
-    path = tmp_path / name
-    path.write_text(text)
-    return path
+GOOD = scene_tables(
+    "tiny",
+    duration=0.02,
+    fps=100,
+    spacing=0.04,
+    domain=((0, 0, 0), (0.4, 0.2, 0.4)),
+    water=[((0, 0, 0), (0.2, 0.2, 0.2))],
+)
 
 
 def test_simulate_runs_and_reports_impulses(tmp_path: Path, capsys) -> None:
-    assert main(["simulate", str(_write(tmp_path, GOOD)), "-q"]) == 0
+    assert main(["simulate", str(write_scene(tmp_path, GOOD)), "-q"]) == 0
     out = capsys.readouterr().out
     assert "tiny: 3 frames" in out
     assert "walls" in out
@@ -43,30 +32,18 @@ def _open_mesh(path: Path) -> None:
 
 
 @pytest.mark.parametrize(
-    ("edit", "fragments"),
+    ("changes", "fragments"),
     [
-        (lambda s: s.replace("fps = 100", "fps = 100\nfsp = 3"), ["run.fsp", "unknown"]),
-        (lambda s: s.replace("spacing = 0.04", 'spacing = "fine"'), ["fluid.spacing", "number"]),
-        (lambda s: s.replace("spacing = 0.04", "spacing = 0"), ["fluid.spacing", "> 0"]),
-        (lambda s: s.replace("max = [0.2, 0.2, 0.2]", "max = [0.2, 0.2, 0.6]"), ["water[0]", "domain"]),
-        (
-            lambda s: s + '[[structure]]\nname = "wall"\nmesh = "nothere.stl"\n',
-            ["structure[0].mesh", "nothere.stl"],
-        ),
-        (
-            lambda s: s + '[[structure]]\nname = "wall"\nmesh = "open.stl"\n',
-            ["structure[0].mesh", "watertight"],
-        ),
-        (lambda s: s + '[[structure]]\nname = "wall"\nmesh = "empty.obj"\n', ["structure[0].mesh"]),
-        (
-            lambda s: s + '[[structure]]\nname = "block"\nmin = [0, 0, 0]\nmax = [0.3, 0.2, 0.3]\n',
-            ["water[0]", "inside a solid"],
-        ),
-        (lambda s: s.replace("spacing = 0.04", "spacing = 1e-6"), ["fluid.spacing"]),
-        (
-            lambda s: s.replace("spacing = 0.04", 'spacing = 0.007\ncoupling = "bullet"'),
-            ["fluid.coupling", "particles"],
-        ),
+        ({"run.fsp": 3}, ["run.fsp", "unknown"]),
+        ({"fluid.spacing": "fine"}, ["fluid.spacing", "number"]),
+        ({"fluid.spacing": 0}, ["fluid.spacing", "> 0"]),
+        ({"water.0.max": [0.2, 0.2, 0.6]}, ["water[0]", "domain"]),
+        ({"structure": [{"name": "wall", "mesh": "nothere.stl"}]}, ["structure[0].mesh", "nothere.stl"]),
+        ({"structure": [{"name": "wall", "mesh": "open.stl"}]}, ["structure[0].mesh", "watertight"]),
+        ({"structure": [{"name": "wall", "mesh": "empty.obj"}]}, ["structure[0].mesh"]),
+        ({"structure": [box_table("block", (0, 0, 0), (0.3, 0.2, 0.3))]}, ["water[0]", "inside a solid"]),
+        ({"fluid.spacing": 1e-6}, ["fluid.spacing"]),
+        ({"fluid.spacing": 0.007, "fluid.coupling": "bullet"}, ["fluid.coupling", "particles"]),
     ],
     ids=[
         "unknown-key",
@@ -81,10 +58,10 @@ def _open_mesh(path: Path) -> None:
         "bullet-coupling-too-big",
     ],
 )
-def test_bad_input_exits_2_naming_the_key(tmp_path: Path, capsys, edit, fragments) -> None:
+def test_bad_input_exits_2_naming_the_key(tmp_path: Path, capsys, changes, fragments) -> None:
     _open_mesh(tmp_path / "open.stl")
     (tmp_path / "empty.obj").write_text("# no geometry\n")
-    path = _write(tmp_path, edit(GOOD))
+    path = write_scene(tmp_path, edited(GOOD, changes))
     assert main(["simulate", str(path), "-q"]) == EXIT_BAD_INPUT
     err = capsys.readouterr().err
     assert "Traceback" not in err
@@ -94,7 +71,7 @@ def test_bad_input_exits_2_naming_the_key(tmp_path: Path, capsys, edit, fragment
 
 
 def test_bad_option_values(tmp_path: Path, capsys) -> None:
-    path = _write(tmp_path, GOOD)
+    path = write_scene(tmp_path, GOOD)
     assert main(["simulate", str(path), "--duration", "-1"]) == EXIT_BAD_INPUT
     assert "--duration" in capsys.readouterr().err
     assert main(["simulate", str(path), "--frames", "0"]) == EXIT_BAD_INPUT
@@ -105,8 +82,8 @@ def test_water_partly_inside_a_solid_is_cut_away(tmp_path: Path) -> None:
     from tsim.sim.scene import load_scene
     from tsim.sim.solver import Simulation
 
-    text = GOOD + '[[structure]]\nname = "pier"\nmin = [0.05, 0.05, 0.0]\nmax = [0.15, 0.15, 0.3]\n'
-    with Simulation(load_scene(_write(tmp_path, text))) as sim:
+    pier = {"structure": [box_table("pier", (0.05, 0.05, 0.0), (0.15, 0.15, 0.3))]}
+    with Simulation(load_scene(write_scene(tmp_path, edited(GOOD, pier)))) as sim:
         x, r = sim.state.x, sim.params.r
         lo, hi = np.array([0.05, 0.05, 0.0]), np.array([0.15, 0.15, 0.3])
         dist = np.linalg.norm(np.maximum(np.maximum(lo - x, x - hi), 0.0), axis=1)
@@ -118,7 +95,7 @@ def test_spawn_without_a_display_is_a_clear_error(tmp_path: Path, capsys, monkey
     # a native viewer cannot open a window here: say so and exit 2 instead of waiting for it
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
-    path = _write(tmp_path, GOOD)
+    path = write_scene(tmp_path, GOOD)
     assert main(["record", str(path), "--rerun", "spawn", "-o", str(tmp_path / "x.mcap")]) == 2
     err = capsys.readouterr().err
     assert "no display" in err and "--rerun serve" in err

@@ -12,33 +12,21 @@ import time
 from pathlib import Path
 
 import pytest
+from scenes import block_run, edited, write_scene
 from test_hostile import TSIM, tsim
 
-SCENE = """
-[run]
-name = "faults"
-duration = {duration}
-fps = 50
-[fluid]
-spacing = 0.02
-[domain]
-min = [0, 0, 0]
-max = [0.4, 0.12, 0.3]
-[[water]]
-min = [0, 0, 0]
-max = [0.12, 0.12, 0.16]
-[[structure]]
-name = "block"
-min = [0.25, 0.03, 0.0]
-max = [0.3, 0.09, 0.08]
-"""
 ENV = {**os.environ, "NUMBA_NUM_THREADS": "1"}
 
 
-def scene(tmp_path: Path, duration: float = 1.0, extra: str = "") -> Path:
-    p = tmp_path / "scene.toml"
-    p.write_text(SCENE.format(duration=duration) + extra)
-    return p
+def scene(tmp_path: Path, duration: float = 1.0) -> Path:
+    """The block scene (tests/scenes.py) run for `duration` s, as tmp_path/scene.toml."""
+    return write_scene(tmp_path, block_run("faults", duration=duration))
+
+
+def record_args(tmp_path: Path, duration: float, out: Path, *, rerun: str | None = "off") -> list:
+    """`tsim record` of the scene into `out` on one thread, quiet; --rerun given unless None."""
+    args = ["record", scene(tmp_path, duration), "-o", out, "--threads", "1", "-q"]
+    return args if rerun is None else [*args, "--rerun", rerun]
 
 
 def start(args, cwd: Path) -> tuple[subprocess.Popen, Path]:
@@ -72,9 +60,7 @@ def tiny_fs(tmp_path):
 
 
 def test_full_disk_stops_the_run_with_both_files_whole(tmp_path, tiny_fs) -> None:
-    rc, out, err, _ = tsim(
-        "record", scene(tmp_path), "-o", tiny_fs / "run.mcap", "--threads", "1", "-q", cwd=tmp_path
-    )
+    rc, out, err, _ = tsim(*record_args(tmp_path, 1.0, tiny_fs / "run.mcap", rerun=None), cwd=tmp_path)
     assert rc == 2 and "Traceback" not in err and "nearly full" in err, err
     assert "No space left" not in err  # stopped before the disk filled: nobody met ENOSPC
     rc, out, err2, _ = tsim(
@@ -95,34 +81,12 @@ def test_already_full_disk_is_a_clean_error(tmp_path, tiny_fs) -> None:
         except OSError:
             pass  # ENOSPC: full, as wanted
     for rerun in ("save", "off"):
-        rc, out, err, _ = tsim(
-            "record",
-            scene(tmp_path),
-            "-o",
-            tiny_fs / "run.mcap",
-            "--threads",
-            "1",
-            "-q",
-            "--rerun",
-            rerun,
-            cwd=tmp_path,
-        )
+        rc, out, err, _ = tsim(*record_args(tmp_path, 1.0, tiny_fs / "run.mcap", rerun=rerun), cwd=tmp_path)
         assert rc == 2 and "Traceback" not in err, err
 
 
 def test_full_disk_while_analysing_is_a_clean_error(tmp_path, tiny_fs) -> None:
-    rc, _, err, _ = tsim(
-        "record",
-        scene(tmp_path, 0.2),
-        "-o",
-        tmp_path / "run.mcap",
-        "--threads",
-        "1",
-        "-q",
-        "--rerun",
-        "off",
-        cwd=tmp_path,
-    )
+    rc, _, err, _ = tsim(*record_args(tmp_path, 0.2, tmp_path / "run.mcap"), cwd=tmp_path)
     assert rc == 0, err
     with open(tiny_fs / "filler", "wb") as f:
         f.write(bytes(2_000_000))  # ~90 kB left: the first frames' VTK files fit, not the rest
@@ -137,20 +101,7 @@ def test_full_disk_while_analysing_is_a_clean_error(tmp_path, tiny_fs) -> None:
 # while the scene is built and numba's cached kernels load, and in the run.
 @pytest.mark.parametrize("delay", [0.05, 0.2, 0.4, 0.7, 1.0, 1.5, 3.0])
 def test_ctrl_c_at_any_moment_of_record_exits_130(tmp_path, delay) -> None:
-    p, err = start(
-        [
-            "record",
-            scene(tmp_path, 5.0),
-            "-o",
-            tmp_path / "run.mcap",
-            "--threads",
-            "1",
-            "-q",
-            "--rerun",
-            "off",
-        ],
-        tmp_path,
-    )
+    p, err = start(record_args(tmp_path, 5.0, tmp_path / "run.mcap"), tmp_path)
     time.sleep(delay)
     p.send_signal(signal.SIGINT)
     try:
@@ -165,18 +116,7 @@ def test_ctrl_c_at_any_moment_of_record_exits_130(tmp_path, delay) -> None:
 
 @pytest.mark.parametrize("command", ["analyze", "query", "view"])
 def test_ctrl_c_during_start_up_of_the_readers(tmp_path, command) -> None:
-    rc, _, err, _ = tsim(
-        "record",
-        scene(tmp_path, 0.1),
-        "-o",
-        tmp_path / "run.mcap",
-        "--threads",
-        "1",
-        "-q",
-        "--rerun",
-        "off",
-        cwd=tmp_path,
-    )
+    rc, _, err, _ = tsim(*record_args(tmp_path, 0.1, tmp_path / "run.mcap"), cwd=tmp_path)
     args = {
         "analyze": ["analyze", tmp_path / "run.mcap", "-o", tmp_path / "a", "-q"],
         "query": ["query", tmp_path / "run.mcap", "SELECT 1"],
@@ -200,18 +140,7 @@ LONG_SQL = "SELECT sum(hash(a.range * b.range)) FROM range(100000000) a, range(1
 
 @pytest.fixture
 def cached(tmp_path) -> Path:
-    rc, _, err, _ = tsim(
-        "record",
-        scene(tmp_path, 0.1),
-        "-o",
-        tmp_path / "run.mcap",
-        "--threads",
-        "1",
-        "-q",
-        "--rerun",
-        "off",
-        cwd=tmp_path,
-    )
+    rc, _, err, _ = tsim(*record_args(tmp_path, 0.1, tmp_path / "run.mcap"), cwd=tmp_path)
     rc, _, err, _ = tsim("query", tmp_path / "run.mcap", "SELECT 1", cwd=tmp_path)  # the cache, built
     assert rc == 0, err
     return tmp_path / "run.mcap"
@@ -253,20 +182,7 @@ def free_ports():
 
 
 def test_killed_serve_leaves_no_listener(tmp_path, free_ports) -> None:
-    p, err = start(
-        [
-            "record",
-            scene(tmp_path, 20.0),
-            "-o",
-            tmp_path / "run.mcap",
-            "--threads",
-            "1",
-            "-q",
-            "--rerun",
-            "serve",
-        ],
-        tmp_path,
-    )
+    p, err = start(record_args(tmp_path, 20.0, tmp_path / "run.mcap", rerun="serve"), tmp_path)
     try:
         wait_for(lambda: "rerun: open" in err.read_text() or p.poll() is not None, 90, "the serve URL")
         assert p.poll() is None, err.read_text()
@@ -286,15 +202,7 @@ def test_serve_refuses_a_port_taken_by_another_program(tmp_path, free_ports, por
         s.bind(("127.0.0.1", port))
         s.listen()
         rc, _, err, _ = tsim(
-            "record",
-            scene(tmp_path, 0.1),
-            "-o",
-            tmp_path / "run.mcap",
-            "--threads",
-            "1",
-            "-q",
-            "--rerun",
-            "serve",
+            *record_args(tmp_path, 0.1, tmp_path / "run.mcap", rerun="serve"),
             cwd=tmp_path,
             timeout=60,
         )
@@ -311,37 +219,21 @@ def test_threads_out_of_range(tmp_path, threads) -> None:
 
 
 @pytest.mark.parametrize(
-    "extra, fragment",
+    "changes, fragment",
     [
-        ("[physics]\ngravity = [0, 0, -1e300]\n", "physics.gravity"),
-        ("", "run.fps"),  # with fps = 1e-9 below
-        ("", "run.name"),  # with name = ".." below
+        ({"physics.gravity": [0, 0, -1e300]}, "physics.gravity"),
+        ({"run.fps": 1e-9}, "run.fps"),
+        ({"run.name": ".."}, "run.name"),
     ],
 )
-def test_scene_values_that_used_to_pass(tmp_path, extra, fragment) -> None:
-    text = SCENE.format(duration=1.0) + extra
-    if fragment == "run.fps":
-        text = text.replace("fps = 50", "fps = 1e-9")
-    if fragment == "run.name":
-        text = text.replace('name = "faults"', 'name = ".."')
-    (tmp_path / "s.toml").write_text(text)
-    rc, _, err, _ = tsim("simulate", tmp_path / "s.toml", "--threads", "1", cwd=tmp_path)
+def test_scene_values_that_used_to_pass(tmp_path, changes, fragment) -> None:
+    path = write_scene(tmp_path, edited(block_run("faults", duration=1.0), changes), "s.toml")
+    rc, _, err, _ = tsim("simulate", path, "--threads", "1", cwd=tmp_path)
     assert rc == 2 and fragment in err and "Traceback" not in err, err
 
 
 def test_view_save_onto_a_file_as_folder_or_a_directory(tmp_path) -> None:
-    rc, _, err, _ = tsim(
-        "record",
-        scene(tmp_path, 0.1),
-        "-o",
-        tmp_path / "run.mcap",
-        "--threads",
-        "1",
-        "-q",
-        "--rerun",
-        "off",
-        cwd=tmp_path,
-    )
+    rc, _, err, _ = tsim(*record_args(tmp_path, 0.1, tmp_path / "run.mcap"), cwd=tmp_path)
     (tmp_path / "afile").write_text("x")
     for target, fragment in ((tmp_path / "afile" / "v.rrd", "is a file"), (tmp_path, "is a directory")):
         rc, _, err, _ = tsim("view", tmp_path / "run.mcap", "--save", target, "-q", cwd=tmp_path)
@@ -355,10 +247,11 @@ def test_huge_mesh_is_refused_before_it_is_read(tmp_path) -> None:
     with open(stl, "wb") as f:
         f.write(bytes(80) + struct.pack("<I", n))
         f.write(bytes(50 * n))
-    text = SCENE.format(duration=1.0) + f'[terrain]\nmesh = "{stl}"\n'
-    (tmp_path / "s.toml").write_text(text)
+    path = write_scene(
+        tmp_path, edited(block_run("faults", duration=1.0), {"terrain.mesh": str(stl)}), "s.toml"
+    )
     t0 = time.monotonic()
-    rc, _, err, _ = tsim("simulate", tmp_path / "s.toml", "--threads", "1", cwd=tmp_path)
+    rc, _, err, _ = tsim("simulate", path, "--threads", "1", cwd=tmp_path)
     assert rc == 2 and "2,000,000 faces" in err and "terrain.mesh" in err, err
     assert time.monotonic() - t0 < 30  # start-up only: the faces are never read
 
@@ -369,18 +262,7 @@ def test_query_of_several_statements_is_refused(tmp_path, cached) -> None:
 
 
 def test_compare_prints_each_warning_once(tmp_path) -> None:
-    rc, _, err, _ = tsim(
-        "record",
-        scene(tmp_path, 0.2),
-        "-o",
-        tmp_path / "run.mcap",
-        "--threads",
-        "1",
-        "-q",
-        "--rerun",
-        "off",
-        cwd=tmp_path,
-    )
+    rc, _, err, _ = tsim(*record_args(tmp_path, 0.2, tmp_path / "run.mcap"), cwd=tmp_path)
     data = (tmp_path / "run.mcap").read_bytes()
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(data[: len(data) * 2 // 3])

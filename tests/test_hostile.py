@@ -15,6 +15,7 @@ import duckdb
 import forge
 import numba
 import pytest
+from scenes import block_run
 
 from tsim.record.recorder import record
 from tsim.sim.scene import parse_scene
@@ -32,15 +33,9 @@ def base(tmp_path_factory) -> Path:
     """A 4-frame recording of ~420 particles with a structure (a mesh attachment) and contacts."""
     n = numba.get_num_threads()
     out = tmp_path_factory.mktemp("hostile") / "base.mcap"
-    tables = {
-        "run": {"name": "hostile", "duration": 0.1, "fps": 50},
-        "fluid": {"spacing": 0.02},
-        "domain": {"min": [0, 0, 0], "max": [0.4, 0.12, 0.3]},
-        "water": [{"min": [0, 0, 0], "max": [0.12, 0.12, 0.16]}],
-        "structure": [{"name": "block", "min": [0.25, 0.03, 0.0], "max": [0.3, 0.09, 0.08]}],
-    }
+    scene = parse_scene(block_run("hostile", duration=0.1))
     try:
-        r = record(parse_scene(tables), out=out, rerun="off", frames=4, progress=False, threads=1)
+        r = record(scene, out=out, rerun="off", frames=4, progress=False, threads=1)
     finally:
         numba.set_num_threads(n)
     assert r.status == "complete" and r.frames == 4

@@ -1,22 +1,10 @@
 """Physics of the solver: momentum conservation (the settled tank: tests/test_water.py)."""
 
 import numpy as np
+from scenes import scene_tables
 
 from tsim.sim.scene import parse_scene
 from tsim.sim.solver import Simulation
-
-G = 9.81
-
-
-def _tank(duration: float = 1.5, eos: str = "tait"):
-    return parse_scene(
-        {
-            "run": {"name": "tank", "duration": duration, "fps": 50},
-            "fluid": {"spacing": 0.02, "eos": eos},
-            "domain": {"min": [0, 0, 0], "max": [0.4, 0.2, 0.5]},
-            "water": [{"min": [0, 0, 0], "max": [0.4, 0.2, 0.3]}],
-        }
-    )
 
 
 def test_momentum_conserved_without_gravity_or_walls() -> None:
@@ -24,16 +12,18 @@ def test_momentum_conserved_without_gravity_or_walls() -> None:
     # constraints are all pairwise antisymmetric, so total momentum may only change by round-off
     # (~1e-16 per term, ~1e-12 after 10^3 steps with 10^6 terms each, relative to sum m|v|)
     scene = parse_scene(
-        {
-            "run": {"name": "collide", "duration": 0.05, "fps": 100},
-            "fluid": {"spacing": 0.02},
-            "physics": {"gravity": [0.0, 0.0, 0.0]},
-            "domain": {"min": [-1, -1, -1], "max": [2, 2, 2], "walls": False},
-            "water": [
+        scene_tables(
+            "collide",
+            duration=0.05,
+            fps=100,
+            spacing=0.02,
+            domain={"min": [-1, -1, -1], "max": [2, 2, 2], "walls": False},
+            water=[
                 {"min": [0, 0, 0], "max": [0.2, 0.2, 0.2], "velocity": [1.0, 0.2, 0.0]},
                 {"min": [0.22, 0.05, 0.02], "max": [0.42, 0.25, 0.22], "velocity": [-1.5, 0.0, 0.3]},
             ],
-        }
+            physics={"gravity": [0.0, 0.0, 0.0]},
+        )
     )
     with Simulation(scene) as sim:
         m = sim.state.m[np.argsort(sim.state.ids)][:, None]  # in id order, as the frames are

@@ -13,6 +13,7 @@ import numba
 import numpy as np
 import pytest
 import trimesh
+from scenes import box_table, scene_tables
 
 from tsim.analyze import compare as C
 from tsim.analyze import query as Q
@@ -36,17 +37,18 @@ def _beach(path: Path, n: int = 16, length: float = 0.8, width: float = 0.2) -> 
 
 
 def _tables(beach: Path, seawall: bool) -> dict:
-    structures = [{"name": "block", "min": [0.6, 0.06, 0.0], "max": [0.68, 0.14, 0.12]}]
+    structures = [box_table("block", (0.6, 0.06, 0.0), (0.68, 0.14, 0.12))]
     if seawall:
-        structures.insert(0, {"name": "seawall", "min": [0.38, 0.0, 0.0], "max": [0.42, 0.2, 0.1]})
-    return {
-        "run": {"name": "surge", "duration": 0.3, "fps": 50},
-        "fluid": {"spacing": 0.025},
-        "domain": {"min": [0, 0, 0], "max": [0.8, 0.2, 0.4]},
-        "terrain": {"mesh": str(beach)},
-        "water": [{"min": [0, 0, 0], "max": [0.25, 0.2, 0.25]}],
-        "structure": structures,
-    }
+        structures.insert(0, box_table("seawall", (0.38, 0.0, 0.0), (0.42, 0.2, 0.1)))
+    return scene_tables(
+        "surge",
+        duration=0.3,
+        spacing=0.025,
+        domain=((0, 0, 0), (0.8, 0.2, 0.4)),
+        water=[((0, 0, 0), (0.25, 0.2, 0.25))],
+        terrain={"mesh": str(beach)},
+        structure=structures,
+    )
 
 
 @pytest.fixture(scope="module")

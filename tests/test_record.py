@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 from mcap.reader import _chunks_matching_topics, make_reader
 from mcap_protobuf.decoder import DecoderFactory
+from scenes import crate_run, edited, write_scene
 
 from tsim.cli import EXIT_BAD_INPUT, EXIT_BLOWUP, main
 from tsim.record import topics as T
@@ -30,37 +31,7 @@ from tsim.sim.scene import parse_scene
 from tsim.sim.solver import Simulation, SimulationBlowup
 
 FRAMES = 8
-TABLES = {
-    "run": {"name": "rec", "duration": 0.5, "fps": 50},
-    "fluid": {"spacing": 0.025},
-    "domain": {"min": [0, 0, 0], "max": [0.8, 0.2, 0.4]},
-    "water": [{"min": [0, 0, 0], "max": [0.25, 0.2, 0.25]}],
-    "structure": [{"name": "wall", "min": [0.6, 0.0, 0.0], "max": [0.65, 0.2, 0.1]}],
-    "body": [{"name": "crate", "min": [0.3, 0.06, 0.0], "max": [0.38, 0.14, 0.06], "density": 500.0}],
-}
-TOML = """
-[run]
-name = "rec"
-duration = {duration}
-fps = 50
-[fluid]
-spacing = 0.025
-[domain]
-min = [0, 0, 0]
-max = [0.8, 0.2, 0.4]
-[[water]]
-min = [0, 0, 0]
-max = [0.25, 0.2, 0.25]
-[[structure]]
-name = "wall"
-min = [0.6, 0.0, 0.0]
-max = [0.65, 0.2, 0.1]
-[[body]]
-name = "crate"
-min = [0.3, 0.06, 0.0]
-max = [0.38, 0.14, 0.06]
-density = 500.0
-"""
+TABLES = crate_run("rec")
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -344,8 +315,8 @@ def test_frame_without_particles_or_bodies_round_trips(run, tmp_path: Path) -> N
 
 # ---------------------------------------------------------------------- nothing lost
 def _start(tmp_path: Path) -> tuple[subprocess.Popen, Path]:
-    scene = tmp_path / "long.toml"
-    scene.write_text(TOML.format(duration=30.0))  # 1500 frames: still running when signalled
+    # 1500 frames: still running when signalled
+    scene = write_scene(tmp_path, crate_run("rec", duration=30.0), "long.toml")
     out = tmp_path / "out.mcap"
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     proc = subprocess.Popen(
@@ -474,8 +445,7 @@ def test_blowup_keeps_the_frames_before_it_and_exits_3(tmp_path: Path, monkeypat
         assert r.result["status"] == "blowup"
 
     calls["n"] = 0
-    scene = tmp_path / "s.toml"
-    scene.write_text(TOML.format(duration=0.5))
+    scene = write_scene(tmp_path, TABLES, "s.toml")
     code = main(
         ["record", str(scene), "-o", str(tmp_path / "c.mcap"), "--rerun", "off", "-q", "--threads", "1"]
     )
@@ -489,14 +459,12 @@ def test_blowup_keeps_the_frames_before_it_and_exits_3(tmp_path: Path, monkeypat
 # ---------------------------------------------------------------------- the command line
 def test_record_cli_default_path_and_bad_input(tmp_path: Path, monkeypatch, capsys) -> None:
     monkeypatch.chdir(tmp_path)
-    good = tmp_path / "s.toml"
-    good.write_text(TOML.format(duration=0.5))
+    good = write_scene(tmp_path, TABLES, "s.toml")
     assert main(["record", str(good), "--frames", "2", "--rerun", "off", "-q", "--threads", "1"]) == 0
     with RunReader(tmp_path / "runs" / "rec.mcap") as r:
         assert r.frame_count == 2
     assert "impulse on each surface" in capsys.readouterr().out
-    bad = tmp_path / "bad.toml"
-    bad.write_text(TOML.format(duration=0.5).replace("fps = 50", "fps = 50\nfsp = 3"))
+    bad = write_scene(tmp_path, edited(TABLES, {"run.fsp": 3}), "bad.toml")
     assert main(["record", str(bad), "-o", str(tmp_path / "bad.mcap"), "--rerun", "off"]) == EXIT_BAD_INPUT
     err = capsys.readouterr().err
     assert "run.fsp" in err and str(bad) in err and "Traceback" not in err
@@ -526,8 +494,7 @@ def test_recording_without_rerun_never_imports_it(tmp_path: Path) -> None:
 # ---------------------------------------------------------------------- with Rerun
 def test_record_save_and_view_rebuild_the_rrd(tmp_path: Path, capsys) -> None:
     pytest.importorskip("tsim.record.rerun_log")
-    scene = tmp_path / "s.toml"
-    scene.write_text(TOML.format(duration=0.5))
+    scene = write_scene(tmp_path, TABLES, "s.toml")
     out = tmp_path / "r.mcap"
     assert main(["record", str(scene), "-o", str(out), "--frames", "3", "-q", "--threads", "1"]) == 0
     assert out.with_suffix(".rrd").stat().st_size > 0  # --rerun save is the default

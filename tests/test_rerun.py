@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import rerun as rr
+from scenes import box_table, scene_tables
 
 from tsim.record.rerun_log import RerunLogger, open_stream, turbo
 from tsim.sim.scene import parse_scene
@@ -25,14 +26,15 @@ NFRAMES = 3
 def _scene():
     # every entity kind: walls, fluid, a static structure the water reaches and a dynamic body
     return parse_scene(
-        {
-            "run": {"name": "rr", "duration": (NFRAMES - 1) / 50, "fps": 50},
-            "fluid": {"spacing": 0.04},
-            "domain": {"min": [0, 0, 0], "max": [0.4, 0.2, 0.3]},
-            "water": [{"min": [0, 0, 0], "max": [0.2, 0.2, 0.15]}],
-            "structure": [{"name": "pier", "min": [0.3, 0.05, 0.0], "max": [0.36, 0.11, 0.1]}],
-            "body": [{"name": "crate", "min": [0.25, 0.06, 0.0], "max": [0.29, 0.1, 0.04], "mass": 0.05}],
-        }
+        scene_tables(
+            "rr",
+            duration=(NFRAMES - 1) / 50,
+            spacing=0.04,
+            domain=((0, 0, 0), (0.4, 0.2, 0.3)),
+            water=[((0, 0, 0), (0.2, 0.2, 0.15))],
+            structure=[box_table("pier", (0.3, 0.05, 0.0), (0.36, 0.11, 0.1))],
+            body=[box_table("crate", (0.25, 0.06, 0.0), (0.29, 0.1, 0.04), mass=0.05)],
+        )
     )
 
 

@@ -7,6 +7,7 @@ import json
 from pathlib import Path
 
 import pytest
+from scenes import write_scene
 
 from tsim.sim import scene as scene_mod
 from tsim.sim.scene import (
@@ -86,12 +87,6 @@ friction = 0.8
 """
 
 
-def _write(tmp_path: Path, text: str, name: str = "scene.toml") -> Path:
-    path = tmp_path / name
-    path.write_text(text)
-    return path
-
-
 @pytest.fixture
 def full_scene_path(tmp_path: Path) -> Path:
     (tmp_path / "wall.stl").write_text("dummy")
@@ -99,11 +94,11 @@ def full_scene_path(tmp_path: Path) -> Path:
     (tmp_path / "meshes" / "crate.obj").write_text("dummy")
     (tmp_path / "coast.obj").write_text("dummy")
     text = FULL + '\n[terrain]\nmesh = "coast.obj"\nscale = 2.0\ndock = false\n'
-    return _write(tmp_path, text)
+    return write_scene(tmp_path, text)
 
 
 def test_minimal_scene_defaults(tmp_path: Path) -> None:
-    path = _write(tmp_path, MINIMAL)
+    path = write_scene(tmp_path, MINIMAL)
     s = load_scene(path)
     assert s.run == RunConfig(name="dambreak", duration=1.0, fps=50.0)
     assert s.fluid == FluidConfig(spacing=0.02)
@@ -171,22 +166,22 @@ def test_round_trip(full_scene_path: Path) -> None:
 def test_walls_as_a_list_of_faces(tmp_path: Path) -> None:
     # a list names the walled faces (kept in the solver's order); true / false: all / none
     text = MINIMAL + DOMAIN.replace("max = [1, 1, 1]", 'max = [1, 1, 1]\nwalls = ["floor", "y+", "x-"]')
-    s = load_scene(_write(tmp_path, text))
+    s = load_scene(write_scene(tmp_path, text))
     assert s.domain.walls == ("x-", "y+", "floor")
     assert parse_scene(scene_to_dict(s)) == dataclasses.replace(s, source=None)
     text = MINIMAL + DOMAIN.replace("max = [1, 1, 1]", "max = [1, 1, 1]\nwalls = false")
-    none = load_scene(_write(tmp_path, text))
+    none = load_scene(write_scene(tmp_path, text))
     assert none.domain.walls == ()
-    assert load_scene(_write(tmp_path, MINIMAL + DOMAIN)).domain.walls == WALL_FACES
+    assert load_scene(write_scene(tmp_path, MINIMAL + DOMAIN)).domain.walls == WALL_FACES
 
 
 def test_round_trip_minimal(tmp_path: Path) -> None:
-    s = load_scene(_write(tmp_path, MINIMAL))
+    s = load_scene(write_scene(tmp_path, MINIMAL))
     assert parse_scene(scene_to_dict(s)) == dataclasses.replace(s, source=None)
 
 
 def test_with_overrides(tmp_path: Path) -> None:
-    s = load_scene(_write(tmp_path, MINIMAL))
+    s = load_scene(write_scene(tmp_path, MINIMAL))
     assert with_overrides(s) is s
     t = with_overrides(s, duration=0.25)
     assert t.run.duration == 0.25 and t.source == s.source
@@ -196,13 +191,13 @@ def test_with_overrides(tmp_path: Path) -> None:
 
 
 def test_frozen(tmp_path: Path) -> None:
-    s = load_scene(_write(tmp_path, MINIMAL))
+    s = load_scene(write_scene(tmp_path, MINIMAL))
     with pytest.raises(dataclasses.FrozenInstanceError):
         s.run.duration = 2.0  # type: ignore[misc]
 
 
 def test_error_message_format(tmp_path: Path) -> None:
-    path = _write(tmp_path, MINIMAL.replace("spacing = 0.02", "spacing = -0.01"))
+    path = write_scene(tmp_path, MINIMAL.replace("spacing = 0.02", "spacing = -0.01"))
     with pytest.raises(SceneError) as info:
         load_scene(path)
     assert str(info.value) == f"{path}: fluid.spacing = -0.01: expected a number > 0"
@@ -221,7 +216,7 @@ def test_missing_file(tmp_path: Path) -> None:
 
 def test_memory_check(tmp_path: Path, monkeypatch) -> None:
     monkeypatch.setattr(scene_mod, "_available_memory", lambda: 10**6)
-    path = _write(tmp_path, MINIMAL)
+    path = write_scene(tmp_path, MINIMAL)
     with pytest.raises(SceneError, match=r"fluid\.spacing = 0\.02: .*memory.*spacing >= "):
         load_scene(path)
 
@@ -328,7 +323,7 @@ BAD = {
 @pytest.mark.parametrize("text,fragments", list(BAD.values()), ids=list(BAD))
 def test_bad_input(tmp_path: Path, text: str, fragments: list[str]) -> None:
     (tmp_path / "wall.stl").write_text("dummy")
-    path = _write(tmp_path, text)
+    path = write_scene(tmp_path, text)
     with pytest.raises(SceneError) as info:
         load_scene(path)
     msg = str(info.value)

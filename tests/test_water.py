@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 import trimesh
+from scenes import box_table, scene_tables
 from tank_metrics import settle, tank_scene
 
 from tsim.sim.scene import parse_scene
@@ -13,13 +14,15 @@ RHO = 1000.0
 
 def _box(lo, hi, spacing, **extra):
     return parse_scene(
-        {
-            "run": {"name": "fill", "duration": 0.1, "fps": 10},
-            "fluid": {"spacing": spacing},
-            "domain": {"min": [0, 0, 0], "max": [1.0, 1.0, 1.0]},
-            "water": [{"min": lo, "max": hi}],
+        scene_tables(
+            "fill",
+            duration=0.1,
+            fps=10,
+            spacing=spacing,
+            domain=((0, 0, 0), (1.0, 1.0, 1.0)),
+            water=[(lo, hi)],
             **extra,
-        }
+        )
     )
 
 
@@ -46,7 +49,7 @@ def test_solids_inside_a_volume_are_not_water() -> None:
     # the cells cut by a surface are sampled at 27 points each, so the mass is right to a small
     # fraction of one layer of cells along the surfaces (measured 0.2-0.4%; asserted 1%)
     lo, hi = [0.0, 0.0, 0.0], [0.6, 0.4, 0.3]
-    block = {"name": "block", "min": [0.2, 0.1, 0.0], "max": [0.33, 0.27, 0.5]}
+    block = box_table("block", (0.2, 0.1, 0.0), (0.33, 0.27, 0.5))
     with Simulation(_box(lo, hi, 0.02, structure=[block])) as sim:
         solid = 0.13 * 0.17 * 0.3
         assert sim.state.m.sum() == pytest.approx(RHO * (0.6 * 0.4 * 0.3 - solid), rel=0.01)
