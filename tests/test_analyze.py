@@ -18,6 +18,8 @@ import pyvista as pv
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 from scenes import crate_run
+from scipy.spatial import cKDTree
+from skimage import measure
 
 from tsim.analyze.figure import FramePicker
 from tsim.analyze.heatmap import accumulate_heatmap, heatmap_range, shown_heatmap
@@ -87,6 +89,31 @@ def _surfaces(path: Path) -> dict[str, int]:
 
 
 # ---------------------------------------------------------------------- free surface
+# The oracle: scikit-image's marching cubes (Lewiner et al. 2003), another implementation of the
+# same iso-surface. Both put one vertex on every grid edge the field crosses, by linear
+# interpolation of the same float32 values, so the vertex sets coincide but for float32 rounding
+# of the positions (< 1 m: 6e-8 m a ulp; measured up to 6e-7 h). The triangles of a cell may
+# split its polygon along another diagonal: areas and volumes then differ by the fold of those
+# quads (measured up to 4e-5 of the area over the recorded frames; none on the sphere).
+ORACLE_VERTEX = 1e-5  # of the node spacing
+ORACLE_MEASURE = 1e-3  # relative, of the area and the enclosed volume
+
+
+def _assert_same_surface_as_skimage(colour: ColourField, surf: pv.PolyData, iso: float = 0.5) -> pv.PolyData:
+    """surf is marching_cubes' iso-surface of the colour field: same vertices and triangle count,
+    and the same area. Returns scikit-image's surface, in world coordinates."""
+    verts, faces, _, _ = measure.marching_cubes(colour.values, level=iso, spacing=(colour.spacing,) * 3)
+    verts = verts + colour.origin
+    oracle = pv.PolyData(verts, np.c_[np.full(len(faces), 3), faces].ravel())
+    assert (surf.n_points, surf.n_cells) == (oracle.n_points, oracle.n_cells)
+    pts = np.asarray(surf.points)
+    for a, b in ((pts, verts), (verts, pts)):
+        gap, _ = cKDTree(b).query(a)
+        assert gap.max() < ORACLE_VERTEX * colour.spacing, gap.max() / colour.spacing
+    assert surf.area == pytest.approx(measure.mesh_surface_area(verts, faces), rel=ORACLE_MEASURE)
+    return oracle
+
+
 def test_free_surface_of_a_sphere_has_its_area() -> None:
     # a smooth indicator (tanh over a few nodes) of a sphere of radius R: it crosses 0.5 on r = R
     R, h = 0.3, 0.02
@@ -105,6 +132,14 @@ def test_free_surface_of_a_sphere_has_its_area() -> None:
     assert np.abs(d - R).max() < 0.1 * h
     # the iso value is honoured: at 0.2 the sphere is larger
     assert free_surface(ColourField(origin, h, values), iso=0.2).area > surf.area
+    # scikit-image's marching cubes on the same field, at both iso values: the same closed
+    # surface, enclosing the same volume (the sphere's, to its faceting)
+    field = ColourField(origin, h, values)
+    oracle = _assert_same_surface_as_skimage(field, surf)
+    assert surf.n_open_edges == 0 and oracle.n_open_edges == 0
+    assert surf.volume == pytest.approx(oracle.volume, rel=ORACLE_MEASURE)
+    assert surf.volume == pytest.approx(4 / 3 * math.pi * R**3, rel=0.01)
+    _assert_same_surface_as_skimage(field, free_surface(field, iso=0.2), iso=0.2)
     assert free_surface(None).n_points == 0
     assert free_surface(ColourField(origin, h, np.zeros((4, 4, 4), np.float32))).n_points == 0
 
@@ -119,6 +154,18 @@ def test_free_surface_of_a_recorded_frame(mcap) -> None:
     assert np.all(b[:, 0] >= lo - 2 * f.colour.spacing) and np.all(b[:, 1] <= hi + 2 * f.colour.spacing)
     # the initial water column's top (z = 0.25) is in it
     assert b[2, 1] == pytest.approx(0.25, abs=2 * f.colour.spacing)
+
+
+def test_free_surface_of_every_recorded_frame_is_skimages(mcap) -> None:
+    # the recorded fields (a box of nodes longer in x than in y, the surface open at the floor and walls)
+    # through VTK's axis order, origin and spacing, against scikit-image's marching cubes
+    with RunReader(mcap) as r:
+        colours = [f.colour for f in r.frames()]
+    assert len(colours) == FRAMES
+    for colour in colours:
+        surf = free_surface(colour, normals=False)
+        assert surf.n_cells > 0
+        _assert_same_surface_as_skimage(colour, surf)
 
 
 # ---------------------------------------------------------------------- heatmap
