@@ -54,7 +54,7 @@ def floating_box():
     )
     with Simulation(scene) as sim:
         r = sim.params.r
-        box = next(s.id for s in sim.surfaces if s.name == "box")
+        box = sim.surface_names.index("box")
         rows, rigid_contacts = [], 0
         for f in sim.frames():
             if f.time < SETTLED - 1e-9:

@@ -426,7 +426,7 @@ def test_signal_during_a_write_is_held_until_the_frame_is_written(tmp_path: Path
 
 
 def test_blowup_keeps_the_frames_before_it_and_exits_3(tmp_path: Path, monkeypatch, capsys) -> None:
-    step = Simulation.step
+    step = Simulation._step  # the one time step, whether frames() or step() takes it
     calls = {"n": 0}
 
     def failing_step(self):
@@ -435,7 +435,7 @@ def test_blowup_keeps_the_frames_before_it_and_exits_3(tmp_path: Path, monkeypat
             raise SimulationBlowup(f"numerical blow-up at t = {self.time:.6g} s (injected)")
         step(self)
 
-    monkeypatch.setattr(Simulation, "step", failing_step)
+    monkeypatch.setattr(Simulation, "_step", failing_step)
     result = record(
         parse_scene(TABLES), out=tmp_path / "b.mcap", rerun="off", frames=FRAMES, threads=1, progress=False
     )
