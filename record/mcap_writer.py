@@ -1,13 +1,14 @@
 """RunWriter: one tsim run as an MCAP file of Foxglove schemas, one chunk per output frame.
 
-Layout of the file (the names are in record/topics.py):
+Layout of the file (the names are in record/topics.py, the packed point layouts in
+record/packing.py):
 
 * header; metadata records `tsim`, `scene`, `derived`, `surfaces`, `run`; one binary-PLY
   attachment per surface mesh. They come first so that a file whose writer was killed still
   says what it holds.
 * chunk 1: every schema and channel, and the static `/scene` (foxglove.SceneUpdate) at t = 0.
 * one chunk per frame with exactly one message on every topic of PER_FRAME_TOPICS, all at
-  log_time = publish_time = round(frame.time * 1e9) (simulated time, integer ns), /stats last.
+  log_time = publish_time = to_ns(frame.time) (simulated time, integer ns), /stats last.
 * on close: a `result` metadata record (status, message, frames), then the summary (schemas,
   channels, statistics, chunk / attachment / metadata indexes) and the footer.
 
@@ -50,57 +51,16 @@ from mcap_protobuf.schema import build_file_descriptor_set
 
 from tsim import __version__
 from tsim.record import topics as T
+from tsim.record.packing import (
+    COLOUR_FIELD,
+    CONTACT_FIELDS,
+    FLUID_FIELDS,
+    NT,
+    RIGID_CONTACT_FIELDS,
+    packed_dtype,
+    to_ns,
+)
 from tsim.sim.state import Frame
-
-_NT = PackedElementField.NumericType
-_NUMPY_TYPES = {
-    _NT.UINT8: "u1",
-    _NT.INT8: "i1",
-    _NT.UINT16: "<u2",
-    _NT.INT16: "<i2",
-    _NT.UINT32: "<u4",
-    _NT.INT32: "<i4",
-    _NT.FLOAT32: "<f4",
-    _NT.FLOAT64: "<f8",
-}
-
-# Packed point layouts (name, type), in byte order. Positions and impulses of contacts are
-# float64: the analysis sums impulses over thousands of records and must get the simulator's
-# totals back; normals are unit vectors, float32 is plenty. The fluid is float32 throughout
-# (it is most of the file; float32 resolves 0.1 um at 1 km).
-FLUID_FIELDS = (
-    ("x", _NT.FLOAT32),
-    ("y", _NT.FLOAT32),
-    ("z", _NT.FLOAT32),
-    ("vx", _NT.FLOAT32),
-    ("vy", _NT.FLOAT32),
-    ("vz", _NT.FLOAT32),
-    ("rho", _NT.FLOAT32),
-    ("p", _NT.FLOAT32),
-    ("id", _NT.UINT32),
-    ("m", _NT.FLOAT32),
-)
-_CONTACT_HEAD = (
-    ("x", _NT.FLOAT64),
-    ("y", _NT.FLOAT64),
-    ("z", _NT.FLOAT64),
-    ("nx", _NT.FLOAT32),
-    ("ny", _NT.FLOAT32),
-    ("nz", _NT.FLOAT32),
-    ("jx", _NT.FLOAT64),
-    ("jy", _NT.FLOAT64),
-    ("jz", _NT.FLOAT64),
-    ("j", _NT.FLOAT64),
-)
-CONTACT_FIELDS = (
-    *_CONTACT_HEAD,
-    ("surface", _NT.INT32),
-    ("face", _NT.INT32),
-    ("t", _NT.FLOAT64),
-    ("count", _NT.INT32),
-)
-RIGID_CONTACT_FIELDS = (*_CONTACT_HEAD, ("body_a", _NT.INT32), ("body_b", _NT.INT32), ("t", _NT.FLOAT64))
-COLOUR_FIELD = "colour"  # the one float32 field of /colour_field
 
 STATS_JSON_SCHEMA = {
     "title": T.STATS_SCHEMA,
@@ -154,16 +114,6 @@ _COLOURS = {  # RGBA of the scene entities
 }
 # The domain box's 12 edges as corner index pairs; corner i has x from bit 0, y bit 1, z bit 2.
 _BOX_EDGES = ((0, 1), (2, 3), (4, 5), (6, 7), (0, 2), (1, 3), (4, 6), (5, 7), (0, 4), (1, 5), (2, 6), (3, 7))
-
-
-def to_ns(t: float) -> int:
-    """Simulated seconds as the integer nanoseconds of MCAP log / publish times."""
-    return int(round(t * 1e9))
-
-
-def packed_dtype(fields) -> np.dtype:
-    """The numpy structured dtype of a packed (unaligned, little-endian) point layout."""
-    return np.dtype([(name, _NUMPY_TYPES[kind]) for name, kind in fields])
 
 
 def _packed_fields(fields) -> list[PackedElementField]:
@@ -443,7 +393,7 @@ def _voxel_grid(colour, ns: int) -> bytes:
     """The colour field as a VoxelGrid: voxel (a, b, c) has its lower corner at the node
     origin + (a, b, c) * spacing and holds that node's value. No field (a frame without
     particles): an empty grid, so that every frame still has every topic."""
-    fields = [PackedElementField(name=COLOUR_FIELD, offset=0, type=_NT.FLOAT32)]
+    fields = [PackedElementField(name=COLOUR_FIELD, offset=0, type=NT.FLOAT32)]
     if colour is None:
         return VoxelGrid(
             timestamp=_timestamp(ns),

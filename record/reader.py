@@ -36,6 +36,14 @@ from mcap.well_known import MessageEncoding
 from mcap_protobuf.decoder import DecoderFactory
 
 from tsim.record import topics as T
+from tsim.record.packing import (
+    CONTACT_FIELDS,
+    FLUID_FIELDS,
+    NUMPY_TYPES,
+    RIGID_CONTACT_FIELDS,
+    to_ns,
+    to_seconds,
+)
 from tsim.sim.state import (
     BodyStates,
     ColourField,
@@ -48,7 +56,6 @@ from tsim.sim.state import (
 )
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
-_NUMPY_TYPES = {1: "u1", 2: "i1", 3: "<u2", 4: "<i2", 5: "<u4", 6: "<i4", 7: "<f4", 8: "<f8"}
 _FRAME_TOPICS = frozenset(T.PER_FRAME_TOPICS)
 _FOOTER_SIZE = 1 + 8 + 8 + 8 + 4  # opcode, length, summary_start, summary_offset_start, summary_crc
 _GIB = 1 << 30
@@ -57,7 +64,8 @@ _GIB = 1 << 30
 def default_max_record_size() -> int:
     """The largest record (declared, compressed or uncompressed) read by default: an eighth of
     the machine's memory, between 64 MiB and 1 GiB. tsim's own largest record is one frame's
-    chunk: 36 bytes a particle plus the colour field, some 50 MB at a million particles."""
+    chunk: 40 bytes a particle (FLUID_FIELDS) plus the colour field, some 50 MB at a million
+    particles."""
     try:
         ram = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
     except (ValueError, OSError, AttributeError):
@@ -107,7 +115,7 @@ class RecordingWarning(UserWarning):
 
 @dataclass(frozen=True)
 class Surface:
-    """A named surface of the recorded run (as sim.solver.Surface, without importing the solver)."""
+    """A named surface of the recorded run (as the solver's Surface, without importing the solver)."""
 
     id: int
     name: str
@@ -124,11 +132,6 @@ class _ChunkRef:
     topics: dict[int, set[str]] = field(default_factory=dict)
     channel_ids: set[int] = field(default_factory=set)  # the channels with messages in it
     index_offsets: dict[int, int] = field(default_factory=dict)  # channel id -> message index (indexed)
-
-
-def to_ns(t: float) -> int:
-    """Simulated seconds as MCAP log-time nanoseconds (as the writer rounds them)."""
-    return int(round(t * 1e9))
 
 
 class _Malformed(ValueError):
@@ -152,9 +155,9 @@ def packed_points(cloud, required: Iterable[str] = ()) -> np.ndarray:
     stride = int(cloud.point_stride)
     formats = []
     for f in cloud.fields:
-        if f.type not in _NUMPY_TYPES:
+        if f.type not in NUMPY_TYPES:
             raise _Malformed(f.name, f"unknown numeric type {f.type} (expected 1..8)")
-        formats.append(_NUMPY_TYPES[f.type])
+        formats.append(NUMPY_TYPES[f.type])
         if f.offset + np.dtype(formats[-1]).itemsize > stride:
             raise _Malformed(f.name, f"offset {f.offset} does not fit the point stride {stride}")
     if len(set(names)) != len(names):
@@ -182,9 +185,11 @@ def _col(pts: np.ndarray, *names: str, dtype=np.float64) -> np.ndarray:
     return np.stack([pts[n].astype(dtype) for n in names], axis=1).reshape(-1, len(names))
 
 
-_FLUID_FIELDS = ("x", "y", "z", "vx", "vy", "vz", "rho", "p", "id")
-_CONTACT_FIELDS = ("x", "y", "z", "nx", "ny", "nz", "jx", "jy", "jz", "surface", "face", "t", "count")
-_RIGID_FIELDS = ("x", "y", "z", "nx", "ny", "nz", "jx", "jy", "jz", "body_a", "body_b", "t")
+# the fields a reader needs of each layout: |J| is not read (ContactLog holds the vector), and the
+# mass `m` is passed on only where the file has it
+_FLUID_FIELDS = tuple(name for name, _ in FLUID_FIELDS if name != "m")
+_CONTACT_FIELDS = tuple(name for name, _ in CONTACT_FIELDS if name != "j")
+_RIGID_FIELDS = tuple(name for name, _ in RIGID_CONTACT_FIELDS if name != "j")
 _STATS_FIELDS = {
     "frame": int,
     "t": float,
@@ -421,12 +426,12 @@ class RunReader:
             if ci.chunk_length > self.max_record_size:
                 self._check_size(
                     ci.chunk_length,
-                    f"the chunk of t = {ci.message_start_time / 1e9:.6g} s",
+                    f"the chunk of t = {to_seconds(ci.message_start_time):.6g} s",
                     ci.chunk_start_offset,
                 )
             self._check_size(
                 ci.uncompressed_size,
-                f"the chunk of t = {ci.message_start_time / 1e9:.6g} s (uncompressed)",
+                f"the chunk of t = {to_seconds(ci.message_start_time):.6g} s (uncompressed)",
                 ci.chunk_start_offset,
             )
         return summary
@@ -622,7 +627,7 @@ class RunReader:
             chunk, records = self._chunk_body(body, offset)
         except _Corrupt as e:
             start = struct.unpack_from("<Q", body)[0] if len(body) >= 8 else None
-            when = f"the frame at t = {start / 1e9:.6g} s" if start is not None else "a frame"
+            when = f"the frame at t = {to_seconds(start):.6g} s" if start is not None else "a frame"
             msg = f"{when} (all its topics) is left out: its chunk at byte {offset} is corrupt: {e}"
             self._scan_corrupt.append(msg)
             self._warn(msg, stacklevel=5)
@@ -654,7 +659,7 @@ class RunReader:
             raise _Corrupt(f"its data claims {declared} bytes, the record holds {len(chunk.data)}")
         self._check_size(
             chunk.uncompressed_size,
-            f"the chunk of t = {chunk.message_start_time / 1e9:.6g} s (uncompressed)",
+            f"the chunk of t = {to_seconds(chunk.message_start_time):.6g} s (uncompressed)",
             offset,
         )
         data = _decompress(chunk)
@@ -674,13 +679,13 @@ class RunReader:
             f"stream reader, {len(complete)} complete frames"
         )
         if complete:
-            msg += f" (t = {complete[0] / 1e9:.6g} .. {complete[-1] / 1e9:.6g} s)"
+            msg += f" (t = {to_seconds(complete[0]):.6g} .. {to_seconds(complete[-1]):.6g} s)"
         if self._scan_stop:
             msg += f"; skipped {self._scan_stop}"
         if partial:
             msg += (
                 f"; skipped {len(partial)} incomplete frame(s) at t = "
-                + ", ".join(f"{t / 1e9:.6g}" for t in partial[:5])
+                + ", ".join(f"{to_seconds(t):.6g}" for t in partial[:5])
                 + " s"
             )
         if self._scan_corrupt:
@@ -694,7 +699,11 @@ class RunReader:
     def _frame_label(self, ns: int) -> str:
         times = self._frame_ns_cache if getattr(self, "_frame_ns_cache", None) is not None else []
         i = _index_of(times, ns)
-        return f"frame {i} (t = {ns / 1e9:.6g} s)" if i is not None else f"the frame at t = {ns / 1e9:.6g} s"
+        return (
+            f"frame {i} (t = {to_seconds(ns):.6g} s)"
+            if i is not None
+            else f"the frame at t = {to_seconds(ns):.6g} s"
+        )
 
     def _corrupt(self, ref: _ChunkRef, reason: str) -> None:
         topics = sorted({self._channels[c].topic for c in ref.channel_ids if c in self._channels})
@@ -830,7 +839,7 @@ class RunReader:
     def frame_times(self) -> list[float]:
         """Log time of every complete frame in s, to the ns (the /stats messages, which come last
         in a frame; Frame.time has the exact float)."""
-        return [ns / 1e9 for ns in self._frame_ns()]
+        return [to_seconds(ns) for ns in self._frame_ns()]
 
     @property
     def frame_count(self) -> int:
@@ -905,7 +914,8 @@ class RunReader:
         missing = _FRAME_TOPICS - m.keys()
         if missing:
             self._warn(
-                f"frame at t = {ns / 1e9:.6g} s is incomplete (no {', '.join(sorted(missing))}): skipped"
+                f"frame at t = {to_seconds(ns):.6g} s is incomplete "
+                f"(no {', '.join(sorted(missing))}): skipped"
             )
             return None
         stats = self.stats_of(m[T.STATS], ns)

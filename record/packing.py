@@ -1,0 +1,70 @@
+"""How a tsim recording packs its data: point-cloud layouts, their numpy types, times as integer ns.
+
+Shared by the writer (record/mcap_writer.py) and the reader (record/reader.py), so that the two
+cannot disagree on a field's type or on how a simulated time becomes a log time.
+"""
+
+import numpy as np
+from foxglove_schemas_protobuf.PackedElementField_pb2 import PackedElementField
+
+NT = PackedElementField.NumericType
+# foxglove.PackedElementField numeric type -> numpy type (little-endian, as foxglove packs them)
+NUMPY_TYPES = {
+    NT.UINT8: "u1",
+    NT.INT8: "i1",
+    NT.UINT16: "<u2",
+    NT.INT16: "<i2",
+    NT.UINT32: "<u4",
+    NT.INT32: "<i4",
+    NT.FLOAT32: "<f4",
+    NT.FLOAT64: "<f8",
+}
+
+
+def _xyz(prefix: str, kind: int) -> tuple:
+    """The three fields of a vector: prefix + x, y, z."""
+    return tuple((prefix + c, kind) for c in "xyz")
+
+
+# Packed point layouts (name, type), in byte order. Positions and impulses of contacts are
+# float64: the analysis sums impulses over thousands of records and must get the simulator's
+# totals back; normals are unit vectors, float32 is plenty. The fluid is float32 throughout
+# (it is most of the file; float32 resolves 0.1 um at 1 km).
+FLUID_FIELDS = (
+    *_xyz("", NT.FLOAT32),  # position, m
+    *_xyz("v", NT.FLOAT32),  # velocity, m/s
+    ("rho", NT.FLOAT32),  # density, kg/m^3
+    ("p", NT.FLOAT32),  # pressure, Pa
+    ("id", NT.UINT32),
+    ("m", NT.FLOAT32),  # mass, kg (optional to a reader: files from before it lack it)
+)
+_CONTACT_HEAD = (
+    *_xyz("", NT.FLOAT64),  # contact point, m
+    *_xyz("n", NT.FLOAT32),  # unit normal
+    *_xyz("j", NT.FLOAT64),  # impulse, N s
+    ("j", NT.FLOAT64),  # |J|, N s
+)
+CONTACT_FIELDS = (
+    *_CONTACT_HEAD,
+    ("surface", NT.INT32),
+    ("face", NT.INT32),
+    ("t", NT.FLOAT64),
+    ("count", NT.INT32),
+)
+RIGID_CONTACT_FIELDS = (*_CONTACT_HEAD, ("body_a", NT.INT32), ("body_b", NT.INT32), ("t", NT.FLOAT64))
+COLOUR_FIELD = "colour"  # the one float32 field of /colour_field
+
+
+def packed_dtype(fields) -> np.dtype:
+    """The numpy structured dtype of a packed (unaligned, little-endian) point layout."""
+    return np.dtype([(name, NUMPY_TYPES[kind]) for name, kind in fields])
+
+
+def to_ns(t: float) -> int:
+    """Simulated seconds as the integer nanoseconds of MCAP log / publish times."""
+    return int(round(t * 1e9))
+
+
+def to_seconds(ns: int) -> float:
+    """MCAP log / publish time (integer ns) as simulated seconds (to the ns: Frame.time is exact)."""
+    return ns / 1e9
