@@ -20,35 +20,15 @@ from pathlib import Path
 from typing import Any, TextIO
 
 import duckdb
-import numpy as np
 
 from tsim import __version__
-from tsim.record import topics as T
-from tsim.record.reader import RecordingError, RecordingWarning, RunReader, printable, to_ns
+from tsim.analyze.contacts_table import CONTACTS_SCHEMA, ContactRows
+from tsim.record.reader import RecordingError, RecordingWarning, RunReader, printable
 
-CACHE_VERSION = 2  # bump when the tables' layout changes: older caches are rebuilt
+CACHE_VERSION = 3  # bump when the tables' layout changes: older caches are rebuilt
 CACHE_SUFFIX = ".duckdb"
 BATCH_ROWS = 1 << 20  # contacts appended to DuckDB per batch while building
 
-# (name, DuckDB type) in table order; `surface` is the name from the surface table
-CONTACTS_SCHEMA = (
-    ("frame", "INTEGER"),
-    ("t", "DOUBLE"),
-    ("x", "DOUBLE"),
-    ("y", "DOUBLE"),
-    ("z", "DOUBLE"),
-    ("nx", "FLOAT"),
-    ("ny", "FLOAT"),
-    ("nz", "FLOAT"),
-    ("jx", "DOUBLE"),
-    ("jy", "DOUBLE"),
-    ("jz", "DOUBLE"),
-    ("j", "DOUBLE"),
-    ("surface_id", "INTEGER"),
-    ("surface", "VARCHAR"),
-    ("face", "INTEGER"),
-    ("count", "INTEGER"),
-)
 FRAMES_SCHEMA = (
     ("frame", "INTEGER"),
     ("t", "DOUBLE"),
@@ -251,67 +231,21 @@ def cache_candidates(mcap: Path, cache_dir: Path | None = None) -> list[Path]:
     return [mcap.with_suffix(CACHE_SUFFIX), default_cache_dir() / elsewhere]
 
 
-def _insert_contacts(
-    con: duckdb.DuckDBPyConnection, parts: list[tuple[int, np.ndarray]], names: list[str | None]
-) -> int:
-    n = sum(len(p) for _, p in parts)
-    if n == 0:
-        return 0
-    batch = {"frame": np.concatenate([np.full(len(p), f, dtype=np.int32) for f, p in parts])}
-    for name in ("t", "x", "y", "z", "nx", "ny", "nz", "jx", "jy", "jz", "j", "surface", "face", "count"):
-        batch[name] = np.concatenate([p[name] for _, p in parts])
-    con.register("tsim_batch", batch)
-    try:
-        con.execute(
-            "INSERT INTO contacts SELECT frame, t, x, y, z, nx, ny, nz, jx, jy, jz, j, "
-            "surface, ($names::VARCHAR[])[surface + 1], face, count FROM tsim_batch",
-            {"names": names},
-        )
-    finally:
-        con.unregister("tsim_batch")
-    return n
-
-
 def _fill(con: duckdb.DuckDBPyConnection, run: RunReader) -> tuple[int, int]:
     """Every complete frame's /contacts and /stats into the tables; (contacts, frames)."""
     surfaces = run.surfaces
-    names: list[str | None] = [None] * (max((s.id for s in surfaces), default=-1) + 1)
-    for s in surfaces:
-        names[s.id] = s.name
     con.executemany(
         "INSERT INTO surfaces VALUES (?, ?, ?)", [(s.id, s.name, s.kind.name.lower()) for s in surfaces]
     )
-    complete = {to_ns(t) for t in run.frame_times}
+    rows = ContactRows(con, {s.id: s.name for s in surfaces}, batch_rows=BATCH_ROWS)
     stats_rows: list[tuple] = []
-    parts: list[tuple[int, np.ndarray]] = []
-    pending: list[np.ndarray] = []  # the current log time's contacts, until its /stats names the frame
-    t_pending = None
-    rows = queued = 0
-    for schema, channel, msg in run.iter_messages([T.CONTACTS, T.STATS]):
-        if msg.log_time != t_pending:
-            pending, t_pending = [], msg.log_time  # a time without /stats: an incomplete frame
-        if msg.log_time not in complete:
-            continue
-        content = run.decode(schema, channel, msg)
-        if channel.topic == T.CONTACTS:
-            pts = run.contact_points(content, msg.log_time)
-            if len(pts):
-                pending.append(pts)
-            continue
-        stats = run.stats_of(content, msg.log_time)
-        frame = int(stats["frame"])
-        stats_rows.append((frame, *(stats[k] for k, _ in FRAMES_SCHEMA[1:])))
-        for pts in pending:
-            parts.append((frame, pts))
-            queued += len(pts)
-        pending = []
-        if queued >= BATCH_ROWS:
-            rows += _insert_contacts(con, parts, names)
-            parts, queued = [], 0
-    rows += _insert_contacts(con, parts, names)
+    for stats, contacts in run.contact_frames():
+        stats_rows.append(tuple(stats[k] for k, _ in FRAMES_SCHEMA))
+        rows.add(int(stats["frame"]), contacts)
+    rows.flush()
     if stats_rows:
         con.executemany(f"INSERT INTO frames VALUES ({', '.join('?' * len(FRAMES_SCHEMA))})", stats_rows)
-    return rows, len(stats_rows)
+    return rows.rows, len(stats_rows)
 
 
 def build_cache(

@@ -8,9 +8,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
-
 from tsim.analyze import vtk_export
+from tsim.analyze.contacts_table import COLUMNS, ContactRows, create_table
 from tsim.analyze.figure import FramePicker, render_overview
 from tsim.analyze.heatmap import (
     HeatmapAccumulator,
@@ -38,24 +37,7 @@ SERIES_MANIFEST = ".tsim-series.json"  # in vtk/: the per-frame files the last a
 
 SERIES = ("particles", "contacts", "colour", "surface")  # one .pvd each, in vtk/
 _SERIES_EXT = {"particles": ".vtp", "contacts": ".vtp", "colour": ".vti", "surface": ".vtp"}
-PARQUET_COLUMNS = (
-    "frame",
-    "t",
-    "x",
-    "y",
-    "z",
-    "nx",
-    "ny",
-    "nz",
-    "jx",
-    "jy",
-    "jz",
-    "j",
-    "surface_id",
-    "surface",
-    "face",
-    "count",
-)
+PARQUET_COLUMNS = COLUMNS  # contacts.parquet: the contacts table (analyze/contacts_table.py)
 
 
 @dataclass
@@ -73,74 +55,33 @@ class AnalysisResult:
 
 
 class ContactTable:
-    """The impulse log streamed into a DuckDB table on disk (bounded memory), then copied to
-    parquet with PARQUET_COLUMNS. Batches of numpy columns go in through duckdb's own numpy
-    scan (a dict of arrays registered as a view): neither pandas nor pyarrow is needed."""
-
-    _SQL_TYPES = {"frame": "INTEGER", "surface_id": "INTEGER", "face": "INTEGER", "count": "INTEGER"}
-    _STORED = tuple(c for c in PARQUET_COLUMNS if c != "surface")  # the name is looked up on COPY
+    """The impulse log streamed into a DuckDB contacts table on disk (bounded memory), then
+    copied to parquet with PARQUET_COLUMNS."""
 
     def __init__(self, path: str | Path, surface_names: dict[int, str], *, batch_rows: int = 500_000):
         import duckdb
 
         self.path = Path(path)
-        self.names = dict(surface_names)
-        self.batch_rows = batch_rows
         self._db = self.path.with_name(f".{self.path.stem}.tmp.duckdb")
         self._remove_db()
         self.con = duckdb.connect(str(self._db))
-        cols = ", ".join(f'"{c}" {self._SQL_TYPES.get(c, "DOUBLE")}' for c in self._STORED)
-        self.con.execute(f"CREATE TABLE contacts ({cols})")
-        self._parts: list[dict[str, np.ndarray]] = []
-        self._rows = 0
-        self.rows = 0
+        create_table(self.con)
+        self._rows = ContactRows(self.con, surface_names, batch_rows=batch_rows)
+
+    @property
+    def rows(self) -> int:
+        """Rows written to the table so far."""
+        return self._rows.rows
 
     def add(self, frame: int, c: ContactLog) -> None:
-        if not c.n:
-            return
-        self._parts.append(
-            {
-                "frame": np.full(c.n, frame, dtype=np.int32),
-                "t": c.t,
-                "x": c.point[:, 0],
-                "y": c.point[:, 1],
-                "z": c.point[:, 2],
-                "nx": c.normal[:, 0],
-                "ny": c.normal[:, 1],
-                "nz": c.normal[:, 2],
-                "jx": c.impulse[:, 0],
-                "jy": c.impulse[:, 1],
-                "jz": c.impulse[:, 2],
-                "j": np.linalg.norm(c.impulse, axis=1),
-                "surface_id": c.surface,
-                "face": c.face,
-                "count": c.count,
-            }
-        )
-        self._rows += c.n
-        if self._rows >= self.batch_rows:
-            self._flush()
-
-    def _flush(self) -> None:
-        if not self._parts:
-            return
-        batch = {k: np.ascontiguousarray(np.concatenate([p[k] for p in self._parts])) for k in self._STORED}
-        self.con.register("batch", batch)
-        cols = ", ".join(f'"{c}"' for c in self._STORED)
-        self.con.execute(f"INSERT INTO contacts SELECT {cols} FROM batch")
-        self.con.unregister("batch")
-        self.rows += self._rows
-        self._parts, self._rows = [], 0
+        self._rows.add(frame, c)
 
     def finish(self) -> Path:
         """Write the parquet file and drop the temporary database."""
-        self._flush()
-        n = max(self.names, default=-1) + 1
-        names = ", ".join("'" + self.names.get(i, "").replace("'", "''") + "'" for i in range(n))
-        # the name by a list lookup (1-based), not a join: a plain scan keeps the log's row order
-        lookup = f"([{names}])[surface_id + 1]" if n else "CAST(NULL AS VARCHAR)"
-        cols = ", ".join(f'"{c}"' if c != "surface" else f"{lookup} AS surface" for c in PARQUET_COLUMNS)
+        self._rows.flush()
+        cols = ", ".join(f'"{c}"' for c in PARQUET_COLUMNS)
         target = str(self.path).replace("'", "''")
+        # a plain scan keeps the log's row order
         self.con.execute(f"COPY (SELECT {cols} FROM contacts) TO '{target}' (FORMAT parquet)")
         self.close()
         return self.path

@@ -142,6 +142,20 @@ class _Malformed(ValueError):
         super().__init__(f"field {field!r}: {what}")
 
 
+# what decoding a message's content raises when it is not what tsim wrote (a forged field, another
+# message type on a tsim topic): reported as RecordingError naming the topic, frame and field
+_MALFORMED = (
+    _Malformed,
+    KeyError,
+    ValueError,
+    TypeError,
+    IndexError,
+    ZeroDivisionError,
+    OverflowError,
+    AttributeError,
+)
+
+
 class _Corrupt(Exception):
     """A chunk that cannot be trusted (CRC, compression, framing): skipped, or fatal with strict."""
 
@@ -813,14 +827,23 @@ class RunReader:
             self.path, f"malformed {self._frame_label(ns)}, topic {topic}: {printable(what)}"
         )
 
-    def contact_points(self, content, ns: int) -> np.ndarray:
-        """A /contacts message's points, every field checked (RecordingError naming it)."""
+    def contact_log(self, content, ns: int) -> ContactLog:
+        """A /contacts message as the frame's ContactLog, every field checked (RecordingError
+        naming it)."""
         try:
-            pts = packed_points(content, _CONTACT_FIELDS)
-            self._check_surface_ids(pts["surface"])
-        except (_Malformed, ValueError, TypeError) as e:
+            c = packed_points(content, _CONTACT_FIELDS)
+            self._check_surface_ids(c["surface"])
+            return ContactLog(
+                t=_col(c, "t"),
+                point=_col(c, "x", "y", "z"),
+                normal=_col(c, "nx", "ny", "nz"),
+                impulse=_col(c, "jx", "jy", "jz"),
+                surface=_col(c, "surface", dtype=np.int32),
+                face=_col(c, "face", dtype=np.int32),
+                count=_col(c, "count", dtype=np.int32),
+            )
+        except _MALFORMED as e:
             raise self.malformed(ns, T.CONTACTS, e) from None
-        return pts
 
     def stats_of(self, content, ns: int) -> dict:
         """A /stats message's fields, checked (RecordingError naming the field)."""
@@ -893,6 +916,25 @@ class RunReader:
             )
         return frame
 
+    def contact_frames(self) -> Iterator[tuple[dict, ContactLog]]:
+        """(stats, contacts) of every complete frame in time order: its /stats fields (frame, t,
+        steps, ...; see frame_stats) and its ContactLog. Reads only the /contacts and /stats
+        messages (the fluid, colour field and bodies are not decoded)."""
+        complete = set(self._frame_ns())
+        pending: list[ContactLog] = []  # the current log time's contacts, until its /stats comes
+        t_pending = None
+        for schema, channel, msg in self.iter_messages([T.CONTACTS, T.STATS]):
+            if msg.log_time != t_pending:
+                pending, t_pending = [], msg.log_time  # a time without /stats: an incomplete frame
+            if msg.log_time not in complete:
+                continue
+            content = self.decode(schema, channel, msg)
+            if channel.topic == T.CONTACTS:
+                pending.append(self.contact_log(content, msg.log_time))
+                continue
+            yield self.stats_of(content, msg.log_time), _joined(pending)
+            pending = []
+
     def _frames_ns(self, start_ns: int | None, end_ns: int | None) -> Iterator[Frame]:
         self._frame_ns()  # frame numbers for the messages
         group: dict[str, Any] = {}
@@ -934,18 +976,7 @@ class RunReader:
             if fluid.ids.size > 1 and np.any(np.diff(fluid.ids) < 0):
                 order = np.argsort(fluid.ids, kind="stable")
                 fluid = _reordered(fluid, order)
-            topic = T.CONTACTS
-            c = packed_points(m[T.CONTACTS], _CONTACT_FIELDS)
-            self._check_surface_ids(c["surface"])
-            contacts = ContactLog(
-                t=_col(c, "t"),
-                point=_col(c, "x", "y", "z"),
-                normal=_col(c, "nx", "ny", "nz"),
-                impulse=_col(c, "jx", "jy", "jz"),
-                surface=_col(c, "surface", dtype=np.int32),
-                face=_col(c, "face", dtype=np.int32),
-                count=_col(c, "count", dtype=np.int32),
-            )
+            contacts = self.contact_log(m[T.CONTACTS], ns)  # raises its own RecordingError
             topic = T.RIGID_CONTACTS
             r = packed_points(m[T.RIGID_CONTACTS], _RIGID_FIELDS)
             rigid = RigidContactLog(
@@ -960,16 +991,7 @@ class RunReader:
             colour = _colour(m[T.COLOUR_FIELD])
             topic = T.BODIES
             bodies = _bodies(m[T.BODIES], m[T.BODY_VELOCITIES])
-        except (
-            _Malformed,
-            KeyError,
-            ValueError,
-            TypeError,
-            IndexError,
-            ZeroDivisionError,
-            OverflowError,
-            AttributeError,
-        ) as e:
+        except _MALFORMED as e:
             raise self.malformed(ns, topic, e) from None
         return Frame(
             index=int(stats["frame"]),
@@ -1104,6 +1126,19 @@ def _check_ply(data: bytes) -> None:
             f"its header declares {', '.join(f'{c} {n}' for n, c, _ in elements)}: "
             f"at least {need} bytes, the attachment has {len(data) - end}"
         )
+
+
+def _joined(logs: list[ContactLog]) -> ContactLog:
+    """One ContactLog of a frame's /contacts messages (tsim writes one; a forged file may have more)."""
+    if len(logs) == 1:
+        return logs[0]
+    if not logs:
+        return ContactLog.empty()
+    import dataclasses
+
+    return ContactLog(
+        **{f.name: np.concatenate([getattr(c, f.name) for c in logs]) for f in dataclasses.fields(ContactLog)}
+    )
 
 
 def _fluid_state(*, x, v, rho, p, ids, extra):

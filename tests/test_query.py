@@ -9,6 +9,7 @@ import json
 import os
 from pathlib import Path
 
+import duckdb
 import numba
 import numpy as np
 import pytest
@@ -205,6 +206,25 @@ def test_impulse_per_frame_per_surface(runs, raw) -> None:
     assert [row[:2] for row in rows] == sorted(want)
     for frame, surface, *j in rows:
         assert j == pytest.approx(want[(frame, surface)], rel=1e-12, abs=1e-15)
+
+
+def test_parquet_and_the_cache_hold_the_same_contacts_table(runs, tmp_path) -> None:
+    # contacts.parquet (tsim analyze, from whole frames) and the query cache (from the /contacts
+    # and /stats messages alone) are one table: the same columns, types and rows, in log order
+    from tsim.analyze.contacts_table import COLUMNS
+    from tsim.analyze.run import analyze
+
+    parquet = analyze(runs["b"], out_dir=tmp_path / "b", render=False).files["parquet"]
+    cache, _ = Q.ensure_cache(runs["b"])
+    with duckdb.connect() as con:
+        in_parquet = con.execute(f"DESCRIBE SELECT * FROM '{parquet}'").fetchall()
+        parquet_rows = con.execute(f"SELECT * FROM '{parquet}'").fetchall()
+    with Q.connect_read_only(cache) as con:
+        in_cache = con.execute("DESCRIBE contacts").fetchall()
+        cache_rows = con.execute("SELECT * FROM contacts").fetchall()
+    assert [c[0] for c in in_parquet] == [c[0] for c in in_cache] == list(COLUMNS)
+    assert [c[1] for c in in_parquet] == [c[1] for c in in_cache]
+    assert len(cache_rows) > 100 and parquet_rows == cache_rows
 
 
 # ---------------------------------------------------------------------------- read-only
