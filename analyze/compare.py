@@ -11,48 +11,15 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import TextIO
 
-import duckdb
 import numpy as np
 
-from tsim.analyze.query import QueryError, connect_read_only, ensure_cache
+from tsim.analyze.query import QueryError, connect_read_only, ensure_cache, surface_totals
+from tsim.analyze.summary import SurfaceTotals
 from tsim.record.reader import RecordingError, RecordingWarning, RunReader, printable
 
 TERRAIN = "terrain"
 MESH_TOLERANCE = 1e-9  # m: the two terrains' bounds must agree to this
 METRICS = ("total_impulse", "sum_abs_impulse", "peak_force")
-
-# Per surface, as analyze.summary defines them: |sum J| over the run, sum |J| over the records,
-# the peak frame-mean force (one frame's |sum J| over the run's frame interval) and its frame's
-# time, and the first contact (the earliest record with a particle contact).
-_TOTALS_SQL = """
-WITH per_frame AS (
-    SELECT surface_id, frame, sum(jx) AS jx, sum(jy) AS jy, sum(jz) AS jz FROM contacts GROUP BY ALL
-), peaks AS (
-    SELECT surface_id, max(sqrt(jx * jx + jy * jy + jz * jz)) / $interval AS peak,
-           arg_max(f.t, sqrt(jx * jx + jy * jy + jz * jz)) AS peak_t
-    FROM per_frame JOIN frames f USING (frame) GROUP BY surface_id
-), totals AS (
-    SELECT surface_id, count(*) AS records, sum(jx) AS jx, sum(jy) AS jy, sum(jz) AS jz,
-           sum(j) AS sum_j, min(t) FILTER (WHERE count > 0) AS first_t
-    FROM contacts GROUP BY surface_id
-)
-SELECT s.name, coalesce(records, 0), coalesce(sqrt(jx * jx + jy * jy + jz * jz), 0),
-       coalesce(sum_j, 0), coalesce(peak, 0), peak_t, first_t
-FROM surfaces s LEFT JOIN totals ON totals.surface_id = s.id
-LEFT JOIN peaks ON peaks.surface_id = s.id ORDER BY s.id
-"""
-
-
-@dataclass(frozen=True)
-class SurfaceTotals:
-    """One surface's impulse over a run."""
-
-    records: int  # contact records
-    total_impulse: float  # |sum J|, N s
-    sum_abs_impulse: float  # sum |J|, N s
-    peak_force: float  # max over frames of the frame's |sum J| / the frame interval, N
-    peak_force_t: float | None  # the frame time of that peak, s
-    first_contact: float | None  # earliest contact time (of a record with count > 0), s
 
 
 @dataclass(frozen=True)
@@ -74,15 +41,6 @@ class SurfaceComparison:
         if self.a is None or self.b is None or self.a.first_contact is None or self.b.first_contact is None:
             return None
         return self.b.first_contact - self.a.first_contact
-
-
-def surface_totals(con: duckdb.DuckDBPyConnection, frame_interval: float) -> dict[str, SurfaceTotals]:
-    """Every surface of a query cache, with its totals (zeros for a surface never hit)."""
-    rows = con.execute(_TOTALS_SQL, {"interval": float(frame_interval)}).fetchall()
-    return {
-        name: SurfaceTotals(int(n), float(tot), float(sj), float(pk), pk_t, first)
-        for name, n, tot, sj, pk, pk_t, first in rows
-    }
 
 
 def compare_totals(a: dict[str, SurfaceTotals], b: dict[str, SurfaceTotals]) -> list[SurfaceComparison]:
@@ -314,10 +272,8 @@ def compare(
         cache, warns = ensure_cache(p, log=err_stream, max_record_size=max_record_size, strict=strict)
         for w in warns:
             report(p, w)
-        with _open_run(p, err) as run:
-            interval = float(run.metadata["time"]["frame_interval"])
         with connect_read_only(cache) as con:
-            totals.append(surface_totals(con, interval))
+            totals.append(surface_totals(con))
     rows = compare_totals(*totals)
     out_dir.mkdir(parents=True, exist_ok=True)
     difference = _difference(path_a, path_b, out_dir, err)

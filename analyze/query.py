@@ -1,6 +1,7 @@
 """tsim query: read-only DuckDB SQL over a recording's contacts, frames and surfaces, via a cache file."""
 
 import csv
+import dataclasses
 import datetime
 import decimal
 import hashlib
@@ -23,6 +24,7 @@ import duckdb
 
 from tsim import __version__
 from tsim.analyze.contacts_table import CONTACTS_SCHEMA, ContactRows
+from tsim.analyze.summary import SurfaceImpulse, SurfaceTotals, frame_interval
 from tsim.record.reader import RecordingError, RecordingWarning, RunReader, printable
 
 CACHE_VERSION = 3  # bump when the tables' layout changes: older caches are rebuilt
@@ -41,7 +43,14 @@ FRAMES_SCHEMA = (
     ("wall_time", "DOUBLE"),
 )
 SURFACES_SCHEMA = (("id", "INTEGER"), ("name", "VARCHAR"), ("kind", "VARCHAR"))
-_INFO = "tsim_cache.info"  # key/value: what the cache was built from (not in the main schema)
+# not in the main schema: key/value, what the cache was built from; and every surface's
+# analyze.summary.SurfaceTotals over the run (for tsim compare), one row each in surface order
+_INFO = "tsim_cache.info"
+TOTALS = "tsim_cache.surface_totals"
+TOTALS_SCHEMA = (
+    ("surface", "VARCHAR"),
+    *((f.name, "BIGINT" if f.type is int else "DOUBLE") for f in dataclasses.fields(SurfaceTotals)),
+)
 
 # The query connection: the cache opened read-only, no file system, network or extensions, no
 # spilling to a temp directory, no Python variables as tables, and all of it locked.
@@ -232,20 +241,37 @@ def cache_candidates(mcap: Path, cache_dir: Path | None = None) -> list[Path]:
 
 
 def _fill(con: duckdb.DuckDBPyConnection, run: RunReader) -> tuple[int, int]:
-    """Every complete frame's /contacts and /stats into the tables; (contacts, frames)."""
+    """Every complete frame's /contacts and /stats into the tables, and the surfaces' totals;
+    (contacts, frames)."""
     surfaces = run.surfaces
     con.executemany(
         "INSERT INTO surfaces VALUES (?, ?, ?)", [(s.id, s.name, s.kind.name.lower()) for s in surfaces]
     )
     rows = ContactRows(con, {s.id: s.name for s in surfaces}, batch_rows=BATCH_ROWS)
+    totals = SurfaceImpulse(surfaces, frame_interval(run))
     stats_rows: list[tuple] = []
     for stats, contacts in run.contact_frames():
         stats_rows.append(tuple(stats[k] for k, _ in FRAMES_SCHEMA))
         rows.add(int(stats["frame"]), contacts)
+        totals.add(stats["t"], contacts)
     rows.flush()
     if stats_rows:
         con.executemany(f"INSERT INTO frames VALUES ({', '.join('?' * len(FRAMES_SCHEMA))})", stats_rows)
+    con.executemany(
+        f"INSERT INTO {TOTALS} VALUES ({', '.join('?' * len(TOTALS_SCHEMA))})",
+        [(name, *dataclasses.astuple(t)) for name, t in totals.totals().items()],
+    )
     return rows.rows, len(stats_rows)
+
+
+def surface_totals(con: duckdb.DuckDBPyConnection) -> dict[str, SurfaceTotals]:
+    """Every surface of a query cache with its totals over the run (zeros for a surface never
+    hit), in surface order: as summary.json has them (analyze.summary.SurfaceImpulse)."""
+    cols = ", ".join(n for n, _ in TOTALS_SCHEMA)
+    return {
+        name: SurfaceTotals(*values)
+        for name, *values in con.execute(f"SELECT {cols} FROM {TOTALS} ORDER BY rowid").fetchall()
+    }
 
 
 def build_cache(
@@ -265,15 +291,16 @@ def build_cache(
             warnings.simplefilter("ignore", RecordingWarning)  # reported by the caller from .warnings
             run = RunReader(mcap, max_record_size=max_record_size, strict=strict)
         with run, duckdb.connect(str(tmp), config={"python_enable_replacements": False}) as con:
+            con.execute("CREATE SCHEMA tsim_cache")
             for table, schema in (
                 ("contacts", CONTACTS_SCHEMA),
                 ("frames", FRAMES_SCHEMA),
                 ("surfaces", SURFACES_SCHEMA),
+                (TOTALS, TOTALS_SCHEMA),
             ):
                 con.execute(f"CREATE TABLE {table} ({', '.join(f'{n} {t}' for n, t in schema)})")
             key = _source_key(run)
             contacts, frames = _fill(con, run)
-            con.execute("CREATE SCHEMA tsim_cache")
             con.execute(f"CREATE TABLE {_INFO} (key VARCHAR, value VARCHAR)")
             info = {
                 **key,

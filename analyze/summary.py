@@ -2,11 +2,13 @@
 
 import math
 from collections.abc import Iterator
+from dataclasses import dataclass
 
 import numpy as np
 
-from tsim.record.reader import RunReader, Surface, to_ns
-from tsim.sim.state import Frame
+from tsim.record.packing import to_ns, to_seconds
+from tsim.record.reader import RunReader, Surface
+from tsim.sim.state import ContactLog, Frame
 
 
 class AnalysisError(Exception):
@@ -56,7 +58,7 @@ def iter_frames(reader: RunReader, frames: slice | None = None) -> Iterator[Fram
     if sel.step == 1:
         # one pass over the chunks from the first to the last selected frame
         keep = {to_ns(times[i]) for i in sel}
-        end = (to_ns(times[sel[-1]]) + 1) / 1e9
+        end = to_seconds(to_ns(times[sel[-1]]) + 1)
         for f in reader.frames(start=times[sel[0]], end=end):
             if to_ns(f.time) in keep:
                 yield f
@@ -73,8 +75,21 @@ def _slice_text(s: slice | None) -> str:
     return f"{a}:{b}" + (f":{s.step}" if s.step not in (None, 1) else "")
 
 
-class SummaryAccumulator:
-    """Streams frames into the per-surface figures of summary.json (O(surfaces) memory)."""
+@dataclass(frozen=True)
+class SurfaceTotals:
+    """One surface's impulse over a run (what tsim compare sets side by side)."""
+
+    records: int  # contact records
+    total_impulse: float  # |sum J|, N s
+    sum_abs_impulse: float  # sum |J|, N s
+    peak_force: float  # max over frames of the frame's |sum J| / the frame interval, N
+    peak_force_t: float | None  # the frame time of that peak, s
+    first_contact: float | None  # earliest contact time (of a record with count > 0), s
+
+
+class SurfaceImpulse:
+    """Streams frames' contact logs into per-surface impulse totals (O(surfaces) memory): the one
+    place they are computed, for summary.json and for tsim compare (through the query cache)."""
 
     def __init__(self, surfaces: tuple[Surface, ...], frame_interval: float) -> None:
         self.surfaces = surfaces
@@ -88,12 +103,9 @@ class SummaryAccumulator:
         self.first_contact = np.full(n, np.inf)
         self.contacts = np.zeros(n, dtype=np.int64)
         self.records = np.zeros(n, dtype=np.int64)
-        self.frames = 0
-        self.first: Frame | None = None
-        self.last: Frame | None = None
 
-    def add(self, frame: Frame) -> None:
-        c = frame.contacts
+    def add(self, time: float, c: ContactLog) -> None:
+        """The contact log of the frame at `time` (s)."""
         n = self._n
         frame_j = c.total_by_surface(n) if c.n else np.zeros((n, 3))
         self.impulse += frame_j
@@ -101,19 +113,16 @@ class SummaryAccumulator:
         force = np.linalg.norm(frame_j, axis=1) / self.frame_interval
         up = force > self.peak_force
         self.peak_force[up] = force[up]
-        self.peak_time[up] = frame.time
+        self.peak_time[up] = time
         if c.n:
             self.contacts += np.bincount(c.surface, weights=c.count, minlength=n).astype(np.int64)
             self.records += np.bincount(c.surface, minlength=n)
             self.abs_impulse += np.bincount(c.surface, weights=np.linalg.norm(c.impulse, axis=1), minlength=n)
             hit = c.count > 0
             np.minimum.at(self.first_contact, c.surface[hit], c.t[hit])
-        self.frames += 1
-        if self.first is None:
-            self.first = _light(frame)
-        self.last = _light(frame)
 
     def surfaces_dict(self) -> dict:
+        """summary.json's `surfaces`: per surface name, its figures."""
         out = {}
         for s in self.surfaces:
             j = self.impulse[s.id]
@@ -130,6 +139,38 @@ class SummaryAccumulator:
                 "records": int(self.records[s.id]),
             }
         return out
+
+    def totals(self) -> dict[str, SurfaceTotals]:
+        """Per surface name, in surface order, its SurfaceTotals (the same numbers as surfaces_dict)."""
+        return {
+            name: SurfaceTotals(
+                records=d["records"],
+                total_impulse=d["impulse_magnitude"],
+                sum_abs_impulse=d["sum_abs_impulse"],
+                peak_force=d["peak_force"],
+                peak_force_t=d["peak_force_time"],
+                first_contact=d["first_contact_time"],
+            )
+            for name, d in self.surfaces_dict().items()
+        }
+
+
+class SummaryAccumulator:
+    """Streams frames into summary.json (O(surfaces) memory)."""
+
+    def __init__(self, surfaces: tuple[Surface, ...], frame_interval: float) -> None:
+        self.surface_impulse = SurfaceImpulse(surfaces, frame_interval)
+        self.frame_interval = self.surface_impulse.frame_interval
+        self.frames = 0
+        self.first: Frame | None = None
+        self.last: Frame | None = None
+
+    def add(self, frame: Frame) -> None:
+        self.surface_impulse.add(frame.time, frame.contacts)
+        self.frames += 1
+        if self.first is None:
+            self.first = _light(frame)
+        self.last = _light(frame)
 
     def result(
         self, reader: RunReader, frames: slice | None = None, warnings: list[str] | None = None
@@ -157,7 +198,7 @@ class SummaryAccumulator:
                 "start_time": first.time if first else None,
                 "end_time": last.time if last else None,
             },
-            "surfaces": self.surfaces_dict(),
+            "surfaces": self.surface_impulse.surfaces_dict(),
             "warnings": list(reader.warnings if warnings is None else warnings),
         }
 

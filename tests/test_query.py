@@ -422,6 +422,8 @@ def test_compare_totals_and_reductions(runs, raw, tmp_path, capsys) -> None:
 
 
 def test_compare_agrees_with_the_summary(runs, tmp_path) -> None:
+    # one computation of the totals (analyze.summary.SurfaceImpulse, stored in the query cache for
+    # compare): compare's numbers are summary.json's to the last bit
     summary = pytest.importorskip("tsim.analyze.summary")
     rows, _ = C.compare(runs["a"], runs["b"], tmp_path, err=io.StringIO())
     for run, key in ((runs["a"], "a"), (runs["b"], "b")):
@@ -431,9 +433,14 @@ def test_compare_agrees_with_the_summary(runs, tmp_path) -> None:
             t = getattr(r, key)
             if t is None:
                 continue
-            assert t.total_impulse == pytest.approx(s[r.surface]["impulse_magnitude"], rel=1e-9, abs=1e-15)
-            assert t.peak_force == pytest.approx(s[r.surface]["peak_force"], rel=1e-9, abs=1e-12)
-            assert t.first_contact == s[r.surface]["first_contact_time"]
+            d = s[r.surface]
+            assert (t.records, t.total_impulse, t.sum_abs_impulse, t.peak_force) == (
+                d["records"],
+                d["impulse_magnitude"],
+                d["sum_abs_impulse"],
+                d["peak_force"],
+            )
+            assert (t.peak_force_t, t.first_contact) == (d["peak_force_time"], d["first_contact_time"])
 
 
 def test_difference_heatmap_on_the_shared_terrain(runs, raw, tmp_path) -> None:
