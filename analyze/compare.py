@@ -370,17 +370,15 @@ def run_cli(
     *,
     out: TextIO | None = None,
     err: TextIO | None = None,
-    max_record_size: int | None = None,
-    strict: bool = False,
+    **read,
 ) -> int:
-    """`tsim compare`: 0, or 2 with the problem on `err`."""
+    """`tsim compare`: 0, or 2 with the problem on `err`. `read`: compare()'s options for reading
+    the recordings (max_record_size, strict)."""
     out = sys.stdout if out is None else out
     err = sys.stderr if err is None else err
     target = Path(out_dir) if out_dir else Path(".")
     try:
-        rows, result = compare(
-            path_a, path_b, target, err=err, max_record_size=max_record_size, strict=strict
-        )
+        rows, result = compare(path_a, path_b, target, err=err, **read)
     except (QueryError, RecordingError, ValueError) as e:
         print(f"tsim: error: compare: {printable(e)}", file=err)
         return 2

@@ -556,9 +556,10 @@ def run_cli(
     """`tsim query`: 0, 2 with the problem on `err`, 130 on Ctrl-C (DuckDB stopped too)."""
     out = sys.stdout if out is None else out
     err = sys.stderr if err is None else err
+    cache = dict(cache_dir=cache_dir, rebuild=rebuild, max_record_size=max_record_size, strict=strict)
     with _SigintSeen() as sigint:
         try:
-            return _run_cli(mcap, sql, fmt, cache_dir, rebuild, out, err, timeout, max_record_size, strict)
+            return _run_cli(mcap, sql, fmt, out=out, err=err, timeout=timeout, cache=cache)
         except (QueryError, duckdb.Error):
             if not sigint.seen:
                 raise
@@ -602,16 +603,10 @@ class _SigintSeen:
             signal.signal(signal.SIGINT, self.old)
 
 
-def _run_cli(mcap, sql, fmt, cache_dir, rebuild, out, err, timeout, max_record_size, strict) -> int:
+def _run_cli(mcap, sql, fmt, *, out, err, timeout, cache: dict) -> int:
+    """run_cli's work; `cache`: ensure_cache's options."""
     try:
-        path, warns = ensure_cache(
-            mcap,
-            cache_dir=cache_dir,
-            rebuild=rebuild,
-            log=err,
-            max_record_size=max_record_size,
-            strict=strict,
-        )
+        path, warns = ensure_cache(mcap, log=err, **cache)
         for w in warns:
             print(f"tsim: warning: {printable(mcap)}: {printable(w)}", file=err)
         with connect_read_only(path) as con:

@@ -60,6 +60,7 @@ import os  # noqa: E402
 import time  # noqa: E402
 import warnings  # noqa: E402
 from collections.abc import Sequence  # noqa: E402
+from typing import Literal  # noqa: E402
 
 from tsim import __version__  # noqa: E402
 
@@ -126,6 +127,18 @@ class _ParagraphFormatter(argparse.HelpFormatter):
         )
 
 
+def _error(what: str, code: int = EXIT_BAD_INPUT) -> int:
+    """Say `tsim: error: what` on stderr; the exit code `code`."""
+    print(f"tsim: error: {what}", file=sys.stderr)
+    return code
+
+
+def _interrupted() -> int:
+    """Say so on stderr; the shell's exit code for SIGINT."""
+    print("tsim: interrupted", file=sys.stderr)
+    return 130
+
+
 def _print_impulses(names, impulse) -> None:
     import numpy as np
 
@@ -143,28 +156,13 @@ def _record(args: argparse.Namespace) -> int:
     try:
         scene = with_overrides(load_scene(args.scene), duration=args.duration)
     except SceneError as e:
-        print(f"tsim: error: {e}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        return _error(str(e))
     out = Path(args.output) if args.output else Path("runs") / f"{scene.run.name}.mcap"
-    if args.rerun == "spawn":
-        from tsim.record.rerun_log import NoDisplayError, check_can_spawn
-
-        try:
-            check_can_spawn()
-        except NoDisplayError as e:
-            print(f"tsim: error: --rerun spawn: {e}", file=sys.stderr)
-            return EXIT_BAD_INPUT
-    if args.rerun == "serve":
-        from tsim.record.rerun_log import ServeError, check_can_serve
-
-        try:
-            check_can_serve()
-        except ServeError as e:
-            print(f"tsim: error: --rerun serve: {e}", file=sys.stderr)
-            return EXIT_BAD_INPUT
+    why = _rerun_unavailable(args.rerun)
+    if why:
+        return _error(f"--rerun {args.rerun}: {why}")
     if out.exists() and out.is_dir():
-        print(f"tsim: error: -o {out}: is a directory, expected an .mcap file path", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        return _error(f"-o {out}: is a directory, expected an .mcap file path")
     if not args.quiet:
         print(
             f"tsim {__version__}: recording {scene.run.name} to {out}"
@@ -182,30 +180,22 @@ def _record(args: argparse.Namespace) -> int:
             progress=not args.quiet,
         )
     except SceneError as e:
-        print(f"tsim: error: {e}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        return _error(str(e))
     except KeyboardInterrupt:  # before the recording started: nothing was written
-        print("tsim: interrupted", file=sys.stderr)
-        return 130
+        return _interrupted()
     except RuntimeError as e:
         from tsim.record.rerun_log import ServeError
 
         if not isinstance(e, ServeError):
             raise
-        print(f"tsim: error: --rerun serve: {e}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        return _error(f"--rerun serve: {e}")
     except OSError as e:
-        print(f"tsim: error: cannot write {out}: {e}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        return _error(f"cannot write {out}: {e}")
     files = f"{result.mcap_path}" + (f", {result.rrd_path}" if result.rrd_path else "")
-    if result.status == "blowup":
+    if result.status in ("blowup", "disk_full"):
         print(f"tsim: error: {result.message}", file=sys.stderr)
         print(f"tsim: kept the {result.frames} frames before it in {files}", file=sys.stderr)
-        return EXIT_BLOWUP
-    if result.status == "disk_full":
-        print(f"tsim: error: {result.message}", file=sys.stderr)
-        print(f"tsim: kept the {result.frames} frames before it in {files}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        return EXIT_BLOWUP if result.status == "blowup" else EXIT_BAD_INPUT
     if result.status == "interrupted":
         print(
             f"tsim: {result.message}: {result.frames} frames (t = {result.sim_time:.4g} s) kept in {files}",
@@ -219,6 +209,24 @@ def _record(args: argparse.Namespace) -> int:
     )
     _print_impulses(result.surface_names, result.surface_impulse)
     return 0
+
+
+def _rerun_unavailable(mode: str) -> str | None:
+    """Why Rerun cannot be used in `mode` here ('spawn': no display for its viewer; 'serve': one
+    of its ports is taken), checked before anything runs; None when it can, and for 'save', 'off'."""
+    if mode not in ("spawn", "serve"):
+        return None  # rerun is not imported: a run with --rerun off never loads it
+    from tsim.record import rerun_log
+
+    check, error = {
+        "spawn": (rerun_log.check_can_spawn, rerun_log.NoDisplayError),
+        "serve": (rerun_log.check_can_serve, rerun_log.ServeError),
+    }[mode]
+    try:
+        check()
+    except error as e:
+        return str(e)
+    return None
 
 
 def _view(args: argparse.Namespace) -> int:
@@ -240,35 +248,28 @@ def _view_run(args: argparse.Namespace) -> int:
     if rrd is not None:
         why = _unwritable_file(rrd)
         if why:
-            print(f"tsim: error: --save {printable(rrd)}: {why}", file=sys.stderr)
-            return EXIT_BAD_INPUT
+            return _error(f"--save {printable(rrd)}: {why}")
     try:
         run = RunReader(args.run, max_record_size=args.max_record_size, strict=args.strict)
     except RecordingError as e:
-        print(f"tsim: error: {printable(e)}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        return _error(printable(e))
     for w in run.warnings:
         print(f"tsim: warning: {printable(run.path)}: {printable(w)}", file=sys.stderr)
     seen = len(run.warnings)
     with run:
-        from tsim.record.rerun_log import NoDisplayError, RerunLogger, check_can_spawn, open_stream
+        from tsim.record.rerun_log import RerunLogger, open_stream
 
-        if rrd is None:
-            try:
-                check_can_spawn()
-            except NoDisplayError as e:
-                print(f"tsim: error: {e}", file=sys.stderr)
-                return EXIT_BAD_INPUT
+        why = None if rrd is not None else _rerun_unavailable("spawn")
+        if why:
+            return _error(why)
         try:
             meshes = run.meshes()
             if rrd is not None:
                 rrd.parent.mkdir(parents=True, exist_ok=True)
         except RecordingError as e:
-            print(f"tsim: error: {printable(e)}", file=sys.stderr)
-            return EXIT_BAD_INPUT
+            return _error(printable(e))
         except OSError as e:
-            print(f"tsim: error: --save {printable(rrd)}: {e.strerror or e}", file=sys.stderr)
-            return EXIT_BAD_INPUT
+            return _error(f"--save {printable(rrd)}: {e.strerror or e}")
         stream = open_stream("save" if rrd is not None else "spawn", name=run.run_name, rrd_path=rrd)
         logger = RerunLogger(stream, metadata=run.metadata, meshes=meshes)
         try:
@@ -277,11 +278,9 @@ def _view_run(args: argparse.Namespace) -> int:
                     logger.log_frame(frame)
                     bar.update(1)
         except KeyboardInterrupt:
-            print("tsim: interrupted", file=sys.stderr)
-            return 130
+            return _interrupted()
         except RecordingError as e:
-            print(f"tsim: error: {printable(e)}", file=sys.stderr)
-            return EXIT_BAD_INPUT
+            return _error(printable(e))
         finally:
             logger.close()
             for w in run.warnings[seen:]:
@@ -347,14 +346,11 @@ def _analyze(args: argparse.Namespace) -> int:
                 strict=args.strict,
             )
     except (RecordingError, AnalysisError) as e:
-        print(f"tsim: error: {printable(e)}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        return _error(printable(e))
     except KeyboardInterrupt:
-        print("tsim: interrupted", file=sys.stderr)
-        return 130
+        return _interrupted()
     except OSError as e:
-        print(f"tsim: error: cannot write the analysis: {e}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        return _error(f"cannot write the analysis: {e}")
     for w in result.warnings:
         print(f"tsim: warning: {printable(args.run)}: {printable(w)}", file=sys.stderr)
     s = result.summary
@@ -391,7 +387,6 @@ def _add_read_options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--max-record-size",
         type=_size,
-        default=None,
         metavar="SIZE",
         help="refuse any record of the recording (declared, compressed or uncompressed) "
         "larger than SIZE, e.g. 512M or 2G (default: an eighth of this machine's memory, "
@@ -409,20 +404,36 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--duration",
         type=float,
-        default=None,
         metavar="S",
         help="simulated seconds to run instead of the scene's run.duration",
     )
     p.add_argument(
-        "--frames",
-        type=int,
-        default=None,
-        metavar="N",
-        help="stop after N output frames (frame 0 is the initial state)",
+        "--frames", type=int, metavar="N", help="stop after N output frames (frame 0 is the initial state)"
     )
-    p.add_argument(
-        "--threads", type=int, default=None, metavar="N", help="numba threads (default: all cores)"
-    )
+    p.add_argument("--threads", type=int, metavar="N", help="numba threads (default: all cores)")
+
+
+def _command(
+    sub, name: str, func, *, reads: Literal["scene", "run"] | None, help: str, description: str
+) -> argparse.ArgumentParser:
+    """The subcommand `name`, run by func(args); its first argument is what it `reads`: a scene
+    file (`scene`), a recording (`run`) or, with None, what the caller adds."""
+    p = sub.add_parser(name, help=help, description=description, formatter_class=_ParagraphFormatter)
+    p.set_defaults(func=func)
+    if reads == "scene":
+        p.add_argument("scene", metavar="SCENE.toml", help="the scene file (TOML, SI units, z up)")
+    elif reads == "run":
+        p.add_argument("run", metavar="RUN.mcap", help="a recording written by `tsim record`")
+    return p
+
+
+def _add_output(p: argparse.ArgumentParser, metavar: str, help: str) -> None:
+    """-o / --output: where the command writes (default None: the command's own choice)."""
+    p.add_argument("-o", "--output", metavar=metavar, help=help)
+
+
+def _add_quiet(p: argparse.ArgumentParser, help: str = "no progress bar") -> None:
+    p.add_argument("-q", "--quiet", action="store_true", help=help)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -433,22 +444,25 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"tsim {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    p = sub.add_parser(
+    p = _command(
+        sub,
         "simulate",
+        _simulate,
+        reads="scene",
         help="run a scene and print the impulse each surface took",
         description="Run SCENE.toml to the end (or --duration / --frames) with a progress bar and "
         "print the total impulse on every surface. Exit codes: 0 done, 2 bad scene, 3 numerical "
         "blow-up.",
     )
-    p.add_argument("scene", metavar="SCENE.toml", help="the scene file (TOML, SI units, z up)")
     _add_run_options(p)
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=_simulate)
+    _add_quiet(p)
 
-    p = sub.add_parser(
+    p = _command(
+        sub,
         "record",
+        _record,
+        reads="scene",
         help="run a scene and record every frame to MCAP (and Rerun)",
-        formatter_class=_ParagraphFormatter,
         description="Run SCENE.toml (to the end, or --duration / --frames) and record every output "
         "frame to an MCAP file, the source of truth: fluid particles, contact impulses, rigid "
         "contacts, colour field, body poses and run statistics (Foxglove schemas, log times in "
@@ -460,14 +474,7 @@ def build_parser() -> argparse.ArgumentParser:
         "Exit codes: 0 done, 2 bad scene or output path, 3 numerical blow-up, 130 SIGINT, "
         "143 SIGTERM (128 + the signal).",
     )
-    p.add_argument("scene", metavar="SCENE.toml", help="the scene file (TOML, SI units, z up)")
-    p.add_argument(
-        "-o",
-        "--output",
-        default=None,
-        metavar="OUT.mcap",
-        help="the MCAP file to write (default: runs/<run.name>.mcap; folders are created)",
-    )
+    _add_output(p, "OUT.mcap", "the MCAP file to write (default: runs/<run.name>.mcap; folders are created)")
     _add_run_options(p)
     p.add_argument(
         "--rerun",
@@ -477,37 +484,33 @@ def build_parser() -> argparse.ArgumentParser:
         "'spawn' opens the Rerun viewer; 'serve' serves the run live with a web viewer on "
         "127.0.0.1 and prints its URL; 'off' writes the MCAP file only",
     )
-    p.add_argument(
-        "-q",
-        "--quiet",
-        action="store_true",
-        help="no progress bar (frames, simulated time, wall time, ETA) and no banner",
-    )
-    p.set_defaults(func=_record)
+    _add_quiet(p, "no progress bar (frames, simulated time, wall time, ETA) and no banner")
 
-    p = sub.add_parser(
+    p = _command(
+        sub,
         "view",
+        _view,
+        reads="run",
         help="show a recorded run (MCAP) in Rerun",
         description="Rebuild the Rerun recording of RUN.mcap (written by `tsim record`) from the "
         "MCAP file alone and open it in the Rerun viewer, or save it as an .rrd file. A file whose "
         "writer was killed is read up to its last complete frame. Exit codes: 0 done, 2 not a "
         "tsim recording.",
     )
-    p.add_argument("run", metavar="RUN.mcap", help="a recording written by `tsim record`")
     p.add_argument(
         "--save",
-        default=None,
         metavar="OUT.rrd",
         help="write the Rerun recording to OUT.rrd instead of spawning the viewer",
     )
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    _add_quiet(p)
     _add_read_options(p)
-    p.set_defaults(func=_view)
 
-    p = sub.add_parser(
+    p = _command(
+        sub,
         "analyze",
+        _analyze,
+        reads="run",
         help="analyse a recorded run (MCAP): VTK, impulse heatmap, overview picture, histogram, summary",
-        formatter_class=_ParagraphFormatter,
         description="Read RUN.mcap (written by `tsim record`) frame by frame, in bounded memory, "
         "and write to DIR (default runs/<run name>/): vtk/ with every frame's particles, contacts, "
         "colour field and free surface (a .pvd time series each, for ParaView) and heatmap.vtp "
@@ -519,18 +522,10 @@ def build_parser() -> argparse.ArgumentParser:
         "\n\nA file whose writer was killed is analysed up to its last complete frame, with a "
         "warning. Exit codes: 0 done, 2 not a tsim recording, or no frame to analyse.",
     )
-    p.add_argument("run", metavar="RUN.mcap", help="a recording written by `tsim record`")
-    p.add_argument(
-        "-o",
-        "--output",
-        default=None,
-        metavar="DIR",
-        help="the folder to write (default: runs/<run name>/; created)",
-    )
+    _add_output(p, "DIR", "the folder to write (default: runs/<run name>/; created)")
     p.add_argument(
         "--frames",
         dest="frame_range",
-        default=None,
         metavar="A:B",
         help="analyse frames A (included) to B (excluded), numbered from 0 as python "
         "slices (either side optional, negative from the end, A:B:S every S-th)",
@@ -538,20 +533,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--figure-frame",
         type=int,
-        default=None,
         metavar="N",
         help="the frame overview.png shows (default: the one with the largest impulse on "
         "the terrain, structures and bodies)",
     )
     p.add_argument("--no-render", action="store_true", help="do not render heatmap.png and overview.png")
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    _add_quiet(p)
     _add_read_options(p)
-    p.set_defaults(func=_analyze)
 
-    p = sub.add_parser(
+    p = _command(
+        sub,
         "query",
+        _query,
+        reads="run",
         help="answer an SQL question about a recorded run (DuckDB, read-only)",
-        formatter_class=_ParagraphFormatter,
         description="Run one DuckDB SQL query over RUN.mcap and print the result. Tables:\n\n"
         "contacts: one row per impulse record: frame, t (s), x y z (m), nx ny nz (unit normal), "
         "jx jy jz (impulse on the surface, N s), j (|J|), surface_id, surface (its name), face "
@@ -570,30 +565,25 @@ def build_parser() -> argparse.ArgumentParser:
         "extension access, and the settings locked.\n\n"
         "Exit codes: 0 done, 2 bad SQL, a forbidden operation or an unreadable recording.",
     )
-    p.add_argument("run", metavar="RUN.mcap", help="a recording written by `tsim record`")
     p.add_argument("sql", metavar="SQL", help="the query (DuckDB SQL), quoted")
     fmt = p.add_mutually_exclusive_group()
     fmt.add_argument("--csv", action="store_true", help="CSV on stdout (every row)")
     fmt.add_argument("--json", action="store_true", help="a JSON array of objects on stdout (every row)")
     p.add_argument("--rebuild", action="store_true", help="rebuild the cache even if it is up to date")
-    p.add_argument(
-        "--cache-dir",
-        default=None,
-        metavar="DIR",
-        help="keep the cache in DIR instead of beside the recording",
-    )
+    p.add_argument("--cache-dir", metavar="DIR", help="keep the cache in DIR instead of beside the recording")
     p.add_argument(
         "--timeout",
         type=float,
-        default=None,
         metavar="S",
         help="stop the query after S seconds (exit 2); Ctrl-C stops it at any time (130)",
     )
     _add_read_options(p)
-    p.set_defaults(func=_query)
 
-    p = sub.add_parser(
+    p = _command(
+        sub,
         "compare",
+        _compare,
+        reads=None,
         help="compare two runs' impulse per surface, side-by-side heatmaps, terrain difference",
         description="Compare run A with run B (e.g. without and with a seawall): per surface the "
         "total impulse |sum J|, sum |J|, the peak frame-mean force and the first contact, side by "
@@ -607,15 +597,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("a", metavar="A.mcap", help="the reference run")
     p.add_argument("b", metavar="B.mcap", help="the run compared with it")
-    p.add_argument(
-        "-o",
-        "--output",
-        default=None,
-        metavar="DIR",
-        help="folder for the output files (default: the current folder; created)",
-    )
+    _add_output(p, "DIR", "folder for the output files (default: the current folder; created)")
     _add_read_options(p)
-    p.set_defaults(func=_compare)
     return parser
 
 
@@ -675,17 +658,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         interrupted = _STARTUP.release() or tsim.STARTUP_SIGINT["hit"]
         tsim.STARTUP_SIGINT["hit"] = False
     if interrupted:
-        print("tsim: interrupted", file=sys.stderr)
-        return 130
+        return _interrupted()
     try:
         why = _check_args(args)
         if why:
-            print(f"tsim: error: {why}", file=sys.stderr)
-            return EXIT_BAD_INPUT
+            return _error(why)
         return args.func(args)
     except KeyboardInterrupt:  # wherever it lands: no traceback, the shell's code for SIGINT
-        print("tsim: interrupted", file=sys.stderr)
-        return 130
+        return _interrupted()
     except BrokenPipeError:
         # the reader of our output went away (`tsim query ... | head`): stop quietly, as Unix
         # tools do, and keep Python from complaining while it flushes stdout at exit
@@ -696,8 +676,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         from tsim.record.reader import RecordingError, printable
 
         if isinstance(e, RecordingError):  # a bad recording wherever it is found: exit 2
-            print(f"tsim: error: {printable(e)}", file=sys.stderr)
-            return EXIT_BAD_INPUT
+            return _error(printable(e))
         raise
 
 
