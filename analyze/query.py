@@ -560,11 +560,12 @@ def run_cli(
     with _SigintSeen() as sigint:
         try:
             return _run_cli(mcap, sql, fmt, out=out, err=err, timeout=timeout, cache=cache)
-        except (QueryError, duckdb.Error):
+        except (QueryError, duckdb.Error, RuntimeError):
             if not sigint.seen:
                 raise
         # Ctrl-C inside a DuckDB call of the binding's own (opening the cache, say) surfaces as
-        # a DuckDB error ("interrupted", "connection is busy"): it is the interrupt all the same
+        # a DuckDB error ("interrupted", "connection is busy"), or, in executemany() while the
+        # cache is built, as a plain RuntimeError ("Query interrupted"): the interrupt all the same
         print("tsim: interrupted", file=err)
         return 130
 
