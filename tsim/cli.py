@@ -72,11 +72,11 @@ def _simulate(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from tsim.sim.scene import SceneError, load_scene, with_overrides
-    from tsim.sim.solver import SimulationBlowup, make_simulation
+    from tsim.sim.solver import Simulation, SimulationBlowup
 
     try:
         scene = with_overrides(load_scene(args.scene), duration=args.duration)
-        sim = make_simulation(scene, threads=args.threads)
+        sim = Simulation(scene, threads=args.threads)
     except SceneError as e:
         print(f"tsim: error: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -92,7 +92,8 @@ def _simulate(args: argparse.Namespace) -> int:
     last = None
     try:
         with sim, tqdm(total=total, unit="frame", disable=args.quiet, file=sys.stderr) as bar:
-            for frame in sim.frames(max_frames=total):
+            # the statistics alone: no fluid copy, colour field or contact records per frame
+            for frame in sim.frames(max_frames=total, outputs=()):
                 s = frame.stats
                 bar.set_postfix_str(
                     f"t={s.t:.3f}s n={s.particles} lost={s.lost} dt={s.dt:.2e}s vmax={s.max_speed:.3g}m/s",
