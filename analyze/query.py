@@ -25,23 +25,15 @@ import duckdb
 from tsim import __version__
 from tsim.analyze.contacts_table import CONTACTS_SCHEMA, ContactRows
 from tsim.analyze.summary import SurfaceImpulse, SurfaceTotals, frame_interval
+from tsim.record.packing import STATS_FIELDS
 from tsim.record.reader import RecordingError, RecordingWarning, RunReader, printable
 
 CACHE_VERSION = 3  # bump when the tables' layout changes: older caches are rebuilt
 CACHE_SUFFIX = ".duckdb"
 BATCH_ROWS = 1 << 20  # contacts appended to DuckDB per batch while building
 
-FRAMES_SCHEMA = (
-    ("frame", "INTEGER"),
-    ("t", "DOUBLE"),
-    ("steps", "BIGINT"),
-    ("dt", "DOUBLE"),
-    ("particles", "INTEGER"),
-    ("lost", "INTEGER"),
-    ("kinetic_energy", "DOUBLE"),
-    ("max_speed", "DOUBLE"),
-    ("wall_time", "DOUBLE"),
-)
+# the frames table: /stats's fields (tsim.record.packing.STATS_FIELDS), the frame index first
+FRAMES_SCHEMA = tuple((f.name, f.sql_type) for f in sorted(STATS_FIELDS, key=lambda f: f.name != "frame"))
 SURFACES_SCHEMA = (("id", "INTEGER"), ("name", "VARCHAR"), ("kind", "VARCHAR"))
 # not in the main schema: key/value, what the cache was built from; and every surface's
 # analyze.summary.SurfaceTotals over the run (for tsim compare), one row each in surface order

@@ -36,9 +36,22 @@ FORENSIC = {
 
 def synthetic_cache(folder: Path, rows: int, frames: int) -> Path:
     """A valid query cache of `rows` random contacts over `frames` frames (0.01 s apart) in a
-    4 x 2 x 2 m box, for a placeholder recording synthetic.mcap; returns the placeholder's path."""
+    4 x 2 x 2 m box, standing for a small real recording synthetic.mcap (the cache is trusted
+    by the recording's content digest, so it needs one); returns the recording's path."""
+    from tsim.record.reader import RunReader
+    from tsim.record.recorder import record
+    from tsim.sim.scene import parse_scene
+
     mcap = folder / "synthetic.mcap"
-    mcap.write_bytes(b"placeholder: the cache below stands for a recording")
+    tiny = {
+        "run": {"name": "synthetic", "duration": 0.02, "fps": 50},
+        "fluid": {"spacing": 0.05},
+        "domain": {"min": [0, 0, 0], "max": [0.3, 0.3, 0.3]},
+        "water": [{"min": [0, 0, 0], "max": [0.2, 0.2, 0.15]}],
+    }
+    record(parse_scene(tiny), out=mcap, rerun="off", progress=False)
+    with RunReader(mcap) as run:
+        key = Q._source_key(run)
     cache = Q.cache_candidates(mcap)[0]
     cache.unlink(missing_ok=True)
     per = max(1, rows // frames)
@@ -73,7 +86,7 @@ def synthetic_cache(folder: Path, rows: int, frames: int) -> Path:
             FROM range({frames}) r(i)""")
         con.execute("CREATE SCHEMA tsim_cache")
         con.execute(f"CREATE TABLE {Q._INFO} (key VARCHAR, value VARCHAR)")
-        info = {**Q._source_key(mcap), "source": "synthetic", "warnings": "[]"}
+        info = {**key, "source": "synthetic", "warnings": "[]"}
         con.executemany(f"INSERT INTO {Q._INFO} VALUES (?, ?)", list(info.items()))
         con.execute("CHECKPOINT")
     return mcap

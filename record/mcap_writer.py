@@ -57,6 +57,7 @@ from tsim.record.packing import (
     FLUID_FIELDS,
     NT,
     RIGID_CONTACT_FIELDS,
+    STATS_FIELDS,
     packed_dtype,
     to_ns,
 )
@@ -66,28 +67,8 @@ STATS_JSON_SCHEMA = {
     "title": T.STATS_SCHEMA,
     "description": "Per-frame run statistics of tsim (sim.state.FrameStats)",
     "type": "object",
-    "properties": {
-        "t": {"type": "number", "description": "simulated time, s"},
-        "frame": {"type": "integer", "description": "frame index (0: the initial state)"},
-        "steps": {"type": "integer", "description": "time steps taken since the start"},
-        "dt": {"type": "number", "description": "time step, s"},
-        "particles": {"type": "integer", "description": "fluid particles alive"},
-        "lost": {"type": "integer", "description": "particles removed so far (left the domain)"},
-        "kinetic_energy": {"type": "number", "description": "fluid kinetic energy, J"},
-        "max_speed": {"type": "number", "description": "fastest particle, m/s"},
-        "wall_time": {"type": "number", "description": "wall-clock seconds since the run started"},
-    },
-    "required": [
-        "t",
-        "frame",
-        "steps",
-        "dt",
-        "particles",
-        "lost",
-        "kinetic_energy",
-        "max_speed",
-        "wall_time",
-    ],
+    "properties": {f.name: {"type": f.json_type, "description": f.description} for f in STATS_FIELDS},
+    "required": [f.name for f in STATS_FIELDS],
 }
 _VEC3_LIST = {
     "type": "array",

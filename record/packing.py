@@ -4,6 +4,8 @@ Shared by the writer (record/mcap_writer.py) and the reader (record/reader.py), 
 cannot disagree on a field's type or on how a simulated time becomes a log time.
 """
 
+from typing import NamedTuple
+
 import numpy as np
 from foxglove_schemas_protobuf.PackedElementField_pb2 import PackedElementField
 
@@ -68,3 +70,31 @@ def to_ns(t: float) -> int:
 def to_seconds(ns: int) -> float:
     """MCAP log / publish time (integer ns) as simulated seconds (to the ns: Frame.time is exact)."""
     return ns / 1e9
+
+
+class StatsField(NamedTuple):
+    """A field of /stats (JSON tsim.FrameStats): its JSON type, Python type and SQL type."""
+
+    name: str
+    json_type: str  # "number" or "integer"
+    sql_type: str  # its column in tsim query's frames table
+    description: str
+
+    @property
+    def kind(self) -> type:
+        return int if self.json_type == "integer" else float
+
+
+# the one list of /stats fields: the writer's JSON schema, the reader's checks and tsim query's
+# frames table are made from it (sim.state.FrameStats, with the frame index)
+STATS_FIELDS = (
+    StatsField("t", "number", "DOUBLE", "simulated time, s"),
+    StatsField("frame", "integer", "INTEGER", "frame index (0: the initial state)"),
+    StatsField("steps", "integer", "BIGINT", "time steps taken since the start"),
+    StatsField("dt", "number", "DOUBLE", "time step, s"),
+    StatsField("particles", "integer", "INTEGER", "fluid particles alive"),
+    StatsField("lost", "integer", "INTEGER", "particles removed so far (left the domain)"),
+    StatsField("kinetic_energy", "number", "DOUBLE", "fluid kinetic energy, J"),
+    StatsField("max_speed", "number", "DOUBLE", "fastest particle, m/s"),
+    StatsField("wall_time", "number", "DOUBLE", "wall-clock seconds since the run started"),
+)

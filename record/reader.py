@@ -41,6 +41,7 @@ from tsim.record.packing import (
     FLUID_FIELDS,
     NUMPY_TYPES,
     RIGID_CONTACT_FIELDS,
+    STATS_FIELDS,
     to_ns,
     to_seconds,
 )
@@ -204,17 +205,7 @@ def _col(pts: np.ndarray, *names: str, dtype=np.float64) -> np.ndarray:
 _FLUID_FIELDS = tuple(name for name, _ in FLUID_FIELDS if name != "m")
 _CONTACT_FIELDS = tuple(name for name, _ in CONTACT_FIELDS if name != "j")
 _RIGID_FIELDS = tuple(name for name, _ in RIGID_CONTACT_FIELDS if name != "j")
-_STATS_FIELDS = {
-    "frame": int,
-    "t": float,
-    "steps": int,
-    "dt": float,
-    "particles": int,
-    "lost": int,
-    "kinetic_energy": float,
-    "max_speed": float,
-    "wall_time": float,
-}
+_STATS_FIELDS = {f.name: f.kind for f in STATS_FIELDS}
 MAX_SURFACES = 1 << 16  # surface ids index arrays: a forged id of 10^12 must not allocate them
 
 
