@@ -28,9 +28,9 @@ _spent = {"mcap": 0.0, "rerun": 0.0}
 
 
 class _TimedWriter(RunWriter):
-    def write_frame(self, frame) -> None:
+    def write_frame(self, frame, checkpoint=None) -> None:
         t = time.perf_counter()
-        super().write_frame(frame)
+        super().write_frame(frame, checkpoint)
         _spent["mcap"] += time.perf_counter() - t
 
 

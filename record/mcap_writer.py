@@ -52,6 +52,7 @@ from mcap_protobuf.schema import build_file_descriptor_set
 from tsim import __version__
 from tsim.record import topics as T
 from tsim.record.packing import (
+    CHECKPOINT_FLUID_FIELDS,
     COLOUR_FIELD,
     CONTACT_FIELDS,
     FLUID_FIELDS,
@@ -61,7 +62,7 @@ from tsim.record.packing import (
     packed_dtype,
     to_ns,
 )
-from tsim.sim.state import Frame
+from tsim.sim.state import Checkpoint, Frame
 
 STATS_JSON_SCHEMA = {
     "title": T.STATS_SCHEMA,
@@ -69,6 +70,36 @@ STATS_JSON_SCHEMA = {
     "type": "object",
     "properties": {f.name: {"type": f.json_type, "description": f.description} for f in STATS_FIELDS},
     "required": [f.name for f in STATS_FIELDS],
+}
+CHECKPOINT_JSON_SCHEMA = {
+    "title": T.CHECKPOINT_SCHEMA,
+    "description": "What a run needs, besides /checkpoint/fluid at the same time, to go on after this "
+    "frame as if never stopped (tsim record --resume; sim.state.Checkpoint)",
+    "type": "object",
+    "properties": {
+        "frame": {"type": "integer", "description": "the frame whose state this is"},
+        "t": {"type": "number", "description": "simulated time, s (exact: a JSON number round-trips)"},
+        "steps": {"type": "integer", "description": "time steps taken"},
+        "lost": {"type": "integer", "description": "particles removed so far"},
+        "particles": {"type": "integer", "description": "rows of /checkpoint/fluid"},
+        "surface_impulse": {
+            "type": "array",
+            "description": "impulse each surface took since t = 0, N s, in surface-table order",
+            "items": {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3},
+        },
+        "bodies": {
+            "type": "array",
+            "description": "every body's state as Bullet holds it: COM position (3), principal-frame "
+            "quaternion x, y, z, w (4), linear and angular velocity (3, 3), world",
+            "items": {"type": "array", "items": {"type": "number"}, "minItems": 13, "maxItems": 13},
+        },
+        "bullet": {
+            "type": "string",
+            "description": "base64 of Bullet's own snapshot of its world (a .bullet file, the contact "
+            "manifolds its solver warm-starts from included); empty without bodies",
+        },
+    },
+    "required": ["frame", "t", "steps", "lost", "particles", "surface_impulse", "bodies", "bullet"],
 }
 _VEC3_LIST = {
     "type": "array",
@@ -179,7 +210,13 @@ class RunWriter:
             T.META_SURFACES,
             {str(s["id"]): json.dumps({"name": s["name"], "kind": s["kind"]}) for s in surfaces},
         )
+        source = md.pop("source", None)  # the recorder's: what the scene file was
+        resumes = md.pop("resumes", None)  # the recorder's: the resumed runs this file continues
         self._writer.add_metadata(T.META_RUN, _json_map(md))
+        if source is not None:
+            self._writer.add_metadata(T.META_SOURCE, {k: str(v) for k, v in source.items()})
+        if resumes:
+            self._writer.add_metadata(T.META_RESUMES, {"resumes": json.dumps(resumes)})
 
     def _add_mesh(self, name: str, mesh) -> None:
         from trimesh.exchange.ply import export_ply
@@ -217,6 +254,8 @@ class RunWriter:
             T.BODIES: (proto(FrameTransforms), MessageEncoding.Protobuf),
             T.BODY_VELOCITIES: (jsonschema(BODY_VELOCITIES_JSON_SCHEMA), MessageEncoding.JSON),
             T.STATS: (jsonschema(STATS_JSON_SCHEMA), MessageEncoding.JSON),
+            T.CHECKPOINT_FLUID: (cloud, MessageEncoding.Protobuf),
+            T.CHECKPOINT: (jsonschema(CHECKPOINT_JSON_SCHEMA), MessageEncoding.JSON),
         }
         return {
             topic: w.register_channel(topic=topic, message_encoding=enc, schema_id=sid)
@@ -260,8 +299,9 @@ class RunWriter:
         if self._fsync:
             os.fsync(self._stream.fileno())
 
-    def write_frame(self, frame: Frame) -> None:
-        """Write one frame as one chunk: every per-frame topic once, /stats last."""
+    def write_frame(self, frame: Frame, checkpoint: Checkpoint | None = None) -> None:
+        """Write one frame as one chunk: every per-frame topic once, /stats last; with
+        `checkpoint` (the state after this frame), /checkpoint/fluid and /checkpoint before /stats."""
         if self._closed:
             raise ValueError(f"{self.path}: RunWriter is closed")
         ns = to_ns(frame.time)
@@ -282,14 +322,27 @@ class RunWriter:
                     }
                 ).encode(),
             ),
-            (T.STATS, json.dumps(_stats_dict(frame)).encode()),
         ]
+        if checkpoint is not None:
+            msgs += _checkpoint_messages(checkpoint, ns)
+        msgs.append((T.STATS, json.dumps(_stats_dict(frame)).encode()))
         for topic, data in msgs:
             self._message(topic, ns, data)
         self._end_chunk()
         self.frames_written += 1
 
     # ------------------------------------------------------------------ finish
+    def write_checkpoint(self, checkpoint: Checkpoint, frame_time: float) -> None:
+        """A checkpoint of a frame already written (at its log time), as a chunk of its own: the
+        last frame of an interrupted run, whose checkpoint was not due."""
+        if self._closed:
+            raise ValueError(f"{self.path}: RunWriter is closed")
+        ns = to_ns(frame_time)
+        msgs = _checkpoint_messages(checkpoint, ns)
+        for topic, data in msgs:
+            self._message(topic, ns, data)
+        self._end_chunk()
+
     def close(self, *, status: str = "complete", message: str = "") -> None:
         """Finish the file: a `result` metadata record, the summary, the footer. Idempotent."""
         if self._closed:
@@ -314,6 +367,33 @@ class RunWriter:
 
 
 # ---------------------------------------------------------------------- message builders
+def _checkpoint_messages(cp: Checkpoint, ns: int) -> list[tuple[str, bytes]]:
+    """/checkpoint/fluid and /checkpoint of a checkpoint (sim.state.Checkpoint)."""
+    import base64
+
+    arr = np.empty(cp.ids.shape[0], dtype=packed_dtype(CHECKPOINT_FLUID_FIELDS))
+    for d, c in enumerate("xyz"):
+        arr[c] = cp.x[:, d]
+        arr["v" + c] = cp.v[:, d]
+    for name in ("rho", "p", "m", "conc"):
+        arr[name] = getattr(cp, name)
+    arr["id"] = cp.ids
+    meta = {
+        "frame": int(cp.frame),
+        "t": float(cp.time),
+        "steps": int(cp.steps),
+        "lost": int(cp.lost),
+        "particles": int(cp.ids.shape[0]),
+        "surface_impulse": np.asarray(cp.surface_impulse, dtype=float).tolist(),
+        "bodies": np.asarray(cp.bodies, dtype=float).tolist(),
+        "bullet": base64.b64encode(cp.bullet).decode("ascii"),
+    }
+    return [
+        (T.CHECKPOINT_FLUID, _cloud(arr, CHECKPOINT_FLUID_FIELDS, ns)),
+        (T.CHECKPOINT, json.dumps(meta).encode()),
+    ]
+
+
 def _cloud(arr: np.ndarray, fields, ns: int) -> bytes:
     return PointCloud(
         timestamp=_timestamp(ns),

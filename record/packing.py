@@ -55,6 +55,17 @@ CONTACT_FIELDS = (
 )
 RIGID_CONTACT_FIELDS = (*_CONTACT_HEAD, ("body_a", NT.INT32), ("body_b", NT.INT32), ("t", NT.FLOAT64))
 COLOUR_FIELD = "colour"  # the one float32 field of /colour_field
+# /checkpoint/fluid: the solver's particle arrays in double precision and in its own order (the
+# order the next step's stable sort starts from), for a continuation identical to the bit
+CHECKPOINT_FLUID_FIELDS = (
+    *_xyz("", NT.FLOAT64),  # position, m
+    *_xyz("v", NT.FLOAT64),  # velocity, m/s
+    ("rho", NT.FLOAT64),  # density, kg/m^3 (carried by the continuity equation)
+    ("p", NT.FLOAT64),  # pressure, Pa
+    ("m", NT.FLOAT64),  # mass, kg
+    ("conc", NT.FLOAT64),  # the last step's concentration (the wall terms read it)
+    ("id", NT.UINT32),
+)
 
 
 def packed_dtype(fields) -> np.dtype:

@@ -37,6 +37,7 @@ from mcap_protobuf.decoder import DecoderFactory
 
 from tsim.record import topics as T
 from tsim.record.packing import (
+    CHECKPOINT_FLUID_FIELDS,
     CONTACT_FIELDS,
     FLUID_FIELDS,
     NUMPY_TYPES,
@@ -47,6 +48,7 @@ from tsim.record.packing import (
 )
 from tsim.sim.state import (
     BodyStates,
+    Checkpoint,
     ColourField,
     ContactLog,
     FluidState,
@@ -548,6 +550,12 @@ class RunReader:
             ],
         }
         out.update({k: json.loads(v) for k, v in r[T.META_RUN].items()})
+        if T.META_SOURCE in r:
+            out["source"] = {k: str(v) for k, v in r[T.META_SOURCE].items()}
+        resumes = json.loads(r.get(T.META_RESUMES, {}).get("resumes", "[]"))
+        if not isinstance(resumes, list) or not all(isinstance(x, dict) for x in resumes):
+            raise ValueError(f"resumes: {printable(resumes)} is not a list of records")
+        out["resumes"] = resumes  # the resumed runs this recording continues, oldest first
         name = out["scene"]["run"]["name"]
         if not isinstance(name, str):
             raise ValueError(f"scene.run.name: {name!r} is not a string")
@@ -698,7 +706,7 @@ class RunReader:
         return msg
 
     def _complete_times_scanned(self) -> list[int]:
-        return sorted({t for c in self._chunks for t, tops in c.topics.items() if tops == _FRAME_TOPICS})
+        return sorted({t for c in self._chunks for t, tops in c.topics.items() if _FRAME_TOPICS <= tops})
 
     # ------------------------------------------------------------------ messages
     def _frame_label(self, ns: int) -> str:
@@ -907,6 +915,83 @@ class RunReader:
             )
         return frame
 
+    # ------------------------------------------------------------------ checkpoints
+    def checkpoint_times(self) -> list[float]:
+        """Times (s) of the complete frames that carry a whole checkpoint (/checkpoint/fluid
+        and /checkpoint), oldest first."""
+        complete = set(self._frame_ns())
+        seen: dict[int, set[str]] = {}
+        for _, channel, msg in self.iter_messages(T.CHECKPOINT_TOPICS):
+            seen.setdefault(msg.log_time, set()).add(channel.topic)
+        whole = set(T.CHECKPOINT_TOPICS)
+        return [to_seconds(ns) for ns in sorted(seen) if ns in complete and seen[ns] == whole]
+
+    def checkpoint(self, t: float) -> Checkpoint:
+        """The checkpoint of the frame at time t (one of checkpoint_times()), checked: the file
+        is untrusted, so every field's type and size is verified (RecordingError naming it)."""
+        import base64
+        import binascii
+
+        ns = to_ns(t)
+        msgs = {
+            channel.topic: (schema, channel, msg)
+            for schema, channel, msg in self.iter_messages(T.CHECKPOINT_TOPICS, ns, ns + 1)
+        }
+        if set(msgs) != set(T.CHECKPOINT_TOPICS):
+            raise RecordingError(self.path, f"{self._frame_label(ns)} has no whole checkpoint")
+        meta = self.decode(*msgs[T.CHECKPOINT])
+        cloud = self.decode(*msgs[T.CHECKPOINT_FLUID])
+        topic = T.CHECKPOINT
+        try:
+            if not isinstance(meta, dict):
+                raise _Malformed("checkpoint", "is not a JSON object")
+            for key in ("frame", "steps", "lost", "particles"):
+                v = meta.get(key)
+                if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+                    raise _Malformed(key, f"{printable(v)} is not a count")
+            tm = meta.get("t")
+            if isinstance(tm, bool) or not isinstance(tm, (int, float)) or not np.isfinite(tm):
+                raise _Malformed("t", f"{printable(tm)} is not a time")
+            surf = _float_rows(meta.get("surface_impulse"), 3, "surface_impulse")
+            if surf.shape[0] != len(self.surfaces):
+                raise _Malformed("surface_impulse", f"{surf.shape[0]} rows for {len(self.surfaces)} surfaces")
+            bodies = _float_rows(meta.get("bodies"), 13, "bodies")
+            blob = meta.get("bullet")
+            if not isinstance(blob, str):
+                raise _Malformed("bullet", "is not a base64 string")
+            try:
+                bullet = base64.b64decode(blob, validate=True)
+            except (binascii.Error, ValueError):
+                raise _Malformed("bullet", "is not valid base64") from None
+            topic = T.CHECKPOINT_FLUID
+            pts = packed_points(cloud, [n for n, _ in CHECKPOINT_FLUID_FIELDS])
+            if pts.shape[0] != meta["particles"]:
+                raise _Malformed("particles", f"{meta['particles']} against {pts.shape[0]} points")
+            for name, kind in CHECKPOINT_FLUID_FIELDS:
+                if pts.dtype[name] != np.dtype(NUMPY_TYPES[kind]):
+                    raise _Malformed(name, f"type {pts.dtype[name]}, expected {np.dtype(NUMPY_TYPES[kind])}")
+            ids = pts["id"].astype(np.int64)
+            if ids.size and (ids.max() >= 2**31 or np.unique(ids).size != ids.size):
+                raise _Malformed("id", "particle ids repeat or exceed the particle limit")
+        except _Malformed as e:
+            raise self.malformed(ns, topic, e) from None
+        return Checkpoint(
+            frame=meta["frame"],
+            time=float(tm),
+            steps=meta["steps"],
+            lost=meta["lost"],
+            x=_col(pts, "x", "y", "z"),
+            v=_col(pts, "vx", "vy", "vz"),
+            rho=_col(pts, "rho"),
+            p=_col(pts, "p"),
+            m=_col(pts, "m"),
+            ids=ids,
+            conc=_col(pts, "conc"),
+            surface_impulse=surf,
+            bodies=bodies,
+            bullet=bullet,
+        )
+
     def contact_frames(self) -> Iterator[tuple[dict, ContactLog]]:
         """(stats, contacts) of every complete frame in time order: its /stats fields (frame, t,
         steps, ...; see frame_stats) and its ContactLog. Reads only the /contacts and /stats
@@ -1054,6 +1139,21 @@ class RunReader:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _float_rows(value: Any, width: int, field: str) -> np.ndarray:
+    """A JSON list of rows of `width` finite numbers as a (K, width) array; _Malformed if not."""
+    if not isinstance(value, list) or not all(
+        isinstance(r, list)
+        and len(r) == width
+        and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in r)
+        for r in value
+    ):
+        raise _Malformed(field, f"is not a list of rows of {width} numbers")
+    out = np.array(value, dtype=np.float64).reshape(-1, width)
+    if not np.all(np.isfinite(out)):
+        raise _Malformed(field, "holds a non-finite number")
+    return out
 
 
 def _index_of(times: list[int], ns: int) -> int | None:

@@ -13,11 +13,14 @@ both are finished with every frame completed before the end:
 With rerun="off" neither record.rerun_log nor rerun is imported.
 """
 
+import hashlib
 import os
 import signal
 import sys
 import threading
 import time
+import warnings
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -26,9 +29,10 @@ import numpy as np
 from tqdm import tqdm
 
 from tsim.record.mcap_writer import RunWriter
+from tsim.record.packing import to_ns
 from tsim.sim.scene import Scene, load_scene
 from tsim.sim.solver import Simulation, SimulationBlowup
-from tsim.sim.state import Frame
+from tsim.sim.state import Checkpoint, Frame
 
 RerunMode = Literal["off", "save", "spawn", "serve"]
 RERUN_MODES = ("off", "save", "spawn", "serve")
@@ -149,6 +153,39 @@ class _Hold:
             raise RecordingInterrupted(signum)
 
 
+class ResumeError(Exception):
+    """A recording that cannot be continued, or one that must not be overwritten: the message
+    names the file and what to do (the CLI exits 2)."""
+
+
+def scene_digest(scene: Scene) -> str:
+    """sha256 of the scene file's bytes ("" for a scene given as tables, without a file)."""
+    if scene.source is None:
+        return ""
+    return hashlib.sha256(Path(scene.source).read_bytes()).hexdigest()
+
+
+def unfinished(out: Path) -> str | None:
+    """Why the file `out` is an unfinished tsim recording that a new run would overwrite, or
+    None (no file, a finished recording, or no tsim recording at all)."""
+    from tsim.record.reader import RecordingError, RecordingWarning, RunReader
+
+    if not out.is_file():
+        return None
+    try:
+        with warnings.catch_warnings():  # a killed writer's file: said below, in one line
+            warnings.simplefilter("ignore", RecordingWarning)
+            with RunReader(out) as r:
+                result, frames, cps = r.result, r.frame_count, r.checkpoint_times()
+    except (RecordingError, OSError):
+        return None
+    if result is not None and result.get("status") == "complete":
+        return None
+    how = "its writer was killed" if result is None else f"it ended {result.get('status')!r}"
+    last = f", the last checkpoint at t = {cps[-1]:.6g} s" if cps else ", no checkpoint yet"
+    return f"{out} holds an unfinished recording ({frames} frames, {how}{last})"
+
+
 def record(
     scene: Scene | str | Path,
     *,
@@ -157,28 +194,162 @@ def record(
     frames: int | None = None,
     threads: int | None = None,
     progress: bool = True,
+    overwrite: bool = False,
 ) -> RecordResult:
     """Run `scene` and record every output frame to the MCAP file `out` and, unless rerun is
     "off", to Rerun ("save": `out` with suffix .rrd; "spawn": a viewer; "serve": a gRPC + web
     viewer on 127.0.0.1, URL printed). `frames`: stop after that many frames. Raises SceneError
-    for bad input before anything is written; see the module docstring for the endings."""
+    for bad input before anything is written; ResumeError if `out` holds an unfinished
+    recording (continue it with resume(), or pass overwrite); see the module docstring for the
+    endings."""
     if rerun not in RERUN_MODES:
         raise ValueError(f"rerun={rerun!r}: expected one of {', '.join(RERUN_MODES)}")
     if not isinstance(scene, Scene):
         scene = load_scene(scene)
     out = Path(out)
-    rrd_path = out.with_suffix(".rrd") if rerun == "save" else None
+    if not overwrite and (why := unfinished(out)) is not None:
+        raise ResumeError(
+            f"{why}: continue it with `tsim record --resume {out}`, or start again with --overwrite"
+        )
     t0 = time.perf_counter()
     sim = Simulation(scene, threads=threads)
+    source = {"scene_sha256": scene_digest(scene)}
+    return _run(sim, scene, out, rerun, frames, progress, t0, source=source, resumes=[])
+
+
+def resume(
+    mcap: Path,
+    *,
+    rerun: RerunMode,
+    scene_file: str | Path | None = None,
+    force: bool = False,
+    threads: int | None = None,
+    progress: bool = True,
+) -> RecordResult | None:
+    """Continue the unfinished recording `mcap` from its last checkpoint, as if it had never
+    stopped: the frames up to the checkpoint are kept, the run goes on from there and the file
+    is replaced by the whole run once the kept frames are in the new one (so that a stop at any
+    moment leaves a whole recording). The scene is the recorded scene file (or `scene_file`),
+    checked against the recorded sha256 (ResumeError if it changed, unless `force`: the run then
+    goes on with the changed scene, and the recording says so). Returns None when the recording
+    is complete (nothing to do)."""
+    from tsim.record.reader import RecordingError, RecordingWarning, RunReader
+    from tsim.sim.scene import SceneError, parse_scene, with_overrides
+
+    mcap = Path(mcap)
+    if rerun not in RERUN_MODES:
+        raise ValueError(f"rerun={rerun!r}: expected one of {', '.join(RERUN_MODES)}")
+    if not mcap.is_file():
+        raise ResumeError(f"{mcap}: no such recording to resume")
+    try:
+        with warnings.catch_warnings():  # a killed writer's file is what a resume expects
+            warnings.simplefilter("ignore", RecordingWarning)
+            reader = RunReader(mcap)
+            reader.frame_count  # noqa: B018 - scans an unfinished file now, its warning held
+    except RecordingError as e:
+        raise ResumeError(f"{e}: it cannot be resumed") from None
+    with reader:
+        meta, result = reader.metadata, reader.result
+        if result is not None and result.get("status") == "complete":
+            return None
+        recorded_digest = meta.get("source", {}).get("scene_sha256", "")
+        file = scene_file if scene_file is not None else meta.get("scene_file")
+        recorded = meta["scene"]
+        if recorded.get("fluid", {}).get("coupling") == "bullet":
+            raise ResumeError(
+                f"{mcap}: fluid.coupling = 'bullet' cannot be resumed (its fluid lives in Bullet's "
+                "spheres, which a checkpoint does not hold): record it again"
+            )
+        try:
+            if file is None:  # recorded from tables: the recorded scene is the scene
+                scene, digest = parse_scene(recorded), ""
+            else:
+                if not Path(file).is_file():
+                    raise ResumeError(f"{mcap}: its scene file {file} is gone: name it after --resume")
+                scene = load_scene(file)
+                digest = scene_digest(scene)
+                if digest != recorded_digest and not force:
+                    raise ResumeError(
+                        f"{mcap}: the scene file {file} changed since the recording (sha256 "
+                        f"{recorded_digest[:12] or 'none'}... recorded, {digest[:12]}... now): "
+                        "resume with --force to go on with the changed scene"
+                    )
+                # the recorded run's duration (tsim record --duration overrides the file's)
+                scene = with_overrides(scene, duration=float(recorded["run"]["duration"]))
+        except SceneError as e:
+            raise ResumeError(f"{mcap}: {e}") from None
+        cps = reader.checkpoint_times()
+        cp = reader.checkpoint(cps[-1]) if cps else None
+        t0 = time.perf_counter()
+        sim = Simulation(scene, threads=threads)
+        try:
+            if cp is not None:
+                sim.restore(cp)
+        except ValueError as e:  # a checkpoint that reads well but is not this scene's run
+            sim.close()
+            raise ResumeError(
+                f"{mcap}: its checkpoint at t = {cp.time:.6g} s does not fit the scene: {e}"
+            ) from None
+        except BaseException:
+            sim.close()
+            raise
+        forced = digest != recorded_digest
+        resumes = [
+            *meta.get("resumes", []),
+            {"from_frame": cp.frame if cp is not None else -1, "scene_sha256": digest, "forced": forced},
+        ]
+        # the frames up to the checkpoint with their checkpoints, read as they are copied (the
+        # reader stays open), so that the resumed recording is the unbroken run's
+        kept = reader.frames(end=cp.time + 0.5 * sim.frame_interval) if cp is not None else iter(())
+        with_cp = {to_ns(t) for t in cps}
+
+        def checkpoint_of(frame: Frame) -> Checkpoint | None:
+            return reader.checkpoint(frame.time) if to_ns(frame.time) in with_cp else None
+
+        source = {"scene_sha256": recorded_digest}
+        return _run(
+            sim,
+            scene,
+            mcap,
+            rerun,
+            None,
+            progress,
+            t0,
+            source=source,
+            resumes=resumes,
+            kept=(kept, checkpoint_of),
+        )
+
+
+def _run(
+    sim: Simulation,
+    scene: Scene,
+    out: Path,
+    rerun: RerunMode,
+    frames: int | None,
+    progress: bool,
+    t0: float,
+    *,
+    source: dict,
+    resumes: list,
+    kept: tuple[Iterator[Frame], Callable[[Frame], Checkpoint | None]] | None = None,
+) -> RecordResult:
+    """Record the run `sim` to `out` (and Rerun): the frames of a resumed run's `kept` (frames,
+    and each one's checkpoint or None) first, into a file beside `out` that replaces it once they are
+    in; then the run's own frames, a checkpoint every run.checkpoint_every frames."""
+    rrd_path = out.with_suffix(".rrd") if rerun == "save" else None
     total = sim.n_frames if frames is None else min(sim.n_frames, frames)
+    every = scene.run.checkpoint_every if scene.fluid.coupling == "constraints" else 0
     status, message, signum = "complete", "", None
     writer = logger = bar = last = None
+    target = out if kept is None else out.with_name(out.name + ".resuming")
     with sim, _SignalGuard() as guard:
         try:
             with guard.hold():  # a half-made file or stream is worse than a finished empty one
                 out.parent.mkdir(parents=True, exist_ok=True)
                 metadata, meshes = sim.metadata(), sim.surface_meshes()
-                writer = RunWriter(out, metadata=metadata, meshes=meshes)
+                metadata = {**metadata, "source": source, "resumes": resumes}
+                writer = RunWriter(target, metadata=metadata, meshes=meshes)
                 if rerun != "off":
                     from tsim.record.rerun_log import RerunLogger, open_stream
 
@@ -186,10 +357,22 @@ def record(
                     logger = RerunLogger(stream, metadata=metadata, meshes=meshes)
             bar = tqdm(total=total, unit="frame", disable=not progress, file=sys.stderr)
             outputs = [out] + ([rrd_path] if rrd_path is not None else [])
+            if kept is not None:
+                frames_kept, checkpoint_of = kept
+                with guard.hold():  # the kept frames go whole into the new file, then it replaces the old
+                    for frame in frames_kept:
+                        writer.write_frame(frame, checkpoint_of(frame))
+                        if logger is not None:
+                            logger.log_frame(frame)
+                        last = frame
+                        bar.update(1)
+                    os.replace(target, out)
             for frame in sim.frames(max_frames=total):
                 _check_disk(outputs, writer.frames_written)
+                due = every and frame.index > 0 and frame.index % every == 0
+                checkpoint = sim.checkpoint() if due else None
                 with guard.hold():  # a frame is written whole, to both, or not at all
-                    writer.write_frame(frame)
+                    writer.write_frame(frame, checkpoint)
                     if logger is not None:
                         logger.log_frame(frame)
                     last = frame
@@ -219,6 +402,8 @@ def record(
             finally:
                 if logger is not None and rerun != "serve":
                     logger.close()
+                if target != out and target.exists():
+                    target.unlink()  # stopped before the kept frames were in: the old file stands
         impulse = sim.surface_impulse
     if logger is not None and rerun == "serve":
         # the live stream outlives the run: keep serving the recording until asked to stop

@@ -11,11 +11,17 @@ BODIES = "/bodies"  # foxglove.FrameTransforms: world -> body/<name> for every d
 BODY_VELOCITIES = "/bodies/velocity"  # JSON tsim.BodyVelocities: what FrameTransforms cannot hold
 STATS = "/stats"  # JSON tsim.FrameStats; written last in a frame
 
+# --- every run.checkpoint_every frames (and at the last frame of an interrupted run), in that
+# frame's log time, before its /stats: what `tsim record --resume` goes on from
+CHECKPOINT = "/checkpoint"  # JSON tsim.Checkpoint: time, steps, removed count, totals, bodies
+CHECKPOINT_FLUID = "/checkpoint/fluid"  # foxglove.PointCloud, float64: the solver's particle state
+CHECKPOINT_TOPICS = (CHECKPOINT_FLUID, CHECKPOINT)
+
 # --- once, at t = 0
 SCENE = "/scene"  # foxglove.SceneUpdate: walls, terrain, structures, bodies
 
 PER_FRAME_TOPICS = (FLUID, CONTACTS, RIGID_CONTACTS, COLOUR_FIELD, BODIES, BODY_VELOCITIES, STATS)
-ALL_TOPICS = (SCENE, *PER_FRAME_TOPICS)
+ALL_TOPICS = (SCENE, *PER_FRAME_TOPICS, *CHECKPOINT_TOPICS)
 
 # --- schema names (the protobuf ones are the message types' full names)
 POINT_CLOUD_SCHEMA = "foxglove.PointCloud"
@@ -24,6 +30,7 @@ FRAME_TRANSFORMS_SCHEMA = "foxglove.FrameTransforms"
 SCENE_UPDATE_SCHEMA = "foxglove.SceneUpdate"
 STATS_SCHEMA = "tsim.FrameStats"
 BODY_VELOCITIES_SCHEMA = "tsim.BodyVelocities"
+CHECKPOINT_SCHEMA = "tsim.Checkpoint"
 
 # --- coordinate frames
 WORLD_FRAME = "world"
@@ -35,6 +42,8 @@ META_SCENE = "scene"  # the resolved scene: one key per scene table
 META_DERIVED = "derived"  # derived parameters: one key each
 META_SURFACES = "surfaces"  # surface id -> {"name", "kind"}
 META_RUN = "run"  # the rest of Simulation.metadata(): domain, grid, time, scene_file, particles
+META_SOURCE = "source"  # {"scene_sha256": of the scene file's bytes, "" for a scene given as tables}
+META_RESUMES = "resumes"  # {"resumes": JSON list of {"from_frame", "scene_sha256", "forced"}}
 META_RESULT = "result"  # written on close: {"status", "message", "frames"}; absent if the writer was killed
 
 # --- attachments: each surface mesh as binary PLY

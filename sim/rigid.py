@@ -5,6 +5,7 @@ from __future__ import annotations
 import ctypes
 import os
 import sys
+import tempfile
 from contextlib import contextmanager
 from dataclasses import dataclass
 
@@ -497,6 +498,50 @@ class RigidWorld:
             lin[i] = v
             ang[i] = w
         return lin, ang
+
+    def base_states(self) -> np.ndarray:
+        """(B,13) every body's state as Bullet holds it: COM position (3), orientation of its
+        principal frame as a quaternion x, y, z, w (4), linear and angular velocity (3, 3), world."""
+        out = np.zeros((len(self._bodies), 13))
+        for i, b in enumerate(self._bodies):
+            pos, quat = p.getBasePositionAndOrientation(b.uid, physicsClientId=self._client())
+            v, w = p.getBaseVelocity(b.uid, physicsClientId=self._client())
+            out[i] = (*pos, *quat, *v, *w)
+        return out
+
+    def snapshot(self) -> bytes:
+        """Bullet's own serialisation of the world (a .bullet file: poses, velocities and the
+        contact manifolds its solver warm-starts from), for restore(); empty without bodies (a
+        world of static solids alone never changes)."""
+        if not self._bodies:
+            return b""
+        with tempfile.TemporaryDirectory() as d:
+            f = os.path.join(d, "world.bullet")
+            p.saveBullet(f, physicsClientId=self._client())
+            with open(f, "rb") as fh:
+                return fh.read()
+
+    def restore(self, snapshot: bytes, states: np.ndarray) -> None:
+        """Put the bodies back where snapshot() and base_states() found them, in a world built
+        the same way. With Bullet's snapshot the next steps are those of the unbroken run to the
+        bit (its contact manifolds included); states alone set poses and velocities only."""
+        states = np.asarray(states, dtype=np.float64).reshape(-1, 13)
+        if states.shape[0] != len(self._bodies):
+            msg = f"a state for {states.shape[0]} bodies, the world has {len(self._bodies)}"
+            raise ValueError(msg)
+        if snapshot:
+            with tempfile.TemporaryDirectory() as d:
+                f = os.path.join(d, "world.bullet")
+                with open(f, "wb") as fh:
+                    fh.write(snapshot)
+                p.restoreState(fileName=f, physicsClientId=self._client())
+        if not np.array_equal(self.base_states(), states):
+            for b, s in zip(self._bodies, states, strict=True):
+                cid = self._client()
+                p.resetBasePositionAndOrientation(
+                    b.uid, s[0:3].tolist(), s[3:7].tolist(), physicsClientId=cid
+                )
+                p.resetBaseVelocity(b.uid, s[7:10].tolist(), s[10:13].tolist(), physicsClientId=cid)
 
     def inertia_world(self) -> np.ndarray:
         """Inertia tensors about the COM in world axes (B,3,3): I_w = R diag(I_p) R^T."""

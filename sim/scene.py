@@ -61,6 +61,9 @@ class RunConfig:
     name: str  # run name, used for output file names; [A-Za-z0-9_.-]+ only
     duration: float  # simulated time to run, s (> 0)
     fps: float = 50.0  # output frames per simulated second, 1/s (> 0)
+    # a checkpoint (what `tsim record --resume` goes on from) every this many frames, int (>= 1);
+    # an interrupted run also checkpoints its last frame
+    checkpoint_every: int = 25
 
 
 @dataclass(frozen=True)
@@ -312,7 +315,12 @@ class _Parser:
 
 
 def _parse_run(p: _Parser, value: Any) -> RunConfig:
-    spec = {"name": p.name, "duration": p.positive, "fps": p.positive}
+    spec = {
+        "name": p.name,
+        "duration": p.positive,
+        "fps": p.positive,
+        "checkpoint_every": p.integer_in(1, 1_000_000),
+    }
     run = RunConfig(**p.section(value, "run", spec, required=("name", "duration")))
     if run.duration * run.fps < 1:  # else the run ends before its first output frame after t = 0
         p.fail(

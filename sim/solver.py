@@ -21,7 +21,7 @@ from tsim.sim import fill
 from tsim.sim.bullet_coupling import BulletSpheres
 from tsim.sim.contacts import ContactAccumulator
 from tsim.sim.coupling import ConstraintCoupling, Coupling
-from tsim.sim.scene import WALL_FACES, Scene, scene_to_dict
+from tsim.sim.scene import WALL_FACES, Scene, SceneError, scene_to_dict
 from tsim.sim.sph.boundary import (
     empty_slots,
     wall_density_rate,
@@ -39,7 +39,7 @@ from tsim.sim.sph.forces import (
     wendland_accelerations,
 )
 from tsim.sim.sph.grid import LPGrid
-from tsim.sim.state import BodyStates, ColourField, FluidState, Frame, FrameStats
+from tsim.sim.state import BodyStates, Checkpoint, ColourField, FluidState, Frame, FrameStats
 from tsim.sim.world import SolidPoses, Surface, build_world
 
 if TYPE_CHECKING:
@@ -398,6 +398,63 @@ class Simulation:
         pos, _ = self.rigid.poses()
         lin, ang = self.rigid.velocities()
         return BodyStates(names, pos.copy(), self.rigid.quaternions().copy(), lin.copy(), ang.copy())
+
+    # ------------------------------------------------------------------ checkpoints
+    def checkpoint(self) -> Checkpoint:
+        """The state after the frame just handed out (call it between two frames)."""
+        if not isinstance(self.coupling, ConstraintCoupling):
+            raise SceneError(
+                f"{self.world.source}: fluid.coupling = 'bullet' keeps its fluid in Bullet's spheres: "
+                "no checkpoint"
+            )
+        st = self.state
+        return Checkpoint(
+            frame=self.frame_index,
+            time=self.time,
+            steps=self.step_count,
+            lost=self.lost,
+            x=st.x.copy(),
+            v=st.v.copy(),
+            rho=st.rho.copy(),
+            p=st.p.copy(),
+            m=st.m.copy(),
+            ids=st.ids.copy(),
+            conc=self._buf.conc.copy(),
+            surface_impulse=self._contacts.total.copy(),
+            bodies=self.rigid.base_states(),
+            bullet=self.rigid.snapshot(),
+        )
+
+    def restore(self, cp: Checkpoint) -> None:
+        """Go on from a checkpoint of this scene's run: the next frame frames() hands out is
+        cp.frame + 1, and every frame from there is the unbroken run's."""
+        n = int(cp.ids.shape[0])
+        if not isinstance(self.coupling, ConstraintCoupling):
+            raise SceneError(f"{self.world.source}: fluid.coupling = 'bullet' cannot go on from a checkpoint")
+        if cp.surface_impulse.shape != self._contacts.total.shape:
+            raise ValueError(
+                f"the checkpoint has {cp.surface_impulse.shape[0]} surfaces, "
+                f"the scene {self._contacts.total.shape[0]}"
+            )
+        f64 = np.float64
+        self.state = FluidState(
+            x=np.ascontiguousarray(cp.x, dtype=f64),
+            v=np.ascontiguousarray(cp.v, dtype=f64),
+            rho=np.array(cp.rho, dtype=f64),
+            p=np.array(cp.p, dtype=f64),
+            ids=np.array(cp.ids, dtype=np.int64),
+            m=np.array(cp.m, dtype=f64),
+        )
+        self.lp = LPGrid(self.world.grid, n, self.lp.capacity)
+        self._buf = _SPHBuffers(n)
+        self._buf.conc = np.array(cp.conc, dtype=f64)
+        self.coupling.start(self.state)
+        self.rigid.restore(cp.bullet, cp.bodies)
+        self._solid_poses.update()
+        self._contacts = ContactAccumulator(self.surface_names)
+        self._contacts.total[:] = cp.surface_impulse
+        self.time, self.step_count, self.lost = float(cp.time), int(cp.steps), int(cp.lost)
+        self.frame_index = int(cp.frame) + 1
 
     # ------------------------------------------------------------------ what the run is
     @property

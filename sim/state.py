@@ -127,3 +127,25 @@ class Frame:
     colour: ColourField | None
     bodies: BodyStates
     stats: FrameStats
+
+
+@dataclass(frozen=True)
+class Checkpoint:
+    """Everything a run needs to go on after frame `frame` as if it had never stopped: the solver's
+    state in double precision, the fluid's arrays in the solver's own order (the LP grid's stable
+    sort then orders the next step exactly as in the unbroken run)."""
+
+    frame: int  # the frame whose state this is
+    time: float  # simulated time, s
+    steps: int  # time steps taken
+    lost: int  # particles removed so far
+    x: np.ndarray  # (N,3) float64 positions, m
+    v: np.ndarray  # (N,3) float64 velocities, m/s
+    rho: np.ndarray  # (N,) float64 density (carried by the continuity equation), kg/m^3
+    p: np.ndarray  # (N,) float64 pressure, Pa
+    m: np.ndarray  # (N,) float64 mass, kg
+    ids: np.ndarray  # (N,) int64 particle id
+    conc: np.ndarray  # (N,) float64 the last step's concentration (the wall terms read it)
+    surface_impulse: np.ndarray  # (S,3) impulse each surface took since t = 0, N s
+    bodies: np.ndarray  # (B,13) Bullet's base states (sim.rigid.RigidWorld.base_states)
+    bullet: bytes  # Bullet's own snapshot of its world (RigidWorld.snapshot; empty: no bodies)

@@ -53,8 +53,8 @@ class _Capture(RunWriter):
         type(self).metadata, type(self).meshes = metadata, meshes
         super().__init__(path, metadata=metadata, meshes=meshes, **kw)
 
-    def write_frame(self, frame):
-        super().write_frame(frame)
+    def write_frame(self, frame, checkpoint=None):
+        super().write_frame(frame, checkpoint)
         type(self).written.append(frame)
 
 
@@ -402,11 +402,11 @@ def test_sigkill_leaves_every_finished_frame_readable(tmp_path: Path) -> None:
 def test_signal_during_a_write_is_held_until_the_frame_is_written(tmp_path: Path) -> None:
     # SIGINT arrives while frame 2 is being written: frame 2 is still written whole
     class Interrupting(RunWriter):
-        def write_frame(self, frame):
+        def write_frame(self, frame, checkpoint=None):
             if frame.index == 2:
                 os.kill(os.getpid(), signal.SIGINT)
                 time.sleep(0.05)  # the handler runs here, inside the write
-            super().write_frame(frame)
+            super().write_frame(frame, checkpoint)
 
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr("tsim.record.recorder.RunWriter", Interrupting)

@@ -151,17 +151,27 @@ def _print_impulses(names, impulse) -> None:
 def _record(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from tsim.record.recorder import record
+    from tsim.record.recorder import ResumeError, record
     from tsim.sim.scene import SceneError, load_scene, with_overrides
 
+    if args.resume is not None:
+        for flag, value in (("--duration", args.duration), ("--frames", args.frames), ("-o", args.output)):
+            if value is not None:
+                return _error(f"{flag} does not go with --resume: the recorded run goes on as it was")
+    elif args.scene is None:
+        return _error("expected SCENE.toml (or --resume RUN.mcap)")
+    elif args.force:
+        return _error("--force goes with --resume")
+    why = _rerun_unavailable(args.rerun)
+    if why:
+        return _error(f"--rerun {args.rerun}: {why}")
+    if args.resume is not None:
+        return _resume(args, Path(args.resume))
     try:
         scene = with_overrides(load_scene(args.scene), duration=args.duration)
     except SceneError as e:
         return _error(str(e))
     out = Path(args.output) if args.output else Path("runs") / f"{scene.run.name}.mcap"
-    why = _rerun_unavailable(args.rerun)
-    if why:
-        return _error(f"--rerun {args.rerun}: {why}")
     if out.exists() and out.is_dir():
         return _error(f"-o {out}: is a directory, expected an .mcap file path")
     if not args.quiet:
@@ -179,8 +189,9 @@ def _record(args: argparse.Namespace) -> int:
             frames=args.frames,
             threads=args.threads,
             progress=not args.quiet,
+            overwrite=args.overwrite,
         )
-    except SceneError as e:
+    except (SceneError, ResumeError) as e:
         return _error(str(e))
     except KeyboardInterrupt:  # before the recording started: nothing was written
         return _interrupted()
@@ -192,6 +203,40 @@ def _record(args: argparse.Namespace) -> int:
         return _error(f"--rerun serve: {e}")
     except OSError as e:
         return _error(f"cannot write {out}: {e}")
+    return _record_ended(result, scene.run.name)
+
+
+def _resume(args: argparse.Namespace, mcap) -> int:
+    """tsim record --resume RUN.mcap [SCENE.toml]."""
+    from tsim.record.reader import RecordingError
+    from tsim.record.recorder import ResumeError, resume
+    from tsim.sim.scene import SceneError
+
+    if not args.quiet:
+        print(f"tsim {__version__}: resuming {mcap}", file=sys.stderr)
+    try:
+        result = resume(
+            mcap,
+            rerun=args.rerun,
+            scene_file=args.scene,
+            force=args.force,
+            threads=args.threads,
+            progress=not args.quiet,
+        )
+    except (SceneError, ResumeError, RecordingError) as e:
+        return _error(str(e))
+    except KeyboardInterrupt:  # before the run went on: the recording is as it was
+        return _interrupted()
+    except OSError as e:
+        return _error(f"cannot write {mcap}: {e}")
+    if result is None:
+        print(f"tsim: {mcap} is complete: nothing to resume", file=sys.stderr)
+        return 0
+    return _record_ended(result, mcap.stem)
+
+
+def _record_ended(result, name: str) -> int:
+    """Say how a recording ended; its exit code."""
     files = f"{result.mcap_path}" + (f", {result.rrd_path}" if result.rrd_path else "")
     if result.status in ("blowup", "disk_full"):
         print(f"tsim: error: {result.message}", file=sys.stderr)
@@ -205,7 +250,7 @@ def _record(args: argparse.Namespace) -> int:
         return result.exit_code
     last = result.last_frame
     print(
-        f"{scene.run.name}: {result.frames} frames, t = {result.sim_time:.4g} s, "
+        f"{name}: {result.frames} frames, t = {result.sim_time:.4g} s, "
         f"{last.stats.steps if last else 0} steps in {result.wall_time:.1f} s wall -> {files}"
     )
     _print_impulses(result.surface_names, result.surface_impulse)
@@ -462,7 +507,7 @@ def build_parser() -> argparse.ArgumentParser:
         sub,
         "record",
         _record,
-        reads="scene",
+        reads=None,
         help="run a scene and record every frame to MCAP (and Rerun)",
         description="Run SCENE.toml (to the end, or --duration / --frames) and record every output "
         "frame to an MCAP file, the source of truth: fluid particles, contact impulses, rigid "
@@ -472,11 +517,34 @@ def build_parser() -> argparse.ArgumentParser:
         "Nothing is lost: Ctrl-C (SIGINT) or SIGTERM stops the run and finishes the files with "
         "every completed frame; after a numerical blow-up the frames before it are kept; after "
         "SIGKILL every finished frame is still readable.\n\n"
+        "A killed or stopped run goes on with --resume RUN.mcap, from its last checkpoint (every "
+        "run.checkpoint_every frames), as if it had never stopped; the scene file must be the one "
+        "recorded (checked by its sha256; --force goes on with a changed one, and says so in the "
+        "recording). An unfinished recording is never overwritten without --overwrite.\n\n"
         "Exit codes: 0 done, 2 bad scene or output path, 3 numerical blow-up, 130 SIGINT, "
         "143 SIGTERM (128 + the signal).",
     )
+    p.add_argument(
+        "scene",
+        metavar="SCENE.toml",
+        nargs="?",
+        help="the scene file (TOML, SI units, z up); with --resume, the recorded one by default",
+    )
     _add_output(p, "OUT.mcap", "the MCAP file to write (default: runs/<run.name>.mcap; folders are created)")
     _add_run_options(p)
+    p.add_argument(
+        "--resume",
+        metavar="RUN.mcap",
+        help="go on with the unfinished recording RUN.mcap from its last checkpoint, appending to it",
+    )
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="with --resume: go on even though the scene file changed since the recording",
+    )
+    p.add_argument(
+        "--overwrite", action="store_true", help="start again over an unfinished recording at OUT.mcap"
+    )
     p.add_argument(
         "--rerun",
         choices=("off", "save", "spawn", "serve"),

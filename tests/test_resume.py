@@ -1,0 +1,250 @@
+"""tsim record --resume: a killed or stopped run goes on from its last checkpoint as if it had
+never stopped. The test scene has walls, a fixed block and a floating crate (Bullet's body, in
+contact with the floor and the water), so that every part of the state must come back."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from same_recording import differences, impulse_totals
+from scenes import write_scene
+
+from tsim.cli import EXIT_BAD_INPUT, main
+from tsim.record.reader import RecordingError, RecordingWarning, RunReader
+
+TABLES = {
+    "run": {"name": "resume", "duration": 0.8, "fps": 50, "checkpoint_every": 4},
+    "fluid": {"spacing": 0.04},
+    "domain": {"min": [0, 0, 0], "max": [0.8, 0.4, 0.5]},
+    "water": [{"min": [0, 0, 0], "max": [0.3, 0.4, 0.3]}],
+    "structure": [{"name": "block", "min": [0.55, 0.1, 0], "max": [0.65, 0.3, 0.15]}],
+    "body": [{"name": "crate", "min": [0.35, 0.15, 0.0], "max": [0.45, 0.25, 0.1], "density": 500}],
+}
+FRAMES = 41  # 0.8 s at 50 fps, frame 0 included
+ENV = dict(os.environ, NUMBA_NUM_THREADS="1")
+
+
+def _tsim(*args: str, check: bool = True) -> subprocess.CompletedProcess:
+    p = subprocess.run(
+        [sys.executable, "-m", "tsim", *args], env=ENV, capture_output=True, text=True, timeout=600
+    )
+    if check:
+        assert p.returncode == 0, p.stderr
+    return p
+
+
+def _frames_now(path: Path) -> int:
+    import warnings
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            with RunReader(path) as r:
+                return r.frame_count
+    except (RecordingError, OSError, ValueError):
+        return 0
+
+
+def _record_until(scene: Path, out: Path, frames: int, sig: int = signal.SIGKILL) -> None:
+    """`tsim record` killed by `sig` once `out` holds at least `frames` frames."""
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "tsim",
+            "record",
+            str(scene),
+            "-o",
+            str(out),
+            "--rerun",
+            "off",
+            "-q",
+            "--threads",
+            "1",
+        ],
+        env=ENV,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        deadline = time.monotonic() + 300
+        while _frames_now(out) < frames:
+            assert proc.poll() is None, "the run ended before it could be stopped"
+            assert time.monotonic() < deadline
+            time.sleep(0.05)
+        proc.send_signal(sig)
+        proc.wait(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+
+
+@pytest.fixture(scope="module")
+def unbroken(tmp_path_factory) -> tuple[Path, Path]:
+    folder = tmp_path_factory.mktemp("unbroken")
+    scene = write_scene(folder, TABLES, "resume.toml")
+    out = folder / "unbroken.mcap"
+    _tsim("record", str(scene), "-o", str(out), "--rerun", "off", "-q", "--threads", "1")
+    return scene, out
+
+
+def _only_the_resumes_differ(a: Path, b: Path) -> None:
+    # every frame, checkpoint, metadata record and mesh identical to the bit, but the record
+    # of the resumes themselves: the default mode goes on exactly, Bullet's bodies included
+    # (their state comes back as Bullet's own snapshot, with its contact manifolds)
+    diff = differences(a, b)
+    assert [d for d in diff if not d.startswith("metadata 'resumes'")] == []
+    ta, tb = impulse_totals(a), impulse_totals(b)
+    assert ta.keys() == tb.keys() and all(np.array_equal(ta[k], tb[k]) for k in ta)
+
+
+def test_a_killed_run_resumed_is_the_unbroken_run(unbroken, tmp_path: Path) -> None:
+    scene, full = unbroken
+    out = tmp_path / "resume.mcap"
+    _record_until(scene, out, 14)  # killed between the checkpoints of frames 12 and 16
+    with pytest.warns(RecordingWarning, match="unfinished"), RunReader(out) as r:
+        assert r.result is None and 14 <= r.frame_count < FRAMES
+        assert r.checkpoint_times()[-1] >= 0.24
+    p = _tsim("record", "--resume", str(out), "--rerun", "off", "-q", "--threads", "1")
+    assert "41 frames" in p.stdout
+    _only_the_resumes_differ(full, out)
+    with RunReader(out) as r:
+        assert r.result["status"] == "complete" and r.frame_count == FRAMES
+        (resumed,) = r.metadata["resumes"]
+        assert resumed["forced"] is False and resumed["from_frame"] in (12, 16)
+    # and the analysis of the resumed run is the unbroken run's
+    for run in (full, out):
+        _tsim("analyze", str(run), "-o", str(tmp_path / run.stem), "-q", "--no-render")
+    a, b = (json.loads((tmp_path / n / "summary.json").read_text()) for n in (full.stem, out.stem))
+    assert a.pop("file") != b.pop("file")  # the one thing that may differ: where each file is
+    assert a == b
+
+
+def test_a_run_resumed_twice_and_stopped_by_sigint(unbroken, tmp_path: Path) -> None:
+    scene, full = unbroken
+    out = tmp_path / "twice.mcap"
+    _record_until(scene, out, 6, signal.SIGINT)  # stopped: the file is finished, "interrupted"
+    with RunReader(out) as r:
+        assert r.result["status"] == "interrupted"
+    # the resumed run killed again, then resumed again
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "tsim",
+            "record",
+            "--resume",
+            str(out),
+            "--rerun",
+            "off",
+            "-q",
+            "--threads",
+            "1",
+        ],
+        env=ENV,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    deadline = time.monotonic() + 300
+    while _frames_now(out) < 22 and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    proc.kill()
+    proc.wait(timeout=60)
+    _tsim("record", "--resume", str(out), "--rerun", "off", "-q", "--threads", "1")
+    _only_the_resumes_differ(full, out)
+    with RunReader(out) as r:
+        assert len(r.metadata["resumes"]) in (1, 2)  # 1 if the second run finished before the kill
+
+
+def test_resuming_a_complete_run_has_nothing_to_do(unbroken, capsys) -> None:
+    _, full = unbroken
+    before = full.read_bytes()
+    assert main(["record", "--resume", str(full), "--rerun", "off", "-q"]) == 0
+    assert "nothing to resume" in capsys.readouterr().err
+    assert full.read_bytes() == before
+
+
+def test_resuming_with_another_scene_is_refused_unless_forced(unbroken, tmp_path: Path) -> None:
+    scene, _ = unbroken
+    changed = write_scene(tmp_path, {**TABLES, "physics": {"gravity": [0, 0, -9.7]}}, "resume.toml")
+    out = tmp_path / "other.mcap"
+    _record_until(scene, out, 6)
+    p = _tsim("record", "--resume", str(out), str(changed), "--rerun", "off", "-q", check=False)
+    assert p.returncode == EXIT_BAD_INPUT
+    assert "changed since the recording" in p.stderr and "--force" in p.stderr and "Traceback" not in p.stderr
+    _tsim("record", "--resume", str(out), str(changed), "--force", "--rerun", "off", "-q", "--threads", "1")
+    with RunReader(out) as r:
+        assert r.result["status"] == "complete" and r.metadata["resumes"][0]["forced"] is True
+
+
+def test_record_does_not_overwrite_an_unfinished_recording(unbroken, tmp_path: Path) -> None:
+    scene, _ = unbroken
+    out = tmp_path / "keep.mcap"
+    _record_until(scene, out, 3)
+    size = out.stat().st_size
+    p = _tsim("record", str(scene), "-o", str(out), "--rerun", "off", "-q", check=False)
+    assert p.returncode == EXIT_BAD_INPUT
+    assert "unfinished recording" in p.stderr and f"--resume {out}" in p.stderr
+    assert out.stat().st_size == size
+    _tsim("record", str(scene), "-o", str(out), "--rerun", "off", "-q", "--overwrite", "--frames", "2")
+    with RunReader(out) as r:
+        assert r.result["status"] == "complete" and r.frame_count == 2
+
+
+def test_the_bullet_coupling_is_refused_clearly(tmp_path: Path) -> None:
+    tables = {**TABLES, "fluid": {"spacing": 0.06, "coupling": "bullet"}}
+    tables.pop("body")
+    scene = write_scene(tmp_path, tables, "bullet.toml")
+    out = tmp_path / "bullet.mcap"
+    _record_until(scene, out, 2)
+    p = _tsim("record", "--resume", str(out), "--rerun", "off", "-q", check=False)
+    assert p.returncode == EXIT_BAD_INPUT and "coupling = 'bullet' cannot be resumed" in p.stderr
+
+
+def test_the_resume_options_are_checked(unbroken, capsys) -> None:
+    scene, full = unbroken
+    assert main(["record", "--resume", str(full), "--duration", "1"]) == EXIT_BAD_INPUT
+    assert "--duration does not go with --resume" in capsys.readouterr().err
+    assert main(["record", str(scene), "--force"]) == EXIT_BAD_INPUT
+    assert "--force goes with --resume" in capsys.readouterr().err
+    assert main(["record"]) == EXIT_BAD_INPUT
+    assert "expected SCENE.toml" in capsys.readouterr().err
+    assert main(["record", "--resume", str(full.with_name("nothing.mcap"))]) == EXIT_BAD_INPUT
+    assert "no such recording" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------ a forged checkpoint
+def _forged(unbroken, tmp_path: Path, edit) -> Path:
+    """The unbroken recording with its last checkpoint's /checkpoint JSON edited by `edit`."""
+    import forge
+
+    _, full = unbroken
+    rec = forge.load(full)
+    forge.edit_json(rec.on("/checkpoint")[-1], edit)
+    return forge.save(rec, tmp_path / "forged.mcap")
+
+
+@pytest.mark.parametrize(
+    ("edit", "field"),
+    [
+        (lambda c: c.update(particles=c["particles"] + 1), "particles"),
+        (lambda c: c.update(bullet="not base64!"), "bullet"),
+        (lambda c: c.update(surface_impulse=c["surface_impulse"][:1]), "surface_impulse"),
+        (lambda c: c.update(bodies=[[0.0] * 12]), "bodies"),
+        (lambda c: c.update(t=float("nan")), "t"),
+        (lambda c: c.update(steps=-3), "steps"),
+    ],
+)
+def test_a_forged_checkpoint_is_refused_by_name(unbroken, tmp_path: Path, edit, field: str) -> None:
+    # a recording is untrusted input: a checkpoint is checked field by field before a run
+    # would go on from it
+    path = _forged(unbroken, tmp_path, edit)
+    with RunReader(path) as r:
+        with pytest.raises(RecordingError, match=field):
+            r.checkpoint(r.checkpoint_times()[-1])
