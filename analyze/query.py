@@ -1,5 +1,6 @@
 """tsim query: read-only DuckDB SQL over a recording's contacts, frames and surfaces, via a cache file."""
 
+import contextlib
 import csv
 import dataclasses
 import datetime
@@ -9,6 +10,7 @@ import hmac
 import json
 import math
 import os
+import re
 import secrets
 import sys
 import tempfile
@@ -273,12 +275,7 @@ def build_cache(
     written beside it under a temporary name and moved into place when complete."""
     mcap, out = Path(mcap), Path(out)
     t0 = time.perf_counter()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)
-    os.close(fd)
-    tmp = Path(tmp_name)
-    tmp.unlink()  # DuckDB creates the file itself; the name is ours
-    try:
+    with _new_cache(out) as tmp:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RecordingWarning)  # reported by the caller from .warnings
             run = RunReader(mcap, max_record_size=max_record_size, strict=strict)
@@ -301,13 +298,31 @@ def build_cache(
                 "warnings": json.dumps(run.warnings),
                 "corrupt_chunks": str(run.corrupt_chunks),
             }
-            con.executemany(f"INSERT INTO {_INFO} VALUES (?, ?)", list(info.items()))
-            con.execute("CHECKPOINT")
+            _write_info(con, info)
+    return BuildStats(out, contacts, frames, time.perf_counter() - t0)
+
+
+@contextlib.contextmanager
+def _new_cache(out: Path):
+    """A temporary path beside `out` for a new cache file, moved into place when the block ends
+    without an error (a reader never sees a half-built cache); removed otherwise."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp_name = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)
+    os.close(fd)
+    tmp = Path(tmp_name)
+    tmp.unlink()  # DuckDB creates the file itself; the name is ours
+    try:
+        yield tmp
         os.replace(tmp, out)
     finally:
         for p in (tmp, tmp.with_name(tmp.name + ".wal")):
             p.unlink(missing_ok=True)
-    return BuildStats(out, contacts, frames, time.perf_counter() - t0)
+
+
+def _write_info(con: duckdb.DuckDBPyConnection, info: dict[str, str]) -> None:
+    """The cache's key/value record (what it was built from, its key), then a checkpoint."""
+    con.executemany(f"INSERT INTO {_INFO} VALUES (?, ?)", list(info.items()))
+    con.execute("CHECKPOINT")
 
 
 def ensure_cache(
@@ -361,6 +376,93 @@ def ensure_cache(
         info = _cache_info(path) or {}
         return path, json.loads(info.get("warnings", "[]"))
     raise QueryError("cannot write a query cache: " + "; ".join(errors))
+
+
+def ensure_sweep_cache(
+    folder: str | Path, *, cache_dir: Path | None = None, rebuild: bool = False, **options
+) -> tuple[Path, list[str]]:
+    """The cache of a `tsim sweep` folder: its runs' contacts, frames and surfaces in one table
+    each with a `run` column (the case's name), and the sweep's own table as `sweep`. Built from
+    each run's own cache (ensure_cache), trusted as they are: by the digests of all of them and
+    of sweep.parquet, under this user's key. `options`: ensure_cache's (log, max_record_size,
+    strict). Raises QueryError."""
+    folder = Path(folder)
+    table = folder / "sweep.parquet"
+    if not table.is_file():
+        raise QueryError(f"{folder}: a folder, but not a tsim sweep's (no sweep.parquet)")
+    try:
+        with duckdb.connect(config={"python_enable_replacements": False}) as con:
+            runs = [
+                r[0]
+                for r in con.execute(
+                    "SELECT DISTINCT run FROM read_parquet(?) ORDER BY run", [str(table)]
+                ).fetchall()
+            ]
+    except duckdb.Error as e:
+        raise QueryError(f"{table}: cannot read it: {e}") from None
+    runs = [
+        r
+        for r in runs
+        if isinstance(r, str) and re.fullmatch(r"[A-Za-z0-9_.-]+", r) and (folder / f"{r}.mcap").is_file()
+    ]
+    parts, warns, digests = [], [], []
+    for r in runs:
+        mcap = folder / f"{r}.mcap"
+        path, w = ensure_cache(mcap, cache_dir=cache_dir, rebuild=rebuild, **options)
+        parts.append((r, path))
+        warns += [f"{r}: {x}" for x in w]
+        digests.append((r, _cache_info(path)["digest"]))
+    digest = hashlib.sha256(
+        json.dumps([digests, hashlib.sha256(table.read_bytes()).hexdigest()]).encode()
+    ).hexdigest()
+    k = _cache_key()
+    key = {
+        "cache_version": str(CACHE_VERSION),
+        "digest": digest,
+        "mac": _mac(k, digest) if k is not None else "",
+    }
+    out = (
+        Path(cache_dir)
+        / f"sweep-{hashlib.sha1(str(folder.resolve()).encode()).hexdigest()[:12]}{CACHE_SUFFIX}"
+        if cache_dir is not None
+        else folder / f"sweep{CACHE_SUFFIX}"
+    )
+    if not rebuild and _trusted(_cache_info(out), key):
+        return out, warns
+    if options.get("log") is not None:
+        print(f"tsim: building the sweep's query cache {out} ({len(parts)} runs)", file=options["log"])
+    try:
+        with (
+            _new_cache(out) as tmp,
+            duckdb.connect(str(tmp), config={"python_enable_replacements": False}) as con,
+        ):
+            for i, (_, path) in enumerate(parts):
+                quoted = str(path).replace("'", "''")
+                con.execute(f"ATTACH '{quoted}' AS run{i} (READ_ONLY)")
+            for name, schema in (
+                ("contacts", CONTACTS_SCHEMA),
+                ("frames", FRAMES_SCHEMA),
+                ("surfaces", SURFACES_SCHEMA),
+            ):
+                cols = ", ".join(f"{n} {ty}" for n, ty in schema)
+                con.execute(f"CREATE TABLE {name} (run VARCHAR, {cols})")
+                for i, (r, _) in enumerate(parts):
+                    con.execute(f"INSERT INTO {name} SELECT ?, * FROM run{i}.{name}", [r])
+            con.execute("CREATE TABLE sweep AS SELECT * FROM read_parquet(?)", [str(table)])
+            for i in range(len(parts)):
+                con.execute(f"DETACH run{i}")
+            con.execute("CREATE SCHEMA tsim_cache")
+            con.execute(f"CREATE TABLE {_INFO} (key VARCHAR, value VARCHAR)")
+            info = {
+                **key,
+                "source": str(folder.resolve()),
+                "tsim_version": __version__,
+                "warnings": json.dumps(warns),
+            }
+            _write_info(con, info)
+    except (OSError, duckdb.Error) as e:
+        raise QueryError(f"cannot write the sweep's query cache {out}: {e}") from None
+    return out, warns
 
 
 def connect_read_only(cache: str | Path) -> duckdb.DuckDBPyConnection:
@@ -599,7 +701,9 @@ class _SigintSeen:
 def _run_cli(mcap, sql, fmt, *, out, err, timeout, cache: dict) -> int:
     """run_cli's work; `cache`: ensure_cache's options."""
     try:
-        path, warns = ensure_cache(mcap, log=err, **cache)
+        # a recording, or a `tsim sweep` folder: every run's tables with a `run` column
+        ensure = ensure_sweep_cache if Path(mcap).is_dir() else ensure_cache
+        path, warns = ensure(mcap, log=err, **cache)
         for w in warns:
             print(f"tsim: warning: {printable(mcap)}: {printable(w)}", file=err)
         with connect_read_only(path) as con:

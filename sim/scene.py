@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import json
 import math
 import numbers
 import os
@@ -655,3 +656,29 @@ def with_overrides(scene: Scene, *, duration: float | None = None) -> Scene:
     changed = dataclasses.replace(scene, run=dataclasses.replace(scene.run, duration=duration))
     result = parse_scene(scene_to_dict(changed), source=scene.source)
     return dataclasses.replace(result, source=scene.source)
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int | float):
+        return repr(value) if math.isfinite(value) else str(value)  # inf, -inf, nan as TOML has them
+    if isinstance(value, str | Path):
+        return json.dumps(str(value))  # a TOML basic string: JSON's escapes are TOML's
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    raise TypeError(f"cannot write {value!r} ({type(value).__name__}) as a TOML value")
+
+
+def to_toml(tables: Mapping[str, Any]) -> str:
+    """Scene tables (scene_to_dict's, or a scene file's) as TOML text: a [table] for a dict, an
+    [[array of tables]] for a list of dicts; None values are left out (TOML has no null)."""
+    lines = []
+    for key, value in tables.items():
+        rows = [value] if isinstance(value, Mapping) else value
+        if not isinstance(rows, list) or not all(isinstance(r, Mapping) for r in rows):
+            raise TypeError(f"[{key}] must be a table or a list of tables, got {value!r}")
+        for row in rows:
+            lines.append(f"[{key}]" if isinstance(value, Mapping) else f"[[{key}]]")
+            lines += [f"{k} = {_toml_value(v)}" for k, v in row.items() if v is not None]
+    return "\n".join(lines) + "\n"

@@ -7,10 +7,10 @@ puts them in a folder for the command line. The scenes several test files run ar
 """
 
 import copy
-import json
-import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+
+from tsim.sim.scene import to_toml
 
 Box = tuple[Sequence[float], Sequence[float]]  # (min corner, max corner), m
 
@@ -60,31 +60,9 @@ def edited(tables: Mapping, changes: Mapping[str, object]) -> dict:
     return out
 
 
-def _toml_value(value) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, int | float):
-        return repr(value) if math.isfinite(value) else str(value)  # inf, -inf, nan as TOML has them
-    if isinstance(value, str | Path):
-        return json.dumps(str(value))  # a TOML basic string: JSON's escapes are TOML's
-    if isinstance(value, list | tuple):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    msg = f"toml_text: cannot write {value!r} ({type(value).__name__}) as a TOML value"
-    raise TypeError(msg)
-
-
 def toml_text(tables: Mapping) -> str:
-    """The tables as TOML: a [table] for a dict, an [[array of tables]] for a list of dicts."""
-    lines = []
-    for key, value in tables.items():
-        rows = [value] if isinstance(value, Mapping) else value
-        if not isinstance(rows, list) or not all(isinstance(r, Mapping) for r in rows):
-            msg = f"toml_text: [{key}] must be a table or a list of tables, got {value!r}"
-            raise TypeError(msg)
-        for row in rows:
-            lines.append(f"[{key}]" if isinstance(value, Mapping) else f"[[{key}]]")
-            lines += [f"{k} = {_toml_value(v)}" for k, v in row.items()]
-    return "\n".join(lines) + "\n"
+    """The tables as TOML (tsim.sim.scene.to_toml)."""
+    return to_toml(tables)
 
 
 def write_scene(folder: Path, scene: Mapping | str, name: str = "scene.toml") -> Path:

@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -40,8 +41,6 @@ def _tsim(*args: str, check: bool = True) -> subprocess.CompletedProcess:
 
 
 def _frames_now(path: Path) -> int:
-    import warnings
-
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
@@ -51,38 +50,33 @@ def _frames_now(path: Path) -> int:
         return 0
 
 
-def _record_until(scene: Path, out: Path, frames: int, sig: int = signal.SIGKILL) -> None:
-    """`tsim record` killed by `sig` once `out` holds at least `frames` frames."""
+def _stop_when(args: list[str], out: Path, frames: int, sig: int = signal.SIGKILL) -> None:
+    """`tsim *args` stopped by `sig` once `out` holds at least `frames` frames (or once it ended)."""
     proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "tsim",
-            "record",
-            str(scene),
-            "-o",
-            str(out),
-            "--rerun",
-            "off",
-            "-q",
-            "--threads",
-            "1",
-        ],
-        env=ENV,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
+        [sys.executable, "-m", "tsim", *args], env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
     )
     try:
         deadline = time.monotonic() + 300
-        while _frames_now(out) < frames:
-            assert proc.poll() is None, "the run ended before it could be stopped"
+        while _frames_now(out) < frames and proc.poll() is None:
             assert time.monotonic() < deadline
             time.sleep(0.05)
-        proc.send_signal(sig)
+        if proc.poll() is None:
+            proc.send_signal(sig)
         proc.wait(timeout=60)
     finally:
         if proc.poll() is None:
             proc.kill()
+
+
+def _record_until(scene: Path, out: Path, frames: int, sig: int = signal.SIGKILL) -> None:
+    """`tsim record` killed by `sig` once `out` holds at least `frames` frames."""
+    _stop_when(
+        ["record", str(scene), "-o", str(out), "--rerun", "off", "-q", "--threads", "1"], out, frames, sig
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        with RunReader(out) as r:
+            assert r.result is None or r.result["status"] != "complete", "the run ended before it was stopped"
 
 
 @pytest.fixture(scope="module")
@@ -133,29 +127,7 @@ def test_a_run_resumed_twice_and_stopped_by_sigint(unbroken, tmp_path: Path) -> 
     with RunReader(out) as r:
         assert r.result["status"] == "interrupted"
     # the resumed run killed again, then resumed again
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "tsim",
-            "record",
-            "--resume",
-            str(out),
-            "--rerun",
-            "off",
-            "-q",
-            "--threads",
-            "1",
-        ],
-        env=ENV,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    deadline = time.monotonic() + 300
-    while _frames_now(out) < 22 and proc.poll() is None and time.monotonic() < deadline:
-        time.sleep(0.05)
-    proc.kill()
-    proc.wait(timeout=60)
+    _stop_when(["record", "--resume", str(out), "--rerun", "off", "-q", "--threads", "1"], out, 22)
     _tsim("record", "--resume", str(out), "--rerun", "off", "-q", "--threads", "1")
     _only_the_resumes_differ(full, out)
     with RunReader(out) as r:

@@ -623,6 +623,8 @@ def build_parser() -> argparse.ArgumentParser:
         "contacts merged into the record).\n\n"
         "frames: frame, t, steps, dt, particles, lost, kinetic_energy, max_speed, wall_time.\n\n"
         "surfaces: id, name, kind.\n\n"
+        "RUN.mcap may be a `tsim sweep` folder: then every table has a `run` column (the case's "
+        "name) over all its runs, and the table `sweep` is its sweep.parquet.\n\n"
         'Example: tsim query run.mcap "SELECT surface, min(t) FROM contacts GROUP BY surface"\n\n'
         "The first query of a recording decodes it into a cache file, RUN.duckdb beside it (or "
         "under ~/.cache/tsim/query where that folder cannot be written): that takes longer (about "
@@ -668,7 +670,113 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("b", metavar="B.mcap", help="the run compared with it")
     _add_output(p, "DIR", "folder for the output files (default: the current folder; created)")
     _add_read_options(p)
+
+    p = _command(
+        sub,
+        "sweep",
+        _sweep,
+        reads=None,
+        help="run a study of many cases of a scene on Dask (a local cluster, or a real one)",
+        description="Run every case of SWEEP.toml (a base scene and the keys that vary, as a [grid] "
+        "or a list of [[case]]) as one Dask task each: DIR/<case>.toml (the case's scene) and "
+        "DIR/<case>.mcap (and DIR/<case>/ with [run] analyze = true). Without --scheduler, on a "
+        "LocalCluster of worker processes, workers x threads per run at most the cores, numba's and "
+        "OpenMP's threads fixed in each before numba loads; with it, on that cluster. A case whose "
+        "recording is complete for the same scene (sha256) is not run again; one that blows up or "
+        "whose worker dies (twice) is marked failed and the others go on; Ctrl-C stops with every "
+        "finished case kept. Results: DIR/sweep.parquet and DIR/sweep.csv, a row per case and "
+        "surface. --report DIR plots a figure against a parameter. Exit codes: 0 every case done, "
+        "1 some case failed, 2 a bad sweep file, 130 SIGINT.",
+    )
+    p.add_argument("sweep", metavar="SWEEP.toml", nargs="?", help="the sweep file")
+    _add_output(p, "DIR", "folder for the cases and results (default: runs/<sweep file name>/)")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="a Dask scheduler, e.g. tcp://HOST:8786")
+    p.add_argument("--workers", type=int, metavar="N", help="local worker processes (default: cores / T)")
+    p.add_argument(
+        "--threads-per-run", type=int, default=1, metavar="T", help="numba threads of each run (default 1)"
+    )
+    p.add_argument("--report", metavar="DIR", help="plot a sweep's results instead of running one")
+    p.add_argument("--figure", default="total_impulse", help="with --report: the column to plot")
+    p.add_argument("--parameter", help="with --report: the swept key on the x axis (default: the first)")
+    p.add_argument("--surface", action="append", help="with --report: only these surfaces (repeatable)")
+    _add_quiet(p)
     return parser
+
+
+def _sweep(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from tsim.sim.scene import SceneError
+    from tsim.sweep import SweepError, load_sweep, report, run_sweep
+
+    if args.report is not None:
+        out = Path(args.report)
+        try:
+            param = args.parameter
+            if param is None:
+                import duckdb
+
+                from tsim.sweep import RESULT_COLUMNS
+
+                pq = out / "sweep.parquet"
+                if not pq.is_file():
+                    return _error(f"{out}: no sweep.parquet (run the sweep first)")
+                names = [d[0] for d in duckdb.sql(f"SELECT * FROM '{pq}' LIMIT 0").description]
+                params = [n for n in names if n not in {c for c, _ in RESULT_COLUMNS}]
+                if not params:
+                    return _error(f"{pq}: no swept parameter")
+                param = params[0]
+            png = report(out, args.figure, param, args.surface)
+        except SweepError as e:
+            return _error(str(e))
+        print(png)
+        return 0
+    if args.sweep is None:
+        return _error("expected SWEEP.toml (or --report DIR)")
+    if args.threads_per_run < 1 or (args.workers is not None and args.workers < 1):
+        return _error("--workers and --threads-per-run: expected integers >= 1")
+    if args.scheduler is not None and args.workers is not None:
+        return _error("--workers sizes the local cluster: it does not go with --scheduler")
+    try:
+        sweep = load_sweep(args.sweep)
+    except (SweepError, SceneError) as e:
+        return _error(str(e))
+    out = Path(args.output) if args.output else Path("runs") / Path(args.sweep).stem
+    if not args.quiet:
+        where = args.scheduler or f"a local cluster ({args.workers or 'cores / T'} workers)"
+        print(
+            f"tsim {__version__}: sweep {args.sweep}: {len(sweep.cases)} cases on {where} -> {out}",
+            file=sys.stderr,
+        )
+    try:
+        table, results = run_sweep(
+            sweep,
+            out,
+            scheduler=args.scheduler,
+            workers=args.workers,
+            threads_per_run=args.threads_per_run,
+            progress=not args.quiet,
+        )
+    except SweepError as e:
+        return _error(str(e))
+    except KeyboardInterrupt:
+        print(
+            f"tsim: interrupted: the finished cases are kept, their table in {out}/sweep.parquet",
+            file=sys.stderr,
+        )
+        return 130
+    except OSError as e:
+        return _error(f"cannot reach the scheduler or write {out}: {e}")
+    bad = {n: r for n, r in results.items() if r["status"] != "complete"}
+    for c in sweep.cases:
+        r = results.get(c.name, {})
+        how = r.get("status", "not run") + ("" if r.get("ran", True) else " (recorded before: not run again)")
+        print(f"{c.name}: {how}" + (f" ({r['message']})" if r.get("message") else ""))
+    print(
+        f"{len(sweep.cases) - len(bad)} of {len(sweep.cases)} cases done -> "
+        f"{out}/sweep.parquet, {out}/sweep.csv"
+    )
+    return 1 if bad else 0
 
 
 # what each command imports, loaded during start-up while Ctrl-C is only noted (see _StartupSigint)

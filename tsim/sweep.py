@@ -1,0 +1,446 @@
+"""`tsim sweep`: a study of many runs of one scene, each a Dask task, on a local or a real cluster.
+
+A sweep file names a base scene and what varies, as a grid (every combination) or as a list of
+cases; a key is a scene key by its dotted name (`fluid.spacing`, `water[0].velocity`), a
+structure or body by its name (`structure.seawall.max`):
+
+    base = "coast_seawall.toml"
+    [grid]
+    "structure.seawall.max" = [[0.9, 1.0, 0.05], [0.9, 1.0, 0.10]]
+    [run]
+    analyze = false
+
+Each case is written as DIR/<case>.toml (the base with its values, fully resolved) and one task
+records DIR/<case>.mcap (and, with analyze, DIR/<case>/ as `tsim analyze` writes it). A case whose
+recording is complete for the same scene (its sha256) is not run again. The results are one row
+per case and surface in DIR/sweep.parquet and DIR/sweep.csv.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import itertools
+import json
+import os
+import re
+import time
+import tomllib
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from tsim.sim.scene import SceneError, parse_scene, scene_to_dict, to_toml
+
+# the columns of sweep.parquet / sweep.csv besides the parameters (one column each, JSON text)
+RESULT_COLUMNS = (
+    ("run", "VARCHAR"),  # the case's name: its recording is DIR/<run>.mcap
+    ("status", "VARCHAR"),  # complete | blowup | interrupted | disk_full | failed
+    ("message", "VARCHAR"),
+    ("ran", "BOOLEAN"),  # recorded by this sweep (false: complete already, for the same scene)
+    ("wall_time", "DOUBLE"),  # s, the case's recording (its last frame's wall clock)
+    ("frames", "INTEGER"),
+    ("surface", "VARCHAR"),
+    ("total_impulse", "DOUBLE"),  # |sum J| over the run, N s
+    ("sum_abs_impulse", "DOUBLE"),  # sum |J| over the records, N s
+    ("peak_force", "DOUBLE"),  # largest frame-mean |F|, N (analyze.summary)
+    ("first_contact", "DOUBLE"),  # s, NaN if never hit
+)
+_KEY = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(\[\d+\])?$")
+
+
+class SweepError(Exception):
+    """A sweep file that cannot be run: the message names the file, the key and what was expected."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Case:
+    name: str
+    params: dict[str, Any]  # dotted key -> value
+    tables: dict[str, Any]  # the case's scene tables (resolved)
+
+
+@dataclasses.dataclass(frozen=True)
+class Sweep:
+    path: Path
+    base: Path
+    cases: tuple[Case, ...]
+    analyze: bool
+    keys: tuple[str, ...]  # the parameters, in the file's order
+
+
+def _set(tables: dict, key: str, value: Any, where: str) -> None:
+    """tables[key] = value for a dotted key: `fluid.spacing`, `water[0].velocity`,
+    `structure.<name>.max` (a structure or body by its name)."""
+    parts = key.split(".")
+    if len(parts) < 2 or not all(_KEY.match(p) for p in parts):
+        raise SweepError(
+            f"{where}: {key!r} is not a scene key (expected e.g. fluid.spacing, water[0].velocity)"
+        )
+    node: Any = tables
+    i = 0
+    while i < len(parts) - 1 or (i == 0 and parts[0] in ("structure", "body")):
+        part = parts[i]
+        m = re.match(r"^(\w+)\[(\d+)\]$", part)
+        if m:
+            rows = node.get(m.group(1))
+            k = int(m.group(2))
+            if not isinstance(rows, list) or k >= len(rows):
+                raise SweepError(f"{where}: {key!r}: the base scene has no {part}")
+            node = rows[k]
+        elif part in ("structure", "body") and i == 0:
+            rows = node.setdefault(part, [])
+            name = parts[1]
+            found = [r for r in rows if r.get("name") == name]
+            if len(parts) == 2:  # the solid itself: false takes it away
+                if value is not False or not found:
+                    names = [r.get("name") for r in rows]
+                    raise SweepError(
+                        f"{where}: {key!r} = {value!r}: expected false, to take away a {part} of the base "
+                        f"scene (it has {names})"
+                    )
+                rows.remove(found[0])
+                return
+            if not found:  # a new one, from the keys that follow (a box: min and max)
+                rows.append({"name": name})
+                found = rows[-1:]
+            node = found[0]
+            i += 1
+        else:
+            if not isinstance(node.get(part), dict):
+                node[part] = {}
+            node = node[part]
+        i += 1
+    node[parts[-1]] = value
+
+
+def load_sweep(path: str | Path) -> Sweep:
+    """The cases of a sweep file, each scene validated (SweepError or SceneError naming what)."""
+    path = Path(path)
+    try:
+        doc = tomllib.loads(path.read_text())
+    except (OSError, tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
+        raise SweepError(f"{path}: cannot read the sweep file: {e}") from None
+    unknown = set(doc) - {"base", "grid", "case", "run"}
+    if unknown:
+        raise SweepError(f"{path}: unknown key(s) {sorted(unknown)}: expected base, [grid], [[case]], [run]")
+    if not isinstance(doc.get("base"), str):
+        raise SweepError(f"{path}: base: expected the base scene file (a string)")
+    base = (path.parent / doc["base"]).resolve()
+    try:
+        base_scene = parse_scene(tomllib.loads(base.read_text()), source=base)
+    except OSError as e:
+        raise SweepError(f"{path}: base = {doc['base']!r}: cannot read {base}: {e}") from None
+    base_tables = scene_to_dict(base_scene)  # mesh paths resolved: a case's file can live anywhere
+    run = doc.get("run", {})
+    if not isinstance(run, dict) or set(run) - {"analyze"} or not isinstance(run.get("analyze", False), bool):
+        raise SweepError(f"{path}: [run]: expected only analyze = true | false")
+    grid, listed = doc.get("grid"), doc.get("case")
+    if (grid is None) == (listed is None):
+        raise SweepError(f"{path}: expected one of [grid] (every combination) or [[case]] (a list)")
+    raw: list[tuple[str | None, dict]] = []
+    if grid is not None:
+        if (
+            not isinstance(grid, dict)
+            or not grid
+            or not all(isinstance(v, list) and v for v in grid.values())
+        ):
+            raise SweepError(
+                f'{path}: [grid]: expected each key to list its values, e.g. "fluid.spacing" = [0.02, 0.03]'
+            )
+        keys = tuple(grid)
+        raw = [(None, dict(zip(keys, combo, strict=True))) for combo in itertools.product(*grid.values())]
+    else:
+        if not isinstance(listed, list) or not all(isinstance(c, dict) for c in listed):
+            raise SweepError(f"{path}: [[case]]: expected a list of tables")
+        keys = tuple(dict.fromkeys(k for c in listed for k in c if k != "name"))
+        raw = [(c.get("name"), {k: v for k, v in c.items() if k != "name"}) for c in listed]
+    cases, seen = [], set()
+    for i, (name, params) in enumerate(raw):
+        name = name if name is not None else f"case{i:03d}"
+        if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9_.-]+", name) or name.startswith("."):
+            raise SweepError(f"{path}: case {i}: name {name!r}: expected [A-Za-z0-9_.-]+")
+        if name in seen:
+            raise SweepError(f"{path}: case name {name!r} repeats")
+        seen.add(name)
+        tables = copy.deepcopy(base_tables)
+        for key, value in params.items():
+            _set(tables, key, value, f"{path}: case {name}")
+        tables["run"]["name"] = name
+        try:
+            scene = parse_scene(tables, source=path)
+        except SceneError as e:
+            raise SweepError(f"{path}: case {name} ({params}): {e}") from None
+        cases.append(Case(name=name, params=params, tables=scene_to_dict(scene)))
+    return Sweep(path=path, base=base, cases=tuple(cases), analyze=bool(run.get("analyze", False)), keys=keys)
+
+
+def write_cases(sweep: Sweep, out: Path) -> dict[str, Path]:
+    """DIR/<case>.toml for every case; their paths by case name."""
+    out.mkdir(parents=True, exist_ok=True)
+    files = {}
+    for c in sweep.cases:
+        f = out / f"{c.name}.toml"
+        text = to_toml(c.tables)
+        if not f.is_file() or f.read_text() != text:  # unchanged: its hash, and so the skip, stays
+            f.write_text(text)
+        files[c.name] = f
+    return files
+
+
+def run_case(scene_file: str, mcap: str, analyze: bool, threads: int) -> dict:
+    """One case, in a worker: record it (unless its recording is complete for this scene), analyse
+    it if asked; its figures. Never raises for a run that ends badly: that is its status."""
+    from tsim.record.recorder import record, scene_digest, unfinished
+    from tsim.sim.scene import load_scene
+
+    scene = load_scene(scene_file)
+    out = Path(mcap)
+    status, message = "complete", ""
+    done = out.is_file() and unfinished(out) is None and _recorded_digest(out) == scene_digest(scene)
+    if not done:
+        result = record(scene, out=out, rerun="off", threads=threads, progress=False, overwrite=True)
+        status, message = result.status, result.message
+    if analyze and status == "complete":
+        from tsim.analyze.run import analyze as analyse
+
+        summary = out.with_suffix("") / "summary.json"
+        if not (done and summary.is_file() and summary.stat().st_mtime >= out.stat().st_mtime):
+            analyse(out, out_dir=out.with_suffix(""), render=False)
+    return {"status": status, "message": message, "ran": not done, **_figures(out)}
+
+
+def _recorded_digest(mcap: Path) -> str | None:
+    from tsim.record.reader import RecordingError, RunReader
+
+    try:
+        with RunReader(mcap) as r:
+            return r.metadata.get("source", {}).get("scene_sha256")
+    except (RecordingError, OSError):
+        return None
+
+
+def _figures(mcap: Path) -> dict:
+    """frames and per-surface figures of a recording (analyze.summary), {} if it has no frame."""
+    import warnings
+
+    from tsim.analyze.summary import summarize
+    from tsim.record.reader import RecordingError, RunReader
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            with RunReader(mcap) as r:
+                s = summarize(r)
+                wall = r.frame(-1).stats.wall_time if r.frame_count else 0.0
+    except (RecordingError, OSError, ValueError):
+        return {"frames": 0, "wall_time": 0.0, "surfaces": {}}
+    return {"frames": s["frames"], "wall_time": wall, "surfaces": s["surfaces"]}
+
+
+def rows(sweep: Sweep, results: Mapping[str, dict]) -> list[dict]:
+    """One row per case and surface (a case without any surface figure: one row, surface None)."""
+    out = []
+    for c in sweep.cases:
+        r = results.get(c.name, _failed("not run (the sweep was stopped)"))
+        params = {k: json.dumps(c.params.get(k)) for k in sweep.keys}
+        base = {
+            "run": c.name,
+            **params,
+            "status": r["status"],
+            "message": r.get("message", ""),
+            "ran": bool(r.get("ran", False)),
+            "wall_time": float(r.get("wall_time", 0.0)),
+            "frames": int(r.get("frames", 0)),
+        }
+        surfaces = r.get("surfaces") or {None: {}}
+        for name, f in surfaces.items():
+            out.append(
+                {
+                    **base,
+                    "surface": name,
+                    "total_impulse": _num(f.get("impulse_magnitude")),
+                    "sum_abs_impulse": _num(f.get("sum_abs_impulse")),
+                    "peak_force": _num(f.get("peak_force")),
+                    "first_contact": _num(f.get("first_contact_time")),
+                }
+            )
+    return out
+
+
+def _failed(message: str) -> dict:
+    return {
+        "status": "failed",
+        "message": message,
+        "ran": False,
+        "wall_time": 0.0,
+        "frames": 0,
+        "surfaces": {},
+    }
+
+
+def _num(x) -> float:
+    return float("nan") if x is None else float(x)
+
+
+def write_table(sweep: Sweep, table: list[dict], out: Path) -> tuple[Path, Path]:
+    """DIR/sweep.parquet and DIR/sweep.csv (through DuckDB)."""
+    import duckdb
+
+    cols = [RESULT_COLUMNS[0], *((k, "VARCHAR") for k in sweep.keys), *RESULT_COLUMNS[1:]]
+    con = duckdb.connect()
+    try:
+        con.execute(f"CREATE TABLE sweep ({', '.join(f'{_q(n)} {t}' for n, t in cols)})")
+        if table:
+            con.executemany(
+                f"INSERT INTO sweep VALUES ({', '.join('?' * len(cols))})",
+                [tuple(r[n] for n, _ in cols) for r in table],
+            )
+        pq, csv = out / "sweep.parquet", out / "sweep.csv"
+        con.execute(f"COPY sweep TO '{pq}' (FORMAT parquet)")
+        con.execute(f"COPY sweep TO '{csv}' (HEADER, DELIMITER ',')")
+    finally:
+        con.close()
+    return pq, csv
+
+
+def _q(name: str) -> str:
+    return '"' + name.replace('"', '""') + '"'
+
+
+def worker_env(threads: int) -> dict[str, str]:
+    """The environment of a worker process: numba's and OpenMP's threads fixed before numba loads
+    (two runs' spinning thread pools on one core slow each other many times over)."""
+    t = str(threads)
+    return {"NUMBA_NUM_THREADS": t, "OMP_NUM_THREADS": t, "OMP_WAIT_POLICY": "PASSIVE"}
+
+
+def run_sweep(
+    sweep: Sweep,
+    out: Path,
+    *,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    threads_per_run: int = 1,
+    progress: bool = True,
+) -> tuple[list[dict], dict[str, dict]]:
+    """Every case as a task on a LocalCluster (workers x threads_per_run <= the cores) or on the
+    cluster at `scheduler`; the table rows and each case's result. A case whose task fails (its
+    worker died twice, say) is marked failed with the reason; Ctrl-C cancels what is left and
+    keeps what finished (KeyboardInterrupt is raised after the table is written)."""
+    from distributed import Client, LocalCluster, as_completed
+    from tqdm import tqdm
+
+    files = write_cases(sweep, out)
+    cores = os.cpu_count() or 1
+    cluster = None
+    if scheduler is None:
+        n = workers or max(1, cores // threads_per_run)
+        if n * threads_per_run > cores:
+            raise SweepError(
+                f"--workers {n} x --threads-per-run {threads_per_run} = {n * threads_per_run} threads on "
+                f"{cores} cores: numba's thread pools would fight over them; expected at most {cores}"
+            )
+        cluster = LocalCluster(
+            n_workers=n,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=":0",  # a free port: another cluster on this machine keeps 8787
+            env=worker_env(threads_per_run),
+        )
+    client = Client(cluster if cluster is not None else scheduler)
+    results: dict[str, dict] = {}
+    interrupted = False
+    try:
+        futures = {
+            client.submit(
+                run_case,
+                str(files[c.name]),
+                str(out / f"{c.name}.mcap"),
+                sweep.analyze,
+                threads_per_run,
+                key=f"tsim-case-{c.name}-{time.time_ns()}",
+                retries=1,
+                pure=False,
+            ): c.name
+            for c in sweep.cases
+        }
+        bar = tqdm(total=len(futures), unit="case", disable=not progress)
+        failed = 0
+        try:
+            for fut in as_completed(futures):
+                name = futures[fut]
+                try:
+                    results[name] = fut.result()
+                except Exception as e:  # noqa: BLE001 - a worker's death, a bug: the case failed
+                    results[name] = _failed(f"{type(e).__name__}: {e}")
+                failed += results[name]["status"] != "complete"
+                bar.set_postfix_str(f"done {len(results)}, failed {failed}", refresh=False)
+                bar.update(1)
+        except KeyboardInterrupt:
+            interrupted = True
+            for fut in futures:
+                fut.cancel()
+        finally:
+            bar.close()
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+    table = rows(sweep, results)
+    write_table(sweep, table, out)
+    if interrupted:
+        raise KeyboardInterrupt
+    return table, results
+
+
+def report(out: Path, figure: str, parameter: str, surfaces: list[str] | None = None) -> Path:
+    """DIR/<figure>_vs_<parameter>.png: `figure` (a column of sweep.parquet) against `parameter`
+    (a swept key; of a vector value, the component that varies), a line per surface."""
+    import duckdb
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    pq = out / "sweep.parquet"
+    if not pq.is_file():
+        raise SweepError(f"{out}: no sweep.parquet (run the sweep first)")
+    con = duckdb.connect()
+    try:
+        names = [d[0] for d in con.execute(f"SELECT * FROM '{pq}' LIMIT 0").description]
+        fixed = {n for n, _ in RESULT_COLUMNS}
+        params = [n for n in names if n not in fixed]
+        if parameter not in params:
+            raise SweepError(f"--parameter {parameter!r}: expected one of {params}")
+        figures = ("total_impulse", "sum_abs_impulse", "peak_force", "first_contact", "wall_time")
+        if figure not in figures:
+            raise SweepError(f"--figure {figure!r}: expected one of {', '.join(figures)}")
+        got = con.execute(
+            f"SELECT surface, {_q(parameter)}, {_q(figure)} FROM '{pq}' WHERE status = 'complete'"
+        ).fetchall()
+    finally:
+        con.close()
+    values = [json.loads(v) for _, v, _ in got]
+    arr = [np.atleast_1d(np.asarray(v, dtype=float)) for v in values]
+    comp = 0
+    if arr and arr[0].size > 1:
+        spread = np.ptp(np.stack(arr), axis=0)
+        comp = int(np.argmax(spread))
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for s in sorted({r[0] for r in got if r[0] is not None}):
+        if surfaces and s not in surfaces:
+            continue
+        pts = sorted((a[comp], r[2]) for a, r in zip(arr, got, strict=True) if r[0] == s)
+        ax.plot([p[0] for p in pts], [p[1] for p in pts], marker="o", label=s)
+    label = parameter + (f"[{comp}]" if arr and arr[0].size > 1 else "")
+    ax.set_xlabel(label)
+    ax.set_ylabel(figure)
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+    png = out / f"{figure}_vs_{re.sub(r'[^A-Za-z0-9_.-]', '_', parameter)}.png"
+    fig.tight_layout()
+    fig.savefig(png, dpi=120)
+    plt.close(fig)
+    return png
