@@ -422,21 +422,29 @@ def report(out: Path, figure: str, parameter: str, surfaces: list[str] | None = 
         ).fetchall()
     finally:
         con.close()
-    values = [json.loads(v) for _, v, _ in got]
-    arr = [np.atleast_1d(np.asarray(v, dtype=float)) for v in values]
+    values = [json.loads(v) if v is not None else None for _, v, _ in got]
+    arr = [None if v is None else np.atleast_1d(np.asarray(v, dtype=float)) for v in values]
+    sized = [a for a in arr if a is not None]
     comp = 0
-    if arr and arr[0].size > 1:
-        spread = np.ptp(np.stack(arr), axis=0)
-        comp = int(np.argmax(spread))
-    fig, ax = plt.subplots(figsize=(6, 4))
+    vector = bool(sized) and sized[0].size > 1
+    if vector and all(a.shape == sized[0].shape for a in sized):
+        comp = int(np.argmax(np.ptp(np.stack(sized), axis=0)))  # the component that varies
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    without = False
     for s in sorted({r[0] for r in got if r[0] is not None}):
         if surfaces and s not in surfaces:
             continue
-        pts = sorted((a[comp], r[2]) for a, r in zip(arr, got, strict=True) if r[0] == s)
-        ax.plot([p[0] for p in pts], [p[1] for p in pts], marker="o", label=s)
-    label = parameter + (f"[{comp}]" if arr and arr[0].size > 1 else "")
-    ax.set_xlabel(label)
+        pts = sorted((a[comp], r[2]) for a, r in zip(arr, got, strict=True) if r[0] == s and a is not None)
+        (line,) = ax.plot([p[0] for p in pts], [p[1] for p in pts], marker="o", label=s)
+        # a case without the parameter (no seawall, say): a dotted level in the surface's colour
+        for a, r in zip(arr, got, strict=True):
+            if r[0] == s and a is None:
+                ax.axhline(r[2], color=line.get_color(), linestyle=":", linewidth=1.0)
+                without = True
+    ax.set_xlabel(parameter + (f"[{comp}]" if vector else ""))
     ax.set_ylabel(figure)
+    if without:
+        ax.set_title(f"dotted: the cases without {parameter}", fontsize=8)
     ax.legend(fontsize=7)
     ax.grid(alpha=0.3)
     png = out / f"{figure}_vs_{re.sub(r'[^A-Za-z0-9_.-]', '_', parameter)}.png"
