@@ -3,6 +3,7 @@
 import importlib.util
 import subprocess
 import sys
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -13,7 +14,9 @@ from tsim.sim.scene import load_scene
 from tsim.sim.solver import Simulation
 
 SAMPLES = Path(__file__).resolve().parents[1] / "samples"
-SCENES = sorted(SAMPLES.glob("*.toml"))
+# the scene files; a sweep file (`base = ...`, tsim sweep's) is checked by its own test below
+SWEEPS = sorted(p for p in SAMPLES.glob("*.toml") if "base" in tomllib.loads(p.read_text()))
+SCENES = sorted(set(SAMPLES.glob("*.toml")) - set(SWEEPS))
 BUILDINGS = {f"block_{row}{col}" for row, col in ("a1", "a2", "a3", "b1", "b2", "b3", "c1", "c2")}
 # The coast's particle count: 38 866 at spacing 0.03 m (HCP fill of the water box less what lies
 # in the seabed); the range says "about 20-40 thousand, affordable in a few minutes on 2 cores".
@@ -125,3 +128,12 @@ def test_coast_meshes_are_what_the_scenes_need():
         # inside the terrain's footprint, at most 1 m tall
         assert np.all(mesh.bounds[0] >= terrain.bounds[0]), path.name
         assert np.all(mesh.bounds[1] <= terrain.bounds[1] + [0.0, 0.0, 1.0]), path.name
+
+
+@pytest.mark.parametrize("path", SWEEPS, ids=[p.stem for p in SWEEPS])
+def test_sample_sweep_loads(path):
+    # every case of a bundled sweep is a valid scene (tsim sweep refuses the file otherwise)
+    from tsim.sweep import load_sweep
+
+    sweep = load_sweep(path)
+    assert len(sweep.cases) >= 2 and len({c.name for c in sweep.cases}) == len(sweep.cases)
