@@ -10,7 +10,7 @@ from tsim.sim.params import Derived
 from tsim.sim.scene import Scene, SceneError
 from tsim.sim.sph.boundary import Poses, empty_slots, project_solids, wall_concentration
 from tsim.sim.sph.constraints import add_rows, project_pairs
-from tsim.sim.sph.eos import EOS, EOS_NAMES
+from tsim.sim.sph.eos import EOS, EOS_NAMES, apply_eos
 from tsim.sim.sph.forces import Kernel, concentration, shift_particles
 from tsim.sim.sph.grid import LPGrid
 from tsim.sim.sph.lattice import hcp_fill, hcp_points
@@ -199,8 +199,6 @@ def initial_density(world: World, st: FluidState, tops: np.ndarray) -> None:
     of "paper" needs none."""
     if world.kernel != Kernel.WENDLAND:
         return
-    from tsim.sim.sph.eos import apply_eos
-
     p, sc = world.params, world.scene
     st.rho = hydrostatic_density(tops[st.ids] - st.x[:, 2], sc, p)
     apply_eos(st.rho, st.p, int(EOS_NAMES[sc.fluid.eos]), p.rho0, p.stiffness, sc.fluid.gamma)

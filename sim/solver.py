@@ -322,13 +322,17 @@ class Simulation:
                 if self.frame_index > 0:
                     for _ in range(self.steps_per_frame):
                         self._step()
-                frame = self.frame(outputs)
+                frame = self._frame(outputs)
             yield frame
             self.frame_index += 1
 
     def frame(self, outputs=FRAME_OUTPUTS) -> Frame:
         """The frame of the present state: the statistics, and of `outputs` what is asked for
         (the contacts are those since the last frame)."""
+        with self._numba_threads():
+            return self._frame(outputs)
+
+    def _frame(self, outputs) -> Frame:
         st = self.state
         if st.n:
             # the particles are sorted by the cells of the last step's start: a frame sorts them

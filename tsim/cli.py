@@ -712,21 +712,7 @@ def _sweep(args: argparse.Namespace) -> int:
     if args.report is not None:
         out = Path(args.report)
         try:
-            param = args.parameter
-            if param is None:
-                import duckdb
-
-                from tsim.sweep import RESULT_COLUMNS
-
-                pq = out / "sweep.parquet"
-                if not pq.is_file():
-                    return _error(f"{out}: no sweep.parquet (run the sweep first)")
-                names = [d[0] for d in duckdb.sql(f"SELECT * FROM '{pq}' LIMIT 0").description]
-                params = [n for n in names if n not in {c for c, _ in RESULT_COLUMNS}]
-                if not params:
-                    return _error(f"{pq}: no swept parameter")
-                param = params[0]
-            png = report(out, args.figure, param, args.surface)
+            png = report(out, args.figure, args.parameter, args.surface)
         except SweepError as e:
             return _error(str(e))
         print(png)

@@ -78,9 +78,23 @@ def _set(tables: dict, key: str, value: Any, where: str) -> None:
             f"{where}: {key!r} is not a scene key (expected e.g. fluid.spacing, water[0].velocity)"
         )
     node: Any = tables
-    i = 0
-    while i < len(parts) - 1 or (i == 0 and parts[0] in ("structure", "body")):
-        part = parts[i]
+    if parts[0] in ("structure", "body"):  # a solid by its name, then its own keys
+        rows = tables.setdefault(parts[0], [])
+        found = [r for r in rows if r.get("name") == parts[1]]
+        if len(parts) == 2:  # the solid itself: false takes it away
+            if value is not False or not found:
+                names = [r.get("name") for r in rows]
+                raise SweepError(
+                    f"{where}: {key!r} = {value!r}: expected false, to take away a {parts[0]} of the base "
+                    f"scene (it has {names})"
+                )
+            rows.remove(found[0])
+            return
+        if not found:  # a new one, from the keys that follow (a box: min and max)
+            rows.append({"name": parts[1]})
+            found = rows[-1:]
+        node, parts = found[0], parts[2:]
+    for part in parts[:-1]:
         m = re.match(r"^(\w+)\[(\d+)\]$", part)
         if m:
             rows = node.get(m.group(1))
@@ -88,29 +102,10 @@ def _set(tables: dict, key: str, value: Any, where: str) -> None:
             if not isinstance(rows, list) or k >= len(rows):
                 raise SweepError(f"{where}: {key!r}: the base scene has no {part}")
             node = rows[k]
-        elif part in ("structure", "body") and i == 0:
-            rows = node.setdefault(part, [])
-            name = parts[1]
-            found = [r for r in rows if r.get("name") == name]
-            if len(parts) == 2:  # the solid itself: false takes it away
-                if value is not False or not found:
-                    names = [r.get("name") for r in rows]
-                    raise SweepError(
-                        f"{where}: {key!r} = {value!r}: expected false, to take away a {part} of the base "
-                        f"scene (it has {names})"
-                    )
-                rows.remove(found[0])
-                return
-            if not found:  # a new one, from the keys that follow (a box: min and max)
-                rows.append({"name": name})
-                found = rows[-1:]
-            node = found[0]
-            i += 1
         else:
             if not isinstance(node.get(part), dict):
                 node[part] = {}
             node = node[part]
-        i += 1
     node[parts[-1]] = value
 
 
@@ -394,9 +389,10 @@ def run_sweep(
     return table, results
 
 
-def report(out: Path, figure: str, parameter: str, surfaces: list[str] | None = None) -> Path:
+def report(out: Path, figure: str, parameter: str | None = None, surfaces: list[str] | None = None) -> Path:
     """DIR/<figure>_vs_<parameter>.png: `figure` (a column of sweep.parquet) against `parameter`
-    (a swept key; of a vector value, the component that varies), a line per surface."""
+    (a swept key, None: the first; of a vector value, the component that varies), a line per
+    surface."""
     import duckdb
     import matplotlib
 
@@ -412,6 +408,8 @@ def report(out: Path, figure: str, parameter: str, surfaces: list[str] | None = 
         names = [d[0] for d in con.execute(f"SELECT * FROM '{pq}' LIMIT 0").description]
         fixed = {n for n, _ in RESULT_COLUMNS}
         params = [n for n in names if n not in fixed]
+        if parameter is None and params:
+            parameter = params[0]
         if parameter not in params:
             raise SweepError(f"--parameter {parameter!r}: expected one of {params}")
         figures = ("total_impulse", "sum_abs_impulse", "peak_force", "first_contact", "wall_time")
