@@ -6,7 +6,11 @@ both are finished with every frame completed before the end:
 * done: status "complete";
 * SIGINT (Ctrl-C) or SIGTERM: status "interrupted", exit code 128 + the signal (130, 143).
   Both signals raise RecordingInterrupted, but never while a frame is being written or the
-  files are being finished: a signal arriving then is held and acted on right after;
+  files are being finished: a signal arriving then is held and acted on right after. The
+  exception is raised wherever the main thread is, and a library may turn it into another
+  (numpy reports it from a structured comparison as a TypeError) or swallow it: the guard
+  remembers the signal, so such an exception, or the next frame, still ends the run as
+  interrupted;
 * SimulationBlowup: status "blowup", the frames before it kept (the CLI exits 3);
 * any other exception: the files are finished (status "error" in the MCAP), then it propagates.
 
@@ -115,6 +119,7 @@ class _SignalGuard:
         self._old: dict[int, object] = {}
         self._holding = 0
         self.held: int | None = None
+        self.fired: int | None = None  # the first signal raised, whatever became of its exception
 
     def __enter__(self) -> "_SignalGuard":
         if threading.current_thread() is threading.main_thread():
@@ -132,7 +137,14 @@ class _SignalGuard:
             if self.held is None:
                 self.held = signum
             return
+        if self.fired is None:
+            self.fired = signum
         raise RecordingInterrupted(signum)
+
+    def check(self) -> None:
+        """Raise RecordingInterrupted if a signal was raised and its exception did not get here."""
+        if self.fired is not None:
+            raise RecordingInterrupted(self.fired)
 
     def hold(self) -> "_Hold":
         return _Hold(self)
@@ -368,6 +380,7 @@ def _run(
                         bar.update(1)
                     os.replace(target, out)
             for frame in sim.frames(max_frames=total):
+                guard.check()
                 _check_disk(outputs, writer.frames_written)
                 due = every and frame.index > 0 and frame.index % every == 0
                 checkpoint = sim.checkpoint() if due else None
@@ -390,8 +403,12 @@ def _run(
         except KeyboardInterrupt:  # SIGINT outside the guard's reach (not the main thread)
             status, message, signum = "interrupted", "interrupted by SIGINT", int(signal.SIGINT)
         except BaseException as e:
-            status, message = "error", f"{type(e).__name__}: {e}"
-            raise
+            if guard.fired is None:
+                status, message = "error", f"{type(e).__name__}: {e}"
+                raise
+            # the signal's exception, turned into another by the code it interrupted
+            signum = guard.fired
+            status, message = "interrupted", f"interrupted by {signal.Signals(signum).name}"
         finally:
             guard._holding += 1  # finishing the files is never interrupted (held, acted on below)
             if bar is not None:

@@ -425,6 +425,44 @@ def test_signal_during_a_write_is_held_until_the_frame_is_written(tmp_path: Path
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handlers restored
 
 
+@pytest.mark.parametrize("fate", ["converted", "swallowed"])
+def test_signal_whose_exception_a_library_mangles_still_interrupts(tmp_path: Path, fate) -> None:
+    # CI caught numpy's np.unique(axis=0) reporting the SIGINT raised inside its structured
+    # comparison as "TypeError: Cannot compare structured arrays": the run then ended as an
+    # error. Here a step is interrupted inside code that turns the exception into a TypeError,
+    # or swallows it; either way the run ends as interrupted with the frames it finished.
+    step = Simulation._step
+    calls = {"n": 0}
+
+    def mangling_step(self):
+        calls["n"] += 1
+        if calls["n"] == 2 * self.steps_per_frame + 3:  # during frame 3
+            try:
+                os.kill(os.getpid(), signal.SIGINT)
+                time.sleep(0.05)  # the handler raises here
+            except BaseException as e:
+                if fate == "converted":
+                    raise TypeError("Cannot compare structured arrays") from e
+        step(self)
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(Simulation, "_step", mangling_step)
+        result = record(
+            parse_scene(TABLES),
+            out=tmp_path / "m.mcap",
+            rerun="off",
+            frames=FRAMES,
+            threads=1,
+            progress=False,
+        )
+    assert result.status == "interrupted" and result.exit_code == 130, result.message
+    # converted: frame 2 is the last finished; swallowed: frame 3 is computed, but the check
+    # before it is written stops the run, so it is not written (the signal came before it ended)
+    with RunReader(tmp_path / "m.mcap") as r:
+        assert r.indexed and [f.index for f in r.frames()] == [0, 1, 2]
+        assert r.result["status"] == "interrupted"
+
+
 def test_blowup_keeps_the_frames_before_it_and_exits_3(tmp_path: Path, monkeypatch, capsys) -> None:
     step = Simulation._step  # the one time step, whether frames() or step() takes it
     calls = {"n": 0}
