@@ -118,6 +118,84 @@ BODY_VELOCITIES_JSON_SCHEMA = {
     "required": ["names", "velocity", "angular_velocity"],
 }
 
+
+def _xyz_schema(description: str, axes: str = "xyz") -> dict:
+    return {
+        "type": "object",
+        "description": description,
+        "properties": {a: {"type": "number"} for a in axes},
+        "required": list(axes),
+    }
+
+
+def _samples_schema(title: str, description: str, item: dict) -> dict:
+    return {
+        "title": title,
+        "description": description,
+        "type": "object",
+        "properties": {
+            "t": {"type": "number", "description": "sample time (a step's end), s"},
+            "gauges": {"type": "object", "additionalProperties": item, "description": "by gauge name"},
+        },
+        "required": ["t", "gauges"],
+    }
+
+
+LEVEL_GAUGES_JSON_SCHEMA = _samples_schema(
+    T.LEVEL_GAUGES_SCHEMA,
+    "Level gauges ([[gauge]] at = [x, y]) due at this time (sim.gauges)",
+    {
+        "type": "object",
+        "properties": {
+            "level": {"type": "number", "description": "free-surface level, m (the bed when dry)"},
+            "depth": {"type": "number", "description": "flow depth, m (0 when dry)"},
+            "u": _xyz_schema("depth-averaged horizontal velocity, m/s", "xy"),
+            "speed": {"type": "number", "description": "its magnitude, m/s"},
+            "momentum_flux": {"type": "number", "description": "depth speed^2, m^3/s^2"},
+            "wet": {"type": "boolean"},
+        },
+        "required": ["level", "depth", "u", "speed", "momentum_flux", "wet"],
+    },
+)
+POINT_GAUGES_JSON_SCHEMA = _samples_schema(
+    T.POINT_GAUGES_SCHEMA,
+    "Point gauges ([[gauge]] at = [x, y, z]; on a solid's face, pressure sensors) due at this time",
+    {
+        "type": "object",
+        "properties": {
+            "pressure": {"type": "number", "description": "gauge pressure, Pa (0 when dry)"},
+            "u": _xyz_schema("velocity, m/s"),
+            "speed": {"type": "number", "description": "its magnitude, m/s"},
+            "wet": {"type": "boolean"},
+        },
+        "required": ["pressure", "u", "speed", "wet"],
+    },
+)
+FORCES_JSON_SCHEMA = {
+    "title": T.FORCES_SCHEMA,
+    "description": "The loads on the surfaces over (t - duration, t] (sim.loads): impulse over the "
+    "interval divided by it; a surface absent here took none",
+    "type": "object",
+    "properties": {
+        "t": {"type": "number", "description": "the sample's end, s"},
+        "duration": {"type": "number", "description": "its length, s"},
+        "surfaces": {
+            "type": "object",
+            "description": "by surface name",
+            "additionalProperties": {
+                "type": "object",
+                "properties": {
+                    "force": _xyz_schema("the fluid's force on the surface, N"),
+                    "moment": _xyz_schema("its moment about the surface's reference point, N m"),
+                    "contact": _xyz_schema("the dynamic bodies' contact force on it, N"),
+                },
+                "required": ["force", "moment", "contact"],
+            },
+        },
+    },
+    "required": ["t", "duration", "surfaces"],
+}
+
 _COLOURS = {  # RGBA of the scene entities
     "walls": (0.55, 0.6, 0.65, 1.0),
     "terrain": (0.76, 0.7, 0.5, 1.0),
@@ -175,6 +253,8 @@ class RunWriter:
     ) -> None:
         self.path = Path(path)
         self.frames_written = 0
+        self._gauge_names = [(g["name"], g["kind"]) for g in metadata.get("gauges", [])]
+        self._surface_names = [s["name"] for s in metadata["surfaces"]]
         self._fsync = fsync
         self._closed = False
         self._stream = open(self.path, "wb")  # closed by close(), or below if set-up fails
@@ -256,6 +336,9 @@ class RunWriter:
             T.STATS: (jsonschema(STATS_JSON_SCHEMA), MessageEncoding.JSON),
             T.CHECKPOINT_FLUID: (cloud, MessageEncoding.Protobuf),
             T.CHECKPOINT: (jsonschema(CHECKPOINT_JSON_SCHEMA), MessageEncoding.JSON),
+            T.GAUGES_LEVEL: (jsonschema(LEVEL_GAUGES_JSON_SCHEMA), MessageEncoding.JSON),
+            T.GAUGES_POINT: (jsonschema(POINT_GAUGES_JSON_SCHEMA), MessageEncoding.JSON),
+            T.FORCES: (jsonschema(FORCES_JSON_SCHEMA), MessageEncoding.JSON),
         }
         return {
             topic: w.register_channel(topic=topic, message_encoding=enc, schema_id=sid)
@@ -306,6 +389,9 @@ class RunWriter:
             raise ValueError(f"{self.path}: RunWriter is closed")
         ns = to_ns(frame.time)
         # serialise everything first: an exception here leaves nothing of the frame in the file
+        samples = _gauge_messages(frame.gauges, self._gauge_names) + _force_messages(
+            frame.forces, self._surface_names
+        )
         msgs = [
             (T.FLUID, _fluid_cloud(frame, ns)),
             (T.CONTACTS, _contact_cloud(frame.contacts, ns)),
@@ -326,6 +412,8 @@ class RunWriter:
         if checkpoint is not None:
             msgs += _checkpoint_messages(checkpoint, ns)
         msgs.append((T.STATS, json.dumps(_stats_dict(frame)).encode()))
+        for topic, t_ns, data in samples:
+            self._message(topic, t_ns, data)
         for topic, data in msgs:
             self._message(topic, ns, data)
         self._end_chunk()
@@ -499,6 +587,69 @@ def _transforms(bodies, ns: int) -> bytes:
             )
         )
     return out.SerializeToString()
+
+
+def _gauge_messages(log, names: list[tuple[str, str]]) -> list[tuple[str, int, bytes]]:
+    """A frame's gauge samples as one /gauges/level and one /gauges/point message per sample
+    time (those of the gauges due then)."""
+    if log is None or not log.n:
+        return []
+    out = []
+    t_ns = np.array([to_ns(float(t)) for t in log.t], dtype=np.int64)
+    for k0 in np.flatnonzero(np.r_[True, t_ns[1:] != t_ns[:-1]]):
+        k1 = k0
+        while k1 < log.n and t_ns[k1] == t_ns[k0]:
+            k1 += 1
+        level, point = {}, {}
+        for k in range(k0, k1):
+            name, kind = names[int(log.gauge[k])]
+            u = [float(c) for c in log.velocity[k]]
+            wet = bool(log.wet[k])
+            if kind == "level":
+                speed = math.hypot(u[0], u[1])
+                depth = float(log.depth[k])
+                level[name] = {
+                    "level": float(log.level[k]),
+                    "depth": depth,
+                    "u": {"x": u[0], "y": u[1]},
+                    "speed": speed,
+                    "momentum_flux": depth * speed * speed,
+                    "wet": wet,
+                }
+            else:
+                point[name] = {
+                    "pressure": float(log.pressure[k]),
+                    "u": {"x": u[0], "y": u[1], "z": u[2]},
+                    "speed": math.hypot(*u),
+                    "wet": wet,
+                }
+        t = float(log.t[k0])
+        for topic, gauges in ((T.GAUGES_LEVEL, level), (T.GAUGES_POINT, point)):
+            if gauges:
+                out.append((topic, int(t_ns[k0]), json.dumps({"t": t, "gauges": gauges}).encode()))
+    return out
+
+
+def _force_messages(log, names: list[str]) -> list[tuple[str, int, bytes]]:
+    """A frame's force history as one /forces message per sample (the surfaces that took a load)."""
+    if log is None or not log.n:
+        return []
+    out = []
+    t_ns = np.array([to_ns(float(t)) for t in log.t], dtype=np.int64)
+    for k in range(log.n):
+        surfaces = {}
+        for s in np.flatnonzero(
+            np.any(log.force[k] != 0, axis=1)
+            | np.any(log.moment[k] != 0, axis=1)
+            | np.any(log.contact[k] != 0, axis=1)
+        ):
+            surfaces[names[s]] = {
+                key: dict(zip("xyz", (float(c) for c in getattr(log, key)[k, s]), strict=True))
+                for key in ("force", "moment", "contact")
+            }
+        msg = {"t": float(log.t[k]), "duration": float(log.duration[k]), "surfaces": surfaces}
+        out.append((T.FORCES, int(t_ns[k]), json.dumps(msg).encode()))
+    return out
 
 
 def _stats_dict(frame: Frame) -> dict:

@@ -6,8 +6,10 @@ once record by record: every complete frame is kept, what could not be read is r
 RecordingWarning (and in `.warnings`).
 """
 
+import bisect
 import io
 import json
+import math
 import os
 import struct
 import unicodedata
@@ -52,14 +54,17 @@ from tsim.sim.state import (
     ColourField,
     ContactLog,
     FluidState,
+    ForceLog,
     Frame,
     FrameStats,
+    GaugeLog,
     RigidContactLog,
     SurfaceKind,
 )
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 _FRAME_TOPICS = frozenset(T.PER_FRAME_TOPICS)
+_SAMPLE_TOPICS = frozenset(T.SAMPLE_TOPICS)
 _FOOTER_SIZE = 1 + 8 + 8 + 8 + 4  # opcode, length, summary_start, summary_offset_start, summary_crc
 _GIB = 1 << 30
 
@@ -224,6 +229,16 @@ def frame_stats(stats: Any) -> dict[str, int | float]:
             raise _Malformed(k, f"{v!r} is not {'an integer' if kind is int else 'a number'}")
         out[k] = kind(v)
     return out
+
+
+def _number(obj: Any, key: str) -> float:
+    """obj[key] as a float: a JSON number (not a bool), finite; raises _Malformed."""
+    if not isinstance(obj, dict):
+        raise _Malformed(key, f"expected in an object, found {type(obj).__name__}")
+    v = obj[key]
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise _Malformed(key, f"{printable(v)!r} is not a finite number")
+    return float(v)
 
 
 def _decompress(chunk: Chunk) -> bytes:
@@ -639,7 +654,8 @@ class RunReader:
         try:
             chunk, records = self._chunk_body(body, offset)
         except _Corrupt as e:
-            start = struct.unpack_from("<Q", body)[0] if len(body) >= 8 else None
+            # a frame's chunk ends at the frame's time (its samples come before)
+            start = struct.unpack_from("<Q", body, 8)[0] if len(body) >= 16 else None
             when = f"the frame at t = {to_seconds(start):.6g} s" if start is not None else "a frame"
             msg = f"{when} (all its topics) is left out: its chunk at byte {offset} is corrupt: {e}"
             self._scan_corrupt.append(msg)
@@ -721,7 +737,7 @@ class RunReader:
     def _corrupt(self, ref: _ChunkRef, reason: str) -> None:
         topics = sorted({self._channels[c].topic for c in ref.channel_ids if c in self._channels})
         msg = (
-            f"{self._frame_label(ref.start)} is left out: its chunk at byte {ref.offset} "
+            f"{self._frame_label(ref.end)} is left out: its chunk at byte {ref.offset} "
             f"(topics {', '.join(topics) or 'unknown'}) is corrupt: {reason}"
         )
         if self.strict:
@@ -733,7 +749,7 @@ class RunReader:
     def _read_chunk(self, ref: _ChunkRef) -> list | None:
         try:
             body = self._record_or_corrupt(
-                ref.offset, Opcode.CHUNK, f"the chunk of {self._frame_label(ref.start)}"
+                ref.offset, Opcode.CHUNK, f"the chunk of {self._frame_label(ref.end)}"
             )
             return self._chunk_body(body, ref.offset)[1]
         except _Corrupt as e:
@@ -1012,23 +1028,154 @@ class RunReader:
             pending = []
 
     def _frames_ns(self, start_ns: int | None, end_ns: int | None) -> Iterator[Frame]:
-        self._frame_ns()  # frame numbers for the messages
+        times = self._frame_ns()  # frame numbers for the messages
+        # a frame's samples (gauges, forces) lie after the previous frame's time
+        k = 0 if start_ns is None else bisect.bisect_left(times, start_ns)
+        from_ns = start_ns if start_ns is None or k == 0 else times[k - 1] + 1
         group: dict[str, Any] = {}
         t_group = None
-        for schema, channel, msg in self.iter_messages(T.PER_FRAME_TOPICS, start_ns, end_ns):
+        samples: list[tuple[str, int, Any]] = []
+
+        def finish() -> Frame | None:
+            nonlocal samples
+            mine = [x for x in samples if x[1] <= t_group]
+            samples = [x for x in samples if x[1] > t_group]
+            if start_ns is not None and t_group < start_ns:
+                return None
+            return self._assemble(t_group, group, mine)
+
+        topics = (*T.PER_FRAME_TOPICS, *T.SAMPLE_TOPICS)
+        for schema, channel, msg in self.iter_messages(topics, from_ns, end_ns):
+            if channel.topic in _SAMPLE_TOPICS:
+                if group and msg.log_time > t_group:
+                    frame = finish()
+                    group, t_group = {}, None
+                    if frame is not None:
+                        yield frame
+                samples.append((channel.topic, msg.log_time, self.decode(schema, channel, msg)))
+                continue
             if msg.log_time != t_group:
                 if group:
-                    frame = self._assemble(t_group, group)
+                    frame = finish()
                     if frame is not None:
                         yield frame
                 group, t_group = {}, msg.log_time
             group[channel.topic] = self.decode(schema, channel, msg)
         if group:
-            frame = self._assemble(t_group, group)
+            frame = finish()
             if frame is not None:
                 yield frame
 
-    def _assemble(self, ns: int, m: dict[str, Any]) -> Frame | None:
+    # ------------------------------------------------------------------ gauges and forces
+    @property
+    def gauge_names(self) -> tuple[str, ...]:
+        """The scene's gauges in order (GaugeLog.gauge indexes them)."""
+        return tuple(g["name"] for g in self._gauge_meta())
+
+    def _gauge_meta(self) -> list[dict]:
+        gauges = self.metadata.get("gauges") or []
+        if not isinstance(gauges, list) or not all(
+            isinstance(g, dict) and isinstance(g.get("name"), str) and g.get("kind") in ("level", "point")
+            for g in gauges
+        ):
+            raise RecordingError(self.path, "metadata 'gauges': expected a list of {name, kind, ...}")
+        return gauges
+
+    def _gauge_log(self, samples: list[tuple[str, int, Any]]) -> GaugeLog:
+        """The /gauges/level and /gauges/point messages of a frame as its GaugeLog."""
+        index = {(g["name"], g["kind"]): i for i, g in enumerate(self._gauge_meta())}
+        rows = []
+        for topic, ns, content in samples:
+            if topic not in (T.GAUGES_LEVEL, T.GAUGES_POINT):
+                continue
+            kind = "level" if topic == T.GAUGES_LEVEL else "point"
+            try:
+                t = _number(content, "t")
+                gauges = content["gauges"]
+                if not isinstance(gauges, dict):
+                    raise _Malformed("gauges", f"expected an object, found {type(gauges).__name__}")
+                for name, v in gauges.items():
+                    g = index.get((name, kind))
+                    if g is None:
+                        raise _Malformed("gauges", f"{printable(name)!r} is not a {kind} gauge of the run")
+                    wet = v["wet"]
+                    if not isinstance(wet, bool):
+                        raise _Malformed(f"gauges.{name}.wet", f"{wet!r} is not true or false")
+                    u = v["u"]
+                    if kind == "level":
+                        vel = (_number(u, "x"), _number(u, "y"), 0.0)
+                        rows.append((t, g, _number(v, "level"), _number(v, "depth"), math.nan, *vel, wet))
+                    else:
+                        vel = (_number(u, "x"), _number(u, "y"), _number(u, "z"))
+                        rows.append((t, g, math.nan, math.nan, _number(v, "pressure"), *vel, wet))
+            except _MALFORMED as e:
+                raise self.malformed(ns, topic, e) from None
+        if not rows:
+            return GaugeLog.empty()
+        rows.sort(key=lambda r: (r[0], r[1]))
+        t, g, level, depth, pressure, ux, uy, uz, wet = (np.array(c) for c in zip(*rows, strict=True))
+        return GaugeLog(
+            t=t.astype(np.float64),
+            gauge=g.astype(np.int32),
+            level=level.astype(np.float64),
+            depth=depth.astype(np.float64),
+            pressure=pressure.astype(np.float64),
+            velocity=np.stack([ux, uy, uz], axis=1).astype(np.float64),
+            wet=wet.astype(bool),
+        )
+
+    def _force_log(self, samples: list[tuple[str, int, Any]]) -> ForceLog:
+        """The /forces messages of a frame as its ForceLog (a surface absent from a message: 0)."""
+        ids = {s.name: s.id for s in self.surfaces}
+        n = len(self.surfaces)
+        msgs = [(ns, c) for topic, ns, c in samples if topic == T.FORCES]
+        if not msgs:
+            return ForceLog.empty(n)
+        t = np.zeros(len(msgs))
+        duration = np.zeros(len(msgs))
+        values = np.zeros((3, len(msgs), n, 3))
+        for k, (ns, content) in enumerate(msgs):
+            try:
+                t[k] = _number(content, "t")
+                duration[k] = _number(content, "duration")
+                if not duration[k] > 0:
+                    raise _Malformed("duration", f"{duration[k]!r} is not positive")
+                surfaces = content["surfaces"]
+                if not isinstance(surfaces, dict):
+                    raise _Malformed("surfaces", f"expected an object, found {type(surfaces).__name__}")
+                for name, v in surfaces.items():
+                    if name not in ids:
+                        raise _Malformed("surfaces", f"{printable(name)!r} is not in the surface table")
+                    for q, key in enumerate(("force", "moment", "contact")):
+                        values[q, k, ids[name]] = [_number(v[key], a) for a in "xyz"]
+            except _MALFORMED as e:
+                raise self.malformed(ns, T.FORCES, e) from None
+        order = np.argsort(t, kind="stable")
+        return ForceLog(
+            t=t[order],
+            duration=duration[order],
+            force=values[0, order],
+            moment=values[1, order],
+            contact=values[2, order],
+        )
+
+    def sample_frames(self) -> Iterator[tuple[int, float, GaugeLog, ForceLog]]:
+        """(frame index, frame time, its GaugeLog, its ForceLog) of every complete frame, reading
+        only the sample topics and /stats (the fluid is not decoded)."""
+        pending: list[tuple[str, int, Any]] = []
+        complete = set(self._frame_ns())
+        for schema, channel, msg in self.iter_messages([*T.SAMPLE_TOPICS, T.STATS]):
+            if channel.topic != T.STATS:
+                pending.append((channel.topic, msg.log_time, self.decode(schema, channel, msg)))
+                continue
+            mine = [x for x in pending if x[1] <= msg.log_time]
+            pending = [x for x in pending if x[1] > msg.log_time]
+            if msg.log_time not in complete:
+                continue
+            stats = self.stats_of(self.decode(schema, channel, msg), msg.log_time)
+            yield int(stats["frame"]), float(stats["t"]), self._gauge_log(mine), self._force_log(mine)
+
+    def _assemble(self, ns: int, m: dict[str, Any], samples=()) -> Frame | None:
         missing = _FRAME_TOPICS - m.keys()
         if missing:
             self._warn(
@@ -1069,6 +1216,7 @@ class RunReader:
             bodies = _bodies(m[T.BODIES], m[T.BODY_VELOCITIES])
         except _MALFORMED as e:
             raise self.malformed(ns, topic, e) from None
+        gauges, forces = self._gauge_log(list(samples)), self._force_log(list(samples))
         return Frame(
             index=int(stats["frame"]),
             time=float(stats["t"]),
@@ -1087,6 +1235,8 @@ class RunReader:
                 max_speed=float(stats["max_speed"]),
                 wall_time=float(stats["wall_time"]),
             ),
+            gauges=gauges,
+            forces=forces,
         )
 
     # ------------------------------------------------------------------ meshes

@@ -323,6 +323,7 @@ class RerunLogger:
         self.surfaces = {int(s["id"]): str(s["name"]) for s in metadata["surfaces"]}
         self._impulse_paths = {i: _path("plots", "impulse", n) for i, n in self.surfaces.items()}
         self._body_paths: dict[str, str] = {}
+        self._gauges = [(str(g["name"]), str(g["kind"])) for g in metadata.get("gauges", [])]
         self._log_static(metadata, meshes)
 
     def _log_static(self, metadata: dict, meshes: dict[str, trimesh.Trimesh]) -> None:
@@ -442,11 +443,54 @@ class RerunLogger:
         totals = np.linalg.norm(c.total_by_surface(nsurf), axis=1)
         for i, path in self._impulse_paths.items():
             s.log(path, rr.Scalars(totals[i]))
+        self._log_samples(frame)
         st = frame.stats
         s.log("plots/stats/kinetic_energy", rr.Scalars(st.kinetic_energy))
         s.log("plots/stats/particles", rr.Scalars(st.particles))
         s.log("plots/stats/lost", rr.Scalars(st.lost))
         s.log("plots/stats/max_speed", rr.Scalars(st.max_speed))
+
+    def _log_samples(self, frame: Frame) -> None:
+        """The frame's gauge samples and force history as plots at their own times (columns: one
+        call per series, not one per sample): plots/gauges/<name>/{level, depth, speed} or
+        {pressure, speed}, plots/force/<surface> (|fluid force|, N) and plots/contact_force/<surface>
+        (|the bodies' contact force|, N, for the surfaces some body touched)."""
+        s = self.stream
+        g = frame.gauges
+        if g is not None and g.n:
+            speed = np.linalg.norm(g.velocity, axis=1)
+            for i, (name, kind) in enumerate(self._gauges):
+                rows = g.gauge == i
+                if not rows.any():
+                    continue
+                index = [rr.TimeColumn("sim_time", duration=g.t[rows])]
+                series = {"level": g.level, "depth": g.depth} if kind == "level" else {"pressure": g.pressure}
+                series["speed"] = speed
+                for key, values in series.items():
+                    s.send_columns(
+                        _path("plots", "gauges", name, key),
+                        indexes=index,
+                        columns=rr.Scalars.columns(scalars=values[rows]),
+                    )
+        fl = frame.forces
+        if fl is not None and fl.n:
+            index = [rr.TimeColumn("sim_time", duration=fl.t)]
+            force = np.linalg.norm(fl.force, axis=2)
+            contact = np.linalg.norm(fl.contact, axis=2)
+            for i, name in self.surfaces.items():
+                if i >= force.shape[1]:
+                    continue
+                s.send_columns(
+                    _path("plots", "force", name),
+                    indexes=index,
+                    columns=rr.Scalars.columns(scalars=force[:, i]),
+                )
+                if contact[:, i].any():
+                    s.send_columns(
+                        _path("plots", "contact_force", name),
+                        indexes=index,
+                        columns=rr.Scalars.columns(scalars=contact[:, i]),
+                    )
 
     def close(self) -> None:
         """Flush everything logged, close the sink (writing an rrd's footer) and stop a web viewer."""

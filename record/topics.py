@@ -11,6 +11,15 @@ BODIES = "/bodies"  # foxglove.FrameTransforms: world -> body/<name> for every d
 BODY_VELOCITIES = "/bodies/velocity"  # JSON tsim.BodyVelocities: what FrameTransforms cannot hold
 STATS = "/stats"  # JSON tsim.FrameStats; written last in a frame
 
+# --- samples between frames: many messages per frame, each at log_time = its sample time (after
+# the previous frame's time, up to and including this frame's), in the frame's chunk, before its
+# per-frame topics. JSON, so that Foxglove plots any field over time
+# (/gauges/level.gauges.G1.depth, /forces.surfaces.block_a1.force.x)
+GAUGES_LEVEL = "/gauges/level"  # JSON tsim.LevelGauges: {t, gauges: {name: {level, depth, u, ...}}}
+GAUGES_POINT = "/gauges/point"  # JSON tsim.PointGauges: {t, gauges: {name: {pressure, u, ...}}}
+FORCES = "/forces"  # JSON tsim.Forces: {t, duration, surfaces: {name: {force, moment, contact}}}
+SAMPLE_TOPICS = (GAUGES_LEVEL, GAUGES_POINT, FORCES)
+
 # --- every run.checkpoint_every frames (and at the last frame of an interrupted run), in that
 # frame's log time, before its /stats: what `tsim record --resume` goes on from
 CHECKPOINT = "/checkpoint"  # JSON tsim.Checkpoint: time, steps, removed count, totals, bodies
@@ -21,7 +30,7 @@ CHECKPOINT_TOPICS = (CHECKPOINT_FLUID, CHECKPOINT)
 SCENE = "/scene"  # foxglove.SceneUpdate: walls, terrain, structures, bodies
 
 PER_FRAME_TOPICS = (FLUID, CONTACTS, RIGID_CONTACTS, COLOUR_FIELD, BODIES, BODY_VELOCITIES, STATS)
-ALL_TOPICS = (SCENE, *PER_FRAME_TOPICS, *CHECKPOINT_TOPICS)
+ALL_TOPICS = (SCENE, *PER_FRAME_TOPICS, *SAMPLE_TOPICS, *CHECKPOINT_TOPICS)
 
 # --- schema names (the protobuf ones are the message types' full names)
 POINT_CLOUD_SCHEMA = "foxglove.PointCloud"
@@ -31,6 +40,9 @@ SCENE_UPDATE_SCHEMA = "foxglove.SceneUpdate"
 STATS_SCHEMA = "tsim.FrameStats"
 BODY_VELOCITIES_SCHEMA = "tsim.BodyVelocities"
 CHECKPOINT_SCHEMA = "tsim.Checkpoint"
+LEVEL_GAUGES_SCHEMA = "tsim.LevelGauges"
+POINT_GAUGES_SCHEMA = "tsim.PointGauges"
+FORCES_SCHEMA = "tsim.Forces"
 
 # --- coordinate frames
 WORLD_FRAME = "world"

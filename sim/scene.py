@@ -18,6 +18,7 @@ from typing import Any, Literal, NoReturn
 __all__ = [
     "DomainConfig",
     "FluidConfig",
+    "GaugeConfig",
     "RunConfig",
     "Scene",
     "SceneError",
@@ -48,7 +49,7 @@ _REQUIRED_HINTS = {
     "max": "the upper corner [x, y, z], m",
     "mesh": "a mesh file path (relative to the scene file)",
 }
-_TABLES = ("run", "fluid", "domain", "terrain", "physics", "water", "structure", "body")
+_TABLES = ("run", "fluid", "domain", "terrain", "physics", "water", "structure", "body", "gauge")
 
 
 class SceneError(ValueError):
@@ -65,6 +66,10 @@ class RunConfig:
     # a checkpoint (what `tsim record --resume` goes on from) every this many frames, int (>= 1);
     # an interrupted run also checkpoints its last frame
     checkpoint_every: int = 25
+    # force history samples per simulated second, 1/s (> 0); None: every time step. Each sample
+    # is the impulse over its interval divided by the interval (a frame also ends one), so the
+    # history integrates exactly to the impulse log
+    force_rate: float | None = None
 
 
 @dataclass(frozen=True)
@@ -147,6 +152,28 @@ class SolidConfig:
 
 
 @dataclass(frozen=True)
+class GaugeConfig:
+    """[[gauge]]: a virtual instrument sampled by the solver.
+
+    at = [x, y]: a level gauge (a flume's wave gauge): free-surface level, flow depth and
+    depth-averaged horizontal velocity of the water column over (x, y).
+    at = [x, y, z]: a point gauge: pressure and velocity at the point; placed on a solid's face,
+    a pressure sensor."""
+
+    name: str  # unique among the gauges; [A-Za-z0-9_.-]+
+    at: tuple[float, ...]  # (x, y) or (x, y, z), m
+    rate: float | None = None  # samples per simulated second, 1/s (> 0); None: every time step
+    # point gauges only: the radius they read over, m (> 0); None: the run's support radius h.
+    # A sensor's disc on its face (a transducer's diaphragm), else the interpolation's support
+    radius: float | None = None
+
+    @property
+    def kind(self) -> str:
+        """ "level" for at = [x, y], "point" for at = [x, y, z]."""
+        return "level" if len(self.at) == 2 else "point"
+
+
+@dataclass(frozen=True)
 class Scene:
     """A whole validated scene."""
 
@@ -157,6 +184,7 @@ class Scene:
     terrain: TerrainConfig | None = None  # [terrain], None: no terrain mesh
     structures: tuple[SolidConfig, ...] = ()  # [[structure]] static solids
     bodies: tuple[SolidConfig, ...] = ()  # [[body]] dynamic rigid bodies
+    gauges: tuple[GaugeConfig, ...] = ()  # [[gauge]] level and point gauges
     gravity: Vec3 = (0.0, 0.0, -9.81)  # gravitational acceleration, m/s^2 ([physics] gravity)
     source: Path | None = None  # the scene file (absolute), if loaded from one
 
@@ -321,6 +349,7 @@ def _parse_run(p: _Parser, value: Any) -> RunConfig:
         "duration": p.positive,
         "fps": p.positive,
         "checkpoint_every": p.integer_in(1, 1_000_000),
+        "force_rate": p.positive,
     }
     run = RunConfig(**p.section(value, "run", spec, required=("name", "duration")))
     if run.duration * run.fps < 1:  # else the run ends before its first output frame after t = 0
@@ -443,6 +472,40 @@ def _parse_solids(p: _Parser, value: Any, kind: str) -> tuple[SolidConfig, ...]:
     return tuple(_parse_solid(p, t, f"{kind}[{i}]", body=body) for i, t in enumerate(tables))
 
 
+def _parse_gauges(p: _Parser, value: Any) -> tuple[GaugeConfig, ...]:
+    out = []
+    seen: dict[str, str] = {}
+    for i, table in enumerate(p.array_of_tables(value, "gauge")):
+        key = f"gauge[{i}]"
+        spec = {"name": p.name, "at": _gauge_at(p), "rate": p.positive, "radius": p.positive}
+        kw = p.section(table, key, spec, ("name", "at"))
+        if "radius" in kw and len(kw["at"]) == 2:
+            p.fail(f"{key}.radius", kw["radius"], "expected no radius on a level gauge (at = [x, y])")
+        if kw["name"] in seen:
+            p.fail(
+                f"{key}.name",
+                kw["name"],
+                f"expected a unique gauge name (already used by {seen[kw['name']]})",
+            )
+        seen[kw["name"]] = key
+        out.append(GaugeConfig(**kw))
+    return tuple(out)
+
+
+def _gauge_at(p: _Parser) -> Converter:
+    def convert(value: Any, key: str) -> tuple[float, ...]:
+        ok = isinstance(value, list | tuple) and len(value) in (2, 3)
+        if not ok or not all(_is_number(c) and math.isfinite(c) for c in value):
+            p.fail(
+                key,
+                value,
+                "expected [x, y] (a level gauge) or [x, y, z] (a point gauge) of finite numbers, m",
+            )
+        return tuple(float(c) for c in value)
+
+    return convert
+
+
 # --------------------------------------------------------------------------- cross checks
 
 
@@ -495,6 +558,14 @@ def _check_scene(p: _Parser, scene: Scene) -> None:
         for kind, i, solid in solids:
             if solid.min is not None and solid.max is not None:
                 _check_inside(p, f"{kind}[{i}]", solid.min, solid.max, scene.domain)
+
+    if scene.domain is not None:
+        lo, hi = scene.domain.min, scene.domain.max
+        for i, g in enumerate(scene.gauges):
+            n = len(g.at)
+            if any(not lo[a] <= g.at[a] <= hi[a] for a in range(n)):
+                box = f"domain.min = {list(lo[:n])}, domain.max = {list(hi[:n])}"
+                p.fail(f"gauge[{i}].at", list(g.at), f"expected a point inside the domain ({box})")
 
     s = scene.fluid.spacing
     for i, w in enumerate(scene.water):
@@ -572,6 +643,8 @@ def parse_scene(
         kwargs["structures"] = _parse_solids(p, data["structure"], "structure")
     if "body" in data:
         kwargs["bodies"] = _parse_solids(p, data["body"], "body")
+    if "gauge" in data:
+        kwargs["gauges"] = _parse_gauges(p, data["gauge"])
     if "physics" in data:
         physics = p.section(data["physics"], "physics", {"gravity": p.vector})
         if "gravity" in physics:
@@ -646,6 +719,8 @@ def scene_to_dict(scene: Scene) -> dict[str, Any]:
     for key, solids in (("structure", scene.structures), ("body", scene.bodies)):
         if solids:
             out[key] = [_fields_dict(s, () if not s.is_box else ("scale", "offset")) for s in solids]
+    if scene.gauges:
+        out["gauge"] = [_fields_dict(g) for g in scene.gauges]
     return out
 
 

@@ -21,6 +21,8 @@ from tsim.sim import fill
 from tsim.sim.bullet_coupling import BulletSpheres
 from tsim.sim.contacts import ContactAccumulator
 from tsim.sim.coupling import ConstraintCoupling, Coupling
+from tsim.sim.gauges import GaugeSampler, solid_face, solid_top
+from tsim.sim.loads import ForceHistory, reference_points
 from tsim.sim.scene import WALL_FACES, Scene, SceneError, scene_to_dict
 from tsim.sim.sph.boundary import (
     empty_slots,
@@ -39,7 +41,7 @@ from tsim.sim.sph.forces import (
     wendland_accelerations,
 )
 from tsim.sim.sph.grid import LPGrid
-from tsim.sim.state import BodyStates, Checkpoint, ColourField, FluidState, Frame, FrameStats
+from tsim.sim.state import BodyStates, Checkpoint, ColourField, FluidState, Frame, FrameStats, SurfaceKind
 from tsim.sim.world import SolidPoses, Surface, build_world
 
 if TYPE_CHECKING:
@@ -48,7 +50,7 @@ if TYPE_CHECKING:
 __all__ = ["FRAME_OUTPUTS", "Simulation", "SimulationBlowup", "Surface"]
 
 # what a frame can carry besides its statistics (Simulation.frames(outputs=...))
-FRAME_OUTPUTS = frozenset({"fluid", "contacts", "colour", "bodies"})
+FRAME_OUTPUTS = frozenset({"fluid", "contacts", "colour", "bodies", "gauges", "forces"})
 
 
 class ParticleFlag(IntEnum):
@@ -179,6 +181,22 @@ class Simulation:
         self.lost = 0
         self._contacts = ContactAccumulator(tuple(s.name for s in w.surfaces))
         self._clock = _PhaseClock()
+        self._gauges = GaugeSampler(
+            self.scene.gauges,
+            h=w.params.h,
+            spacing=self.scene.fluid.spacing,
+            bed_height=solid_top(w) if self.scene.gauges else None,
+            faces=solid_face(w, 0.5 * self.scene.fluid.spacing) if self.scene.gauges else None,
+        )
+        self._loads = self._force_history(0.0)
+        self._outputs = FRAME_OUTPUTS  # what the frames being handed out carry
+
+    def _force_history(self, t: float) -> ForceHistory:
+        w, nb = self.world, len(self.scene.bodies)
+        bodies = np.array([s.id for s in w.surfaces[len(w.surfaces) - nb :]] if nb else [], dtype=np.int64)
+        forces = ForceHistory(self.surface_names, reference_points(w), bodies, self.scene.run.force_rate)
+        forces.start(t)
+        return forces
 
     # ------------------------------------------------------------------ the time step
     def step(self) -> None:
@@ -200,14 +218,24 @@ class Simulation:
             # 4. forces: pressure (eq. 3), viscosity, gravity
             self._forces(self._sph, dt, wall_terms=self._wall_terms)
             lap("forces")
+        # the bodies' centres of mass the fluid's impulses are applied about
+        com = self._solid_poses.poses.pos[self.world.n_static :].copy() if self.scene.bodies else None
         # 5.-7. integrate, the constraints or Bullet's spheres, the bodies: the coupling's part
         keys, vec, rigid = self.coupling.advance(st, self._buf.a, self.lp, self._buf.slots, dt, lap)
+        t_prev = self.time
         self.time += dt
         self.step_count += 1
         self._contacts.add(self.time, keys, vec, rigid)
+        if "forces" in self._outputs:
+            self._loads.add(self.time, keys, vec, rigid, com)
         if st.n:
             self._check_particles()
         lap("checks")
+        if len(self._gauges) and "gauges" in self._outputs:
+            due = self._gauges.due(t_prev, self.time)
+            if due.any():
+                self._gauges.sample(self.time, self.state, self.state.p, due, (keys, vec, dt))
+            lap("gauges")
 
     def _density(self, sph: SPHConstants, dt: float, *, wall_terms: bool) -> None:
         """This step's density and pressure, by the scene's formulation; with wall_terms, the
@@ -316,6 +344,7 @@ class Simulation:
                 f"expected some of {sorted(FRAME_OUTPUTS)}"
             )
         self._contacts.keep_frames = "contacts" in outputs
+        self._outputs = outputs
         total = self.n_frames if max_frames is None else min(self.n_frames, max_frames)
         while self.frame_index < total:
             with self._numba_threads():
@@ -356,6 +385,18 @@ class Simulation:
         else:
             contacts = rigid = None
             self._contacts.discard()
+        gauges = None
+        if "gauges" in outputs:
+            if self.frame_index == 0 and self.step_count == 0 and len(self._gauges):
+                self._gauges.sample(self.time, st, st.p, self._gauges.due(-1.0, self.time))
+            gauges = self._gauges.take()
+        else:
+            self._gauges.discard()
+        forces = None
+        if "forces" in outputs:
+            forces = self._loads.take(self.time)
+        else:
+            self._loads.discard(self.time)
         return Frame(
             index=self.frame_index,
             time=self.time,
@@ -365,6 +406,8 @@ class Simulation:
             colour=self._colour() if "colour" in outputs else None,
             bodies=self._bodies() if "bodies" in outputs else None,
             stats=stats,
+            gauges=gauges,
+            forces=forces,
         )
 
     def _fluid_copy(self) -> FluidState:
@@ -458,6 +501,8 @@ class Simulation:
         self._contacts = ContactAccumulator(self.surface_names)
         self._contacts.total[:] = cp.surface_impulse
         self.time, self.step_count, self.lost = float(cp.time), int(cp.steps), int(cp.lost)
+        self._gauges.discard()
+        self._loads = self._force_history(self.time)
         self.frame_index = int(cp.frame) + 1
 
     # ------------------------------------------------------------------ what the run is
@@ -547,6 +592,14 @@ class Simulation:
                 "frames": self.n_frames,
             },
             "particles": self.initial_particles,
+            "gauges": self._gauges.describe(),
+            "forces": {
+                "rate": self.scene.run.force_rate,
+                "reference": {
+                    s.name: "centre of mass" if s.kind == SurfaceKind.BODY else ref.tolist()
+                    for s, ref in zip(w.surfaces, reference_points(w), strict=True)
+                },
+            },
         }
 
     def close(self) -> None:

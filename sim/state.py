@@ -82,6 +82,50 @@ class RigidContactLog:
 
 
 @dataclass(frozen=True)
+class GaugeLog:
+    """The gauges' samples of one frame (those since the last frame), a row per gauge and
+    sample time, in time order then gauge order (sim.gauges says how each is read)."""
+
+    t: np.ndarray  # (K,) float64 sample time (a step's end), s
+    gauge: np.ndarray  # (K,) int32 index into the scene's gauges
+    level: np.ndarray  # (K,) float64 free-surface level, m (level gauges; NaN for point gauges)
+    depth: np.ndarray  # (K,) float64 flow depth, m (level gauges; NaN for point gauges)
+    pressure: np.ndarray  # (K,) float64 gauge pressure, Pa (point gauges; NaN for level gauges)
+    velocity: np.ndarray  # (K,3) float64 m/s: depth-averaged horizontal (z = 0) or at the point
+    wet: np.ndarray  # (K,) bool: water at the gauge (a dry gauge reads 0 depth, 0 pressure)
+
+    @property
+    def n(self) -> int:
+        return int(self.t.shape[0])
+
+    @staticmethod
+    def empty() -> "GaugeLog":
+        z = np.zeros(0)
+        return GaugeLog(z, np.zeros(0, dtype=np.int32), z, z, z, np.zeros((0, 3)), np.zeros(0, dtype=bool))
+
+
+@dataclass(frozen=True)
+class ForceLog:
+    """The loads on every surface of one frame, at impact resolution (sim.loads): sample k is the
+    mean over (t[k] - duration[k], t[k]], so sum_k force[k] duration[k] is the surfaces' impulse."""
+
+    t: np.ndarray  # (K,) float64 the sample's end, s
+    duration: np.ndarray  # (K,) float64 its length, s
+    force: np.ndarray  # (K,S,3) float64 the fluid's force on each surface, N
+    moment: np.ndarray  # (K,S,3) float64 its moment about the surface's reference point, N m
+    contact: np.ndarray  # (K,S,3) float64 the dynamic bodies' contact force on each surface, N
+
+    @property
+    def n(self) -> int:
+        return int(self.t.shape[0])
+
+    @staticmethod
+    def empty(surfaces: int) -> "ForceLog":
+        z = np.zeros((0, surfaces, 3))
+        return ForceLog(np.zeros(0), np.zeros(0), z, z.copy(), z.copy())
+
+
+@dataclass(frozen=True)
 class BodyStates:
     """Pose and velocity of every dynamic body (centre of mass frame)."""
 
@@ -127,6 +171,8 @@ class Frame:
     colour: ColourField | None
     bodies: BodyStates
     stats: FrameStats
+    gauges: GaugeLog | None = None  # the gauges' samples since the last frame
+    forces: ForceLog | None = None  # the surfaces' force history since the last frame
 
 
 @dataclass(frozen=True)

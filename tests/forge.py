@@ -10,6 +10,7 @@ fields: `edit_cloud()` decodes a message with the schema the file itself carries
 
 from __future__ import annotations
 
+import bisect
 import io
 import json
 import struct
@@ -151,7 +152,9 @@ def save(
     finished: bool = True,
     chunk_hook: ChunkHook | None = None,
 ) -> Path:
-    """Write `rec` as MCAP: one chunk per log time, each followed by its message indexes.
+    """Write `rec` as MCAP: one chunk per frame (the messages up to a /stats log time and after
+    the previous one: a frame's samples and its per-frame topics, as RunWriter writes them; one
+    chunk per log time for messages after the last /stats), each followed by its message indexes.
 
     `chunk_hook(i, fields)` may change chunk i's fields before it is written: start, end,
     uncompressed_size, crc, compression, data (compressed) and `length` (the record length,
@@ -186,10 +189,17 @@ def save(
                 media_type=a.media_type,
             )
         )
-    times = sorted({m.log_time for m in rec.messages})
+    stats = sorted({m.log_time for m in rec.messages if rec.channels[m.channel_id].topic == "/stats"})
+
+    def frame_of(t: int) -> int:
+        k = bisect.bisect_left(stats, t)
+        return stats[k] if k < len(stats) else t
+
+    times = sorted({frame_of(m.log_time) for m in rec.messages})
     chunk_index: list[ChunkIndex] = []
     for i, t in enumerate(times):
-        msgs = [m for m in rec.messages if m.log_time == t]
+        msgs = [m for m in rec.messages if frame_of(m.log_time) == t]
+        start, end = min(m.log_time for m in msgs), max(m.log_time for m in msgs)
         parts: list[bytes | Zeros] = []
         offsets: dict[int, list[tuple[int, int]]] = {}
         pos = 0
@@ -200,8 +210,8 @@ def save(
             parts += mp
         data, size, crc = _compress(parts, compression)
         ch = {
-            "start": t,
-            "end": t,
+            "start": start,
+            "end": end,
             "uncompressed_size": size,
             "crc": crc,
             "compression": "zstd" if compression == "zstd" else "",
@@ -228,8 +238,8 @@ def save(
             buf.write(_bytes(MessageIndex(channel_id=cid, records=recs)))
         chunk_index.append(
             ChunkIndex(
-                message_start_time=t,
-                message_end_time=t,
+                message_start_time=ch["start"],
+                message_end_time=ch["end"],
                 chunk_start_offset=chunk_start,
                 chunk_length=chunk_end - chunk_start,
                 message_index_offsets=mi_offsets,

@@ -33,7 +33,7 @@ def base(tmp_path_factory) -> Path:
     """A 4-frame recording of ~420 particles with a structure (a mesh attachment) and contacts."""
     n = numba.get_num_threads()
     out = tmp_path_factory.mktemp("hostile") / "base.mcap"
-    scene = parse_scene(block_run("hostile", duration=0.1))
+    scene = parse_scene({**block_run("hostile", duration=0.1), "gauge": [{"name": "G1", "at": [0.06, 0.06]}]})
     try:
         r = record(scene, out=out, rerun="off", frames=4, progress=False, threads=1)
     finally:
@@ -359,6 +359,24 @@ def _not_json(rec):
     rec.on("/stats")[1].data = b"\xff{"
 
 
+def _force_value(rec):
+    def edit(d):
+        d["surfaces"][next(iter(d["surfaces"]))]["force"]["x"] = "a lot"
+
+    forge.edit_json(next(m for m in rec.on("/forces") if json.loads(m.data)["surfaces"]), edit)
+
+
+def _force_surface(rec):
+    def edit(d):
+        d["surfaces"]["volcano"] = d["surfaces"].popitem()[1]
+
+    forge.edit_json(rec.on("/forces")[3], edit)
+
+
+def _gauge_name(rec):
+    forge.edit_json(rec.on("/gauges/level")[2], lambda d: d["gauges"].update({"nope": d["gauges"].pop("G1")}))
+
+
 def _chunk_length(rec_path: Path) -> None:
     data = bytearray(rec_path.read_bytes())
     off = forge.chunk_offsets(rec_path)[1]
@@ -382,6 +400,9 @@ MALFORMED = {
         ["meshes/block.ply", "100000000000 vertex"],
     ),
     "not_json": (_not_json, ["/stats", "cannot be decoded"]),
+    "force_value": (_force_value, ["/forces", "'x'", "'a lot' is not a finite number"]),
+    "force_surface": (_force_surface, ["/forces", "'volcano' is not in the surface table"]),
+    "gauge_name": (_gauge_name, ["/gauges/level", "'nope' is not a level gauge"]),
 }
 
 

@@ -112,12 +112,17 @@ def test_every_frame_on_every_topic_with_simulated_ns_times(run) -> None:
     assert set(ents) == {"walls", "wall", "crate"}
     assert ents["crate"].frame_id == "body/crate" and ents["crate"].triangles
     assert len(ents["walls"].lines[0].points) == 24  # the domain box's 12 edges
-    # one chunk per frame (+ the scene's): frame k is found through the chunk index
+    # one chunk per frame (+ the scene's): frame k is found through the chunk index; it holds
+    # the frame's force samples too, each at its own time after the previous frame's
     assert summary.statistics.chunk_count >= FRAMES + 1
     for k, t in enumerate(times):
         chunks = _chunks_matching_topics(summary, [T.FLUID], t, t + 1)
         assert len(chunks) == 1, k
-        assert chunks[0].message_start_time == chunks[0].message_end_time == t
+        assert chunks[0].message_end_time == t
+        assert chunks[0].message_start_time == t if k == 0 else times[k - 1] < chunks[0].message_start_time
+        forces = [m[2] for m in msgs if m[0] == T.FORCES and (k == 0 or times[k - 1] < m[2] <= t)]
+        if k:  # one force sample a step (no [run] force_rate), the last at the frame's time
+            assert len(forces) == frames[k].stats.steps - frames[k - 1].stats.steps and forces[-1] == t
 
 
 def test_point_cloud_fields_and_pose(run) -> None:

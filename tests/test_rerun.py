@@ -34,6 +34,7 @@ def _scene():
             water=[((0, 0, 0), (0.2, 0.2, 0.15))],
             structure=[box_table("pier", (0.3, 0.05, 0.0), (0.36, 0.11, 0.1))],
             body=[box_table("crate", (0.25, 0.06, 0.0), (0.29, 0.1, 0.04), mass=0.05)],
+            gauge=[{"name": "G1", "at": [0.1, 0.1]}, {"name": "P1", "at": [0.1, 0.1, 0.05], "rate": 200}],
         )
     )
 
@@ -185,3 +186,29 @@ def test_serve_listens_on_localhost_only(run, strict, capsys) -> None:
     while (_listeners(grpc_port) or _listeners(web_port)) and time.monotonic() < deadline:
         time.sleep(0.05)
     assert not _listeners(grpc_port) and not _listeners(web_port)
+
+
+def test_gauges_and_forces_are_plots_at_their_sample_times(rrd, run) -> None:
+    # every gauge sample and force sample is a row on sim_time at its own time (not the frame's)
+    metadata, _, frames = run
+    chunks = _chunks(rrd)
+
+    def series(entity: str) -> tuple[np.ndarray, np.ndarray]:
+        rbs = [c.to_record_batch() for c in chunks[entity] if not c.is_static]
+        t = np.concatenate([np.array(rb.column("sim_time").cast("int64").to_pylist()) * 1e-9 for rb in rbs])
+        v = np.concatenate([[x[0] for x in rb.column("Scalars:scalars").to_pylist()] for rb in rbs])
+        return t, v
+
+    names = [g["name"] for g in metadata["gauges"]]
+    for name, key, field in (("G1", "depth", "depth"), ("P1", "pressure", "pressure")):
+        i = names.index(name)
+        want_t = np.concatenate([f.gauges.t[f.gauges.gauge == i] for f in frames])
+        want_v = np.concatenate([getattr(f.gauges, field)[f.gauges.gauge == i] for f in frames])
+        t, v = series(f"/plots/gauges/{name}/{key}")
+        np.testing.assert_allclose(t, want_t, atol=1e-9)
+        np.testing.assert_allclose(v, want_v, rtol=1e-12)
+    walls = [s["id"] for s in metadata["surfaces"] if s["name"] == "walls"][0]
+    t, v = series("/plots/force/walls")
+    want = np.concatenate([np.linalg.norm(f.forces.force[:, walls], axis=1) for f in frames])
+    assert len(t) == sum(f.forces.n for f in frames) > len(frames)
+    np.testing.assert_allclose(v, want, rtol=1e-12)

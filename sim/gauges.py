@@ -1,0 +1,390 @@
+"""Virtual gauges ([[gauge]]), sampled by the solver at the end of a time step.
+
+A level gauge, at = [x, y], is a flume's wave gauge. It reads the water column over (x, y) with a
+2D Wendland C2 kernel of the run's support radius h in the horizontal, weights w_j = V_j W2(|x_j -
+x_g|_xy), V_j = m_j / rho_j, over the particles above the bed:
+
+    depth = 2 (sum_j w_j z_j / sum_j w_j - bed),  level = bed + depth,
+    velocity = sum_j w_j v_j / sum_j w_j (depth-averaged, horizontal), momentum flux depth |v|^2.
+
+A column of water standing from the bed to its level has its mean height halfway up, whatever
+part of the kernel's disc it fills: the weights cancel in the ratio, so neither the few lattice
+columns inside the disc nor a wall through it (a gauge at a flume's side, a sensor beside a
+building) bias the reading, which the plain volume per area sum_j w_j does by several per cent
+(measured in a settled 0.3 m tank at spacing 0.02 m: mid-tank +2.2% against -0.1%, at the wall
+-21% even divided by the disc's open half, against +0.9%). The price: water that is not a column
+(a droplet above the gauge, a jet over an air pocket) raises the mean, by twice its volume share
+times its height above the column's middle. The bed is the highest static solid at (x, y) (or the
+domain's floor); particles below it (the street beside a roof gauge) are not counted, but place
+a gauge h or more away from a step it should not see. A gauge is dry when its volume per unit
+open area, sum_j w_j / f (f the kernel-weighted open fraction of its disc, found once at the
+start from the solids' top heights), is below a quarter spacing (less than a particle layer):
+a dry gauge reads depth 0, level = bed, velocity 0, wet false.
+
+A point gauge on a solid's face (within half a spacing of a closed domain wall, the terrain or a
+structure) is a pressure sensor: it reads the pressure the fluid puts on that face, the normal
+impulse of the step's contact records on the face (those of its surface whose normal is the
+face's) within its radius R ([[gauge]] radius, default h), divided by the disc's area pi R^2
+and dt: a transducer whose diaphragm has radius R. Its time integral times pi R^2 is then the
+impulse the log records on that disc. It reads the wall's load, not the particles' pressure
+beside it, which is off by several per cent where the load is right (a settled tank: the near-
+floor particles' pressure 5% low, its floor load within 0.1% of the weight). The load's spread
+over a wall follows the particles' layers: a disc of a few spacings reads it within about 5-10%
+(measured, tests/test_gauges.py), a larger one better. Keep the disc inside its face (it would
+read the part past an edge as zero load). At t = 0, before any step, a sensor reads the
+interpolated pressure.
+
+Any other point gauge reads pressure and velocity by SPH interpolation with the 3D Wendland C2
+kernel of support R (radius, default h). The pressure is a first-order moving least squares fit
+p(x) = a + b.(x - x_g) over the neighbours, weights V_j W: its zeroth moment is the kernel-sum
+(Shepard) normalisation, and its first moments take out the bias a one-sided neighbourhood
+leaves in a pressure gradient, so a gauge near a wall or under the surface is not biased low
+(exact for the hydrostatic field). Where the neighbourhood cannot carry the fit (fewer than 8
+neighbours, or a singular moment matrix), the Shepard value. The velocity is the Shepard value.
+A gauge whose kernel sum sum_j V_j W is below 0.1 (no water within R worth a tenth of a
+neighbourhood) is dry: pressure 0 (gauge pressure: the atmosphere), velocity 0, wet false.
+"""
+
+import math
+
+import numpy as np
+from numba import njit
+
+from tsim.sim.scene import GaugeConfig
+from tsim.sim.state import GaugeLog
+
+# a level gauge is dry below this depth, in particle spacings (a particle layer is about 0.7 s
+# deep on the HCP lattice: a lone particle's volume spread over the disc is far less)
+DRY_DEPTH_SPACINGS = 0.25
+# a point gauge is dry when its kernel sum is below this (1 inside the water, 1/2 at a wall)
+DRY_KERNEL_SUM = 0.1
+# the disc of a level gauge is sampled on this many points per side to find its open fraction
+# (even: no row of samples on the disc's centre lines, where a wall through the gauge would
+# count them as open)
+_DISC_SAMPLES = 40
+
+
+def _w2_constant(h: float) -> float:
+    """The 2D Wendland C2 normalisation: W2 = c (1-q)^4 (1+4q), integral over the disc = 1."""
+    return 7.0 / (math.pi * h * h)
+
+
+# The particle loops below are serial: a pass over 100k particles for 4 gauges takes under a
+# millisecond, and numba's parallel loop measured 20 times slower whenever another process held
+# the second core (its threads wait for each other).
+
+
+@njit(cache=True)
+def _level_sums(x, v, m, rho, xy, z_min, h, c2, out):
+    """out[g] = the sums of V W2, V W2 vx, V W2 vy, V W2 z of level gauge g over the particles
+    within h of its vertical line and above z_min[g]."""
+    out[:] = 0.0
+    h2 = h * h
+    for i in range(x.shape[0]):
+        _level_add(x, v, m, rho, xy, z_min, h, h2, c2, i, out)
+
+
+@njit(cache=True, inline="always")
+def _level_add(x, v, m, rho, xy, z_min, h, h2, c2, i, out):
+    """Particle i's share of every level gauge's sums."""
+    for g in range(xy.shape[0]):
+        dx = x[i, 0] - xy[g, 0]
+        dy = x[i, 1] - xy[g, 1]
+        r2 = dx * dx + dy * dy
+        if r2 >= h2 or x[i, 2] < z_min[g]:
+            continue
+        q = math.sqrt(r2) / h
+        d = 1.0 - q
+        w = c2 * d * d * d * d * (1.0 + 4.0 * q) * m[i] / rho[i]
+        out[g, 0] += w
+        out[g, 1] += w * v[i, 0]
+        out[g, 2] += w * v[i, 1]
+        out[g, 3] += w * x[i, 2]
+
+
+@njit(cache=True)
+def _point_sums(x, v, m, rho, p, xyz, radius, out):
+    """out[g] = the moment sums of point gauge g: [0] sum w, [1:4] sum w d, [4:10] sum w d d^T
+    (xx, xy, xz, yy, yz, zz), [10] sum w p, [11:14] sum w p d, [14:17] sum w v, [17] count;
+    w = V_j W(r), d = (x_j - x_g) / h, h = radius[g]."""
+    out[:] = 0.0
+    for i in range(x.shape[0]):
+        _point_add(x, v, m, rho, p, xyz, radius, i, out)
+
+
+@njit(cache=True, inline="always")
+def _point_add(x, v, m, rho, p, xyz, radius, i, out):
+    """Particle i's share of every point gauge's sums."""
+    for g in range(xyz.shape[0]):
+        h = radius[g]
+        h2 = h * h
+        dx = x[i, 0] - xyz[g, 0]
+        dy = x[i, 1] - xyz[g, 1]
+        dz = x[i, 2] - xyz[g, 2]
+        r2 = dx * dx + dy * dy + dz * dz
+        if r2 >= h2:
+            continue
+        q = math.sqrt(r2) / h
+        e = 1.0 - q
+        c3 = 21.0 / (2.0 * math.pi * h * h * h)
+        w = c3 * e * e * e * e * (1.0 + 4.0 * q) * m[i] / rho[i]
+        a, b, c = dx / h, dy / h, dz / h
+        o = out[g]
+        o[0] += w
+        o[1] += w * a
+        o[2] += w * b
+        o[3] += w * c
+        o[4] += w * a * a
+        o[5] += w * a * b
+        o[6] += w * a * c
+        o[7] += w * b * b
+        o[8] += w * b * c
+        o[9] += w * c * c
+        o[10] += w * p[i]
+        o[11] += w * p[i] * a
+        o[12] += w * p[i] * b
+        o[13] += w * p[i] * c
+        o[14] += w * v[i, 0]
+        o[15] += w * v[i, 1]
+        o[16] += w * v[i, 2]
+        o[17] += 1.0
+
+
+@njit(cache=True)
+def _sensor_sums(keys, vec, at, radius, sid, normal, out):
+    """out[k] = (the normal impulse into sensor k's face of the records on its disc, their count)."""
+    for r in range(keys.shape[0]):
+        for k in range(at.shape[0]):
+            if keys[r, 0] != sid[k]:
+                continue
+            n0, n1, n2 = normal[k, 0], normal[k, 1], normal[k, 2]
+            if vec[r, 6] * n0 + vec[r, 7] * n1 + vec[r, 8] * n2 <= 0.9:
+                continue
+            dx, dy, dz = vec[r, 3] - at[k, 0], vec[r, 4] - at[k, 1], vec[r, 5] - at[k, 2]
+            if dx * dx + dy * dy + dz * dz >= radius[k] * radius[k]:
+                continue
+            out[k, 0] -= vec[r, 0] * n0 + vec[r, 1] * n1 + vec[r, 2] * n2
+            out[k, 1] += 1.0
+
+
+def _mls_pressure(o: np.ndarray) -> float:
+    """The first-order MLS pressure at the gauge from its moment sums, or the Shepard value where
+    the fit is not carried by the neighbourhood."""
+    shepard = o[10] / o[0]
+    if o[17] < 8:
+        return shepard
+    xx, xy, xz, yy, yz, zz = o[4:10]
+    a = np.array(
+        [
+            [o[0], o[1], o[2], o[3]],
+            [o[1], xx, xy, xz],
+            [o[2], xy, yy, yz],
+            [o[3], xz, yz, zz],
+        ]
+    )
+    rhs = o[10:14]
+    # the moment matrix of a neighbourhood squashed onto a plane or a line is singular: its
+    # condition number tells (a half-space at a wall is about 10, a full ball about 6)
+    if not np.isfinite(a).all() or np.linalg.cond(a) > 1e6:
+        return shepard
+    return float(np.linalg.solve(a, rhs)[0])
+
+
+def solid_face(world, tolerance: float):
+    """faces(xyz) for a World: the static surface whose face the point lies on (within
+    `tolerance`) as (surface id, the face's outward unit normal), or None. Closed domain walls
+    first, then the terrain's and the structures' meshes."""
+    from tsim.sim.state import SurfaceKind
+
+    ids = {s.name: s.id for s in world.surfaces}
+    walls = next((s.id for s in world.surfaces if s.kind == SurfaceKind.WALLS), None)
+
+    def faces(xyz: np.ndarray):
+        xyz = np.asarray(xyz, dtype=np.float64)
+        best = None
+        if walls is not None:
+            for ax, lower, plane in world.closed_faces():
+                d = abs(xyz[ax] - plane)
+                if d <= tolerance and (best is None or d < best[0]):
+                    n = np.zeros(3)
+                    n[ax] = 1.0 if lower else -1.0
+                    best = (d, walls, n)
+        for name, mesh, _ in world.static_meshes:
+            closest, dist, tri = mesh.nearest.on_surface(xyz[None])
+            if dist[0] <= tolerance and (best is None or dist[0] < best[0]):
+                best = (float(dist[0]), ids[name], np.array(mesh.face_normals[tri[0]], dtype=np.float64))
+        return None if best is None else (best[1], best[2])
+
+    return faces
+
+
+def solid_top(world):
+    """bed_height(xy) for a World: the height of the highest static solid surface (terrain,
+    structures) at each point (M,2), or the domain's floor where none is higher; +inf outside
+    the domain box (no water stands there)."""
+    lo, hi = world.lo, world.hi
+    meshes = [m for _, m, _ in world.static_meshes]
+    top = max([float(hi[2])] + [float(m.bounds[1, 2]) for m in meshes]) + 1.0
+
+    def bed_height(xy: np.ndarray) -> np.ndarray:
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        out = np.full(len(xy), float(lo[2]))
+        origins = np.column_stack([xy, np.full(len(xy), top)])
+        down = np.tile([0.0, 0.0, -1.0], (len(xy), 1))
+        for mesh in meshes:
+            if not len(xy):
+                break
+            hits, ray, _ = mesh.ray.intersects_location(origins, down, multiple_hits=False)
+            if len(ray):
+                np.maximum.at(out, ray, hits[:, 2])
+        outside = (xy[:, 0] < lo[0]) | (xy[:, 0] > hi[0]) | (xy[:, 1] < lo[1]) | (xy[:, 1] > hi[1])
+        out[outside] = np.inf
+        return out
+
+    return bed_height
+
+
+class GaugeSampler:
+    """The scene's gauges: where they are, when each is due, and their samples since the last
+    take(). `bed_height(xy)` gives the highest static solid at each (x, y), m."""
+
+    def __init__(
+        self, gauges: tuple[GaugeConfig, ...], *, h: float, spacing: float, bed_height, faces=None
+    ) -> None:
+        self.gauges = gauges
+        self.h, self.spacing = float(h), float(spacing)
+        self._level = np.array([i for i, g in enumerate(gauges) if g.kind == "level"], dtype=np.int64)
+        self._point = np.array([i for i, g in enumerate(gauges) if g.kind == "point"], dtype=np.int64)
+        self._xy = np.array([gauges[i].at for i in self._level], dtype=np.float64).reshape(-1, 2)
+        self._xyz = np.array([gauges[i].at for i in self._point], dtype=np.float64).reshape(-1, 3)
+        self.bed = bed_height(self._xy) if len(self._xy) else np.zeros(0)
+        self.open_fraction = np.array(
+            [self._open_fraction(c, b, bed_height) for c, b in zip(self._xy, self.bed, strict=True)]
+        )
+        # a particle in the column sits above the bed: those below it (a street beside a roof
+        # gauge) are not the gauge's water
+        self._z_min = self.bed - 0.5 * self.spacing
+        self._rates = np.array([np.inf if g.rate is None else g.rate for g in gauges])
+        self._rows: list[tuple] = []
+        # the point gauges on a solid's face: (surface id, outward unit normal) or None
+        self.faces = [faces(xyz) if faces is not None else None for xyz in self._xyz]
+        self._radius = np.array([gauges[i].radius or self.h for i in self._point], dtype=np.float64)
+
+    def _open_fraction(self, centre: np.ndarray, bed: float, bed_height) -> float:
+        """The kernel-weighted fraction of the gauge's disc that water can fill: the sample points
+        of the disc where the solids rise no more than h above the gauge's bed."""
+        n = _DISC_SAMPLES
+        u = (np.arange(n) + 0.5) / n * 2.0 - 1.0
+        gx, gy = np.meshgrid(u, u, indexing="ij")
+        q = np.hypot(gx, gy).ravel()
+        inside = q < 1.0
+        pts = centre + self.h * np.stack([gx.ravel(), gy.ravel()], axis=1)[inside]
+        q = q[inside]
+        w = (1.0 - q) ** 4 * (1.0 + 4.0 * q)
+        open_ = bed_height(pts) <= bed + self.h
+        return float((w * open_).sum() / w.sum())
+
+    def describe(self) -> list[dict]:
+        """Each gauge as the recording's metadata keeps it: name, kind, at, rate (None: every
+        step); a level gauge's bed (m) and its disc's open fraction too, a point gauge's sensor
+        (the surface id and the outward normal of the face it is on, or None)."""
+        out = []
+        for i, g in enumerate(self.gauges):
+            d = {"name": g.name, "kind": g.kind, "at": list(g.at), "rate": g.rate}
+            if g.kind == "level":
+                k = int(np.searchsorted(self._level, i))
+                d["bed"] = float(self.bed[k])
+                d["open_fraction"] = float(self.open_fraction[k])
+            else:
+                face = self.faces[int(np.searchsorted(self._point, i))]
+                d["sensor"] = None if face is None else {"surface": int(face[0]), "normal": face[1].tolist()}
+            out.append(d)
+        return out
+
+    def __len__(self) -> int:
+        return len(self.gauges)
+
+    def due(self, t_prev: float, t: float) -> np.ndarray:
+        """Mask of the gauges due at the end of the step (t_prev, t]: every step for a gauge with
+        no rate, else the step in which a multiple of 1/rate falls (at t = 0: all)."""
+        if t_prev < 0:
+            return np.ones(len(self.gauges), dtype=bool)
+        eps = 1e-9
+        rates = np.where(np.isinf(self._rates), 1.0, self._rates)
+        return np.isinf(self._rates) | (np.floor(t * rates + eps) > np.floor(t_prev * rates + eps))
+
+    def sample(self, t: float, state, p: np.ndarray, due: np.ndarray, contacts=None) -> None:
+        """Sample the gauges of mask `due` on the fluid state at time t; contacts = (keys, vec, dt)
+        the step's contact records, which the sensors read (None at t = 0, before any step:
+        the sensors read the interpolated pressure then)."""
+        lv = self._level[due[self._level]] if len(self._level) else self._level
+        pt = self._point[due[self._point]] if len(self._point) else self._point
+        x, v, m, rho = state.x, state.v, state.m, state.rho
+        if len(lv):
+            sel = np.searchsorted(self._level, lv)
+            sums = np.zeros((len(lv), 4))
+            _level_sums(x, v, m, rho, self._xy[sel], self._z_min[sel], self.h, _w2_constant(self.h), sums)
+            dry_depth = DRY_DEPTH_SPACINGS * self.spacing
+            for k, g in enumerate(lv):
+                s0, bed, f = sums[k, 0], self.bed[sel[k]], self.open_fraction[sel[k]]
+                if (s0 / f if f > 0 else 0.0) < dry_depth:
+                    self._rows.append((t, g, bed, 0.0, math.nan, 0.0, 0.0, 0.0, False))
+                else:
+                    # a uniform column from the bed to the level has its mean height halfway
+                    depth = max(2.0 * (sums[k, 3] / s0 - bed), 0.0)
+                    ux, uy = sums[k, 1] / s0, sums[k, 2] / s0
+                    self._rows.append((t, g, bed + depth, depth, math.nan, ux, uy, 0.0, True))
+        if len(pt):
+            sel = np.searchsorted(self._point, pt)
+            sums = np.zeros((len(pt), 18))
+            _point_sums(x, v, m, rho, p, self._xyz[sel], self._radius[sel], sums)
+            readings = {}  # point gauge -> (pressure, wet), for the sensors (once a step is taken)
+            sensors = np.array([k for k in sel if self.faces[k] is not None], dtype=np.int64)
+            if contacts is not None and len(sensors):
+                pressure, wet = self._sensor_pressures(sensors, *contacts)
+                readings = {int(k): (float(pressure[j]), bool(wet[j])) for j, k in enumerate(sensors)}
+            for k, g in enumerate(pt):
+                o = sums[k]
+                if int(sel[k]) in readings:
+                    pressure, wet = readings[int(sel[k])]
+                    u = o[14:17] / o[0] if o[0] >= DRY_KERNEL_SUM else np.zeros(3)
+                    self._rows.append(
+                        (t, g, math.nan, math.nan, float(pressure), u[0], u[1], u[2], bool(wet))
+                    )
+                    continue
+                if o[0] < DRY_KERNEL_SUM:
+                    self._rows.append((t, g, math.nan, math.nan, 0.0, 0.0, 0.0, 0.0, False))
+                    continue
+                u = o[14:17] / o[0]
+                self._rows.append((t, g, math.nan, math.nan, _mls_pressure(o), u[0], u[1], u[2], True))
+
+    def _sensor_pressures(self, sensors: np.ndarray, keys: np.ndarray, vec: np.ndarray, dt: float):
+        """The readings of the sensors (indices into the point gauges): the normal load of the
+        step's contact records on each one's face within its radius, over the disc's area
+        pi R^2 and the step (a transducer's diaphragm: the mean pressure over it); wet where
+        some record fell on the disc."""
+        sid = np.array([self.faces[k][0] for k in sensors], dtype=np.int64)
+        normal = np.array([self.faces[k][1] for k in sensors], dtype=np.float64).reshape(-1, 3)
+        out = np.zeros((len(sensors), 2))
+        _sensor_sums(keys, vec, self._xyz[sensors], self._radius[sensors], sid, normal, out)
+        return out[:, 0] / (np.pi * self._radius[sensors] ** 2 * dt), out[:, 1] > 0
+
+    def take(self) -> GaugeLog:
+        """The samples since the last take(), in time order then gauge order."""
+        rows, self._rows = self._rows, []
+        if not rows:
+            return GaugeLog.empty()
+        rows.sort(key=lambda r: (r[0], r[1]))
+        t, g, level, depth, pressure, ux, uy, uz, wet = (np.array(c) for c in zip(*rows, strict=True))
+        return GaugeLog(
+            t=t.astype(np.float64),
+            gauge=g.astype(np.int32),
+            level=level.astype(np.float64),
+            depth=depth.astype(np.float64),
+            pressure=pressure.astype(np.float64),
+            velocity=np.stack([ux, uy, uz], axis=1).astype(np.float64),
+            wet=wet.astype(bool),
+        )
+
+    def discard(self) -> None:
+        self._rows = []
