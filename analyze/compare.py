@@ -1,4 +1,5 @@
-"""tsim compare: two runs' per-surface impulse side by side, and their difference on a shared terrain."""
+"""tsim compare: two runs' per-surface impulse side by side, their difference on a shared terrain, and
+their hazard maps on one raster (analyze/hazard.py) with the difference."""
 
 import csv
 import json
@@ -14,7 +15,7 @@ from typing import TextIO
 import numpy as np
 
 from tsim.analyze.query import QueryError, connect_read_only, ensure_cache, surface_totals
-from tsim.analyze.summary import SurfaceTotals
+from tsim.analyze.summary import AnalysisError, SurfaceTotals
 from tsim.record.reader import RecordingError, RecordingWarning, RunReader, printable
 
 TERRAIN = "terrain"
@@ -255,11 +256,20 @@ def compare(
     err: TextIO | None = None,
     max_record_size: int | None = None,
     strict: bool = False,
+    hazard_cell: float | None = None,
 ) -> tuple[list[SurfaceComparison], dict]:
     """Compare two recordings; writes compare.json, compare.csv, heatmaps.png (both runs'
-    heatmaps side by side on one colour scale) and, for a shared terrain, difference.vtp and
-    difference.png into out_dir. Returns the rows and the compare.json content.
-    Raises QueryError / RecordingError for unreadable input."""
+    heatmaps side by side on one colour scale), for a shared terrain difference.vtp and
+    difference.png, and for a shared domain the hazard maps of both on one raster (cells of
+    `hazard_cell` m, default the coarser of the runs' LP cells) with B - A: hazard_compare.vti,
+    hazard_depth.png, hazard_momentum_flux.png, into out_dir. Returns the rows and the
+    compare.json content (its `hazard`: each run's areas and, per structure, the depth and
+    momentum flux at its seaward face; or why there are no hazard maps).
+    Raises QueryError / RecordingError for unreadable input, HazardError for a bad hazard_cell."""
+    from tsim.analyze.hazard import check_cell
+
+    if hazard_cell is not None:
+        hazard_cell = check_cell(hazard_cell)
     err = sys.stderr if err is None else err
     _READ_OPTIONS.clear()
     _READ_OPTIONS.update(max_record_size=max_record_size, strict=strict)
@@ -267,6 +277,7 @@ def compare(
     err_stream = err
     err = report
     path_a, path_b, out_dir = Path(path_a), Path(path_b), Path(out_dir)
+    raster = _hazard_raster(path_a, path_b, err, hazard_cell)  # a bad hazard_cell: before any file
     totals = []
     for p in (path_a, path_b):
         cache, warns = ensure_cache(p, log=err_stream, max_record_size=max_record_size, strict=strict)
@@ -278,8 +289,10 @@ def compare(
     out_dir.mkdir(parents=True, exist_ok=True)
     difference = _difference(path_a, path_b, out_dir, err)
     heatmaps = _heatmaps(path_a, path_b, out_dir, err)
+    hazard = _hazard(path_a, path_b, out_dir, err, raster)
     result = to_json(path_a, path_b, rows, difference)
     result["heatmaps"] = heatmaps
+    result["hazard"] = hazard
     (out_dir / "compare.json").write_text(json.dumps(result, indent=1, allow_nan=False) + "\n")
     with open(out_dir / "compare.csv", "w", newline="") as f:
         write_csv(rows, f)
@@ -363,6 +376,73 @@ def _heatmaps(path_a: Path, path_b: Path, out_dir: Path, err: TextIO) -> dict:
     return out
 
 
+def _hazard_raster(path_a: Path, path_b: Path, err, cell: float | None):
+    """The raster both runs' hazard maps are made on (analyze.hazard.compare_rasters), or why there
+    is none (a string: the domains differ, a recording without a readable domain). HazardError for
+    a `cell` the shared domain cannot take (the caller's option)."""
+    from tsim.analyze.hazard import HazardError, Raster, compare_rasters
+
+    with ExitStack() as stack:
+        runs = [stack.enter_context(_open_run(p, err)) for p in (path_a, path_b)]
+        try:
+            rasters = [Raster.for_metadata(r.metadata) for r in runs]
+        except HazardError as e:
+            return str(e)
+    why = rasters[0].same_domain(rasters[1])
+    if why is not None:
+        return f"the two runs' domains differ: {why}"
+    return compare_rasters(*rasters, cell)
+
+
+def _hazard(path_a: Path, path_b: Path, out_dir: Path, err: TextIO, raster) -> dict:
+    """Both runs' hazard maps on `raster` and B - A (hazard_compare.vti, hazard_depth.png,
+    hazard_momentum_flux.png); compare.json's `hazard`, or why there is none (`raster` is the
+    reason, a run has no frame or no readable fluid parameters)."""
+    from tsim.analyze.hazard import HazardAccumulator, HazardComparison, write_comparison
+    from tsim.analyze.summary import iter_frames
+
+    if isinstance(raster, str):
+        return {"written": False, "reason": raster}
+    maps = []
+    try:
+        for p in (path_a, path_b):
+            with _open_run(p, err) as run:
+                acc = HazardAccumulator.for_reader(run, raster=raster)
+                for f in iter_frames(run):
+                    acc.add(f)
+                maps.append(acc.result())
+    except AnalysisError as e:  # HazardError included
+        return {"written": False, "reason": str(e)}
+    cmp = HazardComparison(maps[0], maps[1], maps[0].structures(), maps[1].structures())
+    files = write_comparison(cmp, out_dir, labels=(path_a.name, path_b.name))
+    return {**cmp.summary(), **{k: str(p) for k, p in files.items()}}
+
+
+def _format_hazard(h: dict) -> list[str]:
+    """compare's text lines for the hazard maps."""
+    if not h["written"]:
+        return [f"no hazard maps compared: {printable(h['reason'])}"]
+    a = h["area"]["inundated"]
+    lines = [
+        f"hazard maps on {h['shape'][0]} x {h['shape'][1]} cells of {h['cell']:.4g} m: inundated area "
+        f"(dry at the first frame) A {a['a']:.4g} m^2, B {a['b']:.4g} m^2 (B - A {a['change']:+.4g}); "
+        f"max depth A {h['max_depth']['a']:.4g} m, B {h['max_depth']['b']:.4g} m; max h u^2 "
+        f"A {h['max_momentum_flux']['a']:.4g}, B {h['max_momentum_flux']['b']:.4g} m^3/s^2"
+    ]
+    if h["structures"]:
+        lines.append("at each structure's seaward face (A, B, B - A): max depth (m), max h u^2 (m^3/s^2):")
+    for name, s in h["structures"].items():
+        d, f = s["max_depth"], s["max_momentum_flux"]
+        face = s["seaward_face"]
+        lines.append(
+            f"  {printable(name):<16} face {face['a'] or '-'}/{face['b'] or '-'}  "
+            f"h {_num(d['a'])} {_num(d['b'])} {_num(d['change'], '+.4g')}  "
+            f"h u^2 {_num(f['a'])} {_num(f['b'])} {_num(f['change'], '+.4g')}"
+            + (f" ({f['change_percent']:+.1f}%)" if f["change_percent"] is not None else "")
+        )
+    return lines
+
+
 def run_cli(
     path_a: str,
     path_b: str,
@@ -372,14 +452,14 @@ def run_cli(
     err: TextIO | None = None,
     **read,
 ) -> int:
-    """`tsim compare`: 0, or 2 with the problem on `err`. `read`: compare()'s options for reading
-    the recordings (max_record_size, strict)."""
+    """`tsim compare`: 0, or 2 with the problem on `err`. `read`: compare()'s options (for reading
+    the recordings: max_record_size, strict; hazard_cell)."""
     out = sys.stdout if out is None else out
     err = sys.stderr if err is None else err
     target = Path(out_dir) if out_dir else Path(".")
     try:
         rows, result = compare(path_a, path_b, target, err=err, **read)
-    except (QueryError, RecordingError, ValueError) as e:
+    except (QueryError, RecordingError, AnalysisError, ValueError) as e:
         print(f"tsim: error: compare: {printable(e)}", file=err)
         return 2
     except OSError as e:
@@ -403,5 +483,10 @@ def run_cli(
         files += [Path(h[k]) for k in ("png", "structures_png") if k in h]
     else:
         print(f"no side-by-side heatmaps: {h['reason']}", file=out)
+    hz = result["hazard"]
+    for line in _format_hazard(hz):
+        print(line, file=out)
+    if hz["written"]:
+        files += [Path(hz[k]) for k in ("vti", "depth_png", "momentum_flux_png")]
     print("wrote " + ", ".join(str(f) for f in files), file=out)
     return 0

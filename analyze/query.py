@@ -1,4 +1,5 @@
-"""tsim query: read-only DuckDB SQL over a recording's contacts, frames and surfaces, via a cache file."""
+"""tsim query: read-only DuckDB SQL over a recording's contacts, rigid contacts, force history, gauges,
+frames and surfaces, via a cache file."""
 
 import contextlib
 import csv
@@ -23,20 +24,45 @@ from pathlib import Path
 from typing import Any, TextIO
 
 import duckdb
+import numpy as np
 
 from tsim import __version__
 from tsim.analyze.contacts_table import CONTACTS_SCHEMA, ContactRows
+from tsim.analyze.loads import (
+    FORCES_SCHEMA,
+    GAUGES_SCHEMA,
+    RIGID_CONTACTS_SCHEMA,
+    TableRows,
+    force_columns,
+    gauge_columns,
+    rigid_columns,
+    rigid_contact_log,
+    surface_lookups,
+)
 from tsim.analyze.summary import SurfaceImpulse, SurfaceTotals, frame_interval
-from tsim.record.packing import STATS_FIELDS
+from tsim.record import topics as T
+from tsim.record.packing import STATS_FIELDS, to_ns
 from tsim.record.reader import RecordingError, RecordingWarning, RunReader, printable
+from tsim.sim.state import ContactLog, RigidContactLog, SurfaceKind
 
-CACHE_VERSION = 3  # bump when the tables' layout changes: older caches are rebuilt
+# bump when the tables' layout changes: older caches are rebuilt (4: gauges, forces, rigid_contacts)
+CACHE_VERSION = 4
 CACHE_SUFFIX = ".duckdb"
 BATCH_ROWS = 1 << 20  # contacts appended to DuckDB per batch while building
 
 # the frames table: /stats's fields (tsim.record.packing.STATS_FIELDS), the frame index first
 FRAMES_SCHEMA = tuple((f.name, f.sql_type) for f in sorted(STATS_FIELDS, key=lambda f: f.name != "frame"))
 SURFACES_SCHEMA = (("id", "INTEGER"), ("name", "VARCHAR"), ("kind", "VARCHAR"))
+# every table of a run's cache, in the order built (a sweep's cache has each with a `run` column);
+# gauges, forces, rigid_contacts: analyze/loads.py
+RUN_TABLES = (
+    ("contacts", CONTACTS_SCHEMA),
+    ("frames", FRAMES_SCHEMA),
+    ("surfaces", SURFACES_SCHEMA),
+    ("rigid_contacts", RIGID_CONTACTS_SCHEMA),
+    ("forces", FORCES_SCHEMA),
+    ("gauges", GAUGES_SCHEMA),
+)
 # not in the main schema: key/value, what the cache was built from; and every surface's
 # analyze.summary.SurfaceTotals over the run (for tsim compare), one row each in surface order
 _INFO = "tsim_cache.info"
@@ -234,21 +260,81 @@ def cache_candidates(mcap: Path, cache_dir: Path | None = None) -> list[Path]:
     return [mcap.with_suffix(CACHE_SUFFIX), default_cache_dir() / elsewhere]
 
 
+def _contact_frames(run: RunReader) -> Iterator[tuple[dict, ContactLog, RigidContactLog]]:
+    """(stats, contacts, rigid contacts) of every complete frame in time order, reading only the
+    /contacts, /rigid_contacts and /stats messages (RunReader.contact_frames and the bodies'
+    contacts)."""
+    complete = {to_ns(t) for t in run.frame_times}  # the complete frames
+    contacts: list[ContactLog] = []
+    rigid: list[RigidContactLog] = []
+    t_pending = None
+    for schema, channel, msg in run.iter_messages([T.CONTACTS, T.RIGID_CONTACTS, T.STATS]):
+        if msg.log_time != t_pending:
+            contacts, rigid, t_pending = [], [], msg.log_time  # a time without /stats: incomplete
+        if msg.log_time not in complete:
+            continue
+        content = run.decode(schema, channel, msg)
+        if channel.topic == T.CONTACTS:
+            contacts.append(run.contact_log(content, msg.log_time))
+        elif channel.topic == T.RIGID_CONTACTS:
+            rigid.append(rigid_contact_log(run, content, msg.log_time))
+        else:
+            stats = run.stats_of(content, msg.log_time)
+            yield stats, _joined(contacts, ContactLog), _joined(rigid, RigidContactLog)
+            contacts, rigid = [], []
+
+
+def _joined(logs: list, cls: type) -> Any:
+    """A frame's logs of one kind (ContactLog, RigidContactLog) as one."""
+    if len(logs) == 1:
+        return logs[0]
+    if not logs:
+        return cls.empty()
+    return cls(*(np.concatenate([getattr(c, f.name) for c in logs]) for f in dataclasses.fields(cls)))
+
+
 def _fill(con: duckdb.DuckDBPyConnection, run: RunReader) -> tuple[int, int]:
-    """Every complete frame's /contacts and /stats into the tables, and the surfaces' totals;
-    (contacts, frames)."""
+    """Every complete frame's /contacts, /rigid_contacts, /stats, /forces and gauge samples into
+    the tables, and the surfaces' totals; (contacts, frames)."""
     surfaces = run.surfaces
     con.executemany(
         "INSERT INTO surfaces VALUES (?, ?, ?)", [(s.id, s.name, s.kind.name.lower()) for s in surfaces]
     )
     rows = ContactRows(con, {s.id: s.name for s in surfaces}, batch_rows=BATCH_ROWS)
+    names, _ = surface_lookups(surfaces)
+    kinds = [k.name.lower() for k in SurfaceKind]
+    rigid_rows = TableRows(
+        con, "rigid_contacts", RIGID_CONTACTS_SCHEMA, {"body": names, "other": names}, batch_rows=BATCH_ROWS
+    )
     totals = SurfaceImpulse(surfaces, frame_interval(run))
     stats_rows: list[tuple] = []
-    for stats, contacts in run.contact_frames():
+    for stats, contacts, rigid in _contact_frames(run):
+        frame = int(stats["frame"])
         stats_rows.append(tuple(stats[k] for k, _ in FRAMES_SCHEMA))
-        rows.add(int(stats["frame"]), contacts)
+        rows.add(frame, contacts)
+        rigid_rows.add(rigid_columns(frame, rigid))
         totals.add(stats["t"], contacts)
     rows.flush()
+    rigid_rows.flush()
+    # the samples between frames: a second pass, over their topics alone
+    gauge_meta = list(run.metadata.get("gauges") or []) if run.gauge_names else []
+    gauge_kinds = [g["kind"] for g in gauge_meta]
+    lookups = {"surface": names, "kind": kinds}
+    force_rows = TableRows(con, "forces", FORCES_SCHEMA, lookups, batch_rows=BATCH_ROWS)
+    gauge_rows = TableRows(
+        con,
+        "gauges",
+        GAUGES_SCHEMA,
+        {"gauge": list(run.gauge_names), "kind": ["level", "point"]},
+        batch_rows=BATCH_ROWS,
+    )
+    for frame, _, gauges, forces in run.sample_frames():
+        if forces.n:
+            force_rows.add(force_columns(frame, forces, surfaces))
+        if gauges.n:
+            gauge_rows.add(gauge_columns(frame, gauges, gauge_kinds))
+    force_rows.flush()
+    gauge_rows.flush()
     if stats_rows:
         con.executemany(f"INSERT INTO frames VALUES ({', '.join('?' * len(FRAMES_SCHEMA))})", stats_rows)
     con.executemany(
@@ -281,12 +367,7 @@ def build_cache(
             run = RunReader(mcap, max_record_size=max_record_size, strict=strict)
         with run, duckdb.connect(str(tmp), config={"python_enable_replacements": False}) as con:
             con.execute("CREATE SCHEMA tsim_cache")
-            for table, schema in (
-                ("contacts", CONTACTS_SCHEMA),
-                ("frames", FRAMES_SCHEMA),
-                ("surfaces", SURFACES_SCHEMA),
-                (TOTALS, TOTALS_SCHEMA),
-            ):
+            for table, schema in (*RUN_TABLES, (TOTALS, TOTALS_SCHEMA)):
                 con.execute(f"CREATE TABLE {table} ({', '.join(f'{n} {t}' for n, t in schema)})")
             key = _source_key(run)
             contacts, frames = _fill(con, run)
@@ -381,8 +462,8 @@ def ensure_cache(
 def ensure_sweep_cache(
     folder: str | Path, *, cache_dir: Path | None = None, rebuild: bool = False, **options
 ) -> tuple[Path, list[str]]:
-    """The cache of a `tsim sweep` folder: its runs' contacts, frames and surfaces in one table
-    each with a `run` column (the case's name), and the sweep's own table as `sweep`. Built from
+    """The cache of a `tsim sweep` folder: its runs' tables (RUN_TABLES) in one table each with a
+    `run` column (the case's name), and the sweep's own table as `sweep`. Built from
     each run's own cache (ensure_cache), trusted as they are: by the digests of all of them and
     of sweep.parquet, under this user's key. `options`: ensure_cache's (log, max_record_size,
     strict). Raises QueryError."""
@@ -439,11 +520,7 @@ def ensure_sweep_cache(
             for i, (_, path) in enumerate(parts):
                 quoted = str(path).replace("'", "''")
                 con.execute(f"ATTACH '{quoted}' AS run{i} (READ_ONLY)")
-            for name, schema in (
-                ("contacts", CONTACTS_SCHEMA),
-                ("frames", FRAMES_SCHEMA),
-                ("surfaces", SURFACES_SCHEMA),
-            ):
+            for name, schema in RUN_TABLES:
                 cols = ", ".join(f"{n} {ty}" for n, ty in schema)
                 con.execute(f"CREATE TABLE {name} (run VARCHAR, {cols})")
                 for i, (r, _) in enumerate(parts):

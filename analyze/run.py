@@ -1,16 +1,19 @@
-"""`tsim analyze`: one streaming pass over a recording writes VTK, heatmap, histogram, summary, parquet."""
+"""`tsim analyze`: one streaming pass over a recording writes VTK, heatmap, histogram, hazard maps,
+summary, parquet."""
 
 import json
 import os
 import re
 import sys
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from tsim.analyze import vtk_export
 from tsim.analyze.contacts_table import COLUMNS, ContactRows, create_table
 from tsim.analyze.figure import FramePicker, render_overview
+from tsim.analyze.hazard import HazardAccumulator, HazardMaps, write_hazard
 from tsim.analyze.heatmap import (
     HeatmapAccumulator,
     HeatmapData,
@@ -19,6 +22,7 @@ from tsim.analyze.heatmap import (
     render_heatmap,
 )
 from tsim.analyze.histogram import ImpulseHistogram
+from tsim.analyze.loads import ForcePeaks, LoadTables
 from tsim.analyze.summary import (
     AnalysisError,
     SummaryAccumulator,
@@ -48,10 +52,13 @@ class AnalysisResult:
     summary: dict  # summary.json's content
     heatmap: dict[str, HeatmapData]  # per surface name
     files: dict[str, Path]  # "summary", "parquet", "histogram_csv", "histogram_png", "heatmap_vtp",
-    #                         "heatmap_png" (absent when not rendered), "<series>_pvd"
+    #                         "heatmap_png" (absent when not rendered), "<series>_pvd", "hazard_vti",
+    #                         "hazard_csv", "hazard_structures_csv", "hazard_<map>_png", "forces_csv",
+    #                         "gauges_csv", "forces_<surface>_png", "gauges_level_png", "gauges_pressure_png"
     frames: int  # frames analysed
     warnings: list[str] = field(default_factory=list)  # the reader's, then the analysis's own
     seconds: dict[str, float] = field(default_factory=dict)  # wall time per stage
+    hazard: HazardMaps | None = None  # the hazard maps (analyze/hazard.py)
 
 
 class ContactTable:
@@ -163,17 +170,26 @@ def analyze(
     figure_frame: int | None = None,
     max_record_size: int | None = None,
     strict: bool = False,
+    hazard_cell: float | None = None,
+    peak_forces: Mapping[str, float] | None = None,
 ) -> AnalysisResult:
     """Analyse the recording `path` in one pass, one frame in memory at a time, into `out_dir`
     (default runs/<run name>/): vtk/ (per frame particles, contacts, colour field, free surface;
     a .pvd per series; heatmap.vtp), heatmap.png (unless render=False), histogram.csv/.png,
-    summary.json, contacts.parquet and overview.png (unless render=False: the paper's Fig. 2, of
-    frame number `figure_frame`, default the frame with the largest impulse on the solids).
-    `frames` selects frame positions (a slice; None: all).
+    the hazard maps (hazard.vti, hazard.csv, hazard_structures.csv, hazard_<map>.png: see
+    analyze/hazard.py; cells of `hazard_cell` m, default the run's LP cell), the force history
+    and the gauges (forces.csv, gauges.csv, forces/<surface>.png per structure and body,
+    gauges/level.png, gauges/pressure.png: see analyze/loads.py), summary.json,
+    contacts.parquet and overview.png (unless render=False: the paper's Fig. 2, of frame number
+    `figure_frame`, default the frame with the largest impulse on the solids). `frames` selects
+    frame positions (a slice; None: all). `peak_forces` (structure name -> N): each structure's
+    simulated peak force, written beside its FEMA drag estimate (None: the force history's peak
+    horizontal force of the water alone; left empty for a recording without one).
 
-    Raises RecordingError (not a tsim recording) and AnalysisError (no frame to analyse). The
-    reader's RecordingWarnings (a truncated file) are left to the caller's warning filters and
-    are in the result's `warnings` and in summary.json."""
+    Raises RecordingError (not a tsim recording) and AnalysisError (no frame to analyse; a bad
+    hazard_cell, HazardError, before any file is written). The reader's RecordingWarnings (a
+    truncated file) are left to the caller's warning filters and are in the result's `warnings`
+    and in summary.json."""
     t_start = time.perf_counter()
     seconds: dict[str, float] = {}
     reader = RunReader(path, max_record_size=max_record_size, strict=strict)
@@ -185,6 +201,11 @@ def analyze(
         surfaces = reader.surfaces
         names = {s.id: s.name for s in surfaces}
         meshes = reader.meshes()
+        t0 = time.perf_counter()
+        hazard = HazardAccumulator.for_reader(reader, meshes, cell=hazard_cell)  # HazardError: no file yet
+        peaks = ForcePeaks.for_reader(reader)  # RecordingError (bad metadata): no file yet
+        gauges = list(reader.metadata.get("gauges") or []) if reader.gauge_names else []  # checked
+        seconds["hazard_bed"] = time.perf_counter() - t0
         frame_iter = iter_frames(reader, frames)
         t0 = time.perf_counter()
         try:
@@ -196,7 +217,8 @@ def analyze(
 
         heat = HeatmapAccumulator.for_reader(reader, meshes)
         hist = ImpulseHistogram([s.name for s in surfaces], [s.id for s in surfaces])
-        summ = SummaryAccumulator(surfaces, frame_interval(reader))
+        summ = SummaryAccumulator(surfaces, frame_interval(reader), peaks)
+        loads = LoadTables(out, surfaces, gauges, peaks.rate)
         table = ContactTable(out / "contacts.parquet", names)
         picker = FramePicker(surfaces, figure_frame)
         pvd: dict[str, list[tuple[float, str]]] = {s: [] for s in SERIES}
@@ -232,7 +254,9 @@ def analyze(
                 heat.add(frame.contacts)
                 hist.add(frame.contacts)
                 summ.add(frame)
+                hazard.add(frame)
                 table.add(frame.index, frame.contacts)
+                loads.add(frame.index, frame.forces, frame.gauges)
                 picker.add(frame, files["surface"])
                 last_bodies = frame.bodies
                 t5 = time.perf_counter()
@@ -248,6 +272,7 @@ def analyze(
             stage["parquet"] = time.perf_counter() - t0
         finally:
             table.close()
+            loads.close()
             if bar is not None:
                 bar.close()
             try:
@@ -258,10 +283,13 @@ def analyze(
 
         t0 = time.perf_counter()
         files_out: dict[str, Path] = {"parquet": parquet}
+        files_out.update(loads.finish(title=label))  # forces.csv, gauges.csv, forces/*.png, gauges/*.png
+        seconds["loads"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
         for s in SERIES:
             files_out[f"{s}_pvd"] = vtk_export.write_pvd(vtk_dir / f"{s}.pvd", pvd[s])
         heatmap = heat.result()
-        warnings = list(reader.warnings)
+        warnings = list(reader.warnings) + peaks.warnings()
         for surf, n in heat.unplaced.items():
             warnings.append(f"{n} impulse records on {surf} give a face its mesh lacks: not in the heatmap")
         hmesh, skipped = heatmap_mesh(meshes, heatmap, surfaces=surfaces, poses=body_poses(last_bodies))
@@ -305,7 +333,18 @@ def analyze(
             except Exception as e:  # noqa: BLE001 - as above
                 warnings.append(f"overview.png not rendered: {type(e).__name__}: {e}")
             seconds["render"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        maps = hazard.result()
+        if peak_forces is None:  # the force history's: the water's peak horizontal force
+            peak_forces = peaks.horizontal_fluid_peaks()
+        hazard_files = write_hazard(maps, out, title=label, peak_forces=peak_forces)
+        files_out.update(hazard_files)
+        seconds["hazard"] = time.perf_counter() - t0
         summary = summ.result(reader, frames, warnings)
+        summary["hazard"] = {
+            **maps.summary(peak_forces),
+            "files": {k: p.name for k, p in hazard_files.items()},
+        }
         files_out["summary"] = out / "summary.json"
         files_out["summary"].write_text(json.dumps(summary, indent=2) + "\n")
     seconds["total"] = time.perf_counter() - t_start
@@ -317,4 +356,5 @@ def analyze(
         frames=summ.frames,
         warnings=warnings,
         seconds=seconds,
+        hazard=maps,
     )

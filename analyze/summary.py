@@ -1,4 +1,5 @@
-"""summary.json: per-surface impulse totals, peak force, first contact; the run's frames and losses."""
+"""summary.json: per-surface impulse totals, peak forces (the frame-mean one of the impulse log, and
+those of the force history at impact resolution), first contact; the run's frames and losses."""
 
 import math
 from collections.abc import Iterator
@@ -6,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from tsim.analyze.loads import ForcePeaks
 from tsim.record.packing import to_ns, to_seconds
 from tsim.record.reader import RunReader, Surface
 from tsim.sim.state import ContactLog, Frame
@@ -156,17 +158,22 @@ class SurfaceImpulse:
 
 
 class SummaryAccumulator:
-    """Streams frames into summary.json (O(surfaces) memory)."""
+    """Streams frames into summary.json (O(surfaces) memory). `peaks`: the force history's
+    (ForcePeaks.for_reader; None: a run without one, summary.json says so)."""
 
-    def __init__(self, surfaces: tuple[Surface, ...], frame_interval: float) -> None:
+    def __init__(
+        self, surfaces: tuple[Surface, ...], frame_interval: float, peaks: ForcePeaks | None = None
+    ) -> None:
         self.surface_impulse = SurfaceImpulse(surfaces, frame_interval)
         self.frame_interval = self.surface_impulse.frame_interval
+        self.peaks = peaks if peaks is not None else ForcePeaks(surfaces, None, recorded=False)
         self.frames = 0
         self.first: Frame | None = None
         self.last: Frame | None = None
 
     def add(self, frame: Frame) -> None:
         self.surface_impulse.add(frame.time, frame.contacts)
+        self.peaks.add(frame)
         self.frames += 1
         if self.first is None:
             self.first = _light(frame)
@@ -179,6 +186,9 @@ class SummaryAccumulator:
         md = reader.metadata
         times = reader.frame_times
         first, last = self.first, self.last
+        surfaces = self.surface_impulse.surfaces_dict()
+        for s in self.surface_impulse.surfaces:
+            surfaces[s.name]["force_history"] = self.peaks.surface_dict(s)
         return {
             "name": md["scene"]["run"]["name"],
             "file": str(reader.path),
@@ -198,7 +208,8 @@ class SummaryAccumulator:
                 "start_time": first.time if first else None,
                 "end_time": last.time if last else None,
             },
-            "surfaces": self.surface_impulse.surfaces_dict(),
+            "force_history": self.peaks.run_dict(),
+            "surfaces": surfaces,
             "warnings": list(reader.warnings if warnings is None else warnings),
         }
 
@@ -207,7 +218,8 @@ def _light(frame: Frame) -> Frame:
     """A frame without its arrays: only index, time and stats are kept between frames."""
     from dataclasses import replace
 
-    return replace(frame, fluid=None, contacts=None, rigid_contacts=None, colour=None, bodies=None)
+    gone = ("fluid", "contacts", "rigid_contacts", "colour", "bodies", "gauges", "forces")
+    return replace(frame, **dict.fromkeys(gone))
 
 
 def _num(x: float) -> float | None:
@@ -221,7 +233,7 @@ def frame_interval(reader: RunReader) -> float:
 
 def summarize(reader: RunReader, frames: slice | None = None) -> dict:
     """summary.json's content for the selected frames (streams them; one frame in memory)."""
-    acc = SummaryAccumulator(reader.surfaces, frame_interval(reader))
+    acc = SummaryAccumulator(reader.surfaces, frame_interval(reader), ForcePeaks.for_reader(reader))
     for f in iter_frames(reader, frames):
         acc.add(f)
-    return acc.result(reader, frames)
+    return acc.result(reader, frames, [*reader.warnings, *acc.peaks.warnings()])

@@ -5,6 +5,7 @@ on a busy 2-core machine several threads wait on each other far longer than they
 analysed once; the raw MCAP messages are decoded here with mcap's own reader, not RunReader.
 """
 
+import csv
 import json
 import math
 import warnings
@@ -35,7 +36,12 @@ from tsim.sim.state import ColourField, SurfaceKind
 
 FRAMES = 8
 # the water thrown at 1.5 m/s, so that the crate and the wall are both hit within the 8 frames
-TABLES = crate_run("ana", wall_x=(0.45, 0.5), velocity=(1.5, 0, 0))
+# (the crate strikes the wall from frame 4: debris impact); a level gauge in the tank and a
+# pressure sensor on the wall's seaward face
+TABLES = {
+    **crate_run("ana", wall_x=(0.45, 0.5), velocity=(1.5, 0, 0)),
+    "gauge": [{"name": "G1", "at": [0.2, 0.1]}, {"name": "P1", "at": [0.45, 0.1, 0.05]}],
+}
 _TYPES = {5: "<u4", 6: "<i4", 7: "<f4", 8: "<f8"}
 
 
@@ -435,6 +441,141 @@ def test_parquet_holds_the_whole_log(mcap, analysed) -> None:
     frames = [r[0] for r in con.execute(f"SELECT frame FROM '{path}'").fetchall()]
     assert frames == sorted(frames)  # in log order
     assert not list(analysed.out_dir.glob("*.duckdb*"))  # the temporary database is gone
+
+
+# ---------------------------------------------------------------------- force history, gauges
+def _csv_rows(path: Path) -> list[dict[str, str]]:
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def _floats(rows: list[dict[str, str]], *keys: str) -> np.ndarray:
+    """The columns as floats, an empty cell as NaN."""
+    return np.array([[float(r[k]) if r[k] != "" else math.nan for k in keys] for r in rows]).reshape(
+        -1, len(keys)
+    )
+
+
+def _rigid_totals(mcap: Path) -> dict[str, np.ndarray]:
+    """Per surface name, the impulse the rigid-contact log puts on it: +J on body a, -J on b."""
+    with RunReader(mcap) as r:
+        names = {s.id: s.name for s in r.surfaces}
+        out = {n: np.zeros(3) for n in names.values()}
+        for f in r.frames():
+            rc = f.rigid_contacts
+            for a, b, j in zip(rc.body_a, rc.body_b, rc.impulse, strict=True):
+                out[names[int(a)]] += j
+                out[names[int(b)]] -= j
+    return out
+
+
+def test_forces_csv_integrates_to_the_impulse_logs(mcap, analysed) -> None:
+    rows = _csv_rows(analysed.files["forces_csv"])
+    assert list(rows[0]) == [
+        "t", "duration", "surface", "kind", "fx", "fy", "fz", "f", "mx", "my", "mz",
+        "contact_fx", "contact_fy", "contact_fz", "contact_f",
+    ]  # fmt: skip
+    ids = _surfaces(mcap)
+    raw = _raw(mcap)
+    rigid = _rigid_totals(mcap)
+    with RunReader(mcap) as r:
+        samples = sum(f.forces.n for f in r.frames())
+    assert len(rows) == samples * len(ids) and samples > FRAMES  # every step, every surface
+    assert {(r["surface"], r["kind"]) for r in rows} == {
+        ("walls", "walls"),
+        ("wall", "structure"),
+        ("crate", "body"),
+    }
+    for name, sid in ids.items():
+        mine = [r for r in rows if r["surface"] == name]
+        d = _floats(mine, "duration")
+        f = _floats(mine, "fx", "fy", "fz")
+        c = _floats(mine, "contact_fx", "contact_fy", "contact_fz")
+        logged = sum(
+            np.array([cc["jx"][m].sum(), cc["jy"][m].sum(), cc["jz"][m].sum()])
+            for _, _, cc in raw
+            for m in [cc["surface"] == sid]
+        )
+        # sum F dt is the impulse log's total to round-off: each sample is an impulse over its
+        # duration (float64, written in full by repr), multiplied back here; 1e-9 of the sum of
+        # |F| dt is many orders above the round-off of a few hundred samples and below any
+        # lost step (one step's impulse is ~1e-2 of the total)
+        scale = (np.linalg.norm(f, axis=1) * d[:, 0]).sum()
+        assert scale > 0, name
+        np.testing.assert_allclose((f * d).sum(axis=0), logged, rtol=0, atol=1e-9 * scale)
+        # and the contact force integrates to the rigid-contact log (the same round-off)
+        cscale = (np.linalg.norm(c, axis=1) * d[:, 0]).sum()
+        np.testing.assert_allclose((c * d).sum(axis=0), rigid[name], rtol=0, atol=1e-9 * cscale + 1e-15)
+        assert np.allclose(_floats(mine, "f")[:, 0], np.linalg.norm(f, axis=1), rtol=1e-12)
+    # the crate strikes the wall: the wall takes a contact force towards +x, the crate its opposite
+    wall = _floats([r for r in rows if r["surface"] == "wall"], "contact_fx")[:, 0]
+    assert wall.max() > 10.0 and rigid["wall"][0] > 0 > rigid["crate"][0]
+    check = analysed.summary["force_history"]["impulse_check"]
+    assert check["ok"] and check["max_fluid_error"] < 1e-12 and check["max_contact_error"] < 1e-12
+
+
+def test_summary_peak_is_the_force_history_max_and_above_the_frame_mean(mcap, analysed) -> None:
+    rows = _csv_rows(analysed.files["forces_csv"])
+    summary = analysed.summary
+    hist = summary["force_history"]
+    assert hist["recorded"] and hist["rate"] is None and hist["resolution"] == "every step"
+    assert "every step" in hist["note"]
+    for name, s in summary["surfaces"].items():
+        mine = [r for r in rows if r["surface"] == name]
+        t = _floats(mine, "t")[:, 0]
+        f = _floats(mine, "fx", "fy", "fz")
+        c = _floats(mine, "contact_fx", "contact_fy", "contact_fz")
+        h = s["force_history"]
+        for key, v in (
+            ("peak_force", np.linalg.norm(f + c, axis=1)),
+            ("peak_fluid_force", np.linalg.norm(f, axis=1)),
+            ("peak_contact_force", np.linalg.norm(c, axis=1)),
+            ("peak_horizontal_force", np.linalg.norm((f + c)[:, :2], axis=1)),
+            ("peak_horizontal_fluid_force", np.linalg.norm(f[:, :2], axis=1)),
+        ):
+            k = int(np.argmax(v))
+            # the same float64 arithmetic on the same numbers (the CSV's repr reads back to the bit)
+            assert h[key] == pytest.approx(v[k], rel=1e-12), (name, key)
+            assert h[f"{key}_time"] == pytest.approx(t[k], abs=1e-12), (name, key)
+        # a frame's mean force is the duration-weighted mean of its samples: never above their
+        # peak (1e-12: the two sums' round-off)
+        assert h["peak_fluid_force"] >= s["peak_force"] * (1 - 1e-12) > 0, name
+    wall = summary["surfaces"]["wall"]["force_history"]
+    # the crate's impact: the wall's peak with the contact force is well above the water's alone
+    assert wall["peak_contact_force"] > 10.0
+    assert wall["peak_force"] > wall["peak_fluid_force"] * 1.05
+    assert wall["peak_force"] > summary["surfaces"]["wall"]["peak_force"] * 1.5  # the frame mean smooths it
+    # beside the FEMA drag estimate of the hazard maps: the water's own peak horizontal force
+    fema = summary["hazard"]["structures"]["wall"]
+    assert fema["simulated_peak_force"] == wall["peak_horizontal_fluid_force"] > 0
+
+
+def test_gauges_csv_and_the_plots(mcap, analysed) -> None:
+    rows = _csv_rows(analysed.files["gauges_csv"])
+    assert list(rows[0]) == [
+        "t", "gauge", "kind", "level", "depth", "pressure", "ux", "uy", "uz", "speed", "momentum_flux", "wet",
+    ]  # fmt: skip
+    with RunReader(mcap) as r:
+        logs = [f.gauges for f in r.frames()]
+    assert len(rows) == sum(g.n for g in logs) > 2 * FRAMES
+    level = [r for r in rows if r["gauge"] == "G1"]
+    point = [r for r in rows if r["gauge"] == "P1"]
+    assert {r["kind"] for r in level} == {"level"} and {r["kind"] for r in point} == {"point"}
+    assert len(level) == len(point) == len(rows) // 2
+    lv = _floats(level, "level", "depth", "pressure", "ux", "uy", "uz", "speed", "momentum_flux")
+    assert np.all(np.isfinite(lv[:, [0, 1, 3, 4, 5, 6, 7]])) and np.all(np.isnan(lv[:, 2]))
+    np.testing.assert_allclose(lv[:, 6], np.linalg.norm(lv[:, 3:6], axis=1), rtol=1e-12)
+    np.testing.assert_allclose(lv[:, 7], lv[:, 1] * lv[:, 6] ** 2, rtol=1e-12)  # h u^2
+    pv_ = _floats(point, "level", "depth", "pressure", "momentum_flux")
+    assert np.all(np.isnan(pv_[:, [0, 1, 3]])) and np.nanmax(pv_[:, 2]) > 100.0  # the wall is struck
+    assert {r["wet"] for r in rows} <= {"true", "false"}
+    want = np.concatenate([g.level for g in logs])
+    got = np.array([float(r["level"]) if r["level"] else math.nan for r in rows])
+    np.testing.assert_array_equal(got, want)  # to the bit, NaN where the gauge does not read it
+    for key in ("forces_wall_png", "forces_crate_png", "gauges_level_png", "gauges_pressure_png"):
+        assert analysed.files[key].stat().st_size > 10_000, key
+    assert analysed.files["forces_wall_png"] == analysed.out_dir / "forces" / "wall.png"
+    assert "forces_walls_png" not in analysed.files  # plots: structures and bodies
 
 
 # ---------------------------------------------------------------------- frames, errors

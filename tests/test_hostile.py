@@ -166,7 +166,7 @@ def _bomb(base: Path, path: Path, *, finished: bool, declared: int | None = None
     )
 
     def lie(i, ch):
-        if declared is not None and ch["start"] == t:
+        if declared is not None and ch["end"] == t:  # the frame's chunk ends at its time
             ch["uncompressed_size"] = declared
 
     return forge.save(rec, path, finished=finished, chunk_hook=lie)

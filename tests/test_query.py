@@ -14,10 +14,11 @@ import numba
 import numpy as np
 import pytest
 import trimesh
-from scenes import box_table, scene_tables
+from scenes import box_table, crate_run, scene_tables
 
 from tsim.analyze import compare as C
 from tsim.analyze import query as Q
+from tsim.analyze.loads import FORCES_SCHEMA, GAUGES_SCHEMA
 from tsim.cli import main
 from tsim.record.reader import RunReader
 from tsim.record.recorder import record
@@ -502,3 +503,159 @@ def test_compare_a_run_with_itself_and_meshes_that_differ(runs, tmp_path) -> Non
 def test_compare_bad_input_is_exit_2(runs, tmp_path, capsys) -> None:
     assert main(["compare", str(runs["a"]), str(tmp_path / "missing.mcap"), "-o", str(tmp_path)]) == 2
     assert "tsim: error: compare:" in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------------------- bodies, forces, gauges
+# A floating crate thrown with the water at a low wall (tests/scenes.py crate_run): the crate
+# strikes the wall from frame 4 of 8 (debris impact); a level gauge in the tank and a pressure
+# sensor on the wall's seaward face. About 1 s.
+CRATE_FRAMES = 8
+
+
+@pytest.fixture(scope="module")
+def crate(tmp_path_factory) -> Path:
+    n = numba.get_num_threads()
+    tables = {
+        **crate_run("crate", wall_x=(0.45, 0.5), velocity=(1.5, 0, 0)),
+        "gauge": [{"name": "G1", "at": [0.2, 0.1]}, {"name": "P1", "at": [0.45, 0.1, 0.05]}],
+    }
+    try:
+        r = record(
+            parse_scene(tables),
+            out=tmp_path_factory.mktemp("crate") / "crate.mcap",
+            rerun="off",
+            frames=CRATE_FRAMES,
+            progress=False,
+            threads=1,
+        )
+    finally:
+        numba.set_num_threads(n)
+    assert r.status == "complete" and r.frames == CRATE_FRAMES
+    return r.mcap_path
+
+
+@pytest.fixture(scope="module")
+def crate_frames(crate) -> tuple[dict[int, str], list]:
+    with RunReader(crate) as run:
+        return {s.id: s.name for s in run.surfaces}, list(run.frames())
+
+
+def test_rigid_contacts_answer_which_body_hit_which_structure(crate, crate_frames) -> None:
+    names, frames = crate_frames
+    want = []
+    for f in frames:
+        rc = f.rigid_contacts
+        mag = np.linalg.norm(rc.impulse, axis=1)  # |J| as the table computes it, to the bit
+        for k in range(len(rc.t)):
+            a, b = names[int(rc.body_a[k])], names[int(rc.body_b[k])]
+            j = [*rc.impulse[k].tolist(), float(mag[k])]
+            want.append((f.index, float(rc.t[k]), a, b, *rc.point[k].tolist(), *rc.normal[k].tolist(), *j))
+    got = _q(crate, "SELECT frame, t, body, other, x, y, z, nx, ny, nz, jx, jy, jz, j FROM rigid_contacts")
+    assert got == want  # every contact point, in log order, the names looked up
+    # debris impacts by body pair: who hit which structure, first when, and how hard
+    rows = _q(
+        crate,
+        "SELECT body, other, min(t) AS first_t, sum(j) AS sum_j, max(j) AS max_j FROM rigid_contacts r "
+        "JOIN surfaces s ON s.name = r.other WHERE s.kind = 'structure' GROUP BY body, other",
+    )
+    hit = [w for w in want if w[3] == "wall"]
+    assert hit, "the crate must touch the wall in this scene"
+    first, sum_j, max_j = min(w[1] for w in hit), sum(w[-1] for w in hit), max(w[-1] for w in hit)
+    assert rows == [
+        ("crate", "wall", first, pytest.approx(sum_j, rel=1e-12), max_j)
+    ]  # 1e-12: summation order
+    # the pair's impulse per step over the step is the wall's contact force in the force history
+    # (every step a sample; the crate is the only body): equal to round-off
+    rows = _q(
+        crate,
+        "SELECT f.t, f.contact_fx, f.contact_fy, f.contact_fz, -sum(r.jx) / any_value(f.duration), "
+        "-sum(r.jy) / any_value(f.duration), -sum(r.jz) / any_value(f.duration) FROM forces f "
+        "JOIN rigid_contacts r ON r.t = f.t AND r.other = f.surface AND r.body = 'crate' "
+        "WHERE f.surface = 'wall' GROUP BY ALL ORDER BY f.t",
+    )
+    assert len(rows) == len({w[1] for w in hit})
+    for row in rows:
+        # 1e-9: the same impulses summed in another order, divided by the same duration
+        assert row[1:4] == pytest.approx(row[4:7], rel=1e-9, abs=1e-9 * max(1.0, abs(row[1])))
+
+
+def test_forces_and_gauges_tables_hold_every_sample(crate, crate_frames) -> None:
+    names, frames = crate_frames
+    cols = [
+        r[0]
+        for r in _q(crate, "SELECT column_name FROM information_schema.columns WHERE table_name = 'forces'")
+    ]
+    assert cols == [n for n, _ in FORCES_SCHEMA]
+    cols = [
+        r[0]
+        for r in _q(crate, "SELECT column_name FROM information_schema.columns WHERE table_name = 'gauges'")
+    ]
+    assert cols == [n for n, _ in GAUGES_SCHEMA]
+    samples = sum(f.forces.n for f in frames)
+    assert _q(crate, "SELECT count(*), count(DISTINCT t) FROM forces") == [(samples * len(names), samples)]
+    rows = _q(
+        crate,
+        "SELECT surface, kind, sum(fx * duration), sum(fy * duration), sum(fz * duration), max(frame) "
+        "FROM forces GROUP BY ALL ORDER BY surface",
+    )
+    for surface, kind, jx, jy, jz, last in rows:
+        sid = next(i for i, n in names.items() if n == surface)
+        logged = sum(f.contacts.impulse[f.contacts.surface == sid].sum(axis=0) for f in frames)
+        scale = sum(
+            (np.linalg.norm(f.forces.force[:, sid], axis=1) * f.forces.duration).sum() for f in frames
+        )
+        # the history integrates to the impulse log to round-off (see tests/test_analyze.py)
+        np.testing.assert_allclose([jx, jy, jz], logged, rtol=0, atol=1e-9 * scale)
+        assert last == CRATE_FRAMES - 1 and kind in ("walls", "structure", "body")
+    # the gauges: one row per sample, NULL where a gauge does not read the value
+    n = sum(f.gauges.n for f in frames)
+    assert _q(crate, "SELECT count(*) FROM gauges") == [(n,)]
+    assert _q(
+        crate,
+        "SELECT gauge, kind, count(level), count(pressure), count(momentum_flux), count(*) FROM gauges "
+        "GROUP BY ALL ORDER BY gauge",
+    ) == [("G1", "level", n // 2, 0, n // 2, n // 2), ("P1", "point", 0, n // 2, 0, n // 2)]
+    want = np.concatenate([f.gauges.pressure[f.gauges.gauge == 1] for f in frames])
+    got = [r[0] for r in _q(crate, "SELECT pressure FROM gauges WHERE gauge = 'P1' ORDER BY t")]
+    assert got == want.tolist() and max(got) > 100.0  # the wall's face is struck
+
+
+def test_the_sweep_cache_has_the_new_tables_by_run(crate, tmp_path) -> None:
+    folder = tmp_path / "sweep"
+    folder.mkdir()
+    for r in ("c1", "c2"):
+        (folder / f"{r}.mcap").write_bytes(crate.read_bytes())
+    with duckdb.connect() as con:
+        target = str(folder / "sweep.parquet").replace("'", "''")
+        con.execute(f"COPY (SELECT * FROM (VALUES ('c1'), ('c2')) v(run)) TO '{target}' (FORMAT parquet)")
+    path, _ = Q.ensure_sweep_cache(folder)
+    with Q.connect_read_only(path) as con:
+        for table in ("rigid_contacts", "forces", "gauges"):
+            one = Q.execute(con, f"SELECT count(*) FROM {table} WHERE run = 'c1'").rows[0][0]
+            assert one > 0 and Q.execute(con, f"SELECT count(*) FROM {table}").rows == [(2 * one,)], table
+        rows = Q.execute(
+            con, "SELECT run, body, other FROM rigid_contacts WHERE other = 'wall' GROUP BY ALL ORDER BY ALL"
+        )
+        assert rows.rows == [("c1", "crate", "wall"), ("c2", "crate", "wall")]
+
+
+def test_a_forged_body_id_is_refused(crate, tmp_path, capsys) -> None:
+    import forge
+
+    from tsim.record.reader import packed_points
+
+    rec = forge.load(crate)
+    msg = next(m for m in rec.on("/rigid_contacts")[::-1] if len(m.data) > 100)
+
+    def forged(c) -> None:
+        pts = packed_points(c).copy()
+        pts["body_b"] = 99
+        c.data = pts.tobytes()
+
+    forge.edit_cloud(rec, msg, forged)
+    bad = forge.save(rec, tmp_path / "forged.mcap")
+    assert main(["query", str(bad), "SELECT count(*) FROM rigid_contacts"]) == 2
+    err = capsys.readouterr().err
+    assert "/rigid_contacts" in err and "body_b 99 is not in the surface table" in err
+    assert main(["analyze", str(bad), "-o", str(tmp_path / "out"), "--no-render", "-q"]) == 2
+    assert "body_b 99 is not in the surface table" in capsys.readouterr().err

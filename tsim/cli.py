@@ -369,7 +369,14 @@ def _query(args: argparse.Namespace) -> int:
 def _compare(args: argparse.Namespace) -> int:
     from tsim.analyze.compare import run_cli
 
-    return run_cli(args.a, args.b, args.output, max_record_size=args.max_record_size, strict=args.strict)
+    return run_cli(
+        args.a,
+        args.b,
+        args.output,
+        max_record_size=args.max_record_size,
+        strict=args.strict,
+        hazard_cell=args.hazard_cell,
+    )
 
 
 def _analyze(args: argparse.Namespace) -> int:
@@ -390,6 +397,7 @@ def _analyze(args: argparse.Namespace) -> int:
                 figure_frame=args.figure_frame,
                 max_record_size=args.max_record_size,
                 strict=args.strict,
+                hazard_cell=args.hazard_cell,
             )
     except (RecordingError, AnalysisError) as e:
         return _error(printable(e))
@@ -407,16 +415,53 @@ def _analyze(args: argparse.Namespace) -> int:
         f"{a['last_frame']}, t = {a['start_time']:.4g} .. {a['end_time']:.4g} s) in "
         f"{result.seconds['total']:.1f} s -> {printable(result.out_dir)}"
     )
-    print("impulse on each surface (N s), peak frame-mean force (N):")
+    fh = s.get("force_history") or {}
+    head = "impulse on each surface (N s), peak frame-mean force (N)"
+    if fh.get("recorded"):
+        head += f"; peak of the force history ({fh['resolution']}): |fluid + contact|, the fluid's alone"
+    print(head + ":")
     for name, v in s["surfaces"].items():
         peak = f"{v['peak_force']:10.4g}" + (
             f" at t = {v['peak_force_time']:.4g} s" if v["peak_force_time"] is not None else ""
         )
+        h = v.get("force_history") or {}
+        if h.get("peak_force_time") is not None:
+            peak += (
+                f"   history {h['peak_force']:10.4g} at t = {h['peak_force_time']:.4g} s"
+                f" (fluid {h['peak_fluid_force']:.4g})"
+            )
         print(
             f"  {printable(name):<16} |J| = {v['impulse_magnitude']:10.4g}   peak {peak}   "
             f"{v['records']} records"
         )
+    _print_hazard(s["hazard"])
     return 0
+
+
+def _print_hazard(h: dict) -> None:
+    """The hazard maps' headline numbers (summary.json's `hazard`)."""
+    from tsim.record.reader import printable
+
+    a = h["area"]
+    print(
+        f"hazard maps ({h['shape'][0]} x {h['shape'][1]} cells of {h['cell']:.4g} m, wet above "
+        f"{h['wet_threshold']:.3g} m): inundated {a['inundated']:.4g} m^2 (dry at the first frame), "
+        f"wet at the first frame {a['initially_wet']:.4g} m^2; max depth {h['max_depth']['value']:.4g} m, "
+        f"max speed {h['max_speed']['value']:.4g} m/s, "
+        f"max h u^2 {h['max_momentum_flux']['value']:.4g} m^3/s^2"
+    )
+    rows = [(n, s) for n, s in h["structures"].items() if s["drag_force"] is not None]
+    if rows:
+        print(
+            f"FEMA P-646 drag F_d = 1/2 rho Cd B (h u^2)max at each structure's seaward face "
+            f"(rho = {h['rho']:g} kg/m^3, Cd = {h['drag_coefficient']:g}):"
+        )
+        for name, s in rows:
+            print(
+                f"  {printable(name):<16} face {s['seaward_face']}  B = {s['width']:.4g} m  "
+                f"h = {s['max_depth']:.4g} m  h u^2 = {s['max_momentum_flux']:.4g} m^3/s^2  "
+                f"F_d = {s['drag_force']:.4g} N  bore 1.5 F_d = {s['bore_force']:.4g} N"
+            )
 
 
 def _size(text: str) -> int:
@@ -476,6 +521,15 @@ def _command(
 def _add_output(p: argparse.ArgumentParser, metavar: str, help: str) -> None:
     """-o / --output: where the command writes (default None: the command's own choice)."""
     p.add_argument("-o", "--output", metavar=metavar, help=help)
+
+
+def _add_hazard_cell(p: argparse.ArgumentParser, default: str = "the run's LP grid cell") -> None:
+    p.add_argument(
+        "--hazard-cell",
+        type=float,
+        metavar="METRES",
+        help=f"the hazard maps' cell size, m (default: {default}); cells from the domain's min corner",
+    )
 
 
 def _add_quiet(p: argparse.ArgumentParser, help: str = "no progress bar") -> None:
@@ -588,8 +642,20 @@ def build_parser() -> argparse.ArgumentParser:
         "one frame's impulse records beside the histogram: see --figure-frame); histogram.png and "
         "histogram.csv (impulse records by |J|, per surface); summary.json; contacts.parquet (the "
         "impulse log)."
+        "\n\nThe force history at impact resolution (every time step, or [run] force_rate): "
+        "forces.csv, a row per sample and surface (the fluid's force and moment, and the dynamic "
+        "bodies' contact force: debris impact), and forces/<surface>.png per structure and body; "
+        "the gauges' samples in gauges.csv, gauges/level.png and gauges/pressure.png; per surface "
+        "the history's peak force, with and without the contact force, in summary.json."
+        "\n\nHazard maps on a horizontal raster (--hazard-cell): per cell the bed, the max flow "
+        "depth (the water's volume per unit area), the max depth-averaged speed and momentum flux "
+        "h u^2, the arrival time (hazard.vti, hazard.csv, hazard_depth.png, hazard_speed.png, "
+        "hazard_momentum_flux.png, hazard_arrival.png), and per structure the flow at its seaward "
+        "face with the FEMA P-646 drag estimate (hazard_structures.csv); the inundated area and the "
+        "rest in summary.json's `hazard`."
         "\n\nA file whose writer was killed is analysed up to its last complete frame, with a "
-        "warning. Exit codes: 0 done, 2 not a tsim recording, or no frame to analyse.",
+        "warning. Exit codes: 0 done, 2 not a tsim recording, no frame to analyse, or a bad "
+        "--hazard-cell.",
     )
     _add_output(p, "DIR", "the folder to write (default: runs/<run name>/; created)")
     p.add_argument(
@@ -607,6 +673,7 @@ def build_parser() -> argparse.ArgumentParser:
         "the terrain, structures and bodies)",
     )
     p.add_argument("--no-render", action="store_true", help="do not render heatmap.png and overview.png")
+    _add_hazard_cell(p)
     _add_quiet(p)
     _add_read_options(p)
 
@@ -621,8 +688,24 @@ def build_parser() -> argparse.ArgumentParser:
         "jx jy jz (impulse on the surface, N s), j (|J|), surface_id, surface (its name), face "
         "(of the surface's mesh; walls: 0 x-, 1 x+, 2 y-, 3 y+, 4 floor), count (particle "
         "contacts merged into the record).\n\n"
+        "rigid_contacts: one row per contact point of a dynamic body per time step (Bullet's): "
+        "frame, t (the step's end, s), body (the body's name), other (what it touched: a structure, "
+        "the terrain, the walls or another body), x y z (contact point, m), nx ny nz (unit normal "
+        "from other to body), jx jy jz (impulse on body from other, N s; other took -J), j (|J|).\n\n"
+        "forces: the force history at impact resolution, one row per sample and surface: frame, t "
+        "(the sample's end, s), duration (s; the forces are means over it), surface, kind, fx fy fz "
+        "(the fluid's force, N), f (|F|), mx my mz (its moment about the surface's reference point, "
+        "N m), contact_fx contact_fy contact_fz (the bodies' contact force on it: debris impact, N), "
+        "contact_f.\n\n"
+        "gauges: one row per gauge sample: frame, t, gauge (its name), kind (level or point), level "
+        "and depth (m; level gauges), pressure (Pa; point gauges), ux uy uz (m/s), speed, "
+        "momentum_flux (depth speed^2, m^3/s^2; level gauges), wet; NULL where a gauge does not "
+        "read the value.\n\n"
         "frames: frame, t, steps, dt, particles, lost, kinetic_energy, max_speed, wall_time.\n\n"
         "surfaces: id, name, kind.\n\n"
+        'Debris impacts by body pair: tsim query run.mcap "SELECT body, other, min(t), max(j) FROM '
+        "rigid_contacts r JOIN surfaces s ON s.name = r.other WHERE s.kind = 'structure' GROUP BY "
+        'body, other"\n\n'
         "RUN.mcap may be a `tsim sweep` folder: then every table has a `run` column (the case's "
         "name) over all its runs, and the table `sweep` is its sweep.parquet.\n\n"
         'Example: tsim query run.mcap "SELECT surface, min(t) FROM contacts GROUP BY surface"\n\n'
@@ -663,12 +746,16 @@ def build_parser() -> argparse.ArgumentParser:
         "by side on one colour scale) and heatmaps_structures.png (the same, the camera on the "
         "structures), and, when both runs have the same "
         "'terrain' mesh, difference.vtp (per-face |sum J| of A, B and B - A) and difference.png "
-        "(B - A, blue where B took less). Builds each run's query cache if needed (see tsim query). "
-        "Exit codes: 0 done, 2 an unreadable recording or output folder.",
+        "(B - A, blue where B took less). When both runs share the domain, their hazard maps on "
+        "one raster (hazard_compare.vti with A's, B's and B - A; hazard_depth.png and "
+        "hazard_momentum_flux.png) and per structure the depth and h u^2 at its seaward face in "
+        "each. Builds each run's query cache if needed (see tsim query). "
+        "Exit codes: 0 done, 2 an unreadable recording or output folder, or a bad --hazard-cell.",
     )
     p.add_argument("a", metavar="A.mcap", help="the reference run")
     p.add_argument("b", metavar="B.mcap", help="the run compared with it")
     _add_output(p, "DIR", "folder for the output files (default: the current folder; created)")
+    _add_hazard_cell(p, "the coarser of the two runs' LP grid cells")
     _add_read_options(p)
 
     p = _command(
@@ -804,6 +891,9 @@ def _check_args(args: argparse.Namespace) -> str | None:
     t = getattr(args, "timeout", None)
     if t is not None and not 0 < t < float("inf"):
         return f"--timeout {t}: expected a number of seconds > 0"
+    c = getattr(args, "hazard_cell", None)
+    if c is not None and not 0 < c < float("inf"):
+        return f"--hazard-cell {c}: expected a finite cell size in metres > 0"
     return None
 
 
