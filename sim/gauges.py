@@ -1,25 +1,28 @@
 """Virtual gauges ([[gauge]]), sampled by the solver at the end of a time step.
 
-A level gauge, at = [x, y], is a flume's wave gauge. It reads the water column over (x, y) with a
-2D Wendland C2 kernel of the run's support radius h in the horizontal, weights w_j = V_j W2(|x_j -
-x_g|_xy), V_j = m_j / rho_j, over the particles above the bed:
+A level gauge, at = [x, y], is a flume's wave gauge. It reads the water column standing on the
+bed over (x, y): the particles within the run's support radius h of the vertical line, from the
+bed up to the first air gap (no particle of the disc over COLUMN_GAP_SPACINGS = 2 spacings of
+height), weighted in the horizontal by a 2D Wendland C2 kernel, w_j = V_j W2(|x_j - x_g|_xy),
+V_j = m_j / rho_j:
 
     depth = 2 (sum_j w_j z_j / sum_j w_j - bed),  level = bed + depth,
     velocity = sum_j w_j v_j / sum_j w_j (depth-averaged, horizontal), momentum flux depth |v|^2.
 
 A column of water standing from the bed to its level has its mean height halfway up, whatever
 part of the kernel's disc it fills: the weights cancel in the ratio, so neither the few lattice
-columns inside the disc nor a wall through it (a gauge at a flume's side, a sensor beside a
-building) bias the reading, which the plain volume per area sum_j w_j does by several per cent
-(measured in a settled 0.3 m tank at spacing 0.02 m: mid-tank +2.2% against -0.1%, at the wall
--21% even divided by the disc's open half, against +0.9%). The price: water that is not a column
-(a droplet above the gauge, a jet over an air pocket) raises the mean, by twice its volume share
-times its height above the column's middle. The bed is the highest static solid at (x, y) (or the
-domain's floor); particles below it (the street beside a roof gauge) are not counted, but place
-a gauge h or more away from a step it should not see. A gauge is dry when its volume per unit
-open area, sum_j w_j / f (f the kernel-weighted open fraction of its disc, found once at the
-start from the solids' top heights), is below a quarter spacing (less than a particle layer):
-a dry gauge reads depth 0, level = bed, velocity 0, wet false.
+columns inside the disc nor a wall through it (a gauge at a flume's side, beside a building) bias
+the reading, which the plain volume per area sum_j w_j does by several per cent (measured in a
+settled 0.3 m tank at spacing 0.02 m: mid-tank +2.2% against -0.1%, at the wall -21% even divided
+by the disc's open half, against +0.8%). Water above an air gap (a jet thrown over the gauge,
+spray) is not the column and is not counted, as a wave gauge's wire would not be wetted by it; a
+jet over a dry bed leaves the gauge dry. Drops within the column's reach still raise it, by twice
+their volume share times their height above the column's middle. The bed is the highest static
+solid at (x, y) (or the domain's floor); particles below it (the street beside a roof gauge) are
+not counted, but place a gauge h or more away from a step it should not see. A gauge is dry when
+its column's volume per unit open area, sum_j w_j / f (f the kernel-weighted open fraction of its
+disc, found once at the start from the solids' top heights), is below a quarter spacing (less
+than a particle layer): a dry gauge reads depth 0, level = bed, velocity 0, wet false.
 
 A point gauge on a solid's face (within half a spacing of a closed domain wall, the terrain or a
 structure) is a pressure sensor: it reads the pressure the fluid puts on that face, the normal
@@ -56,6 +59,10 @@ from tsim.sim.state import GaugeLog
 # a level gauge is dry below this depth, in particle spacings (a particle layer is about 0.7 s
 # deep on the HCP lattice: a lone particle's volume spread over the disc is far less)
 DRY_DEPTH_SPACINGS = 0.25
+# a level gauge's water column ends at the first vertical gap between its particles wider than
+# this, in spacings (the column's own layers are 0.82 spacing apart; within the gauge's disc,
+# whose particles fill many layers, the gaps are far smaller)
+COLUMN_GAP_SPACINGS = 2.0
 # a point gauge is dry when its kernel sum is below this (1 inside the water, 1/2 at a wall)
 DRY_KERNEL_SUM = 0.1
 # the disc of a level gauge is sampled on this many points per side to find its open fraction
@@ -69,37 +76,52 @@ def _w2_constant(h: float) -> float:
     return 7.0 / (math.pi * h * h)
 
 
-# The particle loops below are serial: a pass over 100k particles for 4 gauges takes under a
+# The particle loops below are serial: two passes over 100k particles for 4 gauges take about a
 # millisecond, and numba's parallel loop measured 20 times slower whenever another process held
 # the second core (its threads wait for each other).
 
 
 @njit(cache=True)
-def _level_sums(x, v, m, rho, xy, z_min, h, c2, out):
-    """out[g] = the sums of V W2, V W2 vx, V W2 vy, V W2 z of level gauge g over the particles
-    within h of its vertical line and above z_min[g]."""
+def _level_sums(x, v, m, rho, xy, z_min, h, c2, gap, out):
+    """out[g] = the sums of V W2, V W2 vx, V W2 vy, V W2 z of level gauge g over its water column:
+    the particles within h of its vertical line, above z_min[g], from the lowest (which must lie
+    within `gap` of z_min[g]) up to the first vertical gap wider than `gap` between two of them."""
     out[:] = 0.0
     h2 = h * h
-    for i in range(x.shape[0]):
-        _level_add(x, v, m, rho, xy, z_min, h, h2, c2, i, out)
-
-
-@njit(cache=True, inline="always")
-def _level_add(x, v, m, rho, xy, z_min, h, h2, c2, i, out):
-    """Particle i's share of every level gauge's sums."""
+    n = x.shape[0]
     for g in range(xy.shape[0]):
-        dx = x[i, 0] - xy[g, 0]
-        dy = x[i, 1] - xy[g, 1]
-        r2 = dx * dx + dy * dy
-        if r2 >= h2 or x[i, 2] < z_min[g]:
+        count = 0
+        for i in range(n):
+            dx = x[i, 0] - xy[g, 0]
+            dy = x[i, 1] - xy[g, 1]
+            if dx * dx + dy * dy < h2 and x[i, 2] >= z_min[g]:
+                count += 1
+        if count == 0:
             continue
-        q = math.sqrt(r2) / h
-        d = 1.0 - q
-        w = c2 * d * d * d * d * (1.0 + 4.0 * q) * m[i] / rho[i]
-        out[g, 0] += w
-        out[g, 1] += w * v[i, 0]
-        out[g, 2] += w * v[i, 1]
-        out[g, 3] += w * x[i, 2]
+        idx = np.empty(count, dtype=np.int64)
+        count = 0
+        for i in range(n):
+            dx = x[i, 0] - xy[g, 0]
+            dy = x[i, 1] - xy[g, 1]
+            if dx * dx + dy * dy < h2 and x[i, 2] >= z_min[g]:
+                idx[count] = i
+                count += 1
+        order = np.argsort(x[idx, 2], kind="mergesort")
+        below = z_min[g]
+        for k in range(count):
+            i = idx[order[k]]
+            if x[i, 2] - below > gap:
+                break  # air: what lies above is not the column standing on the bed
+            below = x[i, 2]
+            dx = x[i, 0] - xy[g, 0]
+            dy = x[i, 1] - xy[g, 1]
+            q = math.sqrt(dx * dx + dy * dy) / h
+            d = 1.0 - q
+            w = c2 * d * d * d * d * (1.0 + 4.0 * q) * m[i] / rho[i]
+            out[g, 0] += w
+            out[g, 1] += w * v[i, 0]
+            out[g, 2] += w * v[i, 1]
+            out[g, 3] += w * x[i, 2]
 
 
 @njit(cache=True)
@@ -323,7 +345,10 @@ class GaugeSampler:
         if len(lv):
             sel = np.searchsorted(self._level, lv)
             sums = np.zeros((len(lv), 4))
-            _level_sums(x, v, m, rho, self._xy[sel], self._z_min[sel], self.h, _w2_constant(self.h), sums)
+            gap = COLUMN_GAP_SPACINGS * self.spacing
+            _level_sums(
+                x, v, m, rho, self._xy[sel], self._z_min[sel], self.h, _w2_constant(self.h), gap, sums
+            )
             dry_depth = DRY_DEPTH_SPACINGS * self.spacing
             for k, g in enumerate(lv):
                 s0, bed, f = sums[k, 0], self.bed[sel[k]], self.open_fraction[sel[k]]

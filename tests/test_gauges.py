@@ -188,3 +188,46 @@ def test_duplicate_gauge_names_and_a_bad_force_rate_are_named() -> None:
         parse_scene({**tables, "gauge": twice})
     with pytest.raises(SceneError, match=r"run\.force_rate"):
         parse_scene(edited(tables, {"run.force_rate": -1}))
+
+
+# ---------------------------------------------------------------------- the column, by itself
+def _lattice(lo, hi, s: float) -> np.ndarray:
+    axes = [np.arange(a + s / 2, b, s) for a, b in zip(lo, hi, strict=True)]
+    return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+
+
+def _column_reading(x: np.ndarray, s: float) -> tuple[float, bool]:
+    from tsim.sim.gauges import GaugeSampler
+    from tsim.sim.scene import GaugeConfig
+    from tsim.sim.state import FluidState
+
+    n = len(x)
+    state = FluidState(
+        x=x,
+        v=np.zeros((n, 3)),
+        rho=np.full(n, RHO),
+        p=np.zeros(n),
+        ids=np.arange(n),
+        m=np.full(n, RHO * s**3),
+    )
+    sampler = GaugeSampler(
+        (GaugeConfig("g", (0.5, 0.5)),), h=2.5 * s, spacing=s, bed_height=lambda xy: np.zeros(len(xy))
+    )
+    sampler.sample(0.0, state, state.p, np.ones(1, dtype=bool))
+    log = sampler.take()
+    return float(log.depth[0]), bool(log.wet[0])
+
+
+def test_water_above_an_air_gap_is_not_the_column() -> None:
+    # a cubic lattice 0.2 m deep reads its depth (the mean height of its layers is halfway up:
+    # exact to round-off); a blob thrown over it, 0.1 m above its surface, is not counted, and
+    # the blob over a dry floor leaves the gauge dry (a wave gauge's wire is not wetted by a jet)
+    s = 0.02
+    column = _lattice((0, 0, 0), (1, 1, 0.2), s)
+    blob = _lattice((0.4, 0.4, 0.3), (0.6, 0.6, 0.4), s)
+    depth, wet = _column_reading(column, s)
+    assert wet and depth == pytest.approx(0.2, rel=1e-9)
+    depth, wet = _column_reading(np.concatenate([column, blob]), s)
+    assert wet and depth == pytest.approx(0.2, rel=1e-9)
+    depth, wet = _column_reading(blob, s)
+    assert not wet and depth == 0.0

@@ -26,7 +26,14 @@ TABLES = {
     "water": [{"min": [0, 0, 0], "max": [0.3, 0.4, 0.3]}],
     "structure": [{"name": "block", "min": [0.55, 0.1, 0], "max": [0.65, 0.3, 0.15]}],
     "body": [{"name": "crate", "min": [0.35, 0.15, 0.0], "max": [0.45, 0.25, 0.1], "density": 500}],
+    # gauges every step and at a rate, a sensor on the block, and the force history at a rate: a
+    # resumed run samples them as the unbroken one does
+    "gauge": [
+        {"name": "level", "at": [0.45, 0.2]},
+        {"name": "sensor", "at": [0.55, 0.2, 0.05], "rate": 120},
+    ],
 }
+TABLES["run"]["force_rate"] = 300.0
 FRAMES = 41  # 0.8 s at 50 fps, frame 0 included
 ENV = dict(os.environ, NUMBA_NUM_THREADS="1")
 

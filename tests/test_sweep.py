@@ -57,7 +57,7 @@ def _sweep_file(folder: Path, grid: dict | None = None, cases: list | None = Non
 def _table(out: Path) -> list[tuple]:
     return duckdb.sql(
         'SELECT run, "structure.block.max", status, ran, surface, total_impulse, sum_abs_impulse, '
-        f"peak_force FROM '{out / 'sweep.parquet'}' ORDER BY run, surface"
+        f"peak_force, peak_force_history FROM '{out / 'sweep.parquet'}' ORDER BY run, surface"
     ).fetchall()
 
 
@@ -85,6 +85,8 @@ def test_a_sweep_is_its_cases_recorded_one_by_one(local, tmp_path: Path) -> None
     # the block's height is what the case says, and a taller block takes more of the water
     block = {r[0]: r[5] for r in rows if r[4] == "block"}
     assert block["case000"] < block["case002"]
+    # the force history's peak is never below the frame mean's (a frame's mean of its samples)
+    assert all(r[8] >= r[7] * (1 - 1e-12) for r in rows if r[7] is not None and r[7] == r[7])
     with RunReader(out / "case002.mcap") as r:
         (b,) = [s for s in r.metadata["scene"]["structure"] if s["name"] == "block"]
         assert b["max"] == HEIGHTS[2]

@@ -44,6 +44,9 @@ RESULT_COLUMNS = (
     ("total_impulse", "DOUBLE"),  # |sum J| over the run, N s
     ("sum_abs_impulse", "DOUBLE"),  # sum |J| over the records, N s
     ("peak_force", "DOUBLE"),  # largest frame-mean |F|, N (analyze.summary)
+    # the force history's largest |F| (the water's and the bodies' contacts), N: a peak of a few
+    # steps, which the frame mean smooths away (NaN for a recording without a force history)
+    ("peak_force_history", "DOUBLE"),
     ("first_contact", "DOUBLE"),  # s, NaN if never hit
 )
 _KEY = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(\[\d+\])?$")
@@ -257,6 +260,7 @@ def rows(sweep: Sweep, results: Mapping[str, dict]) -> list[dict]:
                     "total_impulse": _num(f.get("impulse_magnitude")),
                     "sum_abs_impulse": _num(f.get("sum_abs_impulse")),
                     "peak_force": _num(f.get("peak_force")),
+                    "peak_force_history": _num((f.get("force_history") or {}).get("peak_force")),
                     "first_contact": _num(f.get("first_contact_time")),
                 }
             )
@@ -412,7 +416,14 @@ def report(out: Path, figure: str, parameter: str | None = None, surfaces: list[
             parameter = params[0]
         if parameter not in params:
             raise SweepError(f"--parameter {parameter!r}: expected one of {params}")
-        figures = ("total_impulse", "sum_abs_impulse", "peak_force", "first_contact", "wall_time")
+        figures = (
+            "total_impulse",
+            "sum_abs_impulse",
+            "peak_force",
+            "peak_force_history",
+            "first_contact",
+            "wall_time",
+        )
         if figure not in figures:
             raise SweepError(f"--figure {figure!r}: expected one of {', '.join(figures)}")
         got = con.execute(
