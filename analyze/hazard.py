@@ -305,6 +305,39 @@ def bed_heights(raster: Raster, meshes: Mapping, surfaces: Iterable[Surface]) ->
     return bed
 
 
+def ground_heights(raster: Raster, meshes: Mapping, surfaces: Iterable[Surface]) -> np.ndarray | None:
+    """(nx, ny) the ground (m): the terrain's top at each cell centre, the domain floor where the
+    terrain has none; None without a terrain mesh (no ground to run up)."""
+    terrain = [s for s in surfaces if s.kind == SurfaceKind.TERRAIN and meshes.get(s.name) is not None]
+    if not terrain:
+        return None
+    ground = np.full(raster.shape, raster.floor)
+    for s in terrain:
+        m = meshes[s.name]
+        rasterize_top(raster, m.vertices, m.faces, ground)
+    return ground
+
+
+def still_water_level(md: Mapping) -> tuple[float | None, str]:
+    """The still-water level (m) runup is measured above, and where it came from: the scene's
+    [terrain] still_water, else the top of its highest [[water]] volume."""
+    scene = md.get("scene") or {}
+    v = (scene.get("terrain") or {}).get("still_water")
+    if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v):
+        return float(v), "terrain.still_water"
+    tops = []
+    for w in scene.get("water") or []:
+        top = w.get("max") if isinstance(w, Mapping) else None
+        if (
+            isinstance(top, list)
+            and len(top) == 3
+            and isinstance(top[2], (int, float))
+            and math.isfinite(top[2])
+        ):
+            tops.append(float(top[2]))
+    return (max(tops), "the top of the highest [[water]] volume") if tops else (None, "none")
+
+
 def footprints(meshes: Mapping, surfaces: Iterable[Surface]) -> dict[str, tuple[float, float, float, float]]:
     """Per structure with a mesh: its x-y bounding box (x0, y0, x1, y1), m."""
     out = {}
@@ -421,6 +454,33 @@ class HazardMaps:
     # "grid" (the run's LP cell), "coarsened" (it, made coarser to keep within MAX_CELLS), "option"
     # (the caller's) or "shared" (compare's raster of two runs)
     cell_source: str = "grid"
+    # the water's edge on the ground per analysed frame (t, elevation, x, y), empty without a
+    # terrain; the still-water level it is measured against and its source
+    shoreline: list[tuple[float, float, float, float]] = field(default_factory=list)
+    still_water: float | None = None
+    still_water_source: str = "none"
+    highest_ground: float | None = None  # m, the highest open ground of the raster
+
+    def runup(self) -> dict | None:
+        """summary.json's hazard.runup: the highest the water's edge reached on the ground above
+        still water, when and where (None without a terrain or a still-water level)."""
+        if not self.shoreline or self.still_water is None:
+            return None
+        k = int(np.argmax([row[1] for row in self.shoreline]))
+        t, z, x, y = self.shoreline[k]
+        return {
+            "max_runup": z - self.still_water,
+            "elevation": z,
+            "time": t,
+            "x": x,
+            "y": y,
+            "still_water": self.still_water,
+            "still_water_source": self.still_water_source,
+            # the water's edge at the highest ground there is: the runup is at least this (the
+            # flood went over the raster's land), not the height the wave would climb
+            "reached_highest_ground": self.highest_ground is not None and z >= self.highest_ground - 1e-9,
+            "definition": RUNUP_DEFINITION,
+        }
 
     @property
     def area(self) -> np.ndarray:
@@ -516,6 +576,7 @@ class HazardMaps:
             "drag_coefficient": DRAG_COEFFICIENT,
             "bore_factor": BORE_FACTOR,
             "structures": {s.name: s.as_dict() for s in self.structures(peak_forces)},
+            "runup": self.runup(),
             "units": UNITS,
             "conventions": CONVENTIONS,
         }
@@ -533,6 +594,13 @@ class HazardMaps:
             "area": self.area,
         }
 
+
+RUNUP_DEFINITION = (
+    "the water's edge in a frame is the wet cell (depth above the wet threshold) of the highest "
+    "ground (the terrain's top at the cell centre, no structure on it); runup = its elevation - the "
+    "still-water level, and max_runup the largest over the analysed frames (a swash tongue thinner "
+    "than the wet threshold is not counted; frames, not steps)"
+)
 
 CONVENTIONS = {
     "raster": "square cells from the domain's min corner (x, y); a cell's area is its part inside the domain",
@@ -572,6 +640,9 @@ class HazardAccumulator:
         structure_footprints: Mapping[str, tuple[float, float, float, float]] | None = None,
         rho_source: str = "derived.rho0",
         cell_source: str = "grid",
+        ground: np.ndarray | None = None,
+        still_water: float | None = None,
+        still_water_source: str = "none",
     ) -> None:
         for what, x in (("spacing", spacing), ("rho0", rho0)):
             if isinstance(x, bool) or not isinstance(x, (int, float)) or not 0 < x < math.inf:
@@ -589,6 +660,13 @@ class HazardAccumulator:
         n = raster.n
         self.bed = np.full(raster.shape, raster.floor) if bed is None else np.asarray(bed, dtype=float)
         self.footprints = dict(structure_footprints or {})
+        # runup: the ground where no structure stands on it (its bed is the ground's)
+        self.ground = None if ground is None else np.asarray(ground, dtype=float).reshape(-1)
+        self._open_ground = None if ground is None else self.bed.reshape(-1) <= self.ground + 1e-9
+        self.still_water, self.still_water_source = still_water, still_water_source
+        self.shoreline: list[tuple[float, float, float, float]] = []
+        xc, yc = raster.centres()
+        self._centre = (np.repeat(xc, raster.ny), np.tile(yc, raster.nx))
         self.max_depth = np.zeros(n)
         self.max_speed = np.zeros(n)
         self.max_flux = np.zeros(n)
@@ -625,6 +703,7 @@ class HazardAccumulator:
         rho0, rho_source = _number(md, "derived.rho0"), "derived.rho0"
         if rho0 is None:
             rho0, rho_source = _number(md, "scene.fluid.density"), "scene.fluid.density"
+        still_water, still_water_source = still_water_level(md)
         return cls(
             raster,
             spacing=spacing,
@@ -634,6 +713,9 @@ class HazardAccumulator:
             structure_footprints=footprints(meshes, reader.surfaces),
             rho_source=rho_source,
             cell_source=source,
+            ground=ground_heights(raster, meshes, reader.surfaces),
+            still_water=still_water,
+            still_water_source=still_water_source,
         )
 
     def _deposit(self, x: np.ndarray, y: np.ndarray, weights: list[np.ndarray]) -> list[np.ndarray]:
@@ -693,6 +775,17 @@ class HazardAccumulator:
         self.ever_wet |= wet
         self.flow[wet, 0] += (h * speed * ux)[wet]
         self.flow[wet, 1] += (h * speed * uy)[wet]
+        if self.ground is not None:
+            edge = wet & self._open_ground
+            if edge.any():
+                k = int(np.argmax(np.where(edge, self.ground, -np.inf)))
+                row = (
+                    float(frame.time),
+                    float(self.ground[k]),
+                    float(self._centre[0][k]),
+                    float(self._centre[1][k]),
+                )
+                self.shoreline.append(row)
         if self.initially_wet is None:
             self.initially_wet = wet.copy()
             self.start_time = float(frame.time)
@@ -721,6 +814,14 @@ class HazardAccumulator:
             start_time=self.start_time,
             end_time=self.end_time,
             cell_source=self.cell_source,
+            shoreline=list(self.shoreline),
+            highest_ground=(
+                float(self.ground[self._open_ground].max())
+                if self.ground is not None and self._open_ground.any()
+                else None
+            ),
+            still_water=self.still_water,
+            still_water_source=self.still_water_source,
         )
 
 
@@ -941,6 +1042,19 @@ def plot_map(
     return path
 
 
+def write_runup_csv(maps: HazardMaps, path: str | Path) -> Path:
+    """runup.csv: the water's edge on the ground per analysed frame (t s, elevation m, runup m
+    above still water, x and y m of its cell); runup empty without a still-water level."""
+    path = Path(path)
+    with path.open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["t", "elevation", "runup", "x", "y"])
+        for t, z, x, y in maps.shoreline:
+            runup = repr(z - maps.still_water) if maps.still_water is not None else ""
+            w.writerow([repr(t), repr(z), runup, repr(x), repr(y)])
+    return path
+
+
 def write_hazard(
     maps: HazardMaps,
     out_dir: str | Path,
@@ -959,6 +1073,8 @@ def write_hazard(
         "hazard_csv": write_csv(maps, out / "hazard.csv"),
         "hazard_structures_csv": write_structures_csv(structures, out / "hazard_structures.csv"),
     }
+    if maps.shoreline:
+        files["runup_csv"] = write_runup_csv(maps, out / "runup.csv")
     span = f"t = {maps.start_time:.4g} .. {maps.end_time:.4g} s" if maps.frames else ""
     for kind, (_, label, _) in MAPS.items():
         files[f"hazard_{kind}_png"] = plot_map(
@@ -1019,6 +1135,7 @@ class HazardComparison:
             "shape": [self.a.raster.nx, self.a.raster.ny],
             "wet_threshold": {"a": self.a.wet_threshold, "b": self.b.wet_threshold},
             "area": {k: {"a": area_a[k], "b": area_b[k], "change": area_b[k] - area_a[k]} for k in area_a},
+            "runup": {"a": self.a.runup(), "b": self.b.runup()},
             "max_depth": {"a": float(self.a.max_depth.max()), "b": float(self.b.max_depth.max())},
             "max_momentum_flux": {
                 "a": float(self.a.max_momentum_flux.max()),

@@ -119,6 +119,9 @@ class TerrainConfig:
     scale: float = 1.0  # uniform scale factor, dimensionless (> 0)
     dock: bool = True  # move the scaled mesh's bounding-box min corner to the origin
     offset: Vec3 = (0.0, 0.0, 0.0)  # translation applied after docking, m
+    # the still-water level, m (z, docked coordinates): what runup is measured above (tsim
+    # analyze); None: the top of the highest [[water]] volume
+    still_water: float | None = None
 
 
 @dataclass(frozen=True)
@@ -406,7 +409,13 @@ def _parse_domain(p: _Parser, value: Any) -> DomainConfig:
 
 
 def _parse_terrain(p: _Parser, value: Any) -> TerrainConfig:
-    spec = {"mesh": p.path, "scale": p.positive, "dock": p.boolean, "offset": p.vector}
+    spec = {
+        "mesh": p.path,
+        "scale": p.positive,
+        "dock": p.boolean,
+        "offset": p.vector,
+        "still_water": p.finite,
+    }
     return TerrainConfig(**p.section(value, "terrain", spec, required=("mesh",)))
 
 

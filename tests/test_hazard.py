@@ -420,3 +420,93 @@ def test_compare_with_a_bad_hazard_cell_is_exit_2_before_writing(current_run, tm
         rc = main(["compare", str(current_run), str(current_run), "-o", str(out), "--hazard-cell", value])
         assert rc == EXIT_BAD_INPUT and "--hazard-cell" in capsys.readouterr().err
         assert not out.exists()
+
+
+# ---------------------------------------------------------------------- runup
+SLOPE = 1 / 3  # the beach: z = (x - 0.6) / 3 from x = 0.6 m to 1.5 m
+
+
+def _beach(tmp_path: Path) -> Path:
+    """An open heightfield: flat at z = 0 for x < 0.6 m, then a 1:3 plane beach to x = 1.5 m."""
+    xs, ys = np.linspace(0.0, 1.5, 31), np.array([0.0, 0.1])
+    gx, gy = np.meshgrid(xs, ys, indexing="ij")
+    z = np.maximum(gx - 0.6, 0.0) * SLOPE
+    v = np.column_stack([gx.ravel(), gy.ravel(), z.ravel()])
+    faces = []
+    for i in range(len(xs) - 1):
+        a, b, c, d = 2 * i, 2 * i + 1, 2 * i + 2, 2 * i + 3
+        faces += [[a, c, b], [b, c, d]]
+    path = tmp_path / "beach.stl"
+    trimesh.Trimesh(v, np.array(faces), process=False).export(path)
+    return path
+
+
+def _beach_run(tmp_path: Path, name: str, velocity: float) -> tuple[Path, float]:
+    depth = 0.08  # m of water, its top the still-water level
+    tables = scene_tables(
+        name,
+        duration=0.8,
+        fps=25,
+        spacing=0.02,
+        domain=((0, 0, 0), (1.5, 0.1, 0.5)),
+        water=[{"min": [0, 0, 0], "max": [0.6, 0.1, depth], "velocity": [velocity, 0, 0]}],
+        terrain={"mesh": str(_beach(tmp_path)), "dock": False},
+    )
+    return _record(tables, tmp_path / f"{name}.mcap"), depth
+
+
+def test_still_water_on_a_beach_runs_up_nothing(tmp_path: Path) -> None:
+    # water at rest against the beach: its edge stays at the still-water level. The edge cell
+    # is the highest wet one: wet means more than half a spacing deep (0.01 m), so the edge
+    # reads up to that, plus one cell's rise on the slope (0.0398 m / 3), below the level
+    # (measured -0.0213 m, the bound -0.0233 m)
+    path, depth = _beach_run(tmp_path, "still", 0.0)
+    with RunReader(path) as r:
+        maps = hazard_maps(r)
+    run = maps.runup()
+    assert run["still_water"] == depth and run["still_water_source"].startswith("the top")
+    slack = maps.wet_threshold + maps.raster.cell * SLOPE
+    assert -slack - 1e-9 <= run["max_runup"] <= 0.005  # the settling's ripples: 5 mm
+    assert not run["reached_highest_ground"]
+    assert len(maps.shoreline) == maps.frames
+
+
+def test_a_current_runs_up_the_beach_within_its_energy(tmp_path: Path, capsys) -> None:
+    # the same water thrown at the beach at 0.5 m/s climbs it, and not over its top. No higher
+    # than the shallow-water bound: the edge of water of depth d and speed u advances at most at
+    # u + 2 sqrt(g d) (Ritter's front of a release onto a dry bed), whose kinetic energy lifts it
+    # (u + 2 sqrt(g d))^2 / (2 g) = 0.26 m; higher than the water's own kinetic energy alone,
+    # u^2 / (2 g) = 0.013 m, the rest of the column pushing its front (measured 0.032 m)
+    u = 0.5
+    path, depth = _beach_run(tmp_path, "current", u)
+    with RunReader(path) as r:
+        maps = hazard_maps(r)
+    run = maps.runup()
+    assert not run["reached_highest_ground"], run
+    tip = u + 2 * math.sqrt(G * depth)
+    assert u**2 / (2 * G) < run["max_runup"] <= tip**2 / (2 * G), run
+    # the edge's elevation is the ground's at its cell, on the beach (the STL's float32 vertices)
+    assert run["elevation"] == pytest.approx((run["x"] - 0.6) * SLOPE, abs=1e-6)
+    out = tmp_path / "out"
+    assert main(["analyze", str(path), "-o", str(out), "--no-render", "-q"]) == 0
+    rows = list(csv.DictReader((out / "runup.csv").open()))
+    assert len(rows) == maps.frames and max(float(x["runup"]) for x in rows) == run["max_runup"]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["hazard"]["runup"]["max_runup"] == run["max_runup"]
+    assert "runup: the water's edge reached" in capsys.readouterr().out
+
+
+def test_the_still_water_level_is_the_scenes_or_the_waters_top(tmp_path: Path) -> None:
+    from tsim.analyze.hazard import still_water_level
+
+    water = [{"min": [0, 0, 0], "max": [1, 1, 0.3]}, {"min": [0, 0, 0], "max": [1, 1, 0.25]}]
+    assert still_water_level({"scene": {"water": water}}) == (0.3, "the top of the highest [[water]] volume")
+    md = {"scene": {"water": water, "terrain": {"still_water": 0.12}}}
+    assert still_water_level(md) == (0.12, "terrain.still_water")
+    assert still_water_level({"scene": {}}) == (None, "none")
+    # the scene file's key is checked as any other
+    tables = scene_tables(
+        "swl", duration=0.1, spacing=0.05, domain=((0, 0, 0), (1, 1, 1)), water=[((0, 0, 0), (1, 1, 0.2))]
+    )
+    with pytest.raises(Exception, match=r"terrain\.still_water"):
+        parse_scene({**tables, "terrain": {"still_water": "high", "mesh": str(_beach(tmp_path))}})

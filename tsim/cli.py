@@ -450,6 +450,18 @@ def _print_hazard(h: dict) -> None:
         f"max speed {h['max_speed']['value']:.4g} m/s, "
         f"max h u^2 {h['max_momentum_flux']['value']:.4g} m^3/s^2"
     )
+    r = h.get("runup")
+    if r:
+        top = (
+            " (the highest ground there is: the water went over it all)"
+            if r["reached_highest_ground"]
+            else ""
+        )
+        print(
+            f"runup: the water's edge reached {r['max_runup']:+.4g} m above still water "
+            f"({r['still_water']:.4g} m, {r['still_water_source']}) at x = {r['x']:.4g} m, "
+            f"y = {r['y']:.4g} m, t = {r['time']:.4g} s{top}"
+        )
     rows = [(n, s) for n, s in h["structures"].items() if s["drag_force"] is not None]
     if rows:
         print(
