@@ -13,6 +13,7 @@ from pathlib import Path
 from tsim.analyze import vtk_export
 from tsim.analyze.contacts_table import COLUMNS, ContactRows, create_table
 from tsim.analyze.figure import FramePicker, render_overview
+from tsim.analyze.froude import prototype_summary
 from tsim.analyze.hazard import HazardAccumulator, HazardMaps, write_hazard
 from tsim.analyze.heatmap import (
     HeatmapAccumulator,
@@ -345,6 +346,9 @@ def analyze(
             **maps.summary(peak_forces),
             "files": {k: p.name for k, p in hazard_files.items()},
         }
+        scale = (reader.metadata.get("scene", {}).get("run") or {}).get("model_scale")
+        if isinstance(scale, (int, float)) and not isinstance(scale, bool) and scale > 0:
+            summary["prototype"] = prototype_summary(summary, float(scale))
         files_out["summary"] = out / "summary.json"
         files_out["summary"].write_text(json.dumps(summary, indent=2) + "\n")
     seconds["total"] = time.perf_counter() - t_start

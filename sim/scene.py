@@ -70,6 +70,9 @@ class RunConfig:
     # is the impulse over its interval divided by the interval (a frame also ends one), so the
     # history integrates exactly to the impulse log
     force_rate: float | None = None
+    # the scene is a laboratory model at 1:model_scale (> 0; Froude similarity): tsim analyze adds
+    # the prototype's figures (analyze/froude.py); None: the scene is at full scale
+    model_scale: float | None = None
 
 
 @dataclass(frozen=True)
@@ -353,6 +356,7 @@ def _parse_run(p: _Parser, value: Any) -> RunConfig:
         "fps": p.positive,
         "checkpoint_every": p.integer_in(1, 1_000_000),
         "force_rate": p.positive,
+        "model_scale": p.positive,
     }
     run = RunConfig(**p.section(value, "run", spec, required=("name", "duration")))
     if run.duration * run.fps < 1:  # else the run ends before its first output frame after t = 0

@@ -435,6 +435,20 @@ def _analyze(args: argparse.Namespace) -> int:
             f"{v['records']} records"
         )
     _print_hazard(s["hazard"])
+    proto = s.get("prototype")
+    if proto:
+        n = proto["scale"]
+        peaks = [
+            (name, v["force_history"]["peak_force"])
+            for name, v in proto["surfaces"].items()
+            if (v.get("force_history") or {}).get("peak_force")
+        ]
+        name, peak = max(peaks, key=lambda x: x[1]) if peaks else ("-", 0.0)
+        print(
+            f"prototype (the scene is a 1:{n:g} model; Froude: forces x {n**3:.4g}, impulses x "
+            f"{n**3.5:.4g}, times x {n**0.5:.4g}): {proto['duration']:.4g} s, largest peak force "
+            f"{peak:.4g} N on {printable(name)}; summary.json's `prototype` has the rest"
+        )
     return 0
 
 
