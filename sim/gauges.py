@@ -306,6 +306,11 @@ class GaugeSampler:
         open_ = bed_height(pts) <= bed + self.h
         return float((w * open_).sum() / w.sum())
 
+    @property
+    def level_indices(self) -> np.ndarray:
+        """The level gauges' indices into the scene's gauges (bed and open_fraction follow it)."""
+        return self._level
+
     def describe(self) -> list[dict]:
         """Each gauge as the recording's metadata keeps it: name, kind, at, rate (None: every
         step); a level gauge's bed (m) and its disc's open fraction too, a point gauge's sensor

@@ -188,6 +188,13 @@ class Simulation:
             bed_height=solid_top(w) if self.scene.gauges else None,
             faces=solid_face(w, 0.5 * self.scene.fluid.spacing) if self.scene.gauges else None,
         )
+        for k, i in enumerate(self._gauges.level_indices):
+            if not np.isfinite(self._gauges.bed[k]):  # an unbounded scene's domain is its contents'
+                g = self.scene.gauges[i]
+                raise SceneError(
+                    f"{w.source}: gauge[{i}].at = {list(g.at)}: expected a point inside the domain "
+                    f"(min = {w.lo.tolist()}, max = {w.hi.tolist()})"
+                )
         self._loads = self._force_history(0.0)
         self._outputs = FRAME_OUTPUTS  # what the frames being handed out carry
 

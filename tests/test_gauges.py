@@ -231,3 +231,15 @@ def test_water_above_an_air_gap_is_not_the_column() -> None:
     assert wet and depth == pytest.approx(0.2, rel=1e-9)
     depth, wet = _column_reading(blob, s)
     assert not wet and depth == 0.0
+
+
+def test_a_level_gauge_outside_an_unbounded_scenes_contents_is_named() -> None:
+    # without [domain] the domain is the contents' box: a gauge beyond it has no bed (its
+    # readings would be infinite), so the run refuses it, naming it
+    tables = block_run("nodomain", duration=0.1)
+    tables.pop("domain")
+    tables["gauge"] = [{"name": "far", "at": [5.0, 0.05]}]
+    with pytest.raises(
+        SceneError, match=r"gauge\[0\]\.at = \[5\.0, 0\.05\]: expected a point inside the domain"
+    ):
+        Simulation(parse_scene(tables))
