@@ -1110,19 +1110,7 @@ class RunReader:
                         rows.append((t, g, math.nan, math.nan, _number(v, "pressure"), *vel, wet))
             except _MALFORMED as e:
                 raise self.malformed(ns, topic, e) from None
-        if not rows:
-            return GaugeLog.empty()
-        rows.sort(key=lambda r: (r[0], r[1]))
-        t, g, level, depth, pressure, ux, uy, uz, wet = (np.array(c) for c in zip(*rows, strict=True))
-        return GaugeLog(
-            t=t.astype(np.float64),
-            gauge=g.astype(np.int32),
-            level=level.astype(np.float64),
-            depth=depth.astype(np.float64),
-            pressure=pressure.astype(np.float64),
-            velocity=np.stack([ux, uy, uz], axis=1).astype(np.float64),
-            wet=wet.astype(bool),
-        )
+        return GaugeLog.from_rows(rows)
 
     def _force_log(self, samples: list[tuple[str, int, Any]]) -> ForceLog:
         """The /forces messages of a frame as its ForceLog (a surface absent from a message: 0)."""

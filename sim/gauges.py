@@ -402,19 +402,7 @@ class GaugeSampler:
     def take(self) -> GaugeLog:
         """The samples since the last take(), in time order then gauge order."""
         rows, self._rows = self._rows, []
-        if not rows:
-            return GaugeLog.empty()
-        rows.sort(key=lambda r: (r[0], r[1]))
-        t, g, level, depth, pressure, ux, uy, uz, wet = (np.array(c) for c in zip(*rows, strict=True))
-        return GaugeLog(
-            t=t.astype(np.float64),
-            gauge=g.astype(np.int32),
-            level=level.astype(np.float64),
-            depth=depth.astype(np.float64),
-            pressure=pressure.astype(np.float64),
-            velocity=np.stack([ux, uy, uz], axis=1).astype(np.float64),
-            wet=wet.astype(bool),
-        )
+        return GaugeLog.from_rows(rows)
 
     def discard(self) -> None:
         self._rows = []

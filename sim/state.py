@@ -103,6 +103,24 @@ class GaugeLog:
         z = np.zeros(0)
         return GaugeLog(z, np.zeros(0, dtype=np.int32), z, z, z, np.zeros((0, 3)), np.zeros(0, dtype=bool))
 
+    @staticmethod
+    def from_rows(rows: list[tuple]) -> "GaugeLog":
+        """A log of rows (t, gauge, level, depth, pressure, ux, uy, uz, wet), sorted by time then
+        gauge (the solver's samples, or a recording's messages)."""
+        if not rows:
+            return GaugeLog.empty()
+        rows = sorted(rows, key=lambda r: (r[0], r[1]))
+        t, g, level, depth, pressure, ux, uy, uz, wet = (np.array(c) for c in zip(*rows, strict=True))
+        return GaugeLog(
+            t=t.astype(np.float64),
+            gauge=g.astype(np.int32),
+            level=level.astype(np.float64),
+            depth=depth.astype(np.float64),
+            pressure=pressure.astype(np.float64),
+            velocity=np.stack([ux, uy, uz], axis=1).astype(np.float64),
+            wet=wet.astype(bool),
+        )
+
 
 @dataclass(frozen=True)
 class ForceLog:
