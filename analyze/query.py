@@ -13,6 +13,7 @@ import math
 import os
 import re
 import secrets
+import signal
 import sys
 import tempfile
 import threading
@@ -108,15 +109,15 @@ def _interruptible(con: duckdb.DuckDBPyConnection, fn, deadline: float | None):
             box["error"] = e
 
     t = threading.Thread(target=work, name="tsim-query", daemon=True)
-    t.start()
     try:
+        t.start()  # inside the try: a Ctrl-C just after it must still stop the thread
         while t.is_alive():
             wait = 0.05 if deadline is None else max(0.0, min(0.05, deadline - time.monotonic()))
             t.join(wait)
             if deadline is not None and t.is_alive() and time.monotonic() >= deadline:
                 _stop(con, t)
                 raise QueryTimeout("the query ran past its time limit (--timeout) and was stopped")
-    except KeyboardInterrupt:
+    except BaseException:  # Ctrl-C, or anything else: DuckDB must not go on in the thread
         _stop(con, t)
         raise
     if "error" in box:
@@ -129,13 +130,20 @@ def _interruptible(con: duckdb.DuckDBPyConnection, fn, deadline: float | None):
 
 def _stop(con: duckdb.DuckDBPyConnection, t: threading.Thread) -> None:
     """Interrupt the query running on `con` (a cursor of its own) in thread `t`, and wait for
-    it: the interpreter must not exit while DuckDB still runs in that thread."""
-    while t.is_alive():
-        try:
-            con.interrupt()
-        except duckdb.Error:
-            pass  # between two calls of the worker: try again
-        t.join(0.1)
+    it: the interpreter must not exit while DuckDB still runs in that thread (at exit Python
+    unwinds a daemon thread that still holds DuckDB's frames, and DuckDB aborts the process). A
+    second Ctrl-C meanwhile waits until the thread is gone (SIGINT and SIGTERM are blocked)."""
+    held = {signal.SIGINT, signal.SIGTERM}
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, held)
+    try:
+        while t.is_alive():
+            try:
+                con.interrupt()
+            except duckdb.Error:
+                pass  # between two calls of the worker: try again
+            t.join(0.1)
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 def _one_statement(con: duckdb.DuckDBPyConnection, sql: str) -> None:

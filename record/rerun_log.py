@@ -5,6 +5,7 @@ from __future__ import annotations
 import atexit
 import os
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -109,8 +110,15 @@ def open_stream(
         raise ValueError("open_stream('save') needs rrd_path")
     if mode not in ("save", "spawn", "serve"):
         raise ValueError(f"unknown rerun mode {mode!r}; expected save, spawn or serve")
-    # a random id per run: two runs of one scene must not merge into one recording in the viewer
-    stream = rr.RecordingStream(application_id=APPLICATION_ID, recording_id=uuid.uuid4())
+    # a random id per run: two runs of one scene must not merge into one recording in the viewer.
+    # SIGINT and SIGTERM are held while it is made (and delivered right after): interrupted in its
+    # constructor, the half-made stream's __del__ prints a traceback (rerun 0.41)
+    held = {signal.SIGINT, signal.SIGTERM}
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, held)
+    try:
+        stream = rr.RecordingStream(application_id=APPLICATION_ID, recording_id=uuid.uuid4())
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
     if mode == "save":
         Path(rrd_path).parent.mkdir(parents=True, exist_ok=True)
         stream.save(rrd_path)
