@@ -340,13 +340,13 @@ class GaugeSampler:
         rates = np.where(np.isinf(self._rates), 1.0, self._rates)
         return np.isinf(self._rates) | (np.floor(t * rates + eps) > np.floor(t_prev * rates + eps))
 
-    def sample(self, t: float, state, p: np.ndarray, due: np.ndarray, contacts=None) -> None:
+    def sample(self, t: float, state, due: np.ndarray, contacts=None) -> None:
         """Sample the gauges of mask `due` on the fluid state at time t; contacts = (keys, vec, dt)
         the step's contact records, which the sensors read (None at t = 0, before any step:
         the sensors read the interpolated pressure then)."""
         lv = self._level[due[self._level]] if len(self._level) else self._level
         pt = self._point[due[self._point]] if len(self._point) else self._point
-        x, v, m, rho = state.x, state.v, state.m, state.rho
+        x, v, m, rho, p = state.x, state.v, state.m, state.rho, state.p
         if len(lv):
             sel = np.searchsorted(self._level, lv)
             sums = np.zeros((len(lv), 4))

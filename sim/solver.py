@@ -226,14 +226,19 @@ class Simulation:
             self._forces(self._sph, dt, wall_terms=self._wall_terms)
             lap("forces")
         # the bodies' centres of mass the fluid's impulses are applied about
-        com = self._solid_poses.poses.pos[self.world.n_static :].copy() if self.scene.bodies else None
+        forces = "forces" in self._outputs
+        com = (
+            self._solid_poses.poses.pos[self.world.n_static :].copy()
+            if forces and self.scene.bodies
+            else None
+        )
         # 5.-7. integrate, the constraints or Bullet's spheres, the bodies: the coupling's part
         keys, vec, rigid = self.coupling.advance(st, self._buf.a, self.lp, self._buf.slots, dt, lap)
         t_prev = self.time
         self.time += dt
         self.step_count += 1
         self._contacts.add(self.time, keys, vec, rigid)
-        if "forces" in self._outputs:
+        if forces:
             self._loads.add(self.time, keys, vec, rigid, com)
         if st.n:
             self._check_particles()
@@ -241,7 +246,7 @@ class Simulation:
         if len(self._gauges) and "gauges" in self._outputs:
             due = self._gauges.due(t_prev, self.time)
             if due.any():
-                self._gauges.sample(self.time, self.state, self.state.p, due, (keys, vec, dt))
+                self._gauges.sample(self.time, self.state, due, (keys, vec, dt))
             lap("gauges")
 
     def _density(self, sph: SPHConstants, dt: float, *, wall_terms: bool) -> None:
@@ -395,7 +400,7 @@ class Simulation:
         gauges = None
         if "gauges" in outputs:
             if self.frame_index == 0 and self.step_count == 0 and len(self._gauges):
-                self._gauges.sample(self.time, st, st.p, self._gauges.due(-1.0, self.time))
+                self._gauges.sample(self.time, st, self._gauges.due(-1.0, self.time))
             gauges = self._gauges.take()
         else:
             self._gauges.discard()

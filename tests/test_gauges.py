@@ -213,7 +213,7 @@ def _column_reading(x: np.ndarray, s: float) -> tuple[float, bool]:
     sampler = GaugeSampler(
         (GaugeConfig("g", (0.5, 0.5)),), h=2.5 * s, spacing=s, bed_height=lambda xy: np.zeros(len(xy))
     )
-    sampler.sample(0.0, state, state.p, np.ones(1, dtype=bool))
+    sampler.sample(0.0, state, np.ones(1, dtype=bool))
     log = sampler.take()
     return float(log.depth[0]), bool(log.wet[0])
 

@@ -591,8 +591,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="run a scene and record every frame to MCAP (and Rerun)",
         description="Run SCENE.toml (to the end, or --duration / --frames) and record every output "
         "frame to an MCAP file, the source of truth: fluid particles, contact impulses, rigid "
-        "contacts, colour field, body poses and run statistics (Foxglove schemas, log times in "
-        "simulated nanoseconds), with the scene, its meshes and the run's parameters. The same "
+        "contacts, colour field, body poses and run statistics, and between the frames the "
+        "gauges' samples and every surface's force history at their own times (Foxglove schemas, "
+        "log times in simulated nanoseconds), with the scene, its meshes and the run's parameters. The same "
         "frames go to Rerun unless --rerun off.\n\n"
         "Nothing is lost: Ctrl-C (SIGINT) or SIGTERM stops the run and finishes the files with "
         "every completed frame; after a numerical blow-up the frames before it are kept; after "
@@ -659,7 +660,8 @@ def build_parser() -> argparse.ArgumentParser:
         "analyze",
         _analyze,
         reads="run",
-        help="analyse a recorded run (MCAP): VTK, impulse heatmap, overview picture, histogram, summary",
+        help="analyse a recorded run (MCAP): VTK, impulse heatmap, overview picture, histogram, force "
+        "history, gauges, hazard maps, runup, summary",
         description="Read RUN.mcap (written by `tsim record`) frame by frame, in bounded memory, "
         "and write to DIR (default runs/<run name>/): vtk/ with every frame's particles, contacts, "
         "colour field and free surface (a .pvd time series each, for ParaView) and heatmap.vtp "
@@ -677,8 +679,11 @@ def build_parser() -> argparse.ArgumentParser:
         "depth (the water's volume per unit area), the max depth-averaged speed and momentum flux "
         "h u^2, the arrival time (hazard.vti, hazard.csv, hazard_depth.png, hazard_speed.png, "
         "hazard_momentum_flux.png, hazard_arrival.png), and per structure the flow at its seaward "
-        "face with the FEMA P-646 drag estimate (hazard_structures.csv); the inundated area and the "
-        "rest in summary.json's `hazard`."
+        "face with the FEMA P-646 drag estimate beside the run's peak horizontal water force "
+        "(hazard_structures.csv); with a terrain, the runup above still water ([terrain] "
+        "still_water) per frame (runup.csv); the inundated area, the runup and the rest in "
+        "summary.json's `hazard`. With [run] model_scale = N, summary.json's `prototype` holds the "
+        "headline figures scaled to the 1:N model's prototype (Froude)."
         "\n\nA file whose writer was killed is analysed up to its last complete frame, with a "
         "warning. Exit codes: 0 done, 2 not a tsim recording, no frame to analyse, or a bad "
         "--hazard-cell.",
@@ -764,7 +769,7 @@ def build_parser() -> argparse.ArgumentParser:
         "compare",
         _compare,
         reads=None,
-        help="compare two runs' impulse per surface, side-by-side heatmaps, terrain difference",
+        help="compare two runs' impulse per surface, side-by-side heatmaps, terrain difference, hazard maps",
         description="Compare run A with run B (e.g. without and with a seawall): per surface the "
         "total impulse |sum J|, sum |J|, the peak frame-mean force and the first contact, side by "
         "side with the reduction (A - B) / A in percent; a surface only one run has shows '-' for "
@@ -774,8 +779,8 @@ def build_parser() -> argparse.ArgumentParser:
         "'terrain' mesh, difference.vtp (per-face |sum J| of A, B and B - A) and difference.png "
         "(B - A, blue where B took less). When both runs share the domain, their hazard maps on "
         "one raster (hazard_compare.vti with A's, B's and B - A; hazard_depth.png and "
-        "hazard_momentum_flux.png) and per structure the depth and h u^2 at its seaward face in "
-        "each. Builds each run's query cache if needed (see tsim query). "
+        "hazard_momentum_flux.png), per structure the depth and h u^2 at its seaward face in "
+        "each, and each run's runup. Builds each run's query cache if needed (see tsim query). "
         "Exit codes: 0 done, 2 an unreadable recording or output folder, or a bad --hazard-cell.",
     )
     p.add_argument("a", metavar="A.mcap", help="the reference run")
