@@ -10,7 +10,8 @@ both are finished with every frame completed before the end:
   exception is raised wherever the main thread is, and a library may turn it into another
   (numpy reports it from a structured comparison as a TypeError) or swallow it: the guard
   remembers the signal, so such an exception, or the next frame, still ends the run as
-  interrupted;
+  interrupted. Inside a finalizer (__del__), where Python could only print and drop it, it is
+  not raised at all: the next frame ends the run;
 * SimulationBlowup: status "blowup", the frames before it kept (the CLI exits 3);
 * any other exception: the files are finished (status "error" in the MCAP), then it propagates.
 
@@ -125,21 +126,34 @@ class _SignalGuard:
         if threading.current_thread() is threading.main_thread():
             for s in (signal.SIGINT, signal.SIGTERM):
                 self._old[s] = signal.signal(s, self._handler)
+            self._old_hook = sys.unraisablehook
+            sys.unraisablehook = self._unraisable
         return self
 
     def __exit__(self, *exc) -> None:
         for s, old in self._old.items():
             signal.signal(s, old)
+        if self._old:
+            sys.unraisablehook = self._old_hook
         self._old.clear()
 
-    def _handler(self, signum, _frame) -> None:
+    def _handler(self, signum, frame) -> None:
         if self._holding:
             if self.held is None:
                 self.held = signum
             return
         if self.fired is None:
             self.fired = signum
+        if _in_finalizer(frame):
+            return  # raised there it could only be printed and dropped: check() acts on it
         raise RecordingInterrupted(signum)
+
+    def _unraisable(self, info) -> None:
+        # the signal's exception where Python cannot raise it (a finalizer the stack walk did not
+        # recognise, a gc callback): fired is set, so the next check() ends the run; say nothing
+        if isinstance(info.exc_value, RecordingInterrupted):
+            return
+        self._old_hook(info)
 
     def check(self) -> None:
         """Raise RecordingInterrupted if a signal was raised and its exception did not get here."""
@@ -148,6 +162,18 @@ class _SignalGuard:
 
     def hold(self) -> "_Hold":
         return _Hold(self)
+
+
+def _in_finalizer(frame) -> bool:
+    """Whether `frame` runs inside an object's finalizer (__del__, a weakref.finalize callback),
+    where an exception is printed as "Exception ignored in ..." and dropped (llvmlite's objects
+    are disposed of that way while numba compiles)."""
+    while frame is not None:
+        code = frame.f_code
+        if code.co_name == "__del__" or (code.co_name == "__call__" and code.co_filename.endswith("weakref.py")):
+            return True
+        frame = frame.f_back
+    return False
 
 
 class _Hold:

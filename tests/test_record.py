@@ -13,6 +13,7 @@ import subprocess
 import sys
 import time
 import warnings
+import weakref
 from pathlib import Path
 
 import numba
@@ -430,18 +431,38 @@ def test_signal_during_a_write_is_held_until_the_frame_is_written(tmp_path: Path
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handlers restored
 
 
-@pytest.mark.parametrize("fate", ["converted", "swallowed"])
+@pytest.mark.parametrize("fate", ["converted", "swallowed", "finalizer", "weakref_callback"])
 def test_signal_whose_exception_a_library_mangles_still_interrupts(tmp_path: Path, fate) -> None:
     # CI caught numpy's np.unique(axis=0) reporting the SIGINT raised inside its structured
     # comparison as "TypeError: Cannot compare structured arrays": the run then ended as an
     # error. Here a step is interrupted inside code that turns the exception into a TypeError,
     # or swallows it; either way the run ends as interrupted with the frames it finished.
+    # CI caught it a second time inside llvmlite's ObjectRef.__del__ (numba compiling): an
+    # exception there is printed as "Exception ignored ... Traceback" and dropped; "finalizer"
+    # lands the signal in a __del__, which must print nothing and still end the run;
+    # "weakref_callback" in a callback the guard cannot recognise as a finalizer (the exception
+    # is raised, and Python hands it to sys.unraisablehook, which the guard keeps quiet).
     step = Simulation._step
     calls = {"n": 0}
 
+    class Target:
+        pass
+
+    class Disposed:
+        def __del__(self):
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.05)  # the handler runs here, inside the finalizer
+
     def mangling_step(self):
         calls["n"] += 1
-        if calls["n"] == 2 * self.steps_per_frame + 3:  # during frame 3
+        if calls["n"] == 2 * self.steps_per_frame + 3 and fate == "finalizer":
+            Disposed()  # made and dropped: its __del__ runs now
+        elif calls["n"] == 2 * self.steps_per_frame + 3 and fate == "weakref_callback":
+            obj = Target()
+            ref = weakref.ref(obj, lambda _r: (os.kill(os.getpid(), signal.SIGINT), time.sleep(0.05)))
+            del obj  # the callback runs now
+            assert ref() is None
+        elif calls["n"] == 2 * self.steps_per_frame + 3:  # during frame 3
             try:
                 os.kill(os.getpid(), signal.SIGINT)
                 time.sleep(0.05)  # the handler raises here
@@ -450,8 +471,10 @@ def test_signal_whose_exception_a_library_mangles_still_interrupts(tmp_path: Pat
                     raise TypeError("Cannot compare structured arrays") from e
         step(self)
 
+    printed = []  # what Python would print as "Exception ignored in ..."
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(Simulation, "_step", mangling_step)
+        mp.setattr(sys, "unraisablehook", printed.append)
         result = record(
             parse_scene(TABLES),
             out=tmp_path / "m.mcap",
@@ -461,7 +484,8 @@ def test_signal_whose_exception_a_library_mangles_still_interrupts(tmp_path: Pat
             progress=False,
         )
     assert result.status == "interrupted" and result.exit_code == 130, result.message
-    # converted: frame 2 is the last finished; swallowed: frame 3 is computed, but the check
+    assert not printed, [str(u.exc_value) for u in printed]
+    # converted: frame 2 is the last finished; swallowed, finalizer: frame 3 is computed, but the check
     # before it is written stops the run, so it is not written (the signal came before it ended)
     with RunReader(tmp_path / "m.mcap") as r:
         assert r.indexed and [f.index for f in r.frames()] == [0, 1, 2]
