@@ -201,6 +201,7 @@ _COLOURS = {  # RGBA of the scene entities
     "terrain": (0.76, 0.7, 0.5, 1.0),
     "structure": (0.6, 0.6, 0.62, 1.0),
     "body": (0.9, 0.45, 0.15, 1.0),
+    "wavemaker": (0.2, 0.45, 0.8, 1.0),
 }
 # The domain box's 12 edges as corner index pairs; corner i has x from bit 0, y bit 1, z bit 2.
 _BOX_EDGES = ((0, 1), (2, 3), (4, 5), (6, 7), (0, 2), (1, 3), (4, 6), (5, 7), (0, 4), (1, 5), (2, 6), (3, 7))
@@ -332,6 +333,7 @@ class RunWriter:
             T.RIGID_CONTACTS: (cloud, MessageEncoding.Protobuf),
             T.COLOUR_FIELD: (proto(VoxelGrid), MessageEncoding.Protobuf),
             T.BODIES: (proto(FrameTransforms), MessageEncoding.Protobuf),
+            T.WAVEMAKERS: (proto(FrameTransforms), MessageEncoding.Protobuf),
             T.BODY_VELOCITIES: (jsonschema(BODY_VELOCITIES_JSON_SCHEMA), MessageEncoding.JSON),
             T.STATS: (jsonschema(STATS_JSON_SCHEMA), MessageEncoding.JSON),
             T.CHECKPOINT_FLUID: (cloud, MessageEncoding.Protobuf),
@@ -364,6 +366,9 @@ class RunWriter:
             elif name in meshes:
                 if kind == "body":  # bodies' meshes are in their body frame, which /bodies moves
                     ent.frame_id = T.body_frame(name)
+                    ent.frame_locked = True
+                elif kind == "wavemaker":  # at rest in its frame, which /wavemakers moves
+                    ent.frame_id = T.wavemaker_frame(name)
                     ent.frame_locked = True
                 ent.triangles.append(_triangles(meshes[name], _COLOURS.get(kind, _COLOURS["structure"])))
             entities.append(ent)
@@ -409,6 +414,8 @@ class RunWriter:
                 ).encode(),
             ),
         ]
+        if frame.wavemakers is not None:
+            msgs.append((T.WAVEMAKERS, _wavemaker_transforms(frame.wavemakers, ns)))
         if checkpoint is not None:
             msgs += _checkpoint_messages(checkpoint, ns)
         msgs.append((T.STATS, json.dumps(_stats_dict(frame)).encode()))
@@ -584,6 +591,23 @@ def _transforms(bodies, ns: int) -> bytes:
                 child_frame_id=T.body_frame(name),
                 translation=Vector3(x=p[0], y=p[1], z=p[2]),
                 rotation=Quaternion(x=q[0], y=q[1], z=q[2], w=q[3]),
+            )
+        )
+    return out.SerializeToString()
+
+
+def _wavemaker_transforms(wms, ns: int) -> bytes:
+    stamp = _timestamp(ns)
+    out = FrameTransforms()
+    for i, name in enumerate(wms.names):
+        p = [float(c) for c in wms.position[i]]
+        out.transforms.append(
+            FrameTransform(
+                timestamp=stamp,
+                parent_frame_id=T.WORLD_FRAME,
+                child_frame_id=T.wavemaker_frame(name),
+                translation=Vector3(x=p[0], y=p[1], z=p[2]),
+                rotation=Quaternion(x=0.0, y=0.0, z=0.0, w=1.0),
             )
         )
     return out.SerializeToString()

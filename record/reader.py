@@ -60,6 +60,7 @@ from tsim.sim.state import (
     GaugeLog,
     RigidContactLog,
     SurfaceKind,
+    WavemakerStates,
 )
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
@@ -1044,7 +1045,7 @@ class RunReader:
                 return None
             return self._assemble(t_group, group, mine)
 
-        topics = (*T.PER_FRAME_TOPICS, *T.SAMPLE_TOPICS)
+        topics = (*T.PER_FRAME_TOPICS, T.WAVEMAKERS, *T.SAMPLE_TOPICS)
         for schema, channel, msg in self.iter_messages(topics, from_ns, end_ns):
             if channel.topic in _SAMPLE_TOPICS:
                 if group and msg.log_time > t_group:
@@ -1165,6 +1166,8 @@ class RunReader:
 
     def _assemble(self, ns: int, m: dict[str, Any], samples=()) -> Frame | None:
         missing = _FRAME_TOPICS - m.keys()
+        if self.wavemaker_names and T.WAVEMAKERS not in m:
+            missing = missing | {T.WAVEMAKERS}
         if missing:
             self._warn(
                 f"frame at t = {to_seconds(ns):.6g} s is incomplete "
@@ -1202,6 +1205,8 @@ class RunReader:
             colour = _colour(m[T.COLOUR_FIELD])
             topic = T.BODIES
             bodies = _bodies(m[T.BODIES], m[T.BODY_VELOCITIES])
+            topic = T.WAVEMAKERS
+            wavemakers = self._wavemakers(m.get(T.WAVEMAKERS), ns)
         except _MALFORMED as e:
             raise self.malformed(ns, topic, e) from None
         gauges, forces = self._gauge_log(list(samples)), self._force_log(list(samples))
@@ -1225,7 +1230,38 @@ class RunReader:
             ),
             gauges=gauges,
             forces=forces,
+            wavemakers=wavemakers,
         )
+
+    @property
+    def wavemaker_names(self) -> tuple[str, ...]:
+        """The run's wavemakers in order (metadata run.wavemakers; () for none, or a recording
+        older than them)."""
+        wms = self.metadata.get("wavemakers") or []
+        if not isinstance(wms, list) or not all(
+            isinstance(w, dict) and isinstance(w.get("name"), str) for w in wms
+        ):
+            raise RecordingError(self.path, "metadata 'wavemakers': expected a list of {name, kind, ...}")
+        return tuple(w["name"] for w in wms)
+
+    def _wavemakers(self, transforms, ns: int) -> WavemakerStates | None:
+        """A frame's /wavemakers message as the paddles' displacements, in the run's order (a
+        pose holds no velocity: velocity is None; the motion itself is in the metadata)."""
+        names = self.wavemaker_names
+        if not names:
+            return None
+        pos = {}
+        for tf in transforms.transforms:
+            name = tf.child_frame_id.removeprefix(T.WAVEMAKER_FRAME_PREFIX)
+            xyz = (tf.translation.x, tf.translation.y, tf.translation.z)
+            if not all(math.isfinite(c) for c in xyz):
+                raise _Malformed(tf.child_frame_id, f"translation {list(xyz)} is not finite")
+            pos[name] = xyz
+        absent = [n for n in names if n not in pos]
+        if absent:
+            raise _Malformed("transforms", f"no pose of wavemaker {printable(absent[0])!r}")
+        position = np.array([pos[n] for n in names], dtype=float).reshape(-1, 3)
+        return WavemakerStates(names=names, position=position, velocity=None)
 
     # ------------------------------------------------------------------ meshes
     def attachments(self) -> Iterator[Attachment]:

@@ -170,7 +170,9 @@ def _in_finalizer(frame) -> bool:
     are disposed of that way while numba compiles)."""
     while frame is not None:
         code = frame.f_code
-        if code.co_name == "__del__" or (code.co_name == "__call__" and code.co_filename.endswith("weakref.py")):
+        if code.co_name == "__del__" or (
+            code.co_name == "__call__" and code.co_filename.endswith("weakref.py")
+        ):
             return True
         frame = frame.f_back
     return False

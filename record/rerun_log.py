@@ -61,6 +61,7 @@ _TURBO = np.array(
 TERRAIN_COLOUR = (170, 160, 140)
 STRUCTURE_COLOUR = (190, 190, 195)
 BODY_COLOUR = (200, 140, 80)
+WAVEMAKER_COLOUR = (50, 115, 205)
 WALL_COLOUR = (120, 120, 130)
 
 # web viewer processes of `serve` streams, by recording id, so close() (or exit) can stop them
@@ -347,6 +348,9 @@ class RerunLogger:
                 path = _path("world", "bodies", name)
                 self._body_paths[name] = path
                 s.log(path, _mesh3d(mesh, BODY_COLOUR), static=True)
+            elif kind == "wavemaker":
+                # the paddle at rest; the per-frame Transform3D on the same entity moves it
+                s.log(_path("world", "wavemakers", name), _mesh3d(mesh, WAVEMAKER_COLOUR), static=True)
             else:
                 s.log(_path("world", "structures", name), _mesh3d(mesh, STRUCTURE_COLOUR), static=True)
         dom = metadata["domain"]
@@ -445,6 +449,14 @@ class RerunLogger:
             path = self._body_paths.get(name) or _path("world", "bodies", name)
             pose = rr.Transform3D(translation=b.position[k], quaternion=rr.Quaternion(xyzw=b.quaternion[k]))
             s.log(path, pose)
+
+        if frame.wavemakers is not None:
+            for k, name in enumerate(frame.wavemakers.names):
+                s.log(
+                    _path("world", "wavemakers", name),
+                    rr.Transform3D(translation=frame.wavemakers.position[k]),
+                )
+                s.log(_path("plots", "wavemakers", name), rr.Scalars(float(frame.wavemakers.position[k, 0])))
 
         # the magnitude of the net impulse each surface took this frame: force times the frame interval
         nsurf = max(self.surfaces, default=-1) + 1

@@ -10,6 +10,8 @@ COLOUR_FIELD = "/colour_field"  # foxglove.VoxelGrid: the colour field on the LP
 BODIES = "/bodies"  # foxglove.FrameTransforms: world -> body/<name> for every dynamic body
 BODY_VELOCITIES = "/bodies/velocity"  # JSON tsim.BodyVelocities: what FrameTransforms cannot hold
 STATS = "/stats"  # JSON tsim.FrameStats; written last in a frame
+# in runs with wavemakers only (metadata run.wavemakers), every frame: their poses
+WAVEMAKERS = "/wavemakers"  # foxglove.FrameTransforms: world -> wavemaker/<name>, the paddle's translation
 
 # --- samples between frames: many messages per frame, each at log_time = its sample time (after
 # the previous frame's time, up to and including this frame's), in the frame's chunk, before its
@@ -30,7 +32,7 @@ CHECKPOINT_TOPICS = (CHECKPOINT_FLUID, CHECKPOINT)
 SCENE = "/scene"  # foxglove.SceneUpdate: walls, terrain, structures, bodies
 
 PER_FRAME_TOPICS = (FLUID, CONTACTS, RIGID_CONTACTS, COLOUR_FIELD, BODIES, BODY_VELOCITIES, STATS)
-ALL_TOPICS = (SCENE, *PER_FRAME_TOPICS, *SAMPLE_TOPICS, *CHECKPOINT_TOPICS)
+ALL_TOPICS = (SCENE, *PER_FRAME_TOPICS, WAVEMAKERS, *SAMPLE_TOPICS, *CHECKPOINT_TOPICS)
 
 # --- schema names (the protobuf ones are the message types' full names)
 POINT_CLOUD_SCHEMA = "foxglove.PointCloud"
@@ -47,6 +49,7 @@ FORCES_SCHEMA = "tsim.Forces"
 # --- coordinate frames
 WORLD_FRAME = "world"
 BODY_FRAME_PREFIX = "body/"  # + the body's name: its centre-of-mass frame
+WAVEMAKER_FRAME_PREFIX = "wavemaker/"  # + the wavemaker's name: world translated by its displacement
 
 # --- metadata records (mcap metadata is a str -> str map: every value is JSON-encoded)
 META_TSIM = "tsim"  # {"version": tsim version, "format": FORMAT} (plain strings)
@@ -67,6 +70,11 @@ MESH_MEDIA_TYPE = "model/ply"
 def mesh_attachment_name(surface: str) -> str:
     """The attachment name of a surface's mesh."""
     return f"{MESH_PREFIX}{surface}{MESH_SUFFIX}"
+
+
+def wavemaker_frame(name: str) -> str:
+    """The coordinate frame of a wavemaker (its mesh is at rest in it)."""
+    return f"{WAVEMAKER_FRAME_PREFIX}{name}"
 
 
 def body_frame(name: str) -> str:

@@ -25,6 +25,7 @@ def reference_points(world) -> np.ndarray:
     """(S,3) the static reference point of every surface (bodies: their COM at t = 0)."""
     ref = np.zeros((len(world.surfaces), 3))
     meshes = {name: mesh for name, mesh, _ in world.static_meshes}
+    meshes.update(dict(world.wavemaker_meshes))  # a paddle's: its base centre at rest
     for s in world.surfaces:
         if s.kind == SurfaceKind.WALLS:
             ref[s.id] = [(world.lo[0] + world.hi[0]) / 2, (world.lo[1] + world.hi[1]) / 2, world.lo[2]]

@@ -92,8 +92,9 @@ def lattice_kernel_sum(r: float, h: float) -> float:
     return float(sum(w_poly6(float(q), h * h, c_poly6) for q in r2[r2 < h * h]))
 
 
-def derive(scene: Scene, *, lowest_z: float) -> Derived:
-    """Derived parameters; lowest_z is the lowest point the water can fall to (m)."""
+def derive(scene: Scene, *, lowest_z: float, paddle_speeds: tuple[float, ...] = ()) -> Derived:
+    """Derived parameters; lowest_z is the lowest point the water can fall to (m), paddle_speeds
+    the wavemakers' top speeds (m/s)."""
     f = scene.fluid
     r = 0.5 * f.spacing
     h, count = support_radius(r, f.neighbours)
@@ -103,6 +104,7 @@ def derive(scene: Scene, *, lowest_z: float) -> Derived:
     g = float(np.linalg.norm(scene.gravity))
     top = max(w.max[2] for w in scene.water)
     speed0 = max(float(np.linalg.norm(w.velocity)) for w in scene.water)
+    speed0 = max([speed0, *paddle_speeds])  # a wavemaker's water moves at its paddle's speed
     # eq. (6): v_max from the largest potential energy and the initial speed
     v_max = math.sqrt(2.0 * g * max(top - lowest_z, 0.0) + speed0**2)
     v_max = max(v_max, 1e-6)
@@ -140,7 +142,7 @@ def derive(scene: Scene, *, lowest_z: float) -> Derived:
         frame_interval=frame_interval,
         steps_per_frame=steps_per_frame,
         dt=frame_interval / steps_per_frame,
-        contact_distance=PAIR_CONTACT_FRACTION[f.kernel] * f.spacing,
+        contact_distance=(f.contact_fraction or PAIR_CONTACT_FRACTION[f.kernel]) * f.spacing,
         wall_distance=r,
         runaway_speed=RUNAWAY_FRACTION_OF_H * h / dt_max,
     )

@@ -223,6 +223,7 @@ class RigidWorld:
         self._static_names: set[str] = set()
         self._bodies: list[_Body] = []
         self._body_names: list[str] = []
+        self._kinematic: dict[str, tuple[int, np.ndarray]] = {}  # name -> (uid, rest centre)
         self._impulse = np.zeros((0, 3))
         self._angular_impulse = np.zeros((0, 3))
 
@@ -276,7 +277,7 @@ class RigidWorld:
 
     # ---------------------------------------------------------------- static geometry
 
-    def _add_static(self, name: str, shape: int, position=(0.0, 0.0, 0.0), margin=None) -> None:
+    def _add_static(self, name: str, shape: int, position=(0.0, 0.0, 0.0), margin=None) -> int:
         cid = self._client()
         if shape < 0:
             msg = f"pybullet could not create the collision shape of '{name}'"
@@ -290,6 +291,7 @@ class RigidWorld:
         kwargs = {} if margin is None else {"collisionMargin": margin}
         p.changeDynamics(uid, -1, lateralFriction=STATIC_FRICTION, physicsClientId=cid, **kwargs)
         self._names[uid] = name
+        return uid
 
     def add_static_mesh(self, name: str, mesh: trimesh.Trimesh) -> None:
         """Static concave triangle mesh (world coordinates), e.g. terrain or a structure."""
@@ -316,7 +318,7 @@ class RigidWorld:
         self._claim_name(name, static=True)
         self._add_box(name, lo, hi)
 
-    def _add_box(self, name: str, lo, hi) -> None:
+    def _add_box(self, name: str, lo, hi) -> int:
         lo = np.asarray(lo, dtype=np.float64)
         hi = np.asarray(hi, dtype=np.float64)
         if lo.shape != (3,) or hi.shape != (3,) or not np.all(hi > lo):
@@ -325,7 +327,28 @@ class RigidWorld:
         shape = p.createCollisionShape(
             p.GEOM_BOX, halfExtents=(0.5 * (hi - lo)).tolist(), physicsClientId=self._client()
         )
-        self._add_static(name, shape, position=0.5 * (lo + hi))
+        return self._add_static(name, shape, position=0.5 * (lo + hi))
+
+    def add_kinematic_box(self, name: str, lo, hi) -> None:
+        """An axis-aligned box [lo, hi] (its pose at rest) that move_kinematic() moves: a
+        wavemaker's paddle. Bullet holds it as a static solid (mass 0) that the bodies meet where
+        it is put."""
+        self._claim_name(name, static=True)
+        uid = self._add_box(name, lo, hi)
+        self._kinematic[name] = (
+            uid,
+            0.5 * (np.asarray(lo, dtype=np.float64) + np.asarray(hi, dtype=np.float64)),
+        )
+
+    def move_kinematic(self, name: str, translation) -> None:
+        """Put the kinematic box `name` at its rest pose translated by `translation`, m."""
+        uid, centre = self._kinematic[name]
+        p.resetBasePositionAndOrientation(
+            uid,
+            (centre + np.asarray(translation, dtype=np.float64)).tolist(),
+            [0.0, 0.0, 0.0, 1.0],
+            physicsClientId=self._client(),
+        )
 
     def add_walls(self, lo, hi, *, thickness: float, faces: tuple[str, ...] = WALL_FACES) -> None:
         """Domain container just outside [lo, hi], "walls": the floor and side walls named in

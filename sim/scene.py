@@ -25,6 +25,7 @@ __all__ = [
     "SolidConfig",
     "TerrainConfig",
     "WaterConfig",
+    "WavemakerConfig",
     "load_scene",
     "parse_scene",
     "scene_to_dict",
@@ -48,8 +49,9 @@ _REQUIRED_HINTS = {
     "min": "the lower corner [x, y, z], m",
     "max": "the upper corner [x, y, z], m",
     "mesh": "a mesh file path (relative to the scene file)",
+    "dem": "an elevation raster path, GeoTIFF or ESRI ASCII grid (relative to the scene file)",
 }
-_TABLES = ("run", "fluid", "domain", "terrain", "physics", "water", "structure", "body", "gauge")
+_TABLES = ("run", "fluid", "domain", "terrain", "physics", "water", "structure", "body", "gauge", "wavemaker")
 
 
 class SceneError(ValueError):
@@ -100,6 +102,12 @@ class FluidConfig:
     kernel: Literal["wendland", "paper"] = "wendland"
     # delta-SPH density diffusion coefficient delta, dimensionless (0..1; "wendland" only)
     density_diffusion: float = 0.1
+    # the pair constraint's distance as a fraction of the spacing (0.3..1); None: the kernel's
+    # default (sim.params.PAIR_CONTACT_FRACTION: 0.87 "wendland", 0.8 "paper"). At 0.87 water at
+    # rest keeps its volume (README, "The water"), but the constraint's contacts damp waves that
+    # travel far (a solitary wave loses a third of its height in 5 depths); 0.7 keeps 89% and
+    # packs still water 1.4% denser (README, "Wavemakers")
+    contact_fraction: float | None = None
 
 
 @dataclass(frozen=True)
@@ -116,15 +124,33 @@ class DomainConfig:
 
 @dataclass(frozen=True)
 class TerrainConfig:
-    """[terrain]: a static triangle mesh for the ground / coastline."""
+    """[terrain]: the ground / coastline, a static triangle mesh or an elevation raster (a DEM).
 
-    mesh: Path  # absolute, resolved path (relative paths: relative to the scene file's folder)
-    scale: float = 1.0  # uniform scale factor, dimensionless (> 0)
-    dock: bool = True  # move the scaled mesh's bounding-box min corner to the origin
+    Exactly one of mesh and dem (absolute, resolved paths; relative ones are relative to the
+    scene file's folder). A dem is meshed by sim/dem.py: x = (X - window xmin) * scale,
+    y = (Y - window ymin) * scale, z = elevation * scale (its datum kept), then + offset."""
+
+    mesh: Path | None = None  # a triangle mesh file (OBJ, STL, PLY, GLB, OFF)
+    # an elevation raster (GeoTIFF, ESRI ASCII grid .asc, what GDAL reads): band 1, north-up
+    # geotransform, projected coordinates in metres
+    dem: Path | None = None
+    # uniform scale factor, dimensionless (> 0); a dem's default: 1 / [run] model_scale if given
+    scale: float = 1.0
+    dock: bool = True  # move the scaled mesh's bounding-box min corner to the origin (never a dem)
     offset: Vec3 = (0.0, 0.0, 0.0)  # translation applied after docking, m
     # the still-water level, m (z, docked coordinates): what runup is measured above (tsim
     # analyze); None: the top of the highest [[water]] volume
     still_water: float | None = None
+    # dem only: the part meshed, [xmin, ymin, xmax, ymax] in the raster's coordinates (its CRS
+    # units), inside its bounds; None: the whole raster
+    window: tuple[float, float, float, float] | None = None
+    # dem only: its no-data cells: "refuse" (a dem's default) | "fill" (each the elevation of the
+    # nearest valid cell)
+    nodata: Literal["refuse", "fill"] | None = None
+    cell: float | None = None  # dem only: resample to cells of about this, model m (> 0); None: its own
+    # dem only: the z of the solid's flat bottom, m (model coordinates); None: the lowest
+    # elevation minus max(10% of the relief, one cell)
+    base: float | None = None
 
 
 @dataclass(frozen=True)
@@ -180,6 +206,27 @@ class GaugeConfig:
 
 
 @dataclass(frozen=True)
+class WavemakerConfig:
+    """[[wavemaker]]: a piston paddle driven kinematically (its motion prescribed), its face
+    normal +x at x = x0 at rest, spanning y and z; a box `thickness` deep behind its face.
+    Driven by `wave` (with height and depth) or by `motion` (a CSV of t, x), exactly one."""
+
+    name: str  # unique among structures, bodies and wavemakers; [A-Za-z0-9_.-]+
+    x0: float  # the paddle face's rest position, m
+    kind: Literal["piston"] = "piston"
+    # "solitary": Goring's (1978) trajectory for a solitary wave of `height` H on `depth` d
+    wave: Literal["solitary"] | None = None
+    height: float | None = None  # the target wave height H, m (> 0, H/d <= 0.6)
+    depth: float | None = None  # the still-water depth d in front of the paddle, m (> 0)
+    # a paddle record: a CSV with columns t (s) and x (m, the displacement from x0), as lab
+    # wavemakers write it (absolute resolved path)
+    motion: Path | None = None
+    y: tuple[float, float] | None = None  # the paddle's extent across, m; None: the domain's
+    z: tuple[float, float] | None = None  # its extent up, m; None: the domain's
+    thickness: float | None = None  # m (> 0); None: 4 particle spacings
+
+
+@dataclass(frozen=True)
 class Scene:
     """A whole validated scene."""
 
@@ -191,6 +238,7 @@ class Scene:
     structures: tuple[SolidConfig, ...] = ()  # [[structure]] static solids
     bodies: tuple[SolidConfig, ...] = ()  # [[body]] dynamic rigid bodies
     gauges: tuple[GaugeConfig, ...] = ()  # [[gauge]] level and point gauges
+    wavemakers: tuple[WavemakerConfig, ...] = ()  # [[wavemaker]] kinematic paddles
     gravity: Vec3 = (0.0, 0.0, -9.81)  # gravitational acceleration, m/s^2 ([physics] gravity)
     source: Path | None = None  # the scene file (absolute), if loaded from one
 
@@ -292,7 +340,7 @@ class _Parser:
             self.fail(key, value, "expected a list of exactly 3 finite numbers [x, y, z]")
         return (float(value[0]), float(value[1]), float(value[2]))
 
-    def path(self, value: Any, key: str) -> Path:
+    def path(self, value: Any, key: str, *, what: str = "mesh file") -> Path:
         if isinstance(value, str) and value:
             raw = Path(value)
         elif isinstance(value, Path):
@@ -302,8 +350,8 @@ class _Parser:
         raw = raw.expanduser()
         resolved = (raw if raw.is_absolute() else self.base_dir / raw).resolve()
         if not resolved.is_file():
-            what = "is not a file" if resolved.exists() else "does not exist"
-            self.fail(key, str(value), f"expected an existing mesh file, but {resolved} {what}")
+            state = "is not a file" if resolved.exists() else "does not exist"
+            self.fail(key, str(value), f"expected an existing {what}, but {resolved} {state}")
         return resolved
 
     # ---- tables
@@ -384,6 +432,7 @@ def _parse_fluid(p: _Parser, value: Any) -> FluidConfig:
         "coupling": p.choice("constraints", "bullet"),
         "kernel": p.choice("wendland", "paper"),
         "density_diffusion": lambda v, k: p.number(v, k, ge=0.0, le=1.0),
+        "contact_fraction": lambda v, k: p.number(v, k, ge=0.3, le=1.0),
     }
     return FluidConfig(**p.section(value, "fluid", spec, required=("spacing",)))
 
@@ -412,15 +461,70 @@ def _parse_domain(p: _Parser, value: Any) -> DomainConfig:
     return domain
 
 
-def _parse_terrain(p: _Parser, value: Any) -> TerrainConfig:
+_DEM_ONLY = ("window", "nodata", "cell", "base")  # [terrain] keys of a dem only
+
+
+def _dem_window(p: _Parser) -> Converter:
+    def convert(value: Any, key: str) -> tuple[float, float, float, float]:
+        ok = isinstance(value, list | tuple) and len(value) == 4
+        ok = ok and all(_is_number(c) and math.isfinite(c) for c in value)
+        if not ok or not (value[0] < value[2] and value[1] < value[3]):
+            p.fail(
+                key,
+                value,
+                "expected [xmin, ymin, xmax, ymax], 4 finite numbers with xmin < xmax and ymin < ymax "
+                "(the raster's coordinates)",
+            )
+        return (float(value[0]), float(value[1]), float(value[2]), float(value[3]))
+
+    return convert
+
+
+def _parse_terrain(p: _Parser, value: Any, model_scale: float | None = None) -> TerrainConfig:
     spec = {
         "mesh": p.path,
+        "dem": lambda v, k: p.path(v, k, what="raster file"),
         "scale": p.positive,
         "dock": p.boolean,
         "offset": p.vector,
         "still_water": p.finite,
+        "window": _dem_window(p),
+        "nodata": p.choice("refuse", "fill"),
+        "cell": p.positive,
+        "base": p.finite,
     }
-    return TerrainConfig(**p.section(value, "terrain", spec, required=("mesh",)))
+    kw = p.section(value, "terrain", spec)
+    if "mesh" in kw and "dem" in kw:
+        p.fail("terrain.dem", value["dem"], "expected either mesh or dem, not both")
+    if "mesh" not in kw and "dem" not in kw:
+        hints = f"mesh ({_REQUIRED_HINTS['mesh']}) or dem ({_REQUIRED_HINTS['dem']})"
+        p.fail_key("terrain", f"missing required key; expected exactly one of {hints}")
+    if "mesh" in kw:
+        for k in _DEM_ONLY:
+            if k in kw:
+                p.fail(f"terrain.{k}", value[k], f"expected no {k} with a mesh (a dem's key)")
+        return TerrainConfig(**kw)
+    if kw.get("dock"):
+        p.fail(
+            "terrain.dock",
+            value["dock"],
+            "expected no docking with dem (a dem keeps its own coordinates, relative to its "
+            "window's lower corner); leave dock out",
+        )
+    kw["dock"] = False
+    kw.setdefault("nodata", "refuse")
+    if model_scale is not None:
+        want = 1.0 / model_scale
+        if "scale" not in kw:
+            kw["scale"] = want
+        elif abs(kw["scale"] - want) > 1e-9 * want:
+            p.fail(
+                "terrain.scale",
+                value["scale"],
+                f"expected 1 / run.model_scale = {want:.10g} (run.model_scale = {model_scale:g}: a 1:N "
+                "model is scaled by 1/N), or no terrain.scale",
+            )
+    return TerrainConfig(**kw)
 
 
 def _parse_water(p: _Parser, value: Any) -> tuple[WaterConfig, ...]:
@@ -505,6 +609,66 @@ def _parse_gauges(p: _Parser, value: Any) -> tuple[GaugeConfig, ...]:
     return tuple(out)
 
 
+# the largest H/d a wavemaker's solitary wave may have: Goring's first-order trajectory makes
+# a clean wave up to about this (beyond, the wave sheds a tail; it breaks near 0.78)
+MAX_SOLITARY_RATIO = 0.6
+
+
+def _interval(p: _Parser) -> Converter:
+    def convert(value: Any, key: str) -> tuple[float, float]:
+        ok = isinstance(value, list | tuple) and len(value) == 2
+        if not ok or not all(_is_number(c) and math.isfinite(c) for c in value) or not value[1] > value[0]:
+            p.fail(key, value, "expected [low, high], two finite numbers with high > low, m")
+        return (float(value[0]), float(value[1]))
+
+    return convert
+
+
+def _parse_wavemakers(p: _Parser, value: Any) -> tuple[WavemakerConfig, ...]:
+    out = []
+    for i, table in enumerate(p.array_of_tables(value, "wavemaker")):
+        key = f"wavemaker[{i}]"
+        spec = {
+            "name": p.name,
+            "x0": p.finite,
+            "kind": p.choice("piston"),
+            "wave": p.choice("solitary"),
+            "height": p.positive,
+            "depth": p.positive,
+            "motion": p.path,
+            "y": _interval(p),
+            "z": _interval(p),
+            "thickness": p.positive,
+        }
+        kw = p.section(table, key, spec, ("name", "x0"))
+        if ("wave" in kw) == ("motion" in kw):
+            p.fail_key(key, "expected exactly one of wave (with height and depth) or motion (a CSV of t, x)")
+        if "wave" in kw:
+            for k in ("height", "depth"):
+                if k not in kw:
+                    p.fail_key(
+                        f"{key}.{k}", f"missing required key; wave = {kw['wave']!r} needs height and depth, m"
+                    )
+            if kw["height"] > MAX_SOLITARY_RATIO * kw["depth"]:
+                p.fail(
+                    f"{key}.height",
+                    kw["height"],
+                    f"expected at most {MAX_SOLITARY_RATIO:g} x depth = "
+                    f"{MAX_SOLITARY_RATIO * kw['depth']:g} m (a steeper solitary wave is not made "
+                    "cleanly by Goring's trajectory, and breaks near 0.78)",
+                )
+        else:
+            for k in ("height", "depth"):
+                if k in kw:
+                    p.fail(
+                        f"{key}.{k}",
+                        table[k],
+                        "expected no height or depth with motion (the CSV is the motion)",
+                    )
+        out.append(WavemakerConfig(**kw))
+    return tuple(out)
+
+
 def _gauge_at(p: _Parser) -> Converter:
     def convert(value: Any, key: str) -> tuple[float, ...]:
         ok = isinstance(value, list | tuple) and len(value) in (2, 3)
@@ -555,6 +719,7 @@ def _check_inside(p: _Parser, key: str, lo: Vec3, hi: Vec3, domain: DomainConfig
 def _check_scene(p: _Parser, scene: Scene) -> None:
     solids = [("structure", i, s) for i, s in enumerate(scene.structures)]
     solids += [("body", i, s) for i, s in enumerate(scene.bodies)]
+    solids += [("wavemaker", i, s) for i, s in enumerate(scene.wavemakers)]
     seen: dict[str, str] = {}
     for kind, i, solid in solids:
         key = f"{kind}[{i}].name"
@@ -569,8 +734,35 @@ def _check_scene(p: _Parser, scene: Scene) -> None:
         for i, w in enumerate(scene.water):
             _check_inside(p, f"water[{i}]", w.min, w.max, scene.domain)
         for kind, i, solid in solids:
-            if solid.min is not None and solid.max is not None:
+            if getattr(solid, "min", None) is not None and solid.max is not None:
                 _check_inside(p, f"{kind}[{i}]", solid.min, solid.max, scene.domain)
+        for i, wm in enumerate(scene.wavemakers):
+            lo, hi = scene.domain.min, scene.domain.max
+            if not lo[0] < wm.x0 < hi[0]:
+                p.fail(
+                    f"wavemaker[{i}].x0", wm.x0, f"expected inside the domain ({lo[0]:g} < x0 < {hi[0]:g})"
+                )
+            for k, ax in (("y", 1), ("z", 2)):
+                r = getattr(wm, k)
+                if r is not None and (r[0] < lo[ax] or r[1] > hi[ax]):
+                    p.fail(
+                        f"wavemaker[{i}].{k}",
+                        list(r),
+                        f"expected inside the domain ({lo[ax]:g} .. {hi[ax]:g})",
+                    )
+    for i in range(len(scene.wavemakers)):
+        if scene.domain is None:
+            p.fail_key(
+                f"wavemaker[{i}]",
+                "expected a [domain] in a scene with a wavemaker (a flume: the paddle moves within it)",
+            )
+        if scene.fluid.coupling == "bullet":
+            p.fail(
+                "fluid.coupling",
+                "bullet",
+                f"expected 'constraints' with a wavemaker (wavemaker[{i}]): Bullet's spheres are not pushed "
+                "by a kinematic paddle",
+            )
 
     if scene.domain is not None:
         lo, hi = scene.domain.min, scene.domain.max
@@ -651,13 +843,15 @@ def parse_scene(
     if "domain" in data:
         kwargs["domain"] = _parse_domain(p, data["domain"])
     if "terrain" in data:
-        kwargs["terrain"] = _parse_terrain(p, data["terrain"])
+        kwargs["terrain"] = _parse_terrain(p, data["terrain"], kwargs["run"].model_scale)
     if "structure" in data:
         kwargs["structures"] = _parse_solids(p, data["structure"], "structure")
     if "body" in data:
         kwargs["bodies"] = _parse_solids(p, data["body"], "body")
     if "gauge" in data:
         kwargs["gauges"] = _parse_gauges(p, data["gauge"])
+    if "wavemaker" in data:
+        kwargs["wavemakers"] = _parse_wavemakers(p, data["wavemaker"])
     if "physics" in data:
         physics = p.section(data["physics"], "physics", {"gravity": p.vector})
         if "gravity" in physics:
@@ -734,6 +928,8 @@ def scene_to_dict(scene: Scene) -> dict[str, Any]:
             out[key] = [_fields_dict(s, () if not s.is_box else ("scale", "offset")) for s in solids]
     if scene.gauges:
         out["gauge"] = [_fields_dict(g) for g in scene.gauges]
+    if scene.wavemakers:
+        out["wavemaker"] = [_fields_dict(w) for w in scene.wavemakers]
     return out
 
 

@@ -41,7 +41,16 @@ from tsim.sim.sph.forces import (
     wendland_accelerations,
 )
 from tsim.sim.sph.grid import LPGrid
-from tsim.sim.state import BodyStates, Checkpoint, ColourField, FluidState, Frame, FrameStats, SurfaceKind
+from tsim.sim.state import (
+    BodyStates,
+    Checkpoint,
+    ColourField,
+    FluidState,
+    Frame,
+    FrameStats,
+    SurfaceKind,
+    WavemakerStates,
+)
 from tsim.sim.world import SolidPoses, Surface, build_world
 
 if TYPE_CHECKING:
@@ -232,6 +241,10 @@ class Simulation:
             if forces and self.scene.bodies
             else None
         )
+        # the wavemakers where they will be at the step's end: the constraints push the predicted
+        # positions out of them there
+        if self.world.wavemakers:
+            self._solid_poses.move_wavemakers(self.time + dt)
         # 5.-7. integrate, the constraints or Bullet's spheres, the bodies: the coupling's part
         keys, vec, rigid = self.coupling.advance(st, self._buf.a, self.lp, self._buf.slots, dt, lap)
         t_prev = self.time
@@ -420,6 +433,7 @@ class Simulation:
             stats=stats,
             gauges=gauges,
             forces=forces,
+            wavemakers=self._wavemakers() if "bodies" in outputs and self.world.wavemakers else None,
         )
 
     def _fluid_copy(self) -> FluidState:
@@ -457,6 +471,14 @@ class Simulation:
         pos, _ = self.rigid.poses()
         lin, ang = self.rigid.velocities()
         return BodyStates(names, pos.copy(), self.rigid.quaternions().copy(), lin.copy(), ang.copy())
+
+    def _wavemakers(self) -> WavemakerStates:
+        wms = self.world.wavemakers
+        return WavemakerStates(
+            names=tuple(wm.name for wm in wms),
+            position=np.array([wm.position(self.time) for wm in wms]).reshape(-1, 3),
+            velocity=np.array([wm.velocity(self.time) for wm in wms]).reshape(-1, 3),
+        )
 
     # ------------------------------------------------------------------ checkpoints
     def checkpoint(self) -> Checkpoint:
@@ -510,6 +532,8 @@ class Simulation:
         self.coupling.start(self.state)
         self.rigid.restore(cp.bullet, cp.bodies)
         self._solid_poses.update()
+        # a wavemaker's pose is its motion's at the checkpoint's time (its phase is the time)
+        self._solid_poses.move_wavemakers(float(cp.time))
         self._contacts = ContactAccumulator(self.surface_names)
         self._contacts.total[:] = cp.surface_impulse
         self.time, self.step_count, self.lost = float(cp.time), int(cp.steps), int(cp.lost)
@@ -574,6 +598,7 @@ class Simulation:
         docked), bodies in their body frame (centre of mass at the origin; the frame's body pose
         places them). The walls are the domain box's sides and floor, not a mesh."""
         out = {name: mesh.copy() for name, mesh, _ in self.world.static_meshes}
+        out.update({name: mesh.copy() for name, mesh in self.world.wavemaker_meshes})
         for i, b in enumerate(self.scene.bodies):
             out[b.name] = self.rigid.body_surface_mesh(i).copy()
         return out
@@ -605,6 +630,7 @@ class Simulation:
             },
             "particles": self.initial_particles,
             "gauges": self._gauges.describe(),
+            "wavemakers": [wm.describe() for wm in w.wavemakers],
             "forces": {
                 "rate": self.scene.run.force_rate,
                 "reference": {

@@ -13,6 +13,7 @@ class SurfaceKind(IntEnum):
     TERRAIN = 1  # the scaled, docked coastline mesh
     STRUCTURE = 2  # a static structure (box or mesh)
     BODY = 3  # a dynamic rigid body
+    WAVEMAKER = 4  # a paddle moved kinematically (sim.wavemaker)
 
 
 @dataclass
@@ -155,6 +156,15 @@ class BodyStates:
 
 
 @dataclass(frozen=True)
+class WavemakerStates:
+    """Where every wavemaker is: its translation from its rest pose, and its velocity."""
+
+    names: tuple[str, ...]
+    position: np.ndarray  # (K,3) displacement from the rest pose, m (a piston's: X(t), 0, 0)
+    velocity: np.ndarray | None  # (K,3) m/s; None read back from a recording (a pose only)
+
+
+@dataclass(frozen=True)
 class ColourField:
     """Smoothed colour field on the LP grid's nodes: values[a, b, c] at origin + (a, b, c) * spacing."""
 
@@ -191,6 +201,7 @@ class Frame:
     stats: FrameStats
     gauges: GaugeLog | None = None  # the gauges' samples since the last frame
     forces: ForceLog | None = None  # the surfaces' force history since the last frame
+    wavemakers: WavemakerStates | None = None  # the paddles' poses (None: the run has none)
 
 
 @dataclass(frozen=True)

@@ -23,6 +23,7 @@ from tsim.sim.sph.forces import KERNEL_NAMES, Kernel, SPHConstants
 from tsim.sim.sph.grid import GridSpec
 from tsim.sim.sph.kernels import kernel_constants, wendland_constants
 from tsim.sim.state import SurfaceKind
+from tsim.sim.wavemaker import MotionError, SolitaryPaddle, TablePaddle, Wavemaker
 
 if TYPE_CHECKING:
     import trimesh
@@ -64,6 +65,8 @@ class World:
     surfaces: tuple[Surface, ...]  # the surface table: walls, terrain, structures, bodies
     static_meshes: tuple[tuple[str, "trimesh.Trimesh", bool], ...]  # (name, mesh, is a box), world
     body_meshes: tuple["trimesh.Trimesh", ...]  # the bodies at t = 0, world coordinates
+    wavemakers: tuple[Wavemaker, ...]  # the kinematic paddles, their motions
+    wavemaker_meshes: tuple[tuple[str, "trimesh.Trimesh"], ...]  # (name, paddle at rest), world
     lo: np.ndarray  # (3,) the domain box, m
     hi: np.ndarray  # (3,)
     lowest_z: float  # the lowest point the water can fall to, m
@@ -71,7 +74,7 @@ class World:
     no_walls: Walls  # the same box with no wall closed (for what the meshes alone decide)
     solids: MeshSolids  # every mesh solid (static first, then bodies) in its own frame
     solid_bounds: tuple[np.ndarray, ...]  # (2,3) each solid's bounds in its own frame
-    n_static: int  # solids before the first body's
+    n_static: int  # solids before the first body's: the static ones, then the wavemakers
     grid: GridSpec  # the LP grid over the domain
     kernel: Kernel  # the SPH formulation
     constants: SPHConstants  # the hot loops' constants
@@ -83,8 +86,18 @@ class World:
 
     @property
     def meshes(self) -> list["trimesh.Trimesh"]:
-        """Every mesh solid at t = 0 in world coordinates, static ones first."""
-        return [m for _, m, _ in self.static_meshes] + list(self.body_meshes)
+        """Every mesh solid at t = 0 in world coordinates, in the solid table's order: static
+        ones, wavemakers at rest, bodies."""
+        return (
+            [m for _, m, _ in self.static_meshes]
+            + [m for _, m in self.wavemaker_meshes]
+            + list(self.body_meshes)
+        )
+
+    @property
+    def first_wavemaker(self) -> int:
+        """The solid-table index of the first wavemaker."""
+        return len(self.static_meshes)
 
     def closed_faces(self) -> Iterator[tuple[int, bool, float]]:
         """(axis, whether it is the lower face, the plane's coordinate) of every closed wall."""
@@ -119,18 +132,32 @@ class SolidPoses:
             pos, rot = self._rigid.poses()
             self.poses.rot[w.n_static :] = rot
             self.poses.pos[w.n_static :] = pos
-        m = w.params.wall_distance * 1.01
-        for s, b in enumerate(w.solid_bounds):
-            corners = np.array([[b[i][0], b[j][1], b[k][2]] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
-            c = corners @ self.poses.rot[s].T + self.poses.pos[s]
-            self.poses.aabb[s, 0] = c.min(axis=0) - m
-            self.poses.aabb[s, 1] = c.max(axis=0) + m
+        for s in range(len(w.solid_bounds)):
+            self._bound(s)
+
+    def move_wavemakers(self, t: float) -> None:
+        """Every wavemaker to its pose at time t (here and in Bullet)."""
+        w = self._world
+        for k, wm in enumerate(w.wavemakers):
+            s = w.first_wavemaker + k
+            self.poses.pos[s] = wm.position(t)
+            self._bound(s)
+            self._rigid.move_kinematic(wm.name, self.poses.pos[s])
+
+    def _bound(self, s: int) -> None:
+        b = self._world.solid_bounds[s]
+        m = self._world.params.wall_distance * 1.01
+        corners = np.array([[b[i][0], b[j][1], b[k][2]] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
+        c = corners @ self.poses.rot[s].T + self.poses.pos[s]
+        self.poses.aabb[s, 0] = c.min(axis=0) - m
+        self.poses.aabb[s, 1] = c.max(axis=0) + m
 
 
 def build_world(scene: Scene) -> tuple[World, RigidWorld]:
     """The world of a scene and its Bullet world (which the caller closes)."""
     try:
         surfaces, static_meshes, body_meshes = _load_solids(scene)
+        wavemakers = _wavemakers(scene)
     except SceneError as e:  # mesh errors name the key and the mesh file; add the scene file
         if scene.source is None or str(scene.source) in str(e):
             raise
@@ -138,7 +165,7 @@ def build_world(scene: Scene) -> tuple[World, RigidWorld]:
     lo, hi = _domain(scene, static_meshes, body_meshes)
     lows = [lo[2]] + [m.bounds[0, 2] for _, m, _ in static_meshes]
     lowest_z = float(min(min(lows), min(w.min[2] for w in scene.water)))
-    p = derive(scene, lowest_z=lowest_z)
+    p = derive(scene, lowest_z=lowest_z, paddle_speeds=tuple(wm.motion.max_speed for wm in wavemakers))
     rigid = RigidWorld(gravity=scene.gravity, dt=p.dt)
     try:
         if scene.domain is not None and scene.domain.walls:
@@ -148,11 +175,16 @@ def build_world(scene: Scene) -> tuple[World, RigidWorld]:
                 rigid.add_static_box(name, *mesh.bounds)
             else:
                 rigid.add_static_mesh(name, mesh)
+        for wm in wavemakers:
+            rigid.add_kinematic_box(wm.name, wm.lo, wm.hi)
         for b, mesh in zip(scene.bodies, body_meshes, strict=True):
             mass = b.mass if b.mass is not None else b.density * float(mesh.volume)
             rigid.add_body(b.name, mesh, mass=mass, friction=b.friction, is_box=b.is_box)
         # the fluid's solids: static meshes as placed, bodies in their body frame (Bullet's COM)
         prepared = [prepare_surface(name, mesh, margin=p.wall_distance) for name, mesh, _ in static_meshes]
+        prepared += [
+            prepare_surface(wm.name, box_mesh(wm.lo, wm.hi), margin=p.wall_distance) for wm in wavemakers
+        ]
         for i, b in enumerate(scene.bodies):
             prepared.append(prepare_surface(b.name, rigid.body_surface_mesh(i), margin=p.wall_distance))
     except BaseException:
@@ -175,6 +207,8 @@ def build_world(scene: Scene) -> tuple[World, RigidWorld]:
         surfaces=tuple(surfaces),
         static_meshes=tuple(static_meshes),
         body_meshes=tuple(body_meshes),
+        wavemakers=wavemakers,
+        wavemaker_meshes=tuple((wm.name, box_mesh(wm.lo, wm.hi)) for wm in wavemakers),
         lo=lo,
         hi=hi,
         lowest_z=lowest_z,
@@ -182,7 +216,7 @@ def build_world(scene: Scene) -> tuple[World, RigidWorld]:
         no_walls=walls._replace(surface=-1, closed=np.zeros(len(WallFace), dtype=np.bool_)),
         solids=concat_surfaces(prepared, [ids[s.name] for s in prepared]),
         solid_bounds=tuple(s.bounds for s in prepared),
-        n_static=len(static_meshes),
+        n_static=len(static_meshes) + len(wavemakers),
         grid=GridSpec.covering(lo, hi, p.h),
         kernel=kernel,
         constants=sph_constants(scene, p),
@@ -223,17 +257,42 @@ def _load_solids(scene: Scene):
         surfaces.append(Surface(0, "walls", SurfaceKind.WALLS))
     if scene.terrain is not None:
         t = scene.terrain
-        mesh = load_mesh(
-            t.mesh, key="terrain.mesh", scale=t.scale, offset=t.offset, dock=t.dock, require_watertight=False
-        )
+        if t.dem is not None:  # rasterio is imported only by the scenes that need it
+            from tsim.sim.dem import dem_mesh
+            from tsim.sim.geometry import MAX_MESH_FACES
+
+            mesh = dem_mesh(
+                t.dem,
+                window=t.window,
+                scale=t.scale,
+                offset=t.offset,
+                nodata=t.nodata or "refuse",
+                base=t.base,
+                cell=t.cell,
+                key="terrain.dem",
+                max_faces=MAX_MESH_FACES,
+            )
+        else:
+            mesh = load_mesh(
+                t.mesh,
+                key="terrain.mesh",
+                scale=t.scale,
+                offset=t.offset,
+                dock=t.dock,
+                require_watertight=False,
+            )
         surfaces.append(Surface(len(surfaces), "terrain", SurfaceKind.TERRAIN))
         static_meshes.append(("terrain", mesh, False))
     body_meshes = []
     for kind, solids, key in (
         (SurfaceKind.STRUCTURE, scene.structures, "structure"),
+        (SurfaceKind.WAVEMAKER, scene.wavemakers, "wavemaker"),
         (SurfaceKind.BODY, scene.bodies, "body"),
     ):
         for i, s in enumerate(solids):
+            if kind == SurfaceKind.WAVEMAKER:  # meshed by _wavemakers, moved by SolidPoses
+                surfaces.append(Surface(len(surfaces), s.name, kind))
+                continue
             if s.is_box:
                 mesh = box_mesh(s.min, s.max)
             else:
@@ -246,6 +305,35 @@ def _load_solids(scene: Scene):
             else:
                 static_meshes.append((s.name, mesh, s.is_box))
     return surfaces, static_meshes, body_meshes
+
+
+def _wavemakers(scene: Scene) -> tuple[Wavemaker, ...]:
+    """The scene's wavemakers: each paddle's box at rest and its motion."""
+    out = []
+    g = float(np.linalg.norm(scene.gravity))
+    for i, c in enumerate(scene.wavemakers):
+        key = f"wavemaker[{i}]"
+        thick = c.thickness if c.thickness is not None else 4.0 * scene.fluid.spacing
+        d = scene.domain
+        y = c.y if c.y is not None else (d.min[1], d.max[1])
+        z = c.z if c.z is not None else (d.min[2], d.max[2])
+        lo = np.array([c.x0 - thick, y[0], z[0]])
+        hi = np.array([c.x0, y[1], z[1]])
+        if c.wave == "solitary":
+            motion = SolitaryPaddle(height=c.height, depth=c.depth, gravity=g)
+        else:
+            try:
+                motion = TablePaddle.read(c.motion)
+            except MotionError as e:
+                raise SceneError(f"{key}.motion: {e}") from None
+        ahead = c.x0 + max(motion.stroke, 0.0)
+        if d is not None and ahead >= d.max[0]:
+            raise SceneError(
+                f"{key}: the paddle's face goes to x = {ahead:.4g} m (x0 + its stroke "
+                f"{motion.stroke:.4g} m): expected it to stay inside the domain (max x = {d.max[0]:g})"
+            )
+        out.append(Wavemaker(name=c.name, kind=c.kind, lo=lo, hi=hi, motion=motion))
+    return tuple(out)
 
 
 def _domain(scene: Scene, static_meshes, body_meshes) -> tuple[np.ndarray, np.ndarray]:

@@ -1,0 +1,224 @@
+"""Wavemakers: solids moved kinematically (their motion prescribed, not Bullet's) that make waves.
+
+A piston wavemaker is a vertical paddle whose face, normal +x, moves along x by X(t) from its
+rest position x0. The fluid sees it as a mesh solid whose pose is a translation (X(t), 0, 0):
+the constraints push the water ahead of it, and every push is an impulse on its surface, so
+the paddle's impulse log is the momentum it gave the water.
+
+Two motions:
+
+- `SolitaryPaddle`: the trajectory that makes a solitary wave of height H in water of depth d
+  (Goring 1978, Tsunamis: the propagation of long waves onto a shelf, Caltech, eq. 2.36; as
+  DualSPHysics's piston_solitary uses it). The paddle moves the water under the wave's crest
+  with the wave's depth-averaged velocity u = c eta / (d + eta), so that
+
+      dX/dt = c eta(chi) / (d + eta(chi)),  eta = H sech^2(chi),  chi = (K/d)(c t - X - lambda)
+
+  with K = sqrt(3 H / (4 d)), c = sqrt(g (d + H)); integrated, X(t) = (H/K)[tanh(chi) +
+  tanh(K lambda / d)], implicit in X (solved by Newton's method, f' >= 1). lambda shifts the
+  crest so that the paddle starts from rest: lambda = 3.8 d / K puts the start at tanh(3.8) =
+  0.999 of the way down the wave's front, where eta = 0.2% of H. The stroke is 2H/K (the wave's
+  volume per width 2Hd/K over the depth d).
+- `TablePaddle`: a measured paddle record, t and x (the displacement from x0) in a CSV file as
+  lab wavemakers write it; linear between rows (the velocity is each interval's slope), at rest
+  at the first row's displacement before it and the last's after it.
+"""
+
+import csv
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+# lambda = LAMBDA_FACTOR d / K: the paddle starts where eta = H sech^2(3.8) = 0.0020 H
+LAMBDA_FACTOR = 3.8
+_NEWTON_TOL = 1e-13  # relative to the stroke: Newton's method converges to round-off in ~5 steps
+
+
+class MotionError(ValueError):
+    """A paddle record that cannot drive a wavemaker: the message names the file and the row."""
+
+
+@dataclass(frozen=True)
+class SolitaryPaddle:
+    """Goring's (1978) piston trajectory for a solitary wave of height H on depth d."""
+
+    height: float  # H, m
+    depth: float  # d, m
+    gravity: float = 9.81  # |g|, m/s^2
+
+    @property
+    def K(self) -> float:
+        """The wave's dimensionless steepness K = sqrt(3H / 4d)."""
+        return math.sqrt(3.0 * self.height / (4.0 * self.depth))
+
+    @property
+    def celerity(self) -> float:
+        """c = sqrt(g (d + H)), m/s."""
+        return math.sqrt(self.gravity * (self.depth + self.height))
+
+    @property
+    def lam(self) -> float:
+        """lambda, m: how far behind the paddle the wave's crest starts."""
+        return LAMBDA_FACTOR * self.depth / self.K
+
+    @property
+    def stroke(self) -> float:
+        """The paddle's whole travel, m: the limit of X, (H/K)(1 + tanh(K lambda / d)) ~ 2H/K."""
+        return (self.height / self.K) * (1.0 + math.tanh(self.K * self.lam / self.depth))
+
+    @property
+    def duration(self) -> float:
+        """How long the paddle moves, s, give or take: the crest passes it at t = (lambda + X)/c
+        with X about half the stroke, and the motion is symmetric about that moment."""
+        return 2.0 * (self.lam + self.stroke) / self.celerity
+
+    @property
+    def max_speed(self) -> float:
+        """The paddle's top speed c H / (d + H), m/s (as the crest passes)."""
+        return self.celerity * self.height / (self.depth + self.height)
+
+    def chi(self, t: float, x: float) -> float:
+        return (self.K / self.depth) * (self.celerity * t - x - self.lam)
+
+    def displacement(self, t: float) -> float:
+        """X(t), m: the paddle's displacement from its rest position (0 at t = 0)."""
+        if t <= 0.0:
+            return 0.0
+        H, K, d = self.height, self.K, self.depth
+        a = math.tanh(K * self.lam / d)
+        x = min(max(self.celerity * t - self.lam, 0.0), self.stroke)  # a start inside [0, stroke]
+        for _ in range(60):
+            th = math.tanh(self.chi(t, x))
+            f = x - (H / K) * (th + a)
+            fp = 1.0 + (H / d) * (1.0 - th * th)  # d/dX of f: 1 + (H/K)(K/d) sech^2(chi) >= 1
+            step = f / fp
+            x -= step
+            if abs(step) <= _NEWTON_TOL * self.stroke:
+                break
+        return x
+
+    def elevation(self, t: float) -> float:
+        """eta, m: the target wave's elevation at the paddle at time t."""
+        if t <= 0.0:
+            t = 0.0
+        return self.height / math.cosh(self.chi(t, self.displacement(t))) ** 2
+
+    def velocity(self, t: float) -> float:
+        """dX/dt, m/s: c eta / (d + eta), the target wave's depth-averaged velocity."""
+        if t < 0.0:
+            return 0.0
+        eta = self.elevation(t)
+        return self.celerity * eta / (self.depth + eta)
+
+    def describe(self) -> dict:
+        return {
+            "wave": "solitary",
+            "height": self.height,
+            "depth": self.depth,
+            "celerity": self.celerity,
+            "K": self.K,
+            "lambda": self.lam,
+            "stroke": self.stroke,
+        }
+
+
+@dataclass(frozen=True)
+class TablePaddle:
+    """A recorded paddle motion: displacement x(t), linear between the table's rows."""
+
+    t: np.ndarray  # (R,) strictly increasing, s
+    x: np.ndarray  # (R,) displacement from the rest position, m
+    source: str = ""
+
+    @classmethod
+    def read(cls, path: Path) -> "TablePaddle":
+        """The CSV at `path`: a header row naming the columns t and x (in any order, other columns
+        ignored), then one row per sample; '#' lines are comments."""
+        name = str(path)
+        try:
+            with open(path, newline="", encoding="utf-8") as f:
+                lines = [ln for ln in f if ln.strip() and not ln.lstrip().startswith("#")]
+        except (OSError, UnicodeDecodeError) as e:
+            raise MotionError(f"{name}: cannot read the paddle record: {e}") from None
+        rows = list(csv.reader(lines))
+        if not rows:
+            raise MotionError(f"{name}: empty paddle record; expected a header 't,x' and rows")
+        header = [c.strip().lower() for c in rows[0]]
+        if "t" not in header or "x" not in header:
+            raise MotionError(
+                f"{name}: header {rows[0]!r}: expected columns named 't' (s) and 'x' (m, the "
+                "paddle's displacement from x0)"
+            )
+        it, ix = header.index("t"), header.index("x")
+        t, x = [], []
+        for k, row in enumerate(rows[1:], start=2):
+            try:
+                tv, xv = float(row[it]), float(row[ix])
+            except (IndexError, ValueError):
+                raise MotionError(f"{name}: row {k} {row!r}: expected numbers in columns t and x") from None
+            if not (math.isfinite(tv) and math.isfinite(xv)):
+                raise MotionError(f"{name}: row {k} {row!r}: expected finite numbers")
+            if t and not tv > t[-1]:
+                raise MotionError(f"{name}: row {k}: t = {tv:g} s: expected t increasing (after {t[-1]:g} s)")
+            t.append(tv)
+            x.append(xv)
+        if len(t) < 2:
+            raise MotionError(f"{name}: {len(t)} data rows: expected at least 2")
+        return cls(np.array(t), np.array(x), name)
+
+    @property
+    def stroke(self) -> float:
+        """The furthest the paddle goes forward of its rest position, m."""
+        return float(max(self.x.max(), 0.0))
+
+    @property
+    def reach(self) -> float:
+        """The furthest it goes back, m (<= 0)."""
+        return float(min(self.x.min(), 0.0))
+
+    @property
+    def max_speed(self) -> float:
+        """The fastest interval's speed, m/s."""
+        return float(np.abs(np.diff(self.x) / np.diff(self.t)).max())
+
+    def displacement(self, t: float) -> float:
+        return float(np.interp(t, self.t, self.x))
+
+    def velocity(self, t: float) -> float:
+        if t < self.t[0] or t >= self.t[-1]:
+            return 0.0
+        k = int(np.searchsorted(self.t, t, side="right")) - 1
+        return float((self.x[k + 1] - self.x[k]) / (self.t[k + 1] - self.t[k]))
+
+    def describe(self) -> dict:
+        return {"motion": self.source, "rows": int(self.t.size), "stroke": self.stroke, "reach": self.reach}
+
+
+@dataclass(frozen=True)
+class Wavemaker:
+    """One wavemaker as the solver moves it: a box paddle [lo, hi] at rest, face at x = hi[0]."""
+
+    name: str
+    kind: str  # "piston"
+    lo: np.ndarray  # (3,) the paddle's box at rest, m
+    hi: np.ndarray  # (3,)
+    motion: SolitaryPaddle | TablePaddle
+
+    def position(self, t: float) -> np.ndarray:
+        """(3,) the paddle's translation from its rest pose at time t, m."""
+        return np.array([self.motion.displacement(t), 0.0, 0.0])
+
+    def velocity(self, t: float) -> np.ndarray:
+        return np.array([self.motion.velocity(t), 0.0, 0.0])
+
+    def describe(self) -> dict:
+        return {
+            "name": self.name,
+            "kind": self.kind,
+            "x0": float(self.hi[0]),
+            "min": self.lo.tolist(),
+            "max": self.hi.tolist(),
+            **self.motion.describe(),
+        }
