@@ -28,6 +28,11 @@ EXPECTED = {
     "tank": dict(has={"walls"}, lacks={"terrain"}, n=(3_900, 4_500)),
     "coast": dict(has={"walls", "terrain", *BUILDINGS}, lacks={"seawall"}, n=COAST_PARTICLES),
     "coast_seawall": dict(has={"walls", "terrain", "seawall", *BUILDINGS}, lacks=set(), n=COAST_PARTICLES),
+    # the same coasts with a still sea from the paddle's face (x = 0.1 m) and a wavemaker
+    "coast_wavemaker": dict(has={"walls", "terrain", "paddle", *BUILDINGS}, lacks={"seawall"}, n=(28_000, 38_000)),
+    "coast_seawall_wavemaker": dict(
+        has={"walls", "terrain", "paddle", "seawall", *BUILDINGS}, lacks=set(), n=(28_000, 38_000)
+    ),
 }
 SUBSAMPLE = 2000  # particles checked by exact signed distance, on top of those near a solid
 
@@ -50,6 +55,7 @@ def test_sample_builds(path):
         names = set(sim.surface_names)
         # every declared solid is a surface, and nothing else is
         declared = {s.name for s in scene.structures} | {b.name for b in scene.bodies}
+        declared |= {w.name for w in scene.wavemakers}
         declared |= {"walls"} if scene.domain is not None and scene.domain.walls else set()
         declared |= {"terrain"} if scene.terrain is not None else set()
         assert names == declared
