@@ -496,6 +496,65 @@ def test_a_current_runs_up_the_beach_within_its_energy(tmp_path: Path, capsys) -
     assert "runup: the water's edge reached" in capsys.readouterr().out
 
 
+def test_a_dem_of_the_beach_runs_up_as_the_mesh_beach(tmp_path: Path) -> None:
+    # the same beach as a GeoTIFF in prototype metres on a UTM-like grid at 1:50 ([run]
+    # model_scale = 50, so the raster is scaled by 1/50), its cell centres the mesh's vertices
+    # (a window from the first centre to the last): the terrain is the same plane (to the
+    # float32 elevations' rounding), and the same current runs up it to the same height. Equal
+    # to 2 mm: the DEM's solid is closed (sides and a base below the floor) where the mesh is an
+    # open sheet, which moves the wall-adjacent particles' neighbours slightly; the run is
+    # otherwise the same (measured: both 0.0318 m, the edge in the same cell)
+    import rasterio
+    from rasterio.transform import Affine
+
+    n, cell = 50, 0.05  # the model's vertex pitch along x, m (the mesh's 31 vertices over 1.5 m)
+    X0, Y0 = 500000.0, 4100000.0
+    xs = np.linspace(0.0, 1.5, 31)
+    z = (np.maximum(xs - 0.6, 0.0) * SLOPE * n).astype(np.float32)
+    grid = np.tile(z, (2, 1))  # two rows, y = 0 and 0.1 m in the model
+    dx, dy = cell * n, 0.1 * n
+    transform = Affine(dx, 0.0, X0 - dx / 2, 0.0, -dy, Y0 + 2 * dy - dy / 2)
+    tif = tmp_path / "beach.tif"
+    with rasterio.open(
+        tif, "w", driver="GTiff", width=31, height=2, count=1, dtype="float32", transform=transform,
+        crs="EPSG:32633",
+    ) as ds:  # fmt: skip
+        ds.write(grid, 1)
+    depth, u = 0.08, 0.5
+    runs = {}
+    for name, terrain, run in (
+        ("mesh", {"mesh": str(_beach(tmp_path)), "dock": False}, {}),
+        ("dem", {"dem": str(tif), "window": [X0, Y0, X0 + 1.5 * n, Y0 + 0.1 * n]}, {"model_scale": n}),
+    ):
+        tables = scene_tables(
+            name,
+            duration=0.8,
+            fps=25,
+            spacing=0.02,
+            domain=((0, 0, 0), (1.5, 0.1, 0.5)),
+            water=[{"min": [0, 0, 0], "max": [0.6, 0.1, depth], "velocity": [u, 0, 0]}],
+            terrain=terrain,
+        )
+        tables["run"].update(run)
+        with RunReader(_record(tables, tmp_path / f"{name}.mcap")) as r:
+            mesh = r.meshes()["terrain"]
+            runs[name] = (hazard_maps(r).runup(), mesh)
+    xy = np.column_stack([np.linspace(0.01, 1.49, 60), np.full(60, 0.05)])
+    heights = {}
+    for name, (_, mesh) in runs.items():
+        loc, ray, _ = mesh.ray.intersects_location(
+            np.column_stack([xy, np.full(60, 1.0)]), np.tile([0.0, 0.0, -1.0], (60, 1)), multiple_hits=False
+        )
+        h = np.full(60, np.nan)
+        h[ray] = loc[:, 2]
+        heights[name] = h
+    # the same plane: float32 elevations (up to 22.5 m) round by 1e-6 m, 2e-8 m at 1:50
+    np.testing.assert_allclose(heights["dem"], heights["mesh"], atol=1e-6)
+    a, b = runs["mesh"][0], runs["dem"][0]
+    assert b["max_runup"] == pytest.approx(a["max_runup"], abs=0.002), (a, b)
+    assert b["max_runup"] > u**2 / (2 * G)  # and it did climb (as the mesh's, above)
+
+
 def test_the_still_water_level_is_the_scenes_or_the_waters_top(tmp_path: Path) -> None:
     from tsim.analyze.hazard import still_water_level
 

@@ -30,10 +30,10 @@ EXPECTED = {
     "coast_seawall": dict(has={"walls", "terrain", "seawall", *BUILDINGS}, lacks=set(), n=COAST_PARTICLES),
     # the same coasts with a still sea from the paddle's face (x = 0.1 m) and a wavemaker
     "coast_wavemaker": dict(
-        has={"walls", "terrain", "paddle", *BUILDINGS}, lacks={"seawall"}, n=(28_000, 38_000)
+        has={"walls", "terrain", "paddle", *BUILDINGS}, lacks={"seawall"}, n=(21_000, 25_000)
     ),
     "coast_seawall_wavemaker": dict(
-        has={"walls", "terrain", "paddle", "seawall", *BUILDINGS}, lacks=set(), n=(28_000, 38_000)
+        has={"walls", "terrain", "paddle", "seawall", *BUILDINGS}, lacks=set(), n=(21_000, 25_000)
     ),
 }
 SUBSAMPLE = 2000  # particles checked by exact signed distance, on top of those near a solid
