@@ -460,3 +460,69 @@ def test_names_from_the_file_are_printed_escaped(base, tmp_path) -> None:
         assert rc == 0, err
         assert "\x1b" not in out + err and "\x07" not in out + err
         assert "blo\\x1b]0;pwned\\x07\\x1b[31mck" in out, out
+
+
+# ---------------------------------------------------------------------------- wavemakers
+@pytest.fixture(scope="module")
+def paddle_base(tmp_path_factory) -> Path:
+    """A 4-frame recording of a flume with a piston wavemaker (its pose on /wavemakers)."""
+    d = tmp_path_factory.mktemp("paddle")
+    n = numba.get_num_threads()
+    scene = parse_scene(
+        {
+            "run": {"name": "paddle", "duration": 0.1, "fps": 40},
+            "fluid": {"spacing": 0.02},
+            "domain": {"min": [0, 0, 0], "max": [0.4, 0.08, 0.15]},
+            "water": [{"min": [0.05, 0, 0], "max": [0.4, 0.08, 0.06]}],
+            "wavemaker": [{"name": "paddle", "x0": 0.05, "wave": "solitary", "height": 0.02, "depth": 0.06}],
+        }
+    )
+    try:
+        r = record(scene, out=d / "paddle.mcap", rerun="off", frames=4, progress=False, threads=1)
+    finally:
+        numba.set_num_threads(n)
+    assert r.status == "complete" and r.frames == 4
+    return d / "paddle.mcap"
+
+
+def _pose(edit):
+    def apply(rec):
+        from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
+
+        m = rec.on("/wavemakers")[2]
+        tf = FrameTransforms()
+        tf.ParseFromString(m.data)
+        edit(tf)
+        m.data = tf.SerializeToString()
+
+    return apply
+
+
+def _nan_pose(tf):
+    tf.transforms[0].translation.x = float("nan")
+
+
+def _no_pose(tf):
+    del tf.transforms[0]
+
+
+def _wavemakers_meta(rec):
+    rec.metadata["run"]["wavemakers"] = json.dumps("a paddle")
+
+
+PADDLE_MALFORMED = {
+    "nan_pose": (_pose(_nan_pose), ["/wavemakers", "frame 2", "not finite"]),
+    "no_pose": (_pose(_no_pose), ["/wavemakers", "no pose of wavemaker 'paddle'"]),
+    "metadata": (_wavemakers_meta, ["metadata 'wavemakers'", "expected a list"]),
+}
+
+
+@pytest.mark.parametrize("case", sorted(PADDLE_MALFORMED))
+def test_a_malformed_wavemaker_pose_is_exit_2_naming_it(paddle_base, tmp_path, case) -> None:
+    edit, fragments = PADDLE_MALFORMED[case]
+    rec = forge.load(paddle_base)
+    assert rec.on("/wavemakers")  # the forger carries the topic through
+    edit(rec)
+    f = forge.save(rec, tmp_path / "f.mcap")
+    rc, out, err, _ = tsim("analyze", f, "-o", tmp_path / "out", "--no-render", "-q", cwd=tmp_path)
+    assert_clean_error(rc, err, *fragments)
