@@ -227,3 +227,24 @@ def test_a_forged_checkpoint_is_refused_by_name(unbroken, tmp_path: Path, edit, 
     with RunReader(path) as r:
         with pytest.raises(RecordingError, match=field):
             r.checkpoint(r.checkpoint_times()[-1])
+
+
+def test_a_wavemaker_run_resumed_is_the_unbroken_run(tmp_path: Path) -> None:
+    # the paddle's phase is the run's time: the resumed run puts it where its motion says at the
+    # checkpoint's time, and goes on to the bit (its pose on /wavemakers included)
+    tables = {
+        "run": {"name": "paddle", "duration": 0.4, "fps": 50, "checkpoint_every": 4},
+        "fluid": {"spacing": 0.02},
+        "domain": {"min": [0, 0, 0], "max": [0.6, 0.08, 0.15]},
+        "water": [{"min": [0.05, 0, 0], "max": [0.6, 0.08, 0.06]}],
+        "wavemaker": [{"name": "paddle", "x0": 0.05, "wave": "solitary", "height": 0.02, "depth": 0.06}],
+    }
+    scene = write_scene(tmp_path, tables, "paddle.toml")
+    full, out = tmp_path / "full.mcap", tmp_path / "resumed.mcap"
+    _tsim("record", str(scene), "-o", str(full), "--rerun", "off", "-q", "--threads", "1")
+    _record_until(scene, out, 10)
+    _tsim("record", "--resume", str(out), "--rerun", "off", "-q", "--threads", "1")
+    _only_the_resumes_differ(full, out)
+    with RunReader(out) as r:
+        assert r.frame_count == 21 and r.metadata["resumes"][0]["from_frame"] >= 8
+        assert r.frame(20).wavemakers.position[0, 0] > 0.0  # the paddle moved
