@@ -46,8 +46,9 @@ from tsim.record.packing import STATS_FIELDS, to_ns
 from tsim.record.reader import RecordingError, RecordingWarning, RunReader, printable
 from tsim.sim.state import ContactLog, RigidContactLog, SurfaceKind
 
-# bump when the tables' layout changes: older caches are rebuilt (4: gauges, forces, rigid_contacts)
-CACHE_VERSION = 4
+# bump when the tables' layout changes: older caches are rebuilt (4: gauges, forces, rigid_contacts;
+# 5: frames.entered)
+CACHE_VERSION = 5
 CACHE_SUFFIX = ".duckdb"
 BATCH_ROWS = 1 << 20  # contacts appended to DuckDB per batch while building
 

@@ -199,6 +199,7 @@ class SummaryAccumulator:
             "frame_interval": self.frame_interval,
             "initial_particles": int(md["particles"]),
             "particles_lost": last.stats.lost if last else 0,  # by the last analysed frame
+            "particles_entered": last.stats.entered if last else 0,  # through the inflows, by then
             "particles": last.stats.particles if last else 0,  # alive in the last analysed frame
             "analysed": {
                 "frames": self.frames,

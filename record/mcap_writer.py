@@ -98,6 +98,18 @@ CHECKPOINT_JSON_SCHEMA = {
             "description": "base64 of Bullet's own snapshot of its world (a .bullet file, the contact "
             "manifolds its solver warm-starts from included); empty without bodies",
         },
+        "entered": {"type": "integer", "description": "particles that entered through the inflows so far"},
+        "next_id": {"type": "integer", "description": "the id the next particle to enter takes"},
+        "inflow": {
+            "type": "array",
+            "description": "per [[inflow]], in the scene's order: the volume summed and not yet emitted "
+            "(m^3) and the layers emitted (sim.inflow)",
+            "items": {
+                "type": "object",
+                "properties": {"volume": {"type": "number"}, "layers": {"type": "integer"}},
+                "required": ["volume", "layers"],
+            },
+        },
     },
     "required": ["frame", "t", "steps", "lost", "particles", "surface_impulse", "bodies", "bullet"],
 }
@@ -482,6 +494,9 @@ def _checkpoint_messages(cp: Checkpoint, ns: int) -> list[tuple[str, bytes]]:
         "surface_impulse": np.asarray(cp.surface_impulse, dtype=float).tolist(),
         "bodies": np.asarray(cp.bodies, dtype=float).tolist(),
         "bullet": base64.b64encode(cp.bullet).decode("ascii"),
+        "entered": int(cp.entered),
+        "next_id": int(cp.next_id if cp.next_id is not None else cp.ids.max(initial=-1) + 1),
+        "inflow": [{"volume": float(v), "layers": int(k)} for v, k in cp.inflow],
     }
     return [
         (T.CHECKPOINT_FLUID, _cloud(arr, CHECKPOINT_FLUID_FIELDS, ns)),
@@ -685,6 +700,7 @@ def _stats_dict(frame: Frame) -> dict:
         "dt": float(s.dt),
         "particles": int(s.particles),
         "lost": int(s.lost),
+        "entered": int(s.entered),
         "kinetic_energy": float(s.kinetic_energy),
         "max_speed": float(s.max_speed),
         "wall_time": float(s.wall_time),

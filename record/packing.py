@@ -96,6 +96,9 @@ class StatsField(NamedTuple):
         return int if self.json_type == "integer" else float
 
 
+# /stats fields that recordings from before them lack, with the value they then read as (no
+# inflow: nothing entered)
+OPTIONAL_STATS = {"entered": 0}
 # the one list of /stats fields: the writer's JSON schema, the reader's checks and tsim query's
 # frames table are made from it (sim.state.FrameStats, with the frame index)
 STATS_FIELDS = (
@@ -103,8 +106,9 @@ STATS_FIELDS = (
     StatsField("frame", "integer", "INTEGER", "frame index (0: the initial state)"),
     StatsField("steps", "integer", "BIGINT", "time steps taken since the start"),
     StatsField("dt", "number", "DOUBLE", "time step, s"),
-    StatsField("particles", "integer", "INTEGER", "fluid particles alive"),
+    StatsField("particles", "integer", "INTEGER", "fluid particles alive (initial + entered - lost)"),
     StatsField("lost", "integer", "INTEGER", "particles removed so far (left the domain)"),
+    StatsField("entered", "integer", "INTEGER", "particles that entered so far through the inflows"),
     StatsField("kinetic_energy", "number", "DOUBLE", "fluid kinetic energy, J"),
     StatsField("max_speed", "number", "DOUBLE", "fastest particle, m/s"),
     StatsField("wall_time", "number", "DOUBLE", "wall-clock seconds since the run started"),

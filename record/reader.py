@@ -43,6 +43,7 @@ from tsim.record.packing import (
     CONTACT_FIELDS,
     FLUID_FIELDS,
     NUMPY_TYPES,
+    OPTIONAL_STATS,
     RIGID_CONTACT_FIELDS,
     STATS_FIELDS,
     to_ns,
@@ -224,6 +225,9 @@ def frame_stats(stats: Any) -> dict[str, int | float]:
     out: dict[str, int | float] = {}
     for k, kind in _STATS_FIELDS.items():
         if k not in stats:
+            if k in OPTIONAL_STATS:  # a recording from before the field
+                out[k] = OPTIONAL_STATS[k]
+                continue
             raise _Malformed(k, "missing")
         v = stats[k]
         if isinstance(v, bool) or not isinstance(v, (int, float)) or (kind is int and v != int(v)):
@@ -980,6 +984,29 @@ class RunReader:
                 bullet = base64.b64decode(blob, validate=True)
             except (binascii.Error, ValueError):
                 raise _Malformed("bullet", "is not valid base64") from None
+            # the inflows' state (absent from recordings before them: none entered)
+            for key in ("entered", "next_id"):
+                v = meta.get(key, 0)
+                if isinstance(v, bool) or not isinstance(v, int) or v < 0 or v >= 2**31:
+                    raise _Malformed(key, f"{printable(v)} is not a count")
+            inflow = meta.get("inflow", [])
+            if not isinstance(inflow, list):
+                raise _Malformed("inflow", "is not a list")
+            inflow_state = []
+            for k, item in enumerate(inflow):
+                if not isinstance(item, dict):
+                    raise _Malformed(f"inflow[{k}]", "is not an object")
+                vol, layers = item.get("volume"), item.get("layers")
+                if (
+                    isinstance(vol, bool)
+                    or not isinstance(vol, (int, float))
+                    or not math.isfinite(vol)
+                    or vol < 0
+                ):
+                    raise _Malformed(f"inflow[{k}].volume", f"{printable(vol)} is not a volume")
+                if isinstance(layers, bool) or not isinstance(layers, int) or layers < 0:
+                    raise _Malformed(f"inflow[{k}].layers", f"{printable(layers)} is not a count")
+                inflow_state.append((float(vol), layers))
             topic = T.CHECKPOINT_FLUID
             pts = packed_points(cloud, [n for n, _ in CHECKPOINT_FLUID_FIELDS])
             if pts.shape[0] != meta["particles"]:
@@ -1007,6 +1034,9 @@ class RunReader:
             surface_impulse=surf,
             bodies=bodies,
             bullet=bullet,
+            entered=meta.get("entered", 0),
+            next_id=meta.get("next_id"),
+            inflow=tuple(inflow_state),
         )
 
     def contact_frames(self) -> Iterator[tuple[dict, ContactLog]]:
@@ -1227,6 +1257,7 @@ class RunReader:
                 kinetic_energy=float(stats["kinetic_energy"]),
                 max_speed=float(stats["max_speed"]),
                 wall_time=float(stats["wall_time"]),
+                entered=int(stats["entered"]),
             ),
             gauges=gauges,
             forces=forces,

@@ -419,7 +419,10 @@ def _run(
                     last = frame
                 s = frame.stats
                 bar.set_postfix_str(
-                    f"t={s.t:.4g}s n={s.particles} lost={s.lost} vmax={s.max_speed:.3g}m/s", refresh=False
+                    f"t={s.t:.4g}s n={s.particles} lost={s.lost}"
+                    + (f" entered={s.entered}" if s.entered else "")
+                    + f" vmax={s.max_speed:.3g}m/s",
+                    refresh=False,
                 )
                 bar.update(1)
         except SimulationBlowup as e:

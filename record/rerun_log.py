@@ -370,6 +370,7 @@ class RerunLogger:
             ("kinetic_energy", "kinetic energy (J)"),
             ("particles", "particles"),
             ("lost", "particles lost"),
+            ("entered", "particles entered"),
             ("max_speed", "max speed (m/s)"),
         ):
             s.log(f"plots/stats/{key}", rr.SeriesLines(names=label), static=True)
@@ -468,6 +469,7 @@ class RerunLogger:
         s.log("plots/stats/kinetic_energy", rr.Scalars(st.kinetic_energy))
         s.log("plots/stats/particles", rr.Scalars(st.particles))
         s.log("plots/stats/lost", rr.Scalars(st.lost))
+        s.log("plots/stats/entered", rr.Scalars(st.entered))
         s.log("plots/stats/max_speed", rr.Scalars(st.max_speed))
 
     def _log_samples(self, frame: Frame) -> None:

@@ -217,6 +217,12 @@ class BulletSpheres:
             np.asarray(imp).reshape(-1, 3),
         )
 
+    def add(self, count: int) -> None:
+        """Never called: an inflow with coupling = "bullet" is refused by the scene."""
+        raise NotImplementedError(
+            "fluid.coupling = 'bullet' takes no inflow (its spheres would need creating)"
+        )
+
     def remove(self, keep: np.ndarray, gone: np.ndarray) -> None:
         """A particle removed from the run is removed from Bullet too."""
         pb = pybullet()

@@ -59,6 +59,9 @@ class Coupling(Protocol):
     def remove(self, keep: np.ndarray, gone: np.ndarray) -> None:
         """Particles left the run: keep (N,) the mask of the rows kept, gone their ids."""
 
+    def add(self, count: int) -> None:
+        """`count` particles entered the run (an inflow): appended to the state's rows."""
+
 
 class ConstraintCoupling:
     """The default coupling: symplectic Euler prediction, then `iterations` Jacobi passes of the
@@ -136,3 +139,8 @@ class ConstraintCoupling:
     def remove(self, keep: np.ndarray, gone: np.ndarray) -> None:
         n = int(keep.sum())
         self._xp, self._corr, self._jscale = self._xp[:n], self._corr[:n], self._jscale[:n]
+
+    def add(self, count: int) -> None:
+        # scratch of the step (predicted positions, corrections, impulse scales): rewritten before use
+        n = self._xp.shape[0] + count
+        self._xp, self._corr, self._jscale = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n)

@@ -53,17 +53,18 @@ def fill(world: World, poses: Poses, *, touching: bool) -> tuple[FluidState, tup
         # within a spacing of the lowest solid); a volume in the air falls freely, without pressure
         rests = w.min[2] <= world.lowest_z + world.scene.fluid.spacing
         tops.append(np.full(pts.shape[0], w.max[2] if rests else -np.inf))
-    x = np.ascontiguousarray(np.concatenate(xs))
+    # no volume (a scene whose water all enters through an [[inflow]]): no particle yet
+    x = np.ascontiguousarray(np.concatenate(xs)) if xs else np.zeros((0, 3))
     n = x.shape[0]
     state = FluidState(
         x=x,
-        v=np.ascontiguousarray(np.concatenate(vs)),
+        v=np.ascontiguousarray(np.concatenate(vs)) if vs else np.zeros((0, 3)),
         rho=np.full(n, world.params.rho0),
         p=np.zeros(n),
         ids=np.arange(n, dtype=np.int64),
-        m=np.ascontiguousarray(np.concatenate(ms)),
+        m=np.ascontiguousarray(np.concatenate(ms)) if ms else np.zeros(0),
     )
-    return state, tuple(float(a.sum()) for a in ms), np.concatenate(tops)
+    return state, tuple(float(a.sum()) for a in ms), np.concatenate(tops) if tops else np.zeros(0)
 
 
 def _fill_volume(world: World, poses: Poses, i: int, w, *, touching: bool) -> tuple[np.ndarray, float]:

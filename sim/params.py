@@ -92,9 +92,15 @@ def lattice_kernel_sum(r: float, h: float) -> float:
     return float(sum(w_poly6(float(q), h * h, c_poly6) for q in r2[r2 < h * h]))
 
 
-def derive(scene: Scene, *, lowest_z: float, paddle_speeds: tuple[float, ...] = ()) -> Derived:
+def derive(
+    scene: Scene,
+    *,
+    lowest_z: float,
+    paddle_speeds: tuple[float, ...] = (),
+    inflow: tuple[tuple[float, float], ...] = (),
+) -> Derived:
     """Derived parameters; lowest_z is the lowest point the water can fall to (m), paddle_speeds
-    the wavemakers' top speeds (m/s)."""
+    the wavemakers' top speeds (m/s), inflow each inflow's highest level (m) and top speed (m/s)."""
     f = scene.fluid
     r = 0.5 * f.spacing
     h, count = support_radius(r, f.neighbours)
@@ -102,8 +108,9 @@ def derive(scene: Scene, *, lowest_z: float, paddle_speeds: tuple[float, ...] = 
     mass = rho0 * HCP_VOLUME_PER_PARTICLE * r**3
     summation_mass = rho0 / lattice_kernel_sum(r, h)
     g = float(np.linalg.norm(scene.gravity))
-    top = max(w.max[2] for w in scene.water)
-    speed0 = max(float(np.linalg.norm(w.velocity)) for w in scene.water)
+    # the highest water and the fastest: the volumes', and the inflows' (their level and speed)
+    top = max([w.max[2] for w in scene.water] + [level for level, _ in inflow])
+    speed0 = max([float(np.linalg.norm(w.velocity)) for w in scene.water] + [u for _, u in inflow])
     speed0 = max([speed0, *paddle_speeds])  # a wavemaker's water moves at its paddle's speed
     # eq. (6): v_max from the largest potential energy and the initial speed
     v_max = math.sqrt(2.0 * g * max(top - lowest_z, 0.0) + speed0**2)

@@ -19,6 +19,7 @@ __all__ = [
     "DomainConfig",
     "FluidConfig",
     "GaugeConfig",
+    "InflowConfig",
     "RunConfig",
     "Scene",
     "SceneError",
@@ -51,7 +52,20 @@ _REQUIRED_HINTS = {
     "mesh": "a mesh file path (relative to the scene file)",
     "dem": "an elevation raster path, GeoTIFF or ESRI ASCII grid (relative to the scene file)",
 }
-_TABLES = ("run", "fluid", "domain", "terrain", "physics", "water", "structure", "body", "gauge", "wavemaker")
+_TABLES = (
+    "run",
+    "fluid",
+    "domain",
+    "terrain",
+    "physics",
+    "water",
+    "structure",
+    "body",
+    "gauge",
+    "wavemaker",
+    "inflow",
+)
+INFLOW_FACES = ("x-", "x+", "y-", "y+")  # the faces an [[inflow]] may enter through
 
 
 class SceneError(ValueError):
@@ -227,6 +241,29 @@ class WavemakerConfig:
 
 
 @dataclass(frozen=True)
+class InflowConfig:
+    """[[inflow]]: water entering through an open face of the domain from a shallow-water model's
+    record at the face (sim/inflow.py): a CSV series of depth h(t) and velocity u(t), or a constant
+    depth and velocity, exactly one."""
+
+    face: Literal["x-", "x+", "y-", "y+"]  # the face, open (not in [domain] walls)
+    # a CSV with columns t (s), h (m, the depth above the bed at the face) and u (m/s, normal to
+    # the face, into the domain, >= 0); '#' comments (absolute resolved path)
+    series: Path | None = None
+    depth: float | None = None  # a constant h, m (> 0), with velocity
+    velocity: float | None = None  # a constant u, m/s (> 0), with depth
+    bed: float | None = None  # the bed's z at the face, m; None: the domain's floor
+    # the span along the face, m: y = [low, high] on an x face, x = [low, high] on a y face;
+    # None: the whole face
+    y: tuple[float, float] | None = None
+    x: tuple[float, float] | None = None
+
+    @property
+    def span(self) -> tuple[float, float] | None:
+        return self.y if self.face.startswith("x") else self.x
+
+
+@dataclass(frozen=True)
 class Scene:
     """A whole validated scene."""
 
@@ -239,6 +276,7 @@ class Scene:
     bodies: tuple[SolidConfig, ...] = ()  # [[body]] dynamic rigid bodies
     gauges: tuple[GaugeConfig, ...] = ()  # [[gauge]] level and point gauges
     wavemakers: tuple[WavemakerConfig, ...] = ()  # [[wavemaker]] kinematic paddles
+    inflows: tuple[InflowConfig, ...] = ()  # [[inflow]] water entering through open faces
     gravity: Vec3 = (0.0, 0.0, -9.81)  # gravitational acceleration, m/s^2 ([physics] gravity)
     source: Path | None = None  # the scene file (absolute), if loaded from one
 
@@ -527,10 +565,10 @@ def _parse_terrain(p: _Parser, value: Any, model_scale: float | None = None) -> 
     return TerrainConfig(**kw)
 
 
-def _parse_water(p: _Parser, value: Any) -> tuple[WaterConfig, ...]:
+def _parse_water(p: _Parser, value: Any, *, inflow: bool = False) -> tuple[WaterConfig, ...]:
     tables = p.array_of_tables(value, "water")
-    if not tables:
-        p.fail("water", value, "expected at least one [[water]] volume")
+    if not tables and not inflow:
+        p.fail("water", value, "expected at least one [[water]] volume (or an [[inflow]])")
     out = []
     for i, table in enumerate(tables):
         key = f"water[{i}]"
@@ -669,6 +707,45 @@ def _parse_wavemakers(p: _Parser, value: Any) -> tuple[WavemakerConfig, ...]:
     return tuple(out)
 
 
+def _parse_inflows(p: _Parser, value: Any) -> tuple[InflowConfig, ...]:
+    out = []
+    for i, table in enumerate(p.array_of_tables(value, "inflow")):
+        key = f"inflow[{i}]"
+        spec = {
+            "face": p.choice(*INFLOW_FACES),
+            "series": lambda v, k: p.path(v, k, what="CSV file (columns t, h, u)"),
+            "depth": p.positive,
+            "velocity": p.positive,
+            "bed": p.finite,
+            "y": _interval(p),
+            "x": _interval(p),
+        }
+        kw = p.section(table, key, spec, ("face",))
+        constant = "depth" in kw or "velocity" in kw
+        if ("series" in kw) == constant:
+            p.fail_key(
+                key,
+                "expected exactly one of series (a CSV of t, h, u) or a constant depth (m) and "
+                "velocity (m/s)",
+            )
+        for k in ("depth", "velocity"):
+            if constant and k not in kw:
+                p.fail_key(
+                    f"{key}.{k}", "missing required key; a constant inflow needs depth (m) and velocity (m/s)"
+                )
+        across = "y" if kw["face"].startswith("x") else "x"
+        other = "x" if across == "y" else "y"
+        if other in kw:
+            p.fail(
+                f"{key}.{other}",
+                table[other],
+                f"expected no {other} on face {kw['face']!r}: its span along the face is "
+                f"{across} = [low, high]",
+            )
+        out.append(InflowConfig(**kw))
+    return tuple(out)
+
+
 def _gauge_at(p: _Parser) -> Converter:
     def convert(value: Any, key: str) -> tuple[float, ...]:
         ok = isinstance(value, list | tuple) and len(value) in (2, 3)
@@ -714,6 +791,63 @@ def _check_inside(p: _Parser, key: str, lo: Vec3, hi: Vec3, domain: DomainConfig
         p.fail(f"{key}.min", lo, f"expected inside the domain ({bounds})")
     if any(a > b for a, b in zip(hi, domain.max, strict=True)):
         p.fail(f"{key}.max", hi, f"expected inside the domain ({bounds})")
+
+
+def _check_inflows(p: _Parser, scene: Scene) -> None:
+    """Each [[inflow]] on an open face of the domain, its bed and span on the face, no two on the
+    same stretch of a face; not with Bullet's spheres. The series' own checks (its rows, a depth
+    somewhere, the level under the domain's top) are sim.inflow's, when the world is built."""
+    spans: dict[str, list[tuple[int, tuple[float, float]]]] = {}
+    for i, f in enumerate(scene.inflows):
+        key = f"inflow[{i}]"
+        if scene.fluid.coupling == "bullet":
+            p.fail(
+                "fluid.coupling",
+                "bullet",
+                f"expected 'constraints' with an inflow ({key}): Bullet's spheres would have to be "
+                "created as the water enters",
+            )
+        if scene.domain is None:
+            p.fail_key(
+                key, "expected a [domain] in a scene with an inflow (the water enters through its face)"
+            )
+        d = scene.domain
+        if f.face in d.walls:
+            walls = [w for w in d.walls if w != f.face]
+            p.fail(
+                f"{key}.face",
+                f.face,
+                f"expected an open face, but domain.walls closes it; leave it out of domain.walls "
+                f"(e.g. walls = {walls})",
+            )
+        if f.bed is not None and not d.min[2] <= f.bed < d.max[2]:
+            p.fail(
+                f"{key}.bed",
+                f.bed,
+                f"expected the bed's z inside the domain ({d.min[2]:g} <= bed < {d.max[2]:g})",
+            )
+        bed = d.min[2] if f.bed is None else f.bed
+        if f.depth is not None and bed + f.depth > d.max[2]:
+            p.fail(
+                f"{key}.depth",
+                f.depth,
+                f"expected the water's level bed + depth = {bed + f.depth:g} m under the domain's top "
+                f"({d.max[2]:g} m)",
+            )
+        ax = 1 if f.face.startswith("x") else 0
+        lo, hi = d.min[ax], d.max[ax]
+        span = f.span if f.span is not None else (lo, hi)
+        if f.span is not None and (span[0] < lo or span[1] > hi):
+            name = "xy"[ax]
+            p.fail(
+                f"{key}.{name}",
+                list(span),
+                f"expected a span on the face {f.face!r}, inside the domain ({lo:g} <= {name} <= {hi:g})",
+            )
+        for j, other in spans.get(f.face, []):
+            if span[0] < other[1] and other[0] < span[1]:
+                p.fail_key(key, f"expected its span on face {f.face!r} not to overlap inflow[{j}]'s")
+        spans.setdefault(f.face, []).append((i, span))
 
 
 def _check_scene(p: _Parser, scene: Scene) -> None:
@@ -771,6 +905,8 @@ def _check_scene(p: _Parser, scene: Scene) -> None:
             if any(not lo[a] <= g.at[a] <= hi[a] for a in range(n)):
                 box = f"domain.min = {list(lo[:n])}, domain.max = {list(hi[:n])}"
                 p.fail(f"gauge[{i}].at", list(g.at), f"expected a point inside the domain ({box})")
+
+    _check_inflows(p, scene)
 
     s = scene.fluid.spacing
     for i, w in enumerate(scene.water):
@@ -832,13 +968,15 @@ def parse_scene(
     for k in ("run", "fluid"):
         if k not in data:
             p.fail_key(k, f"missing required table [{k}]")
-    if "water" not in data:
-        p.fail_key("water", "missing required array of tables; expected at least one [[water]]")
+    if "water" not in data and "inflow" not in data:
+        p.fail_key(
+            "water", "missing required array of tables; expected at least one [[water]] (or an [[inflow]])"
+        )
 
     kwargs: dict[str, Any] = {
         "run": _parse_run(p, data["run"]),
         "fluid": _parse_fluid(p, data["fluid"]),
-        "water": _parse_water(p, data["water"]),
+        "water": _parse_water(p, data.get("water", []), inflow="inflow" in data),
     }
     if "domain" in data:
         kwargs["domain"] = _parse_domain(p, data["domain"])
@@ -852,6 +990,8 @@ def parse_scene(
         kwargs["gauges"] = _parse_gauges(p, data["gauge"])
     if "wavemaker" in data:
         kwargs["wavemakers"] = _parse_wavemakers(p, data["wavemaker"])
+    if "inflow" in data:
+        kwargs["inflows"] = _parse_inflows(p, data["inflow"])
     if "physics" in data:
         physics = p.section(data["physics"], "physics", {"gravity": p.vector})
         if "gravity" in physics:
@@ -930,6 +1070,8 @@ def scene_to_dict(scene: Scene) -> dict[str, Any]:
         out["gauge"] = [_fields_dict(g) for g in scene.gauges]
     if scene.wavemakers:
         out["wavemaker"] = [_fields_dict(w) for w in scene.wavemakers]
+    if scene.inflows:
+        out["inflow"] = [_fields_dict(f) for f in scene.inflows]
     return out
 
 

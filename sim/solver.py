@@ -31,6 +31,7 @@ from tsim.sim.sph.boundary import (
     wall_pressure_force,
 )
 from tsim.sim.sph.colour import colour_field
+from tsim.sim.sph.eos import EOS_NAMES, apply_eos
 from tsim.sim.sph.forces import (
     Kernel,
     SPHConstants,
@@ -116,6 +117,18 @@ class _SPHBuffers:
         self.flag = np.zeros(n, dtype=np.int8)  # ParticleFlag
         self.slots = empty_slots(n)  # the step's contact records, per particle
 
+    def grow(self, count: int) -> None:
+        """`count` rows more: zeros (the next passes write them), a concentration of 1 (a particle
+        in water: what the next step's wall terms read before its density pass finds its own),
+        empty contact slots."""
+        for name in ("a", "drho", "drho_wall", "wall_norm", "corr", "flag"):
+            a = getattr(self, name)
+            setattr(self, name, np.concatenate([a, np.zeros((count, *a.shape[1:]), dtype=a.dtype)]))
+        self.conc = np.concatenate([self.conc, np.ones(count)])
+        self.slots = type(self.slots)(
+            *(np.concatenate([a, b]) for a, b in zip(self.slots, empty_slots(count), strict=True))
+        )
+
     def keep(self, keep: np.ndarray) -> None:
         """Only the rows of `keep`: the concentration carried over, the rest resized."""
         n = int(keep.sum())
@@ -188,6 +201,12 @@ class Simulation:
         self.step_count = 0
         self.frame_index = 0
         self.lost = 0
+        # the inflows (sim.inflow): particles entered, the next one's id, and per inflow the volume
+        # summed and not yet emitted (m^3) and the layers emitted
+        self.entered = 0
+        self.next_id = self.initial_particles
+        self._inflow_volume = [0.0] * len(w.inflows)
+        self._inflow_layers = [0] * len(w.inflows)
         self._contacts = ContactAccumulator(tuple(s.name for s in w.surfaces))
         self._clock = _PhaseClock()
         self._gauges = GaugeSampler(
@@ -222,14 +241,17 @@ class Simulation:
 
     def _step(self) -> None:
         st, h, dt, lap = self.state, self.world.params.h, self.dt, self._clock.start()
+        zone = None
         if st.n:
             # 1. LP grid and neighbour list (shared by the density, force and constraint passes)
             self._buf.conc = self.lp.sort(st, self._buf.conc)
             lap("sort")
             self.lp.build(st.x, h)
             lap("neighbours")
-            # 2.-3. density and EOS
+            # 2.-3. density and EOS; the inflows' buffer zones hydrostatic
             self._density(self._sph, dt, wall_terms=self._wall_terms)
+            if self.world.inflows:
+                zone = self._buffer_zones(self.time + 0.5 * dt)
             lap("density")
             # 4. forces: pressure (eq. 3), viscosity, gravity
             self._forces(self._sph, dt, wall_terms=self._wall_terms)
@@ -246,7 +268,14 @@ class Simulation:
         if self.world.wavemakers:
             self._solid_poses.move_wavemakers(self.time + dt)
         # 5.-7. integrate, the constraints or Bullet's spheres, the bodies: the coupling's part
+        if zone is not None:
+            # the buffer's particles go on at the imposed velocity: no acceleration, and through
+            # the constraints as the rest (a rigid buffer would kick the water it releases)
+            rows, u = zone
+            st.v[rows], self._buf.a[rows] = u, 0.0
         keys, vec, rigid = self.coupling.advance(st, self._buf.a, self.lp, self._buf.slots, dt, lap)
+        if zone is not None:
+            st.v[rows] = u
         t_prev = self.time
         self.time += dt
         self.step_count += 1
@@ -256,6 +285,9 @@ class Simulation:
         if st.n:
             self._check_particles()
         lap("checks")
+        if self.world.inflows:
+            self._enter(t_prev, dt)
+            lap("inflow")
         if len(self._gauges) and "gauges" in self._outputs:
             due = self._gauges.due(t_prev, self.time)
             if due.any():
@@ -309,6 +341,67 @@ class Simulation:
                 b.a,
                 b.slots,
             )
+
+    def _buffer_zones(self, t: float) -> tuple[np.ndarray, np.ndarray] | None:
+        """The particles in the inflows' buffer zones at time t (the step's middle): their density
+        set hydrostatic below the level bed + h(t), and pressure by the EOS, for this step's
+        forces; returns (their rows, imposed velocities (K,3)), None if none."""
+        st = self.state
+        rows, depth, vel = [], [], []
+        for f in self.world.inflows:
+            h, u = f.series.at(t)
+            k = np.flatnonzero(f.zone(st.x, h))
+            if k.size:
+                rows.append(k)
+                depth.append(f.bed + h - st.x[k, 2])
+                vel.append(np.tile(u * f.inward, (k.size, 1)))
+        if not rows:
+            return None
+        k = np.concatenate(rows)
+        st.rho[k], st.p[k] = self._hydrostatic(np.concatenate(depth))
+        return k, np.concatenate(vel)
+
+    def _hydrostatic(self, depth: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The density and pressure (by the scene's EOS) of water `depth` (m) under its level."""
+        w, sc = self.world, self.scene
+        rho = fill.hydrostatic_density(depth, sc, w.params)
+        p = np.zeros_like(rho)
+        apply_eos(rho, p, int(EOS_NAMES[sc.fluid.eos]), w.params.rho0, w.params.stiffness, sc.fluid.gamma)
+        return rho, p
+
+    def _enter(self, t: float, dt: float) -> None:
+        """The step (t, t + dt) of every inflow: its volume summed, the layers it completes added
+        to the run (appended to the state, every per-particle array grown), with new ids, the
+        nominal mass, the imposed velocity and the hydrostatic density."""
+        w = self.world
+        vp = w.params.mass / w.params.rho0  # the lattice's volume per particle, s^3 / sqrt(2)
+        xs, vs, depth = [], [], []
+        for i, f in enumerate(w.inflows):
+            x, self._inflow_volume[i], self._inflow_layers[i] = f.emit(
+                self._inflow_volume[i], self._inflow_layers[i], t, dt, vp
+            )
+            if x.shape[0]:
+                h, u = f.series.at(t + 0.5 * dt)
+                xs.append(x)
+                vs.append(np.tile(u * f.inward, (x.shape[0], 1)))
+                depth.append(f.bed + h - x[:, 2])
+        if not xs:
+            return
+        x, v = np.concatenate(xs), np.concatenate(vs)
+        k = x.shape[0]
+        rho, p = self._hydrostatic(np.concatenate(depth))
+        st = self.state
+        st.x = np.ascontiguousarray(np.concatenate([st.x, x]))
+        st.v = np.ascontiguousarray(np.concatenate([st.v, v]))
+        st.rho = np.concatenate([st.rho, rho])
+        st.p = np.concatenate([st.p, p])
+        st.ids = np.concatenate([st.ids, np.arange(self.next_id, self.next_id + k, dtype=np.int64)])
+        st.m = np.concatenate([st.m, np.full(k, w.params.mass)])
+        self._buf.grow(k)
+        self.lp.grow(st.n)
+        self.coupling.add(k)
+        self.next_id += k
+        self.entered += k
 
     def _check_particles(self) -> None:
         """Remove particles that left the domain; stop on NaN or runaway speed."""
@@ -404,6 +497,7 @@ class Simulation:
             kinetic_energy=float(0.5 * (st.m * speed2).sum()) if st.n else 0.0,
             max_speed=float(np.sqrt(speed2.max())),
             wall_time=time.perf_counter() - self._t_start,
+            entered=self.entered,
         )
         if "contacts" in outputs:
             contacts, rigid = self._contacts.frame(), self._contacts.rigid_frame()
@@ -504,6 +598,9 @@ class Simulation:
             surface_impulse=self._contacts.total.copy(),
             bodies=self.rigid.base_states(),
             bullet=self.rigid.snapshot(),
+            entered=self.entered,
+            next_id=self.next_id,
+            inflow=tuple(zip(self._inflow_volume, self._inflow_layers, strict=True)),
         )
 
     def restore(self, cp: Checkpoint) -> None:
@@ -516,6 +613,15 @@ class Simulation:
             raise ValueError(
                 f"the checkpoint has {cp.surface_impulse.shape[0]} surfaces, "
                 f"the scene {self._contacts.total.shape[0]}"
+            )
+        if len(cp.inflow) != len(self.world.inflows):
+            raise ValueError(
+                f"the checkpoint has {len(cp.inflow)} inflows, the scene {len(self.world.inflows)}"
+            )
+        next_id = int(cp.next_id) if cp.next_id is not None else self.initial_particles + int(cp.entered)
+        if n and next_id <= int(np.max(cp.ids)):
+            raise ValueError(
+                f"its next particle id {next_id} is not above its particles' ({int(np.max(cp.ids))})"
             )
         f64 = np.float64
         self.state = FluidState(
@@ -537,6 +643,9 @@ class Simulation:
         self._contacts = ContactAccumulator(self.surface_names)
         self._contacts.total[:] = cp.surface_impulse
         self.time, self.step_count, self.lost = float(cp.time), int(cp.steps), int(cp.lost)
+        self.entered, self.next_id = int(cp.entered), next_id
+        self._inflow_volume = [float(v) for v, _ in cp.inflow]
+        self._inflow_layers = [int(k) for _, k in cp.inflow]
         self._gauges.discard()
         self._loads = self._force_history(self.time)
         self.frame_index = int(cp.frame) + 1
@@ -631,6 +740,7 @@ class Simulation:
             "particles": self.initial_particles,
             "gauges": self._gauges.describe(),
             "wavemakers": [wm.describe() for wm in w.wavemakers],
+            "inflows": [f.describe() for f in w.inflows],
             "forces": {
                 "rate": self.scene.run.force_rate,
                 "reference": {

@@ -180,11 +180,12 @@ class FrameStats:
     t: float  # simulated time, s
     steps: int  # time steps taken since the start
     dt: float  # time step, s
-    particles: int  # fluid particles alive
+    particles: int  # fluid particles alive: the initial ones + entered - lost
     lost: int  # particles removed so far (left the domain)
     kinetic_energy: float  # fluid kinetic energy, J
     max_speed: float  # fastest particle, m/s
     wall_time: float  # wall-clock seconds since the start of the run
+    entered: int = 0  # particles that entered so far through the [[inflow]]s
 
 
 @dataclass(frozen=True)
@@ -224,3 +225,7 @@ class Checkpoint:
     surface_impulse: np.ndarray  # (S,3) impulse each surface took since t = 0, N s
     bodies: np.ndarray  # (B,13) Bullet's base states (sim.rigid.RigidWorld.base_states)
     bullet: bytes  # Bullet's own snapshot of its world (RigidWorld.snapshot; empty: no bodies)
+    entered: int = 0  # particles that entered through the inflows so far
+    next_id: int | None = None  # the id the next particle to enter takes (None: initial + entered)
+    # per [[inflow]]: (the volume summed and not yet emitted, m^3; the layers emitted)
+    inflow: tuple[tuple[float, int], ...] = ()

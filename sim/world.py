@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from tsim.sim.geometry import box_mesh, load_mesh, prepare_surface
+from tsim.sim.inflow import FACE_AXIS, FACE_INWARD, ROW_PITCH, Inflow, InflowSeries, SeriesError
 from tsim.sim.params import Derived, derive
 from tsim.sim.rigid import RigidWorld
 from tsim.sim.scene import WALL_FACES, Scene, SceneError
@@ -67,6 +68,7 @@ class World:
     body_meshes: tuple["trimesh.Trimesh", ...]  # the bodies at t = 0, world coordinates
     wavemakers: tuple[Wavemaker, ...]  # the kinematic paddles, their motions
     wavemaker_meshes: tuple[tuple[str, "trimesh.Trimesh"], ...]  # (name, paddle at rest), world
+    inflows: tuple[Inflow, ...]  # the faces water enters through (sim.inflow)
     lo: np.ndarray  # (3,) the domain box, m
     hi: np.ndarray  # (3,)
     lowest_z: float  # the lowest point the water can fall to, m
@@ -158,14 +160,21 @@ def build_world(scene: Scene) -> tuple[World, RigidWorld]:
     try:
         surfaces, static_meshes, body_meshes = _load_solids(scene)
         wavemakers = _wavemakers(scene)
+        series = _inflow_series(scene)
     except SceneError as e:  # mesh errors name the key and the mesh file; add the scene file
         if scene.source is None or str(scene.source) in str(e):
             raise
         raise SceneError(f"{scene.source}: {e}") from None
     lo, hi = _domain(scene, static_meshes, body_meshes)
     lows = [lo[2]] + [m.bounds[0, 2] for _, m, _ in static_meshes]
-    lowest_z = float(min(min(lows), min(w.min[2] for w in scene.water)))
-    p = derive(scene, lowest_z=lowest_z, paddle_speeds=tuple(wm.motion.max_speed for wm in wavemakers))
+    lowest_z = float(min(min(lows), min((w.min[2] for w in scene.water), default=np.inf)))
+    beds = [lo[2] if c.bed is None else c.bed for c in scene.inflows]
+    p = derive(
+        scene,
+        lowest_z=lowest_z,
+        paddle_speeds=tuple(wm.motion.max_speed for wm in wavemakers),
+        inflow=tuple((b + s.max_depth, s.max_speed) for b, s in zip(beds, series, strict=True)),
+    )
     rigid = RigidWorld(gravity=scene.gravity, dt=p.dt)
     try:
         if scene.domain is not None and scene.domain.walls:
@@ -201,6 +210,11 @@ def build_world(scene: Scene) -> tuple[World, RigidWorld]:
         table=wall_table(p.h),
     )
     kernel = KERNEL_NAMES[scene.fluid.kernel]
+    try:
+        inflows = _inflows(scene, series, lo, hi, walls.closed, p)
+    except BaseException:
+        rigid.close()
+        raise
     world = World(
         scene=scene,
         params=p,
@@ -209,6 +223,7 @@ def build_world(scene: Scene) -> tuple[World, RigidWorld]:
         body_meshes=tuple(body_meshes),
         wavemakers=wavemakers,
         wavemaker_meshes=tuple((wm.name, box_mesh(wm.lo, wm.hi)) for wm in wavemakers),
+        inflows=inflows,
         lo=lo,
         hi=hi,
         lowest_z=lowest_z,
@@ -334,6 +349,80 @@ def _wavemakers(scene: Scene) -> tuple[Wavemaker, ...]:
             )
         out.append(Wavemaker(name=c.name, kind=c.kind, lo=lo, hi=hi, motion=motion))
     return tuple(out)
+
+
+def _inflow_series(scene: Scene) -> tuple[InflowSeries, ...]:
+    """Each [[inflow]]'s series (read and checked: SceneError naming the key, the file and the
+    line), with water to bring somewhere and its level under the domain's top."""
+    out = []
+    for i, c in enumerate(scene.inflows):
+        key = f"inflow[{i}]"
+        if c.series is None:
+            out.append(InflowSeries.constant(c.depth, c.velocity))
+            continue
+        try:
+            s = InflowSeries.read(c.series)
+        except SeriesError as e:
+            raise SceneError(f"{key}.series: {e}") from None
+        thin = 0.5 * ROW_PITCH * 0.5 * scene.fluid.spacing  # Inflow.min_depth: half a row
+        if not np.any((s.h >= thin) & (s.u > 0.0)):
+            raise SceneError(
+                f"{key}.series: {c.series}: nothing would enter: h is below {thin:.3g} m (half a row of "
+                f"particles at fluid.spacing = {scene.fluid.spacing:g}) or u is 0 in every row "
+                f"(largest h {s.max_depth:g} m, largest u {s.max_speed:g} m/s)"
+            )
+        d = scene.domain
+        bed = d.min[2] if c.bed is None else c.bed
+        if bed + s.max_depth > d.max[2]:
+            k = int(np.argmax(s.h))
+            raise SceneError(
+                f"{key}.series: {c.series}: h = {s.max_depth:g} m at t = {s.t[k]:g} s puts the water's level "
+                f"at {bed + s.max_depth:g} m, above the domain's top ({d.max[2]:g} m): expected it under it"
+            )
+        out.append(s)
+    return tuple(out)
+
+
+def _inflows(scene: Scene, series, lo, hi, closed: np.ndarray, p: Derived) -> tuple[Inflow, ...]:
+    """The scene's inflows on their faces, the buffer zone one support radius deep; zones that
+    would overlap (two inflows meeting at a corner) are refused."""
+    out = []
+    for i, (c, s) in enumerate(zip(scene.inflows, series, strict=True)):
+        ax = FACE_AXIS[c.face]
+        along = 1 - ax
+        span = c.span if c.span is not None else (float(lo[along]), float(hi[along]))
+        # the faces at the span's ends: x faces (0, 1) run along y, whose walls are faces 2, 3
+        ends = (2, 3) if along == 1 else (0, 1)
+        closed_ends = (
+            bool(closed[ends[0]]) and span[0] <= lo[along],
+            bool(closed[ends[1]]) and span[1] >= hi[along],
+        )
+        plane = float(lo[ax] if FACE_INWARD[c.face] > 0 else hi[ax])
+        bed = float(lo[2]) if c.bed is None else c.bed
+        out.append(Inflow(i, c.face, plane, span, bed, s, p.r, p.h, closed_ends))
+    for a in out:
+        for b in out:
+            if a.index < b.index and a.axis != b.axis and _zones_meet(a, b):
+                raise SceneError(
+                    f"{scene.source or '<scene>'}: inflow[{b.index}]: its buffer zone ({b.depth:.3g} m "
+                    f"inside face {b.face!r}) meets inflow[{a.index}]'s at the corner: expected their "
+                    "spans apart"
+                )
+    return tuple(out)
+
+
+def _zones_meet(a: Inflow, b: Inflow) -> bool:
+    """Whether the buffer zones of inflows on perpendicular faces overlap (in plan)."""
+
+    def box(f: Inflow) -> np.ndarray:
+        out = np.zeros((2, 2))
+        inside = sorted((f.plane, f.plane + FACE_INWARD[f.face] * f.depth))
+        out[:, f.axis] = inside
+        out[:, f.along] = f.span
+        return out
+
+    ba, bb = box(a), box(b)
+    return bool(np.all(ba[0] < bb[1]) and np.all(bb[0] < ba[1]))
 
 
 def _domain(scene: Scene, static_meshes, body_meshes) -> tuple[np.ndarray, np.ndarray]:

@@ -96,7 +96,9 @@ def _simulate(args: argparse.Namespace) -> int:
             for frame in sim.frames(max_frames=total, outputs=()):
                 s = frame.stats
                 bar.set_postfix_str(
-                    f"t={s.t:.3f}s n={s.particles} lost={s.lost} dt={s.dt:.2e}s vmax={s.max_speed:.3g}m/s",
+                    f"t={s.t:.3f}s n={s.particles} lost={s.lost}"
+                    + (f" entered={s.entered}" if s.entered else "")
+                    + f" dt={s.dt:.2e}s vmax={s.max_speed:.3g}m/s",
                     refresh=False,
                 )
                 bar.update(1)
@@ -113,7 +115,8 @@ def _simulate(args: argparse.Namespace) -> int:
     print(
         f"{scene.run.name}: {total} frames, t = {last.time if last else 0:.4g} s, {steps} steps in "
         f"{wall:.1f} s wall, {last.stats.particles if last else 0} particles "
-        f"({last.stats.lost if last else 0} lost)"
+        f"({last.stats.lost if last else 0} lost"
+        + (f", {last.stats.entered} entered)" if last and last.stats.entered else ")")
     )
     _print_impulses(sim.surface_names, impulse)
     return 0

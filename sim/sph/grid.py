@@ -189,6 +189,22 @@ class LPGrid:
         """Neighbour columns a particle has (one of them build_neighbours' scratch)."""
         return int(self.nbr.shape[1])
 
+    def grow(self, n: int) -> None:
+        """After particles are added: arrays of n rows (their contents are the next sort's and
+        build's to write). The arrays that only the grid holds become views of ones with room for
+        a quarter more, so that a steady inflow reallocates them now and then, not every layer."""
+        for name in ("cell", "cell_sorted", "order", "nbr", "count"):
+            a = getattr(self, name)
+            base = a.base if isinstance(a.base, np.ndarray) else a
+            if base.shape[0] >= n and base.shape[1:] == a.shape[1:] and base.dtype == a.dtype:
+                setattr(self, name, base[:n])  # shrink's views, or a grown one's room
+            else:
+                setattr(self, name, np.zeros((n + n // 4 + 64, *a.shape[1:]), dtype=a.dtype)[:n])
+        # these trade places with the state's arrays every sort: exactly n rows, as those are
+        for name in ("_rows", "_ids", "_values", "_carry"):
+            a = getattr(self, name)
+            setattr(self, name, np.zeros((n, *a.shape[1:]), dtype=a.dtype))
+
     def shrink(self, n: int) -> None:
         """After particles are removed: the arrays become views of their first n rows (leading
         rows of C-contiguous arrays stay contiguous), so a steady outflow costs no reallocation."""
