@@ -41,7 +41,7 @@ from tsim.sim.sph.forces import (
     integrate_density,
     wendland_accelerations,
 )
-from tsim.sim.sph.grid import LPGrid
+from tsim.sim.sph.grid import LPGrid, grown_rows
 from tsim.sim.state import (
     BodyStates,
     Checkpoint,
@@ -118,16 +118,14 @@ class _SPHBuffers:
         self.slots = empty_slots(n)  # the step's contact records, per particle
 
     def grow(self, count: int) -> None:
-        """`count` rows more: zeros (the next passes write them), a concentration of 1 (a particle
-        in water: what the next step's wall terms read before its density pass finds its own),
-        empty contact slots."""
+        """`count` rows more: zeros (the next passes write them; the slots empty), with room to
+        grow (sim.sph.grid.grown_rows), and a concentration of 1 (a particle in water: what the
+        next step's wall terms read before its density pass finds its own)."""
+        n = self.a.shape[0] + count
         for name in ("a", "drho", "drho_wall", "wall_norm", "corr", "flag"):
-            a = getattr(self, name)
-            setattr(self, name, np.concatenate([a, np.zeros((count, *a.shape[1:]), dtype=a.dtype)]))
+            setattr(self, name, grown_rows(getattr(self, name), n))
         self.conc = np.concatenate([self.conc, np.ones(count)])
-        self.slots = type(self.slots)(
-            *(np.concatenate([a, b]) for a, b in zip(self.slots, empty_slots(count), strict=True))
-        )
+        self.slots = type(self.slots)(*(grown_rows(s, n) for s in self.slots))
 
     def keep(self, keep: np.ndarray) -> None:
         """Only the rows of `keep`: the concentration carried over, the rest resized."""

@@ -13,6 +13,7 @@ from tsim.record.reader import RecordingWarning, RunReader
 from tsim.sim.inflow import ROW_PITCH, Inflow, InflowSeries
 from tsim.sim.scene import SceneError, parse_scene, scene_to_dict
 from tsim.sim.solver import Simulation
+from tsim.sim.sph.grid import grown_rows
 
 SPACING = 0.01
 OPEN_X = ["y-", "y+", "floor"]  # walls: the x- face (the inflow) and x+ (the outfall) open
@@ -119,6 +120,32 @@ def test_the_entered_volume_follows_the_series_integral(tmp_path: Path) -> None:
     assert layers >= 20 and volume >= 0.0
 
 
+@pytest.mark.parametrize("kernel", ["wendland", "paper"])
+def test_two_inflows_on_other_faces(kernel: str) -> None:
+    # through y- and x+ at once, on parts of the faces, into a dry basin open all round: each
+    # brings its own water in along its normal, the ids stay unique and the count balances
+    tables = {
+        "run": {"name": "two", "duration": 0.3, "fps": 20},
+        "fluid": {"spacing": 0.02, "kernel": kernel},
+        "domain": {"min": [0, 0, 0], "max": [0.6, 0.6, 0.3], "walls": ["floor"]},
+        "inflow": [
+            {"face": "y-", "depth": 0.06, "velocity": 0.5, "x": [0.3, 0.5]},
+            {"face": "x+", "depth": 0.08, "velocity": 0.4, "y": [0.1, 0.3], "bed": 0.0},
+        ],
+    }
+    with Simulation(parse_scene(tables), threads=1) as sim:
+        for frame in sim.frames():
+            _balanced(sim, frame)
+        f = frame.fluid
+        assert frame.stats.entered > 100 and sim.initial_particles == 0
+        for inflow, h, u in zip(sim.world.inflows, (0.06, 0.08), (0.5, 0.4), strict=True):
+            # the zone's water moves at u along the inward normal, and has gone on beyond it
+            zone = inflow.zone(f.x, h)
+            assert zone.sum() > 20 and np.array_equal(f.v[zone], np.tile(u * inflow.inward, (zone.sum(), 1)))
+            inside = inflow.inward[inflow.axis] * (f.x[:, inflow.axis] - inflow.plane)  # from the face
+            assert np.any(inside[~zone] > 5 * inflow.depth)
+
+
 def test_a_layer_is_the_lattice_fitted_to_the_face() -> None:
     r = 0.5 * SPACING
     series = InflowSeries.constant(0.05, 1.0)
@@ -140,6 +167,16 @@ def test_a_layer_is_the_lattice_fitted_to_the_face() -> None:
     assert np.all(x[:, 1] == 0.5 - 0.003) and f.inward.tolist() == [0.0, -1.0, 0.0]
     assert f.zone(x, 0.05).all() and not f.zone(x + [0, -2 * SPACING, 0], 0.05).any()
     assert not f.zone(x, 0.02).all()  # the particles above bed + h(t) are not the zone's
+
+
+def test_arrays_grow_keeping_their_rows_and_reusing_their_room() -> None:
+    a = np.arange(12.0).reshape(6, 2)
+    b = grown_rows(a, 8)  # a new array with room to spare
+    assert b.shape == (8, 2) and np.array_equal(b[:6], a) and not b[6:].any()
+    assert b.base.shape[0] > 8
+    b[:] = 7.0
+    c = grown_rows(b[:5], 9)  # a shrunk view grows back into the same memory, the new rows zero
+    assert c.base is b.base and np.all(c[:5] == 7.0) and not c[5:].any()
 
 
 # ---------------------------------------------------------------------------- recording, resume

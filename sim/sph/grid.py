@@ -128,6 +128,30 @@ def build_neighbours(
     return most.max() if n > 0 else 0
 
 
+def grown_rows(a: np.ndarray, n: int) -> np.ndarray:
+    """`a` with n >= len(a) rows, its rows kept and the new ones zero. A view of the leading rows of
+    a larger array (what shrink leaves, or an earlier growth's room) grows into that array; else a
+    new one is made with room for a quarter more, so that a steady inflow reallocates now and then,
+    not every layer."""
+    m = a.shape[0]
+    base = a.base
+    if (
+        isinstance(base, np.ndarray)
+        and base.shape[0] >= n
+        and base.shape[1:] == a.shape[1:]
+        and base.dtype == a.dtype
+        and base.flags.c_contiguous
+        and a.flags.c_contiguous
+        and base.ctypes.data == a.ctypes.data
+    ):
+        out = base[:n]
+    else:
+        out = np.empty((n + n // 4 + 64, *a.shape[1:]), dtype=a.dtype)[:n]
+        out[:m] = a
+    out[m:] = 0
+    return out
+
+
 def brute_force_neighbours(x: np.ndarray, h: float) -> list[set[int]]:
     """Reference O(N^2) neighbour sets (tests only)."""
     d2 = ((x[:, None, :] - x[None, :, :]) ** 2).sum(axis=2)
@@ -191,15 +215,9 @@ class LPGrid:
 
     def grow(self, n: int) -> None:
         """After particles are added: arrays of n rows (their contents are the next sort's and
-        build's to write). The arrays that only the grid holds become views of ones with room for
-        a quarter more, so that a steady inflow reallocates them now and then, not every layer."""
+        build's to write); those only the grid holds with room to grow (grown_rows)."""
         for name in ("cell", "cell_sorted", "order", "nbr", "count"):
-            a = getattr(self, name)
-            base = a.base if isinstance(a.base, np.ndarray) else a
-            if base.shape[0] >= n and base.shape[1:] == a.shape[1:] and base.dtype == a.dtype:
-                setattr(self, name, base[:n])  # shrink's views, or a grown one's room
-            else:
-                setattr(self, name, np.zeros((n + n // 4 + 64, *a.shape[1:]), dtype=a.dtype)[:n])
+            setattr(self, name, grown_rows(getattr(self, name), n))
         # these trade places with the state's arrays every sort: exactly n rows, as those are
         for name in ("_rows", "_ids", "_values", "_carry"):
             a = getattr(self, name)
