@@ -1,6 +1,7 @@
 """Inflow from a shallow-water model ([[inflow]]): water entering through an open face at the depth
 and velocity of a series, the particle count balanced, the recording and the resume, bad input."""
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -9,9 +10,9 @@ import pytest
 from scenes import scene_tables, write_scene
 from test_resume import _only_the_resumes_differ, _record_until, _tsim
 
-from tsim.record.reader import RecordingWarning, RunReader
+from tsim.record.reader import RecordingError, RecordingWarning, RunReader
 from tsim.sim.inflow import ROW_PITCH, Inflow, InflowSeries
-from tsim.sim.scene import SceneError, parse_scene, scene_to_dict
+from tsim.sim.scene import SceneError, load_scene, parse_scene, scene_to_dict
 from tsim.sim.solver import Simulation
 from tsim.sim.sph.grid import grown_rows
 
@@ -244,6 +245,38 @@ def test_a_recording_without_the_entered_count_reads_as_none_entered(recorded, t
         assert all(f.stats.entered == 0 for f in r.frames())
         cp = r.checkpoint(r.checkpoint_times()[-1])
         assert cp.entered == 0 and cp.next_id is None and cp.inflow == ()
+
+
+@pytest.mark.parametrize(
+    ("edit", "field"),
+    [
+        (lambda c: c.update(inflow={"volume": 1.0}), "inflow"),
+        (lambda c: c.update(inflow=[{"volume": -1.0, "layers": 2}]), r"inflow\[0\]\.volume"),
+        (lambda c: c.update(inflow=[{"volume": 0.0, "layers": 1.5}]), r"inflow\[0\]\.layers"),
+        (lambda c: c.update(entered=-1), "entered"),
+        (lambda c: c.update(next_id="7"), "next_id"),
+    ],
+)
+def test_a_forged_inflow_checkpoint_is_refused_by_name(recorded, tmp_path: Path, edit, field) -> None:
+    import forge
+
+    _, full = recorded
+    rec = forge.load(full)
+    forge.edit_json(rec.on("/checkpoint")[-1], edit)
+    with RunReader(forge.save(rec, tmp_path / "forged.mcap")) as r:
+        with pytest.raises(RecordingError, match=field):
+            r.checkpoint(r.checkpoint_times()[-1])
+
+
+def test_a_checkpoint_that_does_not_fit_the_inflows_is_refused(recorded) -> None:
+    scene, full = recorded
+    with RunReader(full) as r:
+        cp = r.checkpoint(r.checkpoint_times()[-1])
+    with Simulation(load_scene(scene), threads=1) as sim:
+        with pytest.raises(ValueError, match="the checkpoint has 0 inflows, the scene 1"):
+            sim.restore(dataclasses.replace(cp, inflow=()))
+        with pytest.raises(ValueError, match="next particle id"):
+            sim.restore(dataclasses.replace(cp, next_id=int(cp.ids.max())))
 
 
 # ---------------------------------------------------------------------------- bad input
