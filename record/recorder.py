@@ -19,6 +19,7 @@ With rerun="off" neither record.rerun_log nor rerun is imported.
 """
 
 import hashlib
+import json
 import os
 import signal
 import sys
@@ -205,6 +206,47 @@ def scene_digest(scene: Scene) -> str:
     return hashlib.sha256(Path(scene.source).read_bytes()).hexdigest()
 
 
+def input_digests(scene: Scene) -> dict[str, str]:
+    """sha256 of every file the scene reads besides itself (meshes, a DEM, paddle records, inflow
+    series), by the key that names it ("terrain.mesh", "wavemaker[0].motion", ...): a resumed run
+    must read the same inputs as the run it continues."""
+    files: list[tuple[str, Path | None]] = []
+    if scene.terrain is not None:
+        files += [("terrain.mesh", scene.terrain.mesh), ("terrain.dem", getattr(scene.terrain, "dem", None))]
+    files += [(f"structure[{i}].mesh", s.mesh) for i, s in enumerate(scene.structures)]
+    files += [(f"body[{i}].mesh", b.mesh) for i, b in enumerate(scene.bodies)]
+    files += [(f"wavemaker[{i}].motion", w.motion) for i, w in enumerate(scene.wavemakers)]
+    files += [(f"inflow[{i}].series", f.series) for i, f in enumerate(getattr(scene, "inflows", ()))]
+    out = {}
+    for key, path in files:
+        if path is not None:
+            try:
+                out[key] = hashlib.sha256(Path(path).read_bytes()).hexdigest()
+            except OSError:
+                out[key] = ""  # gone: a resume that needs it says so when it reads the scene
+    return out
+
+
+def _changed_inputs(recorded: str | None, scene: Scene) -> list[str]:
+    """The keys whose file differs from the recorded digests ([] when the recording predates
+    them, or when nothing changed)."""
+    if not recorded:
+        return []
+    try:
+        then = json.loads(recorded)
+    except ValueError:
+        return ["(the recorded input digests are unreadable)"]
+    if not isinstance(then, dict):
+        return ["(the recorded input digests are unreadable)"]
+    now = input_digests(scene)
+    return sorted(k for k in then.keys() | now.keys() if then.get(k) != now.get(k))
+
+
+def _source(scene: Scene, scene_sha256: str) -> dict[str, str]:
+    """The recording's `source` metadata: the scene file's digest and its inputs' (JSON)."""
+    return {"scene_sha256": scene_sha256, "inputs_sha256": json.dumps(input_digests(scene), sort_keys=True)}
+
+
 def unfinished(out: Path) -> str | None:
     """Why the file `out` is an unfinished tsim recording that a new run would overwrite, or
     None (no file, a finished recording, or no tsim recording at all)."""
@@ -253,7 +295,7 @@ def record(
         )
     t0 = time.perf_counter()
     sim = Simulation(scene, threads=threads)
-    source = {"scene_sha256": scene_digest(scene)}
+    source = _source(scene, scene_digest(scene))
     return _run(sim, scene, out, rerun, frames, progress, t0, source=source, resumes=[])
 
 
@@ -316,6 +358,13 @@ def resume(
                     )
                 # the recorded run's duration (tsim record --duration overrides the file's)
                 scene = with_overrides(scene, duration=float(recorded["run"]["duration"]))
+            changed = _changed_inputs(meta.get("source", {}).get("inputs_sha256"), scene)
+            if changed and not force:
+                files = f"file{'s' if len(changed) > 1 else ''} of {', '.join(changed)}"
+                raise ResumeError(
+                    f"{mcap}: the {files} changed since the recording: resume with --force to go "
+                    "on with the changed inputs"
+                )
         except SceneError as e:
             raise ResumeError(f"{mcap}: {e}") from None
         cps = reader.checkpoint_times()
@@ -333,7 +382,7 @@ def resume(
         except BaseException:
             sim.close()
             raise
-        forced = digest != recorded_digest
+        forced = digest != recorded_digest or bool(changed)
         resumes = [
             *meta.get("resumes", []),
             {"from_frame": cp.frame if cp is not None else -1, "scene_sha256": digest, "forced": forced},
@@ -347,6 +396,8 @@ def resume(
             return reader.checkpoint(frame.time) if to_ns(frame.time) in with_cp else None
 
         source = {"scene_sha256": recorded_digest}
+        if "inputs_sha256" in meta.get("source", {}):
+            source["inputs_sha256"] = meta["source"]["inputs_sha256"]
         return _run(
             sim,
             scene,

@@ -57,7 +57,9 @@ META_SCENE = "scene"  # the resolved scene: one key per scene table
 META_DERIVED = "derived"  # derived parameters: one key each
 META_SURFACES = "surfaces"  # surface id -> {"name", "kind"}
 META_RUN = "run"  # the rest of Simulation.metadata(): domain, grid, time, scene_file, particles
-META_SOURCE = "source"  # {"scene_sha256": of the scene file's bytes, "" for a scene given as tables}
+# {"scene_sha256": of the scene file's bytes ("" for tables), "inputs_sha256": JSON {key: sha256}
+# of every file the scene reads (meshes, a DEM, paddle records, inflow series)}
+META_SOURCE = "source"
 META_RESUMES = "resumes"  # {"resumes": JSON list of {"from_frame", "scene_sha256", "forced"}}
 META_RESULT = "result"  # written on close: {"status", "message", "frames"}; absent if the writer was killed
 

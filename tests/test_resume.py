@@ -248,3 +248,27 @@ def test_a_wavemaker_run_resumed_is_the_unbroken_run(tmp_path: Path) -> None:
     with RunReader(out) as r:
         assert r.frame_count == 21 and r.metadata["resumes"][0]["from_frame"] >= 8
         assert r.frame(20).wavemakers.position[0, 0] > 0.0  # the paddle moved
+
+
+def test_resuming_with_a_changed_input_file_is_refused_unless_forced(tmp_path: Path) -> None:
+    # the scene file is the same, but the paddle record it reads changed: refused by its key
+    # (a run's inputs are the scene and every file it names), exit 2; --force goes on, recorded
+    motion = tmp_path / "paddle.csv"
+    motion.write_text("t,x\n0,0\n0.1,0\n0.4,0.03\n")
+    tables = {
+        "run": {"name": "csv", "duration": 0.4, "fps": 50, "checkpoint_every": 4},
+        "fluid": {"spacing": 0.02},
+        "domain": {"min": [0, 0, 0], "max": [0.6, 0.08, 0.15]},
+        "water": [{"min": [0.05, 0, 0], "max": [0.6, 0.08, 0.06]}],
+        "wavemaker": [{"name": "paddle", "x0": 0.05, "motion": "paddle.csv"}],
+    }
+    scene = write_scene(tmp_path, tables, "csv.toml")
+    out = tmp_path / "csv.mcap"
+    _record_until(scene, out, 10)
+    motion.write_text("t,x\n0,0\n0.1,0\n0.4,0.05\n")
+    p = _tsim("record", "--resume", str(out), "--rerun", "off", "-q", "--threads", "1", check=False)
+    assert p.returncode == EXIT_BAD_INPUT and "Traceback" not in p.stderr, p.stderr
+    assert "wavemaker[0].motion changed" in p.stderr and "--force" in p.stderr, p.stderr
+    _tsim("record", "--resume", str(out), "--force", "--rerun", "off", "-q", "--threads", "1")
+    with RunReader(out) as r:
+        assert r.result["status"] == "complete" and r.metadata["resumes"][-1]["forced"] is True
