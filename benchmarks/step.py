@@ -1,6 +1,7 @@
 """Solver throughput on a dam break: per-phase breakdown, memory per particle, particle-steps/s.
 
     python benchmarks/step.py --particles 100000 --threads 2
+    python benchmarks/step.py --particles 20000 --threads 1 --periodic   # the tank's y sides periodic
 
 The flow is first developed for --warmup steps (it must leave its initial lattice: a disordered
 flow is slower), then --steps steps are timed. The last line is `particle_steps_per_s=<number>`.
@@ -16,17 +17,21 @@ from tsim.sim.scene import parse_scene
 from tsim.sim.solver import Simulation
 
 
-def dam_break(particles: int, kernel: str = "wendland"):
-    """A 3D dam break (column 1 x 1 x 2 in units of a, tank 4a long) holding ~`particles`."""
+def dam_break(particles: int, kernel: str = "wendland", periodic: bool = False):
+    """A 3D dam break (column 1 x 1 x 2 in units of a, tank 4a long) holding ~`particles`; with
+    `periodic`, the tank's y sides are periodic instead of walls (the same particles)."""
     # HCP holds sqrt(2)/spacing^3 particles per m^3; the column is a x a x 2a with a = 0.5 m
     a = 0.5
     volume = 2 * a**3
     spacing = (math.sqrt(2) * volume / particles) ** (1 / 3)
+    domain = {"min": [0, 0, 0], "max": [4 * a, a, 3 * a]}
+    if periodic:
+        domain["periodic"] = ["y"]
     return parse_scene(
         {
             "run": {"name": "bench", "duration": 10.0, "fps": 1000},
             "fluid": {"spacing": spacing, "kernel": kernel},
-            "domain": {"min": [0, 0, 0], "max": [4 * a, a, 3 * a]},
+            "domain": domain,
             "water": [{"min": [0, 0, 0], "max": [a, a, 2 * a]}],
         }
     )
@@ -44,11 +49,15 @@ def main() -> int:
         choices=("wendland", "paper"),
         help="the SPH formulation ([fluid] kernel)",
     )
+    ap.add_argument("--periodic", action="store_true", help="the tank's y sides periodic ([domain] periodic)")
     args = ap.parse_args()
     rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    sim = Simulation(dam_break(args.particles, args.kernel), threads=args.threads)
+    sim = Simulation(dam_break(args.particles, args.kernel, args.periodic), threads=args.threads)
     n = sim.state.n
-    print(f"particles={n} h={sim.params.h:.4g} dt={sim.dt:.3g} threads={args.threads or 'all'}")
+    print(
+        f"particles={n} h={sim.params.h:.4g} dt={sim.dt:.3g} threads={args.threads or 'all'} "
+        f"periodic={list(sim.world.periodic_axes)}"
+    )
     for _ in range(args.warmup):
         sim.step()
     sim.phase_seconds.clear()
@@ -60,7 +69,8 @@ def main() -> int:
     total = sum(sim.phase_seconds.values())
     print(
         f"simulated t={sim.time:.4f} s after {sim.step_count} steps; front at "
-        f"x={sim.state.x[:, 0].max():.3f} m; lost={sim.lost}"
+        f"x={sim.state.x[:, 0].max():.3f} m; lost={sim.lost}; "
+        f"neighbours per particle {float(sim.lp.count.mean()):.1f}"
     )
     print("phase          ms/step   share")
     for name, sec in sim.phase_seconds.items():

@@ -96,7 +96,8 @@ class ConstraintCoupling:
         # sphere non-penetration between particles, then against every solid
         jscale = np.multiply(st.m, 1.0 / dt, out=self._jscale)
         for _ in range(w.scene.fluid.iterations):
-            project_pairs(self._xp, lp.nbr, lp.count, p.contact_distance, PAIR_RELAXATION, self._corr)
+            d = p.contact_distance
+            project_pairs(self._xp, lp.nbr, lp.count, lp.images, d, PAIR_RELAXATION, self._corr)
             add_rows(self._xp, self._corr)
             project_solids(self._xp, w.walls, w.solids, self.poses.poses, p.wall_distance, jscale, slots)
         velocity_from_positions(st.x, self._xp, 1.0 / dt, st.v)

@@ -12,7 +12,7 @@ from tsim.sim.sph.boundary import Poses, empty_slots, project_solids, wall_conce
 from tsim.sim.sph.constraints import add_rows, project_pairs
 from tsim.sim.sph.eos import EOS, EOS_NAMES, apply_eos
 from tsim.sim.sph.forces import Kernel, concentration, shift_particles
-from tsim.sim.sph.grid import LPGrid
+from tsim.sim.sph.grid import LPGrid, wrap_positions
 from tsim.sim.sph.lattice import hcp_fill, hcp_points
 from tsim.sim.state import FluidState
 from tsim.sim.world import World
@@ -71,7 +71,9 @@ def _fill_volume(world: World, poses: Poses, i: int, w, *, touching: bool) -> tu
     volume (clipped to the domain), points nearer a closed wall than the particle radius moved
     to it (the wall constraint's distance), points inside a solid or nearer its surface than r
     dropped; the mass is rho0 times the volume of water, the volume less the solids in it,
-    shared by the points kept (so the water weighs what the scene asks for)."""
+    shared by the points kept (so the water weighs what the scene asks for). Along a periodic
+    axis a volume spanning the whole period gets the lattice that tiles across the seam
+    (sim.sph.lattice.hcp_fill); one that does not is fitted to itself, as anywhere."""
     p = world.params
     lo = np.maximum(np.asarray(w.min, dtype=np.float64), world.lo)
     hi = np.minimum(np.asarray(w.max, dtype=np.float64), world.hi)
@@ -82,7 +84,9 @@ def _fill_volume(world: World, poses: Poses, i: int, w, *, touching: bool) -> tu
         pts = hcp_points(lo, hi, p.r)
         pitch = np.array([2.0, math.sqrt(3.0), 2.0 * math.sqrt(6.0) / 3.0]) * p.r
     else:
-        pts, pitch = hcp_fill(lo, hi, p.r)
+        # along a periodic axis a volume spanning the whole period is tiled across the seam
+        tiled = (world.period > 0.0) & (lo <= world.lo) & (hi >= world.hi)
+        pts, pitch = hcp_fill(lo, hi, p.r, periodic=tiled)
     for ax, lower, plane in world.closed_faces():
         if lower:
             np.maximum(pts[:, ax], plane + p.r, out=pts[:, ax])
@@ -155,7 +159,8 @@ def relax(
     a dent), so that the first step finds the water at rest in balance rather than kicks it;
     then the pair and solid constraints are projected until none is violated. Leaves the state
     in id order and returns each particle's concentration (zeros without shifting), which the
-    first step's wall terms read."""
+    first step's wall terms read. Along a periodic axis the sums reach across the seam (the
+    neighbour list's images) and the particles pushed across it are wrapped at each rebuild."""
     p, sph = world.params, world.constants
     n = st.n
     conc = np.zeros(n)
@@ -165,27 +170,32 @@ def relax(
     corr = np.zeros((n, 3))
     slots = empty_slots(n)
     zeros = np.zeros(n)
+    periodic = world.grid.periodic
     for it in range(INITIAL_RELAXATION_PASSES):
         if it % 10 == 0:
+            if periodic:  # those pushed across a periodic face come back in (the list's images are fixed)
+                wrap_positions(st.x, world.lo, world.period)
             conc = lp.sort(st, conc)
             lp.build(st.x, p.h)
         if shifting and it < INITIAL_SHIFT_PASSES:
-            concentration(st.x, st.m, st.rho, lp.nbr, lp.count, sph, conc, grad_conc)
+            concentration(st.x, st.m, st.rho, lp.nbr, lp.count, lp.images, sph, conc, grad_conc)
             if wall_terms:
                 wall_concentration(st.x, world.walls, p.h, conc, grad_conc)
             # only the particles within h of a closed wall (the dent is there): the free
             # surfaces stay where the volume put them
             grad_conc[~world.near_closed_wall(st.x, p.h)] = 0.0
             shift_particles(st.x, conc, grad_conc, INITIAL_SHIFTING * p.h * p.h, SHIFT_LIMIT * 2.0 * p.r)
-        moved = project_pairs(st.x, lp.nbr, lp.count, p.contact_distance, PAIR_RELAXATION, corr)
+        moved = project_pairs(st.x, lp.nbr, lp.count, lp.images, p.contact_distance, PAIR_RELAXATION, corr)
         add_rows(st.x, corr)
         project_solids(st.x, world.walls, world.solids, poses, p.wall_distance, zeros, slots)
         if moved == 0 and (not shifting or it >= INITIAL_SHIFT_PASSES):
             break
+    if periodic:
+        wrap_positions(st.x, world.lo, world.period)
     if shifting:  # the fluid's own concentration, which the first step's wall terms read
         conc = lp.sort(st, conc)
         lp.build(st.x, p.h)
-        concentration(st.x, st.m, st.rho, lp.nbr, lp.count, sph, conc, grad_conc)
+        concentration(st.x, st.m, st.rho, lp.nbr, lp.count, lp.images, sph, conc, grad_conc)
     # back in id order, as the set-up left them (the Bullet coupling maps ids to spheres)
     order = np.argsort(st.ids, kind="stable")
     for name in ("x", "v", "rho", "p", "m", "ids"):

@@ -46,6 +46,10 @@ leaves in a pressure gradient, so a gauge near a wall or under the surface is no
 neighbours, or a singular moment matrix), the Shepard value. The velocity is the Shepard value.
 A gauge whose kernel sum sum_j V_j W is below 0.1 (no water within R worth a tenth of a
 neighbourhood) is dry: pressure 0 (gauge pressure: the atmosphere), velocity 0, wet false.
+
+Along a periodic axis ([domain] periodic) every distance is the nearest image's, so a gauge's
+disc or ball across the seam takes the water (and a sensor the contact records) on the other
+side, and a level gauge's bed and open fraction are read a period back inside the box.
 """
 
 import math
@@ -81,19 +85,28 @@ def _w2_constant(h: float) -> float:
 # the second core (its threads wait for each other).
 
 
+@njit(cache=True, inline="always")
+def _nearest(d: float, period: float) -> float:
+    """A coordinate difference by the nearest image along an axis of this period (0: none)."""
+    if period > 0.0:
+        return d - period * np.rint(d / period)
+    return d
+
+
 @njit(cache=True)
-def _level_sums(x, v, m, rho, xy, z_min, h, c2, gap, out):
+def _level_sums(x, v, m, rho, xy, z_min, h, c2, gap, period, out):
     """out[g] = the sums of V W2, V W2 vx, V W2 vy, V W2 z of level gauge g over its water column:
     the particles within h of its vertical line, above z_min[g], from the lowest (which must lie
-    within `gap` of z_min[g]) up to the first vertical gap wider than `gap` between two of them."""
+    within `gap` of z_min[g]) up to the first vertical gap wider than `gap` between two of them.
+    Along a periodic axis (period (2,) > 0) a particle's distance is its nearest image's."""
     out[:] = 0.0
     h2 = h * h
     n = x.shape[0]
     for g in range(xy.shape[0]):
         count = 0
         for i in range(n):
-            dx = x[i, 0] - xy[g, 0]
-            dy = x[i, 1] - xy[g, 1]
+            dx = _nearest(x[i, 0] - xy[g, 0], period[0])
+            dy = _nearest(x[i, 1] - xy[g, 1], period[1])
             if dx * dx + dy * dy < h2 and x[i, 2] >= z_min[g]:
                 count += 1
         if count == 0:
@@ -101,8 +114,8 @@ def _level_sums(x, v, m, rho, xy, z_min, h, c2, gap, out):
         idx = np.empty(count, dtype=np.int64)
         count = 0
         for i in range(n):
-            dx = x[i, 0] - xy[g, 0]
-            dy = x[i, 1] - xy[g, 1]
+            dx = _nearest(x[i, 0] - xy[g, 0], period[0])
+            dy = _nearest(x[i, 1] - xy[g, 1], period[1])
             if dx * dx + dy * dy < h2 and x[i, 2] >= z_min[g]:
                 idx[count] = i
                 count += 1
@@ -113,8 +126,8 @@ def _level_sums(x, v, m, rho, xy, z_min, h, c2, gap, out):
             if x[i, 2] - below > gap:
                 break  # air: what lies above is not the column standing on the bed
             below = x[i, 2]
-            dx = x[i, 0] - xy[g, 0]
-            dy = x[i, 1] - xy[g, 1]
+            dx = _nearest(x[i, 0] - xy[g, 0], period[0])
+            dy = _nearest(x[i, 1] - xy[g, 1], period[1])
             q = math.sqrt(dx * dx + dy * dy) / h
             d = 1.0 - q
             w = c2 * d * d * d * d * (1.0 + 4.0 * q) * m[i] / rho[i]
@@ -125,23 +138,23 @@ def _level_sums(x, v, m, rho, xy, z_min, h, c2, gap, out):
 
 
 @njit(cache=True)
-def _point_sums(x, v, m, rho, p, xyz, radius, out):
+def _point_sums(x, v, m, rho, p, xyz, radius, period, out):
     """out[g] = the moment sums of point gauge g: [0] sum w, [1:4] sum w d, [4:10] sum w d d^T
     (xx, xy, xz, yy, yz, zz), [10] sum w p, [11:14] sum w p d, [14:17] sum w v, [17] count;
-    w = V_j W(r), d = (x_j - x_g) / h, h = radius[g]."""
+    w = V_j W(r), d = (x_j - x_g) / h, h = radius[g]; by the nearest image along a periodic axis."""
     out[:] = 0.0
     for i in range(x.shape[0]):
-        _point_add(x, v, m, rho, p, xyz, radius, i, out)
+        _point_add(x, v, m, rho, p, xyz, radius, period, i, out)
 
 
 @njit(cache=True, inline="always")
-def _point_add(x, v, m, rho, p, xyz, radius, i, out):
+def _point_add(x, v, m, rho, p, xyz, radius, period, i, out):
     """Particle i's share of every point gauge's sums."""
     for g in range(xyz.shape[0]):
         h = radius[g]
         h2 = h * h
-        dx = x[i, 0] - xyz[g, 0]
-        dy = x[i, 1] - xyz[g, 1]
+        dx = _nearest(x[i, 0] - xyz[g, 0], period[0])
+        dy = _nearest(x[i, 1] - xyz[g, 1], period[1])
         dz = x[i, 2] - xyz[g, 2]
         r2 = dx * dx + dy * dy + dz * dz
         if r2 >= h2:
@@ -173,8 +186,9 @@ def _point_add(x, v, m, rho, p, xyz, radius, i, out):
 
 
 @njit(cache=True)
-def _sensor_sums(keys, vec, at, radius, sid, normal, out):
-    """out[k] = (the normal impulse into sensor k's face of the records on its disc, their count)."""
+def _sensor_sums(keys, vec, at, radius, sid, normal, period, out):
+    """out[k] = (the normal impulse into sensor k's face of the records on its disc, their count);
+    a disc across a periodic side takes the records on its other part, by the nearest image."""
     for r in range(keys.shape[0]):
         for k in range(at.shape[0]):
             if keys[r, 0] != sid[k]:
@@ -182,7 +196,9 @@ def _sensor_sums(keys, vec, at, radius, sid, normal, out):
             n0, n1, n2 = normal[k, 0], normal[k, 1], normal[k, 2]
             if vec[r, 6] * n0 + vec[r, 7] * n1 + vec[r, 8] * n2 <= 0.9:
                 continue
-            dx, dy, dz = vec[r, 3] - at[k, 0], vec[r, 4] - at[k, 1], vec[r, 5] - at[k, 2]
+            dx = _nearest(vec[r, 3] - at[k, 0], period[0])
+            dy = _nearest(vec[r, 4] - at[k, 1], period[1])
+            dz = vec[r, 5] - at[k, 2]
             if dx * dx + dy * dy + dz * dz >= radius[k] * radius[k]:
                 continue
             out[k, 0] -= vec[r, 0] * n0 + vec[r, 1] * n1 + vec[r, 2] * n2
@@ -243,13 +259,18 @@ def solid_face(world, tolerance: float):
 def solid_top(world):
     """bed_height(xy) for a World: the height of the highest static solid surface (terrain,
     structures) at each point (M,2), or the domain's floor where none is higher; +inf outside
-    the domain box (no water stands there)."""
+    the domain box (no water stands there). Along a periodic axis a point beyond a face is the
+    point a period back inside (a gauge's disc across the seam reads the bed on the other side)."""
     lo, hi = world.lo, world.hi
+    period = world.grid.period[:2]
     meshes = [m for _, m, _ in world.static_meshes]
     top = max([float(hi[2])] + [float(m.bounds[1, 2]) for m in meshes]) + 1.0
 
     def bed_height(xy: np.ndarray) -> np.ndarray:
-        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        xy = np.array(xy, dtype=np.float64).reshape(-1, 2)
+        for ax in range(2):
+            if period[ax] > 0:
+                xy[:, ax] = lo[ax] + np.mod(xy[:, ax] - lo[ax], period[ax])
         out = np.full(len(xy), float(lo[2]))
         origins = np.column_stack([xy, np.full(len(xy), top)])
         down = np.tile([0.0, 0.0, -1.0], (len(xy), 1))
@@ -271,10 +292,19 @@ class GaugeSampler:
     take(). `bed_height(xy)` gives the highest static solid at each (x, y), m."""
 
     def __init__(
-        self, gauges: tuple[GaugeConfig, ...], *, h: float, spacing: float, bed_height, faces=None
+        self,
+        gauges: tuple[GaugeConfig, ...],
+        *,
+        h: float,
+        spacing: float,
+        bed_height,
+        faces=None,
+        period=(0.0, 0.0),
     ) -> None:
         self.gauges = gauges
         self.h, self.spacing = float(h), float(spacing)
+        # (2,) the period along x and y (0: not periodic): the kernel sums take the nearest image
+        self.period = np.ascontiguousarray(np.asarray(period, dtype=np.float64)[:2])
         self._level = np.array([i for i, g in enumerate(gauges) if g.kind == "level"], dtype=np.int64)
         self._point = np.array([i for i, g in enumerate(gauges) if g.kind == "point"], dtype=np.int64)
         self._xy = np.array([gauges[i].at for i in self._level], dtype=np.float64).reshape(-1, 2)
@@ -351,9 +381,12 @@ class GaugeSampler:
             sel = np.searchsorted(self._level, lv)
             sums = np.zeros((len(lv), 4))
             gap = COLUMN_GAP_SPACINGS * self.spacing
+            # fmt: off
             _level_sums(
-                x, v, m, rho, self._xy[sel], self._z_min[sel], self.h, _w2_constant(self.h), gap, sums
+                x, v, m, rho, self._xy[sel], self._z_min[sel], self.h, _w2_constant(self.h), gap, self.period,
+                sums,
             )
+            # fmt: on
             dry_depth = DRY_DEPTH_SPACINGS * self.spacing
             for k, g in enumerate(lv):
                 s0, bed, f = sums[k, 0], self.bed[sel[k]], self.open_fraction[sel[k]]
@@ -367,7 +400,7 @@ class GaugeSampler:
         if len(pt):
             sel = np.searchsorted(self._point, pt)
             sums = np.zeros((len(pt), 18))
-            _point_sums(x, v, m, rho, p, self._xyz[sel], self._radius[sel], sums)
+            _point_sums(x, v, m, rho, p, self._xyz[sel], self._radius[sel], self.period, sums)
             readings = {}  # point gauge -> (pressure, wet), for the sensors (once a step is taken)
             sensors = np.array([k for k in sel if self.faces[k] is not None], dtype=np.int64)
             if contacts is not None and len(sensors):
@@ -396,7 +429,7 @@ class GaugeSampler:
         sid = np.array([self.faces[k][0] for k in sensors], dtype=np.int64)
         normal = np.array([self.faces[k][1] for k in sensors], dtype=np.float64).reshape(-1, 3)
         out = np.zeros((len(sensors), 2))
-        _sensor_sums(keys, vec, self._xyz[sensors], self._radius[sensors], sid, normal, out)
+        _sensor_sums(keys, vec, self._xyz[sensors], self._radius[sensors], sid, normal, self.period, out)
         return out[:, 0] / (np.pi * self._radius[sensors] ** 2 * dt), out[:, 1] > 0
 
     def take(self) -> GaugeLog:

@@ -38,6 +38,7 @@ _NAME_RE = re.compile(r"[A-Za-z0-9_.-]+")
 _RESERVED_NAMES = ("walls", "terrain")
 MAX_GRAVITY = 1000.0  # m/s^2, about 100 g: [physics] gravity beyond it is refused
 WALL_FACES = ("x-", "x+", "y-", "y+", "floor")  # the domain's wall faces, in the solver's face order
+PERIODIC_AXES = ("x", "y")  # the axes a domain may be periodic along (never z: gravity's)
 # memory of one fluid particle over a run, bytes: peak RSS per particle measured by
 # benchmarks/step.py at 1M particles was 1588 (solver arrays, neighbour list, contact slots)
 _BYTES_PER_PARTICLE = 1600
@@ -118,8 +119,13 @@ class DomainConfig:
     max: Vec3  # upper corner, m (each component > min)
     # the faces of the box that are solid walls, of WALL_FACES; the top is always open. TOML:
     # true (all five, the default), false (none) or a list of names, e.g. ["x-", "y-", "y+",
-    # "floor"] leaves the x+ side open: water that crosses it leaves the domain and is counted
+    # "floor"] leaves the x+ side open: water that crosses it leaves the domain and is counted.
+    # With periodic axes, true means every face but theirs, and a list may not name theirs
     walls: tuple[str, ...] = WALL_FACES
+    # the axes along which the box repeats, of PERIODIC_AXES: water leaving through one of the
+    # axis's faces comes back through the other, and the SPH sums reach across (a slab a few
+    # kernel widths wide stands for a 2D flume). TOML: a list, e.g. ["y"]; default none
+    periodic: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -454,9 +460,47 @@ def _wall_faces(p: _Parser, value: Any, key: str) -> tuple[str, ...]:
     return tuple(f for f in WALL_FACES if f in value)  # in the solver's order
 
 
+def _periodic_axes(p: _Parser, value: Any, key: str) -> tuple[str, ...]:
+    if (
+        not isinstance(value, list | tuple)
+        or not all(isinstance(v, str) for v in value)
+        or any(v not in PERIODIC_AXES for v in value)
+        or len(set(value)) != len(value)
+    ):
+        p.fail(
+            key,
+            value,
+            "expected a list of distinct axes from "
+            + ", ".join(map(repr, PERIODIC_AXES))
+            + " (z cannot be periodic: gravity is along it)",
+        )
+    return tuple(a for a in PERIODIC_AXES if a in value)
+
+
 def _parse_domain(p: _Parser, value: Any) -> DomainConfig:
-    spec = {"min": p.vector, "max": p.vector, "walls": lambda v, k: _wall_faces(p, v, k)}
-    domain = DomainConfig(**p.section(value, "domain", spec, required=("min", "max")))
+    spec = {
+        "min": p.vector,
+        "max": p.vector,
+        "walls": lambda v, k: _wall_faces(p, v, k),
+        "periodic": lambda v, k: _periodic_axes(p, v, k),
+    }
+    fields = p.section(value, "domain", spec, required=("min", "max"))
+    periodic = fields.get("periodic", ())
+    # a periodic axis's faces are no walls: `walls = true` (the default) is every other face, and
+    # a list naming one of them is refused
+    seam = tuple(f"{a}{s}" for a in periodic for s in "-+")
+    walls_given = value.get("walls", True)
+    if walls_given is True:
+        fields["walls"] = tuple(f for f in WALL_FACES if f not in seam)
+    elif any(f in seam for f in fields.get("walls", ())):
+        named = [f for f in fields["walls"] if f in seam]
+        p.fail(
+            "domain.walls",
+            list(walls_given),
+            f"expected no face of a periodic axis (domain.periodic = {list(periodic)}): "
+            f"{', '.join(map(repr, named))} cannot be a wall, the water goes through it to the other side",
+        )
+    domain = DomainConfig(**fields)
     p.box_order("domain", domain.min, domain.max)
     return domain
 
@@ -750,6 +794,13 @@ def _check_scene(p: _Parser, scene: Scene) -> None:
                         list(r),
                         f"expected inside the domain ({lo[ax]:g} .. {hi[ax]:g})",
                     )
+    if scene.domain is not None and scene.domain.periodic and scene.fluid.coupling == "bullet":
+        p.fail(
+            "fluid.coupling",
+            "bullet",
+            f"expected 'constraints' with a periodic domain (domain.periodic = "
+            f"{list(scene.domain.periodic)}): Bullet's spheres cannot wrap around to the other side",
+        )
     for i in range(len(scene.wavemakers)):
         if scene.domain is None:
             p.fail_key(

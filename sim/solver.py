@@ -40,7 +40,7 @@ from tsim.sim.sph.forces import (
     integrate_density,
     wendland_accelerations,
 )
-from tsim.sim.sph.grid import LPGrid
+from tsim.sim.sph.grid import LPGrid, wrapped
 from tsim.sim.state import (
     BodyStates,
     Checkpoint,
@@ -66,7 +66,7 @@ class ParticleFlag(IntEnum):
     """What the end-of-step scan finds a particle to be."""
 
     OK = 0
-    OUTSIDE = 1  # left the domain box: removed from the run
+    OUTSIDE = 1  # left the domain box (through a face of a non-periodic axis): removed from the run
     NON_FINITE = 2  # NaN or infinite position or velocity: the run has blown up
 
 
@@ -75,8 +75,11 @@ class SimulationBlowup(RuntimeError):
 
 
 @njit(cache=True, parallel=True)
-def _scan(x: np.ndarray, v: np.ndarray, lo: np.ndarray, hi: np.ndarray, out_flag: np.ndarray):
-    """Flags every particle (ParticleFlag); returns (max speed^2, particles flagged)."""
+def _scan(
+    x: np.ndarray, v: np.ndarray, lo: np.ndarray, hi: np.ndarray, period: np.ndarray, out_flag: np.ndarray
+):
+    """Flags every particle (ParticleFlag) and brings those that crossed a periodic face (period
+    (3,) > 0 along x, y) back in through the opposite one; returns (max speed^2, particles flagged)."""
     n = x.shape[0]
     v2 = np.zeros(n)
     for i in prange(n):
@@ -85,15 +88,12 @@ def _scan(x: np.ndarray, v: np.ndarray, lo: np.ndarray, hi: np.ndarray, out_flag
         if not (np.isfinite(s) and np.isfinite(x[i, 0]) and np.isfinite(x[i, 1]) and np.isfinite(x[i, 2])):
             f = ParticleFlag.NON_FINITE
             s = 0.0
-        elif (
-            x[i, 0] < lo[0]
-            or x[i, 1] < lo[1]
-            or x[i, 2] < lo[2]
-            or x[i, 0] > hi[0]
-            or x[i, 1] > hi[1]
-            or x[i, 2] > hi[2]
-        ):
-            f = ParticleFlag.OUTSIDE
+        else:
+            for d in range(3):
+                if period[d] > 0.0:
+                    x[i, d] = wrapped(x[i, d], lo[d], period[d])
+                elif x[i, d] < lo[d] or x[i, d] > hi[d]:
+                    f = ParticleFlag.OUTSIDE
         out_flag[i] = f
         v2[i] = s
     flagged = 0
@@ -196,6 +196,7 @@ class Simulation:
             spacing=self.scene.fluid.spacing,
             bed_height=solid_top(w) if self.scene.gauges else None,
             faces=solid_face(w, 0.5 * self.scene.fluid.spacing) if self.scene.gauges else None,
+            period=w.period[:2],
         )
         for k, i in enumerate(self._gauges.level_indices):
             if not np.isfinite(self._gauges.bed[k]):  # an unbounded scene's domain is its contents'
@@ -268,7 +269,7 @@ class Simulation:
         st, b, w = self.state, self._buf, self.world
         if w.kernel == Kernel.PAPER:
             # eq. (1) with poly6 (eq. 7), EOS (eq. 10 / 11)
-            density_pressure(st.x, st.m, self.lp.nbr, self.lp.count, sph, st.rho, st.p)
+            density_pressure(st.x, st.m, self.lp.nbr, self.lp.count, self.lp.images, sph, st.rho, st.p)
             return
         # the continuity equation (with delta-SPH diffusion), EOS; the kernel gradient
         # correction and the concentration in the same pass
@@ -276,9 +277,12 @@ class Simulation:
         wall_normalisation(st.x, w.walls if wall_terms else w.no_walls, h, b.wall_norm)
         if wall_terms:  # reads the last step's concentration, before the pass overwrites it
             wall_density_rate(st.x, st.v, st.rho, w.walls, h, b.conc, b.drho_wall, b.slots)
+        lp = self.lp
+        # fmt: off
         density_rate(
-            st.x, st.v, st.m, st.rho, self.lp.nbr, self.lp.count, sph, b.wall_norm, b.drho, b.corr, b.conc
+            st.x, st.v, st.m, st.rho, lp.nbr, lp.count, lp.images, sph, b.wall_norm, b.drho, b.corr, b.conc
         )
+        # fmt: on
         if wall_terms:
             b.drho += b.drho_wall
         integrate_density(st.rho, b.drho, dt, sph, st.p)
@@ -289,10 +293,12 @@ class Simulation:
         st, b, w = self.state, self._buf, self.world
         if w.kernel == Kernel.PAPER:
             # symmetric pressure (eq. 3, spiky), viscosity (eqs. 4, 9), gravity
-            accelerations(st.x, st.v, st.m, st.rho, st.p, self.lp.nbr, self.lp.count, sph, b.a)
+            lp = self.lp
+            accelerations(st.x, st.v, st.m, st.rho, st.p, lp.nbr, lp.count, lp.images, sph, b.a)
             return
         # symmetric pressure (eq. 3) with the corrected kernel gradient, viscosity, gravity
-        wendland_accelerations(st.x, st.v, st.m, st.rho, st.p, self.lp.nbr, self.lp.count, sph, b.corr, b.a)
+        lp = self.lp
+        wendland_accelerations(st.x, st.v, st.m, st.rho, st.p, lp.nbr, lp.count, lp.images, sph, b.corr, b.a)
         if wall_terms:
             wall_pressure_force(
                 st.x,
@@ -311,9 +317,10 @@ class Simulation:
             )
 
     def _check_particles(self) -> None:
-        """Remove particles that left the domain; stop on NaN or runaway speed."""
+        """Wrap the particles that crossed a periodic face, remove those that left the domain
+        through another; stop on NaN or runaway speed."""
         st, b, p = self.state, self._buf, self.world.params
-        vmax2, flagged = _scan(st.x, st.v, self.world.lo, self.world.hi, b.flag)
+        vmax2, flagged = _scan(st.x, st.v, self.world.lo, self.world.hi, self.world.period, b.flag)
         if flagged:
             bad = int(np.count_nonzero(b.flag == ParticleFlag.NON_FINITE))
             if bad:
@@ -457,6 +464,7 @@ class Simulation:
             g.dims,
             g.origin,
             g.cell,
+            g.period,
             self.world.params.h,
             self.world.constants.c_poly6,
             out,
@@ -620,6 +628,7 @@ class Simulation:
                 "max": w.hi.tolist(),
                 "walls": w.walls.surface >= 0,
                 "wall_faces": [f for f, c in zip(WALL_FACES, w.walls.closed, strict=True) if c],
+                "periodic": list(w.periodic_axes),
             },
             "grid": {"origin": w.grid.origin.tolist(), "cell": w.grid.cell, "dims": w.grid.dims.tolist()},
             "time": {

@@ -95,6 +95,16 @@ class World:
         )
 
     @property
+    def period(self) -> np.ndarray:
+        """(3,) the period along each periodic axis (the domain's extent), 0 along the others, m."""
+        return self.grid.period
+
+    @property
+    def periodic_axes(self) -> tuple[str, ...]:
+        """The periodic axes' names ("x", "y")."""
+        return tuple("xyz"[a] for a in range(3) if self.grid.period[a] > 0)
+
+    @property
     def first_wavemaker(self) -> int:
         """The solid-table index of the first wavemaker."""
         return len(self.static_meshes)
@@ -166,6 +176,7 @@ def build_world(scene: Scene) -> tuple[World, RigidWorld]:
     lows = [lo[2]] + [m.bounds[0, 2] for _, m, _ in static_meshes]
     lowest_z = float(min(min(lows), min(w.min[2] for w in scene.water)))
     p = derive(scene, lowest_z=lowest_z, paddle_speeds=tuple(wm.motion.max_speed for wm in wavemakers))
+    periodic = _periodic(scene, lo, hi, p.h)
     rigid = RigidWorld(gravity=scene.gravity, dt=p.dt)
     try:
         if scene.domain is not None and scene.domain.walls:
@@ -199,6 +210,7 @@ def build_world(scene: Scene) -> tuple[World, RigidWorld]:
         closed=np.array([f in walled for f in WALL_FACES], dtype=np.bool_),
         gap=WALL_GAP_FRACTION * scene.fluid.spacing,
         table=wall_table(p.h),
+        period=np.where(periodic, hi - lo, 0.0),
     )
     kernel = KERNEL_NAMES[scene.fluid.kernel]
     world = World(
@@ -217,7 +229,7 @@ def build_world(scene: Scene) -> tuple[World, RigidWorld]:
         solids=concat_surfaces(prepared, [ids[s.name] for s in prepared]),
         solid_bounds=tuple(s.bounds for s in prepared),
         n_static=len(static_meshes) + len(wavemakers),
-        grid=GridSpec.covering(lo, hi, p.h),
+        grid=GridSpec.covering(lo, hi, p.h, periodic=periodic),
         kernel=kernel,
         constants=sph_constants(scene, p),
     )
@@ -334,6 +346,26 @@ def _wavemakers(scene: Scene) -> tuple[Wavemaker, ...]:
             )
         out.append(Wavemaker(name=c.name, kind=c.kind, lo=lo, hi=hi, motion=motion))
     return tuple(out)
+
+
+def _periodic(scene: Scene, lo: np.ndarray, hi: np.ndarray, h: float) -> np.ndarray:
+    """(3,) bool: the periodic axes of the domain, each at least 2 h long (a shorter period would
+    put a particle's own image inside its kernel)."""
+    axes = scene.domain.periodic if scene.domain is not None else ()
+    out = np.array([a in axes for a in ("x", "y", "z")], dtype=np.bool_)
+    for ax in np.flatnonzero(out):
+        extent = float(hi[ax] - lo[ax])
+        if not extent >= 2.0 * h:
+            name = "xyz"[ax]
+            src = str(scene.source) if scene.source else "<scene>"
+            raise SceneError(
+                f"{src}: domain.periodic = {list(axes)}: the domain's {name} extent, {extent:.6g} m "
+                f"(domain.max - domain.min), is less than 2 h = {2.0 * h:.6g} m, where h = {h:.6g} m is "
+                f"the SPH support radius (from fluid.spacing = {scene.fluid.spacing:g} m and "
+                f"fluid.neighbours = {scene.fluid.neighbours}): a particle's kernel would reach its "
+                f"own image across the seam; expected a {name} extent >= {2.0 * h:.6g} m"
+            )
+    return out
 
 
 def _domain(scene: Scene, static_meshes, body_meshes) -> tuple[np.ndarray, np.ndarray]:

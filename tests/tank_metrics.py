@@ -4,6 +4,7 @@ Shared by tests/test_water.py and benchmarks/water.py (which prints the same fig
 kernels, for the README).
 """
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -23,13 +24,18 @@ def tank_scene(
     duration: float = 1.0,
     kernel: str = "wendland",
     fps: float = 50.0,
+    periodic: tuple[str, ...] = (),
 ) -> Scene:
-    """Water `depth` deep at rest in a tank of floor `size`, walled on every side."""
+    """Water `depth` deep at rest in a tank of floor `size`, walled on every side (but the faces
+    of the `periodic` axes, which the water goes through to the other side)."""
+    domain = {"min": [0, 0, 0], "max": [size[0], size[1], 1.5 * depth]}
+    if periodic:
+        domain["periodic"] = list(periodic)
     return parse_scene(
         {
             "run": {"name": "tank", "duration": duration, "fps": fps},
             "fluid": {"spacing": spacing, "kernel": kernel},
-            "domain": {"min": [0, 0, 0], "max": [size[0], size[1], 1.5 * depth]},
+            "domain": domain,
             "water": [{"min": [0, 0, 0], "max": [size[0], size[1], depth]}],
         }
     )
@@ -67,8 +73,15 @@ def _level(frame, lo, hi, spacing: float) -> float:
     return float(np.mean(list(top.values())))
 
 
-def settle(scene: Scene, *, settled_after: float = 0.5, threads: int | None = None) -> TankFigures:
-    """Run the tank scene and measure it over the frames after `settled_after` seconds."""
+def settle(
+    scene: Scene,
+    *,
+    settled_after: float = 0.5,
+    threads: int | None = None,
+    on_frame: Callable[[Simulation, object], None] | None = None,
+) -> TankFigures:
+    """Run the tank scene and measure it over the frames after `settled_after` seconds;
+    on_frame(sim, frame), if given, is called on each of those frames too (more measurements)."""
     w = scene.water[0]
     size = np.subtract(w.max, w.min)
     depth = float(size[2])
@@ -95,6 +108,8 @@ def settle(scene: Scene, *, settled_after: float = 0.5, threads: int | None = No
             slopes.append(-b / (rho0 * G))
             floors.append(a / (rho0 * G * depth))
             levels.append(_level(f, lo, hi, s))
+            if on_frame is not None:
+                on_frame(sim, f)
         x = f.fluid.x
         nn = cKDTree(x).query(x, k=2)[0][:, 1] / s
         to_wall = (

@@ -92,7 +92,7 @@ def test_rest_lattice_has_rest_density_and_no_pressure() -> None:
             count[i] = len(q)
         m = np.full(x.shape[0], sim.params.mass)
         rho, p = np.zeros(x.shape[0]), np.zeros(x.shape[0])
-        density_pressure(x, m, nbr, count, sim.world.constants, rho, p)
+        density_pressure(x, m, nbr, count, None, sim.world.constants, rho, p)
         core = np.all((x > [0.1, 0.1, 0.05]) & (x < [0.3, 0.3, 0.15]), axis=1)
         assert core.sum() > 50
         assert np.allclose(rho[core], sim.params.rho0, rtol=1e-9)

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from scenes import scene_tables
+
 from tsim.record.reader import RunReader
 from tsim.record.recorder import record
 from tsim.sim.scene import SceneError, parse_scene
@@ -160,7 +160,9 @@ def test_the_paddles_impulse_is_the_momentum_it_gave_the_water(tmp_path: Path) -
             j = sim.surface_impulse
             assert p[0] == pytest.approx(-j[:, 0].sum(), abs=1e-9 * max(abs(j[paddle, 0]), 1e-3))
             assert f.wavemakers.names == ("paddle",)
-            assert f.wavemakers.position[0] == pytest.approx([wm.motion.displacement(f.time), 0, 0], abs=1e-15)
+            assert f.wavemakers.position[0] == pytest.approx(
+                [wm.motion.displacement(f.time), 0, 0], abs=1e-15
+            )
             pushed = max(pushed, p[0])
         assert f.wavemakers.position[0, 0] == pytest.approx(0.02)
         # and the push is felt: the water moved shorewards (m v of a 1.5 kg slab at ~0.05 m/s)

@@ -13,6 +13,8 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit, prange
 
+from tsim.sim.sph.grid import wrapped
+
 # Contacts of one particle in one step are accumulated in a few slots keyed by (surface, face);
 # a particle touching more distinct faces than this in one step adds the rest to its last slot
 # (the impulse is kept, only its face attribution is shared).
@@ -59,6 +61,9 @@ class Walls(NamedTuple):
     # wall (the constraint), their volumes reach half a pitch (< r) beyond their centres
     gap: float = 0.0
     table: np.ndarray = np.zeros((2, 4))  # wall_table(h): the kernel's half-space integrals
+    # (3,) the period along each periodic axis (x, y; their faces are no walls), 0 along the
+    # others, m: the mesh solids test a particle where it is in the box (project_solids)
+    period: np.ndarray = np.zeros(3)
 
 
 class MeshSolids(NamedTuple):
@@ -261,6 +266,10 @@ def project_solids(
 
     A correction dx of particle i of mass m_i is the velocity change dx/dt in the position-based
     update, so the surface receives the impulse -m_i dx/dt (jscale[i] = m_i/dt), logged in `slots`.
+    Along a periodic axis (walls.period) a position that has run past a face during the step
+    (the solver wraps it at the step's end) meets the solids where it is, a period back in the
+    box: a structure near the seam acts on the water that has just come through it, and the
+    part of a structure beyond a periodic face is never met.
     (The parallel kernel takes the arrays one by one: numba's parallel backend copies arrays
     held in tuples, which would lose the writes to the slots.)
     """
@@ -270,6 +279,7 @@ def project_solids(
         walls.hi,
         walls.surface,
         walls.closed,
+        walls.period,
         ms.tri,
         ms.fnormal,
         ms.enormal,
@@ -302,6 +312,7 @@ def _project_solids(
     whi,
     wsurf,
     wclosed,
+    wperiod,
     tri,
     fnormal,
     enormal,
@@ -365,6 +376,11 @@ def _project_solids(
                         nrm,
                     )
             px, py, pz = xp[i, 0], xp[i, 1], xp[i, 2]
+        # where the particle is in the box along the periodic axes (it wraps at the step's end)
+        ox = wrapped(px, wlo[0], wperiod[0]) - px if wperiod[0] > 0.0 else 0.0
+        oy = wrapped(py, wlo[1], wperiod[1]) - py if wperiod[1] > 0.0 else 0.0
+        px += ox
+        py += oy
         for s in range(nsol):
             bb = paabb[s]
             if (
@@ -429,8 +445,8 @@ def _project_solids(
                 (wqx, wqy, wqz),
                 (wnx, wny, wnz),
             )
-        xp[i, 0] = px
-        xp[i, 1] = py
+        xp[i, 0] = px - ox
+        xp[i, 1] = py - oy
         xp[i, 2] = pz
 
 

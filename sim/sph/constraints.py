@@ -4,10 +4,18 @@
 import numpy as np
 from numba import njit, prange
 
+from tsim.sim.sph.grid import image_of
+
 
 @njit(cache=True, parallel=True, fastmath=True)
 def project_pairs(
-    xp: np.ndarray, nbr: np.ndarray, nbr_count: np.ndarray, d: float, omega: float, corr: np.ndarray
+    xp: np.ndarray,
+    nbr: np.ndarray,
+    nbr_count: np.ndarray,
+    images: np.ndarray | None,
+    d: float,
+    omega: float,
+    corr: np.ndarray,
 ) -> int:
     """One Jacobi pass of the pair constraint |x_i - x_j| >= d on predicted positions xp.
 
@@ -17,7 +25,9 @@ def project_pairs(
     count instead would not: the two sides of a pair would then move by different amounts.)
     Corrections from all pairs are summed, not averaged; omega < 1 keeps the sum from
     overshooting where a particle has many contacts. Writes corr (N,3), returns the number of
-    particles with at least one violated pair; the caller adds corr to xp.
+    particles with at least one violated pair; the caller adds corr to xp. A neighbour across a
+    periodic side is its image (images, sim.sph.grid.image_of; the shift fixed when the list was
+    built, the positions unwrapped until the step's end): the pair's corrections still cancel.
     """
     d2 = d * d
     n = xp.shape[0]
@@ -29,9 +39,9 @@ def project_pairs(
         cz = 0.0
         hit = 0
         for kk in range(min(nbr_count[i], nbr.shape[1])):
-            j = nbr[i, kk]
-            dx = xi - xp[j, 0]
-            dy = yi - xp[j, 1]
+            j, ox, oy = image_of(nbr[i, kk], images)
+            dx = xi - xp[j, 0] - ox
+            dy = yi - xp[j, 1] - oy
             dz = zi - xp[j, 2]
             r2 = dx * dx + dy * dy + dz * dz
             if r2 < d2 and r2 > 0.0:

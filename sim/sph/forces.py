@@ -8,6 +8,11 @@ formulations, both with per-particle masses m_j:
 - "paper": the paper's own kernels, density by the summation of eq. (1) with poly6 (eq. 7),
   pressure force with the spiky gradient (eq. 8), viscosity with the viscosity kernel's
   Laplacian (eqs. 4, 9).
+
+Along a periodic axis a neighbour list entry may stand for the image of a particle across the
+seam (sim.sph.grid): every pair loop reads it with `image_of` and takes x_ij = x_i - x_j - shift,
+so the pair's terms keep their antisymmetry there. Where no axis is periodic the loops are
+compiled with images = None and read the entry as the index, at no cost.
 """
 
 from enum import IntEnum
@@ -17,6 +22,7 @@ import numpy as np
 from numba import njit, prange
 
 from tsim.sim.sph.eos import pressure
+from tsim.sim.sph.grid import image_of
 from tsim.sim.sph.kernels import (
     grad_w_spiky_scalar,
     grad_w_wendland_scalar,
@@ -69,6 +75,7 @@ def density_pressure(
     m: np.ndarray,
     nbr: np.ndarray,
     nbr_count: np.ndarray,
+    images: np.ndarray | None,
     sph: SPHConstants,
     rho: np.ndarray,
     p: np.ndarray,
@@ -82,9 +89,9 @@ def density_pressure(
         xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
         s = m[i] * w0
         for kk in range(min(nbr_count[i], nbr.shape[1])):
-            j = nbr[i, kk]
-            dx = xi - x[j, 0]
-            dy = yi - x[j, 1]
+            j, ox, oy = image_of(nbr[i, kk], images)
+            dx = xi - x[j, 0] - ox
+            dy = yi - x[j, 1] - oy
             dz = zi - x[j, 2]
             s += m[j] * w_poly6(dx * dx + dy * dy + dz * dz, h2, sph.c_poly6)
         r = sph.density_scale * s
@@ -101,6 +108,7 @@ def accelerations(
     p: np.ndarray,
     nbr: np.ndarray,
     nbr_count: np.ndarray,
+    images: np.ndarray | None,
     sph: SPHConstants,
     a: np.ndarray,
 ) -> None:
@@ -123,9 +131,9 @@ def accelerations(
         ay = 0.0
         az = 0.0
         for kk in range(min(nbr_count[i], nbr.shape[1])):
-            j = nbr[i, kk]
-            dx = xi - x[j, 0]
-            dy = yi - x[j, 1]
+            j, ox, oy = image_of(nbr[i, kk], images)
+            dx = xi - x[j, 0] - ox
+            dy = yi - x[j, 1] - oy
             dz = zi - x[j, 2]
             r = np.sqrt(dx * dx + dy * dy + dz * dz)
             # eq. (3): symmetric pressure term; grad W = g * (x_i - x_j)
@@ -149,6 +157,7 @@ def density_rate(
     rho: np.ndarray,
     nbr: np.ndarray,
     nbr_count: np.ndarray,
+    images: np.ndarray | None,
     sph: SPHConstants,
     wall_part: np.ndarray,
     drho: np.ndarray,
@@ -194,9 +203,9 @@ def density_rate(
         mxz = 0.0
         myz = 0.0
         for kk in range(min(nbr_count[i], nbr.shape[1])):
-            j = nbr[i, kk]
-            dx = xi - x[j, 0]
-            dy = yi - x[j, 1]
+            j, ox, oy = image_of(nbr[i, kk], images)
+            dx = xi - x[j, 0] - ox
+            dy = yi - x[j, 1] - oy
             dz = zi - x[j, 2]
             r2 = dx * dx + dy * dy + dz * dz
             r = np.sqrt(r2)
@@ -248,6 +257,7 @@ def wendland_accelerations(
     p: np.ndarray,
     nbr: np.ndarray,
     nbr_count: np.ndarray,
+    images: np.ndarray | None,
     sph: SPHConstants,
     corr: np.ndarray,
     a: np.ndarray,
@@ -271,9 +281,9 @@ def wendland_accelerations(
         ay = 0.0
         az = 0.0
         for kk in range(min(nbr_count[i], nbr.shape[1])):
-            j = nbr[i, kk]
-            dx = xi - x[j, 0]
-            dy = yi - x[j, 1]
+            j, ox, oy = image_of(nbr[i, kk], images)
+            dx = xi - x[j, 0] - ox
+            dy = yi - x[j, 1] - oy
             dz = zi - x[j, 2]
             r2 = dx * dx + dy * dy + dz * dz
             f = grad_w_wendland_scalar(np.sqrt(r2), h, cw)
@@ -302,6 +312,7 @@ def concentration(
     rho: np.ndarray,
     nbr: np.ndarray,
     nbr_count: np.ndarray,
+    images: np.ndarray | None,
     sph: SPHConstants,
     conc: np.ndarray,
     grad_conc: np.ndarray,
@@ -317,9 +328,9 @@ def concentration(
         cy = 0.0
         cz = 0.0
         for kk in range(min(nbr_count[i], nbr.shape[1])):
-            j = nbr[i, kk]
-            dx = xi - x[j, 0]
-            dy = yi - x[j, 1]
+            j, ox, oy = image_of(nbr[i, kk], images)
+            dx = xi - x[j, 0] - ox
+            dy = yi - x[j, 1] - oy
             dz = zi - x[j, 2]
             r = np.sqrt(dx * dx + dy * dy + dz * dz)
             vj = m[j] / rho[j]

@@ -7,12 +7,34 @@ neighbouring cells are read as 9 contiguous runs of the particle arrays, with no
 Measured in benchmarks/grid_order.py: as fast as Morton order at 100k and 1M particles, and
 about 15% faster in the whole step than columns of 16 x 16 cells ordered one after another
 (a variant that keeps the sweep's working set small, but splits the runs at column sides).
+
+Periodic axes (x, y; `[domain] periodic`): a particle within h of a periodic face also sees the
+particles within h of the opposite face, as images shifted by the period L. The neighbour list
+holds such a neighbour as j | code << IMAGE_BITS (code 1..8 the image's shift, `image_shifts`; 0
+is no shift), so that every pair loop reads the plain index and the shift with `image_of` and
+takes x_ij = x_i - x_j - shift: no particle is copied, and the pair (i, j) and
+(j, i) see opposite shifts, so their terms stay antisymmetric. The shift is fixed when the list
+is built: the positions may run past a periodic face during the step (the solver wraps them at
+its end) and the pair still sees the right image. The period must be at least 2 h, so that a
+pair is within h through one image at most (never a particle's own image).
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
-from numba import njit, prange
+from numba import njit, prange, types
+from numba.extending import overload
+
+# a periodic grid's neighbour entry: the particle's index in its low IMAGE_BITS bits, the image
+# code (0..8, image_shifts) above them; int32 entries, so a periodic run holds < 2^27 particles.
+# (A branch on the entry, j < n or not, halved the pair loops' speed: measured 3.9 -> 8.4 ms for
+# the density pass at 19k particles. The masks cost 6%, and nothing where no axis is periodic.)
+IMAGE_BITS = 27
+IMAGE_MASK = (1 << IMAGE_BITS) - 1
+
+
+def _no_period() -> np.ndarray:
+    return np.zeros(3)
 
 
 @dataclass(frozen=True)
@@ -23,18 +45,90 @@ class GridSpec:
     cell: float  # cell edge = h, m
     dims: np.ndarray  # (3,) int64 cell counts including the one-cell padding on each side
     inner: np.ndarray  # (3,) int64 cells covering the domain itself (dims - 2)
+    # (3,) float64: the period L along each periodic axis (the domain's extent), 0 along the others, m
+    period: np.ndarray = field(default_factory=_no_period)
 
     @property
     def ncells(self) -> int:
         return int(self.dims[0] * self.dims[1] * self.dims[2])
 
+    @property
+    def lo(self) -> np.ndarray:
+        """(3,) the lower corner of the domain the grid covers (its first interior cell's), m."""
+        return self.origin + self.cell
+
+    @property
+    def periodic(self) -> bool:
+        """Whether some axis is periodic."""
+        return bool(np.any(self.period > 0.0))
+
     @staticmethod
-    def covering(lo, hi, cell: float) -> "GridSpec":
-        """The padded grid of cells of edge `cell` that covers the box [lo, hi]."""
+    def covering(lo, hi, cell: float, periodic=(False, False, False)) -> "GridSpec":
+        """The padded grid of cells of edge `cell` that covers the box [lo, hi]; `periodic` (3,)
+        says which axes repeat with the box's extent as their period."""
         lo = np.asarray(lo, dtype=np.float64)
         hi = np.asarray(hi, dtype=np.float64)
         inner = np.maximum(np.ceil((hi - lo) / cell - 1e-9).astype(np.int64), 1)
-        return GridSpec(origin=lo - cell, cell=float(cell), dims=inner + 2, inner=inner)
+        period = np.where(np.asarray(periodic, dtype=bool), hi - lo, 0.0)
+        if period[2] > 0.0:
+            raise ValueError("z cannot be periodic")
+        return GridSpec(origin=lo - cell, cell=float(cell), dims=inner + 2, inner=inner, period=period)
+
+
+def image_shifts(period) -> np.ndarray:
+    """(9, 2) the shift of each image code along x and y, m: code c stands for the shift
+    (sx Lx, sy Ly) with k = (c + 4) % 9, sx = k % 3 - 1, sy = k // 3 - 1 (code 0: none)."""
+    out = np.zeros((9, 2))
+    for c in range(9):
+        k = (c + 4) % 9
+        out[c, 0] = (k % 3 - 1) * float(period[0])
+        out[c, 1] = (k // 3 - 1) * float(period[1])
+    return out
+
+
+@njit(cache=True, inline="always")
+def image_code(sx: int, sy: int) -> int:
+    """The code of the image shifted by (sx Lx, sy Ly), sx, sy in -1, 0, 1 (image_shifts)."""
+    return (sx + 1 + 3 * (sy + 1) + 5) % 9
+
+
+def image_of(entry, images):
+    """A neighbour list entry as (particle index, shift x, shift y): the neighbour is at
+    x_j + shift. In the pair loops (numba) with images None (no periodic axis) the entry is the
+    index and the shift is zero at no cost; with the (9, 2) table, j is the entry's low
+    IMAGE_BITS bits and its image code the bits above (image_shifts)."""
+    if images is None:
+        return int(entry), 0.0, 0.0
+    c = int(entry) >> IMAGE_BITS
+    return int(entry) & IMAGE_MASK, float(images[c, 0]), float(images[c, 1])
+
+
+@overload(image_of, inline="always")
+def _image_of(entry, images):
+    if isinstance(images, types.NoneType):
+        return lambda entry, images: (entry, 0.0, 0.0)
+
+    def decode(entry, images):
+        c = entry >> IMAGE_BITS
+        return entry & IMAGE_MASK, images[c, 0], images[c, 1]
+
+    return decode
+
+
+@njit(cache=True, inline="always")
+def image_run(coord: float, period: float, lo: float, origin: float, inv: float, inner: int, h: float):
+    """Along one axis, the cells (first, last) whose particles have an image within h of a
+    particle at `coord`, and the image's shift sign (0: none): +1 for the particles near the
+    lower face seen above the upper one (coord within h of the upper face), -1 the other way."""
+    if period <= 0.0:
+        return 0, -1, 0
+    up = coord + h - period  # the particles below this, at x_j + L, are within h
+    if up > lo:
+        return 1, min(int((up - origin) * inv), inner), 1
+    dn = coord - h + period  # those above this, at x_j - L, are within h
+    if dn < lo + period:
+        return max(int((dn - origin) * inv), 1), inner, -1
+    return 0, -1, 0
 
 
 @njit(cache=True, parallel=True)
@@ -128,9 +222,116 @@ def build_neighbours(
     return most.max() if n > 0 else 0
 
 
-def brute_force_neighbours(x: np.ndarray, h: float) -> list[set[int]]:
-    """Reference O(N^2) neighbour sets (tests only)."""
-    d2 = ((x[:, None, :] - x[None, :, :]) ** 2).sum(axis=2)
+@njit(cache=True, inline="always", fastmath=True)
+def _scan_run(i, xi, yi, zi, x, start, end, ox, oy, enc, h2, nbr, cnt, last):
+    """The candidates start..end-1 of particle i seen at x_j + (ox, oy) (entry j | enc), into
+    its list (branch-free, as build_neighbours); returns the new count."""
+    for j in range(start, end):
+        ddx = xi - x[j, 0] - ox
+        ddy = yi - x[j, 1] - oy
+        ddz = zi - x[j, 2]
+        r2 = ddx * ddx + ddy * ddy + ddz * ddz
+        nbr[i, min(cnt, last)] = j | enc
+        cnt += (r2 < h2) & ((j != i) | (enc != 0))
+    return cnt
+
+
+@njit(cache=True, parallel=True, fastmath=True)
+def build_neighbours_periodic(
+    x: np.ndarray,
+    cell: np.ndarray,
+    cell_start: np.ndarray,
+    dims: np.ndarray,
+    origin: np.ndarray,
+    cell_size: float,
+    period: np.ndarray,
+    h: float,
+    nbr: np.ndarray,
+    nbr_count: np.ndarray,
+) -> int:
+    """build_neighbours on a grid with periodic axes (period (3,), 0 along the others): the 9
+    runs of the particle's own cells, and along a periodic axis, for a particle within h of a
+    face, the runs of the cells within h of the opposite face, their particles seen as images
+    (entries j | code << IMAGE_BITS, image_shifts). Positions in [lo, hi] along the periodic axes."""
+    h2 = h * h
+    nx, ny = dims[0], dims[1]
+    nxy = nx * ny
+    last = nbr.shape[1] - 1
+    n = x.shape[0]
+    inv = 1.0 / cell_size
+    lx, ly = period[0], period[1]
+    most = np.zeros(n, dtype=np.int32)
+    for i in prange(n):
+        xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
+        c = cell[i]
+        cx = c % nx
+        cy = (c // nx) % ny
+        cz = c // nxy
+        ax1, bx1, sx1 = image_run(xi, lx, origin[0] + cell_size, origin[0], inv, nx - 2, h)
+        ay1, by1, sy1 = image_run(yi, ly, origin[1] + cell_size, origin[1], inv, ny - 2, h)
+        cnt = 0
+        # the particle's own 27 cells (build_neighbours' 9 runs), then the images' cells
+        for dz in range(-1, 2):
+            for dy in range(-1, 2):
+                base = c + dy * nx + dz * nxy
+                a, b = cell_start[base - 1], cell_start[base + 2]
+                cnt = _scan_run(i, xi, yi, zi, x, a, b, 0.0, 0.0, 0, h2, nbr, cnt, last)
+        if sy1 != 0:  # across the y seam: the rows ay1..by1, x runs as the particle's
+            oy, ey = sy1 * ly, image_code(0, sy1) << IMAGE_BITS
+            for dz in range(-1, 2):
+                for iy in range(ay1, by1 + 1):
+                    row = nx * (iy + ny * (cz + dz))
+                    a, b = cell_start[row + cx - 1], cell_start[row + cx + 2]
+                    cnt = _scan_run(i, xi, yi, zi, x, a, b, 0.0, oy, ey, h2, nbr, cnt, last)
+        if sx1 != 0:  # across the x seam: the cells ax1..bx1 of the particle's rows
+            ox, ex = sx1 * lx, image_code(sx1, 0) << IMAGE_BITS
+            for dz in range(-1, 2):
+                for dy in range(-1, 2):
+                    row = nx * (cy + dy + ny * (cz + dz))
+                    a, b = cell_start[row + ax1], cell_start[row + bx1 + 1]
+                    cnt = _scan_run(i, xi, yi, zi, x, a, b, ox, 0.0, ex, h2, nbr, cnt, last)
+        if sx1 != 0 and sy1 != 0:  # across both: the corner's cells
+            ox, oy, exy = sx1 * lx, sy1 * ly, image_code(sx1, sy1) << IMAGE_BITS
+            for dz in range(-1, 2):
+                for iy in range(ay1, by1 + 1):
+                    row = nx * (iy + ny * (cz + dz))
+                    a, b = cell_start[row + ax1], cell_start[row + bx1 + 1]
+                    cnt = _scan_run(i, xi, yi, zi, x, a, b, ox, oy, exy, h2, nbr, cnt, last)
+        nbr_count[i] = cnt
+        most[i] = cnt
+    return most.max() if n > 0 else 0
+
+
+@njit(cache=True, parallel=True)
+def wrap_positions(x: np.ndarray, lo: np.ndarray, period: np.ndarray) -> None:
+    """Every position back into [lo, lo + L) along the periodic axes (period > 0)."""
+    for i in prange(x.shape[0]):
+        for d in range(2):
+            p = period[d]
+            if p > 0.0:
+                x[i, d] = wrapped(x[i, d], lo[d], p)
+
+
+@njit(cache=True, inline="always")
+def wrapped(v: float, lo: float, period: float) -> float:
+    """v brought into [lo, lo + period) by whole periods (finite v)."""
+    if lo <= v < lo + period:
+        return v
+    w = v - period * np.floor((v - lo) / period)
+    if w >= lo + period:  # round-off at the upper face
+        w -= period
+    return max(w, lo)
+
+
+def brute_force_neighbours(x: np.ndarray, h: float, period=None) -> list[set[int]]:
+    """Reference O(N^2) neighbour sets (tests only); with period (3,), by the nearest image along
+    the axes whose period is > 0."""
+    d = x[:, None, :] - x[None, :, :]
+    if period is not None:
+        per = np.asarray(period, dtype=np.float64)
+        safe = np.where(per > 0, per, 1.0)
+        d = np.where(per > 0, d - safe * np.rint(d / safe), d)
+    d2 = (d**2).sum(axis=2)
     np.fill_diagonal(d2, np.inf)
     return [set(np.nonzero(row < h * h)[0].tolist()) for row in d2]
 
@@ -152,6 +353,10 @@ class LPGrid:
         self._ids = np.zeros(n, dtype=np.int64)
         self._values = np.zeros(n)
         self._carry = np.zeros(n)
+        # the shift of each image code of the neighbour list (image_shifts); None: no periodic axis
+        self.images = image_shifts(spec.period) if spec.periodic else None
+        if spec.periodic and n > IMAGE_MASK:
+            raise ValueError(f"{n} particles: a periodic run holds at most {IMAGE_MASK} (IMAGE_BITS)")
 
     def sort(self, st, carried: np.ndarray) -> np.ndarray:
         """1. Bin the particles, counting-sort them by cell and re-store the fluid state `st`
@@ -178,11 +383,20 @@ class LPGrid:
     def build(self, x: np.ndarray, h: float) -> None:
         """The neighbour list of the sorted particles; grown (and rebuilt) when a particle has
         as many neighbours as it has columns."""
-        dims = self.spec.dims
-        most = build_neighbours(x, self.cell_sorted, self.cell_start, dims, h, self.nbr, self.count)
+        most = self._build(x, h)
         if most >= self.nbr.shape[1]:
             self.nbr = np.zeros((x.shape[0], int(most * 1.25) + 8), dtype=np.int32)
-            build_neighbours(x, self.cell_sorted, self.cell_start, dims, h, self.nbr, self.count)
+            self._build(x, h)
+
+    def _build(self, x: np.ndarray, h: float) -> int:
+        g = self.spec
+        if not g.periodic:
+            return build_neighbours(x, self.cell_sorted, self.cell_start, g.dims, h, self.nbr, self.count)
+        # fmt: off
+        return build_neighbours_periodic(
+            x, self.cell_sorted, self.cell_start, g.dims, g.origin, g.cell, g.period, h, self.nbr, self.count
+        )
+        # fmt: on
 
     @property
     def capacity(self) -> int:

@@ -49,7 +49,7 @@ def hcp_shells(max_count: int = 400) -> tuple[np.ndarray, np.ndarray]:
     return shells[keep], cum[keep]
 
 
-def hcp_fill(lo, hi, r: float) -> tuple[np.ndarray, np.ndarray]:
+def hcp_fill(lo, hi, r: float, periodic=(False, False, False)) -> tuple[np.ndarray, np.ndarray]:
     """The HCP lattice of eq. (5) fitted to the box [lo, hi]: the points and the pitches (3,) of
     the cells they centre.
 
@@ -61,12 +61,23 @@ def hcp_fill(lo, hi, r: float) -> tuple[np.ndarray, np.ndarray]:
     eq. 5, centred, so that the lattice is symmetric in the box). Points closer to a face than the
     particle radius are the caller's to move (a wall) or drop (a solid); the volume each point
     holds is the box's over their number.
+
+    Along an axis of `periodic` (x, y; the box spanning the period) the lattice tiles across the
+    seam: along x the odd rows, offset by half a pitch, hold every point (the last one wraps to
+    the lower face); along y the row count is rounded to an even number (at most a pitch more
+    stretch), so that the rows' alternating x offsets go on across the seam. The image of the
+    last row then stands one pitch from the first, as every other row does.
     """
     lo = np.asarray(lo, dtype=np.float64)
     hi = np.asarray(hi, dtype=np.float64)
+    per = np.asarray(periodic, dtype=bool)
+    if per[2]:
+        raise ValueError("z cannot be periodic")
     ext = hi - lo
     pitch = np.array([2.0, math.sqrt(3.0), 2.0 * math.sqrt(6.0) / 3.0]) * r
     n = np.maximum(1, np.rint(ext / pitch)).astype(np.int64)
+    if per[1]:
+        n[1] = max(2, 2 * int(np.rint(ext[1] / (2.0 * pitch[1]))))
     p = ext / n
     i, j, k = np.meshgrid(np.arange(n[0]), np.arange(n[1]), np.arange(n[2]), indexing="ij")
     i, j, k = i.ravel(), j.ravel(), k.ravel()
@@ -74,8 +85,12 @@ def hcp_fill(lo, hi, r: float) -> tuple[np.ndarray, np.ndarray]:
     x = (i + 0.5 + 0.5 * odd) * p[0]
     y = (j + (1.0 + (k % 2)) / 3.0) * p[1]
     z = (k + 0.5) * p[2]
-    # the odd rows, offset by half a pitch, hold one point fewer (their cells end half a cell
-    # short of both faces; the caller spreads the points over the gaps)
-    keep = (~odd | (i < n[0] - 1)) if n[0] > 1 else np.ones(i.shape, dtype=bool)
+    if per[0]:
+        x = np.where(x >= ext[0] * (1.0 - 1e-12), x - ext[0], x)
+        keep = np.ones(i.shape, dtype=bool)
+    else:
+        # the odd rows, offset by half a pitch, hold one point fewer (their cells end half a cell
+        # short of both faces; the caller spreads the points over the gaps)
+        keep = (~odd | (i < n[0] - 1)) if n[0] > 1 else np.ones(i.shape, dtype=bool)
     pts = np.stack([x, y, z], axis=1)[keep] + lo
     return np.ascontiguousarray(pts), p
