@@ -176,6 +176,32 @@ def test_record_does_not_overwrite_an_unfinished_recording(unbroken, tmp_path: P
         assert r.result["status"] == "complete" and r.frame_count == 2
 
 
+# periodic along y: the water runs through the seam (0.4 m/s, the period 0.24 m) past a block
+# beside it, under a level gauge across it; a resumed run wraps, meets the block and reads the
+# gauge as the unbroken one does
+PERIODIC = {
+    "run": {"name": "resume_periodic", "duration": 0.6, "fps": 50, "checkpoint_every": 4},
+    "fluid": {"spacing": 0.04},
+    "domain": {"min": [0, 0, 0], "max": [0.8, 0.24, 0.5], "periodic": ["y"]},
+    "water": [{"min": [0, 0, 0], "max": [0.3, 0.24, 0.3], "velocity": [0.0, 0.4, 0.0]}],
+    "structure": [{"name": "block", "min": [0.45, 0.02, 0], "max": [0.55, 0.1, 0.15]}],
+    "gauge": [{"name": "seam", "at": [0.2, 0.0]}],
+}
+
+
+def test_a_killed_periodic_run_resumed_is_the_unbroken_run(tmp_path: Path) -> None:
+    scene = write_scene(tmp_path, PERIODIC, "periodic.toml")
+    full, out = tmp_path / "unbroken.mcap", tmp_path / "resumed.mcap"
+    _tsim("record", str(scene), "-o", str(full), "--rerun", "off", "-q", "--threads", "1")
+    _record_until(scene, out, 10)  # killed between the checkpoints of frames 8 and 12
+    _tsim("record", "--resume", str(out), "--rerun", "off", "-q", "--threads", "1")
+    _only_the_resumes_differ(full, out)
+    with RunReader(out) as r:
+        assert r.result["status"] == "complete" and r.frame_count == 31
+        assert r.metadata["domain"]["periodic"] == ["y"]
+        assert r.metadata["resumes"][0]["from_frame"] in (8, 12)
+
+
 def test_the_bullet_coupling_is_refused_clearly(tmp_path: Path) -> None:
     tables = {**TABLES, "fluid": {"spacing": 0.06, "coupling": "bullet"}}
     tables.pop("body")

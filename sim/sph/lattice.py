@@ -86,7 +86,7 @@ def hcp_fill(lo, hi, r: float, periodic=(False, False, False)) -> tuple[np.ndarr
     y = (j + (1.0 + (k % 2)) / 3.0) * p[1]
     z = (k + 0.5) * p[2]
     if per[0]:
-        x = np.where(x >= ext[0] * (1.0 - 1e-12), x - ext[0], x)
+        x = np.where(x >= ext[0] * (1.0 - 1e-12), np.maximum(x - ext[0], 0.0), x)
         keep = np.ones(i.shape, dtype=bool)
     else:
         # the odd rows, offset by half a pitch, hold one point fewer (their cells end half a cell
