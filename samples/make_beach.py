@@ -17,9 +17,9 @@ from pathlib import Path
 import numpy as np
 
 COT_BETA = 19.85  # Synolakis (1987): the beach's cot(beta)
-TOE = 1.5  # m, where the bottom starts rising
-LENGTH = 4.5  # m, the flume's length
-WIDTH = 0.035  # m, the slab across y (the scene makes it periodic): more than 2 h
+TOE = 1.0  # m, where the bottom starts rising
+LENGTH = 4.0  # m, the flume's length
+WIDTH = 0.034658  # m, the slab across y (periodic in the scene): 3 sqrt(3) spacings, more than 2 h
 
 
 def beach() -> tuple[np.ndarray, np.ndarray]:

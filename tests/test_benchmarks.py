@@ -5,6 +5,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -54,3 +56,42 @@ def test_scaling_script_bad_input_is_exit_2(tmp_path: Path) -> None:
         timeout=120,
     )
     assert out.returncode == 2 and "none.toml" in out.stderr
+
+
+def test_synolakis_script_reads_a_beach_run_and_draws_it(tmp_path: Path) -> None:
+    # a tiny version of samples/solitary_beach.toml (a coarse slab, 0.5 s): the script's
+    # plumbing, not its figures; it reads the recording only
+    from scenes import write_scene
+
+    from tsim.record.recorder import record
+    from tsim.sim.scene import load_scene
+
+    sys.path.insert(0, str(ROOT / "samples"))
+    import make_beach
+
+    width = 3 * 3**0.5 * 0.02  # the period: 3 sqrt(3) spacings, more than 2 h at this spacing
+    make_beach.WIDTH = width
+    v, f = make_beach.beach()
+    make_beach.write_obj(tmp_path / "beach.obj", v, f)
+    tables = {
+        "run": {"name": "beach", "duration": 0.5, "fps": 10},
+        "fluid": {"spacing": 0.02, "contact_fraction": 0.7},
+        "domain": {"min": [0, 0, 0], "max": [4.0, width, 0.25], "walls": ["x-", "x+", "floor"],
+                   "periodic": ["y"]},
+        "terrain": {"mesh": "beach.obj", "still_water": 0.1},
+        "water": [{"min": [0.05, 0, 0], "max": [3.0, width, 0.1]}],
+        "wavemaker": [{"name": "paddle", "x0": 0.05, "wave": "solitary", "height": 0.004, "depth": 0.1}],
+    }  # fmt: skip
+    scene = write_scene(tmp_path, tables, "beach.toml")
+    r = record(load_scene(scene), out=tmp_path / "beach.mcap", rerun="off", threads=1, progress=False)
+    assert r.status == "complete"
+    out = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "synolakis.py"), str(tmp_path / "beach.mcap"), "-o",
+         str(tmp_path / "runup.png")],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    figures = dict(line.split("=", 1) for line in out.stdout.strip().splitlines())
+    assert float(figures["law_R_over_d"]) == pytest.approx(2.831 * 19.85**0.5 * 0.04**1.25, rel=1e-3)
+    assert {"edge_R_over_d", "tip_R_over_d", "tip_rise_R_over_d"} <= figures.keys()
+    assert (tmp_path / "runup.png").stat().st_size > 10_000

@@ -1,0 +1,118 @@
+"""The runup of samples/solitary_beach.toml against Synolakis (1987): his runup law for
+non-breaking solitary waves on a plane beach, R/d = 2.831 sqrt(cot beta) (H/d)^(5/4), and a
+picture of the run at its highest.
+
+Reads a recording of the sample (it never runs the solver), prints one `name=value` line per
+figure and writes the picture:
+
+    tsim record samples/solitary_beach.toml -o runs/solitary_beach.mcap
+    python benchmarks/synolakis.py runs/solitary_beach.mcap -o docs/img/solitary_beach_runup.png
+
+The runup two ways: `tsim analyze`'s (the water's edge, the highest hazard cell wetter than half a
+spacing), and the swash's tip (the highest beach point a particle touches, within a spacing of
+the beach: what an observer marking the shoreline would see, an upper bound on the first).
+"""
+
+import argparse
+import math
+import sys
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from tsim.analyze.hazard import hazard_maps  # noqa: E402
+from tsim.record.reader import RunReader  # noqa: E402
+
+COT_BETA = 19.85
+
+
+def runup_law(h_over_d: float) -> float:
+    """Synolakis (1987) eq. 31: R/d of a non-breaking solitary wave on a 1:cot(beta) beach."""
+    return 2.831 * math.sqrt(COT_BETA) * h_over_d**1.25
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("mcap", type=Path)
+    ap.add_argument("-o", "--out", type=Path, default=None, help="the picture (PNG)")
+    a = ap.parse_args()
+    with RunReader(a.mcap) as r:
+        scene = r.metadata["scene"]
+        (wm,) = scene["wavemaker"]
+        d, H = float(wm["depth"]), float(wm["height"])
+        spacing = float(scene["fluid"]["spacing"])
+        still = float(scene["terrain"]["still_water"])
+        beach = r.meshes()["terrain"]
+        toe = float(beach.vertices[beach.vertices[:, 2] < 1e-9][:, 0].max())  # the flat bottom's end
+        maps = hazard_maps(r)
+        edge = maps.runup()
+        # the swash's tip: per frame the highest beach point a particle touches
+        tips, times, best = [], [], None
+        for f in r.frames():
+            x, z = f.fluid.x[:, 0], f.fluid.x[:, 2]
+            ground = np.maximum(x - toe, 0.0) / COT_BETA
+            touching = (z - ground < spacing) & (x > toe)
+            tip = float(ground[touching].max()) if touching.any() else 0.0
+            tips.append(tip - still)
+            times.append(f.time)
+            if best is None or tips[-1] > best[0]:
+                best = (tips[-1], f.time, f.fluid.x.copy())
+        particles = r.metadata["particles"]
+    law = runup_law(H / d)
+    tip_r = max(tips)
+    print(f"depth={d:g}")
+    print(f"height={H:g}")
+    print(f"h_over_d={H / d:.4g}")
+    print(f"spacing={spacing:g}")
+    print(f"d_over_spacing={d / spacing:.3g}")
+    print(f"particles={particles}")
+    print(f"law_R_over_d={law:.4g}")
+    print(f"edge_R_over_d={edge['max_runup'] / d:.4g}")
+    print(f"edge_error={edge['max_runup'] / d / law - 1:+.3f}")
+    print(f"tip_R_over_d={tip_r / d:.4g}")
+    print(f"tip_error={tip_r / d / law - 1:+.3f}")
+    print(f"edge_time={edge['time']:.3f}")
+    print(f"tip_time={best[1]:.3f}")
+    # the still water's own edge reads below the still-water level (the fill keeps particles a
+    # radius off the beach, and the edge is where the water is half a spacing deep): the rise of
+    # the edge from where it stood at t = 0 takes that offset out
+    rise = max(tips) - tips[0]
+    print(f"tip_at_rest_over_d={tips[0] / d:.4g}")
+    print(f"tip_rise_R_over_d={rise / d:.4g}")
+    print(f"tip_rise_error={rise / d / law - 1:+.3f}")
+    if a.out is None:
+        return
+    fig, (ax, bx) = plt.subplots(2, 1, figsize=(9, 6.5), gridspec_kw={"height_ratios": [3, 2]})
+    x = best[2]
+    near = x[:, 0] > toe + (still - 3 * law * d) * COT_BETA  # the beach's upper part
+    ax.scatter(x[near, 0], x[near, 2], s=2, c="tab:blue", label=f"particles at t = {best[1]:.2f} s")
+    xs = np.linspace(x[near, 0].min(), toe + (still + 2 * law * d) * COT_BETA, 50)
+    ax.plot(xs, (xs - toe) / COT_BETA, "k-", lw=1.5, label="beach 1:19.85")
+    ax.axhline(still, color="0.5", ls=":", label="still water")
+    ax.axhline(still + law * d, color="tab:red", ls="--", label=f"Synolakis's law, R/d = {law:.3f}")
+    tip_label = f"this run's swash tip, R/d = {tip_r / d:.3f}"
+    ax.axhline(still + tip_r, color="tab:green", ls="-.", label=tip_label)
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("z (m)")
+    ax.set_title(f"Solitary wave H/d = {H / d:g} on a 1:19.85 beach, d = {d:g} m, spacing {spacing:g} m")
+    ax.legend(loc="upper left", fontsize=8)
+    ax.set_ylim(still - 2 * law * d, still + 2.5 * law * d)
+    bx.plot(times, np.array(tips) / d, label="swash tip")
+    bx.plot([row[0] for row in maps.shoreline], (np.array([row[1] for row in maps.shoreline]) - still) / d,
+            label="water's edge (tsim analyze)")  # fmt: skip
+    bx.axhline(law, color="tab:red", ls="--", label="Synolakis's law")
+    bx.set_xlabel("t (s)")
+    bx.set_ylabel("runup / d")
+    bx.legend(fontsize=8)
+    fig.tight_layout()
+    a.out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(a.out, dpi=110)
+    print(f"picture={a.out}", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    main()
