@@ -941,6 +941,13 @@ def _check_scene(p: _Parser, scene: Scene) -> None:
                 f"wavemaker[{i}]",
                 "expected a [domain] in a scene with a wavemaker (a flume: the paddle moves within it)",
             )
+        if "x" in scene.domain.periodic:
+            p.fail(
+                "domain.periodic",
+                list(scene.domain.periodic),
+                f"expected x not periodic with a wavemaker (wavemaker[{i}] pushes along x: the water "
+                "it pushed would come back behind it); y may be",
+            )
         if scene.fluid.coupling == "bullet":
             p.fail(
                 "fluid.coupling",

@@ -126,6 +126,11 @@ def test_a_wavemaker_needs_the_constraints_and_a_domain(tmp_path: Path) -> None:
     with pytest.raises(SceneError, match="fluid.coupling"):
         parse_scene(t, base_dir=tmp_path)
     t = flume(tmp_path, wave="solitary", height=0.01, depth=0.06)
+    t["domain"]["periodic"] = ["x"]
+    t["domain"]["walls"] = ["y-", "y+", "floor"]
+    with pytest.raises(SceneError, match=r"domain.periodic.*expected x not periodic with a wavemaker"):
+        parse_scene(t, base_dir=tmp_path)
+    t = flume(tmp_path, wave="solitary", height=0.01, depth=0.06)
     del t["domain"]
     with pytest.raises(SceneError, match=r"wavemaker\[0\]: expected a \[domain\]"):
         parse_scene(t, base_dir=tmp_path)
