@@ -1,4 +1,5 @@
-"""Write the laboratory-scale urban coastline of samples/coast*.toml: terrain, seawall, buildings."""
+"""Write the laboratory-scale urban coastline of samples/coast*.toml: terrain, seawall, buildings, and
+the wavemaker samples' paddle record."""
 
 # Rerun with `python samples/make_coast.py` (or `--out DIR`): the meshes are a pure function of the
 # constants below, written without any randomness, so the output is the same byte for byte.
@@ -17,6 +18,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import struct
 from pathlib import Path
 
@@ -142,11 +144,52 @@ def check_solid(name: str, v: np.ndarray, f: np.ndarray) -> None:
         raise RuntimeError(f"{name}: not a closed, outward-facing solid")
 
 
+# The wavemaker samples' paddle record (coast_wavemaker.toml): a piston's long-wave stroke, up to
+# PADDLE_SPEED over PADDLE_RAMP (a cosine ramp), held until PADDLE_HOLD, stopped over PADDLE_RAMP.
+PADDLE_SPEED, PADDLE_RAMP, PADDLE_HOLD, PADDLE_DT = 0.45, 0.3, 1.6, 0.01  # m/s, s, s, s
+
+
+def paddle_speed(t: float) -> float:
+    u, ramp, hold = PADDLE_SPEED, PADDLE_RAMP, PADDLE_HOLD
+    if t <= 0.0 or t >= hold + ramp:
+        return 0.0
+    if t < ramp:
+        return u * 0.5 * (1.0 - math.cos(math.pi * t / ramp))
+    if t <= hold:
+        return u
+    return u * 0.5 * (1.0 + math.cos(math.pi * (t - hold) / ramp))
+
+
+def paddle_record() -> str:
+    """The paddle record as CSV: t and the displacement x, the speed integrated by Simpson's rule
+    over each PADDLE_DT."""
+    n = int(round((PADDLE_HOLD + PADDLE_RAMP) / PADDLE_DT))
+    xs = [0.0]
+    for k in range(n):
+        t0, t1 = k * PADDLE_DT, (k + 1) * PADDLE_DT
+        xs.append(
+            xs[-1] + PADDLE_DT / 6 * (paddle_speed(t0) + 4 * paddle_speed(0.5 * (t0 + t1)) + paddle_speed(t1))
+        )
+    lines = [
+        "# A piston's long-wave stroke, as a lab tsunami generator plays it: the paddle speeds up to",
+        f"# {PADDLE_SPEED} m/s over {PADDLE_RAMP} s (a cosine ramp), holds it until t = {PADDLE_HOLD} s, "
+        f"stops over {PADDLE_RAMP} s.",
+        "# Written by samples/make_coast.py from that rule; t in s, x the displacement from the rest "
+        "position in m.",
+        "t,x",
+    ]
+    lines += [f"{k * PADDLE_DT:.2f},{v:.6f}" for k, v in enumerate(xs)]
+    return "\n".join(lines) + "\n"
+
+
 def make(out: Path) -> list[Path]:
-    """Write terrain.obj, seawall.stl and building_<k>.stl into out; returns the paths."""
+    """Write terrain.obj, seawall.stl, building_<k>.stl and paddle_long_wave.csv into out;
+    returns the paths."""
     out.mkdir(parents=True, exist_ok=True)
     written = [out / "terrain.obj"]
     write_obj(written[0], *terrain())
+    written.append(out / "paddle_long_wave.csv")
+    written[-1].write_text(paddle_record())
     solids = [("seawall", seawall())]
     solids += [(f"building_{k}", building(*b[1:])) for k, b in enumerate(BUILDINGS, start=1)]
     for name, (v, f) in solids:
