@@ -405,6 +405,7 @@ class RunWriter:
         if self._closed:
             raise ValueError(f"{self.path}: RunWriter is closed")
         ns = to_ns(frame.time)
+        b = frame.bodies
         # serialise everything first: an exception here leaves nothing of the frame in the file
         samples = _gauge_messages(frame.gauges, self._gauge_names) + _force_messages(
             frame.forces, self._surface_names
@@ -414,20 +415,20 @@ class RunWriter:
             (T.CONTACTS, _contact_cloud(frame.contacts, ns)),
             (T.RIGID_CONTACTS, _rigid_cloud(frame.rigid_contacts, ns)),
             (T.COLOUR_FIELD, _voxel_grid(frame.colour, ns)),
-            (T.BODIES, _transforms(frame.bodies, ns)),
+            (T.BODIES, _transforms(b.names, T.body_frame, b.position, b.quaternion, ns)),
             (
                 T.BODY_VELOCITIES,
                 json.dumps(
                     {
-                        "names": list(frame.bodies.names),
-                        "velocity": np.asarray(frame.bodies.velocity, dtype=float).tolist(),
-                        "angular_velocity": np.asarray(frame.bodies.angular_velocity, dtype=float).tolist(),
+                        "names": list(b.names),
+                        "velocity": np.asarray(b.velocity, dtype=float).tolist(),
+                        "angular_velocity": np.asarray(b.angular_velocity, dtype=float).tolist(),
                     }
                 ).encode(),
             ),
         ]
-        if frame.wavemakers is not None:
-            msgs.append((T.WAVEMAKERS, _wavemaker_transforms(frame.wavemakers, ns)))
+        if (w := frame.wavemakers) is not None:
+            msgs.append((T.WAVEMAKERS, _transforms(w.names, T.wavemaker_frame, w.position, None, ns)))
         if checkpoint is not None:
             msgs += _checkpoint_messages(checkpoint, ns)
         msgs.append((T.STATS, json.dumps(_stats_dict(frame)).encode()))
@@ -593,36 +594,21 @@ def _voxel_grid(colour, ns: int) -> bytes:
     ).SerializeToString()
 
 
-def _transforms(bodies, ns: int) -> bytes:
+def _transforms(names, frame_of, position, quaternion, ns: int) -> bytes:
+    """FrameTransforms world -> frame_of(name) for each name, at its position (and quaternion x,
+    y, z, w; None: unrotated)."""
     stamp = _timestamp(ns)
     out = FrameTransforms()
-    for i, name in enumerate(bodies.names):
-        p = [float(c) for c in bodies.position[i]]
-        q = [float(c) for c in bodies.quaternion[i]]  # x, y, z, w
+    for i, name in enumerate(names):
+        p = [float(c) for c in position[i]]
+        q = [0.0, 0.0, 0.0, 1.0] if quaternion is None else [float(c) for c in quaternion[i]]
         out.transforms.append(
             FrameTransform(
                 timestamp=stamp,
                 parent_frame_id=T.WORLD_FRAME,
-                child_frame_id=T.body_frame(name),
+                child_frame_id=frame_of(name),
                 translation=Vector3(x=p[0], y=p[1], z=p[2]),
                 rotation=Quaternion(x=q[0], y=q[1], z=q[2], w=q[3]),
-            )
-        )
-    return out.SerializeToString()
-
-
-def _wavemaker_transforms(wms, ns: int) -> bytes:
-    stamp = _timestamp(ns)
-    out = FrameTransforms()
-    for i, name in enumerate(wms.names):
-        p = [float(c) for c in wms.position[i]]
-        out.transforms.append(
-            FrameTransform(
-                timestamp=stamp,
-                parent_frame_id=T.WORLD_FRAME,
-                child_frame_id=T.wavemaker_frame(name),
-                translation=Vector3(x=p[0], y=p[1], z=p[2]),
-                rotation=Quaternion(x=0.0, y=0.0, z=0.0, w=1.0),
             )
         )
     return out.SerializeToString()

@@ -212,11 +212,11 @@ def input_digests(scene: Scene) -> dict[str, str]:
     must read the same inputs as the run it continues."""
     files: list[tuple[str, Path | None]] = []
     if scene.terrain is not None:
-        files += [("terrain.mesh", scene.terrain.mesh), ("terrain.dem", getattr(scene.terrain, "dem", None))]
+        files += [("terrain.mesh", scene.terrain.mesh), ("terrain.dem", scene.terrain.dem)]
     files += [(f"structure[{i}].mesh", s.mesh) for i, s in enumerate(scene.structures)]
     files += [(f"body[{i}].mesh", b.mesh) for i, b in enumerate(scene.bodies)]
     files += [(f"wavemaker[{i}].motion", w.motion) for i, w in enumerate(scene.wavemakers)]
-    files += [(f"inflow[{i}].series", f.series) for i, f in enumerate(getattr(scene, "inflows", ()))]
+    files += [(f"inflow[{i}].series", f.series) for i, f in enumerate(scene.inflows)]
     out = {}
     for key, path in files:
         if path is not None:
@@ -235,7 +235,7 @@ def _changed_inputs(recorded: str | None, scene: Scene) -> list[str]:
     try:
         then = json.loads(recorded)
     except ValueError:
-        return ["(the recorded input digests are unreadable)"]
+        then = None
     if not isinstance(then, dict):
         return ["(the recorded input digests are unreadable)"]
     now = input_digests(scene)

@@ -481,15 +481,19 @@ def _parse_fluid(p: _Parser, value: Any) -> FluidConfig:
     return FluidConfig(**p.section(value, "fluid", spec, required=("spacing",)))
 
 
+def _distinct_of(value: Any, allowed: tuple[str, ...]) -> bool:
+    """Whether value is a list of distinct names from `allowed`."""
+    return (
+        isinstance(value, list | tuple)
+        and all(isinstance(v, str) and v in allowed for v in value)
+        and len(set(value)) == len(value)
+    )
+
+
 def _wall_faces(p: _Parser, value: Any, key: str) -> tuple[str, ...]:
     if isinstance(value, bool):
         return WALL_FACES if value else ()
-    if (
-        not isinstance(value, list | tuple)
-        or not all(isinstance(v, str) for v in value)
-        or any(v not in WALL_FACES for v in value)
-        or len(set(value)) != len(value)
-    ):
+    if not _distinct_of(value, WALL_FACES):
         p.fail(
             key,
             value,
@@ -499,12 +503,7 @@ def _wall_faces(p: _Parser, value: Any, key: str) -> tuple[str, ...]:
 
 
 def _periodic_axes(p: _Parser, value: Any, key: str) -> tuple[str, ...]:
-    if (
-        not isinstance(value, list | tuple)
-        or not all(isinstance(v, str) for v in value)
-        or any(v not in PERIODIC_AXES for v in value)
-        or len(set(value)) != len(value)
-    ):
+    if not _distinct_of(value, PERIODIC_AXES):
         p.fail(
             key,
             value,

@@ -441,7 +441,11 @@ def _beach(tmp_path: Path) -> Path:
     return path
 
 
-def _beach_run(tmp_path: Path, name: str, velocity: float) -> tuple[Path, float]:
+def _beach_run(
+    tmp_path: Path, name: str, velocity: float, terrain: dict | None = None, run: dict | None = None
+) -> tuple[Path, float]:
+    """Water 0.08 m deep at `velocity` towards the beach (the mesh beach, or `terrain`; `run`:
+    more [run] keys), recorded."""
     depth = 0.08  # m of water, its top the still-water level
     tables = scene_tables(
         name,
@@ -450,8 +454,9 @@ def _beach_run(tmp_path: Path, name: str, velocity: float) -> tuple[Path, float]
         spacing=0.02,
         domain=((0, 0, 0), (1.5, 0.1, 0.5)),
         water=[{"min": [0, 0, 0], "max": [0.6, 0.1, depth], "velocity": [velocity, 0, 0]}],
-        terrain={"mesh": str(_beach(tmp_path)), "dock": False},
+        terrain=terrain or {"mesh": str(_beach(tmp_path)), "dock": False},
     )
+    tables["run"].update(run or {})
     return _record(tables, tmp_path / f"{name}.mcap"), depth
 
 
@@ -520,23 +525,14 @@ def test_a_dem_of_the_beach_runs_up_as_the_mesh_beach(tmp_path: Path) -> None:
         crs="EPSG:32633",
     ) as ds:  # fmt: skip
         ds.write(grid, 1)
-    depth, u = 0.08, 0.5
+    u = 0.5
     runs = {}
     for name, terrain, run in (
-        ("mesh", {"mesh": str(_beach(tmp_path)), "dock": False}, {}),
+        ("mesh", None, None),
         ("dem", {"dem": str(tif), "window": [X0, Y0, X0 + 1.5 * n, Y0 + 0.1 * n]}, {"model_scale": n}),
     ):
-        tables = scene_tables(
-            name,
-            duration=0.8,
-            fps=25,
-            spacing=0.02,
-            domain=((0, 0, 0), (1.5, 0.1, 0.5)),
-            water=[{"min": [0, 0, 0], "max": [0.6, 0.1, depth], "velocity": [u, 0, 0]}],
-            terrain=terrain,
-        )
-        tables["run"].update(run)
-        with RunReader(_record(tables, tmp_path / f"{name}.mcap")) as r:
+        path, _ = _beach_run(tmp_path, name, u, terrain, run)
+        with RunReader(path) as r:
             mesh = r.meshes()["terrain"]
             runs[name] = (hazard_maps(r).runup(), mesh)
     xy = np.column_stack([np.linspace(0.01, 1.49, 60), np.full(60, 0.05)])
