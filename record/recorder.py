@@ -34,6 +34,7 @@ from typing import Literal
 import numpy as np
 from tqdm import tqdm
 
+import tsim
 from tsim.record.mcap_writer import RunWriter
 from tsim.record.packing import to_ns
 from tsim.sim.scene import Scene, load_scene
@@ -129,6 +130,11 @@ class _SignalGuard:
                 self._old[s] = signal.signal(s, self._handler)
             self._old_hook = sys.unraisablehook
             sys.unraisablehook = self._unraisable
+            # a Ctrl-C before the guard whose KeyboardInterrupt a library dropped (tsim.cli notes
+            # it in tsim.STARTUP_SIGINT): the run stops at its first check()
+            if tsim.STARTUP_SIGINT["hit"]:
+                tsim.STARTUP_SIGINT["hit"] = False
+                self.fired = int(signal.SIGINT)
         return self
 
     def __exit__(self, *exc) -> None:

@@ -251,10 +251,11 @@ class WavemakerConfig:
     height: float | None = None  # the target wave height H, m (> 0, H/d <= 0.6)
     depth: float | None = None  # the still-water depth d in front of the paddle, m (> 0)
     # wave = "solitary": the solitary wave the paddle follows (sim.wavemaker.SolitaryPaddle):
-    # "grimshaw1971" (Grimshaw's third-order wave: the full wave's volume and celerity, the
-    # default) | "guizien2002" (Rayleigh's, Guizien & Barthelemy 2002) | "goring1978" (Boussinesq's,
-    # Goring's own: 8% short of the full wave's volume at H/d = 0.3, so the pulse settles lower)
-    trajectory: Literal["grimshaw1971", "guizien2002", "goring1978"] | None = None  # None: grimshaw1971
+    # "guizien2002" (Rayleigh's, Guizien & Barthelemy 2002: the default, its wave the nearest H
+    # as it travels) | "grimshaw1971" (Grimshaw's third-order wave: the full wave's volume and
+    # celerity) | "goring1978" (Boussinesq's, Goring's own: 7% short of the full wave's volume at
+    # H/d = 0.3)
+    trajectory: Literal["grimshaw1971", "guizien2002", "goring1978"] | None = None  # None: guizien2002
     # a paddle record: a CSV with columns t (s) and x (m, the displacement from x0), as lab
     # wavemakers write it (absolute resolved path)
     motion: Path | None = None

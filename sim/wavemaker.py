@@ -43,7 +43,11 @@ class MotionError(ValueError):
 
 # the solitary-wave theories a piston's trajectory can follow ([[wavemaker]] trajectory)
 TRAJECTORIES = ("grimshaw1971", "guizien2002", "goring1978")
-DEFAULT_TRAJECTORY = "grimshaw1971"
+# Guizien & Barthelemy's: measured in the default fluid at 10 spacings a depth (benchmarks/wavemaker.py,
+# README "Waves that travel"), its wave keeps the height nearest H at every distance (0.97 H at 5
+# and 10 depths, 0.89 H at 30) with its celerity within 1%; Grimshaw's, the full wave's volume,
+# 2-4% lower at every distance (the fluid's damping is the same with both)
+DEFAULT_TRAJECTORY = "guizien2002"
 # "grimshaw1971": its trajectory is tabulated on this many points of the wave's phase
 _TABLE_POINTS = 20001
 
@@ -69,10 +73,10 @@ class SolitaryPaddle:
       (Goring's own). Its volume 2Hd/K is short of the full (Euler) solitary wave's as H/d grows
       (8% at H/d = 0.3): the pulse it makes settles into a lower wave and a tail;
     - "guizien2002": Rayleigh's, K = sqrt(3H / 4(d + H)) (Guizien & Barthelemy 2002), wider, 6% more
-      volume than the full wave at H/d = 0.3;
+      volume than the full wave at H/d = 0.3; the default (DEFAULT_TRAJECTORY says why);
     - "grimshaw1971": Grimshaw's third-order wave (grimshaw_profile), within a fraction of a per
       cent of the full wave's volume and shape up to H/d = 0.4, with its celerity
-      c^2 = g d (1 + e - e^2/20 - 3e^3/70). The default.
+      c^2 = g d (1 + e - e^2/20 - 3e^3/70).
 
     With xi = c t - X - lambda the wave's phase at the paddle, dxi/dt = c d / (d + eta), so
     dX/dxi = eta / d: X(xi) = (1/d) int_-inf^xi eta, the volume the paddle has pushed over the

@@ -114,6 +114,40 @@ def test_ctrl_c_at_any_moment_of_record_exits_130(tmp_path, delay) -> None:
     assert "Traceback" not in text, text
 
 
+def test_ctrl_c_that_a_library_drops_before_the_guard_still_interrupts(tmp_path) -> None:
+    # Measured: a Ctrl-C 1.65 s into `tsim record` landed in llvmlite's object-cache callback
+    # (numba loading the kernels, before the recorder's signal guard is in place), whose
+    # exception ctypes prints and drops: the run went on to its end and exited 0 (the test above
+    # caught it about once in ten). Here the simulation is built right after a KeyboardInterrupt
+    # that is swallowed as that callback swallows it: the command still stops, exit 130, and the
+    # recording is finished and says "interrupted".
+    out = tmp_path / "run.mcap"
+    args = [str(a) for a in record_args(tmp_path, 5.0, out)]
+    code = f"""
+import os, signal, sys, time
+from tsim.sim import solver
+build = solver.Simulation.__init__
+def dropping(self, *a, **k):
+    try:
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(0.05)  # the handler raises KeyboardInterrupt here
+    except BaseException:
+        pass  # dropped, as in a ctypes callback
+    build(self, *a, **k)
+solver.Simulation.__init__ = dropping
+from tsim.cli import main
+sys.exit(main({args!r}))
+"""
+    p = subprocess.run(
+        [sys.executable, "-c", code], cwd=tmp_path, env=ENV, capture_output=True, text=True, timeout=120
+    )
+    assert p.returncode == 130 and "Traceback" not in p.stderr, p.stderr
+    from tsim.record.reader import RunReader
+
+    with RunReader(out) as r:
+        assert r.result is not None and r.result["status"] == "interrupted", r.result
+
+
 @pytest.mark.parametrize("command", ["analyze", "query", "view"])
 def test_ctrl_c_during_start_up_of_the_readers(tmp_path, command) -> None:
     rc, _, err, _ = tsim(*record_args(tmp_path, 0.1, tmp_path / "run.mcap"), cwd=tmp_path)

@@ -95,10 +95,11 @@ def test_impulse_log_balances_the_fluid_momentum(dam_break_front) -> None:
 @pytest.mark.validation
 def test_lobovsky_first_impact_on_the_far_wall() -> None:
     # Lobovsky et al. (2014), H = 300 mm, sensor 1 (far wall, 3 mm up): the water first reaches
-    # it within 5% of the measured time (the bound; measured +4.4% at spacing 0.0125, by
-    # the SPH pressure there and by the wall's logged impulse alike: a 3D dam break that does not
-    # run slower than the experiment). The peak is an acoustic spike of the weakly compressible
-    # fluid (c0 = 10 v_max): compared in the README, not asserted
+    # it within 5% of the measured time (the bound; measured -0.3% by the SPH pressure
+    # there and +0.1% by the wall's logged impulse at spacing 0.0125, +4.4% with the former
+    # default's pair constraint: the arrival moves by a few per cent with the fluid's settings).
+    # The peak is an acoustic spike of the weakly compressible fluid (c0 = 10 v_max): compared in
+    # the README, not asserted
     from lobovsky_case import experiment, run
 
     t_impact, _, _ = experiment()

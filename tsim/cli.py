@@ -137,6 +137,19 @@ def _error(what: str, code: int = EXIT_BAD_INPUT) -> int:
     return code
 
 
+def _interrupt_and_note(_signum, _frame) -> None:
+    """Ctrl-C after start-up: KeyboardInterrupt, as Python's own handler raises it, and noted in
+    tsim.STARTUP_SIGINT["hit"] too. Some libraries run Python inside C callbacks, where an
+    exception is printed and dropped (llvmlite's object cache, while numba loads the kernels
+    before a recording's signal guard is in place: measured, a Ctrl-C 1.65 s into `tsim record`
+    was lost and the run went on to its end); the note outlives it: the recorder's guard acts on
+    it when it takes over, and main exits 130 when the command returns."""
+    import tsim
+
+    tsim.STARTUP_SIGINT["hit"] = True
+    raise KeyboardInterrupt
+
+
 def _interrupted() -> int:
     """Say so on stderr; the shell's exit code for SIGINT."""
     print("tsim: interrupted", file=sys.stderr)
@@ -945,13 +958,17 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         interrupted = _STARTUP.release() or tsim.STARTUP_SIGINT["hit"]
         tsim.STARTUP_SIGINT["hit"] = False
+        if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+            signal.signal(signal.SIGINT, _interrupt_and_note)
     if interrupted:
         return _interrupted()
     try:
         why = _check_args(args)
         if why:
             return _error(why)
-        return args.func(args)
+        rc = args.func(args)
+        # a Ctrl-C that a library dropped and nothing acted on since: the command was interrupted
+        return _interrupted() if tsim.STARTUP_SIGINT["hit"] else rc
     except KeyboardInterrupt:  # wherever it lands: no traceback, the shell's code for SIGINT
         return _interrupted()
     except BrokenPipeError:
