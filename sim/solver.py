@@ -114,6 +114,23 @@ def _scan(
 class _SPHBuffers:
     """The per-particle arrays the density and force passes write, reused every step."""
 
+    # the per-particle rows that grow() appends zeros to and keep() cuts (conc aside: its own fill)
+    _ROWS = (
+        "a",
+        "drho",
+        "drho_wall",
+        "wall_norm",
+        "corr",
+        "flag",
+        "grad_conc",
+        "lam",
+        "shift",
+        "a_visc",
+        "drho_diffusion",
+        "rho_old",
+        "p_old",
+    )
+
     def __init__(self, n: int) -> None:
         self.a = np.zeros((n, 3))  # accelerations
         self.drho = np.zeros(n)  # continuity density rate
@@ -136,21 +153,7 @@ class _SPHBuffers:
         grow (sim.sph.grid.grown_rows), and a concentration of 1 (a particle in water: what the
         next step's wall terms read before its density pass finds its own)."""
         n = self.a.shape[0] + count
-        for name in (
-            "a",
-            "drho",
-            "drho_wall",
-            "wall_norm",
-            "corr",
-            "flag",
-            "grad_conc",
-            "lam",
-            "shift",
-            "a_visc",
-            "drho_diffusion",
-            "rho_old",
-            "p_old",
-        ):
+        for name in self._ROWS:
             setattr(self, name, grown_rows(getattr(self, name), n))
         self.conc = np.concatenate([self.conc, np.ones(count)])
         self.slots = type(self.slots)(*(grown_rows(s, n) for s in self.slots))
@@ -159,22 +162,7 @@ class _SPHBuffers:
         """Only the rows of `keep`: the concentration carried over, the rest resized."""
         n = int(keep.sum())
         conc = self.conc[keep]
-        for name in (
-            "a",
-            "drho",
-            "drho_wall",
-            "conc",
-            "wall_norm",
-            "corr",
-            "flag",
-            "grad_conc",
-            "lam",
-            "shift",
-            "a_visc",
-            "drho_diffusion",
-            "rho_old",
-            "p_old",
-        ):
+        for name in (*self._ROWS, "conc"):
             setattr(self, name, getattr(self, name)[:n])
         self.conc[:] = conc
         self.slots = type(self.slots)(*(s[:n] for s in self.slots))
