@@ -8,9 +8,11 @@ the paddle's impulse log is the momentum it gave the water.
 Two motions:
 
 - `SolitaryPaddle`: the trajectory that makes a solitary wave of height H in water of depth d
-  (Goring 1978, Tsunamis: the propagation of long waves onto a shelf, Caltech, eq. 2.36; as
-  DualSPHysics's piston_solitary uses it). The paddle moves the water under the wave's crest
-  with the wave's depth-averaged velocity u = c eta / (d + eta), so that
+  by Goring's principle (Goring 1978, Tsunamis: the propagation of long waves onto a shelf,
+  Caltech, eq. 2.36; as DualSPHysics's piston_solitary uses it), for one of three solitary waves
+  (its docstring; Guizien & Barthelemy's by default). The paddle moves the water under the
+  wave's crest with the wave's depth-averaged velocity u = c eta / (d + eta); for Goring's own
+  wave, so that
 
       dX/dt = c eta(chi) / (d + eta(chi)),  eta = H sech^2(chi),  chi = (K/d)(c t - X - lambda)
 
