@@ -110,8 +110,21 @@ def test_ctrl_c_at_any_moment_of_record_exits_130(tmp_path, delay) -> None:
         p.kill()
         pytest.fail(f"Ctrl-C at {delay} s was lost: still running 60 s later")
     text = err.read_text()
-    assert rc in (130, -signal.SIGINT), text  # -2: before Python installed its handler
+    ours = [ln for ln in text.splitlines() if ln.lstrip().startswith("File ") and _our_file(ln)]
+    if delay < 0.1 and "Traceback" in text and not ours:
+        # Before the first line of tsim/__init__.py runs (the interpreter's site, the editable
+        # install's finder, runpy: the first ~50 ms, measured) Python's own handler is all there
+        # is: the traceback and the exit code (1 inside site, -2 after) are the interpreter's,
+        # and no code of ours can act. It stopped; that is what is left to check there.
+        assert rc != 0, text
+        return
+    assert rc in (130, -signal.SIGINT), text  # -2: before tsim's first line took SIGINT over
     assert "Traceback" not in text, text
+
+
+def _our_file(line: str) -> bool:
+    path = line.split('"')[1] if '"' in line else ""
+    return any(f"/{layer}/" in path for layer in ("tsim", "sim", "record", "analyze"))
 
 
 def test_ctrl_c_that_a_library_drops_before_the_guard_still_interrupts(tmp_path) -> None:

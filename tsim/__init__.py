@@ -6,7 +6,7 @@ Rerun), tsim.analyze (analyze/: replays recordings); the command line is tsim.cl
 imports only those before it; `tsim.__version__` is here, for all of them, without the CLI.
 """
 
-import signal as _signal
+import _signal  # the C module, loaded with the interpreter: signal.py's enums take ms to build
 import sys as _sys
 
 # The `tsim` command notes a Ctrl-C from its first line on, before any import (see

@@ -42,6 +42,8 @@ def _take_over_early_handler() -> None:
     import tsim
 
     early = tsim.STARTUP_SIGINT
+    if isinstance(early["old"], int):  # _signal's raw 0 / 1: SIG_DFL / SIG_IGN
+        early["old"] = signal.Handlers(early["old"])
     if early["old"] is not None and not _STARTUP.active:
         _STARTUP.install()
         _STARTUP.old = early["old"]
@@ -960,9 +962,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         tsim.STARTUP_SIGINT["hit"] = False
         if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
             signal.signal(signal.SIGINT, _interrupt_and_note)
-    if interrupted:
-        return _interrupted()
     try:
+        if interrupted:
+            return _interrupted()
         why = _check_args(args)
         if why:
             return _error(why)
@@ -983,6 +985,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         if isinstance(e, RecordingError):  # a bad recording wherever it is found: exit 2
             return _error(printable(e))
         raise
+    finally:  # main called from Python (a test, a notebook): leave SIGINT as Python's own
+        if signal.getsignal(signal.SIGINT) is _interrupt_and_note:
+            signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 if __name__ == "__main__":
