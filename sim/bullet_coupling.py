@@ -56,6 +56,7 @@ class BulletSpheres:
 
     sph_gravity = False  # Bullet applies gravity to the spheres (its world gravity)
     wall_terms = False  # the solids are Bullet's: no wall kernel terms
+    mesh_terms = False
     touching_lattice = True  # the spheres must not start overlapping each other or a wall
     initial_shifting = False
 

@@ -43,6 +43,7 @@ class Coupling(Protocol):
     # the closed domain walls' kernel terms act (their impulses go to the contact slots)
     sph_gravity: bool
     wall_terms: bool
+    mesh_terms: bool  # the mesh solids' kernel terms (sim.sph.mesh_terms) act
     # the fill: the paper's lattice of touching spheres instead of the one fitted to each volume,
     # and whether the set-up may shift particles (False: spheres must start where they are put)
     touching_lattice: bool
@@ -87,6 +88,7 @@ class ConstraintCoupling:
     def __init__(self, world: World, rigid: RigidWorld, poses: SolidPoses) -> None:
         self.world, self.rigid, self.poses = world, rigid, poses
         self.wall_terms = bool(world.walls.closed.any())  # whether any wall is closed
+        self.mesh_terms = True  # the mesh solids' kernel terms act too (sim.sph.mesh_terms)
         self._xp = self._corr = self._jscale = np.zeros(0)
 
     def start(self, st: FluidState) -> None:

@@ -14,6 +14,7 @@ from tsim.sim.sph.eos import EOS, EOS_NAMES, apply_eos
 from tsim.sim.sph.forces import Kernel, concentration, shift_particles
 from tsim.sim.sph.grid import LPGrid, wrap_positions
 from tsim.sim.sph.lattice import hcp_fill, hcp_points
+from tsim.sim.sph.mesh_terms import empty_near, mesh_concentration, near_solids
 from tsim.sim.state import FluidState
 from tsim.sim.world import World
 
@@ -152,7 +153,14 @@ def _inside_mesh(mesh, pts: np.ndarray) -> np.ndarray:
 
 
 def relax(
-    world: World, poses: Poses, st: FluidState, lp: LPGrid, *, shifting: bool, wall_terms: bool
+    world: World,
+    poses: Poses,
+    st: FluidState,
+    lp: LPGrid,
+    *,
+    shifting: bool,
+    wall_terms: bool,
+    mesh_active: np.ndarray | None = None,
 ) -> np.ndarray:
     """Before t = 0, the positions alone (no velocity, no impulse): with `shifting`, the fitted
     lattice is relaxed by particle shifting, walls included, to an even concentration (the
@@ -161,7 +169,11 @@ def relax(
     then the pair and solid constraints are projected until none is violated. Leaves the state
     in id order and returns each particle's concentration (zeros without shifting), which the
     first step's wall terms read. Along a periodic axis the sums reach across the seam (the
-    neighbour list's images) and the particles pushed across it are wrapped at each rebuild."""
+    neighbour list's images) and the particles pushed across it are wrapped at each rebuild.
+    mesh_active (S,) bool: the mesh solids whose kernel terms act (sim.sph.mesh_terms): their
+    share of the concentration is in the shifting too, and the particles within h of them shift
+    as those near a wall do (the fill drops the lattice's points nearer a mesh than r, which
+    leaves a gap of up to a pitch that the mesh terms would otherwise hold)."""
     p, sph = world.params, world.constants
     n = st.n
     conc = np.zeros(n)
@@ -172,6 +184,7 @@ def relax(
     slots = empty_slots(n)
     zeros = np.zeros(n)
     periodic = world.grid.periodic
+    near = empty_near(0)
     # "wendland": the lattice's own rows kept apart (RELAX_CONTACT_FRACTION), whatever the run's
     # safety net; the paper's: its constraint, as its spheres will have it
     relax_d = (
@@ -189,9 +202,17 @@ def relax(
             concentration(st.x, st.m, st.rho, lp.nbr, lp.count, lp.images, sph, conc, grad_conc)
             if wall_terms:
                 wall_concentration(st.x, world.walls, p.h, conc, grad_conc)
-            # only the particles within h of a closed wall (the dent is there): the free
+            near_wall = world.near_closed_wall(st.x, p.h)
+            if mesh_active is not None:
+                if near.count.shape[0] != st.n:
+                    near = empty_near(st.n)
+                g = world.scene.gravity
+                near_solids(st.x, world.walls, world.solids, poses, mesh_active, p.h, g, zeros[:0], near)
+                mesh_concentration(near, world.walls.table, p.h, conc, grad_conc)
+                near_wall |= near.count > 0
+            # only the particles within h of a closed wall or a mesh (the dent is there): the free
             # surfaces stay where the volume put them
-            grad_conc[~world.near_closed_wall(st.x, p.h)] = 0.0
+            grad_conc[~near_wall] = 0.0
             shift_particles(st.x, conc, grad_conc, INITIAL_SHIFTING * p.h * p.h, SHIFT_LIMIT * 2.0 * p.r)
         moved = project_pairs(st.x, lp.nbr, lp.count, lp.images, relax_d, PAIR_RELAXATION, corr, st.x[:0])
         add_rows(st.x, corr)

@@ -134,6 +134,12 @@ class FluidConfig:
     # measured against the default and not adopted (README, "Waves that travel")
     shifting: Literal["none", "sun2017"] = "none"
     shifting_coefficient: float = 2.0  # A, dimensionless (> 0): Sun et al.'s CFL Ma (2 h_s)^2
+    # the terrain's and the structures' kernel terms ("wendland" only; sim.sph.mesh_terms): their
+    # share of the kernel sums, a mirrored pressure, their share of the gradient correction, as
+    # the walls have. Measured (README, "Loads on structures"): a column's faces within 1% of
+    # hydrostatic at spacing 0.02 (4% under without), a submerged block's top 4.6% under (11%);
+    # not yet the default: the coast figures are not re-measured with it
+    mesh_terms: bool = False
 
 
 @dataclass(frozen=True)
@@ -497,6 +503,7 @@ def _parse_fluid(p: _Parser, value: Any) -> FluidConfig:
         "contact_fraction": lambda v, k: p.number(v, k, ge=0.3, le=1.0),
         "shifting": p.choice("none", "sun2017"),
         "shifting_coefficient": lambda v, k: p.number(v, k, gt=0.0, le=20.0),
+        "mesh_terms": p.boolean,
     }
     return FluidConfig(**p.section(value, "fluid", spec, required=("spacing",)))
 

@@ -49,6 +49,14 @@ from tsim.sim.sph.forces import (
     wendland_accelerations,
 )
 from tsim.sim.sph.grid import LPGrid, grown_rows, wrapped
+from tsim.sim.sph.mesh_terms import (
+    empty_near,
+    mesh_concentration,
+    mesh_density_rate,
+    mesh_normalisation,
+    mesh_pressure_force,
+    near_solids,
+)
 from tsim.sim.state import (
     BodyStates,
     Checkpoint,
@@ -136,7 +144,7 @@ class _SPHBuffers:
         self.drho = np.zeros(n)  # continuity density rate
         self.drho_wall = np.zeros(n)  # the walls' share of it
         self.conc = np.zeros(n)  # concentration (the wall terms read the last step's)
-        self.wall_norm = np.zeros((n, 3))  # the walls' share of the correction matrix
+        self.wall_norm = np.zeros((n, 6))  # the walls' and meshes' share of the correction matrix
         self.corr = np.zeros((n, 6))  # the kernel gradient correction matrix L
         self.grad_conc = np.zeros((n, 3))  # the shifting's concentration gradient
         self.lam = np.zeros(n)  # the smallest eigenvalue of the correction's matrix M
@@ -147,6 +155,8 @@ class _SPHBuffers:
         self.p_old = np.zeros(n)
         self.flag = np.zeros(n, dtype=np.int8)  # ParticleFlag
         self.slots = empty_slots(n)  # the step's contact records, per particle
+        self.near = empty_near(n)  # the mesh solids near each particle this step (mesh terms)
+        self.gate_conc = self.conc  # the concentration the solid terms' gate reads (+ meshes')
 
     def grow(self, count: int) -> None:
         """`count` rows more: zeros (the next passes write them; the slots empty), with room to
@@ -157,6 +167,7 @@ class _SPHBuffers:
             setattr(self, name, grown_rows(getattr(self, name), n))
         self.conc = np.concatenate([self.conc, np.ones(count)])
         self.slots = type(self.slots)(*(grown_rows(s, n) for s in self.slots))
+        self.near = type(self.near)(*(grown_rows(s, n) for s in self.near))
 
     def keep(self, keep: np.ndarray) -> None:
         """Only the rows of `keep`: the concentration carried over, the rest resized."""
@@ -166,6 +177,7 @@ class _SPHBuffers:
             setattr(self, name, getattr(self, name)[:n])
         self.conc[:] = conc
         self.slots = type(self.slots)(*(s[:n] for s in self.slots))
+        self.near = type(self.near)(*(s[:n] for s in self.near))
 
 
 class _PhaseClock:
@@ -218,8 +230,27 @@ class Simulation:
         self._wall_terms = w.kernel == Kernel.WENDLAND and self.coupling.wall_terms
         self._wall_friction = 0.0  # free-slip walls (no viscosity against the mirror)
         shifting = w.kernel == Kernel.WENDLAND and self.coupling.initial_shifting
+        # the mesh solids' kernel terms (sim.sph.mesh_terms): the terrain and the structures; the
+        # wavemakers' paddles and the bodies are held by their constraints alone (measured with
+        # the terms on a body: a half-density box sank from 0.15 m to 0.06 m, its fluid impulse
+        # 0.957 of its weight; not understood yet)
+        self._mesh_active = np.zeros(len(w.solid_bounds), dtype=np.bool_)
+        self._mesh_active[: w.first_wavemaker] = True
+        self._mesh_terms = (
+            self.scene.fluid.mesh_terms
+            and w.kernel == Kernel.WENDLAND
+            and self.coupling.mesh_terms
+            and bool(self._mesh_active.any())
+        )
+        self._solid_motion = tuple(np.zeros((len(w.solid_bounds), 3)) for _ in range(3))  # v, omega, centre
         self._buf.conc = fill.relax(
-            w, self._solid_poses.poses, self.state, self.lp, shifting=shifting, wall_terms=self._wall_terms
+            w,
+            self._solid_poses.poses,
+            self.state,
+            self.lp,
+            shifting=shifting,
+            wall_terms=self._wall_terms,
+            mesh_active=self._mesh_active if self._mesh_terms else None,
         )
         fill.initial_density(w, self.state, tops)
         self.coupling.start(self.state)
@@ -341,8 +372,27 @@ class Simulation:
         # correction and the concentration in the same pass
         h = w.params.h
         wall_normalisation(st.x, w.walls if wall_terms else w.no_walls, h, b.wall_norm)
-        if wall_terms:  # reads the last step's concentration, before the pass overwrites it
-            wall_density_rate(st.x, st.v, st.rho, w.walls, h, b.conc, b.drho_wall, b.slots)
+        b.gate_conc = b.conc  # the last step's concentration, before the pass overwrites it
+        if self._mesh_terms:
+            near_solids(
+                st.x,
+                w.walls,
+                w.solids,
+                self._solid_poses.poses,
+                self._mesh_active,
+                h,
+                self.scene.gravity,
+                b.conc,
+                b.near,
+            )
+            mesh_normalisation(b.near, b.wall_norm)
+            b.gate_conc = b.conc + b.near.share
+        if wall_terms:
+            wall_density_rate(st.x, st.v, st.rho, w.walls, h, b.gate_conc, b.drho_wall, b.slots)
+        elif self._mesh_terms:
+            b.drho_wall[:] = 0.0
+        if self._mesh_terms:
+            mesh_density_rate(st.v, st.rho, b.near, *self._motion(), b.drho_wall)
         lp = self.lp
         # fmt: off
         density_rate(
@@ -350,7 +400,7 @@ class Simulation:
             b.grad_conc, b.lam, b.drho_diffusion,
         )
         # fmt: on
-        if wall_terms:
+        if wall_terms or self._mesh_terms:
             b.drho += b.drho_wall
         b.rho_old[:] = st.rho
         b.p_old[:] = st.p
@@ -368,6 +418,8 @@ class Simulation:
         h, spacing = w.params.h, self.scene.fluid.spacing
         if self._wall_terms:
             wall_concentration(st.x, w.walls, h, self._shift_scratch(st.n), b.grad_conc)
+        if self._mesh_terms:
+            mesh_concentration(b.near, w.walls.table, h, self._shift_scratch(st.n), b.grad_conc)
         coefficient = self.scene.fluid.shifting_coefficient * h * w.params.v_max * dt
         # fmt: off
         shift_displacement(
@@ -377,6 +429,17 @@ class Simulation:
         for ax, lower, plane in w.closed_faces():
             near = (st.x[:, ax] - plane if lower else plane - st.x[:, ax]) < SHIFT_WALL_BAND * spacing
             b.shift[near, ax] = 0.0
+
+    def _motion(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Every mesh solid's linear velocity, angular velocity and the point the first is of
+        (S,3) each, world: the bodies' from Bullet (at their centres of mass), zero for the
+        static solids (the wavemakers take no mesh terms)."""
+        v, omega, centre = self._solid_motion
+        k = self.world.n_static
+        if self.scene.bodies and self._mesh_active[k:].any():
+            v[k:], omega[k:] = self.rigid.velocities()
+            centre[k:] = self._solid_poses.poses.pos[k:]
+        return v, omega, centre
 
     def _shift_scratch(self, n: int) -> np.ndarray:
         """A scratch (n,) array for the walls' concentration, which the shifting does not read."""
@@ -413,10 +476,14 @@ class Simulation:
                 self.scene.gravity,
                 sph.nu * self._wall_friction,
                 dt,
-                b.conc,
+                b.gate_conc,
                 b.a,
                 b.slots,
             )
+        if self._mesh_terms:
+            # fmt: off
+            mesh_pressure_force(st.m, st.rho, st.p, b.near, w.solids.surface, dt, b.a, b.slots)
+            # fmt: on
         self._energy.viscosity += dt * power(st.m, st.v, b.a, b.a_visc, dt)
 
     def _buffer_zones(self, t: float) -> tuple[np.ndarray, np.ndarray] | None:

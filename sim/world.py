@@ -127,6 +127,12 @@ class World:
         return near
 
 
+def mesh_reach(p, spacing: float, mesh_terms: bool) -> float:
+    """How far from a mesh solid the fluid's queries look, m: the contact distance r, and with
+    the mesh kernel terms ([fluid] mesh_terms) their h in front of the walls' gap."""
+    return max(p.wall_distance, p.h + WALL_GAP_FRACTION * spacing) if mesh_terms else p.wall_distance
+
+
 class SolidPoses:
     """The poses of the mesh solids as the fluid's queries read them: static ones fixed, bodies
     from Bullet after every step, with each solid's world AABB for the broad phase."""
@@ -158,7 +164,8 @@ class SolidPoses:
 
     def _bound(self, s: int) -> None:
         b = self._world.solid_bounds[s]
-        m = self._world.params.wall_distance * 1.01
+        sc = self._world.scene.fluid
+        m = mesh_reach(self._world.params, sc.spacing, sc.mesh_terms) * 1.01
         corners = np.array([[b[i][0], b[j][1], b[k][2]] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
         c = corners @ self.poses.rot[s].T + self.poses.pos[s]
         self.poses.aabb[s, 0] = c.min(axis=0) - m
@@ -201,12 +208,12 @@ def build_world(scene: Scene) -> tuple[World, RigidWorld]:
             mass = b.mass if b.mass is not None else b.density * float(mesh.volume)
             rigid.add_body(b.name, mesh, mass=mass, friction=b.friction, is_box=b.is_box)
         # the fluid's solids: static meshes as placed, bodies in their body frame (Bullet's COM)
-        prepared = [prepare_surface(name, mesh, margin=p.wall_distance) for name, mesh, _ in static_meshes]
-        prepared += [
-            prepare_surface(wm.name, box_mesh(wm.lo, wm.hi), margin=p.wall_distance) for wm in wavemakers
-        ]
+        # the bucket grids answer within the mesh kernel terms' reach (h beyond the walls' gap)
+        reach = mesh_reach(p, scene.fluid.spacing, scene.fluid.mesh_terms)
+        prepared = [prepare_surface(name, mesh, margin=reach) for name, mesh, _ in static_meshes]
+        prepared += [prepare_surface(wm.name, box_mesh(wm.lo, wm.hi), margin=reach) for wm in wavemakers]
         for i, b in enumerate(scene.bodies):
-            prepared.append(prepare_surface(b.name, rigid.body_surface_mesh(i), margin=p.wall_distance))
+            prepared.append(prepare_surface(b.name, rigid.body_surface_mesh(i), margin=reach))
     except BaseException:
         rigid.close()
         raise

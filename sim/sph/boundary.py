@@ -683,9 +683,8 @@ def wall_density_rate(
 @njit(cache=True, parallel=True, fastmath=True)
 def _wall_normalisation(x, wlo, whi, wclosed, table, h, gap, out):
     for i in prange(x.shape[0]):
-        out[i, 0] = 0.0
-        out[i, 1] = 0.0
-        out[i, 2] = 0.0
+        for k in range(out.shape[1]):
+            out[i, k] = 0.0
         for face in range(N_WALL_FACES):
             if not wclosed[face]:
                 continue
@@ -698,8 +697,9 @@ def _wall_normalisation(x, wlo, whi, wclosed, table, h, gap, out):
 
 
 def wall_normalisation(x: np.ndarray, walls: Walls, h: float, out: np.ndarray) -> None:
-    """out (N,3): the closed walls' share of the kernel normalisation matrix along their normals
-    (T_n; diagonal, the walls are the domain's axis-aligned faces); zero without walls. Along a
+    """out (N,6), xx yy zz xy xz yz: the closed walls' share of the kernel normalisation matrix
+    along their normals (T_n; diagonal, the walls are the domain's axis-aligned faces); zero
+    without walls (the mesh solids' share, sim.sph.mesh_terms, is added after). Along a
     wall the share is left out: the gradient correction then makes up the cut kernel from the
     particles' own neighbours, so that the water along a side wall is carried by the water below
     it (pair forces, momentum exchanged within the fluid, down to the floor), not by the wall."""

@@ -227,13 +227,14 @@ def density_rate(
     with the velocities of the start of the previous step it would be explicit Euler, unstable).
 
     Kernel gradient correction (Bonet & Lok 1999): corr[i] (the 6 components xx yy zz xy xz yz)
-    = L_i = M_i^-1, M_i = sum_j (m_j/rho_j) (x_j - x_i) (x) grad_i W_ij plus the walls' share
-    wall_part[i] (the same integral over the half-space behind each wall within h, along its
-    normal), so that sum_j V_j (f_j - f_i) L_i grad W_ij is exact for a linear f. With ~50
-    neighbours the uncorrected Wendland gradient of a particle glass is a few percent off (a
-    settled tank's pressure slope 0.96 rho g). Where M_i is far from the identity (the free
-    surface: det < 0.5, or a diagonal term below 0.4) L_i = I: no correction where the estimate
-    is not to be trusted. The concentration C_i = sum_j (m_j/rho_j) W_ij, self included.
+    = L_i = M_i^-1, M_i = sum_j (m_j/rho_j) (x_j - x_i) (x) grad_i W_ij plus the solids' share
+    wall_part[i] (6 components as corr's: the same integral over the half-space behind each wall
+    and each mesh within h, along its normal), so that sum_j V_j (f_j - f_i) L_i grad W_ij is
+    exact for a linear f. With ~50 neighbours the uncorrected Wendland gradient of a particle
+    glass is a few percent off (a settled tank's pressure slope 0.96 rho g). Where M_i is far
+    from the identity (the free surface: det < 0.5, or a diagonal term below 0.4) L_i = I: no
+    correction where the estimate is not to be trusted. The concentration C_i = sum_j
+    (m_j/rho_j) W_ij, self included.
     """
     h = sph.h
     cw = sph.c_wendland_grad
@@ -254,9 +255,9 @@ def density_rate(
         mxx = wall_part[i, 0]
         myy = wall_part[i, 1]
         mzz = wall_part[i, 2]
-        mxy = 0.0
-        mxz = 0.0
-        myz = 0.0
+        mxy = wall_part[i, 3]
+        mxz = wall_part[i, 4]
+        myz = wall_part[i, 5]
         for kk in range(min(nbr_count[i], nbr.shape[1])):
             j, ox, oy = image_of(nbr[i, kk], images)
             dx = xi - x[j, 0] - ox

@@ -1,0 +1,39 @@
+"""Still water around two structures on the floor (tests/structures_case.py): the force on each
+of a column's vertical faces against (1/2) rho g H^2 B, on a submerged block's top against
+rho g (H - h) A, the mass against rho V and the level, with the mesh kernel terms ([fluid]
+mesh_terms) and without, side by side. Prints `on.name=value` / `off.name=value` lines:
+
+    python benchmarks/structures.py --spacing 0.02 --threads 2
+"""
+
+import argparse
+import dataclasses
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests"))  # the shared case set-ups (tests/*_case.py)
+
+from structures_case import measure, scene  # noqa: E402
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--spacing", type=float, default=0.02)
+    ap.add_argument("--threads", type=int, default=None)
+    ap.add_argument("--fluid", action="append", default=[], metavar="KEY=VALUE", help="a [fluid] key")
+    a = ap.parse_args()
+    fluid = {}
+    for kv in a.fluid:
+        k, v = kv.split("=", 1)
+        fluid[k] = float(v) if v.replace(".", "", 1).replace("-", "", 1).isdigit() else v
+    for name, on in (("on", True), ("off", False)):
+        fig = measure(scene(spacing=a.spacing, fluid={**fluid, "mesh_terms": on}), threads=a.threads)
+        for k, v in dataclasses.asdict(fig).items():
+            if isinstance(v, tuple):
+                v = ",".join(f"{x:.4f}" for x in v)
+            print(f"{name}.{k}={v:.4g}" if isinstance(v, float) else f"{name}.{k}={v}", flush=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,100 @@
+"""The mesh solids' kernel terms (sim/sph/mesh_terms.py): the face integrals against quadrature and
+the wall table, and still water around two structures against hydrostatics."""
+
+import numpy as np
+import pytest
+import trimesh
+from structures_case import measure, scene
+
+from tsim.sim.sph.boundary import wall_table
+from tsim.sim.sph.kernels import wendland_constants
+from tsim.sim.sph.mesh_terms import face_integral
+
+H = 0.06  # a support radius, m
+C_W, _ = wendland_constants(H)
+
+
+def _w(r: np.ndarray) -> np.ndarray:
+    q = np.minimum(r / H, 1.0)
+    return C_W * (1 - q) ** 4 * (1 + 4 * q)
+
+
+def _brute_triangle(p: np.ndarray, t: np.ndarray, n: int = 3000) -> float:
+    """integral of W(|y - p|) over the triangle t by the midpoint rule on n^2 / 2 sub-cells."""
+    u = (np.arange(n) + 0.5) / n
+    a, b = np.meshgrid(u, u)
+    keep = a + b < 1.0
+    pts = t[0] + np.outer(a[keep], t[1] - t[0]) + np.outer(b[keep], t[2] - t[0])
+    area = 0.5 * np.linalg.norm(np.cross(t[1] - t[0], t[2] - t[0]))
+    return float(_w(np.linalg.norm(pts - p, axis=1)).mean() * area)
+
+
+def test_a_triangles_integral_is_the_quadratures() -> None:
+    rng = np.random.default_rng(7)
+    for _ in range(8):
+        t = rng.uniform(-0.05, 0.05, (3, 3))
+        n = np.cross(t[1] - t[0], t[2] - t[0])
+        n /= np.linalg.norm(n)
+        p = t.mean(axis=0) + rng.uniform(-0.06, 0.06, 3)
+        d = float((p - t[0]) @ n)
+        if abs(d) >= H:
+            continue
+        got = face_integral(*p, t, *n, d, H, C_W)
+        # the midpoint rule's own error at 3000^2 cells is ~1e-4 of the value (measured)
+        assert got == pytest.approx(_brute_triangle(p, t), rel=1e-3, abs=1e-6)
+
+
+def test_a_tiled_plane_sums_to_the_wall_tables_integral() -> None:
+    # a plane cut into triangles is the walls' plane: the faces' integrals sum to A(d)
+    table = wall_table(H)
+    edges = np.arange(-0.2, 0.2001, 0.05)
+    tris = []
+    for x0 in edges[:-1]:
+        for y0 in edges[:-1]:
+            a, b, c, d = (x0, y0, 0), (x0 + 0.05, y0, 0), (x0 + 0.05, y0 + 0.05, 0), (x0, y0 + 0.05, 0)
+            tris += [(a, b, c), (a, c, d)]
+    tris = np.array(tris, dtype=float)
+    for dist in (0.0, 0.005, 0.02, 0.04):
+        total = sum(face_integral(0.013, 0.021, dist, t, 0.0, 0.0, 1.0, dist, H, C_W) for t in tris)
+        a = np.interp(dist / H * (table.shape[0] - 1), np.arange(table.shape[0]), table[:, 0])
+        assert total == pytest.approx(a, rel=1e-4)  # the table's own trapezoid error is ~1e-5
+
+
+def test_a_boxs_faces_give_the_gradient_integrated_over_its_volume() -> None:
+    # the divergence theorem at a building's corner: the faces' sum n_f I_f is the kernel's
+    # gradient integrated over the box, edges and corners included
+    box = trimesh.creation.box(extents=[0.1, 0.1, 0.1])
+    p = np.array([0.06, 0.055, 0.02])  # 1 cm off one face, 5 mm off the next: at their edge
+    surface = np.zeros(3)
+    for t, n in zip(box.triangles, box.face_normals, strict=True):
+        d = float((p - t[0]) @ n)
+        if abs(d) < H:
+            surface += face_integral(*p, t, *n, d, H, C_W) * n
+    g = (np.arange(400) + 0.5) / 400 * 0.1 - 0.05  # midpoint cells of 0.25 mm
+    x, y, z = np.meshgrid(g, g, g, indexing="ij")
+    s = np.stack([x - p[0], y - p[1], z - p[2]], axis=-1)
+    r = np.linalg.norm(s, axis=-1)
+    q = np.minimum(r / H, 1.0)
+    dw = -20.0 * C_W * q * (1 - q) ** 3 / H
+    volume = (dw / np.maximum(r, 1e-12))[..., None] * s
+    volume = volume.sum(axis=(0, 1, 2)) * (0.1 / 400) ** 3
+    assert surface == pytest.approx(volume, rel=1e-3)  # the grid's error, measured ~1e-5
+
+
+@pytest.mark.validation
+def test_still_water_loads_the_structures_faces_hydrostatically() -> None:
+    # 0.8 x 0.6 m tank, H = 0.3 m, spacing 0.03 (6,645 particles): a 0.12 m column through the
+    # surface and a 0.15 m block under it. Opposite faces are averaged: the settled window
+    # (0.6-1.2 s) is about half the tank's first seiche (1.1 s), which loads one face of a pair
+    # as it unloads the other. Measured: the column's pairs 1.019 and 1.033, the block's top
+    # 0.986 (at spacing 0.02: 0.990, 0.995, 0.954); without the mesh terms 0.98, 0.995 and
+    # 0.876 (0.956, 0.959, 0.888). The column's faces are 4 spacings wide, a third of each
+    # within h of an edge: 4%; the top: 6%, the bound the terms' absence fails by half again.
+    fig = measure(scene(spacing=0.03), threads=None)
+    assert abs(fig.mass_error) < 0.005
+    assert fig.level == pytest.approx(0.3, rel=0.01)
+    x_pair = 0.5 * (fig.column_faces[0] + fig.column_faces[1])
+    y_pair = 0.5 * (fig.column_faces[2] + fig.column_faces[3])
+    assert x_pair == pytest.approx(1.0, abs=0.04), fig
+    assert y_pair == pytest.approx(1.0, abs=0.04), fig
+    assert fig.block_top == pytest.approx(1.0, abs=0.06), fig
