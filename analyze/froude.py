@@ -87,6 +87,12 @@ _HISTORY = {
     "peak_horizontal_fluid_force": "force",
     "peak_moment": "moment",
 }
+_FILTERED = {  # force_history.filtered (analyze/load_filter.py); its cut-off scales as 1 / time
+    "peak_force": "force",
+    "peak_force_time": "time",
+    "peak_horizontal_fluid_force": "force",
+    "peak_horizontal_fluid_force_time": "time",
+}
 _STRUCTURE = {
     "max_depth": "length",
     "max_momentum_flux": "momentum_flux",
@@ -109,6 +115,12 @@ def prototype_summary(summary: Mapping, scale: float) -> dict:
         history = s.get("force_history") or {}
         if history.get("peak_force") is not None:
             entry["force_history"] = _scaled(history, _HISTORY, scale)
+            filtered = history.get("filtered")
+            if isinstance(filtered, Mapping) and isinstance(filtered.get("cutoff_hz"), (int, float)):
+                entry["force_history"]["filtered"] = {
+                    **_scaled(filtered, _FILTERED, scale),
+                    "cutoff_hz": filtered["cutoff_hz"] / factor("time", scale),
+                }
         surfaces[name] = entry
     out: dict = {
         "scale": float(scale),

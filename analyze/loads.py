@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from tsim.analyze import load_filter
 from tsim.record import topics as T
 from tsim.record.packing import RIGID_CONTACT_FIELDS, to_seconds
 from tsim.record.reader import RecordingError, RunReader, Surface, packed_points, printable
@@ -341,16 +342,23 @@ def force_metadata(reader: RunReader) -> tuple[bool, float | None]:
 
 
 class ForcePeaks:
-    """Streams frames' force histories into per-surface peaks (O(surfaces) memory), and checks
-    on every frame that the history integrates to the frame's impulse log (the fluid force to
-    /contacts, the contact force to /rigid_contacts: +J on body a, -J on b).
+    """Streams frames' force histories into per-surface peaks, and checks on every frame that
+    the history integrates to the frame's impulse log (the fluid force to /contacts, the contact
+    force to /rigid_contacts: +J on body a, -J on b). The structures and bodies of `cutoffs`
+    (surface id -> Hz, analyze/load_filter.py) also get the peaks of their filtered history
+    (their series are kept: 5 numbers a sample each; the rest is O(surfaces) memory).
 
     `rate`: metadata forces.rate (samples per second, None: every step); `recorded`: whether
     the recording has a force history at all (a recording from before it has no /forces: its
     peaks are None, nothing is checked); `path`: the recording, for errors."""
 
     def __init__(
-        self, surfaces: Sequence[Surface], rate: float | None, recorded: bool, path: str | Path = "<run>"
+        self,
+        surfaces: Sequence[Surface],
+        rate: float | None,
+        recorded: bool,
+        path: str | Path = "<run>",
+        cutoffs: Mapping[int, float] | None = None,
     ) -> None:
         self.surfaces = tuple(surfaces)
         n = max((s.id for s in surfaces), default=-1) + 1
@@ -368,11 +376,16 @@ class ForcePeaks:
         self.scale = np.zeros((2, n))  # sum |F| dt, sum |C| dt: the check's scale
         self.logged = np.zeros((2, n, 3))  # the impulse logs: /contacts, /rigid_contacts
         self.logged_abs = np.zeros((2, n))
+        self.cutoffs = dict(cutoffs or {})
+        self._filter_ids = np.array(sorted(self.cutoffs), dtype=np.int64)
+        # per sample: t, then (fluid + contact) x y z and the fluid's x y, for each filtered surface
+        self._series: list[tuple[np.ndarray, np.ndarray]] = []
+        self._filtered: dict[int, tuple[float, float, float, float]] | None = None
 
     @classmethod
-    def for_reader(cls, reader: RunReader) -> "ForcePeaks":
+    def for_reader(cls, reader: RunReader, meshes: Mapping | None = None) -> "ForcePeaks":
         recorded, rate = force_metadata(reader)
-        return cls(reader.surfaces, rate, recorded, reader.path)
+        return cls(reader.surfaces, rate, recorded, reader.path, cutoffs=load_cutoffs(reader, meshes))
 
     def add(self, frame: Frame) -> None:
         """One frame's force history and its impulse logs."""
@@ -413,10 +426,31 @@ class ForcePeaks:
             up = best > self.peak[q]
             self.peak[q, up] = best[up]
             self.peak_time[q, up] = forces.t[k[up]]
+        if self._filter_ids.size:
+            cols = self._filter_ids
+            self._series.append(
+                (forces.t.copy(), np.concatenate([total[:, cols], forces.force[:, cols, :2]], axis=2))
+            )
+            self._filtered = None
         self.history[0] += (forces.force * d[:, :, None]).sum(axis=0)
         self.history[1] += (forces.contact * d[:, :, None]).sum(axis=0)
         self.scale[0] += (values[1] * d).sum(axis=0)
         self.scale[1] += (values[2] * d).sum(axis=0)
+
+    def filtered_peaks(self) -> dict[int, tuple[float, float, float, float]]:
+        """Surface id -> (peak |fluid + contact|, its time, peak horizontal |fluid|, its time) of
+        the filtered history (analyze/load_filter.py), for the surfaces of `cutoffs`."""
+        if self._filtered is None:
+            self._filtered = {}
+            if self._series:
+                t = np.concatenate([s[0] for s in self._series])
+                y = np.concatenate([s[1] for s in self._series])
+                for p, sid in enumerate(self._filter_ids.tolist()):
+                    tu, yf = load_filter.lowpass(t, y[:, p], self.cutoffs[sid])
+                    total = load_filter.peak(tu, np.linalg.norm(yf[:, :3], axis=1))
+                    fluid = load_filter.peak(tu, np.linalg.norm(yf[:, 3:], axis=1))
+                    self._filtered[sid] = (*total, *fluid)
+        return self._filtered
 
     def errors(self) -> np.ndarray:
         """(2,S) |history - log| over the tolerance scale (> 1: the check fails), fluid, contact."""
@@ -459,6 +493,15 @@ class ForcePeaks:
         ):
             out[key] = float(self.peak[q, i]) if self.samples else None
             out[f"{key}_time"] = _num(self.peak_time[q, i])
+        if i in self.cutoffs and self.samples:
+            pf, tf, ph, th = self.filtered_peaks()[i]
+            out["filtered"] = {
+                "cutoff_hz": self.cutoffs[i],
+                "peak_force": pf,
+                "peak_force_time": _num(tf),
+                "peak_horizontal_fluid_force": ph,
+                "peak_horizontal_fluid_force_time": _num(th),
+            }
         out["impulse"] = [float(x) for x in self.history[0, i]]  # N s, sum F dt
         out["contact_impulse"] = [float(x) for x in self.history[1, i]]  # N s, sum C dt
         return out
@@ -490,7 +533,12 @@ class ForcePeaks:
                 "alone, peak_horizontal_force the horizontal part of |fluid + contact|, peak_moment the "
                 "fluid's moment about the surface's reference point; times are the samples' ends. "
                 "surfaces.<name>.peak_force is the frame-mean peak of the impulse log (|frame J| / frame "
-                "interval), at most the history's peak_fluid_force"
+                "interval), at most the history's peak_fluid_force. force_history.filtered: the peaks of "
+                "the history low-passed as a load cell's signal is (the filter below), the structures' "
+                "and bodies'"
+            ),
+            "filter": load_filter.describe(
+                {s.name: self.cutoffs[s.id] for s in self.surfaces if s.id in self.cutoffs}
             ),
             "impulse_check": {
                 "rtol": INTEGRAL_RTOL,
@@ -501,6 +549,23 @@ class ForcePeaks:
                 "/rigid_contacts impulse| over max(sum |F| dt, sum |J|), over the analysed frames",
             },
         }
+
+
+def load_cutoffs(reader: RunReader, meshes: Mapping | None = None) -> dict[int, float]:
+    """Surface id -> the load filter's cut-off (Hz) for every structure and body of the
+    recording with a mesh: sqrt(g / B), B its mesh's smallest horizontal extent."""
+    meshes = reader.meshes() if meshes is None else meshes
+    out = {}
+    for s in reader.surfaces:
+        mesh = meshes.get(s.name)
+        bounds = getattr(mesh, "bounds", None)
+        if s.kind not in (SurfaceKind.STRUCTURE, SurfaceKind.BODY) or bounds is None:
+            continue
+        ext = np.ptp(np.asarray(bounds, dtype=np.float64), axis=0)[:2]
+        size = float(ext.min())
+        if math.isfinite(size) and size > 0.0:
+            out[s.id] = load_filter.cutoff_hz(size)
+    return out
 
 
 def _num(x: float) -> float | None:
@@ -527,9 +592,15 @@ class LoadTables:
     the plotted series (a few numbers per sample and plotted surface or gauge) are kept."""
 
     def __init__(
-        self, out: str | Path, surfaces: Sequence[Surface], gauges: Sequence[Mapping], rate: float | None
+        self,
+        out: str | Path,
+        surfaces: Sequence[Surface],
+        gauges: Sequence[Mapping],
+        rate: float | None,
+        cutoffs: Mapping[int, float] | None = None,
     ) -> None:
         self.out = Path(out)
+        self.cutoffs = dict(cutoffs or {})  # surface id -> the load filter's cut-off, Hz
         self.surfaces = tuple(surfaces)
         self.gauge_names = [str(g["name"]) for g in gauges]
         self.gauge_kinds = [str(g["kind"]) for g in gauges]
@@ -609,6 +680,21 @@ class LoadTables:
                     fontsize="small",
                     color="C3",
                 )
+                fc = self.cutoffs.get(s.id)
+                if fc is not None:
+                    tu, yf = load_filter.lowpass(t, f[:, p, part] + c[:, p, part], fc)
+                    smooth = np.linalg.norm(yf, axis=1)
+                    ax.plot(tu, smooth, lw=1.4, color="C2", label=f"filtered ({fc:.3g} Hz low-pass)")
+                    pk, tk = load_filter.peak(tu, smooth)
+                    ax.plot(tk, pk, "^", color="C2", ms=8)
+                    ax.annotate(
+                        f"filtered peak {pk:.4g} N at t = {tk:.4g} s",
+                        (tk, pk),
+                        textcoords="offset points",
+                        xytext=(8, 6),
+                        fontsize="small",
+                        color="C2",
+                    )
                 ax.set_ylabel(f"{what} (N)")
                 ax.grid(True, alpha=0.3)
                 ax.legend(fontsize="small", loc="upper left")

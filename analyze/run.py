@@ -204,7 +204,7 @@ def analyze(
         meshes = reader.meshes()
         t0 = time.perf_counter()
         hazard = HazardAccumulator.for_reader(reader, meshes, cell=hazard_cell)  # HazardError: no file yet
-        peaks = ForcePeaks.for_reader(reader)  # RecordingError (bad metadata): no file yet
+        peaks = ForcePeaks.for_reader(reader, meshes)  # RecordingError (bad metadata): no file yet
         gauges = list(reader.metadata.get("gauges") or []) if reader.gauge_names else []  # checked
         seconds["hazard_bed"] = time.perf_counter() - t0
         frame_iter = iter_frames(reader, frames)
@@ -219,7 +219,7 @@ def analyze(
         heat = HeatmapAccumulator.for_reader(reader, meshes)
         hist = ImpulseHistogram([s.name for s in surfaces], [s.id for s in surfaces])
         summ = SummaryAccumulator(surfaces, frame_interval(reader), peaks)
-        loads = LoadTables(out, surfaces, gauges, peaks.rate)
+        loads = LoadTables(out, surfaces, gauges, peaks.rate, peaks.cutoffs)
         table = ContactTable(out / "contacts.parquet", names)
         picker = FramePicker(surfaces, figure_frame)
         pvd: dict[str, list[tuple[float, str]]] = {s: [] for s in SERIES}

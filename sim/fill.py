@@ -94,7 +94,14 @@ def _fill_volume(world: World, poses: Poses, i: int, w, *, touching: bool) -> tu
             np.maximum(pts[:, ax], plane + p.r, out=pts[:, ax])
         else:
             np.minimum(pts[:, ax], plane - p.r, out=pts[:, ax])
-    keep, water = _clear_of_solids(world, poses, pts, pitch)
+    keep, water, moved = _clear_of_solids(world, poses, pts, pitch)
+    if world.scene.fluid.mesh_terms:
+        # with the mesh terms a mesh is met as a wall is: the points within r of it whose cell
+        # is mostly water are moved to r (as a wall's are), not dropped, so that the first
+        # layer is not left up to a pitch off the face (which the terms would hold)
+        beside = ~keep & (water >= 0.5)
+        pts[beside] = moved[beside]
+        keep |= beside
     volume = float(np.prod(hi - lo)) * float(water.sum()) / water.shape[0]
     if not keep.any():
         raise SceneError(f"{where} lies entirely inside a solid: expected a volume with free space for water")
@@ -104,15 +111,16 @@ def _fill_volume(world: World, poses: Poses, i: int, w, *, touching: bool) -> tu
 
 def _clear_of_solids(
     world: World, poses: Poses, pts: np.ndarray, pitch: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """For lattice points centring cells of size `pitch`: the mask of those at least r from
-    every mesh solid and not inside one, and the fraction of each cell that is water (a cell
-    within r of a surface is sampled at 27 points; one farther is all water or all solid)."""
+    every mesh solid and not inside one, the fraction of each cell that is water (a cell within
+    r of a surface is sampled at 27 points; one farther is all water or all solid), and every
+    point pushed out of the solids to r (as the constraint would)."""
     n = pts.shape[0]
     inside = np.zeros(n, dtype=bool)
     water = np.ones(n)
     if n == 0 or world.solids.surface.shape[0] == 0:
-        return ~inside, water
+        return ~inside, water, pts.copy()
     probe = pts.copy()
     project_solids(
         probe, world.no_walls, world.solids, poses, world.params.wall_distance, np.zeros(n), empty_slots(n)
@@ -135,7 +143,7 @@ def _clear_of_solids(
             sub_solid[cand[_inside_mesh(mesh, sub[cand])]] = True
     water[inside] = 0.0
     water[near] = 1.0 - sub_solid.reshape(-1, off.shape[0]).mean(axis=1)
-    return ~(near | inside), water
+    return ~(near | inside), water, probe
 
 
 def _inside_mesh(mesh, pts: np.ndarray) -> np.ndarray:

@@ -136,9 +136,10 @@ class FluidConfig:
     shifting_coefficient: float = 2.0  # A, dimensionless (> 0): Sun et al.'s CFL Ma (2 h_s)^2
     # the terrain's and the structures' kernel terms ("wendland" only; sim.sph.mesh_terms): their
     # share of the kernel sums, a mirrored pressure, their share of the gradient correction, as
-    # the walls have. Measured (README, "Loads on structures"): a column's faces within 1% of
-    # hydrostatic at spacing 0.02 (4% under without), a submerged block's top 4.6% under (11%);
-    # not yet the default: the coast figures are not re-measured with it
+    # the walls have, and a fill that meets a mesh as a wall. Measured (README, "Loads on
+    # structures at rest"): a column's faces within 1% of hydrostatic at spacing 0.02 and a
+    # submerged block's top within 0.2% (4% and 11% under without); not yet the default (bodies
+    # and wavemakers keep their constraints alone, the coast figures are measured without it)
     mesh_terms: bool = False
 
 

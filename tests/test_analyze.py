@@ -647,3 +647,41 @@ def test_not_a_recording_exits_2_with_a_clear_message(tmp_path: Path, capsys) ->
     assert main(["analyze", str(other)]) == EXIT_BAD_INPUT
     assert "not a tsim recording" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+
+
+def test_the_filtered_peaks_are_the_low_passed_history_at_the_stated_cutoff(mcap, analysed) -> None:
+    from tsim.analyze import load_filter
+
+    rows = _csv_rows(analysed.files["forces_csv"])
+    summary = analysed.summary
+    assert summary["force_history"]["filter"]["order"] == load_filter.ORDER
+    with RunReader(mcap) as r:
+        meshes = r.meshes()
+        kinds = {s.name: s.kind for s in r.surfaces}
+    filtered = 0
+    for name, s in summary["surfaces"].items():
+        h = s["force_history"]
+        if kinds[name] not in (SurfaceKind.STRUCTURE, SurfaceKind.BODY):
+            assert "filtered" not in h, name  # the walls and the terrain: no structure's size
+            continue
+        b = np.ptp(meshes[name].bounds, axis=0)[:2].min()
+        f = h["filtered"]
+        assert f["cutoff_hz"] == pytest.approx(math.sqrt(9.81 / b), rel=1e-12)
+        assert summary["force_history"]["filter"]["cutoff_hz"][name] == pytest.approx(
+            f["cutoff_hz"], rel=1e-5
+        )
+        mine = [r for r in rows if r["surface"] == name]
+        t = _floats(mine, "t")[:, 0]
+        fc = _floats(mine, "fx", "fy", "fz") + _floats(mine, "contact_fx", "contact_fy", "contact_fz")
+        tu, y = load_filter.lowpass(t, fc, f["cutoff_hz"])
+        mag = np.linalg.norm(y, axis=1)
+        k = int(np.argmax(mag))
+        # the same filter on the same samples (the CSV's repr reads back to the bit)
+        assert f["peak_force"] == pytest.approx(mag[k], rel=1e-9), name
+        assert f["peak_force_time"] == pytest.approx(tu[k], abs=1e-12), name
+        # the filter takes the swings: its peak is not above the raw record's
+        assert f["peak_force"] <= h["peak_force"] * (1 + 1e-9), name
+        filtered += 1
+    assert filtered == 2  # the wall (a structure) and the crate (a body)
+    # and the plots draw it beside the raw history
+    assert analysed.files["forces_wall_png"].stat().st_size > 10_000

@@ -83,18 +83,19 @@ def test_a_boxs_faces_give_the_gradient_integrated_over_its_volume() -> None:
 
 @pytest.mark.validation
 def test_still_water_loads_the_structures_faces_hydrostatically() -> None:
-    # 0.8 x 0.6 m tank, H = 0.3 m, spacing 0.03 (6,645 particles): a 0.12 m column through the
+    # 0.8 x 0.6 m tank, H = 0.3 m, spacing 0.03 (6,888 particles): a 0.12 m column through the
     # surface and a 0.15 m block under it. Opposite faces are averaged: the settled window
     # (0.6-1.2 s) is about half the tank's first seiche (1.1 s), which loads one face of a pair
-    # as it unloads the other. Measured: the column's pairs 1.019 and 1.033, the block's top
-    # 0.986 (at spacing 0.02: 0.990, 0.995, 0.954); without the mesh terms 0.98, 0.995 and
-    # 0.876 (0.956, 0.959, 0.888). The column's faces are 4 spacings wide, a third of each
-    # within h of an edge: 4%; the top: 6%, the bound the terms' absence fails by half again.
+    # as it unloads the other. Measured: the column's pairs 1.001 and 1.012, the block's top
+    # 1.026 (at spacing 0.02: 0.989, 0.996, 0.998); without the mesh terms 0.98, 0.995 and
+    # 0.876 (0.956, 0.959, 0.888). The column is 4 spacings wide and the block's top 5 below
+    # the surface, whose settling ripples the window's means by 1-2%: 3% and 4%, which the
+    # top without the terms misses three times over.
     fig = measure(scene(spacing=0.03), threads=None)
     assert abs(fig.mass_error) < 0.005
     assert fig.level == pytest.approx(0.3, rel=0.01)
     x_pair = 0.5 * (fig.column_faces[0] + fig.column_faces[1])
     y_pair = 0.5 * (fig.column_faces[2] + fig.column_faces[3])
-    assert x_pair == pytest.approx(1.0, abs=0.04), fig
-    assert y_pair == pytest.approx(1.0, abs=0.04), fig
-    assert fig.block_top == pytest.approx(1.0, abs=0.06), fig
+    assert x_pair == pytest.approx(1.0, abs=0.03), fig
+    assert y_pair == pytest.approx(1.0, abs=0.03), fig
+    assert fig.block_top == pytest.approx(1.0, abs=0.04), fig

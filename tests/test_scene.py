@@ -257,6 +257,10 @@ BAD = {
         _sub("spacing = 0.02", "spacing = 0.02\ncourant = 1.5"),
         ["fluid.courant", "<= 1"],
     ),
+    "mesh_terms not bool": (
+        _sub("spacing = 0.02", 'spacing = 0.02\nmesh_terms = "yes"'),
+        ["fluid.mesh_terms", "boolean"],
+    ),
     "bad run name": (_sub('"dambreak"', '"dam break"'), ["run.name", "letters"]),
     "walls not bool": (
         MINIMAL + DOMAIN.replace("max = [1, 1, 1]", "max = [1, 1, 1]\nwalls = 1"),
