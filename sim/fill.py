@@ -215,7 +215,8 @@ def relax(
                 if near.count.shape[0] != st.n:
                     near = empty_near(st.n)
                 g = world.scene.gravity
-                near_solids(st.x, world.walls, world.solids, poses, mesh_active, p.h, g, zeros[:0], near)
+                ms = world.solids_in_reach
+                near_solids(st.x, world.walls, ms, poses, mesh_active, p.h, g, zeros[:0], near)
                 mesh_concentration(near, world.walls.table, p.h, conc, grad_conc)
                 near_wall |= near.count > 0
             # only the particles within h of a closed wall or a mesh (the dent is there): the free

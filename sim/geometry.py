@@ -199,6 +199,7 @@ class SolidSurface:
     faces: np.ndarray  # (F,3) int32, counter-clockwise seen from outside
     face_normals: np.ndarray  # (F,3) float64, unit, outward
     edge_normals: np.ndarray  # (F,3,3) float64, edge k of face f: v_k -> v_(k+1)%3
+    inner_edges: np.ndarray  # (F,3) bool: edge k of face f lies inside a plane of coplanar faces
     vertex_normals: np.ndarray  # (V,3) float64, angle-weighted pseudo-normals
     grid_origin: np.ndarray  # (3,) float64, lower corner of the bucket grid, local frame
     grid_cell: float  # bucket cell edge, m
@@ -258,6 +259,29 @@ def _fill_buckets(ilo, ihi, nx, ny, ncells):  # pragma: no cover - compiled
     return cell_start, cell_tris
 
 
+# two faces sharing an edge are coplanar when their normals' dot product is above this: an angle
+# of 1.4e-5 rad, below which the mesh terms' error of joining them (h * angle) is under 1e-6 h
+COPLANAR_DOT = 1.0 - 1e-10
+
+
+def _inner_edges(edges: np.ndarray, inverse: np.ndarray, face_normals: np.ndarray) -> np.ndarray:
+    """(F,3) bool: the edges that join two coplanar faces and no other, traversed in opposite
+    directions (a consistently oriented pair). Inside a plane of such faces the mesh kernel
+    terms need only the plane's outline (sim.sph.mesh_terms.face_piece)."""
+    nf = face_normals.shape[0]
+    count = np.bincount(inverse, minlength=int(inverse.max()) + 1)
+    inner = np.zeros(3 * nf, dtype=bool)
+    shared = np.flatnonzero(count[inverse] == 2)  # half-edges of edges with exactly two faces
+    order = shared[np.argsort(inverse[shared], kind="stable")]
+    a, b = order[0::2], order[1::2]  # the two half-edges of each such edge
+    opposite = (edges[a, 0] == edges[b, 1]) & (edges[a, 1] == edges[b, 0])
+    dot = np.einsum("ij,ij->i", face_normals[a // 3], face_normals[b // 3])
+    ok = opposite & (dot > COPLANAR_DOT)
+    inner[a[ok]] = True
+    inner[b[ok]] = True
+    return inner.reshape(nf, 3)
+
+
 def _grid_dims(lo: np.ndarray, hi: np.ndarray, margin: float, cell: float) -> np.ndarray:
     # floor + 1 guarantees origin + dims*cell > hi + margin (the inflated AABB is fully covered)
     return np.floor((hi - lo + 2.0 * margin) / cell).astype(np.int64) + 1
@@ -282,10 +306,11 @@ def prepare_surface(
     cell: float | None = None,
     max_cells: int = 4_000_000,
     max_entries: int = 64_000_000,
+    cell_margins: float = 2.0,
 ) -> SolidSurface:
     """Normals, pseudo-normals and the triangle bucket grid of ``mesh`` (taken as its local frame).
 
-    Default cell edge is ``2 * margin``, enlarged until the grid has at most ``max_cells`` cells
+    Default cell edge is ``cell_margins * margin``, enlarged until the grid has at most ``max_cells`` cells
     and the bucket lists hold at most ``max_entries`` triangle ids in total. A triangle is listed
     in every cell its inflated AABB overlaps, so a huge triangle (e.g. a 2-face ground plane)
     appears in very many cells; that is correct, only memory grows (bounded by ``max_entries``).
@@ -325,6 +350,7 @@ def prepare_surface(
     edge_normals, edge_norm = _unit_rows(edge_sum[inverse].reshape(nf, 3, 3))
     own = np.broadcast_to(face_normals[:, None, :], (nf, 3, 3))
     edge_normals = np.where((edge_norm > 1e-12)[..., None], edge_normals, own)
+    inner_edges = _inner_edges(edges, inverse, face_normals)
 
     # Vertex pseudo-normals weighted by the incident angles (Baerentzen & Aanaes 2005, eq. 4).
     vertex_sum = np.zeros_like(vertices)
@@ -347,7 +373,7 @@ def prepare_surface(
     tri_lo = tri.min(axis=1)
     tri_hi = tri.max(axis=1)
     auto = cell is None
-    cell = 2.0 * margin if auto else float(cell)
+    cell = float(cell_margins) * margin if auto else float(cell)
     if not np.isfinite(cell) or cell <= 0.0:
         msg = f"{name}: bucket cell must be a positive finite length, got {cell}"
         raise ValueError(msg)
@@ -376,6 +402,7 @@ def prepare_surface(
         faces=faces.copy(),
         face_normals=face_normals,
         edge_normals=np.ascontiguousarray(edge_normals),
+        inner_edges=inner_edges,
         vertex_normals=vertex_normals,
         grid_origin=origin,
         grid_dims=dims,

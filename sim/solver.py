@@ -377,7 +377,7 @@ class Simulation:
             near_solids(
                 st.x,
                 w.walls,
-                w.solids,
+                w.solids_in_reach,
                 self._solid_poses.poses,
                 self._mesh_active,
                 h,

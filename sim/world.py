@@ -75,6 +75,7 @@ class World:
     walls: Walls  # the domain walls as the fluid sees them
     no_walls: Walls  # the same box with no wall closed (for what the meshes alone decide)
     solids: MeshSolids  # every mesh solid (static first, then bodies) in its own frame
+    solids_in_reach: MeshSolids  # the same, bucketed within the mesh terms' reach (solids without them)
     solid_bounds: tuple[np.ndarray, ...]  # (2,3) each solid's bounds in its own frame
     n_static: int  # solids before the first body's: the static ones, then the wavemakers
     grid: GridSpec  # the LP grid over the domain
@@ -208,12 +209,20 @@ def build_world(scene: Scene) -> tuple[World, RigidWorld]:
             mass = b.mass if b.mass is not None else b.density * float(mesh.volume)
             rigid.add_body(b.name, mesh, mass=mass, friction=b.friction, is_box=b.is_box)
         # the fluid's solids: static meshes as placed, bodies in their body frame (Bullet's COM)
-        # the bucket grids answer within the mesh kernel terms' reach (h beyond the walls' gap)
+        meshes = [(name, mesh) for name, mesh, _ in static_meshes]
+        meshes += [(wm.name, box_mesh(wm.lo, wm.hi)) for wm in wavemakers]
+        meshes += [(b.name, rigid.body_surface_mesh(i)) for i, b in enumerate(scene.bodies)]
+        # the constraints' bucket grids answer within the contact distance r; the mesh kernel
+        # terms' own within their reach (h beyond the walls' gap), whose longer lists would slow
+        # the constraints' queries (the same closest points, found among more triangles)
+        prepared = [prepare_surface(name, mesh, margin=p.wall_distance) for name, mesh in meshes]
         reach = mesh_reach(p, scene.fluid.spacing, scene.fluid.mesh_terms)
-        prepared = [prepare_surface(name, mesh, margin=reach) for name, mesh, _ in static_meshes]
-        prepared += [prepare_surface(wm.name, box_mesh(wm.lo, wm.hi), margin=reach) for wm in wavemakers]
-        for i, b in enumerate(scene.bodies):
-            prepared.append(prepare_surface(b.name, rigid.body_surface_mesh(i), margin=reach))
+        # (cells of one reach: a particle's list holds the triangles within 3 reaches, not 4)
+        reaching = (
+            [prepare_surface(name, mesh, margin=reach, cell_margins=1.0) for name, mesh in meshes]
+            if reach > p.wall_distance
+            else prepared
+        )
     except BaseException:
         rigid.close()
         raise
@@ -249,6 +258,7 @@ def build_world(scene: Scene) -> tuple[World, RigidWorld]:
         walls=walls,
         no_walls=walls._replace(surface=-1, closed=np.zeros(len(WallFace), dtype=np.bool_)),
         solids=concat_surfaces(prepared, [ids[s.name] for s in prepared]),
+        solids_in_reach=concat_surfaces(reaching, [ids[s.name] for s in reaching]),
         solid_bounds=tuple(s.bounds for s in prepared),
         n_static=len(static_meshes) + len(wavemakers),
         grid=GridSpec.covering(lo, hi, p.h, periodic=periodic),
@@ -499,6 +509,8 @@ def concat_surfaces(surfaces: list, ids: list[int]) -> MeshSolids:
             cell_start=np.zeros(1, dtype=np.int64),
             cell_tris=np.zeros(0, dtype=np.int64),
             surface=np.zeros(0, dtype=np.int32),
+            einner=np.zeros((0, 3), dtype=np.bool_),
+            fsphere=np.zeros((0, 4)),
         )
     tri, fn, en, vn, fb = [], [], [], [], [0]
     go, gc, gd, cb, cs, ct = [], [], [], [0], [], []
@@ -520,6 +532,9 @@ def concat_surfaces(surfaces: list, ids: list[int]) -> MeshSolids:
         ct_off += s.cell_tris.shape[0]
     cs.append(np.array([ct_off], dtype=np.int64))
     f64 = np.float64
+    corners = np.concatenate(tri)
+    centre = corners.mean(axis=1)
+    radius = np.sqrt(((corners - centre[:, None, :]) ** 2).sum(axis=2)).max(axis=1)
     return MeshSolids(
         tri=np.ascontiguousarray(np.concatenate(tri), dtype=f64),
         fnormal=np.ascontiguousarray(np.concatenate(fn), dtype=f64),
@@ -533,4 +548,6 @@ def concat_surfaces(surfaces: list, ids: list[int]) -> MeshSolids:
         cell_start=np.ascontiguousarray(np.concatenate(cs), dtype=np.int64),
         cell_tris=np.ascontiguousarray(np.concatenate(ct), dtype=np.int64),
         surface=np.array(ids, dtype=np.int32),
+        einner=np.ascontiguousarray(np.concatenate([s.inner_edges for s in surfaces]), dtype=np.bool_),
+        fsphere=np.ascontiguousarray(np.column_stack([centre, radius * (1.0 + 1e-9)]), dtype=f64),
     )

@@ -81,6 +81,8 @@ class MeshSolids(NamedTuple):
     cell_start: np.ndarray  # (sum ncells + S,) int64 CSR into cell_tris (global)
     cell_tris: np.ndarray  # (M,) int64 global face ids
     surface: np.ndarray  # (S,) int32 surface-table id of each solid
+    einner: np.ndarray  # (F,3) bool: edge k of face f inside a plane of coplanar faces
+    fsphere: np.ndarray  # (F,4) a sphere around each face: centre (own frame), radius, m
 
 
 class Poses(NamedTuple):

@@ -18,7 +18,11 @@ from it, about the particle's foot point: the triangle is the signed sum of the 
 (foot, a, b) of its edges, each the integral over its angle of P(r) - P(d), P the kernel's
 r W(r) integrated (a polynomial for Wendland C2, `_p_wendland`), r = sqrt(d^2 + rho^2) up to the
 edge, the support's circle cutting it (the constant part analytic, the rest Gauss-Legendre).
-A tiled plane sums to the wall table's A(d) exactly (tests/test_mesh_terms.py).
+A tiled plane sums to the wall table's A(d) exactly (tests/test_mesh_terms.py). Coplanar faces
+are integrated as their plane: an edge between two of them (sim.geometry's inner_edges) has
+twin wedges that cancel, so only the plane's outline is integrated where it cuts the support,
+and a face with the foot inside it adds the full disc's 2 pi (P(h) - P(d)) (face_piece): a
+building's wall or a flat seabed costs no quadrature away from its edges.
 
 With that vector A_i = sum_f n_f I_f (n_f the outward normals, into the water):
     a_i += (2 p_i / rho_i) A_i - sum_f T_f (g . n_f) n_f,    drho_i += -2 rho_i (v_i - u_s) . A_i
@@ -47,7 +51,7 @@ from tsim.sim.sph.boundary import (
     _add_slot,
     _face_axis,
     _is_lower,
-    _mesh_query,
+    _pseudo_normal,
     _wall_lookup,
     closest_point_triangle,
 )
@@ -56,8 +60,11 @@ from tsim.sim.sph.grid import wrapped
 # the solids whose terms one particle takes (a particle near more keeps the nearest of them)
 MAX_NEAR = 3
 # Gauss-Legendre nodes and weights on [-1, 1] for a wedge's smooth part, in pieces of at most
-# _GL_PIECE radians (measured against brute-force quadrature of single triangles: 6 points on
-# the whole wedge were 3% off near the foot; a tiled plane's sum is within 1e-5 of A(d))
+# _GL_PIECE + ell / rho_max radians, ell the edge's distance from the foot and rho_max the support
+# circle's radius (measured against brute-force quadrature of single triangles: 6 points on the
+# whole wedge were 3% off near the foot; against pieces of 0.002 rad, 3000 random edges are
+# within 3e-5 of the full disc's integral, 4.4e-5 with pieces of 0.25 rad alone, in 30% fewer
+# evaluations; a tiled plane's sum is within 1e-5 of A(d))
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(6)
 _GL_PIECE = 0.25
 
@@ -101,58 +108,78 @@ def _p_wendland(r: float, h: float, c_w: float) -> float:
 
 
 @njit(cache=True, fastmath=True)
-def _wedge(ux, uy, wx, wy, d, h, c_w, pd, ph) -> float:
-    """The signed integral of W over the plane triangle (foot, foot + u, foot + w) (2D, in the
-    face's plane, counter-clockwise positive), the particle at distance d above the foot; pd,
-    ph = P(d), P(h). Over the angle from u to w: P(r(rho_edge)) - P(d), rho_edge the distance to
-    the edge along the ray, clipped at the support's circle (rho = sqrt(h^2 - d^2))."""
+def _excess(ux, uy, wx, wy, d, h, c_w, ph) -> float:
+    """The excess of the edge from foot + u to foot + w (2D, in the face's plane), the particle at
+    distance d above the foot: the wedge (foot, foot + u, foot + w)'s integral of W less
+    theta (P(h) - P(d)), theta the signed angle the edge subtends at the foot (counter-clockwise
+    positive). It is the integral over the angle of P(r(rho_edge)) - P(h) where the edge cuts the
+    support's circle (rho_edge < sqrt(h^2 - d^2), r = sqrt(d^2 + rho_edge^2)), zero elsewhere, and
+    with the foot on the edge's line (a wedge of no area)."""
     ex, ey = wx - ux, wy - uy
     le = np.sqrt(ex * ex + ey * ey)
-    cross = ux * wy - uy * wx
     if le < 1e-12 * h:
         return 0.0
+    cross = ux * wy - uy * wx
     ell = abs(cross) / le  # the foot's distance to the edge's line
+    rr2 = h * h - d * d
+    if ell < 1e-9 * h or ell * ell >= rr2:
+        return 0.0
     # the direction from the foot to the line's nearest point, and each end's angle from it
     t = -(ux * ex + uy * ey) / (le * le)
-    fx, fy = ux + t * ex, uy + t * ey
-    fl = np.sqrt(fx * fx + fy * fy)
-    if ell < 1e-9 * h or fl < 1e-9 * h:  # the foot on the edge's line: a wedge of no area
-        return 0.0
-    fx, fy = fx / fl, fy / fl
+    fx, fy = (ux + t * ex) / ell, (uy + t * ey) / ell
     sgn = 1.0 if cross > 0.0 else -1.0
     a0 = np.arctan2(sgn * (fx * uy - fy * ux), fx * ux + fy * uy)
     a1 = np.arctan2(sgn * (fx * wy - fy * wx), fx * wx + fy * wy)
-    rr2 = h * h - d * d
-    full = ph - pd  # the integrand where the circle cuts the ray before the edge
-    if ell * ell >= rr2:
-        return sgn * (a1 - a0) * full
     phi = np.arccos(ell / np.sqrt(rr2))
-    total = 0.0
-    # the clipped parts (|alpha| > phi: constant) and the smooth one (|alpha| < phi)
     lo = max(a0, -phi)
     hi = min(a1, phi)
-    total += (min(a1, -phi) - a0 if a0 < -phi else 0.0) * full
-    total += (a1 - max(a0, phi) if a1 > phi else 0.0) * full
-    if hi > lo:
-        # in pieces of at most _GL_PIECE radians: near the foot the distance to the edge turns
-        # fast with the angle (rho = ell / cos alpha)
-        pieces = int(np.ceil((hi - lo) / _GL_PIECE))
-        half = 0.5 * (hi - lo) / pieces
-        acc = 0.0
-        for piece in range(pieces):
-            mid = lo + (2 * piece + 1) * half
-            for k in range(_GL_X.shape[0]):
-                al = mid + half * _GL_X[k]
-                rho = ell / np.cos(al)
-                acc += _GL_W[k] * _p_wendland(np.sqrt(d * d + rho * rho), h, c_w)
-        total += half * acc - (hi - lo) * pd
-    return sgn * total
+    if hi <= lo:
+        return 0.0
+    # in pieces of at most _GL_PIECE radians, longer as the edge lies farther from the foot: near
+    # it the distance to the edge turns fast with the angle (rho = ell / cos alpha)
+    pieces = int(np.ceil((hi - lo) / (_GL_PIECE + ell / np.sqrt(rr2))))
+    half = 0.5 * (hi - lo) / pieces
+    acc = 0.0
+    for piece in range(pieces):
+        mid = lo + (2 * piece + 1) * half
+        for k in range(_GL_X.shape[0]):
+            al = mid + half * _GL_X[k]
+            rho = ell / np.cos(al)
+            acc += _GL_W[k] * _p_wendland(np.sqrt(d * d + rho * rho), h, c_w)
+    return sgn * (half * acc - (hi - lo) * ph)
+
+
+@njit(cache=True, fastmath=True, inline="always")
+def _side(ux, uy, wx, wy, h) -> int:
+    """Which side of the edge from u to w the origin (the foot) is on: 1 to its left (inside a
+    counter-clockwise triangle), -1 to its right, 0 on its line (within 1e-9 h)."""
+    cross = ux * wy - uy * wx
+    le = np.sqrt((wx - ux) ** 2 + (wy - uy) ** 2)
+    if abs(cross) < 1e-9 * h * le:
+        return 0
+    return 1 if cross > 0.0 else -1
 
 
 @njit(cache=True, fastmath=True)
-def face_integral(px, py, pz, t, nx, ny, nz, d, h, c_w) -> float:
-    """integral of W(|y - p|) over the triangle t (3,3), of unit normal n, p at signed distance d
-    from its plane (|d| < h)."""
+def _subtended(ux, uy, wx, wy, h) -> float:
+    """The signed angle the edge from u to w subtends at the origin (the foot), 0 with the foot on
+    the edge's line (as _excess takes it)."""
+    ex, ey = wx - ux, wy - uy
+    le = np.sqrt(ex * ex + ey * ey)
+    cross = ux * wy - uy * wx
+    if le < 1e-12 * h or abs(cross) < 1e-9 * h * le:
+        return 0.0
+    return np.arctan2(cross, ux * wx + uy * wy)
+
+
+@njit(cache=True, fastmath=True)
+def face_piece(px, py, pz, t, nx, ny, nz, d, h, c_w, inner) -> float:
+    """The triangle t (3,3)'s piece of the integral of W(|y - p|) over its plane of coplanar
+    faces, p at signed distance d from the plane (|d| < h), n its unit normal; inner (3,) the
+    edges inside the plane (sim.geometry's inner_edges). Summed over the plane's faces within
+    reach, the pieces are the plane's integral: the angles the faces subtend at the foot
+    (2 pi where the foot is inside the plane) times P(h) - P(d), and the excess of the plane's
+    outline where it cuts the support's circle. With no inner edge, the triangle's own integral."""
     # the foot point, and a basis (e1, e2) of the plane with e1 x e2 = n
     fx, fy, fz = px - d * nx, py - d * ny, pz - d * nz
     if abs(nx) < 0.9:
@@ -163,26 +190,77 @@ def face_integral(px, py, pz, t, nx, ny, nz, d, h, c_w) -> float:
     e1x, e1y, e1z = e1x * inv, e1y * inv, e1z * inv
     e2x, e2y, e2z = ny * e1z - nz * e1y, nz * e1x - nx * e1z, nx * e1y - ny * e1x
     ad = abs(d)
-    pd = _p_wendland(ad, h, c_w)
     ph = _p_wendland(h, h, c_w)
-    total = 0.0
-    for k in range(3):
-        a = t[k]
-        b = t[(k + 1) % 3]
-        ax_, ay_, az_ = a[0] - fx, a[1] - fy, a[2] - fz
-        bx_, by_, bz_ = b[0] - fx, b[1] - fy, b[2] - fz
-        total += _wedge(
-            ax_ * e1x + ay_ * e1y + az_ * e1z,
-            ax_ * e2x + ay_ * e2y + az_ * e2z,
-            bx_ * e1x + by_ * e1y + bz_ * e1z,
-            bx_ * e2x + by_ * e2y + bz_ * e2z,
-            ad,
-            h,
-            c_w,
-            pd,
-            ph,
-        )
-    return total
+    # the corners in the plane, about the foot
+    ax_, ay_, az_ = t[0, 0] - fx, t[0, 1] - fy, t[0, 2] - fz
+    bx_, by_, bz_ = t[1, 0] - fx, t[1, 1] - fy, t[1, 2] - fz
+    cx_, cy_, cz_ = t[2, 0] - fx, t[2, 1] - fy, t[2, 2] - fz
+    u0 = ax_ * e1x + ay_ * e1y + az_ * e1z
+    v0 = ax_ * e2x + ay_ * e2y + az_ * e2z
+    u1 = bx_ * e1x + by_ * e1y + bz_ * e1z
+    v1 = bx_ * e2x + by_ * e2y + bz_ * e2z
+    u2 = cx_ * e1x + cy_ * e1y + cz_ * e1z
+    v2 = cx_ * e2x + cy_ * e2y + cz_ * e2z
+    # the angle the triangle subtends: 2 pi with the foot inside it (every edge's cross product
+    # positive), 0 outside (one negative); with the foot on an edge's line, edge by edge
+    s0 = _side(u0, v0, u1, v1, h)
+    s1 = _side(u1, v1, u2, v2, h)
+    s2 = _side(u2, v2, u0, v0, h)
+    if s0 < 0 or s1 < 0 or s2 < 0:
+        theta = 0.0
+    elif s0 > 0 and s1 > 0 and s2 > 0:
+        theta = 2.0 * np.pi
+    else:
+        theta = _subtended(u0, v0, u1, v1, h) + _subtended(u1, v1, u2, v2, h) + _subtended(u2, v2, u0, v0, h)
+    excess = 0.0
+    if not inner[0]:
+        excess += _excess(u0, v0, u1, v1, ad, h, c_w, ph)
+    if not inner[1]:
+        excess += _excess(u1, v1, u2, v2, ad, h, c_w, ph)
+    if not inner[2]:
+        excess += _excess(u2, v2, u0, v0, ad, h, c_w, ph)
+    return theta * (ph - _p_wendland(ad, h, c_w)) + excess
+
+
+_NO_INNER = np.zeros(3, dtype=np.bool_)
+
+
+@njit(cache=True, fastmath=True)
+def face_integral(px, py, pz, t, nx, ny, nz, d, h, c_w) -> float:
+    """integral of W(|y - p|) over the triangle t (3,3), of unit normal n, p at signed distance d
+    from its plane (|d| < h)."""
+    return face_piece(px, py, pz, t, nx, ny, nz, d, h, c_w, _NO_INNER)
+
+
+@njit(cache=True, fastmath=True, inline="always")
+def _reach_query(tri, fnormal, enormal, vnormal, fsphere, cell_start, cell_tris, c, px, py, pz, reach):
+    """The closest surface point of a solid to the local point p among the faces of bucket c
+    within `reach` of it, as boundary._mesh_query answers: (found, q, n, dist, face, outside).
+    A face whose bounding sphere is farther than the best so far is passed over unexamined."""
+    best = reach * reach
+    bd = reach
+    bf = -1
+    br = 0
+    bqx = bqy = bqz = 0.0
+    for k in range(cell_start[c], cell_start[c + 1]):
+        f = cell_tris[k]
+        sp = fsphere[f]
+        dc2 = (px - sp[0]) ** 2 + (py - sp[1]) ** 2 + (pz - sp[2]) ** 2
+        if dc2 >= (bd + sp[3]) ** 2:
+            continue
+        qx, qy, qz, region = closest_point_triangle(px, py, pz, tri[f])
+        d2 = (px - qx) ** 2 + (py - qy) ** 2 + (pz - qz) ** 2
+        if d2 < best:
+            best = d2
+            bd = np.sqrt(d2)
+            bf = f
+            br = region
+            bqx, bqy, bqz = qx, qy, qz
+    if bf < 0:
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1, True
+    nx, ny, nz = _pseudo_normal(fnormal, enormal, vnormal, bf, br)
+    outside = (px - bqx) * nx + (py - bqy) * ny + (pz - bqz) * nz >= 0.0
+    return True, bqx, bqy, bqz, nx, ny, nz, bd, bf, outside
 
 
 def near_solids(
@@ -206,8 +284,8 @@ def near_solids(
     _near_solids(
         x, walls.lo, walls.hi, walls.closed, walls.period, walls.table, walls.gap, ms.tri, ms.fnormal,
         ms.enormal, ms.vnormal, ms.face_base, ms.grid_origin, ms.grid_cell, ms.grid_dims, ms.cell_base,
-        ms.cell_start, ms.cell_tris, poses.rot, poses.pos, poses.aabb, active, h, c_w, float(gravity[0]),
-        float(gravity[1]), float(gravity[2]), fluid_conc, *near,
+        ms.cell_start, ms.cell_tris, ms.einner, ms.fsphere, poses.rot, poses.pos, poses.aabb, active, h,
+        c_w, float(gravity[0]), float(gravity[1]), float(gravity[2]), fluid_conc, *near,
     )
     # fmt: on
 
@@ -232,6 +310,8 @@ def _near_solids(
     cell_base,
     cell_start,
     cell_tris,
+    einner,
+    fsphere,
     prot,
     ppos,
     paabb,
@@ -282,12 +362,19 @@ def _near_solids(
             lx = rot[0, 0] * wx + rot[1, 0] * wy + rot[2, 0] * wz
             ly = rot[0, 1] * wx + rot[1, 1] * wy + rot[2, 1] * wz
             lz = rot[0, 2] * wx + rot[1, 2] * wy + rot[2, 2] * wz
-            # fmt: off
-            found, qx, qy, qz, nx, ny, nz, dist, face, outside = _mesh_query(
-                tri, fnormal, enormal, vnormal, grid_origin, grid_cell, grid_dims, cell_base, cell_start,
-                cell_tris, s, lx, ly, lz
+            # the bucket (the broad phase keeps p in the solid's grid)
+            o = grid_origin[s]
+            cell = grid_cell[s]
+            dims = grid_dims[s]
+            ix = int(np.floor((lx - o[0]) / cell))
+            iy = int(np.floor((ly - o[1]) / cell))
+            iz = int(np.floor((lz - o[2]) / cell))
+            if ix < 0 or iy < 0 or iz < 0 or ix >= dims[0] or iy >= dims[1] or iz >= dims[2]:
+                continue
+            c = cell_base[s] + ix + dims[0] * (iy + dims[1] * iz)
+            found, qx, qy, qz, nx, ny, nz, dist, face, outside = _reach_query(
+                tri, fnormal, enormal, vnormal, fsphere, cell_start, cell_tris, c, lx, ly, lz, h + gap
             )
-            # fmt: on
             if not found or (outside and dist - gap >= h):
                 continue
             d = max(dist - gap, 0.0) if outside else 0.0
@@ -313,18 +400,14 @@ def _near_solids(
             n_point[i, k, 1] = rot[1, 0] * qx + rot[1, 1] * qy + rot[1, 2] * qz + t[1]
             n_point[i, k, 2] = rot[2, 0] * qx + rot[2, 1] * qy + rot[2, 2] * qz + t[2]
             # the faces within h: the integral of W over each, in the solid's frame
-            o = grid_origin[s]
-            cell = grid_cell[s]
-            dims = grid_dims[s]
-            ix = int(np.floor((lx - o[0]) / cell))
-            iy = int(np.floor((ly - o[1]) / cell))
-            iz = int(np.floor((lz - o[2]) / cell))
-            c = cell_base[s] + ix + dims[0] * (iy + dims[1] * iz)
             ax = ay = az = 0.0
             hx = hy = hz = 0.0
             txx = tyy = tzz = txy = txz = tyz = 0.0
             for kk in range(cell_start[c], cell_start[c + 1]):
                 f = cell_tris[kk]
+                sp = fsphere[f]
+                if (lx - sp[0]) ** 2 + (ly - sp[1]) ** 2 + (lz - sp[2]) ** 2 >= (h + gap + sp[3]) ** 2:
+                    continue
                 tf = tri[f]
                 fnx, fny, fnz = fnormal[f, 0], fnormal[f, 1], fnormal[f, 2]
                 # the face's plane moved the walls' gap towards the water
@@ -334,9 +417,10 @@ def _near_solids(
                 cx, cy, cz, _ = closest_point_triangle(lx, ly, lz, tf)
                 if (lx - cx) ** 2 + (ly - cy) ** 2 + (lz - cz) ** 2 >= (h + gap) ** 2:
                     continue
-                # the particle moved back by the gap: at df from the face's own plane
-                integral = face_integral(
-                    lx - gap * fnx, ly - gap * fny, lz - gap * fnz, tf, fnx, fny, fnz, df, h, c_w
+                # the particle moved back by the gap: at df from the face's own plane; the face's
+                # piece of its plane's integral (the faces of one plane sum to it)
+                integral = face_piece(
+                    lx - gap * fnx, ly - gap * fny, lz - gap * fnz, tf, fnx, fny, fnz, df, h, c_w, einner[f]
                 )
                 if integral == 0.0:
                     continue
