@@ -6,9 +6,10 @@ import pytest
 import trimesh
 from structures_case import measure, scene
 
+from tsim.sim.geometry import prepare_surface
 from tsim.sim.sph.boundary import wall_table
 from tsim.sim.sph.kernels import wendland_constants
-from tsim.sim.sph.mesh_terms import face_integral
+from tsim.sim.sph.mesh_terms import face_integral, face_piece
 
 H = 0.06  # a support radius, m
 C_W, _ = wendland_constants(H)
@@ -58,6 +59,36 @@ def test_a_tiled_plane_sums_to_the_wall_tables_integral() -> None:
         total = sum(face_integral(0.013, 0.021, dist, t, 0.0, 0.0, 1.0, dist, H, C_W) for t in tris)
         a = np.interp(dist / H * (table.shape[0] - 1), np.arange(table.shape[0]), table[:, 0])
         assert total == pytest.approx(a, rel=1e-4)  # the table's own trapezoid error is ~1e-5
+
+
+def test_coplanar_faces_integrated_as_their_plane_are_the_faces_one_by_one() -> None:
+    # a box subdivided twice (16 triangles a side): only its 12 edges are outlines; inside each
+    # side the pieces (the angle under the foot and the outline's excess) must add up to the
+    # triangles' own integrals, at points near the sides, the edges and the corners
+    box = trimesh.creation.box(extents=[0.4, 0.4, 0.2]).subdivide().subdivide()
+    s = prepare_surface("box", box, margin=H)
+    inner = s.inner_edges
+    # every edge of a side's tiling is inner but those on the box's 12 edges (4 tiles of each)
+    assert (~inner).sum() == 12 * 4 * 2
+    tri = s.vertices[s.faces]
+    rng = np.random.default_rng(3)
+    checked = 0
+    for _ in range(150):
+        p = np.concatenate([rng.uniform(-0.23, 0.23, 2), rng.uniform(-0.13, 0.13, 1)])
+        one_by_one, as_planes = np.zeros(3), np.zeros(3)
+        for f in range(len(tri)):
+            n = s.face_normals[f]
+            d = float((p - tri[f, 0]) @ n)
+            if abs(d) < H:
+                one_by_one += face_integral(*p, tri[f], *n, d, H, C_W) * n
+                as_planes += face_piece(*p, tri[f], *n, d, H, C_W, inner[f]) * n
+        scale = np.abs(one_by_one).max()
+        if scale > 0.1:
+            checked += 1
+            # the same integrals by two sums: the quadrature's own error (3e-5 of a disc) differs
+            # only through the pieces' lengths, which the inner edges no longer have
+            assert np.abs(as_planes - one_by_one).max() < 1e-4 * scale
+    assert checked > 50
 
 
 def test_a_boxs_faces_give_the_gradient_integrated_over_its_volume() -> None:
