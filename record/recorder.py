@@ -321,7 +321,7 @@ def resume(
     checked against the recorded sha256 (ResumeError if it changed, unless `force`: the run then
     goes on with the changed scene, and the recording says so). Returns None when the recording
     is complete (nothing to do)."""
-    from tsim.record.reader import RecordingError, RecordingWarning, RunReader
+    from tsim.record.reader import RecordingError, RecordingWarning, RunReader, printable
     from tsim.sim.scene import SceneError, parse_scene, with_overrides
 
     mcap = Path(mcap)
@@ -342,6 +342,14 @@ def resume(
             return None
         recorded_digest = meta.get("source", {}).get("scene_sha256", "")
         file = scene_file if scene_file is not None else meta.get("scene_file")
+        if file is not None and not isinstance(file, (str, os.PathLike)):
+            raise ResumeError(
+                f"{mcap}: its metadata run.scene_file = {printable(json.dumps(file))[:80]}: expected "
+                "the path of the scene file (a string): name the scene after --resume"
+            )
+        earlier = meta.get("resumes", [])
+        if not isinstance(earlier, list) or not all(isinstance(r, dict) for r in earlier):
+            raise ResumeError(f"{mcap}: its metadata run.resumes: expected a list of objects")
         recorded = meta["scene"]
         if recorded.get("fluid", {}).get("coupling") == "bullet":
             raise ResumeError(
@@ -375,22 +383,24 @@ def resume(
             raise ResumeError(f"{mcap}: {e}") from None
         cps = reader.checkpoint_times()
         cp = reader.checkpoint(cps[-1]) if cps else None
+        where = f"{mcap}: its last checkpoint (/checkpoint at log time {cps[-1]:.6g} s)" if cps else ""
+        if cp is not None and (why := _unlike_its_frame(reader, cps[-1], cp)):
+            raise ResumeError(f"{where} is not its frame's: {why}")
+        forced = digest != recorded_digest or bool(changed)
         t0 = time.perf_counter()
         sim = Simulation(scene, threads=threads)
         try:
             if cp is not None:
-                sim.restore(cp)
+                # a forced resume's scene may have had another time step: its steps only bounded
+                sim.restore(cp, steps_exact=not (forced or any(r.get("forced") for r in earlier)))
         except ValueError as e:  # a checkpoint that reads well but is not this scene's run
             sim.close()
-            raise ResumeError(
-                f"{mcap}: its checkpoint at t = {cp.time:.6g} s does not fit the scene: {e}"
-            ) from None
+            raise ResumeError(f"{where} does not fit the scene: {e}") from None
         except BaseException:
             sim.close()
             raise
-        forced = digest != recorded_digest or bool(changed)
         resumes = [
-            *meta.get("resumes", []),
+            *earlier,
             {"from_frame": cp.frame if cp is not None else -1, "scene_sha256": digest, "forced": forced},
         ]
         # the frames up to the checkpoint with their checkpoints, read as they are copied (the
@@ -416,6 +426,30 @@ def resume(
             resumes=resumes,
             kept=(kept, checkpoint_of),
         )
+
+
+def _unlike_its_frame(reader, t: float, cp: Checkpoint) -> str | None:
+    """How the checkpoint `cp` found at log time `t` differs from the frame recorded there (its
+    /stats: the frame, time, steps and particle counts the checkpoint must repeat), or None."""
+    from tsim.record import topics as T
+
+    ns = to_ns(t)
+    stats = [reader.stats_of(reader.decode(*m), ns) for m in reader.iter_messages([T.STATS], ns, ns + 1)]
+    if len(stats) != 1:
+        return f"expected one /stats message at its log time, found {len(stats)}"
+    s = stats[0]
+    if to_ns(cp.time) != ns or s["t"] != cp.time:
+        return f"t = {cp.time!r}: expected its frame's time, {s['t']!r} s (its log time {ns} ns)"
+    for key, value in (
+        ("frame", cp.frame),
+        ("steps", cp.steps),
+        ("particles", int(cp.ids.shape[0])),
+        ("lost", cp.lost),
+        ("entered", cp.entered),
+    ):
+        if s.get(key, 0) != value:
+            return f"{key} = {value}: expected its frame's, {s.get(key, 0)} (/stats)"
+    return None
 
 
 def _run(

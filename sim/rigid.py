@@ -557,6 +557,9 @@ class RigidWorld:
                 f = os.path.join(d, "world.bullet")
                 with open(f, "wb") as fh:
                     fh.write(snapshot)
+                why = self._restore_fails(f)
+                if why:
+                    raise ValueError(f"bullet: Bullet's snapshot of its world {why}")
                 p.restoreState(fileName=f, physicsClientId=self._client())
         if not np.array_equal(self.base_states(), states):
             for b, s in zip(self._bodies, states, strict=True):
@@ -565,6 +568,44 @@ class RigidWorld:
                     b.uid, s[0:3].tolist(), s[3:7].tolist(), physicsClientId=cid
                 )
                 p.resetBaseVelocity(b.uid, s[7:10].tolist(), s[10:13].tolist(), physicsClientId=cid)
+
+    def _restore_fails(self, path: str) -> str | None:
+        """Why Bullet cannot restore the snapshot file `path` into this world, or None. The file
+        comes from a recording, which is untrusted, and pybullet's restoreState trusts its input
+        (half of a real snapshot made it read past its buffers: SIGSEGV): it is restored first in a
+        forked copy of this process, which runs nothing but that call and exits, so that a crash
+        or a non-finite pose takes the copy down and never the process holding the recording."""
+        cid = self._client()
+        pid = os.fork()
+        if pid == 0:  # the copy: pybullet only (DIRECT: in-process, no thread), then _exit
+            code = 4
+            try:
+                devnull = os.open(os.devnull, os.O_WRONLY)
+                os.dup2(devnull, 1)
+                os.dup2(devnull, 2)
+                try:
+                    p.restoreState(fileName=path, physicsClientId=cid)
+                    code = 0 if np.all(np.isfinite(self.base_states())) else 3
+                except p.error:
+                    code = 2
+            finally:
+                os._exit(code)
+        try:
+            _, status = os.waitpid(pid, 0)
+        except BaseException:
+            os.kill(pid, 9)
+            os.waitpid(pid, 0)
+            raise
+        if os.WIFSIGNALED(status):
+            import signal
+
+            name = signal.Signals(os.WTERMSIG(status)).name
+            return f"crashes Bullet when restored ({name}): it is damaged or forged"
+        return {
+            0: None,
+            2: "is not one Bullet can restore (pybullet.error): it is damaged or forged",
+            3: "puts a body at a non-finite pose or velocity",
+        }.get(os.WEXITSTATUS(status), f"could not be tried (exit {os.WEXITSTATUS(status)})")
 
     def inertia_world(self) -> np.ndarray:
         """Inertia tensors about the COM in world axes (B,3,3): I_w = R diag(I_p) R^T."""

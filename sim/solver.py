@@ -197,6 +197,18 @@ class _PhaseClock:
         self._last = now
 
 
+# A checkpoint's limits (Simulation.check_checkpoint). Steps: 2^53, the largest count a float64
+# holds exactly (the frames' statistics and the query tables take it as a number); a real run is
+# billions of steps short of it.
+CHECKPOINT_MAX_STEPS = 2**53
+# A mass is copied from step to step, never computed: a checkpoint's equals the fill's to the bit;
+# 1e-9 only leaves room for a fill computed in another order (threads), far below any effect.
+CHECKPOINT_MASS_RTOL = 1e-9
+# Bullet keeps its quaternions normalised to round-off (1e-15): 1e-6 is any honest one's, and a
+# zero or a scaled quaternion (which Bullet turns into NaN poses) is far outside it.
+CHECKPOINT_QUATERNION_TOLERANCE = 1e-6
+
+
 class Simulation:
     """A tsim run: SPH fluid with geometric constraints (or Bullet spheres), solids and bodies in
     Bullet. Construct it from a validated Scene, then iterate `frames()`; `step()` advances one
@@ -224,6 +236,10 @@ class Simulation:
             w, self._solid_poses.poses, touching=self.coupling.touching_lattice
         )
         self.initial_particles = self.state.n
+        # every particle's mass by its id, as the fill made it (a run never changes a mass; the
+        # inflows' particles weigh the nominal mass): what a checkpoint's masses are checked against
+        self._fill_mass = np.zeros(self.state.n)
+        self._fill_mass[self.state.ids] = self.state.m
         self.lp = LPGrid(w.grid, self.state.n, max(64, int(1.5 * self.scene.fluid.neighbours) + 16))
         self._buf = _SPHBuffers(self.state.n)
         # the walls' kernel terms (sim.sph.boundary.wall_table) are those of Wendland C2
@@ -759,12 +775,133 @@ class Simulation:
             energy=tuple(self._energy.as_dict().items()),
         )
 
-    def restore(self, cp: Checkpoint) -> None:
+    def check_checkpoint(self, cp: Checkpoint, *, steps_exact: bool = True) -> None:
+        """ValueError, naming the field, the value and what was expected, unless `cp` could be a
+        checkpoint of this scene's run: its frame, time and step count those of one of its frames,
+        its particles the scene's fill and what its inflows could have let in, each with its own
+        mass, finite, inside the domain and slower than a blow-up, its bodies at finite poses
+        with unit quaternions. A checkpoint comes from a recording, which is untrusted: every
+        value the run would go on from is checked before any is believed. `steps_exact`: the
+        step count is frame x steps per frame (False after a forced resume, whose scene may have
+        had another time step: then it is only bounded)."""
+        p = self.world.params
+        n = int(cp.ids.shape[0])
+        if not 0 <= cp.frame < self.n_frames:
+            raise ValueError(f"frame = {cp.frame}: expected a frame of the run, 0..{self.n_frames - 1}")
+        # the frames are 1/fps apart: the run's time is frame x frame_interval to the steps' round-off
+        # (1e-13 s over a run), so that half a step is a bound no honest checkpoint comes near
+        due = cp.frame * p.frame_interval
+        if not abs(cp.time - due) <= 0.5 * p.dt:
+            raise ValueError(
+                f"t = {cp.time!r}: expected frame {cp.frame}'s time {due:.6g} s (frame x 1/fps, "
+                f"to half a step, {0.5 * p.dt:.3g} s)"
+            )
+        if steps_exact and cp.steps != cp.frame * p.steps_per_frame:
+            raise ValueError(
+                f"steps = {cp.steps}: expected frame {cp.frame} x {p.steps_per_frame} steps per frame "
+                f"= {cp.frame * p.steps_per_frame}"
+            )
+        if not cp.steps <= CHECKPOINT_MAX_STEPS:
+            raise ValueError(f"steps = {cp.steps}: expected at most {CHECKPOINT_MAX_STEPS} (2^53)")
+        # what the inflows can have let in by then: their volume flux at their series' largest
+        # depth and speed, in particles of the lattice's volume (a layer is emitted only once the
+        # volume summed holds it, so the particles entered never exceed the volume that entered)
+        vp = p.mass / p.rho0
+        most = sum(
+            math.ceil(f.series.max_depth * f.series.max_speed * f.width * max(cp.time, 0.0) / vp) + 1
+            for f in self.world.inflows
+        )
+        if not 0 <= cp.entered <= most:
+            raise ValueError(
+                f"entered = {cp.entered}: expected at most {most} (the particles the scene's "
+                f"{len(self.world.inflows)} inflows let in by t = {cp.time:.6g} s at their largest flux)"
+            )
+        if cp.next_id is not None and cp.next_id != self.initial_particles + cp.entered:
+            raise ValueError(
+                f"next_id = {cp.next_id}: expected the {self.initial_particles} particles of the fill "
+                f"+ the {cp.entered} entered = {self.initial_particles + cp.entered}"
+            )
+        if n + cp.lost != self.initial_particles + cp.entered:
+            raise ValueError(
+                f"particles = {n} (and lost = {cp.lost}): expected the scene's {self.initial_particles} "
+                f"particles + {cp.entered} entered - those lost, at most "
+                f"{self.initial_particles + cp.entered}"
+            )
+        ids = np.asarray(cp.ids, dtype=np.int64)
+        if n and (ids.min() < 0 or ids.max() >= self.initial_particles + cp.entered):
+            raise ValueError(
+                f"id: particle ids {int(ids.min())}..{int(ids.max())}: expected ids below "
+                f"{self.initial_particles + cp.entered} (the fill's and the entered particles')"
+            )
+        fill_ids = ids < self.initial_particles
+        mass = np.where(fill_ids, self._fill_mass[np.where(fill_ids, ids, 0)], p.mass)
+        bad = ~(np.abs(np.asarray(cp.m) - mass) <= CHECKPOINT_MASS_RTOL * mass)
+        if bad.any():
+            k = int(np.flatnonzero(bad)[0])
+            raise ValueError(
+                f"m = {float(cp.m[k])!r} for particle {int(ids[k])}: expected its mass in the "
+                f"scene's fill, {mass[k]:.6g} kg (a mass never changes during a run)"
+            )
+        lo, hi = self.world.lo, self.world.hi
+        for name, arr in (("x", cp.x), ("v", cp.v), ("rho", cp.rho), ("p", cp.p), ("conc", cp.conc)):
+            if not np.all(np.isfinite(arr)):
+                bad = np.count_nonzero(~np.isfinite(arr))
+                raise ValueError(f"{name}: expected finite values, found {bad} not")
+        outside = np.any((cp.x < lo) | (cp.x > hi), axis=1)
+        if outside.any():
+            k = int(np.flatnonzero(outside)[0])
+            raise ValueError(
+                f"x = {cp.x[k].tolist()} for particle {int(ids[k])}: expected a position inside the "
+                f"domain (min = {lo.tolist()}, max = {hi.tolist()}; a run removes those that leave it)"
+            )
+        if n and float(np.sqrt((cp.v**2).sum(axis=1).max())) > p.runaway_speed:
+            raise ValueError(
+                f"v: a particle at {float(np.sqrt((cp.v**2).sum(axis=1).max())):.4g} m/s: expected at "
+                f"most {p.runaway_speed:.4g} m/s (faster stops a run as a blow-up)"
+            )
+        if n and not np.all(np.asarray(cp.rho) > 0):
+            raise ValueError("rho: expected densities > 0")
+        self._check_body_states(np.asarray(cp.bodies, dtype=np.float64).reshape(-1, 13))
+
+    def _check_body_states(self, states: np.ndarray) -> None:
+        """ValueError unless every body's state (sim.rigid.RigidWorld.base_states) is one a run
+        can be in: finite, near the domain, a unit quaternion, slower than a blow-up."""
+        p = self.world.params
+        names = [b.name for b in self.scene.bodies]
+        if states.shape[0] != len(names):
+            raise ValueError(f"bodies: a state for {states.shape[0]} bodies, the scene has {len(names)}")
+        lo, hi = self.world.lo, self.world.hi
+        reach = float(np.max(hi - lo))  # a body that left through an open face is still tracked
+        # an angular speed whose surface a spacing from the centre outruns a runaway particle
+        spin = p.runaway_speed / self.scene.fluid.spacing
+        for name, s in zip(names, states, strict=True):
+            what = f"bodies: {name}'s state {s.tolist()}"
+            if not np.all(np.isfinite(s)):
+                raise ValueError(f"{what}: expected finite numbers")
+            if np.any(s[0:3] < lo - reach) or np.any(s[0:3] > hi + reach):
+                raise ValueError(
+                    f"{what}: expected a position within a domain's size ({reach:.4g} m) of the domain "
+                    f"(min = {lo.tolist()}, max = {hi.tolist()})"
+                )
+            if not abs(float(np.linalg.norm(s[3:7])) - 1.0) <= CHECKPOINT_QUATERNION_TOLERANCE:
+                raise ValueError(
+                    f"{what}: expected a unit quaternion x, y, z, w (|q| = 1 to "
+                    f"{CHECKPOINT_QUATERNION_TOLERANCE:g}), found |q| = {float(np.linalg.norm(s[3:7])):.6g}"
+                )
+            if np.linalg.norm(s[7:10]) > p.runaway_speed or np.linalg.norm(s[10:13]) > spin:
+                raise ValueError(
+                    f"{what}: expected a speed of at most {p.runaway_speed:.4g} m/s and a spin of at "
+                    f"most {spin:.4g} rad/s (a blow-up's)"
+                )
+
+    def restore(self, cp: Checkpoint, *, steps_exact: bool = True) -> None:
         """Go on from a checkpoint of this scene's run: the next frame frames() hands out is
-        cp.frame + 1, and every frame from there is the unbroken run's."""
+        cp.frame + 1, and every frame from there is the unbroken run's. The checkpoint is checked
+        first (check_checkpoint; ValueError): nothing is replaced unless it fits the scene."""
         n = int(cp.ids.shape[0])
         if not isinstance(self.coupling, ConstraintCoupling):
             raise SceneError(f"{self.world.source}: fluid.coupling = 'bullet' cannot go on from a checkpoint")
+        self.check_checkpoint(cp, steps_exact=steps_exact)
         if cp.surface_impulse.shape != self._contacts.total.shape:
             raise ValueError(
                 f"the checkpoint has {cp.surface_impulse.shape[0]} surfaces, "
