@@ -260,6 +260,8 @@ class RunWriter:
 
     `metadata` is Simulation.metadata(), `meshes` Simulation.surface_meshes(). Each
     write_frame() ends in a finished chunk flushed to the OS (see the module docstring).
+    `exclusive`: create `path` as a new file (FileExistsError if anything is there, a link
+    included), as a resume's temporary file beside the recording is made.
     """
 
     def __init__(
@@ -270,6 +272,7 @@ class RunWriter:
         meshes: dict,
         compression: str = "zstd",
         fsync: bool = False,
+        exclusive: bool = False,
     ) -> None:
         self.path = Path(path)
         self.frames_written = 0
@@ -277,7 +280,11 @@ class RunWriter:
         self._surface_names = [s["name"] for s in metadata["surfaces"]]
         self._fsync = fsync
         self._closed = False
-        self._stream = open(self.path, "wb")  # closed by close(), or below if set-up fails
+        if exclusive:  # a new file, never one there already nor what a link there points at
+            flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | getattr(os, "O_CLOEXEC", 0)
+            self._stream = os.fdopen(os.open(self.path, flags, 0o644), "wb")
+        else:
+            self._stream = open(self.path, "wb")  # closed by close(), or below if set-up fails
         try:
             self._writer = McapWriter(
                 self._stream,

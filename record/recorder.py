@@ -205,6 +205,107 @@ class ResumeError(Exception):
     names the file and what to do (the CLI exits 2)."""
 
 
+class RecordingBusy(ResumeError):
+    """Another live tsim process is writing the recording (it holds its lock)."""
+
+
+def _busy(path: Path) -> RecordingBusy:
+    return RecordingBusy(
+        f"{path}: another tsim process is writing it (it holds the recording's lock): let it end, "
+        "or stop it, before recording to or resuming this file"
+    )
+
+
+# A recording has one writer at a time: the writer holds an exclusive flock on the file for its
+# whole life (a resume on the old file and on the new one it swaps in), and a second writer or
+# resumer that cannot take it is refused. flock, not fcntl's record locks: those are dropped when
+# any descriptor of the file in the process is closed (the readers open and close it).
+_LOCK_TRIES = 100  # the file replaced between open and flock (a resume's swap) this often: give up
+
+
+def _lock(path: Path, *, create: bool) -> int:
+    """A descriptor of `path` (created when `create`) holding its exclusive flock; RecordingBusy
+    if a live process holds it. The lock is on the file that is at `path` once it is held (a
+    file swapped in between the open and the lock is opened again)."""
+    import fcntl
+
+    flags = (os.O_RDWR | os.O_CREAT if create else os.O_RDONLY) | getattr(os, "O_CLOEXEC", 0)
+    for _ in range(_LOCK_TRIES):
+        fd = os.open(path, flags, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            raise _busy(path) from None
+        try:
+            st, now = os.fstat(fd), os.stat(path)
+            if (st.st_dev, st.st_ino) == (now.st_dev, now.st_ino):
+                return fd
+        except FileNotFoundError:
+            pass
+        os.close(fd)
+        if not create and not path.exists():
+            raise ResumeError(f"{path}: no such recording to resume")
+    raise _busy(path)
+
+
+def writer_alive(path: Path) -> bool:
+    """Whether a live process holds the recording's writer lock (see _lock)."""
+    import fcntl
+
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_CLOEXEC", 0))
+    except OSError:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return True
+    finally:
+        os.close(fd)  # a lock taken here goes with it
+    return False
+
+
+def check_outputs(out: Path, rerun: str) -> None:
+    """OutputError unless every file a recording to `out` would write can be written there (the
+    MCAP file, and the .rrd with rerun="save"): checked before any is touched, so that a path that
+    cannot be used never costs the file at another."""
+    paths = [(out, "the recording")]
+    if rerun == "save":
+        paths.append((out.with_suffix(".rrd"), "the .rrd that --rerun save writes beside it"))
+    for path, what in paths:
+        if path.is_dir():
+            raise OutputError(f"{path}: is a directory, expected a file path ({what})")
+        for parent in path.parents:
+            if parent.exists():
+                if not parent.is_dir():
+                    raise OutputError(f"{path}: {parent} is a file, not a folder ({what})")
+                if not os.access(parent, os.W_OK | os.X_OK):
+                    raise OutputError(f"{path}: the folder {parent} cannot be written ({what})")
+                break
+
+
+class OutputError(ResumeError):
+    """An output path that cannot be written (a directory, a folder that is a file): refused
+    before any output is touched (the CLI exits 2)."""
+
+
+def _temporary(path: Path) -> Path:
+    """`path`, free for a new file: what is there (a resume's file left by a killed resume, or a
+    link planted there) is removed, never followed. Only called with the recording's lock held,
+    so that no live process is writing it."""
+    try:
+        os.unlink(path)
+    except FileNotFoundError:
+        pass
+    return path
+
+
+def _new_file(path: Path) -> None:
+    """Create `path` as a new empty file, exclusively (O_EXCL, O_NOFOLLOW)."""
+    os.close(os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW, 0o644))
+
+
 def scene_digest(scene: Scene) -> str:
     """sha256 of the scene file's bytes ("" for a scene given as tables, without a file)."""
     if scene.source is None:
@@ -253,13 +354,17 @@ def _source(scene: Scene, scene_sha256: str) -> dict[str, str]:
     return {"scene_sha256": scene_sha256, "inputs_sha256": json.dumps(input_digests(scene), sort_keys=True)}
 
 
-def unfinished(out: Path) -> str | None:
+def unfinished(out: Path, *, locked: bool = False) -> str | None:
     """Why the file `out` is an unfinished tsim recording that a new run would overwrite, or
-    None (no file, a finished recording, or no tsim recording at all)."""
+    None (no file, a finished recording, or no tsim recording at all). A file whose writer is
+    alive (it holds the lock) is said to be being written, whatever it holds; `locked`: the
+    caller holds the lock itself (no other writer is alive)."""
     from tsim.record.reader import RecordingError, RecordingWarning, RunReader
 
     if not out.is_file():
         return None
+    if not locked and writer_alive(out):
+        return f"{out} is being written by another tsim process (it holds the recording's lock)"
     try:
         with warnings.catch_warnings():  # a killed writer's file: said below, in one line
             warnings.simplefilter("ignore", RecordingWarning)
@@ -295,14 +400,25 @@ def record(
     if not isinstance(scene, Scene):
         scene = load_scene(scene)
     out = Path(out)
-    if not overwrite and (why := unfinished(out)) is not None:
-        raise ResumeError(
-            f"{why}: continue it with `tsim record --resume {out}`, or start again with --overwrite"
-        )
-    t0 = time.perf_counter()
-    sim = Simulation(scene, threads=threads)
-    source = _source(scene, scene_digest(scene))
-    return _run(sim, scene, out, rerun, frames, progress, t0, source=source, resumes=[])
+    check_outputs(out, rerun)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    existed = out.exists()
+    lock = _lock(out, create=True)  # held until the run is over: one writer at a time
+    try:
+        if not overwrite and (why := unfinished(out, locked=True)) is not None:
+            raise ResumeError(
+                f"{why}: continue it with `tsim record --resume {out}`, or start again with --overwrite"
+            )
+        t0 = time.perf_counter()
+        sim = Simulation(scene, threads=threads)
+        source = _source(scene, scene_digest(scene))
+        return _run(sim, scene, out, rerun, frames, progress, t0, source=source, resumes=[])
+    except BaseException:
+        if not existed and out.is_file() and out.stat().st_size == 0:
+            out.unlink()  # refused before anything was written: the lock's empty file goes
+        raise
+    finally:
+        os.close(lock)
 
 
 def resume(
@@ -320,15 +436,29 @@ def resume(
     moment leaves a whole recording). The scene is the recorded scene file (or `scene_file`),
     checked against the recorded sha256 (ResumeError if it changed, unless `force`: the run then
     goes on with the changed scene, and the recording says so). Returns None when the recording
-    is complete (nothing to do)."""
-    from tsim.record.reader import RecordingError, RecordingWarning, RunReader, printable
-    from tsim.sim.scene import SceneError, parse_scene, with_overrides
-
+    is complete (nothing to do). The recording's lock is held meanwhile (RecordingBusy if
+    another process holds it), and every file the resume writes beside it is its own, made
+    exclusively: the original is replaced only once the new file has every frame it had."""
     mcap = Path(mcap)
     if rerun not in RERUN_MODES:
         raise ValueError(f"rerun={rerun!r}: expected one of {', '.join(RERUN_MODES)}")
     if not mcap.is_file():
         raise ResumeError(f"{mcap}: no such recording to resume")
+    check_outputs(mcap, rerun)
+    lock = _lock(mcap, create=False)  # held until the run is over: one writer at a time
+    try:
+        return _resume(mcap, rerun, scene_file, force, threads, progress)
+    finally:
+        os.close(lock)
+
+
+def _resume(
+    mcap: Path, rerun: RerunMode, scene_file, force: bool, threads, progress: bool
+) -> RecordResult | None:
+    """resume(), the recording's lock held."""
+    from tsim.record.reader import RecordingError, RecordingWarning, RunReader, printable
+    from tsim.sim.scene import SceneError, parse_scene, with_overrides
+
     try:
         with warnings.catch_warnings():  # a killed writer's file is what a resume expects
             warnings.simplefilter("ignore", RecordingWarning)
@@ -424,7 +554,7 @@ def resume(
             t0,
             source=source,
             resumes=resumes,
-            kept=(kept, checkpoint_of),
+            kept=(kept, checkpoint_of, reader.frame_count),
         )
 
 
@@ -463,41 +593,68 @@ def _run(
     *,
     source: dict,
     resumes: list,
-    kept: tuple[Iterator[Frame], Callable[[Frame], Checkpoint | None]] | None = None,
+    kept: tuple[Iterator[Frame], Callable[[Frame], Checkpoint | None], int] | None = None,
 ) -> RecordResult:
     """Record the run `sim` to `out` (and Rerun): the frames of a resumed run's `kept` (frames,
-    and each one's checkpoint or None) first, into a file beside `out` that replaces it once they are
-    in; then the run's own frames, a checkpoint every run.checkpoint_every frames."""
+    each one's checkpoint or None, and the frames the recording has) first, into a file of its
+    own beside `out` (and beside the .rrd), made exclusively; once it has as many frames as the
+    recording had, it replaces it (so that a stop at any moment leaves a recording with every
+    frame finished); then the run's own frames, a checkpoint every run.checkpoint_every frames."""
     rrd_path = out.with_suffix(".rrd") if rerun == "save" else None
     total = sim.n_frames if frames is None else min(sim.n_frames, frames)
     every = scene.run.checkpoint_every if scene.fluid.coupling == "constraints" else 0
     status, message, signum = "complete", "", None
     writer = logger = bar = last = None
     target = out if kept is None else out.with_name(out.name + ".resuming")
+    rrd_target = rrd_path
+    if kept is not None and rrd_path is not None:
+        rrd_target = rrd_path.with_name(rrd_path.name + ".resuming")
+    replaces = kept[2] if kept is not None else 0
+    swapped = kept is None
+
+    def swap() -> None:
+        """The resumed files replace the recording's: the .rrd too (Rerun's writer thread goes
+        on writing the file it opened, now under the recording's name)."""
+        nonlocal swapped
+        os.replace(target, out)
+        if rrd_target != rrd_path:
+            os.replace(rrd_target, rrd_path)
+        swapped = True
+
     with sim, _SignalGuard() as guard:
         try:
             with guard.hold():  # a half-made file or stream is worse than a finished empty one
                 out.parent.mkdir(parents=True, exist_ok=True)
                 metadata, meshes = sim.metadata(), sim.surface_meshes()
                 metadata = {**metadata, "source": source, "resumes": resumes}
-                writer = RunWriter(target, metadata=metadata, meshes=meshes)
-                if rerun != "off":
+                if rerun != "off":  # first: a stream that cannot be opened costs no recording
                     from tsim.record.rerun_log import RerunLogger, open_stream
 
-                    stream = open_stream(rerun, name=scene.run.name, rrd_path=rrd_path)
+                    if rrd_target != rrd_path:
+                        _new_file(_temporary(rrd_target))
+                    try:
+                        stream = open_stream(rerun, name=scene.run.name, rrd_path=rrd_target)
+                    except RuntimeError as e:  # Rerun's own error for a file it cannot write
+                        if rerun != "save":
+                            raise
+                        raise OutputError(f"{rrd_path}: Rerun cannot write it: {e}") from None
                     logger = RerunLogger(stream, metadata=metadata, meshes=meshes)
+                if target != out:
+                    _temporary(target)
+                writer = RunWriter(target, metadata=metadata, meshes=meshes, exclusive=target != out)
             bar = tqdm(total=total, unit="frame", disable=not progress, file=sys.stderr)
             outputs = [out] + ([rrd_path] if rrd_path is not None else [])
             if kept is not None:
-                frames_kept, checkpoint_of = kept
-                with guard.hold():  # the kept frames go whole into the new file, then it replaces the old
+                frames_kept, checkpoint_of, _ = kept
+                with guard.hold():  # the kept frames go whole into the new file
                     for frame in frames_kept:
                         writer.write_frame(frame, checkpoint_of(frame))
                         if logger is not None:
                             logger.log_frame(frame)
                         last = frame
                         bar.update(1)
-                    os.replace(target, out)
+                    if writer.frames_written >= replaces:
+                        swap()
             for frame in sim.frames(max_frames=total):
                 guard.check()
                 _check_disk(outputs, writer.frames_written)
@@ -508,6 +665,8 @@ def _run(
                     if logger is not None:
                         logger.log_frame(frame)
                     last = frame
+                    if not swapped and writer.frames_written >= replaces:
+                        swap()  # every frame the recording had is in the new file
                 s = frame.stats
                 bar.set_postfix_str(
                     f"t={s.t:.4g}s n={s.particles} lost={s.lost}"
@@ -541,8 +700,12 @@ def _run(
             finally:
                 if logger is not None and rerun != "serve":
                     logger.close()
-                if target != out and target.exists():
-                    target.unlink()  # stopped before the kept frames were in: the old file stands
+                if not swapped and status == "complete" and writer is not None:
+                    swap()  # the whole run (fewer frames only where a forced scene has fewer)
+                elif not swapped:
+                    # stopped before the new file had every frame the recording has: it stands
+                    for f in {target, rrd_target} - {out, rrd_path, None}:
+                        f.unlink(missing_ok=True)
         impulse = sim.surface_impulse
     if logger is not None and rerun == "serve":
         # the live stream outlives the run: keep serving the recording until asked to stop
@@ -562,10 +725,15 @@ def _run(
             # a signal while finishing: the files are whole, but the caller asked to stop
             status, signum = "interrupted", guard.held
             message = f"interrupted by {signal.Signals(signum).name}"
+    written = writer.frames_written if writer is not None else 0
+    if not swapped:  # the recording as it was
+        written = replaces
+        if status != "interrupted":
+            message += f" (before the resumed run had the recording's {replaces} frames: it is as it was)"
     return RecordResult(
         mcap_path=out,
         rrd_path=rrd_path if rrd_path is not None and rrd_path.exists() else None,
-        frames=writer.frames_written if writer is not None else 0,
+        frames=written,
         sim_time=last.time if last is not None else 0.0,
         wall_time=time.perf_counter() - t0,
         status=status,

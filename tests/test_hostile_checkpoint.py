@@ -8,6 +8,12 @@ and is run through the real `tsim` command in a subprocess (tests/test_hostile.p
 code, output, the process's own peak memory)."""
 
 import base64
+import os
+import signal
+import subprocess
+import sys
+import time
+import warnings
 from pathlib import Path
 
 import forge
@@ -239,3 +245,156 @@ def test_an_honest_checkpoint_still_resumes(full, tmp_path) -> None:
     with RunReader(path) as r:
         assert r.result["status"] == "complete" and r.frame_count == FRAMES
         assert r.metadata["resumes"][0]["from_frame"] == 4
+
+
+# ------------------------------------------------------------------ 5. one writer at a time
+LONG = {**TABLES, "run": {**TABLES["run"], "name": "long", "duration": 20.0}}  # outlives the test
+
+
+def writer_alive(path: Path) -> bool:
+    """Whether a process holds the recording's flock (the writer's lock), or, before the lock,
+    whether the writer has begun the file."""
+    import fcntl
+
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return True
+    finally:
+        os.close(fd)
+    return False
+
+
+def _wait(what, timeout: float = 120.0) -> None:
+    deadline = time.monotonic() + timeout
+    while not what():
+        assert time.monotonic() < deadline, "timed out"
+        time.sleep(0.05)
+
+
+def test_a_second_writer_is_refused_while_the_first_lives(tmp_path) -> None:
+    # two `tsim record -o same.mcap` at once both exited 0 (the file left with no footer, or
+    # unreadable), --resume was accepted beside the live writer, and the refusal said "its writer
+    # was killed" of a live one
+    scene = write_scene(tmp_path, LONG, "long.toml")
+    other = write_scene(tmp_path, TABLES, "other.toml")
+    out = tmp_path / "same.mcap"
+    first = subprocess.Popen(
+        [sys.executable, "-m", "tsim", "record", str(scene), "-o", str(out), *QUIET],
+        env={**os.environ, "NUMBA_NUM_THREADS": "1"},
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        _wait(lambda: writer_alive(out) or first.poll() is not None)
+        assert first.poll() is None
+        for args in (
+            ("record", other, "-o", out, *QUIET),
+            ("record", other, "-o", out, "--overwrite", *QUIET),
+            (*RESUME, out, *QUIET),
+        ):
+            rc, _, err, _ = tsim(*args, cwd=tmp_path)
+            assert_clean_error(rc, err, str(out), "another tsim process is writing it")
+            assert "killed" not in err
+        assert first.poll() is None  # the live writer goes on, its file its own
+        first.send_signal(signal.SIGKILL)
+        first.wait(timeout=60)
+    finally:
+        if first.poll() is None:
+            first.kill()
+    # killed: now the file is said to be unfinished, its writer killed, and a resume may take it
+    assert not writer_alive(out)
+    rc, _, err, _ = tsim("record", other, "-o", out, *QUIET, cwd=tmp_path)
+    assert_clean_error(rc, err, "unfinished recording", "its writer was killed")
+
+
+# ------------------------------------------------------------------ 6. a planted link
+def test_a_planted_resuming_link_is_not_followed(full, tmp_path, capsys) -> None:
+    # RUN.mcap.resuming planted as a link to a file of the user's: the resume followed it and
+    # wrote the recording over the victim, and RUN.mcap became a link
+    victim = tmp_path / "victim.txt"
+    victim.write_text("mine")
+    folder = tmp_path / "runs"
+    folder.mkdir()
+    path = forge.save(_unfinished(full), folder / "run.mcap")
+    (folder / "run.mcap.resuming").symlink_to(victim)
+    (folder / "run.rrd.resuming").symlink_to(victim)
+    assert main([*RESUME, str(path), *QUIET]) == 0, capsys.readouterr().err
+    assert victim.read_text() == "mine"
+    assert not path.is_symlink() and path.is_file()
+    assert sorted(p.name for p in folder.iterdir()) == ["run.mcap", "run.rrd.resuming"]  # not ours
+    with RunReader(path) as r:
+        assert r.result["status"] == "complete" and r.frame_count == FRAMES
+
+
+# ------------------------------------------------------------------ 7. every output checked first
+@pytest.mark.parametrize("resume", [False, True], ids=["record", "resume"])
+def test_an_unusable_rrd_path_costs_no_recording(full, tmp_path, capsys, resume) -> None:
+    # `tsim record -o over.mcap --rerun save` with over.rrd a directory: a RuntimeError traceback,
+    # and the complete over.mcap replaced with a 0-frame error file
+    scene = write_scene(tmp_path, TABLES, "hc.toml")
+    over = tmp_path / "over.mcap"
+    if resume:
+        forge.save(_unfinished(full), over)
+    else:
+        over.write_bytes(full.read_bytes())
+    (tmp_path / "over.rrd").mkdir()
+    before, files = over.read_bytes(), files_under(tmp_path)
+    args = [*RESUME, str(over)] if resume else ["record", str(scene), "-o", str(over)]
+    capsys.readouterr()
+    rc = main([*args, "--rerun", "save", "-q", "--threads", "1"])
+    assert_clean_error(rc, capsys.readouterr().err, str(tmp_path / "over.rrd"), "is a directory")
+    assert over.read_bytes() == before and files_under(tmp_path) == files
+
+
+# ------------------------------------------------------------------ 8. a resume stopped anywhere
+def test_a_resume_replaces_the_recording_only_with_every_frame_it_had(full, tmp_path, monkeypatch) -> None:
+    # the recording had 6 frames, its last checkpoint at frame 4: the new file took its place
+    # with the 5 kept frames, so that a kill just then lost a frame (27 of 28 in the issue)
+    path = forge.save(_unfinished(full), tmp_path / "run.mcap")
+    replace, seen = os.replace, []
+
+    def spy(src, dst):
+        replace(src, dst)
+        if Path(dst) == path:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                with RunReader(path) as r:
+                    seen.append(r.frame_count)
+
+    monkeypatch.setattr(os, "replace", spy)
+    assert main([*RESUME, str(path), *QUIET]) == 0
+    assert seen and min(seen) >= FRAMES, seen
+
+
+def test_a_resume_killed_at_its_start_leaves_the_old_rrd(full, tmp_path) -> None:
+    # SIGKILL during a resume with --rerun save truncated the old .rrd at once (988 KB to 1.2 KB):
+    # the resume's .rrd is a file of its own until it replaces the old one with the recording
+    path = forge.save(_unfinished(full), tmp_path / "run.mcap")
+    rrd = tmp_path / "run.rrd"
+    rrd.write_bytes(b"the old run's rrd " * 4096)  # its bytes, not its format, are the point
+    before = (path.read_bytes(), rrd.read_bytes())
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "tsim", *RESUME, str(path), "--rerun", "save", "-q", "--threads", "1"],
+        env={**os.environ, "NUMBA_NUM_THREADS": "1"},
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        _wait(lambda: (tmp_path / "run.rrd.resuming").exists() or proc.poll() is not None)
+        proc.kill()
+        proc.wait(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert (path.read_bytes(), rrd.read_bytes()) == before
+    # and the resume goes on from there, the .rrd replaced with the recording
+    rc, _, err, _ = tsim(*RESUME, path, "--rerun", "save", "-q", "--threads", "1", cwd=tmp_path)
+    assert rc == 0, err
+    assert rrd.read_bytes() != before[1] and not (tmp_path / "run.rrd.resuming").exists()
+    with RunReader(path) as r:
+        assert r.result["status"] == "complete" and r.frame_count == FRAMES

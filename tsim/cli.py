@@ -620,8 +620,11 @@ def build_parser() -> argparse.ArgumentParser:
         "run.checkpoint_every frames), as if it had never stopped; the scene file and the files it "
         "reads (meshes, a DEM, paddle records, inflow series) must be the ones recorded (checked by "
         "their sha256; --force goes on with changed ones, and says so in the recording). An "
-        "unfinished recording is never overwritten without --overwrite.\n\n"
-        "Exit codes: 0 done, 2 bad scene or output path, 3 numerical blow-up, 130 SIGINT, "
+        "unfinished recording is never overwritten without --overwrite. A recording has one writer "
+        "at a time: a second tsim record or --resume of a file another tsim process is writing is "
+        "refused (exit 2).\n\n"
+        "Exit codes: 0 done, 2 bad scene or output path, a forged checkpoint or a recording being "
+        "written, 3 numerical blow-up, 130 SIGINT, "
         "143 SIGTERM (128 + the signal).",
     )
     p.add_argument(
