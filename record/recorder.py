@@ -604,7 +604,7 @@ def _run(
     total = sim.n_frames if frames is None else min(sim.n_frames, frames)
     every = scene.run.checkpoint_every if scene.fluid.coupling == "constraints" else 0
     status, message, signum = "complete", "", None
-    writer = logger = bar = last = None
+    writer = logger = bar = last = new_lock = None
     target = out if kept is None else out.with_name(out.name + ".resuming")
     rrd_target = rrd_path
     if kept is not None and rrd_path is not None:
@@ -642,6 +642,8 @@ def _run(
                 if target != out:
                     _temporary(target)
                 writer = RunWriter(target, metadata=metadata, meshes=meshes, exclusive=target != out)
+                if target != out:  # the new file is locked before it takes the recording's place
+                    new_lock = _lock(target, create=False)
             bar = tqdm(total=total, unit="frame", disable=not progress, file=sys.stderr)
             outputs = [out] + ([rrd_path] if rrd_path is not None else [])
             if kept is not None:
@@ -706,6 +708,8 @@ def _run(
                     # stopped before the new file had every frame the recording has: it stands
                     for f in {target, rrd_target} - {out, rrd_path, None}:
                         f.unlink(missing_ok=True)
+                if new_lock is not None:
+                    os.close(new_lock)
         impulse = sim.surface_impulse
     if logger is not None and rerun == "serve":
         # the live stream outlives the run: keep serving the recording until asked to stop

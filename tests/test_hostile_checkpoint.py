@@ -8,6 +8,7 @@ and is run through the real `tsim` command in a subprocess (tests/test_hostile.p
 code, output, the process's own peak memory)."""
 
 import base64
+import json
 import os
 import signal
 import subprocess
@@ -25,7 +26,7 @@ from test_hostile import assert_clean_error, files_under, tsim
 
 from tsim.cli import main
 from tsim.record.packing import CHECKPOINT_FLUID_FIELDS, packed_dtype
-from tsim.record.reader import RunReader
+from tsim.record.reader import RecordingError, RunReader
 from tsim.record.recorder import record
 from tsim.sim.scene import load_scene
 
@@ -310,6 +311,43 @@ def test_a_second_writer_is_refused_while_the_first_lives(tmp_path) -> None:
     assert not writer_alive(out)
     rc, _, err, _ = tsim("record", other, "-o", out, *QUIET, cwd=tmp_path)
     assert_clean_error(rc, err, "unfinished recording", "its writer was killed")
+
+
+def test_a_resume_keeps_the_recording_locked_past_its_swap(full, tmp_path) -> None:
+    # the resume's new file takes the recording's place: it is locked before, so that a second
+    # writer finds it held all the way
+    rec = _unfinished(full)
+    run = json.loads(rec.metadata["scene"]["run"])
+    forge.set_meta(rec, "scene", "run", {**run, "duration": 20.0})  # the resume outlives the test
+    path = forge.save(rec, tmp_path / "run.mcap")
+    other = write_scene(tmp_path, TABLES, "other.toml")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "tsim", *RESUME, str(path), *QUIET],
+        env={**os.environ, "NUMBA_NUM_THREADS": "1"},
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        # swapped: the new file, with more frames than the recording's 6, is in its place
+        _wait(lambda: proc.poll() is not None or _frames(path) > FRAMES)
+        assert proc.poll() is None and not (tmp_path / "run.mcap.resuming").exists()
+        for args in (("record", other, "-o", path, "--overwrite", *QUIET), (*RESUME, path, *QUIET)):
+            rc, _, err, _ = tsim(*args, cwd=tmp_path)
+            assert_clean_error(rc, err, "another tsim process is writing it")
+        assert proc.poll() is None
+    finally:
+        proc.kill()
+        proc.wait(timeout=60)
+
+
+def _frames(path: Path) -> int:
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            with RunReader(path) as r:
+                return r.frame_count
+    except (RecordingError, OSError, ValueError):
+        return 0
 
 
 # ------------------------------------------------------------------ 6. a planted link
