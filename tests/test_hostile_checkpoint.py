@@ -119,11 +119,13 @@ def _resume_refused(path: Path, *fragments: str, peak_limit: int | None = None, 
     ],
     ids=["half", "garbage"],
 )
-def test_a_forged_bullet_snapshot_is_refused_not_restored(full, tmp_path, edit, said) -> None:
+def test_a_forged_bullet_snapshot_is_refused_not_restored(full, tmp_path, edit, said, capsys) -> None:
     rec = _unfinished(full)
     forge.edit_json(rec.on("/checkpoint")[-1], edit)
     path = forge.save(rec, tmp_path / "run.mcap")
-    _resume_refused(path, "bullet", said, "damaged or forged")
+    # the crash in a subprocess of its own: in this one it would take pytest down
+    crash = "SIGSEGV" in said
+    _resume_refused(path, "bullet", said, "damaged or forged", capsys=None if crash else capsys)
 
 
 # ------------------------------------------------------------------ 2.-4. forged values
@@ -209,10 +211,12 @@ def test_forged_particles_are_refused(full, tmp_path, fn, fragments, capsys) -> 
     _resume_refused(path, *fragments, capsys=capsys)
 
 
-@pytest.mark.parametrize("n", [20_000, 300_000])
-def test_a_checkpoint_particle_count_is_not_believed(full, tmp_path, n) -> None:
-    # 300,000 particles in this 810-particle scene (an 8 MB file) asked numpy for 20.6 GiB; 20,000
-    # particles at one point ran 150 s at 2.2 GB. Refused by the scene's count, in bounded memory
+def test_a_checkpoint_particle_count_is_not_believed(full, tmp_path) -> None:
+    # 300,000 particles in this 810-particle scene (an 8 MB file) asked numpy for 20.6 GiB (20,000
+    # particles at one point ran 150 s at 2.2 GB: the same check). Refused by the scene's count,
+    # in bounded memory
+    n = 300_000
+
     def many(a):
         b = np.repeat(a[:1], n)
         b["id"] = np.arange(n, dtype=np.uint32)
@@ -277,7 +281,7 @@ def _wait(what, timeout: float = 120.0) -> None:
         time.sleep(0.05)
 
 
-def test_a_second_writer_is_refused_while_the_first_lives(tmp_path) -> None:
+def test_a_second_writer_is_refused_while_the_first_lives(tmp_path, capsys) -> None:
     # two `tsim record -o same.mcap` at once both exited 0 (the file left with no footer, or
     # unreadable), --resume was accepted beside the live writer, and the refusal said "its writer
     # was killed" of a live one
@@ -291,14 +295,15 @@ def test_a_second_writer_is_refused_while_the_first_lives(tmp_path) -> None:
         stderr=subprocess.DEVNULL,
     )
     try:
-        _wait(lambda: writer_alive(out) or first.poll() is not None)
+        _wait(lambda: (writer_alive(out) and _frames(out) >= 1) or first.poll() is not None)
         assert first.poll() is None
         for args in (
             ("record", other, "-o", out, *QUIET),
             ("record", other, "-o", out, "--overwrite", *QUIET),
             (*RESUME, out, *QUIET),
         ):
-            rc, _, err, _ = tsim(*args, cwd=tmp_path)
+            capsys.readouterr()
+            rc, err = main([str(a) for a in args]), capsys.readouterr().err
             assert_clean_error(rc, err, str(out), "another tsim process is writing it")
             assert "killed" not in err
         assert first.poll() is None  # the live writer goes on, its file its own
@@ -309,11 +314,12 @@ def test_a_second_writer_is_refused_while_the_first_lives(tmp_path) -> None:
             first.kill()
     # killed: now the file is said to be unfinished, its writer killed, and a resume may take it
     assert not writer_alive(out)
-    rc, _, err, _ = tsim("record", other, "-o", out, *QUIET, cwd=tmp_path)
-    assert_clean_error(rc, err, "unfinished recording", "its writer was killed")
+    capsys.readouterr()
+    rc = main(["record", str(other), "-o", str(out), *QUIET])
+    assert_clean_error(rc, capsys.readouterr().err, "unfinished recording", "its writer was killed")
 
 
-def test_a_resume_keeps_the_recording_locked_past_its_swap(full, tmp_path) -> None:
+def test_a_resume_keeps_the_recording_locked_past_its_swap(full, tmp_path, capsys) -> None:
     # the resume's new file takes the recording's place: it is locked before, so that a second
     # writer finds it held all the way
     rec = _unfinished(full)
@@ -332,7 +338,8 @@ def test_a_resume_keeps_the_recording_locked_past_its_swap(full, tmp_path) -> No
         _wait(lambda: proc.poll() is not None or _frames(path) > FRAMES)
         assert proc.poll() is None and not (tmp_path / "run.mcap.resuming").exists()
         for args in (("record", other, "-o", path, "--overwrite", *QUIET), (*RESUME, path, *QUIET)):
-            rc, _, err, _ = tsim(*args, cwd=tmp_path)
+            capsys.readouterr()
+            rc, err = main([str(a) for a in args]), capsys.readouterr().err
             assert_clean_error(rc, err, "another tsim process is writing it")
         assert proc.poll() is None
     finally:
