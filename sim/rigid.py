@@ -8,6 +8,7 @@ import sys
 import tempfile
 from contextlib import contextmanager
 from dataclasses import dataclass
+from functools import wraps
 
 import numpy as np
 import trimesh
@@ -183,6 +184,19 @@ def _principal_frame(inertia: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return moments, axes
 
 
+def _built(method):
+    """A RigidWorld method that puts something into Bullet's world: recorded once it succeeds,
+    so that rebuild() can build the same world again in a fresh client, call for call."""
+
+    @wraps(method)
+    def call(self, *args, **kwargs):
+        out = method(self, *args, **kwargs)
+        self._recipe.append((method.__name__, args, kwargs))
+        return out
+
+    return call
+
+
 def _split_faces(faces: np.ndarray) -> list[np.ndarray]:
     """Face index chunks small enough for one pybullet createCollisionShape call."""
     if len(faces) <= _MAX_CHUNK_FACES and len(np.unique(faces)) <= _MAX_CHUNK_VERTICES:
@@ -206,13 +220,14 @@ class RigidWorld:
             msg = f"rigid time step must be positive and finite, got {dt}"
             raise ValueError(msg)
         self.dt = dt
+        self._gravity = tuple(float(g) for g in gravity)
         pybullet()
         with _quiet_stdout():
             self._cid = p.connect(p.DIRECT)
         if self._cid < 0:
             msg = "could not start a pybullet DIRECT client"
             raise RuntimeError(msg)
-        p.setGravity(*(float(g) for g in gravity), physicsClientId=self._cid)
+        p.setGravity(*self._gravity, physicsClientId=self._cid)
         p.setPhysicsEngineParameter(
             fixedTimeStep=dt,
             numSubSteps=0,
@@ -226,6 +241,8 @@ class RigidWorld:
         self._kinematic: dict[str, tuple[int, np.ndarray]] = {}  # name -> (uid, rest centre)
         self._impulse = np.zeros((0, 3))
         self._angular_impulse = np.zeros((0, 3))
+        # every add_* call that built this world, in order (rebuild() replays them)
+        self._recipe: list[tuple[str, tuple, dict]] = []
 
     def set_dt(self, dt: float) -> None:
         """Change the step length (Bullet's fixedTimeStep and the force -> impulse factor of
@@ -293,6 +310,7 @@ class RigidWorld:
         self._names[uid] = name
         return uid
 
+    @_built
     def add_static_mesh(self, name: str, mesh: trimesh.Trimesh) -> None:
         """Static concave triangle mesh (world coordinates), e.g. terrain or a structure."""
         cid = self._client()
@@ -313,6 +331,7 @@ class RigidWorld:
             )
             self._add_static(name, shape, margin=COLLISION_MARGIN)
 
+    @_built
     def add_static_box(self, name: str, lo, hi) -> None:
         """Static axis-aligned box [lo, hi]."""
         self._claim_name(name, static=True)
@@ -329,6 +348,7 @@ class RigidWorld:
         )
         return self._add_static(name, shape, position=0.5 * (lo + hi))
 
+    @_built
     def add_kinematic_box(self, name: str, lo, hi) -> None:
         """An axis-aligned box [lo, hi] (its pose at rest) that move_kinematic() moves: a
         wavemaker's paddle. Bullet holds it as a static solid (mass 0) that the bodies meet where
@@ -350,6 +370,7 @@ class RigidWorld:
             physicsClientId=self._client(),
         )
 
+    @_built
     def add_walls(self, lo, hi, *, thickness: float, faces: tuple[str, ...] = WALL_FACES) -> None:
         """Domain container just outside [lo, hi], "walls": the floor and side walls named in
         `faces` (of WALL_FACES), created in the order floor, x-, x+, y-, y+; the top is open."""
@@ -378,6 +399,7 @@ class RigidWorld:
 
     # ---------------------------------------------------------------- dynamic bodies
 
+    @_built
     def add_body(
         self,
         name: str,
@@ -534,8 +556,8 @@ class RigidWorld:
 
     def snapshot(self) -> bytes:
         """Bullet's own serialisation of the world (a .bullet file: poses, velocities and the
-        contact manifolds its solver warm-starts from), for restore(); empty without bodies (a
-        world of static solids alone never changes)."""
+        contact manifolds its solver warm-starts from), for restore() and rebuild(); empty
+        without bodies (a world of static solids alone never changes)."""
         if not self._bodies:
             return b""
         with tempfile.TemporaryDirectory() as d:
@@ -546,8 +568,11 @@ class RigidWorld:
 
     def restore(self, snapshot: bytes, states: np.ndarray) -> None:
         """Put the bodies back where snapshot() and base_states() found them, in a world built
-        the same way. With Bullet's snapshot the next steps are those of the unbroken run to the
-        bit (its contact manifolds included); states alone set poses and velocities only."""
+        the same way: their poses, velocities and contact manifolds (with Bullet's snapshot;
+        states alone set poses and velocities only). Not what Bullet keeps outside the snapshot:
+        which pairs its broadphase holds and the order its solver visits the manifolds in (the
+        order the pairs were met over the run), so the next steps may differ from those of the
+        world the snapshot was taken of; rebuild() makes both worlds the same."""
         states = np.asarray(states, dtype=np.float64).reshape(-1, 13)
         if states.shape[0] != len(self._bodies):
             msg = f"a state for {states.shape[0]} bodies, the world has {len(self._bodies)}"
@@ -565,6 +590,37 @@ class RigidWorld:
                     b.uid, s[0:3].tolist(), s[3:7].tolist(), physicsClientId=cid
                 )
                 p.resetBaseVelocity(b.uid, s[7:10].tolist(), s[10:13].tolist(), physicsClientId=cid)
+
+    def rebuild(self, snapshot: bytes, states: np.ndarray) -> None:
+        """Go on in a fresh Bullet client: the same world built again (every add_* call of this
+        one, replayed in order: the same ids), then restore(snapshot, states) into it, and this
+        client closed. A run that rebuilds its world from its checkpoint's snapshot, and a run
+        resumed from that checkpoint (a new process: its world built, then rebuilt from the
+        snapshot), then hold the same Bullet state, the part outside the snapshot too (restore()),
+        and step to the bit alike. Without bodies nothing changes: there is nothing to rebuild."""
+        if not self._bodies:
+            self.restore(snapshot, states)
+            return
+        cid = self._client()
+        if p.getNumBodies(physicsClientId=cid) != len(self._names):
+            msg = "this Bullet world holds bodies that its add_* calls did not make: it cannot be rebuilt"
+            raise RuntimeError(msg)
+        fresh = RigidWorld(gravity=self._gravity, dt=self.dt)
+        try:
+            for name, args, kwargs in self._recipe:
+                getattr(fresh, name)(*args, **kwargs)
+            if fresh._names != self._names:
+                msg = "the rebuilt Bullet world numbers its bodies otherwise"
+                raise RuntimeError(msg)
+            fresh.restore(snapshot, states)
+        except BaseException:
+            fresh.close()
+            raise
+        fresh._impulse[:] = self._impulse
+        fresh._angular_impulse[:] = self._angular_impulse
+        self.close()
+        self.__dict__.update(fresh.__dict__)
+        fresh._cid = None  # its client is this world's now
 
     def inertia_world(self) -> np.ndarray:
         """Inertia tensors about the COM in world axes (B,3,3): I_w = R diag(I_p) R^T."""

@@ -731,14 +731,18 @@ class Simulation:
 
     # ------------------------------------------------------------------ checkpoints
     def checkpoint(self) -> Checkpoint:
-        """The state after the frame just handed out (call it between two frames)."""
+        """The state after the frame just handed out (call it between two frames). The run then
+        goes on in Bullet's world rebuilt from the checkpoint, as a run resumed from it does
+        (RigidWorld.rebuild): what Bullet keeps outside its snapshot (which pairs its broadphase
+        holds, the order its solver visits the contacts in) would otherwise make the resumed
+        run's bodies part from the unbroken run's within a step."""
         if not isinstance(self.coupling, ConstraintCoupling):
             raise SceneError(
                 f"{self.world.source}: fluid.coupling = 'bullet' keeps its fluid in Bullet's spheres: "
                 "no checkpoint"
             )
         st = self.state
-        return Checkpoint(
+        cp = Checkpoint(
             frame=self.frame_index,
             time=self.time,
             steps=self.step_count,
@@ -758,6 +762,16 @@ class Simulation:
             inflow=tuple(zip(self._inflow_volume, self._inflow_layers, strict=True)),
             energy=tuple(self._energy.as_dict().items()),
         )
+        self._bullet_from(cp)
+        return cp
+
+    def _bullet_from(self, cp: Checkpoint) -> None:
+        """Bullet's world rebuilt from the checkpoint's snapshot and the solids' poses read from
+        it: the one way both a checkpointing run and a resumed one go on from a checkpoint."""
+        self.rigid.rebuild(cp.bullet, cp.bodies)
+        self._solid_poses.update()
+        # a wavemaker's pose is its motion's at the checkpoint's time (its phase is the time)
+        self._solid_poses.move_wavemakers(float(cp.time))
 
     def restore(self, cp: Checkpoint) -> None:
         """Go on from a checkpoint of this scene's run: the next frame frames() hands out is
@@ -792,10 +806,7 @@ class Simulation:
         self._buf = _SPHBuffers(n)
         self._buf.conc = np.array(cp.conc, dtype=f64)
         self.coupling.start(self.state)
-        self.rigid.restore(cp.bullet, cp.bodies)
-        self._solid_poses.update()
-        # a wavemaker's pose is its motion's at the checkpoint's time (its phase is the time)
-        self._solid_poses.move_wavemakers(float(cp.time))
+        self._bullet_from(cp)
         self._contacts = ContactAccumulator(self.surface_names)
         self._contacts.total[:] = cp.surface_impulse
         self.time, self.step_count, self.lost = float(cp.time), int(cp.steps), int(cp.lost)

@@ -98,7 +98,8 @@ def unbroken(tmp_path_factory) -> tuple[Path, Path]:
 def _only_the_resumes_differ(a: Path, b: Path) -> None:
     # every frame, checkpoint, metadata record and mesh identical to the bit, but the record
     # of the resumes themselves: the default mode goes on exactly, Bullet's bodies included
-    # (their state comes back as Bullet's own snapshot, with its contact manifolds)
+    # (their state comes back as Bullet's own snapshot, with its contact manifolds, into a world
+    # built afresh, as the unbroken run rebuilds its own at each checkpoint: RigidWorld.rebuild)
     diff = differences(a, b)
     assert [d for d in diff if not d.startswith("metadata 'resumes'")] == []
     ta, tb = impulse_totals(a), impulse_totals(b)
@@ -118,7 +119,9 @@ def test_a_killed_run_resumed_is_the_unbroken_run(unbroken, tmp_path: Path) -> N
     with RunReader(out) as r:
         assert r.result["status"] == "complete" and r.frame_count == FRAMES
         (resumed,) = r.metadata["resumes"]
-        assert resumed["forced"] is False and resumed["from_frame"] in (12, 16)
+        # from frame 12 or 16 as a rule; a loaded machine's poll (it reads the whole file) can see
+        # the 14th frame late, and the kill land after frame 20: any checkpoint goes on to the bit
+        assert resumed["forced"] is False and resumed["from_frame"] in range(12, FRAMES - 1, 4)
     # and the analysis of the resumed run is the unbroken run's
     for run in (full, out):
         _tsim("analyze", str(run), "-o", str(tmp_path / run.stem), "-q", "--no-render")
@@ -199,7 +202,8 @@ def test_a_killed_periodic_run_resumed_is_the_unbroken_run(tmp_path: Path) -> No
     with RunReader(out) as r:
         assert r.result["status"] == "complete" and r.frame_count == 31
         assert r.metadata["domain"]["periodic"] == ["y"]
-        assert r.metadata["resumes"][0]["from_frame"] in (8, 12)
+        # 8 or 12 as a rule; later where a loaded machine's poll saw the 10th frame late
+        assert r.metadata["resumes"][0]["from_frame"] in range(8, 30, 4)
 
 
 def test_the_bullet_coupling_is_refused_clearly(tmp_path: Path) -> None:
@@ -298,3 +302,110 @@ def test_resuming_with_a_changed_input_file_is_refused_unless_forced(tmp_path: P
     _tsim("record", "--resume", str(out), "--force", "--rerun", "off", "-q", "--threads", "1")
     with RunReader(out) as r:
         assert r.result["status"] == "complete" and r.metadata["resumes"][-1]["forced"] is True
+
+
+# ------------------------------------------------------------------ Bullet's state outside its snapshot
+# Two bodies among the water, the walls and a block, that end against the block and each other:
+# several contact manifolds at once, met in an order that a world restored from a snapshot does not
+# share. Without the rebuild (Simulation.checkpoint, RigidWorld.rebuild), resumed from frame 25 this
+# run's bodies part from the unbroken run's at frame 28, by 1.2 cm or cm/s at frame 40 (pybullet
+# 3.2.7); from the checkpoints at 5 to 20, by chance, not at all.
+TWO_BODIES = {
+    "run": {"name": "two_bodies", "duration": 0.8, "fps": 50, "checkpoint_every": 25},
+    "fluid": {"spacing": 0.04},
+    "domain": {"min": [0, 0, 0], "max": [0.8, 0.4, 0.5]},
+    "water": [{"min": [0, 0, 0], "max": [0.3, 0.4, 0.3]}],
+    "structure": [{"name": "block", "min": [0.62, 0.1, 0], "max": [0.7, 0.3, 0.15]}],
+    "body": [
+        {"name": "crate", "min": [0.35, 0.12, 0.0], "max": [0.45, 0.2, 0.1], "density": 500},
+        {"name": "box", "min": [0.47, 0.18, 0.0], "max": [0.55, 0.28, 0.08], "density": 800},
+    ],
+}
+
+
+def test_two_bodies_restored_in_a_fresh_simulation_go_on_to_the_bit() -> None:
+    # the smallest reproduction, in one process: a run checkpointed at frame 25, and a fresh
+    # Simulation restored from that checkpoint, compared frame by frame with no tolerance
+    from tsim.sim.scene import parse_scene
+    from tsim.sim.solver import Simulation
+
+    scene = parse_scene(TWO_BODIES)
+    with Simulation(scene, threads=1) as full:
+        frames, cp = {}, None
+        for f in full.frames():
+            frames[f.index] = f
+            if f.index == 25:
+                cp = full.checkpoint()
+    with Simulation(scene, threads=1) as resumed:
+        resumed.restore(cp)
+        done = 0
+        for f in resumed.frames():
+            g = frames[f.index]
+            for a, b in (
+                (f.bodies.position, g.bodies.position),
+                (f.bodies.velocity, g.bodies.velocity),
+                (f.bodies.quaternion, g.bodies.quaternion),
+                (f.fluid.x, g.fluid.x),
+                (f.fluid.v, g.fluid.v),
+            ):
+                np.testing.assert_array_equal(a, b, err_msg=f"frame {f.index}")
+            done += 1
+    assert done == FRAMES - 26
+    assert np.abs(frames[40].bodies.position - frames[25].bodies.position).max() < 0.05  # at rest
+
+
+def test_two_bodies_killed_and_resumed_are_the_unbroken_run(tmp_path: Path) -> None:
+    # the same through the command line, with a real SIGKILL: one checkpoint (frame 25), so the
+    # resume goes on from it wherever after frame 26 the kill lands
+    scene = write_scene(tmp_path, TWO_BODIES, "two.toml")
+    full, out = tmp_path / "unbroken.mcap", tmp_path / "resumed.mcap"
+    _tsim("record", str(scene), "-o", str(full), "--rerun", "off", "-q", "--threads", "1")
+    _record_until(scene, out, 27)
+    _tsim("record", "--resume", str(out), "--rerun", "off", "-q", "--threads", "1")
+    _only_the_resumes_differ(full, out)
+    with RunReader(out) as r:
+        assert r.frame_count == FRAMES and r.metadata["resumes"][0]["from_frame"] == 25
+
+
+def test_a_rebuilt_bullet_world_is_the_same_whatever_came_before() -> None:
+    # RigidWorld alone (no fluid): boxes pushed about among posts. restore() into a fresh world
+    # brings back the poses, velocities and contact manifolds, not the order Bullet's solver visits
+    # the manifolds in (the order the pairs were met over the run): here the runs part within 600
+    # steps (pybullet 3.2.7). rebuild() gives the checkpointing world and a fresh one, stepped
+    # otherwise before, the same state: the same steps after, to the bit.
+    from tsim.sim.geometry import box_mesh
+    from tsim.sim.rigid import RigidWorld
+
+    def world() -> RigidWorld:
+        rng = np.random.default_rng(4)  # a layout where restore() alone is not enough
+        w = RigidWorld(dt=1 / 240)
+        w.add_walls((-0.6, -0.6, 0), (0.6, 0.6, 0.5), thickness=0.1)
+        for k in range(6):
+            c = rng.uniform(-0.5, 0.5, 2)
+            w.add_static_box(f"post{k}", (c[0] - 0.05, c[1] - 0.05, 0), (c[0] + 0.05, c[1] + 0.05, 0.2))
+        for k in range(2):
+            c = rng.uniform(-0.4, 0.4, 2)
+            lo, hi = (c[0] - 0.05, c[1] - 0.05, 0.0), (c[0] + 0.05, c[1] + 0.05, 0.1)
+            w.add_body(f"box{k}", box_mesh(lo, hi), mass=1.0, is_box=True)
+        return w
+
+    def push(w: RigidWorld, steps: range) -> None:
+        for i in steps:
+            for j in range(2):
+                w.apply_impulse(
+                    j, [0.02 * np.cos(0.01 * i + j), 0.02 * np.sin(0.013 * i + 2 * j), 0], [0, 0, 0]
+                )
+            w.step()
+
+    with world() as plain, world() as a, world() as restored, world() as rebuilt:
+        push(plain, range(400))  # what a run did before the rebuild: it went on in its own world
+        push(a, range(400))
+        snapshot, states = a.snapshot(), a.base_states()
+        restored.restore(snapshot, states)  # what a resume did
+        a.rebuild(snapshot, states)
+        push(rebuilt, range(7))  # another history before: the rebuild leaves none of it
+        rebuilt.rebuild(snapshot, states)
+        for w in (plain, a, restored, rebuilt):
+            push(w, range(400, 1000))
+        assert np.abs(restored.base_states() - plain.base_states()).max() > 1e-4
+        np.testing.assert_array_equal(rebuilt.base_states(), a.base_states())
