@@ -24,6 +24,7 @@ import itertools
 import json
 import os
 import re
+import stat
 import time
 import tomllib
 from collections.abc import Mapping
@@ -50,6 +51,9 @@ RESULT_COLUMNS = (
     ("first_contact", "DOUBLE"),  # s, NaN if never hit
 )
 _KEY = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(\[\d+\])?$")
+# A sweep file and its base scene are TOML written by hand, a few kB; 1 MiB holds a [[case]] list
+# of thousands of cases and keeps a file of gigabytes (or /dev/zero) from being read into memory.
+MAX_TOML_BYTES = 1 << 20
 
 
 class SweepError(Exception):
@@ -112,13 +116,42 @@ def _set(tables: dict, key: str, value: Any, where: str) -> None:
     node[parts[-1]] = value
 
 
+def _read_toml(path: Path, what: str) -> dict:
+    """The tables of the TOML file `path` (`what` names it in errors): a regular file of at most
+    MAX_TOML_BYTES, UTF-8, checked before it is read (a FIFO would block, a device never ends)."""
+    try:
+        # O_NONBLOCK: opening a FIFO without a writer returns at once (and is then refused)
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
+    except OSError as e:
+        raise SweepError(f"{path}: cannot read the {what}: {e.strerror}") from None
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise SweepError(f"{path}: the {what} is not a regular file (a folder, a FIFO or a device)")
+        if st.st_size > MAX_TOML_BYTES:
+            raise SweepError(
+                f"{path}: the {what} is {st.st_size} bytes: expected a TOML file of at most "
+                f"{MAX_TOML_BYTES} bytes"
+            )
+        data = os.read(fd, MAX_TOML_BYTES + 1)  # a file that grew meanwhile is still bounded
+    except OSError as e:
+        raise SweepError(f"{path}: cannot read the {what}: {e.strerror}") from None
+    finally:
+        os.close(fd)
+    if len(data) > MAX_TOML_BYTES:
+        raise SweepError(f"{path}: the {what} is over {MAX_TOML_BYTES} bytes: expected a TOML file")
+    try:
+        return tomllib.loads(data.decode("utf-8"))
+    except UnicodeDecodeError as e:
+        raise SweepError(f"{path}: the {what} is not UTF-8 text ({e.reason} at byte {e.start})") from None
+    except tomllib.TOMLDecodeError as e:
+        raise SweepError(f"{path}: TOML syntax error in the {what}: {e}") from None
+
+
 def load_sweep(path: str | Path) -> Sweep:
     """The cases of a sweep file, each scene validated (SweepError or SceneError naming what)."""
     path = Path(path)
-    try:
-        doc = tomllib.loads(path.read_text())
-    except (OSError, tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
-        raise SweepError(f"{path}: cannot read the sweep file: {e}") from None
+    doc = _read_toml(path, "sweep file")
     unknown = set(doc) - {"base", "grid", "case", "run"}
     if unknown:
         raise SweepError(f"{path}: unknown key(s) {sorted(unknown)}: expected base, [grid], [[case]], [run]")
@@ -126,9 +159,9 @@ def load_sweep(path: str | Path) -> Sweep:
         raise SweepError(f"{path}: base: expected the base scene file (a string)")
     base = (path.parent / doc["base"]).resolve()
     try:
-        base_scene = parse_scene(tomllib.loads(base.read_text()), source=base)
-    except OSError as e:
-        raise SweepError(f"{path}: base = {doc['base']!r}: cannot read {base}: {e}") from None
+        base_scene = parse_scene(_read_toml(base, "base scene"), source=base)
+    except SweepError as e:
+        raise SweepError(f"{path}: base = {doc['base']!r}: {e}") from None
     base_tables = scene_to_dict(base_scene)  # mesh paths resolved: a case's file can live anywhere
     run = doc.get("run", {})
     if not isinstance(run, dict) or set(run) - {"analyze"} or not isinstance(run.get("analyze", False), bool):

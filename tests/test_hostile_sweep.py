@@ -1,0 +1,80 @@
+"""Hostile sweeps (issue 24): case names that collide with other files, paths that reach SQL,
+sweep tables and query caches forged or broken, grids too large to expand, base scenes that are
+not files. Each attack runs through the real `tsim` command (tests/test_hostile.py's `tsim`:
+exit code, stderr, peak memory), the sweeps on a LocalCluster of one single-threaded worker."""
+
+import json
+import os
+from pathlib import Path
+
+import pytest
+from scenes import scene_tables, write_scene
+from test_hostile import assert_clean_error, files_under, tsim
+
+# ~100 particles for 0.1 s at 20 fps: two frames, a few seconds a case on one thread
+BASE = scene_tables(
+    "hostile_sweep",
+    duration=0.1,
+    fps=20,
+    spacing=0.04,
+    domain=([0, 0, 0], [0.4, 0.2, 0.3]),
+    water=[{"min": [0, 0, 0], "max": [0.16, 0.2, 0.16]}],
+    structure=[{"name": "block", "min": [0.28, 0.05, 0.0], "max": [0.34, 0.15, 0.08]}],
+)
+HEIGHTS = [[0.34, 0.15, 0.06], [0.34, 0.15, 0.1]]
+SWEEP = ["--workers", "1", "--threads-per-run", "1", "-q"]  # one single-threaded worker
+# `tsim sweep` refusing its input imports the scene module, DuckDB and numpy: ~150 MB; 400 MB
+# is far below what reading /dev/zero or expanding a 10^6-case grid took (3 GB, 865 MB)
+REFUSAL_PEAK = 400_000_000
+
+
+def _sweep_file(folder: Path, body: str, base: str = "base.toml") -> Path:
+    if base == "base.toml":
+        write_scene(folder, BASE, "base.toml")
+    path = folder / "sweep.toml"
+    path.write_text(f"base = {json.dumps(base)}\n{body}")
+    return path
+
+
+GRID = '[grid]\n"structure.block.max" = ' + json.dumps(HEIGHTS) + "\n"
+
+
+# ---------------------------------------------------------------------------- 6. the base scene
+@pytest.mark.parametrize(
+    "case, expected",
+    [
+        ("syntax", "TOML syntax error in the base scene"),
+        ("latin1", "not UTF-8"),
+        ("devzero", "not a regular file"),
+        ("fifo", "not a regular file"),
+        ("folder", "not a regular file"),
+        ("huge", f"expected a TOML file of at most {1 << 20} bytes"),
+    ],
+)
+def test_a_base_that_is_not_a_toml_file_is_refused_before_it_is_read(tmp_path, case, expected) -> None:
+    base = tmp_path / "b.toml"
+    if case == "syntax":
+        base.write_text("[run\nname = 1\n")
+    elif case == "latin1":
+        base.write_bytes('[run]\nname = "Küste"\n'.encode("latin-1"))
+    elif case == "devzero":
+        base = Path("/dev/zero")
+    elif case == "fifo":
+        os.mkfifo(base)  # no writer: a plain open() blocks for ever
+    elif case == "folder":
+        base.mkdir()
+    else:
+        base.write_text("# " + "x" * (1 << 20) + "\n")
+    sweep = _sweep_file(tmp_path, GRID, base=str(base))
+    before = files_under(tmp_path)
+    rc, out, err, peak = tsim("sweep", sweep, "-o", tmp_path / "out", *SWEEP, cwd=tmp_path, timeout=60)
+    assert_clean_error(rc, err, str(sweep), "base = ", str(base), expected)
+    assert peak < REFUSAL_PEAK, peak
+    assert files_under(tmp_path) == before and not (tmp_path / "out").exists()
+
+
+def test_a_sweep_file_that_is_a_fifo_is_refused(tmp_path) -> None:
+    sweep = tmp_path / "sweep.toml"
+    os.mkfifo(sweep)
+    rc, out, err, _ = tsim("sweep", sweep, *SWEEP, cwd=tmp_path, timeout=60)
+    assert_clean_error(rc, err, str(sweep), "the sweep file is not a regular file")
