@@ -78,3 +78,27 @@ def test_a_sweep_file_that_is_a_fifo_is_refused(tmp_path) -> None:
     os.mkfifo(sweep)
     rc, out, err, _ = tsim("sweep", sweep, *SWEEP, cwd=tmp_path, timeout=60)
     assert_clean_error(rc, err, str(sweep), "the sweep file is not a regular file")
+
+
+# ---------------------------------------------------------------------------- 5. the grid's size
+def test_a_grid_of_a_million_cases_is_counted_and_refused_before_it_is_expanded(tmp_path) -> None:
+    # 100 x 100 x 100 values: 10^6 cases; expanded, it was still parsing after 90 s at 865 MB
+    axis = json.dumps([0.001 * i for i in range(100)])
+    body = f'[grid]\n"fluid.courant" = {axis}\n"fluid.spacing" = {axis}\n"run.fps" = {axis}\n'
+    sweep = _sweep_file(tmp_path, body)
+    rc, out, err, peak = tsim("sweep", sweep, "-o", tmp_path / "out", *SWEEP, cwd=tmp_path, timeout=60)
+    assert_clean_error(rc, err, str(sweep), "1000000 cases", "at most 1000", "--max-cases")
+    assert peak < REFUSAL_PEAK, peak
+    assert not (tmp_path / "out").exists()
+    # --max-cases sets the limit: the message names the one given
+    rc, out, err, _ = tsim("sweep", sweep, "--max-cases", "2", *SWEEP, cwd=tmp_path, timeout=60)
+    assert_clean_error(rc, err, "1000000 cases", "at most 2")
+
+
+def test_max_cases_raises_the_limit_and_bounds_a_case_list(tmp_path) -> None:
+    cases = "".join(f'[[case]]\nname = "c{i}"\n"run.fps" = {10 + i}\n' for i in range(3))
+    sweep = _sweep_file(tmp_path, cases)
+    rc, out, err, _ = tsim("sweep", sweep, "--max-cases", "2", *SWEEP, cwd=tmp_path, timeout=60)
+    assert_clean_error(rc, err, str(sweep), "[[case]]: 3 cases", "at most 2")
+    rc, out, err, _ = tsim("sweep", sweep, "--max-cases", "0", *SWEEP, cwd=tmp_path, timeout=60)
+    assert_clean_error(rc, err, "--max-cases 0")

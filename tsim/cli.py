@@ -835,6 +835,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--threads-per-run", type=int, default=1, metavar="T", help="numba threads of each run (default 1)"
     )
+    p.add_argument(
+        "--max-cases",
+        type=int,
+        metavar="N",
+        help="refuse a sweep of more than N cases, counted before they are made (default 1000)",
+    )
     p.add_argument("--report", metavar="DIR", help="plot a sweep's results instead of running one")
     p.add_argument("--figure", default="total_impulse", help="with --report: the column to plot")
     p.add_argument("--parameter", help="with --report: the swept key on the x axis (default: the first)")
@@ -863,8 +869,10 @@ def _sweep(args: argparse.Namespace) -> int:
         return _error("--workers and --threads-per-run: expected integers >= 1")
     if args.scheduler is not None and args.workers is not None:
         return _error("--workers sizes the local cluster: it does not go with --scheduler")
+    if args.max_cases is not None and args.max_cases < 1:
+        return _error(f"--max-cases {args.max_cases}: expected an integer >= 1")
     try:
-        sweep = load_sweep(args.sweep)
+        sweep = load_sweep(args.sweep, **({"max_cases": args.max_cases} if args.max_cases else {}))
     except (SweepError, SceneError) as e:
         return _error(str(e))
     out = Path(args.output) if args.output else Path("runs") / Path(args.sweep).stem

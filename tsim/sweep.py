@@ -22,6 +22,7 @@ import copy
 import dataclasses
 import itertools
 import json
+import math
 import os
 import re
 import stat
@@ -54,6 +55,10 @@ _KEY = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(\[\d+\])?$")
 # A sweep file and its base scene are TOML written by hand, a few kB; 1 MiB holds a [[case]] list
 # of thousands of cases and keeps a file of gigabytes (or /dev/zero) from being read into memory.
 MAX_TOML_BYTES = 1 << 20
+# Each case is a recording of minutes to hours, so a thousand is already a large study; past it
+# the grid is refused before it is expanded (each case a validated scene in memory: a 10^6-case
+# grid took 865 MB and minutes just to parse) unless --max-cases raises the limit.
+MAX_CASES = 1000
 
 
 class SweepError(Exception):
@@ -148,8 +153,9 @@ def _read_toml(path: Path, what: str) -> dict:
         raise SweepError(f"{path}: TOML syntax error in the {what}: {e}") from None
 
 
-def load_sweep(path: str | Path) -> Sweep:
-    """The cases of a sweep file, each scene validated (SweepError or SceneError naming what)."""
+def load_sweep(path: str | Path, *, max_cases: int = MAX_CASES) -> Sweep:
+    """The cases of a sweep file, each scene validated (SweepError or SceneError naming what);
+    more than `max_cases` cases are refused, counted before any is made."""
     path = Path(path)
     doc = _read_toml(path, "sweep file")
     unknown = set(doc) - {"base", "grid", "case", "run"}
@@ -180,10 +186,22 @@ def load_sweep(path: str | Path) -> Sweep:
                 f'{path}: [grid]: expected each key to list its values, e.g. "fluid.spacing" = [0.02, 0.03]'
             )
         keys = tuple(grid)
+        n = math.prod(len(v) for v in grid.values())
+        if n > max_cases:
+            axes = " x ".join(f"{len(v)} ({k})" for k, v in grid.items())
+            raise SweepError(
+                f"{path}: [grid]: {axes} = {n} cases: expected at most {max_cases} "
+                "(raise the limit with --max-cases N)"
+            )
         raw = [(None, dict(zip(keys, combo, strict=True))) for combo in itertools.product(*grid.values())]
     else:
         if not isinstance(listed, list) or not all(isinstance(c, dict) for c in listed):
             raise SweepError(f"{path}: [[case]]: expected a list of tables")
+        if len(listed) > max_cases:
+            raise SweepError(
+                f"{path}: [[case]]: {len(listed)} cases: expected at most {max_cases} "
+                "(raise the limit with --max-cases N)"
+            )
         keys = tuple(dict.fromkeys(k for c in listed for k in c if k != "name"))
         raw = [(c.get("name"), {k: v for k, v in c.items() if k != "name"}) for c in listed]
     cases, seen = [], set()
