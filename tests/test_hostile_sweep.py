@@ -7,6 +7,7 @@ import json
 import os
 from pathlib import Path
 
+import duckdb
 import pytest
 from scenes import scene_tables, write_scene
 from test_hostile import assert_clean_error, files_under, tsim
@@ -102,3 +103,66 @@ def test_max_cases_raises_the_limit_and_bounds_a_case_list(tmp_path) -> None:
     assert_clean_error(rc, err, str(sweep), "[[case]]: 3 cases", "at most 2")
     rc, out, err, _ = tsim("sweep", sweep, "--max-cases", "0", *SWEEP, cwd=tmp_path, timeout=60)
     assert_clean_error(rc, err, "--max-cases 0")
+
+
+@pytest.fixture(scope="module")
+def swept(tmp_path_factory) -> Path:
+    """A finished two-case sweep (c0, c1: the block at two heights) in its folder DIR/out."""
+    folder = tmp_path_factory.mktemp("swept")
+    cases = "".join(f'[[case]]\nname = "c{i}"\n"structure.block.max" = {h}\n' for i, h in enumerate(HEIGHTS))
+    sweep = _sweep_file(folder, cases)
+    rc, out, err, _ = tsim("sweep", sweep, "-o", folder / "out", *SWEEP, cwd=folder)
+    assert rc == 0, err
+    return folder / "out"
+
+
+def _record(scene: Path, out: Path) -> None:
+    rc, _, err, _ = tsim("record", scene, "-o", out, "--rerun", "off", "-q", "--threads", "1", cwd=out.parent)
+    assert rc == 0, err
+
+
+# ---------------------------------------------------------------------------- 1. case names
+@pytest.mark.parametrize("name", ["sweep", "Sweep", "x.mcap", "sweep.parquet", "r.duckdb"])
+def test_a_case_named_as_the_sweeps_own_files_is_refused(tmp_path, name) -> None:
+    # `sweep`: DIR/sweep.toml is often the sweep file itself, and DIR/sweep.duckdb is both the
+    # sweep's query cache and the case's; `x.mcap`: the case's folder DIR/x.mcap/ is case x's
+    # recording; `sweep.parquet`: its folder is the sweep's table
+    sweep = _sweep_file(tmp_path, f'[[case]]\nname = "{name}"\n"run.fps" = 10\n')
+    before = sweep.read_bytes()
+    rc, out, err, _ = tsim("sweep", sweep, "-o", tmp_path, *SWEEP, cwd=tmp_path, timeout=60)
+    assert_clean_error(rc, err, str(sweep), repr(name), "expected a name other than sweep")
+    assert sweep.read_bytes() == before and not (tmp_path / f"{name}.mcap").exists()
+
+
+def test_a_case_never_overwrites_a_users_file_or_another_scenes_recording(tmp_path) -> None:
+    sweep = _sweep_file(tmp_path, '[[case]]\nname = "keep"\n"run.fps" = 10\n')
+    keep = tmp_path / "keep.toml"  # the user's own scene, beside the sweep
+    keep.write_text("# my scene\n[run]\nname = 'mine'\n")
+    before = files_under(tmp_path)
+    rc, out, err, _ = tsim("sweep", sweep, "-o", tmp_path, *SWEEP, cwd=tmp_path, timeout=60)
+    assert_clean_error(rc, err, str(sweep), "case 'keep'", str(keep), "not written by tsim sweep")
+    assert keep.read_text() == "# my scene\n[run]\nname = 'mine'\n" and files_under(tmp_path) == before
+    # a complete recording of another scene, where the case `other` would record
+    out = tmp_path / "out"
+    out.mkdir()
+    _record(tmp_path / "base.toml", out / "other.mcap")
+    recording = (out / "other.mcap").read_bytes()
+    sweep = _sweep_file(tmp_path, '[[case]]\nname = "other"\n"run.fps" = 10\n')
+    rc, _, err, _ = tsim("sweep", sweep, "-o", out, *SWEEP, cwd=tmp_path, timeout=60)
+    assert_clean_error(rc, err, "case 'other'", str(out / "other.mcap"), "a recording of another scene")
+    assert (out / "other.mcap").read_bytes() == recording
+    assert {p.name for p in out.iterdir()} == {"other.mcap"}
+
+
+def test_a_case_that_changed_re_records_its_own_recording(tmp_path) -> None:
+    # the case's own recording, of an earlier version of its case file, is still replaced
+    sweep = _sweep_file(tmp_path, '[[case]]\nname = "c"\n"run.fps" = 20\n')
+    out = tmp_path / "out"
+    rc, _, err, _ = tsim("sweep", sweep, "-o", out, *SWEEP, cwd=tmp_path)
+    assert rc == 0, err
+    assert (out / "c.toml").read_text().startswith("# tsim sweep case")
+    sweep = _sweep_file(tmp_path, '[[case]]\nname = "c"\n"run.fps" = 40\n')
+    rc, _, err, _ = tsim("sweep", sweep, "-o", out, *SWEEP, cwd=tmp_path)
+    assert rc == 0, err
+    (ran,) = duckdb.execute("SELECT ran FROM read_parquet(?)", [str(out / "sweep.parquet")]).fetchone()
+    assert ran is True

@@ -59,6 +59,15 @@ MAX_TOML_BYTES = 1 << 20
 # the grid is refused before it is expanded (each case a validated scene in memory: a 10^6-case
 # grid took 865 MB and minutes just to parse) unless --max-cases raises the limit.
 MAX_CASES = 1000
+# A case `c` owns DIR/c.toml, DIR/c.mcap, DIR/c/ (its analysis) and DIR/c.duckdb (its query
+# cache); the sweep owns DIR/sweep.parquet, sweep.csv, sweep.duckdb and the reports' .png. So no
+# case is named `sweep`, and no name ends in a suffix of these: the folder of a case `a.mcap`
+# would be case `a`'s recording, that of `sweep.parquet` the sweep's table.
+RESERVED_NAMES = ("sweep",)
+RESERVED_SUFFIXES = (".toml", ".mcap", ".duckdb", ".mac", ".parquet", ".csv", ".png", ".rrd", ".json", ".tmp")
+# the first line of every case file tsim writes: a DIR/<case>.toml without it is a user's file,
+# and is never overwritten
+CASE_MARK = "# tsim sweep case: written by `tsim sweep` from its sweep file, rewritten when that changes"
 
 
 class SweepError(Exception):
@@ -209,9 +218,15 @@ def load_sweep(path: str | Path, *, max_cases: int = MAX_CASES) -> Sweep:
         name = name if name is not None else f"case{i:03d}"
         if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9_.-]+", name) or name.startswith("."):
             raise SweepError(f"{path}: case {i}: name {name!r}: expected [A-Za-z0-9_.-]+")
-        if name in seen:
-            raise SweepError(f"{path}: case name {name!r} repeats")
-        seen.add(name)
+        if name.lower() in seen:  # a.mcap and A.mcap are one file where case is not told apart
+            raise SweepError(f"{path}: case name {name!r} repeats (letter case aside)")
+        if name.lower() in RESERVED_NAMES or name.lower().endswith(RESERVED_SUFFIXES):
+            raise SweepError(
+                f"{path}: case {i}: name {name!r}: its files would be the sweep's own or another "
+                f"case's: expected a name other than {', '.join(RESERVED_NAMES)} that does not end "
+                f"in {', '.join(RESERVED_SUFFIXES)}"
+            )
+        seen.add(name.lower())
         tables = copy.deepcopy(base_tables)
         for key, value in params.items():
             _set(tables, key, value, f"{path}: case {name}")
@@ -224,13 +239,62 @@ def load_sweep(path: str | Path, *, max_cases: int = MAX_CASES) -> Sweep:
     return Sweep(path=path, base=base, cases=tuple(cases), analyze=bool(run.get("analyze", False)), keys=keys)
 
 
+def case_text(case: Case) -> str:
+    """The text of DIR/<case>.toml: CASE_MARK, then the case's scene."""
+    return f"{CASE_MARK}\n{to_toml(case.tables)}"
+
+
+def check_layout(sweep: Sweep, out: Path) -> None:
+    """SweepError naming the case and the file unless every case's files in `out` are absent or
+    this sweep's own: DIR/<case>.toml a case file (CASE_MARK), DIR/<case>.mcap a recording of
+    that file. Nothing is written: a refused sweep leaves every file as it was."""
+    import warnings
+
+    from tsim.record.reader import RecordingError, RecordingWarning, RunReader, printable
+
+    protected = {sweep.path.resolve(), sweep.base}
+    for c in sweep.cases:
+        toml, mcap = out / f"{c.name}.toml", out / f"{c.name}.mcap"
+        where = f"{sweep.path}: case {c.name!r}"
+        if toml.exists() or toml.is_symlink():
+            if toml.is_symlink() or not toml.is_file() or toml.resolve() in protected:
+                raise SweepError(f"{where}: {toml} is not a case file of tsim sweep's (left alone)")
+            with open(toml, "rb") as f:
+                head = f.read(len(CASE_MARK.encode()))
+            if head != CASE_MARK.encode():
+                raise SweepError(
+                    f"{where}: {toml} exists and was not written by tsim sweep (left alone): "
+                    "rename the case, or choose another output folder (-o)"
+                )
+        if mcap.exists() or mcap.is_symlink():
+            if mcap.is_symlink() or not mcap.is_file():
+                raise SweepError(f"{where}: {mcap} is not a regular file (left alone)")
+            try:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", RecordingWarning)
+                    with RunReader(mcap) as r:
+                        scene_file = r.metadata.get("scene_file")
+            except (RecordingError, OSError, ValueError, KeyError, TypeError):
+                raise SweepError(
+                    f"{where}: {mcap} exists and is not a readable tsim recording (left alone)"
+                ) from None
+            # the case's own recording, of an earlier version of its case file, is replaced;
+            # a recording of any other scene file is someone's result and is not
+            if not isinstance(scene_file, str) or os.path.abspath(scene_file) != os.path.abspath(toml):
+                raise SweepError(
+                    f"{where}: {mcap} is a recording of another scene ({printable(scene_file)}), not "
+                    f"of the case file {toml} (left alone): rename the case, or choose another -o"
+                )
+
+
 def write_cases(sweep: Sweep, out: Path) -> dict[str, Path]:
-    """DIR/<case>.toml for every case; their paths by case name."""
+    """DIR/<case>.toml for every case (check_layout first); their paths by case name."""
+    check_layout(sweep, out)
     out.mkdir(parents=True, exist_ok=True)
     files = {}
     for c in sweep.cases:
         f = out / f"{c.name}.toml"
-        text = to_toml(c.tables)
+        text = case_text(c)
         if not f.is_file() or f.read_text() != text:  # unchanged: its hash, and so the skip, stays
             f.write_text(text)
         files[c.name] = f
