@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import hashlib
 import itertools
 import json
 import math
@@ -266,6 +267,10 @@ def check_layout(sweep: Sweep, out: Path) -> None:
                     f"{where}: {toml} exists and was not written by tsim sweep (left alone): "
                     "rename the case, or choose another output folder (-o)"
                 )
+        # the digests of the case's scene files: the one about to be written, and the one there
+        ours = {hashlib.sha256(case_text(c).encode()).hexdigest()}
+        if toml.is_file():
+            ours.add(hashlib.sha256(toml.read_bytes()).hexdigest())
         if mcap.exists() or mcap.is_symlink():
             if mcap.is_symlink() or not mcap.is_file():
                 raise SweepError(f"{where}: {mcap} is not a regular file (left alone)")
@@ -274,13 +279,16 @@ def check_layout(sweep: Sweep, out: Path) -> None:
                     warnings.simplefilter("ignore", RecordingWarning)
                     with RunReader(mcap) as r:
                         scene_file = r.metadata.get("scene_file")
-            except (RecordingError, OSError, ValueError, KeyError, TypeError):
+                        digest = r.metadata.get("source", {}).get("scene_sha256")
+            except (RecordingError, OSError, ValueError, KeyError, TypeError, AttributeError):
                 raise SweepError(
                     f"{where}: {mcap} exists and is not a readable tsim recording (left alone)"
                 ) from None
-            # the case's own recording, of an earlier version of its case file, is replaced;
-            # a recording of any other scene file is someone's result and is not
-            if not isinstance(scene_file, str) or os.path.abspath(scene_file) != os.path.abspath(toml):
+            # the case's own recording, of its case file (an earlier version of it, or the same
+            # bytes in a folder moved since) is replaced or kept; one of any other scene is
+            # someone's result and is never touched
+            same_file = isinstance(scene_file, str) and os.path.abspath(scene_file) == os.path.abspath(toml)
+            if not same_file and digest not in ours:
                 raise SweepError(
                     f"{where}: {mcap} is a recording of another scene ({printable(scene_file)}), not "
                     f"of the case file {toml} (left alone): rename the case, or choose another -o"
@@ -398,10 +406,13 @@ def _num(x) -> float:
 
 
 def write_table(sweep: Sweep, table: list[dict], out: Path) -> tuple[Path, Path]:
-    """DIR/sweep.parquet and DIR/sweep.csv (through DuckDB)."""
+    """DIR/sweep.parquet and DIR/sweep.csv (through DuckDB), each written under a temporary name
+    and moved into place (a reader never sees half a table). SweepError naming the file when
+    it cannot be written."""
     import duckdb
 
     cols = [RESULT_COLUMNS[0], *((k, "VARCHAR") for k in sweep.keys), *RESULT_COLUMNS[1:]]
+    pq, csv = out / "sweep.parquet", out / "sweep.csv"
     con = duckdb.connect()
     try:
         con.execute(f"CREATE TABLE sweep ({', '.join(f'{_q(n)} {t}' for n, t in cols)})")
@@ -410,9 +421,16 @@ def write_table(sweep: Sweep, table: list[dict], out: Path) -> tuple[Path, Path]
                 f"INSERT INTO sweep VALUES ({', '.join('?' * len(cols))})",
                 [tuple(r[n] for n, _ in cols) for r in table],
             )
-        pq, csv = out / "sweep.parquet", out / "sweep.csv"
-        con.execute(f"COPY sweep TO '{pq}' (FORMAT parquet)")
-        con.execute(f"COPY sweep TO '{csv}' (HEADER, DELIMITER ',')")
+        for path, options in ((pq, "(FORMAT parquet)"), (csv, "(HEADER, DELIMITER ',')")):
+            tmp = path.with_name(f".{path.name}.tmp")
+            try:
+                # the path is a bound parameter: a folder's name is never SQL
+                con.execute(f"COPY sweep TO ? {options}", [str(tmp)])
+                os.replace(tmp, path)
+            except (OSError, duckdb.Error) as e:
+                raise SweepError(f"{path}: cannot write the sweep's table: {e}") from None
+            finally:
+                tmp.unlink(missing_ok=True)
     finally:
         con.close()
     return pq, csv
@@ -524,7 +542,7 @@ def report(out: Path, figure: str, parameter: str | None = None, surfaces: list[
         raise SweepError(f"{out}: no sweep.parquet (run the sweep first)")
     con = duckdb.connect()
     try:
-        names = [d[0] for d in con.execute(f"SELECT * FROM '{pq}' LIMIT 0").description]
+        names = [d[0] for d in con.execute("SELECT * FROM read_parquet(?) LIMIT 0", [str(pq)]).description]
         fixed = {n for n, _ in RESULT_COLUMNS}
         params = [n for n in names if n not in fixed]
         if parameter is None and params:
@@ -542,7 +560,8 @@ def report(out: Path, figure: str, parameter: str | None = None, surfaces: list[
         if figure not in figures:
             raise SweepError(f"--figure {figure!r}: expected one of {', '.join(figures)}")
         got = con.execute(
-            f"SELECT surface, {_q(parameter)}, {_q(figure)} FROM '{pq}' WHERE status = 'complete'"
+            f"SELECT surface, {_q(parameter)}, {_q(figure)} FROM read_parquet(?) WHERE status = 'complete'",
+            [str(pq)],
         ).fetchall()
     finally:
         con.close()
