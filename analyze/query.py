@@ -527,8 +527,7 @@ def ensure_sweep_cache(
             duckdb.connect(str(tmp), config={"python_enable_replacements": False}) as con,
         ):
             for i, (_, path) in enumerate(parts):
-                quoted = str(path).replace("'", "''")
-                con.execute(f"ATTACH '{quoted}' AS run{i} (READ_ONLY)")
+                con.execute(f"ATTACH ? AS run{i} (READ_ONLY)", [str(path)])  # a path is never SQL
             for name, schema in RUN_TABLES:
                 cols = ", ".join(f"{n} {ty}" for n, ty in schema)
                 con.execute(f"CREATE TABLE {name} (run VARCHAR, {cols})")

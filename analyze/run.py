@@ -88,9 +88,8 @@ class ContactTable:
         """Write the parquet file and drop the temporary database."""
         self._rows.flush()
         cols = ", ".join(f'"{c}"' for c in PARQUET_COLUMNS)
-        target = str(self.path).replace("'", "''")
-        # a plain scan keeps the log's row order
-        self.con.execute(f"COPY (SELECT {cols} FROM contacts) TO '{target}' (FORMAT parquet)")
+        # a plain scan keeps the log's row order; the path is a bound parameter, never SQL
+        self.con.execute(f"COPY (SELECT {cols} FROM contacts) TO ? (FORMAT parquet)", [str(self.path)])
         self.close()
         return self.path
 

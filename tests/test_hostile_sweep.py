@@ -166,3 +166,45 @@ def test_a_case_that_changed_re_records_its_own_recording(tmp_path) -> None:
     assert rc == 0, err
     (ran,) = duckdb.execute("SELECT ran FROM read_parquet(?)", [str(out / "sweep.parquet")]).fetchone()
     assert ran is True
+
+
+# ---------------------------------------------------------------------------- 2. paths in SQL
+INJECTION = "x.parquet' LIMIT 0; COPY (SELECT 42 AS pwned) TO 'pwned.csv'; SELECT * FROM 'y"
+
+
+def test_a_folder_name_is_never_sql(swept, tmp_path) -> None:
+    # the report of a sweep folder whose name closes the string the path was pasted into: with
+    # x.parquet and y/sweep.parquet there, each statement it adds would run, and COPY wrote
+    # pwned.csv
+    table = (swept / "sweep.parquet").read_bytes()
+    (tmp_path / "x.parquet").write_bytes(table)
+    (tmp_path / "y").mkdir()
+    (tmp_path / "y" / "sweep.parquet").write_bytes(table)
+    evil = tmp_path / INJECTION
+    evil.mkdir()
+    (evil / "sweep.parquet").write_bytes(table)
+    before = files_under(tmp_path)
+    rc, out, err, _ = tsim("sweep", "--report", INJECTION, cwd=tmp_path, timeout=120)
+    assert rc == 0 and "Traceback" not in err, err
+    png = evil / "total_impulse_vs_structure.block.max.png"
+    assert files_under(tmp_path) == before | {png}  # no pwned.csv, here or anywhere else
+    assert not list(tmp_path.rglob("pwned*"))
+
+
+def test_a_quote_in_the_output_folder_is_a_plain_character(swept, tmp_path) -> None:
+    # the finished sweep, copied to a folder named o'q, runs again there (each case complete for
+    # the same scene: nothing re-recorded), and its table is written: with the quote pasted into
+    # the SQL, the cases ran and sweep.parquet was never written
+    out = tmp_path / "o'q"
+    out.mkdir()
+    for f in swept.glob("c?.*"):
+        (out / f.name).write_bytes(f.read_bytes())
+    sweep = swept.parent / "sweep.toml"
+    rc, _, err, _ = tsim("sweep", sweep, "-o", "o'q", *SWEEP, cwd=tmp_path)
+    assert rc == 0 and "Traceback" not in err, err
+    got = duckdb.execute("SELECT run, ran FROM read_parquet(?) ORDER BY run", [str(out / "sweep.parquet")])
+    assert got.fetchall() == [("c0", False), ("c0", False), ("c1", False), ("c1", False)]
+    assert (out / "sweep.csv").is_file()
+    rc, _, err, _ = tsim("sweep", "--report", "o'q", cwd=tmp_path, timeout=120)
+    assert rc == 0 and "Traceback" not in err, err
+    assert {p.name for p in tmp_path.iterdir()} == {"o'q"}
