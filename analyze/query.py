@@ -468,6 +468,48 @@ def ensure_cache(
     raise QueryError("cannot write a query cache: " + "; ".join(errors))
 
 
+# A sweep's table has a row per case and surface: the usual limit of cases (tsim.sweep.MAX_CASES,
+# 1000) with dozens of surfaces each is 10^4-10^5 rows, and 10^6 leaves room for --max-cases; a
+# million rows are what `tsim sweep --report` fetches to plot and a sweep's query cache copies
+# in about a second and ~100 MB. A 4 MB parquet file of 2x10^8 rows (as a forged one declares)
+# took 3.1 GB, and 164 s and a 157 MB cache in `tsim query DIR`.
+MAX_SWEEP_ROWS = 1_000_000
+
+
+def check_sweep_table(con: duckdb.DuckDBPyConnection, table: Path) -> int:
+    """The rows of a sweep's table `table` by its parquet metadata, read before any of its
+    data; QueryError naming the file unless it is a readable parquet file of at most
+    MAX_SWEEP_ROWS rows (those of its row groups too: a reader goes by them)."""
+    if table.is_symlink() or not table.is_file():
+        raise QueryError(f"{table}: not a regular file: expected a sweep's table (sweep.parquet)")
+    try:
+        (declared,) = con.execute(
+            "SELECT sum(num_rows) FROM parquet_file_metadata(?)", [str(table)]
+        ).fetchone()
+        (grouped,) = con.execute(
+            "SELECT sum(n) FROM (SELECT DISTINCT row_group_id, row_group_num_rows AS n "
+            "FROM parquet_metadata(?))",
+            [str(table)],
+        ).fetchone()
+    except duckdb.Error as e:
+        raise QueryError(f"{table}: not a readable parquet file: {_message(e)}") from None
+    rows = max(int(declared or 0), int(grouped or 0))
+    if rows > MAX_SWEEP_ROWS:
+        raise QueryError(
+            f"{table}: {rows} rows: expected a sweep's table of at most {MAX_SWEEP_ROWS} rows "
+            "(one per case and surface)"
+        )
+    return rows
+
+
+def _file_sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        while block := f.read(1 << 20):
+            h.update(block)
+    return h.hexdigest()
+
+
 def ensure_sweep_cache(
     folder: str | Path, *, cache_dir: Path | None = None, rebuild: bool = False, **options
 ) -> tuple[Path, list[str]]:
@@ -478,18 +520,20 @@ def ensure_sweep_cache(
     strict). Raises QueryError."""
     folder = Path(folder)
     table = folder / "sweep.parquet"
-    if not table.is_file():
+    if not table.exists():
         raise QueryError(f"{folder}: a folder, but not a tsim sweep's (no sweep.parquet)")
     try:
         with duckdb.connect(config={"python_enable_replacements": False}) as con:
+            check_sweep_table(con, table)
             runs = [
                 r[0]
                 for r in con.execute(
-                    "SELECT DISTINCT run FROM read_parquet(?) ORDER BY run", [str(table)]
+                    f"SELECT DISTINCT run FROM (FROM read_parquet(?) LIMIT {MAX_SWEEP_ROWS}) ORDER BY run",
+                    [str(table)],
                 ).fetchall()
             ]
     except duckdb.Error as e:
-        raise QueryError(f"{table}: cannot read it: {e}") from None
+        raise QueryError(f"{table}: cannot read it: {_message(e)}") from None
     runs = [
         r
         for r in runs
@@ -502,52 +546,80 @@ def ensure_sweep_cache(
         parts.append((r, path))
         warns += [f"{r}: {x}" for x in w]
         digests.append((r, _cache_info(path)["digest"]))
-    digest = hashlib.sha256(
-        json.dumps([digests, hashlib.sha256(table.read_bytes()).hexdigest()]).encode()
-    ).hexdigest()
+    try:
+        digest = hashlib.sha256(json.dumps([digests, _file_sha256(table)]).encode()).hexdigest()
+    except OSError as e:
+        raise QueryError(f"{table}: cannot read it: {e.strerror}") from None
     k = _cache_key()
     key = {
         "cache_version": str(CACHE_VERSION),
         "digest": digest,
         "mac": _mac(k, digest) if k is not None else "",
     }
-    out = (
-        Path(cache_dir)
-        / f"sweep-{hashlib.sha1(str(folder.resolve()).encode()).hexdigest()[:12]}{CACHE_SUFFIX}"
+    # as a run's cache: beside the sweep, else (a folder this user cannot write) in the user's
+    # cache folder; only in `cache_dir` when given
+    elsewhere = f"sweep-{hashlib.sha1(str(folder.resolve()).encode()).hexdigest()[:12]}{CACHE_SUFFIX}"
+    candidates = (
+        [Path(cache_dir) / elsewhere]
         if cache_dir is not None
-        else folder / f"sweep{CACHE_SUFFIX}"
+        else [folder / f"sweep{CACHE_SUFFIX}", default_cache_dir() / elsewhere]
     )
-    if not rebuild and _trusted(_cache_info(out), key):
+    if not rebuild:
+        for out in candidates:
+            if _trusted(_cache_info(out), key):
+                return out, warns
+    errors = []
+    for out in candidates:
+        if out.exists() and _cache_info(out) is None:
+            errors.append(f"{out}: exists and is not a tsim query cache (left alone)")
+            continue
+        try:
+            _build_sweep_cache(out, parts, table, key, folder, warns, options.get("log"))
+        except (OSError, duckdb.IOException, duckdb.PermissionException) as e:
+            errors.append(f"{out}: {e}")
+            continue
+        except duckdb.Error as e:
+            raise QueryError(f"cannot write the sweep's query cache {out}: {_message(e)}") from None
         return out, warns
-    if options.get("log") is not None:
-        print(f"tsim: building the sweep's query cache {out} ({len(parts)} runs)", file=options["log"])
-    try:
-        with (
-            _new_cache(out) as tmp,
-            duckdb.connect(str(tmp), config={"python_enable_replacements": False}) as con,
-        ):
-            for i, (_, path) in enumerate(parts):
-                con.execute(f"ATTACH ? AS run{i} (READ_ONLY)", [str(path)])  # a path is never SQL
-            for name, schema in RUN_TABLES:
-                cols = ", ".join(f"{n} {ty}" for n, ty in schema)
-                con.execute(f"CREATE TABLE {name} (run VARCHAR, {cols})")
-                for i, (r, _) in enumerate(parts):
-                    con.execute(f"INSERT INTO {name} SELECT ?, * FROM run{i}.{name}", [r])
-            con.execute("CREATE TABLE sweep AS SELECT * FROM read_parquet(?)", [str(table)])
-            for i in range(len(parts)):
-                con.execute(f"DETACH run{i}")
-            con.execute("CREATE SCHEMA tsim_cache")
-            con.execute(f"CREATE TABLE {_INFO} (key VARCHAR, value VARCHAR)")
-            info = {
-                **key,
-                "source": str(folder.resolve()),
-                "tsim_version": __version__,
-                "warnings": json.dumps(warns),
-            }
-            _write_info(con, info)
-    except (OSError, duckdb.Error) as e:
-        raise QueryError(f"cannot write the sweep's query cache {out}: {e}") from None
-    return out, warns
+    raise QueryError("cannot write the sweep's query cache: " + "; ".join(errors))
+
+
+def _build_sweep_cache(
+    out: Path,
+    parts: list[tuple[str, Path]],
+    table: Path,
+    key: dict[str, str],
+    folder: Path,
+    warns: list[str],
+    log: TextIO | None,
+) -> None:
+    """The sweep's cache `out` from its runs' caches `parts` ((run, cache)) and its table."""
+    if log is not None:
+        print(f"tsim: building the sweep's query cache {out} ({len(parts)} runs)", file=log)
+    with (
+        _new_cache(out) as tmp,
+        duckdb.connect(str(tmp), config={"python_enable_replacements": False}) as con,
+    ):
+        for i, (_, path) in enumerate(parts):
+            con.execute(f"ATTACH ? AS run{i} (READ_ONLY)", [str(path)])  # a path is never SQL
+        for name, schema in RUN_TABLES:
+            cols = ", ".join(f"{n} {ty}" for n, ty in schema)
+            con.execute(f"CREATE TABLE {name} (run VARCHAR, {cols})")
+            for i, (r, _) in enumerate(parts):
+                con.execute(f"INSERT INTO {name} SELECT ?, * FROM run{i}.{name}", [r])
+        # bounded as check_sweep_table found it (a file changed since cannot make it more)
+        con.execute(f"CREATE TABLE sweep AS FROM read_parquet(?) LIMIT {MAX_SWEEP_ROWS}", [str(table)])
+        for i in range(len(parts)):
+            con.execute(f"DETACH run{i}")
+        con.execute("CREATE SCHEMA tsim_cache")
+        con.execute(f"CREATE TABLE {_INFO} (key VARCHAR, value VARCHAR)")
+        info = {
+            **key,
+            "source": str(folder.resolve()),
+            "tsim_version": __version__,
+            "warnings": json.dumps(warns),
+        }
+        _write_info(con, info)
 
 
 def connect_read_only(cache: str | Path) -> duckdb.DuckDBPyConnection:

@@ -208,3 +208,135 @@ def test_a_quote_in_the_output_folder_is_a_plain_character(swept, tmp_path) -> N
     rc, _, err, _ = tsim("sweep", "--report", "o'q", cwd=tmp_path, timeout=120)
     assert rc == 0 and "Traceback" not in err, err
     assert {p.name for p in tmp_path.iterdir()} == {"o'q"}
+
+
+# ---------------------------------------------------------------------------- 3. bad tables
+def _forged_table(swept: Path, folder: Path, select: str) -> Path:
+    """folder/sweep.parquet: the finished sweep's table through `select` (FROM t)."""
+    folder.mkdir(exist_ok=True)
+    pq = folder / "sweep.parquet"
+    with duckdb.connect() as con:
+        con.execute("CREATE TABLE t AS FROM read_parquet(?)", [str(swept / "sweep.parquet")])
+        con.execute(f"COPY ({select}) TO ? (FORMAT parquet)", [str(pq)])
+    return pq
+
+
+def _query(folder: Path, sql: str, cwd: Path, cache: Path):
+    return tsim("query", folder, sql, "--csv", cwd=cwd, env={"XDG_CACHE_HOME": str(cache)}, timeout=120)
+
+
+@pytest.mark.parametrize(
+    "value, expected",
+    [
+        ("{0.1,", "expected a number or a list of numbers, as JSON"),  # not JSON
+        ('"tall"', "expected a number or a list of numbers, as JSON"),  # JSON, not a number
+        ("[0.1, [0.2]]", "expected a number or a list of numbers"),  # ragged
+    ],
+)
+def test_a_report_of_a_table_with_values_that_are_not_numbers_is_refused(
+    swept, tmp_path, value, expected
+) -> None:
+    forged = tmp_path / "forged"
+    quoted = value.replace("'", "''")
+    pq = _forged_table(swept, forged, f"""SELECT * REPLACE ('{quoted}' AS "structure.block.max") FROM t""")
+    rc, _, err, _ = tsim("sweep", "--report", forged, cwd=tmp_path, timeout=120)
+    assert_clean_error(rc, err, str(pq), "run c0", "structure.block.max", value, expected)
+    assert {p.name for p in forged.iterdir()} == {"sweep.parquet"}
+
+
+def test_a_corrupt_table_is_refused_by_report_and_query(swept, tmp_path) -> None:
+    forged = tmp_path / "forged"
+    forged.mkdir()
+    data = bytearray((swept / "sweep.parquet").read_bytes())
+    data[len(data) // 2 : len(data) // 2 + 64] = b"\xff" * 64  # the middle: pages and footer garbled
+    (forged / "sweep.parquet").write_bytes(bytes(data[: len(data) - 20]))  # and the footer cut short
+    rc, _, err, _ = tsim("sweep", "--report", forged, cwd=tmp_path, timeout=120)
+    assert_clean_error(rc, err, str(forged / "sweep.parquet"), "not a readable parquet file")
+    rc, _, err, _ = _query(forged, "SELECT count(*) FROM sweep", tmp_path, tmp_path / "cache")
+    assert_clean_error(rc, err, str(forged / "sweep.parquet"), "not a readable parquet file")
+    assert {p.name for p in forged.iterdir()} == {"sweep.parquet"}
+
+
+def test_a_table_of_too_many_rows_is_refused_from_its_metadata(swept, tmp_path) -> None:
+    # 4x10^6 rows repeating the table's 4 are a parquet file of a few MB (dictionary encoded):
+    # 2x10^8 of them, 4 MB, took 3.1 GB in --report and 164 s and a 157 MB cache in `tsim query
+    # DIR`; four times the limit is refused the same way, from the footer, before a row is read
+    forged = tmp_path / "forged"
+    n = 4_000_000
+    pq = _forged_table(
+        swept,
+        forged,
+        "SELECT t.* FROM t, range(" + str(n // 4) + ")",  # the 4 rows of t, 5x10^6 times
+    )
+    assert pq.stat().st_size < 8_000_000
+    cache = tmp_path / "cache"
+    rc, _, err, peak = tsim("sweep", "--report", forged, cwd=tmp_path, timeout=120)
+    assert_clean_error(rc, err, str(pq), f"{n} rows", "at most 1000000 rows")
+    assert peak < REFUSAL_PEAK, peak
+    for f in swept.glob("c?.mcap"):  # the runs too: the table is refused before any is read
+        (forged / f.name).write_bytes(f.read_bytes())
+    rc, _, err, peak = _query(forged, "SELECT count(*) FROM sweep", tmp_path, cache)
+    assert_clean_error(rc, err, str(pq), f"{n} rows", "at most 1000000 rows")
+    assert peak < REFUSAL_PEAK, peak
+    assert not (forged / "sweep.duckdb").exists() and not list(cache.rglob("*.duckdb"))
+
+
+def _read_only_copy(swept: Path, folder: Path) -> Path:
+    folder.mkdir()
+    for f in [swept / "sweep.parquet", *swept.glob("c?.mcap")]:
+        (folder / f.name).write_bytes(f.read_bytes())
+    folder.chmod(0o555)
+    return folder
+
+
+FRAMES_SQL = "SELECT run, count(*) FROM frames GROUP BY run ORDER BY run"
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root writes a read-only folder all the same")
+def test_a_read_only_sweep_folder_is_queried_through_the_users_cache(swept, tmp_path) -> None:
+    folder = _read_only_copy(swept, tmp_path / "ro")
+    cache = tmp_path / "cache"
+    try:
+        rc, out, err, _ = _query(folder, FRAMES_SQL, tmp_path, cache)
+        assert rc == 0 and "Traceback" not in err, err
+        assert out.splitlines()[1:] == ["c0,3", "c1,3"]
+        assert len(list(cache.rglob("sweep-*.duckdb"))) == 1 and len(list(cache.rglob("c?-*.duckdb"))) == 2
+        rc, _, err, _ = tsim("sweep", "--report", folder, cwd=tmp_path, timeout=120)
+        assert_clean_error(rc, err, "total_impulse_vs_structure.block.max.png", "cannot write the plot")
+        assert sorted(p.name for p in folder.iterdir()) == ["c0.mcap", "c1.mcap", "sweep.parquet"]
+    finally:
+        folder.chmod(0o755)
+
+
+def test_a_sweep_cache_that_cannot_be_written_beside_falls_back_to_the_users(
+    swept, tmp_path, monkeypatch, capsys
+) -> None:
+    # the same fallback where the test runs as root (whom a read-only folder does not stop):
+    # writing a cache in the sweep's folder fails as it does there, EACCES
+    import tsim.analyze.query as q
+    from tsim.cli import main
+
+    folder = tmp_path / "ro"
+    folder.mkdir()
+    for f in [swept / "sweep.parquet", *swept.glob("c?.mcap")]:
+        (folder / f.name).write_bytes(f.read_bytes())
+    real = q._new_cache
+
+    def refused(out: Path):
+        if out.parent == folder:
+            raise PermissionError(13, "Permission denied", str(out))
+        return real(out)
+
+    monkeypatch.setattr(q, "_new_cache", refused)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    assert main(["query", str(folder), FRAMES_SQL, "--csv"]) == 0
+    out, err = capsys.readouterr()
+    assert out.splitlines()[1:] == ["c0,3", "c1,3"] and "Traceback" not in err
+    assert len(list((tmp_path / "cache").rglob("sweep-*.duckdb"))) == 1
+    assert sorted(p.name for p in folder.iterdir()) == ["c0.mcap", "c1.mcap", "sweep.parquet"]
+    # the report's plot cannot be written where a folder has its name: said, by file
+    png = folder / "total_impulse_vs_structure.block.max.png"
+    png.mkdir()
+    assert main(["sweep", "--report", str(folder)]) == 2
+    err = capsys.readouterr().err
+    assert f"{png}: cannot write the plot" in err and "Traceback" not in err

@@ -529,21 +529,30 @@ def run_sweep(
 def report(out: Path, figure: str, parameter: str | None = None, surfaces: list[str] | None = None) -> Path:
     """DIR/<figure>_vs_<parameter>.png: `figure` (a column of sweep.parquet) against `parameter`
     (a swept key, None: the first; of a vector value, the component that varies), a line per
-    surface."""
+    surface. SweepError naming the file, the run and the value for a table that is not one tsim
+    wrote (unreadable, too many rows: tsim.analyze.query.MAX_SWEEP_ROWS, values that are not
+    numbers) or a plot that cannot be written."""
     import duckdb
     import matplotlib
+
+    from tsim.analyze.query import MAX_SWEEP_ROWS, QueryError, check_sweep_table
+    from tsim.record.reader import printable
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import numpy as np
 
     pq = out / "sweep.parquet"
-    if not pq.is_file():
+    if not pq.exists():
         raise SweepError(f"{out}: no sweep.parquet (run the sweep first)")
-    con = duckdb.connect()
+    con = duckdb.connect(config={"python_enable_replacements": False})
     try:
+        check_sweep_table(con, pq)  # its rows counted from its metadata, before any is read
         names = [d[0] for d in con.execute("SELECT * FROM read_parquet(?) LIMIT 0", [str(pq)]).description]
         fixed = {n for n, _ in RESULT_COLUMNS}
+        missing = [n for n in ("run", "surface", "status") if n not in names]
+        if missing:
+            raise SweepError(f"{pq}: no column {', '.join(missing)}: expected a table of tsim sweep's")
         params = [n for n in names if n not in fixed]
         if parameter is None and params:
             parameter = params[0]
@@ -559,29 +568,53 @@ def report(out: Path, figure: str, parameter: str | None = None, surfaces: list[
         )
         if figure not in figures:
             raise SweepError(f"--figure {figure!r}: expected one of {', '.join(figures)}")
+        if figure not in names:
+            raise SweepError(f"{pq}: no column {figure}: expected a table of tsim sweep's")
         got = con.execute(
-            f"SELECT surface, {_q(parameter)}, {_q(figure)} FROM read_parquet(?) WHERE status = 'complete'",
+            f"SELECT surface, {_q(parameter)}, {_q(figure)}, run FROM read_parquet(?) "
+            f"WHERE status = 'complete' LIMIT {MAX_SWEEP_ROWS}",
             [str(pq)],
         ).fetchall()
+    except QueryError as e:
+        raise SweepError(str(e)) from None
+    except duckdb.Error as e:
+        raise SweepError(f"{pq}: cannot read it: {e}") from None
     finally:
         con.close()
-    values = [json.loads(v) if v is not None else None for _, v, _ in got]
-    arr = [None if v is None else np.atleast_1d(np.asarray(v, dtype=float)) for v in values]
+    arr = []
+    for surface, v, y, run in got:
+        where = f"{pq}: run {printable(run)}"
+        if not isinstance(surface, str | None) or (y is not None and not isinstance(y, int | float)):
+            raise SweepError(
+                f"{where}: surface {printable(surface)}, {figure} {printable(y)}: "
+                "expected a name and a number"
+            )
+        try:
+            a = None if v is None else np.atleast_1d(np.asarray(json.loads(v), dtype=float))
+        except (ValueError, TypeError):  # not JSON (a JSONDecodeError is a ValueError), not numbers
+            raise SweepError(
+                f"{where}: {parameter} = {printable(v)}: expected a number or a list of numbers, as JSON"
+            ) from None
+        if a is not None and a.ndim != 1:
+            raise SweepError(f"{where}: {parameter} = {printable(v)}: expected a number or a list of numbers")
+        arr.append(a)
+    got = [(s, v, float("nan") if y is None else float(y), run) for s, v, y, run in got]
     sized = [a for a in arr if a is not None]
     comp = 0
     vector = bool(sized) and sized[0].size > 1
     if vector and all(a.shape == sized[0].shape for a in sized):
         comp = int(np.argmax(np.ptp(np.stack(sized), axis=0)))  # the component that varies
+    comp_of = [None if a is None else a[min(comp, a.size - 1)] for a in arr]
     fig, ax = plt.subplots(figsize=(7, 4.5))
     without = False
     for s in sorted({r[0] for r in got if r[0] is not None}):
         if surfaces and s not in surfaces:
             continue
-        pts = sorted((a[comp], r[2]) for a, r in zip(arr, got, strict=True) if r[0] == s and a is not None)
-        (line,) = ax.plot([p[0] for p in pts], [p[1] for p in pts], marker="o", label=s)
+        pts = sorted((x, r[2]) for x, r in zip(comp_of, got, strict=True) if r[0] == s and x is not None)
+        (line,) = ax.plot([p[0] for p in pts], [p[1] for p in pts], marker="o", label=printable(s))
         # a case without the parameter (no seawall, say): a dotted level in the surface's colour
-        for a, r in zip(arr, got, strict=True):
-            if r[0] == s and a is None:
+        for x, r in zip(comp_of, got, strict=True):
+            if r[0] == s and x is None:
                 ax.axhline(r[2], color=line.get_color(), linestyle=":", linewidth=1.0)
                 without = True
     ax.set_xlabel(parameter + (f"[{comp}]" if vector else ""))
@@ -592,6 +625,10 @@ def report(out: Path, figure: str, parameter: str | None = None, surfaces: list[
     ax.grid(alpha=0.3)
     png = out / f"{figure}_vs_{re.sub(r'[^A-Za-z0-9_.-]', '_', parameter)}.png"
     fig.tight_layout()
-    fig.savefig(png, dpi=120)
-    plt.close(fig)
+    try:
+        fig.savefig(png, dpi=120)
+    except OSError as e:
+        raise SweepError(f"{png}: cannot write the plot: {e.strerror or e}") from None
+    finally:
+        plt.close(fig)
     return png
