@@ -188,7 +188,13 @@ class QueryResult:
 # user's cache folder (cache.key, mode 0600). A cache that came with the recording (a tar from
 # elsewhere) carries another key's MAC, or none, and is rebuilt; so is one whose recording
 # changed. The digest alone would not do: whoever forges a cache can compute the digest too.
+# Nor would that MAC alone: it says what the cache was built from, not what it holds now, and
+# whoever can write the recording's folder could edit the tables in place (UPDATE contacts SET
+# j = j * 100) under the same record. So a cache is also sealed: an HMAC of the file's bytes,
+# under the same key, written beside it (<cache>.mac) once the file is complete and checked
+# before every use; a cache edited since is rebuilt. Hashing costs ~0.3 s per 100 MB of cache.
 KEY_NAME = "cache.key"
+SEAL_SUFFIX = ".mac"
 
 
 def _cache_key() -> bytes | None:
@@ -218,6 +224,33 @@ def _cache_key() -> bytes | None:
 
 def _mac(key: bytes, digest: str) -> str:
     return hmac.new(key, f"tsim-cache:{CACHE_VERSION}:{digest}".encode(), hashlib.sha256).hexdigest()
+
+
+def _file_mac(key: bytes, path: Path) -> str:
+    """The seal of a cache file: an HMAC of its bytes (read in blocks)."""
+    h = hmac.new(key, f"tsim-cache-file:{CACHE_VERSION}:".encode(), hashlib.sha256)
+    with open(path, "rb") as f:
+        while block := f.read(1 << 20):
+            h.update(block)
+    return h.hexdigest()
+
+
+def seal_path(cache: Path) -> Path:
+    """Where the seal of the cache file `cache` is kept: <cache>.mac beside it."""
+    return cache.with_name(cache.name + SEAL_SUFFIX)
+
+
+def _sealed(cache: Path) -> bool:
+    """Whether `cache` holds exactly the bytes this user's tsim sealed (see KEY_NAME)."""
+    key = _cache_key()
+    if key is None:
+        return False
+    try:
+        with open(seal_path(cache), "rb") as f:
+            seal = f.read(65).decode("ascii", "replace").strip()
+        return hmac.compare_digest(seal, _file_mac(key, cache))
+    except OSError:
+        return False
 
 
 def _source_key(run: RunReader) -> dict[str, str]:
@@ -401,11 +434,21 @@ def _new_cache(out: Path):
     os.close(fd)
     tmp = Path(tmp_name)
     tmp.unlink()  # DuckDB creates the file itself; the name is ours
+    seal = tmp.with_name(tmp.name + SEAL_SUFFIX)
     try:
         yield tmp
+        # sealed once DuckDB has closed the file (nothing writes it after this); a reader that
+        # finds the new file beside the old seal, or the reverse, rebuilds
+        key = _cache_key()
+        if key is not None:
+            seal.write_text(_file_mac(key, tmp))
         os.replace(tmp, out)
+        if key is not None:
+            os.replace(seal, seal_path(out))
+        else:
+            seal_path(out).unlink(missing_ok=True)
     finally:
-        for p in (tmp, tmp.with_name(tmp.name + ".wal")):
+        for p in (tmp, tmp.with_name(tmp.name + ".wal"), seal):
             p.unlink(missing_ok=True)
 
 
@@ -441,7 +484,7 @@ def ensure_cache(
     if not rebuild:
         for path in candidates:
             info = _cache_info(path)
-            if _trusted(info, key):
+            if _trusted(info, key) and _sealed(path):
                 if strict and info.get("corrupt_chunks", "0") != "0":
                     raise QueryError(f"{mcap}: {info['corrupt_chunks']} corrupt chunk(s) (stopped: --strict)")
                 return path, json.loads(info.get("warnings", "[]"))
@@ -566,7 +609,7 @@ def ensure_sweep_cache(
     )
     if not rebuild:
         for out in candidates:
-            if _trusted(_cache_info(out), key):
+            if _trusted(_cache_info(out), key) and _sealed(out):
                 return out, warns
     errors = []
     for out in candidates:

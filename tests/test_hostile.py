@@ -238,7 +238,11 @@ def test_tampered_cache_beside_the_recording_is_rebuilt(base, tmp_path) -> None:
     st = f.stat()
     os.utime(f, ns=(st.st_atime_ns, st.st_mtime_ns))  # timestamps kept, as tar --format=pax does
     rc, out, err, _ = tsim("query", f, sql, "--csv", cwd=work, env=attacker)
-    assert _total(out) == pytest.approx(100 * honest)  # the attacker's own key: believed
+    # not even the attacker's own tsim believes it: the edit broke the cache file's seal
+    assert rc == 0 and "building the query cache" in err
+    assert _total(out) == pytest.approx(honest, rel=1e-12)
+    with duckdb.connect(str(work / "run.duckdb")) as con:
+        con.execute("UPDATE contacts SET j = j * 100, jx = jx * 100, jy = jy * 100, jz = jz * 100")
     rc, out, err, _ = tsim("query", f, sql, "--csv", cwd=work, env=victim)
     assert rc == 0 and "building the query cache" in err
     assert _total(out) == pytest.approx(honest, rel=1e-12)

@@ -340,3 +340,48 @@ def test_a_sweep_cache_that_cannot_be_written_beside_falls_back_to_the_users(
     assert main(["sweep", "--report", str(folder)]) == 2
     err = capsys.readouterr().err
     assert f"{png}: cannot write the plot" in err and "Traceback" not in err
+
+
+# ---------------------------------------------------------------------------- 4. caches edited
+SUM_SQL = "SELECT round(sum(j), 9), count(*) FROM contacts"
+
+
+@pytest.mark.parametrize(
+    "edit",
+    [
+        "UPDATE contacts SET j = j * 100, jx = jx * 100, jy = jy * 100, jz = jz * 100",
+        "DELETE FROM contacts WHERE frame > 0",
+    ],
+)
+def test_a_cache_edited_in_place_is_rebuilt(swept, tmp_path, edit) -> None:
+    # the cache's record (the recording's digest and its MAC) is left as it was: only the
+    # tables change, as anyone who can write the recording's folder can do
+    folder = tmp_path / "sweep"
+    folder.mkdir()
+    for f in [swept / "sweep.parquet", *swept.glob("c?.mcap")]:
+        (folder / f.name).write_bytes(f.read_bytes())
+    recordings = {f: f.read_bytes() for f in folder.glob("c?.mcap")}
+    cache = tmp_path / "cache"
+    run = folder / "c1.mcap"
+    rc, honest, err, _ = _query(run, SUM_SQL, tmp_path, cache)
+    assert rc == 0 and "building the query cache" in err, err
+    rc, honest_all, err, _ = _query(folder, SUM_SQL, tmp_path, cache)
+    assert rc == 0 and "building the sweep's query cache" in err, err
+    for db in (folder / "c1.duckdb", folder / "sweep.duckdb"):
+        with duckdb.connect(str(db)) as con:
+            con.execute(edit)
+            assert con.execute("SELECT count(*) FROM tsim_cache.info").fetchone()[0] > 0
+    rc, out, err, _ = _query(run, SUM_SQL, tmp_path, cache)
+    assert rc == 0 and "building the query cache" in err and out == honest, err
+    rc, out, err, _ = _query(folder, SUM_SQL, tmp_path, cache)
+    assert rc == 0 and "building the sweep's query cache" in err and out == honest_all, err
+    # a seal copied from elsewhere, or none, is no seal either
+    with duckdb.connect(str(folder / "sweep.duckdb")) as con:
+        con.execute(edit)
+    (folder / "sweep.duckdb.mac").unlink()
+    rc, out, err, _ = _query(folder, SUM_SQL, tmp_path, cache)
+    assert rc == 0 and "building the sweep's query cache" in err and out == honest_all, err
+    # untouched, the caches answer without a rebuild
+    rc, out, err, _ = _query(folder, SUM_SQL, tmp_path, cache)
+    assert rc == 0 and "building" not in err and out == honest_all, err
+    assert {f: f.read_bytes() for f in folder.glob("c?.mcap")} == recordings
