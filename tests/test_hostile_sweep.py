@@ -385,3 +385,79 @@ def test_a_cache_edited_in_place_is_rebuilt(swept, tmp_path, edit) -> None:
     rc, out, err, _ = _query(folder, SUM_SQL, tmp_path, cache)
     assert rc == 0 and "building" not in err and out == honest_all, err
     assert {f: f.read_bytes() for f in folder.glob("c?.mcap")} == recordings
+
+
+# ---------------------------------------------------------------------------- 7. Ctrl-C
+# Ctrl-C lands at a moment of the main process's choosing: here KeyboardInterrupt is raised at
+# that moment (in place of the signal, whose timing would race the cases), the cases recorded
+# by a real LocalCluster of one single-threaded worker.
+def _complete(mcap: Path) -> bool:
+    from tsim.record.recorder import unfinished
+
+    return mcap.is_file() and unfinished(mcap) is None
+
+
+def _stopped_sweep(tmp_path: Path, monkeypatch, capsys, where: str) -> tuple[int, str, dict]:
+    import distributed
+
+    from tsim.cli import main
+
+    cases = "".join(f'[[case]]\nname = "c{i}"\n"structure.block.max" = {h}\n' for i, h in enumerate(HEIGHTS))
+    sweep = _sweep_file(tmp_path, cases)
+    out = tmp_path / "out"
+    if where == "closing":  # every case reported, then Ctrl-C while the client closes
+        real = distributed.Client.close
+
+        def close(self, *a, **k):
+            real(self, *a, **k)
+            raise KeyboardInterrupt
+
+        monkeypatch.setattr(distributed.Client, "close", close)
+    else:  # mid-sweep: c0's recording complete on disk, its result not yet collected
+
+        def as_completed(futures, *a, **k):
+            import time
+
+            deadline = time.monotonic() + 300
+            while not _complete(out / "c0.mcap"):
+                assert time.monotonic() < deadline
+                time.sleep(0.05)
+            raise KeyboardInterrupt
+            yield
+
+        monkeypatch.setattr(distributed, "as_completed", as_completed)
+    monkeypatch.setenv("NUMBA_NUM_THREADS", "1")
+    rc = main(["sweep", str(sweep), "-o", str(out), *SWEEP])
+    err = capsys.readouterr().err
+    pq = out / "sweep.parquet"
+    table = {}
+    if pq.is_file():
+        got = duckdb.execute("SELECT run, status, ran, frames, message FROM read_parquet(?)", [str(pq)])
+        table = {r[0]: r[1:] for r in got.fetchall()}
+    return rc, err, table
+
+
+def test_ctrl_c_after_the_cases_still_writes_the_table_it_names(tmp_path, monkeypatch, capsys) -> None:
+    rc, err, table = _stopped_sweep(tmp_path, monkeypatch, capsys, "closing")
+    assert rc == 130 and "Traceback" not in err, err
+    assert f"their table in {tmp_path / 'out' / 'sweep.parquet'}" in err
+    assert {k: v[:2] for k, v in table.items()} == {"c0": ("complete", True), "c1": ("complete", True)}
+
+
+def test_ctrl_c_mid_sweep_puts_what_is_on_disk_in_the_table(tmp_path, monkeypatch, capsys) -> None:
+    from tsim.record.reader import RunReader
+
+    rc, err, table = _stopped_sweep(tmp_path, monkeypatch, capsys, "mid")
+    assert rc == 130 and "Traceback" not in err, err
+    out = tmp_path / "out"
+    # c0 finished (its recording complete, its result never collected): complete, with its frames
+    with RunReader(out / "c0.mcap") as r:
+        assert table["c0"][:3] == ("complete", True, r.frame_count) and r.frame_count == 3
+    assert "its recording is complete" in table["c0"][3]
+    # c1: whatever its worker left when the cluster closed: nothing, or the frames it finished
+    if (out / "c1.mcap").is_file():
+        with RunReader(out / "c1.mcap") as r:
+            assert table["c1"][2] == r.frame_count
+            assert table["c1"][0] == ("complete" if _complete(out / "c1.mcap") else "interrupted")
+    else:
+        assert table["c1"][0] == "failed" and "not run" in table["c1"][3]

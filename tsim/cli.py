@@ -893,11 +893,10 @@ def _sweep(args: argparse.Namespace) -> int:
         )
     except SweepError as e:
         return _error(str(e))
-    except KeyboardInterrupt:
-        print(
-            f"tsim: interrupted: the finished cases are kept, their table in {out}/sweep.parquet",
-            file=sys.stderr,
-        )
+    except KeyboardInterrupt as e:
+        table = getattr(e, "table", None)  # tsim.sweep.SweepInterrupted: the table was written
+        where = f"their table in {table}" if table is not None else f"no table written to {out}"
+        print(f"tsim: interrupted: the finished cases are kept, {where}", file=sys.stderr)
         return 130
     except OSError as e:
         return _error(f"cannot reach the scheduler or write {out}: {e}")

@@ -359,11 +359,20 @@ def _figures(mcap: Path) -> dict:
     return {"frames": s["frames"], "wall_time": wall, "surfaces": s["surfaces"]}
 
 
-def rows(sweep: Sweep, results: Mapping[str, dict]) -> list[dict]:
-    """One row per case and surface (a case without any surface figure: one row, surface None)."""
+def rows(
+    sweep: Sweep, results: Mapping[str, dict], folder: Path | None = None, since: float = 0.0
+) -> list[dict]:
+    """One row per case and surface (a case without any surface figure: one row, surface None).
+    A case without a result (the sweep was stopped) is what `folder` holds of it (_on_disk)."""
     out = []
     for c in sweep.cases:
-        r = results.get(c.name, _failed("not run (the sweep was stopped)"))
+        r = results.get(c.name)
+        if r is None:
+            r = (
+                _on_disk(c, folder, since)
+                if folder is not None
+                else _failed("not run (the sweep was stopped)")
+            )
         params = {k: json.dumps(c.params.get(k)) for k in sweep.keys}
         base = {
             "run": c.name,
@@ -388,6 +397,38 @@ def rows(sweep: Sweep, results: Mapping[str, dict]) -> list[dict]:
                 }
             )
     return out
+
+
+def _on_disk(case: Case, folder: Path, since: float) -> dict:
+    """The result of a case whose task never reported (the sweep was stopped): its recording in
+    `folder` as it is, complete or not, if it is of the case's scene; else not run. `ran`: the
+    recording was written after `since` (time.time()), by this sweep."""
+    import warnings
+
+    from tsim.record.reader import RecordingError, RecordingWarning, RunReader
+
+    mcap = folder / f"{case.name}.mcap"
+    stopped = "the sweep was stopped before the case reported"
+    if not mcap.is_file():
+        return _failed(f"not run ({stopped})")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RecordingWarning)
+            with RunReader(mcap) as r:
+                digest = r.metadata.get("source", {}).get("scene_sha256")
+                result = r.result
+    except (RecordingError, OSError, ValueError, KeyError, TypeError, AttributeError) as e:
+        return _failed(f"not run ({stopped}; {mcap} is unreadable: {e})")
+    if digest != hashlib.sha256(case_text(case).encode()).hexdigest():
+        return _failed(f"not run ({stopped}; {mcap} is of an earlier version of the case)")
+    status = result.get("status", "failed") if result is not None else "interrupted"
+    how = "complete" if status == "complete" else f"{status}, every frame it finished kept"
+    return {
+        "status": status,
+        "message": f"{stopped}: its recording is {how}",
+        "ran": mcap.stat().st_mtime >= since,
+        **_figures(mcap),
+    }
 
 
 def _failed(message: str) -> dict:
@@ -459,31 +500,34 @@ def run_sweep(
     """Every case as a task on a LocalCluster (workers x threads_per_run <= the cores) or on the
     cluster at `scheduler`; the table rows and each case's result. A case whose task fails (its
     worker died twice, say) is marked failed with the reason; Ctrl-C cancels what is left and
-    keeps what finished (KeyboardInterrupt is raised after the table is written)."""
+    keeps what finished and says what is on disk of the rest (SweepInterrupted is raised once
+    the table is written, Ctrl-C held while it is)."""
     from distributed import Client, LocalCluster, as_completed
     from tqdm import tqdm
 
-    files = write_cases(sweep, out)
     cores = os.cpu_count() or 1
-    cluster = None
-    if scheduler is None:
-        n = workers or max(1, cores // threads_per_run)
-        if n * threads_per_run > cores:
-            raise SweepError(
-                f"--workers {n} x --threads-per-run {threads_per_run} = {n * threads_per_run} threads on "
-                f"{cores} cores: numba's thread pools would fight over them; expected at most {cores}"
-            )
-        cluster = LocalCluster(
-            n_workers=n,
-            threads_per_worker=1,
-            processes=True,
-            dashboard_address=":0",  # a free port: another cluster on this machine keeps 8787
-            env=worker_env(threads_per_run),
+    n = workers or max(1, cores // threads_per_run)
+    if scheduler is None and n * threads_per_run > cores:
+        raise SweepError(
+            f"--workers {n} x --threads-per-run {threads_per_run} = {n * threads_per_run} threads on "
+            f"{cores} cores: numba's thread pools would fight over them; expected at most {cores}"
         )
-    client = Client(cluster if cluster is not None else scheduler)
+    files = write_cases(sweep, out)
+    since = time.time() - 1.0  # a file system's mtime may lag the clock by its granularity
+    cluster = client = None
+    futures: dict = {}
     results: dict[str, dict] = {}
     interrupted = False
     try:
+        if scheduler is None:
+            cluster = LocalCluster(
+                n_workers=n,
+                threads_per_worker=1,
+                processes=True,
+                dashboard_address=":0",  # a free port: another cluster on this machine keeps 8787
+                env=worker_env(threads_per_run),
+            )
+        client = Client(cluster if cluster is not None else scheduler)
         futures = {
             client.submit(
                 run_case,
@@ -509,21 +553,63 @@ def run_sweep(
                 failed += results[name]["status"] != "complete"
                 bar.set_postfix_str(f"done {len(results)}, failed {failed}", refresh=False)
                 bar.update(1)
-        except KeyboardInterrupt:
-            interrupted = True
-            for fut in futures:
-                fut.cancel()
         finally:
             bar.close()
+    except KeyboardInterrupt:
+        interrupted = True
+        try:
+            for fut in futures:  # what is left: the scheduler (a real cluster's) drops it
+                fut.cancel()
+        except KeyboardInterrupt:
+            pass
     finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
-    table = rows(sweep, results)
-    write_table(sweep, table, out)
-    if interrupted:
-        raise KeyboardInterrupt
+        # a Ctrl-C while the cluster closes (after the last case, say) must not skip the table
+        for part in (client, cluster):
+            try:
+                if part is not None:
+                    part.close()
+            except KeyboardInterrupt:
+                interrupted = True
+    # the table is written whatever happens meanwhile: a Ctrl-C is held until it is
+    with _SigintHeld() as held:
+        table = rows(sweep, results, out, since)
+        write_table(sweep, table, out)
+    if interrupted or held.seen:
+        raise SweepInterrupted(out / "sweep.parquet")
     return table, results
+
+
+class SweepInterrupted(KeyboardInterrupt):
+    """Ctrl-C stopped the sweep; its table, as far as it went, is `table`."""
+
+    def __init__(self, table: Path) -> None:
+        super().__init__(str(table))
+        self.table = table
+
+
+class _SigintHeld:
+    """SIGINT blocked in the block (the main thread only); `seen`: one came meanwhile (it is
+    then taken, not raised)."""
+
+    def __enter__(self) -> _SigintHeld:
+        import signal
+        import threading
+
+        self.seen = False
+        self._old = None
+        if threading.current_thread() is threading.main_thread():
+            self._old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        return self
+
+    def __exit__(self, *exc) -> None:
+        import signal
+
+        if self._old is None:
+            return
+        if signal.SIGINT in signal.sigpending():
+            signal.sigwait({signal.SIGINT})  # taken while still blocked: never raised
+            self.seen = True
+        signal.pthread_sigmask(signal.SIG_SETMASK, self._old)
 
 
 def report(out: Path, figure: str, parameter: str | None = None, surfaces: list[str] | None = None) -> Path:
