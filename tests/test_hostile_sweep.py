@@ -116,11 +116,6 @@ def swept(tmp_path_factory) -> Path:
     return folder / "out"
 
 
-def _record(scene: Path, out: Path) -> None:
-    rc, _, err, _ = tsim("record", scene, "-o", out, "--rerun", "off", "-q", "--threads", "1", cwd=out.parent)
-    assert rc == 0, err
-
-
 # ---------------------------------------------------------------------------- 1. case names
 @pytest.mark.parametrize("name", ["sweep", "Sweep", "x.mcap", "sweep.parquet", "r.duckdb"])
 def test_a_case_named_as_the_sweeps_own_files_is_refused(tmp_path, name) -> None:
@@ -134,7 +129,7 @@ def test_a_case_named_as_the_sweeps_own_files_is_refused(tmp_path, name) -> None
     assert sweep.read_bytes() == before and not (tmp_path / f"{name}.mcap").exists()
 
 
-def test_a_case_never_overwrites_a_users_file_or_another_scenes_recording(tmp_path) -> None:
+def test_a_case_never_overwrites_a_users_file_or_another_scenes_recording(swept, tmp_path) -> None:
     sweep = _sweep_file(tmp_path, '[[case]]\nname = "keep"\n"run.fps" = 10\n')
     keep = tmp_path / "keep.toml"  # the user's own scene, beside the sweep
     keep.write_text("# my scene\n[run]\nname = 'mine'\n")
@@ -142,30 +137,16 @@ def test_a_case_never_overwrites_a_users_file_or_another_scenes_recording(tmp_pa
     rc, out, err, _ = tsim("sweep", sweep, "-o", tmp_path, *SWEEP, cwd=tmp_path, timeout=60)
     assert_clean_error(rc, err, str(sweep), "case 'keep'", str(keep), "not written by tsim sweep")
     assert keep.read_text() == "# my scene\n[run]\nname = 'mine'\n" and files_under(tmp_path) == before
-    # a complete recording of another scene, where the case `other` would record
+    # a complete recording of another scene (the finished sweep's c0), where `other` would record
     out = tmp_path / "out"
     out.mkdir()
-    _record(tmp_path / "base.toml", out / "other.mcap")
+    (out / "other.mcap").write_bytes((swept / "c0.mcap").read_bytes())
     recording = (out / "other.mcap").read_bytes()
     sweep = _sweep_file(tmp_path, '[[case]]\nname = "other"\n"run.fps" = 10\n')
     rc, _, err, _ = tsim("sweep", sweep, "-o", out, *SWEEP, cwd=tmp_path, timeout=60)
     assert_clean_error(rc, err, "case 'other'", str(out / "other.mcap"), "a recording of another scene")
     assert (out / "other.mcap").read_bytes() == recording
     assert {p.name for p in out.iterdir()} == {"other.mcap"}
-
-
-def test_a_case_that_changed_re_records_its_own_recording(tmp_path) -> None:
-    # the case's own recording, of an earlier version of its case file, is still replaced
-    sweep = _sweep_file(tmp_path, '[[case]]\nname = "c"\n"run.fps" = 20\n')
-    out = tmp_path / "out"
-    rc, _, err, _ = tsim("sweep", sweep, "-o", out, *SWEEP, cwd=tmp_path)
-    assert rc == 0, err
-    assert (out / "c.toml").read_text().startswith("# tsim sweep case")
-    sweep = _sweep_file(tmp_path, '[[case]]\nname = "c"\n"run.fps" = 40\n')
-    rc, _, err, _ = tsim("sweep", sweep, "-o", out, *SWEEP, cwd=tmp_path)
-    assert rc == 0, err
-    (ran,) = duckdb.execute("SELECT ran FROM read_parquet(?)", [str(out / "sweep.parquet")]).fetchone()
-    assert ran is True
 
 
 # ---------------------------------------------------------------------------- 2. paths in SQL
@@ -192,22 +173,25 @@ def test_a_folder_name_is_never_sql(swept, tmp_path) -> None:
 
 
 def test_a_quote_in_the_output_folder_is_a_plain_character(swept, tmp_path) -> None:
-    # the finished sweep, copied to a folder named o'q, runs again there (each case complete for
-    # the same scene: nothing re-recorded), and its table is written: with the quote pasted into
-    # the SQL, the cases ran and sweep.parquet was never written
+    # the finished sweep, copied to a folder named o'q, runs again there, and its table is
+    # written: with the quote pasted into the SQL, the cases ran and sweep.parquet was never
+    # written. c0 is complete for the same scene (its case file's bytes: not run again, though
+    # recorded in another folder); c1's height changed, and its own recording is replaced.
     out = tmp_path / "o'q"
     out.mkdir()
     for f in swept.glob("c?.*"):
         (out / f.name).write_bytes(f.read_bytes())
-    sweep = swept.parent / "sweep.toml"
+    cases = "".join(f'[[case]]\nname = "c{i}"\n"structure.block.max" = {h}\n' for i, h in enumerate(HEIGHTS))
+    sweep = _sweep_file(tmp_path, cases.replace(str(HEIGHTS[1]), "[0.34, 0.15, 0.12]"))
     rc, _, err, _ = tsim("sweep", sweep, "-o", "o'q", *SWEEP, cwd=tmp_path)
     assert rc == 0 and "Traceback" not in err, err
     got = duckdb.execute("SELECT run, ran FROM read_parquet(?) ORDER BY run", [str(out / "sweep.parquet")])
-    assert got.fetchall() == [("c0", False), ("c0", False), ("c1", False), ("c1", False)]
+    assert got.fetchall() == [("c0", False), ("c0", False), ("c1", True), ("c1", True)]
+    assert (out / "c1.toml").read_text().startswith("# tsim sweep case")
     assert (out / "sweep.csv").is_file()
     rc, _, err, _ = tsim("sweep", "--report", "o'q", cwd=tmp_path, timeout=120)
     assert rc == 0 and "Traceback" not in err, err
-    assert {p.name for p in tmp_path.iterdir()} == {"o'q"}
+    assert {p.name for p in tmp_path.iterdir()} == {"o'q", "sweep.toml", "base.toml"}
 
 
 # ---------------------------------------------------------------------------- 3. bad tables
@@ -346,14 +330,13 @@ def test_a_sweep_cache_that_cannot_be_written_beside_falls_back_to_the_users(
 SUM_SQL = "SELECT round(sum(j), 9), count(*) FROM contacts"
 
 
-@pytest.mark.parametrize(
-    "edit",
-    [
-        "UPDATE contacts SET j = j * 100, jx = jx * 100, jy = jy * 100, jz = jz * 100",
-        "DELETE FROM contacts WHERE frame > 0",
-    ],
+EDITS = (
+    "UPDATE contacts SET j = j * 100, jx = jx * 100, jy = jy * 100, jz = jz * 100",
+    "DELETE FROM contacts WHERE frame > 0",
 )
-def test_a_cache_edited_in_place_is_rebuilt(swept, tmp_path, edit) -> None:
+
+
+def test_a_cache_edited_in_place_is_rebuilt(swept, tmp_path) -> None:
     # the cache's record (the recording's digest and its MAC) is left as it was: only the
     # tables change, as anyone who can write the recording's folder can do
     folder = tmp_path / "sweep"
@@ -367,17 +350,18 @@ def test_a_cache_edited_in_place_is_rebuilt(swept, tmp_path, edit) -> None:
     assert rc == 0 and "building the query cache" in err, err
     rc, honest_all, err, _ = _query(folder, SUM_SQL, tmp_path, cache)
     assert rc == 0 and "building the sweep's query cache" in err, err
-    for db in (folder / "c1.duckdb", folder / "sweep.duckdb"):
-        with duckdb.connect(str(db)) as con:
-            con.execute(edit)
-            assert con.execute("SELECT count(*) FROM tsim_cache.info").fetchone()[0] > 0
-    rc, out, err, _ = _query(run, SUM_SQL, tmp_path, cache)
-    assert rc == 0 and "building the query cache" in err and out == honest, err
-    rc, out, err, _ = _query(folder, SUM_SQL, tmp_path, cache)
-    assert rc == 0 and "building the sweep's query cache" in err and out == honest_all, err
-    # a seal copied from elsewhere, or none, is no seal either
+    for edit in EDITS:
+        for db in (folder / "c1.duckdb", folder / "sweep.duckdb"):
+            with duckdb.connect(str(db)) as con:
+                con.execute(edit)
+                assert con.execute("SELECT count(*) FROM tsim_cache.info").fetchone()[0] > 0
+        rc, out, err, _ = _query(run, SUM_SQL, tmp_path, cache)
+        assert rc == 0 and "building the query cache" in err and out == honest, (edit, err)
+        rc, out, err, _ = _query(folder, SUM_SQL, tmp_path, cache)
+        assert rc == 0 and "building the sweep's query cache" in err and out == honest_all, (edit, err)
+    # no seal is no seal either
     with duckdb.connect(str(folder / "sweep.duckdb")) as con:
-        con.execute(edit)
+        con.execute(EDITS[0])
     (folder / "sweep.duckdb.mac").unlink()
     rc, out, err, _ = _query(folder, SUM_SQL, tmp_path, cache)
     assert rc == 0 and "building the sweep's query cache" in err and out == honest_all, err
