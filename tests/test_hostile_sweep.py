@@ -24,8 +24,10 @@ BASE = scene_tables(
 )
 HEIGHTS = [[0.34, 0.15, 0.06], [0.34, 0.15, 0.1]]
 SWEEP = ["--workers", "1", "--threads-per-run", "1", "-q"]  # one single-threaded worker
-# `tsim sweep` refusing its input imports the scene module, DuckDB and numpy: ~150 MB; 400 MB
-# is far below what reading /dev/zero or expanding a 10^6-case grid took (3 GB, 865 MB)
+# `tsim sweep` refusing its input peaks at 25 MB (the scene module, numpy), at 140 MB when it
+# has opened a table (DuckDB, matplotlib); 400 MB leaves room for other builds of those and is
+# far below what reading /dev/zero, expanding a 10^6-case grid or reading a table of 2x10^8 rows
+# took (3 GB, 865 MB, 3.1 GB)
 REFUSAL_PEAK = 400_000_000
 
 

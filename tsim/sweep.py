@@ -270,7 +270,11 @@ def check_layout(sweep: Sweep, out: Path) -> None:
         # the digests of the case's scene files: the one about to be written, and the one there
         ours = {hashlib.sha256(case_text(c).encode()).hexdigest()}
         if toml.is_file():
-            ours.add(hashlib.sha256(toml.read_bytes()).hexdigest())
+            h = hashlib.sha256()
+            with open(toml, "rb") as f:  # in blocks: a case file grown large is not read whole
+                while block := f.read(1 << 20):
+                    h.update(block)
+            ours.add(h.hexdigest())
         if mcap.exists() or mcap.is_symlink():
             if mcap.is_symlink() or not mcap.is_file():
                 raise SweepError(f"{where}: {mcap} is not a regular file (left alone)")
