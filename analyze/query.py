@@ -582,7 +582,11 @@ def ensure_sweep_cache(
         for r in runs
         if isinstance(r, str) and re.fullmatch(r"[A-Za-z0-9_.-]+", r) and (folder / f"{r}.mcap").is_file()
     ]
-    parts, warns, digests = [], [], []
+    # a run `sweep` (tsim sweep refuses the name; a table from elsewhere may list it) would have
+    # its cache where the sweep's is, each rebuilding over the other at every query
+    warns = [f"run {r!r} left out: its cache would be the sweep's own" for r in runs if r.lower() == "sweep"]
+    runs = [r for r in runs if r.lower() != "sweep"]
+    parts, digests = [], []
     for r in runs:
         mcap = folder / f"{r}.mcap"
         path, w = ensure_cache(mcap, cache_dir=cache_dir, rebuild=rebuild, **options)

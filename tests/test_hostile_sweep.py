@@ -447,3 +447,17 @@ def test_ctrl_c_mid_sweep_puts_what_is_on_disk_in_the_table(tmp_path, monkeypatc
             assert table["c1"][0] == ("complete" if _complete(out / "c1.mcap") else "interrupted")
     else:
         assert table["c1"][0] == "failed" and "not run" in table["c1"][3]
+
+
+def test_a_run_named_sweep_in_a_table_from_elsewhere_is_left_out_of_the_query(swept, tmp_path) -> None:
+    # its cache would be sweep.duckdb, the sweep's own: each rebuilt over the other every query
+    folder = tmp_path / "shipped"
+    renamed = "SELECT * REPLACE (CASE run WHEN 'c1' THEN 'sweep' ELSE run END AS run) FROM t"
+    _forged_table(swept, folder, renamed)
+    (folder / "c0.mcap").write_bytes((swept / "c0.mcap").read_bytes())
+    (folder / "sweep.mcap").write_bytes((swept / "c1.mcap").read_bytes())
+    cache = tmp_path / "cache"
+    for _ in range(2):
+        rc, out, err, _ = _query(folder, "SELECT DISTINCT run FROM frames", tmp_path, cache)
+        assert rc == 0 and "run 'sweep' left out" in err and out.splitlines()[1:] == ["c0"], err
+    assert "building" not in err  # the second query answered from the caches of the first

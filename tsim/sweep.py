@@ -13,7 +13,9 @@ structure or body by its name (`structure.seawall.max`):
 Each case is written as DIR/<case>.toml (the base with its values, fully resolved) and one task
 records DIR/<case>.mcap (and, with analyze, DIR/<case>/ as `tsim analyze` writes it). A case whose
 recording is complete for the same scene (its sha256) is not run again. The results are one row
-per case and surface in DIR/sweep.parquet and DIR/sweep.csv.
+per case and surface in DIR/sweep.parquet and DIR/sweep.csv. A sweep writes only its own files
+(check_layout): a case file a user wrote, or a recording of another scene, is refused before
+anything runs.
 """
 
 from __future__ import annotations
