@@ -188,7 +188,13 @@ class QueryResult:
 # user's cache folder (cache.key, mode 0600). A cache that came with the recording (a tar from
 # elsewhere) carries another key's MAC, or none, and is rebuilt; so is one whose recording
 # changed. The digest alone would not do: whoever forges a cache can compute the digest too.
+# Nor would that MAC alone: it says what the cache was built from, not what it holds now, and
+# whoever can write the recording's folder could edit the tables in place (UPDATE contacts SET
+# j = j * 100) under the same record. So a cache is also sealed: an HMAC of the file's bytes,
+# under the same key, written beside it (<cache>.mac) once the file is complete and checked
+# before every use; a cache edited since is rebuilt. Hashing costs ~0.3 s per 100 MB of cache.
 KEY_NAME = "cache.key"
+SEAL_SUFFIX = ".mac"
 
 
 def _cache_key() -> bytes | None:
@@ -218,6 +224,33 @@ def _cache_key() -> bytes | None:
 
 def _mac(key: bytes, digest: str) -> str:
     return hmac.new(key, f"tsim-cache:{CACHE_VERSION}:{digest}".encode(), hashlib.sha256).hexdigest()
+
+
+def _file_mac(key: bytes, path: Path) -> str:
+    """The seal of a cache file: an HMAC of its bytes (read in blocks)."""
+    h = hmac.new(key, f"tsim-cache-file:{CACHE_VERSION}:".encode(), hashlib.sha256)
+    with open(path, "rb") as f:
+        while block := f.read(1 << 20):
+            h.update(block)
+    return h.hexdigest()
+
+
+def seal_path(cache: Path) -> Path:
+    """Where the seal of the cache file `cache` is kept: <cache>.mac beside it."""
+    return cache.with_name(cache.name + SEAL_SUFFIX)
+
+
+def _sealed(cache: Path) -> bool:
+    """Whether `cache` holds exactly the bytes this user's tsim sealed (see KEY_NAME)."""
+    key = _cache_key()
+    if key is None:
+        return False
+    try:
+        with open(seal_path(cache), "rb") as f:
+            seal = f.read(65).decode("ascii", "replace").strip()
+        return hmac.compare_digest(seal, _file_mac(key, cache))
+    except OSError:
+        return False
 
 
 def _source_key(run: RunReader) -> dict[str, str]:
@@ -401,11 +434,21 @@ def _new_cache(out: Path):
     os.close(fd)
     tmp = Path(tmp_name)
     tmp.unlink()  # DuckDB creates the file itself; the name is ours
+    seal = tmp.with_name(tmp.name + SEAL_SUFFIX)
     try:
         yield tmp
+        # sealed once DuckDB has closed the file (nothing writes it after this); a reader that
+        # finds the new file beside the old seal, or the reverse, rebuilds
+        key = _cache_key()
+        if key is not None:
+            seal.write_text(_file_mac(key, tmp))
         os.replace(tmp, out)
+        if key is not None:
+            os.replace(seal, seal_path(out))
+        else:
+            seal_path(out).unlink(missing_ok=True)
     finally:
-        for p in (tmp, tmp.with_name(tmp.name + ".wal")):
+        for p in (tmp, tmp.with_name(tmp.name + ".wal"), seal):
             p.unlink(missing_ok=True)
 
 
@@ -441,7 +484,7 @@ def ensure_cache(
     if not rebuild:
         for path in candidates:
             info = _cache_info(path)
-            if _trusted(info, key):
+            if _trusted(info, key) and _sealed(path):
                 if strict and info.get("corrupt_chunks", "0") != "0":
                     raise QueryError(f"{mcap}: {info['corrupt_chunks']} corrupt chunk(s) (stopped: --strict)")
                 return path, json.loads(info.get("warnings", "[]"))
@@ -468,6 +511,48 @@ def ensure_cache(
     raise QueryError("cannot write a query cache: " + "; ".join(errors))
 
 
+# A sweep's table has a row per case and surface: the usual limit of cases (tsim.sweep.MAX_CASES,
+# 1000) with dozens of surfaces each is 10^4-10^5 rows, and 10^6 leaves room for --max-cases; a
+# million rows are what `tsim sweep --report` fetches to plot and a sweep's query cache copies
+# in about a second and ~100 MB. A 4 MB parquet file of 2x10^8 rows (as a forged one declares)
+# took 3.1 GB, and 164 s and a 157 MB cache in `tsim query DIR`.
+MAX_SWEEP_ROWS = 1_000_000
+
+
+def check_sweep_table(con: duckdb.DuckDBPyConnection, table: Path) -> int:
+    """The rows of a sweep's table `table` by its parquet metadata, read before any of its
+    data; QueryError naming the file unless it is a readable parquet file of at most
+    MAX_SWEEP_ROWS rows (those of its row groups too: a reader goes by them)."""
+    if table.is_symlink() or not table.is_file():
+        raise QueryError(f"{table}: not a regular file: expected a sweep's table (sweep.parquet)")
+    try:
+        (declared,) = con.execute(
+            "SELECT sum(num_rows) FROM parquet_file_metadata(?)", [str(table)]
+        ).fetchone()
+        (grouped,) = con.execute(
+            "SELECT sum(n) FROM (SELECT DISTINCT row_group_id, row_group_num_rows AS n "
+            "FROM parquet_metadata(?))",
+            [str(table)],
+        ).fetchone()
+    except duckdb.Error as e:
+        raise QueryError(f"{table}: not a readable parquet file: {_message(e)}") from None
+    rows = max(int(declared or 0), int(grouped or 0))
+    if rows > MAX_SWEEP_ROWS:
+        raise QueryError(
+            f"{table}: {rows} rows: expected a sweep's table of at most {MAX_SWEEP_ROWS} rows "
+            "(one per case and surface)"
+        )
+    return rows
+
+
+def _file_sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        while block := f.read(1 << 20):
+            h.update(block)
+    return h.hexdigest()
+
+
 def ensure_sweep_cache(
     folder: str | Path, *, cache_dir: Path | None = None, rebuild: bool = False, **options
 ) -> tuple[Path, list[str]]:
@@ -478,77 +563,110 @@ def ensure_sweep_cache(
     strict). Raises QueryError."""
     folder = Path(folder)
     table = folder / "sweep.parquet"
-    if not table.is_file():
+    if not table.exists():
         raise QueryError(f"{folder}: a folder, but not a tsim sweep's (no sweep.parquet)")
     try:
         with duckdb.connect(config={"python_enable_replacements": False}) as con:
+            check_sweep_table(con, table)
             runs = [
                 r[0]
                 for r in con.execute(
-                    "SELECT DISTINCT run FROM read_parquet(?) ORDER BY run", [str(table)]
+                    f"SELECT DISTINCT run FROM (FROM read_parquet(?) LIMIT {MAX_SWEEP_ROWS}) ORDER BY run",
+                    [str(table)],
                 ).fetchall()
             ]
     except duckdb.Error as e:
-        raise QueryError(f"{table}: cannot read it: {e}") from None
+        raise QueryError(f"{table}: cannot read it: {_message(e)}") from None
     runs = [
         r
         for r in runs
         if isinstance(r, str) and re.fullmatch(r"[A-Za-z0-9_.-]+", r) and (folder / f"{r}.mcap").is_file()
     ]
-    parts, warns, digests = [], [], []
+    # a run `sweep` (tsim sweep refuses the name; a table from elsewhere may list it) would have
+    # its cache where the sweep's is, each rebuilding over the other at every query
+    warns = [f"run {r!r} left out: its cache would be the sweep's own" for r in runs if r.lower() == "sweep"]
+    runs = [r for r in runs if r.lower() != "sweep"]
+    parts, digests = [], []
     for r in runs:
         mcap = folder / f"{r}.mcap"
         path, w = ensure_cache(mcap, cache_dir=cache_dir, rebuild=rebuild, **options)
         parts.append((r, path))
         warns += [f"{r}: {x}" for x in w]
         digests.append((r, _cache_info(path)["digest"]))
-    digest = hashlib.sha256(
-        json.dumps([digests, hashlib.sha256(table.read_bytes()).hexdigest()]).encode()
-    ).hexdigest()
+    try:
+        digest = hashlib.sha256(json.dumps([digests, _file_sha256(table)]).encode()).hexdigest()
+    except OSError as e:
+        raise QueryError(f"{table}: cannot read it: {e.strerror}") from None
     k = _cache_key()
     key = {
         "cache_version": str(CACHE_VERSION),
         "digest": digest,
         "mac": _mac(k, digest) if k is not None else "",
     }
-    out = (
-        Path(cache_dir)
-        / f"sweep-{hashlib.sha1(str(folder.resolve()).encode()).hexdigest()[:12]}{CACHE_SUFFIX}"
+    # as a run's cache: beside the sweep, else (a folder this user cannot write) in the user's
+    # cache folder; only in `cache_dir` when given
+    elsewhere = f"sweep-{hashlib.sha1(str(folder.resolve()).encode()).hexdigest()[:12]}{CACHE_SUFFIX}"
+    candidates = (
+        [Path(cache_dir) / elsewhere]
         if cache_dir is not None
-        else folder / f"sweep{CACHE_SUFFIX}"
+        else [folder / f"sweep{CACHE_SUFFIX}", default_cache_dir() / elsewhere]
     )
-    if not rebuild and _trusted(_cache_info(out), key):
+    if not rebuild:
+        for out in candidates:
+            if _trusted(_cache_info(out), key) and _sealed(out):
+                return out, warns
+    errors = []
+    for out in candidates:
+        if out.exists() and _cache_info(out) is None:
+            errors.append(f"{out}: exists and is not a tsim query cache (left alone)")
+            continue
+        try:
+            _build_sweep_cache(out, parts, table, key, folder, warns, options.get("log"))
+        except (OSError, duckdb.IOException, duckdb.PermissionException) as e:
+            errors.append(f"{out}: {e}")
+            continue
+        except duckdb.Error as e:
+            raise QueryError(f"cannot write the sweep's query cache {out}: {_message(e)}") from None
         return out, warns
-    if options.get("log") is not None:
-        print(f"tsim: building the sweep's query cache {out} ({len(parts)} runs)", file=options["log"])
-    try:
-        with (
-            _new_cache(out) as tmp,
-            duckdb.connect(str(tmp), config={"python_enable_replacements": False}) as con,
-        ):
-            for i, (_, path) in enumerate(parts):
-                quoted = str(path).replace("'", "''")
-                con.execute(f"ATTACH '{quoted}' AS run{i} (READ_ONLY)")
-            for name, schema in RUN_TABLES:
-                cols = ", ".join(f"{n} {ty}" for n, ty in schema)
-                con.execute(f"CREATE TABLE {name} (run VARCHAR, {cols})")
-                for i, (r, _) in enumerate(parts):
-                    con.execute(f"INSERT INTO {name} SELECT ?, * FROM run{i}.{name}", [r])
-            con.execute("CREATE TABLE sweep AS SELECT * FROM read_parquet(?)", [str(table)])
-            for i in range(len(parts)):
-                con.execute(f"DETACH run{i}")
-            con.execute("CREATE SCHEMA tsim_cache")
-            con.execute(f"CREATE TABLE {_INFO} (key VARCHAR, value VARCHAR)")
-            info = {
-                **key,
-                "source": str(folder.resolve()),
-                "tsim_version": __version__,
-                "warnings": json.dumps(warns),
-            }
-            _write_info(con, info)
-    except (OSError, duckdb.Error) as e:
-        raise QueryError(f"cannot write the sweep's query cache {out}: {e}") from None
-    return out, warns
+    raise QueryError("cannot write the sweep's query cache: " + "; ".join(errors))
+
+
+def _build_sweep_cache(
+    out: Path,
+    parts: list[tuple[str, Path]],
+    table: Path,
+    key: dict[str, str],
+    folder: Path,
+    warns: list[str],
+    log: TextIO | None,
+) -> None:
+    """The sweep's cache `out` from its runs' caches `parts` ((run, cache)) and its table."""
+    if log is not None:
+        print(f"tsim: building the sweep's query cache {out} ({len(parts)} runs)", file=log)
+    with (
+        _new_cache(out) as tmp,
+        duckdb.connect(str(tmp), config={"python_enable_replacements": False}) as con,
+    ):
+        for i, (_, path) in enumerate(parts):
+            con.execute(f"ATTACH ? AS run{i} (READ_ONLY)", [str(path)])  # a path is never SQL
+        for name, schema in RUN_TABLES:
+            cols = ", ".join(f"{n} {ty}" for n, ty in schema)
+            con.execute(f"CREATE TABLE {name} (run VARCHAR, {cols})")
+            for i, (r, _) in enumerate(parts):
+                con.execute(f"INSERT INTO {name} SELECT ?, * FROM run{i}.{name}", [r])
+        # bounded as check_sweep_table found it (a file changed since cannot make it more)
+        con.execute(f"CREATE TABLE sweep AS FROM read_parquet(?) LIMIT {MAX_SWEEP_ROWS}", [str(table)])
+        for i in range(len(parts)):
+            con.execute(f"DETACH run{i}")
+        con.execute("CREATE SCHEMA tsim_cache")
+        con.execute(f"CREATE TABLE {_INFO} (key VARCHAR, value VARCHAR)")
+        info = {
+            **key,
+            "source": str(folder.resolve()),
+            "tsim_version": __version__,
+            "warnings": json.dumps(warns),
+        }
+        _write_info(con, info)
 
 
 def connect_read_only(cache: str | Path) -> duckdb.DuckDBPyConnection:
