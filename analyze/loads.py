@@ -458,12 +458,24 @@ class ForcePeaks:
         tol = INTEGRAL_RTOL * np.maximum(self.scale, self.logged_abs) + 1e-300
         return err / tol
 
+    def failed(self) -> np.ndarray:
+        """(2,S) where the check fails: an error over its tolerance, or one that is not a number
+        (a sum that overflowed must not pass as NaN > 1 is False)."""
+        return ~(self.errors() <= 1.0)
+
+    def failed_surfaces(self) -> list[str]:
+        """The names of the surfaces whose history does not integrate to their impulse log."""
+        if not self.recorded:
+            return []
+        bad = self.failed().any(axis=0)
+        return [s.name for s in self.surfaces if bad[s.id]]
+
     def warnings(self) -> list[str]:
         """What the check found wrong, per surface (nothing when the history is whole)."""
         if not self.recorded:
             return []
         out = []
-        bad = self.errors() > 1.0
+        bad = self.failed()
         for s in self.surfaces:
             for q, what, log in ((0, "fluid force", "/contacts"), (1, "contact force", "/rigid_contacts")):
                 if bad[q, s.id]:
@@ -521,6 +533,7 @@ class ForcePeaks:
                 "note": "the recording has no force history (/forces): peaks are the frame-mean ones only",
             }
         err = self.errors()
+        failed = self.failed_surfaces()
         return {
             "recorded": True,
             "rate": self.rate,
@@ -542,9 +555,10 @@ class ForcePeaks:
             ),
             "impulse_check": {
                 "rtol": INTEGRAL_RTOL,
-                "max_fluid_error": float(err[0].max()) * INTEGRAL_RTOL if err.size else 0.0,
-                "max_contact_error": float(err[1].max()) * INTEGRAL_RTOL if err.size else 0.0,
-                "ok": bool(not err.size or err.max() <= 1.0),
+                "max_fluid_error": _num(float(err[0].max()) * INTEGRAL_RTOL) if err.size else 0.0,
+                "max_contact_error": _num(float(err[1].max()) * INTEGRAL_RTOL) if err.size else 0.0,
+                "ok": not failed,
+                "failed": failed,  # the surfaces whose check fails (a warning names each)
                 "what": "per surface, |sum F dt - the /contacts impulse| and |sum C dt - the "
                 "/rigid_contacts impulse| over max(sum |F| dt, sum |J|), over the analysed frames",
             },

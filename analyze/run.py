@@ -30,6 +30,7 @@ from tsim.analyze.summary import (
     frame_interval,
     frame_positions,
     iter_frames,
+    json_safe,
 )
 from tsim.analyze.surface import free_surface
 from tsim.record.reader import RunReader, printable
@@ -349,8 +350,13 @@ def analyze(
         scale = (reader.metadata.get("scene", {}).get("run") or {}).get("model_scale")
         if isinstance(scale, (int, float)) and not isinstance(scale, bool) and scale > 0:
             summary["prototype"] = prototype_summary(summary, float(scale))
+        summary, not_finite = json_safe(summary)
+        if not_finite:
+            what = f"summary.json: {len(not_finite)} values are not finite numbers, written as null: "
+            warnings.append(what + ", ".join(printable(k) for k in not_finite[:5]))
+            summary["warnings"] = [*summary["warnings"], warnings[-1]]
         files_out["summary"] = out / "summary.json"
-        files_out["summary"].write_text(json.dumps(summary, indent=2) + "\n")
+        files_out["summary"].write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
     seconds["total"] = time.perf_counter() - t_start
     return AnalysisResult(
         out_dir=out,

@@ -227,6 +227,30 @@ def _num(x: float) -> float | None:
     return float(x) if math.isfinite(x) else None  # JSON has no NaN or infinity
 
 
+def json_safe(obj, where: str = "") -> tuple[object, list[str]]:
+    """(obj with every float that is not finite as None, the dotted keys where one was): what
+    json.dumps(..., allow_nan=False) takes. summary.json must be JSON (RFC 8259 has no NaN or
+    Infinity, and strict readers refuse them), whatever a recording's numbers did to a sum."""
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None, [where or "(top)"]
+    if isinstance(obj, np.floating):
+        return json_safe(float(obj), where)
+    if isinstance(obj, dict):
+        out, bad = {}, []
+        for k, v in obj.items():
+            out[k], b = json_safe(v, f"{where}.{k}" if where else str(k))
+            bad += b
+        return out, bad
+    if isinstance(obj, (list, tuple)):
+        out, bad = [], []
+        for i, v in enumerate(obj):
+            c, b = json_safe(v, f"{where}[{i}]")
+            out.append(c)
+            bad += b
+        return out, bad
+    return obj, []
+
+
 def frame_interval(reader: RunReader) -> float:
     """Simulated seconds between output frames (the recorded run's)."""
     return float(reader.metadata["time"]["frame_interval"])

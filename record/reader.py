@@ -218,6 +218,13 @@ _CONTACT_FIELDS = tuple(name for name, _ in CONTACT_FIELDS if name != "j")
 _RIGID_FIELDS = tuple(name for name, _ in RIGID_CONTACT_FIELDS if name != "j")
 _STATS_FIELDS = {f.name: f.kind for f in STATS_FIELDS}
 MAX_SURFACES = 1 << 16  # surface ids index arrays: a forged id of 10^12 must not allocate them
+# The largest magnitude a force history or gauge sample may hold (a force in N, a moment in N m,
+# a pressure in Pa, a level in m, a speed in m/s): far beyond any run (a tsunami's load on a
+# whole pier is ~1e9 N), and far enough below float64's 1.8e308 that the sums of 10^6 samples
+# and their squares (a norm) stay finite. A finite 1e308 made the peaks inf and summary.json NaN.
+MAX_SAMPLE_MAGNITUDE = 1e30
+# A sample's `t` against its message's log time (integer ns, to_ns(t)): the rounding to the ns
+SAMPLE_TIME_TOL = 1e-9
 
 
 def frame_stats(stats: Any) -> dict[str, int | float]:
@@ -238,14 +245,27 @@ def frame_stats(stats: Any) -> dict[str, int | float]:
     return out
 
 
-def _number(obj: Any, key: str) -> float:
-    """obj[key] as a float: a JSON number (not a bool), finite; raises _Malformed."""
+def _number(obj: Any, key: str, limit: float | None = None) -> float:
+    """obj[key] as a float: a JSON number (not a bool), finite, and |v| <= limit when one is
+    given; raises _Malformed."""
     if not isinstance(obj, dict):
         raise _Malformed(key, f"expected in an object, found {type(obj).__name__}")
     v = obj[key]
     if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
         raise _Malformed(key, f"{printable(v)!r} is not a finite number")
+    if limit is not None and not abs(v) <= limit:
+        raise _Malformed(key, f"{float(v):g} is beyond the limit of +-{limit:g} for a sample")
     return float(v)
+
+
+def _sample_time(obj: Any, ns: int) -> float:
+    """A sample's `t`, which must be its message's log time (to the ns): a sample lies in the
+    frame whose messages it is among, never elsewhere in time; raises _Malformed."""
+    t = _number(obj, "t")
+    at = to_seconds(ns)
+    if not abs(t - at) <= SAMPLE_TIME_TOL + 1e-15 * abs(at):
+        raise _Malformed("t", f"{t:g} s is not its message's log time, {at:.9g} s (in its frame)")
+    return t
 
 
 def _decompress(chunk: Chunk) -> bytes:
@@ -1131,7 +1151,7 @@ class RunReader:
                 continue
             kind = "level" if topic == T.GAUGES_LEVEL else "point"
             try:
-                t = _number(content, "t")
+                t = _sample_time(content, ns)
                 gauges = content["gauges"]
                 if not isinstance(gauges, dict):
                     raise _Malformed("gauges", f"expected an object, found {type(gauges).__name__}")
@@ -1143,12 +1163,14 @@ class RunReader:
                     if not isinstance(wet, bool):
                         raise _Malformed(f"gauges.{name}.wet", f"{wet!r} is not true or false")
                     u = v["u"]
+                    lim = MAX_SAMPLE_MAGNITUDE
                     if kind == "level":
-                        vel = (_number(u, "x"), _number(u, "y"), 0.0)
-                        rows.append((t, g, _number(v, "level"), _number(v, "depth"), math.nan, *vel, wet))
+                        vel = (_number(u, "x", lim), _number(u, "y", lim), 0.0)
+                        level, depth = _number(v, "level", lim), _number(v, "depth", lim)
+                        rows.append((t, g, level, depth, math.nan, *vel, wet))
                     else:
-                        vel = (_number(u, "x"), _number(u, "y"), _number(u, "z"))
-                        rows.append((t, g, math.nan, math.nan, _number(v, "pressure"), *vel, wet))
+                        vel = (_number(u, "x", lim), _number(u, "y", lim), _number(u, "z", lim))
+                        rows.append((t, g, math.nan, math.nan, _number(v, "pressure", lim), *vel, wet))
             except _MALFORMED as e:
                 raise self.malformed(ns, topic, e) from None
         return GaugeLog.from_rows(rows)
@@ -1165,10 +1187,13 @@ class RunReader:
         values = np.zeros((3, len(msgs), n, 3))
         for k, (ns, content) in enumerate(msgs):
             try:
-                t[k] = _number(content, "t")
+                t[k] = _sample_time(content, ns)
                 duration[k] = _number(content, "duration")
-                if not duration[k] > 0:
-                    raise _Malformed("duration", f"{duration[k]!r} is not positive")
+                # the mean over (t - duration, t]: an interval of the run, after its start
+                if not 0 < duration[k] <= t[k] + SAMPLE_TIME_TOL:
+                    raise _Malformed(
+                        "duration", f"{duration[k]:g} s: expected > 0 and at most the sample's t, {t[k]:g} s"
+                    )
                 surfaces = content["surfaces"]
                 if not isinstance(surfaces, dict):
                     raise _Malformed("surfaces", f"expected an object, found {type(surfaces).__name__}")
@@ -1176,7 +1201,7 @@ class RunReader:
                     if name not in ids:
                         raise _Malformed("surfaces", f"{printable(name)!r} is not in the surface table")
                     for q, key in enumerate(("force", "moment", "contact")):
-                        values[q, k, ids[name]] = [_number(v[key], a) for a in "xyz"]
+                        values[q, k, ids[name]] = [_number(v[key], a, MAX_SAMPLE_MAGNITUDE) for a in "xyz"]
             except _MALFORMED as e:
                 raise self.malformed(ns, T.FORCES, e) from None
         order = np.argsort(t, kind="stable")
