@@ -380,6 +380,7 @@ def build_cache(
                 con.execute(f"CREATE TABLE {table} ({', '.join(f'{n} {t}' for n, t in schema)})")
             key = _source_key(run)
             contacts, frames = _fill(con, run)
+            run.check_chunks()  # the chunks the tables did not need (/scene): reported in the info
             con.execute(f"CREATE TABLE {_INFO} (key VARCHAR, value VARCHAR)")
             info = {
                 **key,

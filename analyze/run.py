@@ -269,6 +269,7 @@ def analyze(
                     bar.update(1)
                 t0 = time.perf_counter()
                 frame = next(frame_iter, None)
+            reader.check_chunks()  # the chunks no frame needed (/scene): their CRC, once
             t0 = time.perf_counter()
             parquet = table.finish()
             stage["parquet"] = time.perf_counter() - t0

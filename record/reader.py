@@ -390,6 +390,7 @@ class RunReader:
         self._schemas: dict[int, Schema] = {}
         self._attachment_refs: list[tuple[int, int]] = []
         self._reported: set[int] = set()  # offsets of the corrupt chunks already reported
+        self._checked: set[int] = set()  # offsets of the chunks whose CRC passed (check_chunks)
         records: list[Metadata] = []
         try:
             summary = self._read_summary()
@@ -763,10 +764,17 @@ class RunReader:
 
     def _corrupt(self, ref: _ChunkRef, reason: str) -> None:
         topics = sorted({self._channels[c].topic for c in ref.channel_ids if c in self._channels})
-        msg = (
-            f"{self._frame_label(ref.end)} is left out: its chunk at byte {ref.offset} "
-            f"(topics {', '.join(topics) or 'unknown'}) is corrupt: {reason}"
-        )
+        if self._indexed and not _FRAME_TOPICS & set(topics):  # no frame's: /scene, say
+            msg = (
+                f"the chunk at byte {ref.offset} (topics {', '.join(topics) or 'unknown'}; no frame "
+                f"is in it) is corrupt: {reason}; those topics cannot be read (a viewer of the file, "
+                "Foxglove, gets none of them)"
+            )
+        else:
+            msg = (
+                f"{self._frame_label(ref.end)} is left out: its chunk at byte {ref.offset} "
+                f"(topics {', '.join(topics) or 'unknown'}) is corrupt: {reason}"
+            )
         if self.strict:
             raise RecordingError(self.path, msg + " (stopped: --strict)")
         if ref.offset not in self._reported:
@@ -778,10 +786,25 @@ class RunReader:
             body = self._record_or_corrupt(
                 ref.offset, Opcode.CHUNK, f"the chunk of {self._frame_label(ref.end)}"
             )
-            return self._chunk_body(body, ref.offset)[1]
+            records = self._chunk_body(body, ref.offset)[1]
         except _Corrupt as e:
             self._corrupt(ref, str(e))
             return None
+        self._checked.add(ref.offset)
+        return records
+
+    def check_chunks(self) -> int:
+        """Check every chunk not read so far (decompressed and its CRC compared, one at a time,
+        its records dropped): a corrupt one is reported as a read reports it (a RecordingWarning
+        naming its topics, in .warnings; RecordingError with strict), so a damaged chunk that the
+        command had no need to read (the /scene topic's, say) is not passed over in silence. A
+        chunk is checked once; the count of corrupt chunks met is returned. Costs one decompression
+        of the chunks a command skipped."""
+        if self._indexed:  # an unfinished file's chunks were all checked by the scan at open
+            for ref in self._chunks:
+                if ref.offset not in self._checked and ref.offset not in self._reported:
+                    self._read_chunk(ref)
+        return self.corrupt_chunks
 
     def iter_messages(
         self,

@@ -11,7 +11,7 @@ import forge
 import numba
 import pytest
 from scenes import block_run
-from test_hostile import assert_clean_error, tsim
+from test_hostile import _flip, assert_clean_error, tsim
 
 from tsim.record.recorder import record
 from tsim.sim.scene import parse_scene
@@ -122,3 +122,29 @@ def test_summary_is_valid_json_and_a_failed_impulse_check_is_said(base, tmp_path
     check = summary["force_history"]["impulse_check"]
     assert check["ok"] is False and check["failed"], check
     assert all(f"force history of {s}" in err for s in check["failed"]), err
+
+
+# ---------------------------------------------------------------------------- 4. unread chunks
+def test_a_corrupt_chunk_no_command_reads_is_reported(base, tmp_path) -> None:
+    """A byte flipped in the first chunk, which holds the /scene topic alone (no frame reads
+    it): analyze, query and view each check every chunk's CRC once, and say which topic is lost."""
+    f = tmp_path / "f.mcap"
+    f.write_bytes(base.read_bytes())  # tsim's own file: /scene has a chunk of its own
+    _flip(f, 0)
+    before = f.read_bytes()
+    for args in (
+        ["analyze", f, "-o", tmp_path / "out", "--no-render", "-q"],
+        ["query", f, "SELECT count(*) FROM frames", "--csv", "--cache-dir", tmp_path / "c"],
+        ["query", f, "SELECT count(*) FROM frames", "--csv", "--cache-dir", tmp_path / "c"],  # cached
+        ["view", f, "--save", tmp_path / "x.rrd", "-q"],
+    ):
+        rc, out, err, _ = tsim(*args, cwd=tmp_path)
+        assert rc == 0 and "Traceback" not in err, err
+        assert "corrupt" in err and "/scene" in err and "CRC mismatch" in err, (args[0], err)
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["analysed"]["frames"] == 4  # no frame was in that chunk: all analysed
+    assert any("/scene" in w for w in summary["warnings"])
+    (tmp_path / "strict").mkdir()
+    rc, out, err, _ = _analyze(f, tmp_path / "strict", "--strict")
+    assert_clean_error(rc, err, "/scene", "--strict")
+    assert f.read_bytes() == before

@@ -341,6 +341,7 @@ def _view_run(args: argparse.Namespace) -> int:
                 for frame in run.frames():
                     logger.log_frame(frame)
                     bar.update(1)
+            run.check_chunks()  # the chunks no frame needed (/scene): their CRC, once
         except KeyboardInterrupt:
             return _interrupted()
         except RecordingError as e:
