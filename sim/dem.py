@@ -22,11 +22,11 @@ import numpy as np
 import rasterio
 import trimesh
 from rasterio.enums import Resampling
-from rasterio.errors import NotGeoreferencedWarning, RasterioIOError
+from rasterio.errors import NotGeoreferencedWarning, RasterioError, RasterioIOError
 from rasterio.windows import Window
 from scipy import ndimage
 
-from tsim.sim.scene import SceneError
+from tsim.sim.scene import SceneError, SceneWarning
 
 __all__ = ["NODATA_RULES", "dem_mesh"]
 
@@ -37,6 +37,17 @@ _SHEAR_TOL = 1e-12
 _EDGE_TOL = 1e-6
 # cells read at once when scanning a raster for no-data cells (bounds the memory of the scan)
 _SCAN_CELLS = 4_000_000
+# The most cells a window may hold, checked from the raster's header before any is read: a
+# 10,000 x 10,000 window (1 m LiDAR over 10 km x 10 km) is read in well under a minute; a 498-byte
+# GeoTIFF declaring 10^6 x 10^6 cells had a resampled read running for hours
+MAX_RASTER_CELLS = 100_000_000
+# The most cells along either side of the raster (a window may be a small part of it): its cell
+# centres are computed per side, 8 bytes a cell, 80 MB at this
+MAX_RASTER_SIDE = 10_000_000
+# The largest |elevation| taken, in the raster's metres (after its band scale and offset): the
+# Earth's relief is within 11 km of sea level, so beyond 100 km a value is a no-data sentinel the
+# file does not declare (float32's -3.4e38, 1e30) or damage; such heights made faces degenerate
+MAX_ELEVATION = 1e5
 
 
 def _fail(msg: str) -> SceneError:
@@ -151,7 +162,10 @@ def dem_mesh(
 
     Band scale/offset metadata (an integer DEM in decimetres) is applied to the elevations.
     Refused: a rotated or sheared geotransform, a raster with none, a geographic CRS (degrees) or
-    a projected one not in metres. Every error is a SceneError naming `key` and the file.
+    a projected one not in metres, more cells than MAX_RASTER_SIDE along a side or MAX_RASTER_CELLS
+    in the window (from its header, before any cell is read), an elevation beyond MAX_ELEVATION, a
+    file GDAL cannot read the cells of (truncated, damaged). Every error is a SceneError naming
+    `key` and the file. A raster without a CRS is taken as metres, with a SceneWarning.
     """
     p = Path(path)
     prefix = key.rsplit(".", 1)[0] if "." in key else key
@@ -180,7 +194,24 @@ def dem_mesh(
                 f"{where} is not georeferenced (no geotransform): its cell size and position are "
                 "unknown; expected a GeoTIFF or ESRI ASCII grid with a geotransform"
             )
-        return _mesh_of(ds, where, prefix, window, scale, offset, nodata, base, cell, max_faces)
+        try:
+            return _mesh_of(ds, where, prefix, window, scale, offset, nodata, base, cell, max_faces)
+        except RasterioError as exc:  # GDAL reads the cells only now: a truncated or damaged file
+            raise _fail(
+                f"{where} could not be read: its cells are truncated or damaged ({type(exc).__name__}: "
+                f"{_gdal_message(exc)}); expected a whole GeoTIFF or ESRI ASCII grid"
+            ) from None
+
+
+def _gdal_message(exc: Exception) -> str:
+    """The GDAL error under a rasterio one ("Read failed. See previous exception" says nothing)."""
+    parts = []
+    while exc is not None and len(parts) < 3:
+        text = str(exc).strip()
+        if text and text not in parts:
+            parts.append(text)
+        exc = exc.__cause__ or exc.__context__
+    return "; ".join(parts) or "no message"
 
 
 def _mesh_of(ds, where, prefix, window, scale, offset, nodata, base, cell, max_faces) -> trimesh.Trimesh:
@@ -192,6 +223,13 @@ def _mesh_of(ds, where, prefix, window, scale, offset, nodata, base, cell, max_f
             "grid (no rotation terms); warp it first (gdalwarp)"
         )
     crs = ds.crs
+    if crs is None:  # an ESRI ASCII grid without its .prj, often: taken as metres, and said
+        warnings.warn(
+            f"{where} has no CRS: its coordinates and elevations are taken as metres of a projected "
+            "CRS (unchecked); give it one (gdal_edit -a_srs EPSG:<code>, or a .prj beside the grid)",
+            SceneWarning,
+            stacklevel=3,
+        )
     if crs is not None and crs.is_geographic:
         raise _fail(
             f"{where} is in a geographic CRS ({crs.to_string()}, degrees): expected a projected CRS "
@@ -207,6 +245,11 @@ def _mesh_of(ds, where, prefix, window, scale, offset, nodata, base, cell, max_f
     if ds.count < 1:
         raise _fail(f"{where} has no raster band")
     width, height = ds.width, ds.height
+    if max(width, height) > MAX_RASTER_SIDE:
+        raise _fail(
+            f"{where} declares {width:,} x {height:,} cells: expected at most {MAX_RASTER_SIDE:,} "
+            "along a side (MAX_RASTER_SIDE); cut the part you need first (gdal_translate -projwin)"
+        )
     xs, ys = _centres(c0, a, width), _centres(f0, e, height)  # the file's column / row centres
     lo = (min(c0, c0 + a * width), min(f0, f0 + e * height))
     hi = (max(c0, c0 + a * width), max(f0, f0 + e * height))
@@ -235,6 +278,13 @@ def _mesh_of(ds, where, prefix, window, scale, offset, nodata, base, cell, max_f
             f"{prefix}.window = {window}: expected at least 2 x 2 cell centres in it, but it holds "
             f"{cols.size} x {rows.size} (cells of {abs(a):g} x {abs(e):g}; the raster's bounds "
             f"[xmin, ymin, xmax, ymax] = {bounds}; {where})"
+        )
+    if cols.size * rows.size > MAX_RASTER_CELLS:
+        raise _fail(
+            f"{where}: the window holds {cols.size:,} x {rows.size:,} = {cols.size * rows.size:,} of "
+            f"its cells: expected at most {MAX_RASTER_CELLS:,} (MAX_RASTER_CELLS), whatever "
+            f"{prefix}.cell resamples them to; set {prefix}.window to the part you need, or cut it "
+            "first (gdal_translate -projwin)"
         )
     win = Window(int(cols[0]), int(rows[0]), int(cols.size), int(rows.size))
     if cell is None:
@@ -293,6 +343,15 @@ def _mesh_of(ds, where, prefix, window, scale, offset, nodata, base, cell, max_f
         )
         z = z[tuple(idx)]
     z = z * band_scale + band_offset
+    wild = ~(np.abs(z) <= MAX_ELEVATION)
+    if wild.any():
+        j, i = np.unravel_index(int(np.argmax(wild.ravel())), wild.shape)
+        raise _fail(
+            f"{where} has {int(wild.sum()):,} cells with an elevation beyond +-{MAX_ELEVATION:g} m "
+            f"(MAX_ELEVATION), the first {float(z[j, i]):g} at (x, y) = ({gx[i]:.10g}, {gy[j]:.10g}): "
+            "a no-data value the file does not declare, or a damaged file? Declare it (gdal_edit "
+            f'-a_nodata) and set {prefix}.nodata = "fill", or choose a window without them'
+        )
     # ascending x and y: a north-up raster's rows run south
     if step_x < 0:
         gx, z = gx[::-1], z[:, ::-1]
@@ -306,9 +365,12 @@ def _mesh_of(ds, where, prefix, window, scale, offset, nodata, base, cell, max_f
         base = zmin - max(0.1 * (zmax - zmin), max(abs(step_x), abs(step_y)) * scale)
     else:
         base = float(base)
-        if not np.isfinite(base) or not base < zmin:
+        # the solid may reach no deeper under its lowest point than the elevations may range
+        deepest = zmin - 2.0 * MAX_ELEVATION * scale
+        if not np.isfinite(base) or not deepest <= base < zmin:
             raise _fail(
                 f"{prefix}.base = {base!r}: expected a z below the terrain's lowest point, "
-                f"{zmin:.6g} m (model coordinates; {where})"
+                f"{zmin:.6g} m, and at most {2.0 * MAX_ELEVATION * scale:.6g} m below it (twice "
+                f"MAX_ELEVATION, scaled; model coordinates; {where})"
             )
     return _closed_grid(x, y, np.ascontiguousarray(z), base)

@@ -69,8 +69,20 @@ _TABLES = (
 INFLOW_FACES = ("x-", "x+", "y-", "y+")  # the faces an [[inflow]] may enter through
 
 
+# The most [[gauge]] tables a scene may have: a wave basin's experiments carry tens to a few
+# hundred gauges; each one's sample is a pass over every particle, every step (sim/gauges.py),
+# and its set-up casts ~1,300 rays for a level gauge's disc: 2,000 gauges took 45 s for 40 steps
+MAX_GAUGES = 1000
+
+
 class SceneError(ValueError):
     """Bad scene input: the message names the file, the dotted key, the value, the expectation."""
+
+
+class SceneWarning(UserWarning):
+    """An input of the scene taken on an assumption, not refused: the message names the file and
+    says what was assumed (a raster without a CRS taken as metres). tsim prints it as
+    `tsim: warning: ...`."""
 
 
 @dataclass(frozen=True)
@@ -701,7 +713,14 @@ def _parse_solids(p: _Parser, value: Any, kind: str) -> tuple[SolidConfig, ...]:
 def _parse_gauges(p: _Parser, value: Any) -> tuple[GaugeConfig, ...]:
     out = []
     seen: dict[str, str] = {}
-    for i, table in enumerate(p.array_of_tables(value, "gauge")):
+    tables = p.array_of_tables(value, "gauge")
+    if len(tables) > MAX_GAUGES:
+        p.fail_key(
+            "gauge",
+            f"{len(tables):,} [[gauge]] tables: expected at most {MAX_GAUGES:,} (MAX_GAUGES): each "
+            "gauge's sample is a pass over every particle, every step",
+        )
+    for i, table in enumerate(tables):
         key = f"gauge[{i}]"
         spec = {"name": p.name, "at": _gauge_at(p), "rate": p.positive, "radius": p.positive}
         kw = p.section(table, key, spec, ("name", "at"))
@@ -745,7 +764,7 @@ def _parse_wavemakers(p: _Parser, value: Any) -> tuple[WavemakerConfig, ...]:
             "height": p.positive,
             "depth": p.positive,
             "trajectory": p.choice("grimshaw1971", "guizien2002", "goring1978"),
-            "motion": p.path,
+            "motion": lambda v, k: p.path(v, k, what="CSV file (columns t, x)"),
             "y": _interval(p),
             "z": _interval(p),
             "thickness": p.positive,

@@ -210,7 +210,15 @@ def build_world(scene: Scene) -> tuple[World, RigidWorld]:
         # the fluid's solids: static meshes as placed, bodies in their body frame (Bullet's COM)
         # the bucket grids answer within the mesh kernel terms' reach (h beyond the walls' gap)
         reach = mesh_reach(p, scene.fluid.spacing, scene.fluid.mesh_terms)
-        prepared = [prepare_surface(name, mesh, margin=reach) for name, mesh, _ in static_meshes]
+        prepared = []
+        for name, mesh, _ in static_meshes:
+            try:
+                prepared.append(prepare_surface(name, mesh, margin=reach))
+            except ValueError as e:  # a solid the bucket grid cannot take (degenerate faces)
+                t = scene.terrain
+                what = f" (terrain.dem: raster file '{t.dem}')" if name == "terrain" and t.dem else ""
+                where = f"{scene.source}: " if scene.source is not None else ""
+                raise SceneError(f"{where}{e}{what}") from None
         prepared += [prepare_surface(wm.name, box_mesh(wm.lo, wm.hi), margin=reach) for wm in wavemakers]
         for i, b in enumerate(scene.bodies):
             prepared.append(prepare_surface(b.name, rigid.body_surface_mesh(i), margin=reach))

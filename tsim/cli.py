@@ -139,6 +139,21 @@ def _error(what: str, code: int = EXIT_BAD_INPUT) -> int:
     return code
 
 
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """warnings.showwarning for tsim's own warnings about its inputs (a SceneWarning: a raster
+    taken as metres): `tsim: warning: ...` on stderr, without Python's file and line; any other
+    as Python shows it."""
+    from tsim.sim.scene import SceneWarning
+
+    if issubclass(category, SceneWarning):
+        print(f"tsim: warning: {message}", file=sys.stderr)
+    else:
+        _PYTHON_SHOWWARNING(message, category, filename, lineno, file, line)
+
+
+_PYTHON_SHOWWARNING = warnings.showwarning
+
+
 def _interrupt_and_note(_signum, _frame) -> None:
     """Ctrl-C after start-up: KeyboardInterrupt, as Python's own handler raises it, and noted in
     tsim.STARTUP_SIGINT["hit"] too. Some libraries run Python inside C callbacks, where an
@@ -954,6 +969,7 @@ def _check_args(args: argparse.Namespace) -> str | None:
 def main(argv: Sequence[str] | None = None) -> int:
     _take_over_early_handler()
     _STARTUP.install()
+    warnings.showwarning = _show_warning
     try:
         args = build_parser().parse_args(argv)
         _preload(args)
