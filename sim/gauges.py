@@ -73,6 +73,9 @@ DRY_KERNEL_SUM = 0.1
 # (even: no row of samples on the disc's centre lines, where a wall through the gauge would
 # count them as open)
 _DISC_SAMPLES = 40
+# sample points of the level gauges' discs sent to bed_height at once (~1,250 a disc; bounds the
+# rays in flight, a few tens of MB)
+_OPEN_BATCH = 200_000
 
 
 def _w2_constant(h: float) -> float:
@@ -277,9 +280,16 @@ def solid_top(world):
         for mesh in meshes:
             if not len(xy):
                 break
-            hits, ray, _ = mesh.ray.intersects_location(origins, down, multiple_hits=False)
+            # only the points over the mesh's footprint can hit it (a gauge's disc away from a
+            # structure casts no ray at it: the set-up's cost was these rays, ~50 us each)
+            lo_m, hi_m = mesh.bounds[0, :2], mesh.bounds[1, :2]
+            eps = 1e-9 * (1.0 + float(np.abs(mesh.bounds).max()))
+            over = np.flatnonzero(np.all((xy >= lo_m - eps) & (xy <= hi_m + eps), axis=1))
+            if not over.size:
+                continue
+            hits, ray, _ = mesh.ray.intersects_location(origins[over], down[over], multiple_hits=False)
             if len(ray):
-                np.maximum.at(out, ray, hits[:, 2])
+                np.maximum.at(out, over[ray], hits[:, 2])
         outside = (xy[:, 0] < lo[0]) | (xy[:, 0] > hi[0]) | (xy[:, 1] < lo[1]) | (xy[:, 1] > hi[1])
         out[outside] = np.inf
         return out
@@ -310,9 +320,7 @@ class GaugeSampler:
         self._xy = np.array([gauges[i].at for i in self._level], dtype=np.float64).reshape(-1, 2)
         self._xyz = np.array([gauges[i].at for i in self._point], dtype=np.float64).reshape(-1, 3)
         self.bed = bed_height(self._xy) if len(self._xy) else np.zeros(0)
-        self.open_fraction = np.array(
-            [self._open_fraction(c, b, bed_height) for c, b in zip(self._xy, self.bed, strict=True)]
-        )
+        self.open_fraction = self._open_fractions(bed_height)
         # a particle in the column sits above the bed: those below it (a street beside a roof
         # gauge) are not the gauge's water
         self._z_min = self.bed - 0.5 * self.spacing
@@ -322,19 +330,28 @@ class GaugeSampler:
         self.faces = [faces(xyz) if faces is not None else None for xyz in self._xyz]
         self._radius = np.array([gauges[i].radius or self.h for i in self._point], dtype=np.float64)
 
-    def _open_fraction(self, centre: np.ndarray, bed: float, bed_height) -> float:
-        """The kernel-weighted fraction of the gauge's disc that water can fill: the sample points
-        of the disc where the solids rise no more than h above the gauge's bed."""
+    def _open_fractions(self, bed_height) -> np.ndarray:
+        """Each level gauge's kernel-weighted fraction of its disc that water can fill: the sample
+        points of the disc where the solids rise no more than h above the gauge's bed. The discs'
+        points go to bed_height together, _OPEN_BATCH points a call (one call's overhead, not one
+        a gauge)."""
         n = _DISC_SAMPLES
         u = (np.arange(n) + 0.5) / n * 2.0 - 1.0
         gx, gy = np.meshgrid(u, u, indexing="ij")
         q = np.hypot(gx, gy).ravel()
         inside = q < 1.0
-        pts = centre + self.h * np.stack([gx.ravel(), gy.ravel()], axis=1)[inside]
+        disc = self.h * np.stack([gx.ravel(), gy.ravel()], axis=1)[inside]
         q = q[inside]
         w = (1.0 - q) ** 4 * (1.0 + 4.0 * q)
-        open_ = bed_height(pts) <= bed + self.h
-        return float((w * open_).sum() / w.sum())
+        out = np.zeros(len(self._xy))
+        per = max(1, _OPEN_BATCH // len(disc))
+        for a in range(0, len(self._xy), per):
+            pts = (self._xy[a : a + per, None, :] + disc[None, :, :]).reshape(-1, 2)
+            heights = bed_height(pts).reshape(-1, len(disc))
+            for k, row in enumerate(heights, start=a):
+                open_ = row <= self.bed[k] + self.h
+                out[k] = float((w * open_).sum() / w.sum())
+        return out
 
     @property
     def level_indices(self) -> np.ndarray:

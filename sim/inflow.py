@@ -41,12 +41,17 @@ face, and the water downstream of the zone is not at h but where that condition 
 h u still entering.
 """
 
-import csv
 import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from tsim.sim.tables import csv_lines
+
+# The most rows of an inflow series (a t,h,u CSV), counted while it is read: a tide gauge's
+# minutes over two years, or 1 kHz over 16 minutes, 24 MB of arrays
+MAX_SERIES_ROWS = 1_000_000
 
 # the inflow faces, the axis each is normal to, and the sign of its inward normal on that axis
 FACE_AXIS = {"x-": 0, "x+": 0, "y-": 1, "y+": 1}
@@ -81,27 +86,24 @@ class InflowSeries:
         """The CSV at `path`: a header row naming the columns t, h and u (in any order, other
         columns ignored), then one row per sample; '#' starts a comment (a whole line or its end)."""
         name = str(path)
-        try:
-            with open(path, newline="", encoding="utf-8") as f:
-                lines = [(k, ln.split("#", 1)[0]) for k, ln in enumerate(f, start=1)]
-        except (OSError, UnicodeDecodeError) as e:
-            raise SeriesError(f"{name}: cannot read the series: {e}") from None
-        lines = [(k, ln) for k, ln in lines if ln.strip()]
-        if not lines:
+        lines = csv_lines(
+            path, max_rows=MAX_SERIES_ROWS, error=SeriesError, what="series", inline_comments=True
+        )
+        first = next(lines, None)
+        if first is None:
             raise SeriesError(f"{name}: empty series; expected a header 't,h,u' and rows")
-        rows = list(csv.reader([ln for _, ln in lines]))
-        header = [c.strip().lower() for c in rows[0]]
+        header = [c.strip().lower() for c in first[1]]
         missing = [c for c in ("t", "h", "u") if c not in header]
         if missing:
             raise SeriesError(
-                f"{name}: line {lines[0][0]}: header {rows[0]!r} has no column "
+                f"{name}: line {first[0]}: header {first[1]!r} has no column "
                 + ", ".join(repr(c) for c in missing)
                 + ": expected columns t (s), h (m, the depth above the bed at the face) and u (m/s, "
                 "the depth-averaged velocity normal to the face, into the domain)"
             )
         col = {c: header.index(c) for c in ("t", "h", "u")}
         t, h, u = [], [], []
-        for (line, _), row in zip(lines[1:], rows[1:], strict=True):
+        for line, row in lines:
             try:
                 tv, hv, uv = (float(row[col[c]]) for c in ("t", "h", "u"))
             except (IndexError, ValueError):

@@ -5,7 +5,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from tsim.sim.scene import Scene
+from tsim.sim.scene import Scene, SceneError
 from tsim.sim.sph.eos import EOS_NAMES, eos_stiffness
 from tsim.sim.sph.kernels import kernel_constants, w_poly6
 from tsim.sim.sph.lattice import HCP_VOLUME_PER_PARTICLE, hcp_points, hcp_shells
@@ -28,6 +28,11 @@ PAIR_CONTACT_FRACTION = {"wendland": 0.5, "paper": 0.8}
 # the delta-SPH density diffusion damps the acoustic noise.
 # "paper": 0.02, as the paper's formulation was built with.
 ARTIFICIAL_VISCOSITY = {"wendland": 0.002, "paper": 0.02}
+# The most time steps a frame may take, checked when the run is set up (the step is fixed for
+# the run): real scenes take tens to a few thousand (a 1 m dam at spacing 2 mm, 50 fps: ~1,700);
+# at 10^5, a frame of even a few hundred particles takes minutes. A paddle record moving 1 cm in
+# 1 ns, or an inflow of 1e8 m/s, asked for 1.26e8 steps a frame: a hang in effect
+MAX_STEPS_PER_FRAME = 100_000
 # the fitted lattice's relaxation before t = 0 (sim.fill.relax) pushes apart its pairs closer than
 # this fraction of the spacing, just above the HCP in-layer row distance sqrt(3)/2: the rows
 # moved onto a wall's constraint distance, which would start the run with a kick
@@ -105,6 +110,42 @@ def lattice_kernel_sum(r: float, h: float) -> float:
     return float(sum(w_poly6(float(q), h * h, c_poly6) for q in r2[r2 < h * h]))
 
 
+def _step_error(scene, steps, dt, v_fall, top, lowest_z, paddle_speeds, inflow) -> SceneError:
+    """The SceneError for a time step too short to run: how short, and the input that makes it so
+    (the fastest speed the scene sets, or the fall, the sound speed, the viscosity). dt: (CFL,
+    acoustic, viscous) bounds, s."""
+    f = scene.fluid
+    dt_cfl, dt_acoustic, dt_viscous = dt
+    dt_max = min(dt)
+    if dt_viscous <= dt_max:
+        driver = f"the viscosity (fluid.viscosity = {f.viscosity:g} m^2/s with the artificial viscosity)"
+    elif f.sound_speed is not None and dt_acoustic < dt_cfl:
+        driver = f"fluid.sound_speed = {f.sound_speed:g} m/s"
+    else:
+        speeds = [
+            (v_fall, f"the fall from the water's top, z = {top:g} m, to the lowest point, z = {lowest_z:g} m")
+        ]
+        speeds += [
+            (float(np.linalg.norm(w.velocity)), f"water[{i}].velocity") for i, w in enumerate(scene.water)
+        ]
+        for i, (c, (_, u)) in enumerate(zip(scene.inflows, inflow, strict=True)):
+            speeds.append((u, f"inflow[{i}].series" if c.series is not None else f"inflow[{i}].velocity"))
+        for i, (c, u) in enumerate(zip(scene.wavemakers, paddle_speeds, strict=True)):
+            what = (
+                f"wavemaker[{i}].motion (its fastest interval)" if c.motion is not None else f"wavemaker[{i}]"
+            )
+            speeds.append((u, what))
+        v, what = max(speeds, key=lambda x: x[0])
+        why = " (the sound speed is 10 times the fastest water)" if f.sound_speed is None else ""
+        driver = f"{what}: {v:.4g} m/s{why}"
+    where = f"{scene.source}: " if scene.source is not None else ""
+    return SceneError(
+        f"{where}the time step would be {dt_max:.3g} s, {steps:.3g} steps per frame of "
+        f"{1.0 / scene.run.fps:g} s: expected at most {MAX_STEPS_PER_FRAME:,} (MAX_STEPS_PER_FRAME); "
+        f"it is set by {driver}"
+    )
+
+
 def derive(
     scene: Scene,
     *,
@@ -125,12 +166,11 @@ def derive(
     top = max([w.max[2] for w in scene.water] + [level for level, _ in inflow])
     speed0 = max([float(np.linalg.norm(w.velocity)) for w in scene.water] + [u for _, u in inflow])
     speed0 = max([speed0, *paddle_speeds])  # a wavemaker's water moves at its paddle's speed
-    # eq. (6): v_max from the largest potential energy and the initial speed
-    v_max = math.sqrt(2.0 * g * max(top - lowest_z, 0.0) + speed0**2)
-    v_max = max(v_max, 1e-6)
+    # eq. (6): v_max from the largest potential energy and the initial speed (hypot: a forged
+    # speed of 1e200 m/s must reach the step's check below, not overflow on its square)
+    v_fall = math.sqrt(2.0 * g * max(top - lowest_z, 0.0))
+    v_max = max(math.hypot(v_fall, speed0), 1e-6)
     c0 = f.sound_speed if f.sound_speed is not None else 10.0 * v_max
-    eos = EOS_NAMES[f.eos]
-    stiffness = eos_stiffness(eos, rho0, c0, f.gamma)
     # artificial viscosity as a Laplacian viscosity: nu = alpha h c0 / (2 (d + 2)), d = 3
     # (Monaghan 2005, sec. 4.5)
     alpha = f.artificial_viscosity if f.artificial_viscosity is not None else ARTIFICIAL_VISCOSITY[f.kernel]
@@ -141,7 +181,12 @@ def derive(
     dt_max = min(dt_cfl, dt_acoustic, dt_viscous)
     # frames every 1/fps, each an integer number of equal steps no longer than dt_max
     frame_interval = 1.0 / scene.run.fps
-    steps_per_frame = max(1, math.ceil(frame_interval / dt_max - 1e-9))
+    steps = frame_interval / dt_max if dt_max > 0 else math.inf
+    if not steps <= MAX_STEPS_PER_FRAME:
+        dts = (dt_cfl, dt_acoustic, dt_viscous)
+        raise _step_error(scene, steps, dts, v_fall, top, lowest_z, paddle_speeds, inflow)
+    steps_per_frame = max(1, math.ceil(steps - 1e-9))
+    stiffness = eos_stiffness(EOS_NAMES[f.eos], rho0, c0, f.gamma)
     # delta-SPH: 2 delta h_s c0 with h_s = h/2 the Wendland smoothing length (Molteni & Colagrossi)
     diffusion = f.density_diffusion * h * c0 if f.kernel == "wendland" else 0.0
     return Derived(

@@ -26,13 +26,14 @@ Two motions:
   at the first row's displacement before it and the last's after it.
 """
 
-import csv
 import functools
 import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from tsim.sim.tables import csv_lines
 
 # lambda = LAMBDA_FACTOR d / K: the paddle starts where eta = H sech^2(3.8) = 0.0020 H
 LAMBDA_FACTOR = 3.8
@@ -52,6 +53,9 @@ TRAJECTORIES = ("grimshaw1971", "guizien2002", "goring1978")
 DEFAULT_TRAJECTORY = "guizien2002"
 # "grimshaw1971": its trajectory is tabulated on this many points of the wave's phase
 _TABLE_POINTS = 20001
+# The most rows of a paddle record (a t,x CSV), counted while it is read: a 1 kHz record of
+# 16 minutes, 16 MB of arrays; a 3-million-row file once took 1.34 GB to read
+MAX_MOTION_ROWS = 1_000_000
 
 
 def grimshaw_profile(xi: np.ndarray, height: float, depth: float) -> np.ndarray:
@@ -211,23 +215,21 @@ class TablePaddle:
         """The CSV at `path`: a header row naming the columns t and x (in any order, other columns
         ignored), then one row per sample; '#' lines are comments."""
         name = str(path)
-        try:
-            with open(path, newline="", encoding="utf-8") as f:
-                lines = [ln for ln in f if ln.strip() and not ln.lstrip().startswith("#")]
-        except (OSError, UnicodeDecodeError) as e:
-            raise MotionError(f"{name}: cannot read the paddle record: {e}") from None
-        rows = list(csv.reader(lines))
-        if not rows:
+        lines = csv_lines(
+            path, max_rows=MAX_MOTION_ROWS, error=MotionError, what="paddle record", inline_comments=False
+        )
+        first = next(lines, None)
+        if first is None:
             raise MotionError(f"{name}: empty paddle record; expected a header 't,x' and rows")
-        header = [c.strip().lower() for c in rows[0]]
+        header = [c.strip().lower() for c in first[1]]
         if "t" not in header or "x" not in header:
             raise MotionError(
-                f"{name}: header {rows[0]!r}: expected columns named 't' (s) and 'x' (m, the "
+                f"{name}: header {first[1]!r}: expected columns named 't' (s) and 'x' (m, the "
                 "paddle's displacement from x0)"
             )
         it, ix = header.index("t"), header.index("x")
         t, x = [], []
-        for k, row in enumerate(rows[1:], start=2):
+        for k, (_, row) in enumerate(lines, start=2):
             try:
                 tv, xv = float(row[it]), float(row[ix])
             except (IndexError, ValueError):
