@@ -27,7 +27,7 @@ import numpy as np
 from tsim.analyze import load_filter
 from tsim.record import topics as T
 from tsim.record.packing import RIGID_CONTACT_FIELDS, to_seconds
-from tsim.record.reader import RecordingError, RunReader, Surface, packed_points, printable
+from tsim.record.reader import RecordingError, RunReader, Surface, check_bounded, packed_points, printable
 from tsim.sim.state import ForceLog, Frame, GaugeLog, RigidContactLog, SurfaceKind
 
 if TYPE_CHECKING:  # duckdb is imported by the callers, when they open a connection
@@ -199,6 +199,7 @@ def rigid_contact_log(reader: RunReader, content, ns: int) -> RigidContactLog:
             normal=col("nx", "ny", "nz"),
             impulse=col("jx", "jy", "jz"),
         )
+        check_bounded({"t": log.t, "x": log.point, "nx": log.normal, "jx": log.impulse})
     except (ValueError, KeyError, TypeError, IndexError, AttributeError, OverflowError) as e:
         raise reader.malformed(ns, T.RIGID_CONTACTS, e) from None
     ids = np.array([s.id for s in reader.surfaces], dtype=np.int64)

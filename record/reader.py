@@ -258,6 +258,16 @@ def _number(obj: Any, key: str, limit: float | None = None) -> float:
     return float(v)
 
 
+def check_bounded(cols: dict[str, np.ndarray], limit: float = MAX_SAMPLE_MAGNITUDE) -> None:
+    """_Malformed naming the first column (a record's time, point, normal or impulse) holding a
+    value that is not finite or beyond +-limit: the sums over a run's records must stay finite."""
+    for name, a in cols.items():
+        bad = ~(np.abs(a) <= limit)
+        if bad.any():
+            k = int(np.flatnonzero(bad.reshape(len(a), -1).any(axis=1))[0])
+            raise _Malformed(name, f"record {k}: {a[k].tolist()} is not within +-{limit:g} (or not finite)")
+
+
 def _sample_time(obj: Any, ns: int) -> float:
     """A sample's `t`, which must be its message's log time (to the ns): a sample lies in the
     frame whose messages it is among, never elsewhere in time; raises _Malformed."""
@@ -898,7 +908,7 @@ class RunReader:
         try:
             c = packed_points(content, _CONTACT_FIELDS)
             self._check_surface_ids(c["surface"])
-            return ContactLog(
+            log = ContactLog(
                 t=_col(c, "t"),
                 point=_col(c, "x", "y", "z"),
                 normal=_col(c, "nx", "ny", "nz"),
@@ -907,6 +917,8 @@ class RunReader:
                 face=_col(c, "face", dtype=np.int32),
                 count=_col(c, "count", dtype=np.int32),
             )
+            check_bounded({"t": log.t, "x": log.point, "nx": log.normal, "jx": log.impulse})
+            return log
         except _MALFORMED as e:
             raise self.malformed(ns, T.CONTACTS, e) from None
 
@@ -1289,6 +1301,7 @@ class RunReader:
                 normal=_col(r, "nx", "ny", "nz"),
                 impulse=_col(r, "jx", "jy", "jz"),
             )
+            check_bounded({"t": rigid.t, "x": rigid.point, "nx": rigid.normal, "jx": rigid.impulse})
             topic = T.COLOUR_FIELD
             colour = _colour(m[T.COLOUR_FIELD])
             topic = T.BODIES

@@ -91,7 +91,20 @@ def _level(v):
     return edit
 
 
+def _contact_1e308(rec):
+    def edit(c):
+        from tsim.record.reader import packed_points
+
+        pts = packed_points(c).copy()
+        assert len(pts)  # the last frame's contacts: the water is on the block
+        pts["jx"][0] = 1e308
+        c.data = pts.tobytes()
+
+    forge.edit_cloud(rec, rec.on("/contacts")[-1], edit)
+
+
 OVERFLOW = {
+    "contact": (_contact_1e308, ["/contacts", "'jx'", "1e+308", "1e+30"]),
     # the value, the field named, the limit named
     "force": (_sample("/forces", 3, _force_1e308), ["/forces", "'x'", "1e+308", "1e+30"]),
     "force_time": (_sample("/forces", 3, _time_1e300), ["/forces", "'t'", "1e+300", "log time"]),
@@ -111,7 +124,11 @@ def test_values_that_overflow_are_refused_naming_them(base, tmp_path, capsys, ca
     before = f.read_bytes()
     rc, out, err = _analyze(capsys, f, tmp_path)
     assert_clean_error(rc, err, *fragments)
-    if case in ("force_time", "gauge_high"):  # query reads the samples alone (RunReader.sample_frames)
+    if case in (
+        "force_time",
+        "gauge_high",
+        "contact",
+    ):  # query reads the samples alone (RunReader.sample_frames)
         sql = "SELECT max(t) FROM forces"
         rc, out, err = _main(capsys, "query", f, sql, "--cache-dir", tmp_path / "c")
         assert_clean_error(rc, err, fragments[0])

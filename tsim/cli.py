@@ -455,17 +455,17 @@ def _analyze(args: argparse.Namespace) -> int:
         head += f"; peak of the force history ({fh['resolution']}): |fluid + contact|, the fluid's alone"
     print(head + ":")
     for name, v in s["surfaces"].items():
-        peak = f"{v['peak_force']:10.4g}" + (
+        peak = _g(v["peak_force"], "10.4g") + (
             f" at t = {v['peak_force_time']:.4g} s" if v["peak_force_time"] is not None else ""
         )
         h = v.get("force_history") or {}
         if h.get("peak_force_time") is not None:
             peak += (
-                f"   history {h['peak_force']:10.4g} at t = {h['peak_force_time']:.4g} s"
-                f" (fluid {h['peak_fluid_force']:.4g})"
+                f"   history {_g(h['peak_force'], '10.4g')} at t = {h['peak_force_time']:.4g} s"
+                f" (fluid {_g(h['peak_fluid_force'])})"
             )
         print(
-            f"  {printable(name):<16} |J| = {v['impulse_magnitude']:10.4g}   peak {peak}   "
+            f"  {printable(name):<16} |J| = {_g(v['impulse_magnitude'], '10.4g')}   peak {peak}   "
             f"{v['records']} records"
         )
     _print_hazard(s["hazard"])
@@ -484,6 +484,13 @@ def _analyze(args: argparse.Namespace) -> int:
             f"{peak:.4g} N on {printable(name)}; summary.json's `prototype` has the rest"
         )
     return 0
+
+
+def _g(x, fmt: str = ".4g") -> str:
+    """A number of summary.json as printed; None (a value that was not finite) as 'n/a'."""
+    if isinstance(x, (int, float)):
+        return format(x, fmt)
+    return format("n/a", ">" + fmt.split(".")[0])
 
 
 def _print_hazard(h: dict) -> None:
