@@ -166,10 +166,14 @@ def derive(
     top = max([w.max[2] for w in scene.water] + [level for level, _ in inflow])
     speed0 = max([float(np.linalg.norm(w.velocity)) for w in scene.water] + [u for _, u in inflow])
     speed0 = max([speed0, *paddle_speeds])  # a wavemaker's water moves at its paddle's speed
-    # eq. (6): v_max from the largest potential energy and the initial speed (hypot: a forged
-    # speed of 1e200 m/s must reach the step's check below, not overflow on its square)
+    # eq. (6): v_max from the largest potential energy and the initial speed (a forged speed of
+    # 1e200 m/s, whose square overflows, must reach the step's check below as an infinite speed)
     v_fall = math.sqrt(2.0 * g * max(top - lowest_z, 0.0))
-    v_max = max(math.hypot(v_fall, speed0), 1e-6)
+    try:
+        v_max = math.sqrt(2.0 * g * max(top - lowest_z, 0.0) + speed0**2)
+    except OverflowError:
+        v_max = math.inf
+    v_max = max(v_max, 1e-6)
     c0 = f.sound_speed if f.sound_speed is not None else 10.0 * v_max
     # artificial viscosity as a Laplacian viscosity: nu = alpha h c0 / (2 (d + 2)), d = 3
     # (Monaghan 2005, sec. 4.5)
