@@ -336,7 +336,8 @@ def _mesh_of(ds, where, prefix, window, scale, offset, nodata, base, cell, max_f
         bad = _invalid(data)
         if bad.all():
             raise _fail(f"{where}: all cells in the window are no-data after resampling: nothing to mesh")
-    z = np.ma.getdata(data).astype(np.float64)
+    with np.errstate(invalid="ignore"):  # a signalling NaN (a damaged file) is no-data, as any NaN
+        z = np.ma.getdata(data).astype(np.float64)
     if bad.any():  # nodata == "fill" (or cells resampling left without data): the nearest valid one's
         idx = ndimage.distance_transform_edt(
             bad, sampling=(abs(step_y), abs(step_x)), return_distances=False, return_indices=True
