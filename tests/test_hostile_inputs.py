@@ -1,8 +1,9 @@
 """Hostile inputs, second round (issue 24): values that overflow, sizes not bounded before work
 starts, DEM files that break the parser, a corrupt chunk no command reads, and small ones (a
 raster without a CRS, a CSV with a byte-order mark). Every recording is forged (tests/forge.py)
-from one small real recording; every command is the real `tsim` in a subprocess (exit code,
-stderr, peak memory through wait4: tests/test_hostile.py's tsim())."""
+from one small real recording; every command is the real command line, tsim.cli.main, run in this
+process where a refusal or a warning is checked, and as a `tsim` subprocess where its time or its
+peak memory is (wait4: tests/test_hostile.py's tsim())."""
 
 import json
 import struct
@@ -15,7 +16,7 @@ import numpy as np
 import pytest
 import rasterio
 from scenes import block_run, write_scene
-from test_hostile import _flip, assert_clean_error, tsim
+from test_hostile import _flip, assert_clean_error, files_under, tsim
 
 from tsim.record.recorder import record
 from tsim.sim.scene import parse_scene
@@ -133,6 +134,8 @@ def test_values_that_overflow_are_refused_naming_them(base, tmp_path, capsys, ca
         rc, out, err = _main(capsys, "query", f, sql, "--cache-dir", tmp_path / "c")
         assert_clean_error(rc, err, fragments[0])
     assert f.read_bytes() == before  # refused, never changed
+    written = files_under(tmp_path) - {f}
+    assert all({tmp_path / "out", tmp_path / "c"} & set(p.parents) for p in written), written
 
 
 def test_summary_is_valid_json_and_a_failed_impulse_check_is_said(base, tmp_path, capsys) -> None:
