@@ -218,6 +218,13 @@ _CONTACT_FIELDS = tuple(name for name, _ in CONTACT_FIELDS if name != "j")
 _RIGID_FIELDS = tuple(name for name, _ in RIGID_CONTACT_FIELDS if name != "j")
 _STATS_FIELDS = {f.name: f.kind for f in STATS_FIELDS}
 MAX_SURFACES = 1 << 16  # surface ids index arrays: a forged id of 10^12 must not allocate them
+# The largest magnitude a force history or gauge sample may hold (a force in N, a moment in N m,
+# a pressure in Pa, a level in m, a speed in m/s): far beyond any run (a tsunami's load on a
+# whole pier is ~1e9 N), and far enough below float64's 1.8e308 that the sums of 10^6 samples
+# and their squares (a norm) stay finite. A finite 1e308 made the peaks inf and summary.json NaN.
+MAX_SAMPLE_MAGNITUDE = 1e30
+# A sample's `t` against its message's log time (integer ns, to_ns(t)): the rounding to the ns
+SAMPLE_TIME_TOL = 1e-9
 
 
 def frame_stats(stats: Any) -> dict[str, int | float]:
@@ -238,14 +245,37 @@ def frame_stats(stats: Any) -> dict[str, int | float]:
     return out
 
 
-def _number(obj: Any, key: str) -> float:
-    """obj[key] as a float: a JSON number (not a bool), finite; raises _Malformed."""
+def _number(obj: Any, key: str, limit: float | None = None) -> float:
+    """obj[key] as a float: a JSON number (not a bool), finite, and |v| <= limit when one is
+    given; raises _Malformed."""
     if not isinstance(obj, dict):
         raise _Malformed(key, f"expected in an object, found {type(obj).__name__}")
     v = obj[key]
     if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
         raise _Malformed(key, f"{printable(v)!r} is not a finite number")
+    if limit is not None and not abs(v) <= limit:
+        raise _Malformed(key, f"{float(v):g} is beyond the limit of +-{limit:g} for a sample")
     return float(v)
+
+
+def check_bounded(cols: dict[str, np.ndarray], limit: float = MAX_SAMPLE_MAGNITUDE) -> None:
+    """_Malformed naming the first column (a record's time, point, normal or impulse) holding a
+    value that is not finite or beyond +-limit: the sums over a run's records must stay finite."""
+    for name, a in cols.items():
+        bad = ~(np.abs(a) <= limit)
+        if bad.any():
+            k = int(np.flatnonzero(bad.reshape(len(a), -1).any(axis=1))[0])
+            raise _Malformed(name, f"record {k}: {a[k].tolist()} is not within +-{limit:g} (or not finite)")
+
+
+def _sample_time(obj: Any, ns: int) -> float:
+    """A sample's `t`, which must be its message's log time (to the ns): a sample lies in the
+    frame whose messages it is among, never elsewhere in time; raises _Malformed."""
+    t = _number(obj, "t")
+    at = to_seconds(ns)
+    if not abs(t - at) <= SAMPLE_TIME_TOL + 1e-15 * abs(at):
+        raise _Malformed("t", f"{t:g} s is not its message's log time, {at:.9g} s (in its frame)")
+    return t
 
 
 def _decompress(chunk: Chunk) -> bytes:
@@ -370,6 +400,7 @@ class RunReader:
         self._schemas: dict[int, Schema] = {}
         self._attachment_refs: list[tuple[int, int]] = []
         self._reported: set[int] = set()  # offsets of the corrupt chunks already reported
+        self._checked: set[int] = set()  # offsets of the chunks whose CRC passed (check_chunks)
         records: list[Metadata] = []
         try:
             summary = self._read_summary()
@@ -743,10 +774,17 @@ class RunReader:
 
     def _corrupt(self, ref: _ChunkRef, reason: str) -> None:
         topics = sorted({self._channels[c].topic for c in ref.channel_ids if c in self._channels})
-        msg = (
-            f"{self._frame_label(ref.end)} is left out: its chunk at byte {ref.offset} "
-            f"(topics {', '.join(topics) or 'unknown'}) is corrupt: {reason}"
-        )
+        if self._indexed and not _FRAME_TOPICS & set(topics):  # no frame's: /scene, say
+            msg = (
+                f"the chunk at byte {ref.offset} (topics {', '.join(topics) or 'unknown'}; no frame "
+                f"is in it) is corrupt: {reason}; those topics cannot be read (a viewer of the file, "
+                "Foxglove, gets none of them)"
+            )
+        else:
+            msg = (
+                f"{self._frame_label(ref.end)} is left out: its chunk at byte {ref.offset} "
+                f"(topics {', '.join(topics) or 'unknown'}) is corrupt: {reason}"
+            )
         if self.strict:
             raise RecordingError(self.path, msg + " (stopped: --strict)")
         if ref.offset not in self._reported:
@@ -758,10 +796,25 @@ class RunReader:
             body = self._record_or_corrupt(
                 ref.offset, Opcode.CHUNK, f"the chunk of {self._frame_label(ref.end)}"
             )
-            return self._chunk_body(body, ref.offset)[1]
+            records = self._chunk_body(body, ref.offset)[1]
         except _Corrupt as e:
             self._corrupt(ref, str(e))
             return None
+        self._checked.add(ref.offset)
+        return records
+
+    def check_chunks(self) -> int:
+        """Check every chunk not read so far (decompressed and its CRC compared, one at a time,
+        its records dropped): a corrupt one is reported as a read reports it (a RecordingWarning
+        naming its topics, in .warnings; RecordingError with strict), so a damaged chunk that the
+        command had no need to read (the /scene topic's, say) is not passed over in silence. A
+        chunk is checked once; the count of corrupt chunks met is returned. Costs one decompression
+        of the chunks a command skipped."""
+        if self._indexed:  # an unfinished file's chunks were all checked by the scan at open
+            for ref in self._chunks:
+                if ref.offset not in self._checked and ref.offset not in self._reported:
+                    self._read_chunk(ref)
+        return self.corrupt_chunks
 
     def iter_messages(
         self,
@@ -855,7 +908,7 @@ class RunReader:
         try:
             c = packed_points(content, _CONTACT_FIELDS)
             self._check_surface_ids(c["surface"])
-            return ContactLog(
+            log = ContactLog(
                 t=_col(c, "t"),
                 point=_col(c, "x", "y", "z"),
                 normal=_col(c, "nx", "ny", "nz"),
@@ -864,6 +917,8 @@ class RunReader:
                 face=_col(c, "face", dtype=np.int32),
                 count=_col(c, "count", dtype=np.int32),
             )
+            check_bounded({"t": log.t, "x": log.point, "nx": log.normal, "jx": log.impulse})
+            return log
         except _MALFORMED as e:
             raise self.malformed(ns, T.CONTACTS, e) from None
 
@@ -1131,7 +1186,7 @@ class RunReader:
                 continue
             kind = "level" if topic == T.GAUGES_LEVEL else "point"
             try:
-                t = _number(content, "t")
+                t = _sample_time(content, ns)
                 gauges = content["gauges"]
                 if not isinstance(gauges, dict):
                     raise _Malformed("gauges", f"expected an object, found {type(gauges).__name__}")
@@ -1143,12 +1198,14 @@ class RunReader:
                     if not isinstance(wet, bool):
                         raise _Malformed(f"gauges.{name}.wet", f"{wet!r} is not true or false")
                     u = v["u"]
+                    lim = MAX_SAMPLE_MAGNITUDE
                     if kind == "level":
-                        vel = (_number(u, "x"), _number(u, "y"), 0.0)
-                        rows.append((t, g, _number(v, "level"), _number(v, "depth"), math.nan, *vel, wet))
+                        vel = (_number(u, "x", lim), _number(u, "y", lim), 0.0)
+                        level, depth = _number(v, "level", lim), _number(v, "depth", lim)
+                        rows.append((t, g, level, depth, math.nan, *vel, wet))
                     else:
-                        vel = (_number(u, "x"), _number(u, "y"), _number(u, "z"))
-                        rows.append((t, g, math.nan, math.nan, _number(v, "pressure"), *vel, wet))
+                        vel = (_number(u, "x", lim), _number(u, "y", lim), _number(u, "z", lim))
+                        rows.append((t, g, math.nan, math.nan, _number(v, "pressure", lim), *vel, wet))
             except _MALFORMED as e:
                 raise self.malformed(ns, topic, e) from None
         return GaugeLog.from_rows(rows)
@@ -1165,10 +1222,13 @@ class RunReader:
         values = np.zeros((3, len(msgs), n, 3))
         for k, (ns, content) in enumerate(msgs):
             try:
-                t[k] = _number(content, "t")
+                t[k] = _sample_time(content, ns)
                 duration[k] = _number(content, "duration")
-                if not duration[k] > 0:
-                    raise _Malformed("duration", f"{duration[k]!r} is not positive")
+                # the mean over (t - duration, t]: an interval of the run, after its start
+                if not 0 < duration[k] <= t[k] + SAMPLE_TIME_TOL:
+                    raise _Malformed(
+                        "duration", f"{duration[k]:g} s: expected > 0 and at most the sample's t, {t[k]:g} s"
+                    )
                 surfaces = content["surfaces"]
                 if not isinstance(surfaces, dict):
                     raise _Malformed("surfaces", f"expected an object, found {type(surfaces).__name__}")
@@ -1176,7 +1236,7 @@ class RunReader:
                     if name not in ids:
                         raise _Malformed("surfaces", f"{printable(name)!r} is not in the surface table")
                     for q, key in enumerate(("force", "moment", "contact")):
-                        values[q, k, ids[name]] = [_number(v[key], a) for a in "xyz"]
+                        values[q, k, ids[name]] = [_number(v[key], a, MAX_SAMPLE_MAGNITUDE) for a in "xyz"]
             except _MALFORMED as e:
                 raise self.malformed(ns, T.FORCES, e) from None
         order = np.argsort(t, kind="stable")
@@ -1241,6 +1301,7 @@ class RunReader:
                 normal=_col(r, "nx", "ny", "nz"),
                 impulse=_col(r, "jx", "jy", "jz"),
             )
+            check_bounded({"t": rigid.t, "x": rigid.point, "nx": rigid.normal, "jx": rigid.impulse})
             topic = T.COLOUR_FIELD
             colour = _colour(m[T.COLOUR_FIELD])
             topic = T.BODIES

@@ -173,6 +173,18 @@ class SolidPoses:
         self.poses.aabb[s, 1] = c.max(axis=0) + m
 
 
+def _prepared(scene: Scene, name: str, mesh, margin: float, cell_margins: float):
+    """prepare_surface, a solid the bucket grid cannot take (degenerate faces) a scene error."""
+    try:
+        return prepare_surface(name, mesh, margin=margin, cell_margins=cell_margins)
+    except ValueError as e:
+        t = scene.terrain
+        dem = t.dem if name == "terrain" and t is not None else None
+        what = f" (terrain.dem: raster file '{dem}')" if dem else ""
+        where = f"{scene.source}: " if scene.source is not None else ""
+        raise SceneError(f"{where}{e}{what}") from None
+
+
 def build_world(scene: Scene) -> tuple[World, RigidWorld]:
     """The world of a scene and its Bullet world (which the caller closes)."""
     try:
@@ -215,11 +227,11 @@ def build_world(scene: Scene) -> tuple[World, RigidWorld]:
         # the constraints' bucket grids answer within the contact distance r; the mesh kernel
         # terms' own within their reach (h beyond the walls' gap), whose longer lists would slow
         # the constraints' queries (the same closest points, found among more triangles)
-        prepared = [prepare_surface(name, mesh, margin=p.wall_distance) for name, mesh in meshes]
+        prepared = [_prepared(scene, name, mesh, p.wall_distance, 2.0) for name, mesh in meshes]
         reach = mesh_reach(p, scene.fluid.spacing, scene.fluid.mesh_terms)
         # (cells of one reach: a particle's list holds the triangles within 3 reaches, not 4)
         reaching = (
-            [prepare_surface(name, mesh, margin=reach, cell_margins=1.0) for name, mesh in meshes]
+            [_prepared(scene, name, mesh, reach, 1.0) for name, mesh in meshes]
             if reach > p.wall_distance
             else prepared
         )

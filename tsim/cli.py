@@ -139,6 +139,21 @@ def _error(what: str, code: int = EXIT_BAD_INPUT) -> int:
     return code
 
 
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """warnings.showwarning for tsim's own warnings about its inputs (a SceneWarning: a raster
+    taken as metres): `tsim: warning: ...` on stderr, without Python's file and line; any other
+    as Python shows it."""
+    from tsim.sim.scene import SceneWarning
+
+    if issubclass(category, SceneWarning):
+        print(f"tsim: warning: {message}", file=sys.stderr)
+    else:
+        _PYTHON_SHOWWARNING(message, category, filename, lineno, file, line)
+
+
+_PYTHON_SHOWWARNING = warnings.showwarning
+
+
 def _interrupt_and_note(_signum, _frame) -> None:
     """Ctrl-C after start-up: KeyboardInterrupt, as Python's own handler raises it, and noted in
     tsim.STARTUP_SIGINT["hit"] too. Some libraries run Python inside C callbacks, where an
@@ -341,6 +356,7 @@ def _view_run(args: argparse.Namespace) -> int:
                 for frame in run.frames():
                     logger.log_frame(frame)
                     bar.update(1)
+            run.check_chunks()  # the chunks no frame needed (/scene): their CRC, once
         except KeyboardInterrupt:
             return _interrupted()
         except RecordingError as e:
@@ -439,17 +455,17 @@ def _analyze(args: argparse.Namespace) -> int:
         head += f"; peak of the force history ({fh['resolution']}): |fluid + contact|, the fluid's alone"
     print(head + ":")
     for name, v in s["surfaces"].items():
-        peak = f"{v['peak_force']:10.4g}" + (
+        peak = _g(v["peak_force"], "10.4g") + (
             f" at t = {v['peak_force_time']:.4g} s" if v["peak_force_time"] is not None else ""
         )
         h = v.get("force_history") or {}
         if h.get("peak_force_time") is not None:
             peak += (
-                f"   history {h['peak_force']:10.4g} at t = {h['peak_force_time']:.4g} s"
-                f" (fluid {h['peak_fluid_force']:.4g})"
+                f"   history {_g(h['peak_force'], '10.4g')} at t = {h['peak_force_time']:.4g} s"
+                f" (fluid {_g(h['peak_fluid_force'])})"
             )
         print(
-            f"  {printable(name):<16} |J| = {v['impulse_magnitude']:10.4g}   peak {peak}   "
+            f"  {printable(name):<16} |J| = {_g(v['impulse_magnitude'], '10.4g')}   peak {peak}   "
             f"{v['records']} records"
         )
     _print_hazard(s["hazard"])
@@ -468,6 +484,13 @@ def _analyze(args: argparse.Namespace) -> int:
             f"{peak:.4g} N on {printable(name)}; summary.json's `prototype` has the rest"
         )
     return 0
+
+
+def _g(x, fmt: str = ".4g") -> str:
+    """A number of summary.json as printed; None (a value that was not finite) as 'n/a'."""
+    if isinstance(x, (int, float)):
+        return format(x, fmt)
+    return format("n/a", ">" + fmt.split(".")[0])
 
 
 def _print_hazard(h: dict) -> None:
@@ -963,6 +986,7 @@ def _check_args(args: argparse.Namespace) -> str | None:
 def main(argv: Sequence[str] | None = None) -> int:
     _take_over_early_handler()
     _STARTUP.install()
+    warnings.showwarning = _show_warning
     try:
         args = build_parser().parse_args(argv)
         _preload(args)
