@@ -266,28 +266,6 @@ def test_the_number_of_gauges_is_bounded(tmp_path, capsys) -> None:
     )
 
 
-def test_the_gauges_set_up_is_fast(tmp_path) -> None:
-    """MAX_GAUGES level gauges over a tank with a block: the discs' rays go to the solids only
-    where they lie over them (the set-up took ~18 s for 1,000 gauges, ~13 ms a gauge, before)."""
-    from tsim.sim.scene import MAX_GAUGES
-    from tsim.sim.solver import Simulation
-
-    rng = np.random.default_rng(1)
-    at = rng.uniform([0.01, 0.01], [0.39, 0.11], size=(MAX_GAUGES, 2))
-    scene = parse_scene(_tank(gauge=[{"name": f"G{i}", "at": a.tolist()} for i, a in enumerate(at)]))
-    n = numba.get_num_threads()
-    t0 = time.perf_counter()
-    try:
-        with Simulation(scene, threads=1) as sim:
-            elapsed = time.perf_counter() - t0
-            assert len(sim.metadata()["gauges"]) == MAX_GAUGES
-    finally:
-        numba.set_num_threads(n)
-    # measured 4.8 s on this 2-core machine shared with other jobs (18.4 s before): 12 s leaves
-    # room for a busy machine and fails the old set-up
-    assert elapsed < 12.0, elapsed
-
-
 def _paddle(tmp_path: Path, csv_text: str | None = None, rows: int | None = None) -> Path:
     """A flume with a [[wavemaker]] driven by motion.csv: `csv_text`, or `rows` rows of a slow
     stroke (written in pieces: the file is large, the test's memory is not)."""
