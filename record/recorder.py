@@ -157,8 +157,11 @@ class _SignalGuard:
 
     def _unraisable(self, info) -> None:
         # the signal's exception where Python cannot raise it (a finalizer the stack walk did not
-        # recognise, a gc callback): fired is set, so the next check() ends the run; say nothing
-        if isinstance(info.exc_value, RecordingInterrupted):
+        # recognise, a gc callback): fired is set, so the next check() ends the run; say nothing.
+        # Once a signal fired, nothing of a finalizer's: an object whose disposal the signal's
+        # exception cut short fails again in its __del__ (llvmlite's ObjectRef while numba
+        # compiles: "no attribute '_as_parameter_'"), the interrupt's wake, not news
+        if isinstance(info.exc_value, RecordingInterrupted | KeyboardInterrupt) or self.fired is not None:
             return
         self._old_hook(info)
 
@@ -401,6 +404,7 @@ def record(
         scene = load_scene(scene)
     out = Path(out)
     check_outputs(out, rerun)
+    made = [d for d in (out.parent, *out.parent.parents) if not d.exists()]  # deepest first
     out.parent.mkdir(parents=True, exist_ok=True)
     existed = out.exists()
     lock = _lock(out, create=True)  # held until the run is over: one writer at a time
@@ -415,7 +419,12 @@ def record(
         return _run(sim, scene, out, rerun, frames, progress, t0, source=source, resumes=[])
     except BaseException:
         if not existed and out.is_file() and out.stat().st_size == 0:
-            out.unlink()  # refused before anything was written: the lock's empty file goes
+            out.unlink()  # refused before anything was written: the lock's empty file goes,
+            for d in made:  # and the folders made for it, if nothing else came into them
+                try:
+                    d.rmdir()
+                except OSError:
+                    break
         raise
     finally:
         os.close(lock)

@@ -275,7 +275,7 @@ def test_a_checkpoint_that_does_not_fit_the_inflows_is_refused(recorded) -> None
     with Simulation(load_scene(scene), threads=1) as sim:
         with pytest.raises(ValueError, match="the checkpoint has 0 inflows, the scene 1"):
             sim.restore(dataclasses.replace(cp, inflow=()))
-        with pytest.raises(ValueError, match="next particle id"):
+        with pytest.raises(ValueError, match="next_id"):
             sim.restore(dataclasses.replace(cp, next_id=int(cp.ids.max())))
 
 

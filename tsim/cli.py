@@ -164,7 +164,15 @@ def _interrupt_and_note(_signum, _frame) -> None:
     import tsim
 
     tsim.STARTUP_SIGINT["hit"] = True
+    sys.unraisablehook = _unraisable_after_ctrl_c
     raise KeyboardInterrupt
+
+
+def _unraisable_after_ctrl_c(info) -> None:
+    """sys.unraisablehook once Ctrl-C was pressed: the exceptions of finalizers are dropped, not
+    printed. They are the interrupt's own (raised inside a __del__) or its wake: an object whose
+    disposal the KeyboardInterrupt cut short fails again in its __del__ (llvmlite's ObjectRef:
+    "no attribute '_as_parameter_'", measured 1.5 s into `tsim record` while numba compiled)."""
 
 
 def _interrupted() -> int:
@@ -1025,6 +1033,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     finally:  # main called from Python (a test, a notebook): leave SIGINT as Python's own
         if signal.getsignal(signal.SIGINT) is _interrupt_and_note:
             signal.signal(signal.SIGINT, signal.default_int_handler)
+        if sys.unraisablehook is _unraisable_after_ctrl_c:
+            sys.unraisablehook = sys.__unraisablehook__
 
 
 if __name__ == "__main__":
