@@ -27,7 +27,7 @@ from test_hostile import assert_clean_error, files_under, tsim
 from tsim.cli import main
 from tsim.record.packing import CHECKPOINT_FLUID_FIELDS, packed_dtype
 from tsim.record.reader import RecordingError, RunReader
-from tsim.record.recorder import record
+from tsim.record.recorder import record, writer_alive
 from tsim.sim.scene import load_scene
 
 # walls and a floating crate (a Bullet body: its snapshot is in every checkpoint), 810 particles,
@@ -254,24 +254,6 @@ def test_an_honest_checkpoint_still_resumes(full, tmp_path) -> None:
 
 # ------------------------------------------------------------------ 5. one writer at a time
 LONG = {**TABLES, "run": {**TABLES["run"], "name": "long", "duration": 20.0}}  # outlives the test
-
-
-def writer_alive(path: Path) -> bool:
-    """Whether a process holds the recording's flock (the writer's lock), or, before the lock,
-    whether the writer has begun the file."""
-    import fcntl
-
-    try:
-        fd = os.open(path, os.O_RDONLY)
-    except OSError:
-        return False
-    try:
-        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
-    except BlockingIOError:
-        return True
-    finally:
-        os.close(fd)
-    return False
 
 
 def _wait(what, timeout: float = 120.0) -> None:
