@@ -134,6 +134,9 @@ def _clear_of_solids(
     sub_solid = np.zeros(sub.shape[0], dtype=bool)
     for mesh in world.meshes:
         lo, hi = mesh.bounds
+        # a point below the mesh's box can still be under it (an open terrain's ground whose
+        # lowest point is above the floor): the ray goes up, so only the box's top bounds it
+        lo = np.array([lo[0], lo[1], -np.inf])
         # points deeper inside a solid than the contact margin: ray test (first hit from behind)
         cand = np.nonzero(~near & ~inside & np.all((pts >= lo) & (pts <= hi), axis=1))[0]
         if cand.size:

@@ -76,6 +76,19 @@ def test_terrain_under_a_volume_is_not_water(tmp_path) -> None:
         assert sim.state.m.sum() == pytest.approx(RHO * water, rel=0.01)
 
 
+def test_ground_above_the_floor_is_not_water(tmp_path) -> None:
+    # a terrain whose lowest point is above the domain's floor (a flat bed 2 cm up, then a 1:3
+    # ramp: tests/ramp_case.py): the layer between the floor and the ground is under the ground,
+    # not water (it was counted as water, 16-19% of the mass, where the ground's bounding box
+    # ended above the floor). 1%: as above (measured -0.4% at spacing 0.02)
+    from ramp_case import scene as ramp_scene
+    from ramp_case import water_volume, write_terrain
+
+    sc = ramp_scene(write_terrain(tmp_path / "ramp.obj"), spacing=0.02, duration=0.02)
+    with Simulation(sc) as sim:
+        assert sim.state.m.sum() == pytest.approx(RHO * water_volume(), rel=0.01)
+
+
 @pytest.fixture(scope="module")
 def settled():
     """A 0.6 m x 0.6 m tank, 0.4 m of water at spacing 0.035 (17 spacings across, 11 deep):
