@@ -10,6 +10,18 @@ size: the frequency of a flow of celerity sqrt(g B) passing it), so that it scal
 as the flow does (a 1:50 model's cut-off is sqrt(50) times its prototype's); a 0.1 m building
 gets 9.9 Hz. The filter is scipy's 4th-order Butterworth run forwards and backwards (sosfiltfilt:
 no phase lag, so the peak's time stays where it is), on the history resampled to its mean rate.
+
+A pressure gauge's record gets the same filter at the cut-off of the kernel's resolution,
+f_c = v_max / (2 h) (h the kernel's support radius, v_max the scene's speed scale, both in the
+recording's `derived`): the resolved flow cannot change the pressure at a point faster than it
+crosses a kernel's diameter 2 h, while a weakly compressible fluid's sound crosses it c0 / v_max
+= 10 times faster. An impact in such a fluid is a water hammer, a spike of about rho c0 u for
+about 2 h / c0, whose height is the artificial sound speed's and whose impulse (height times
+duration, rho u 2 h) is the water's; the filter spreads the spike over the time the resolved
+flow takes, keeping its impulse. Measured on Lobovsky et al.'s dam break (H = 300 mm, spacing
+12.5 mm: benchmarks/lobovsky.py): the wall's load at the lowest sensor peaks at 22.2 rho g H raw
+and 2.57 filtered (measured: 2.84), its pulse's impulse within 1% of the experiment's either way;
+doubling c0 doubles the raw peak and leaves the filtered one where it was.
 """
 
 import math
@@ -23,6 +35,12 @@ ORDER = 4
 def cutoff_hz(size: float) -> float:
     """f_c = sqrt(g / B) in Hz for a structure of smallest horizontal size B (m)."""
     return math.sqrt(G / size)
+
+
+def pressure_cutoff_hz(h: float, v_max: float) -> float:
+    """f_c = v_max / (2 h) in Hz: a pressure gauge's cut-off, for support radius h (m) and the
+    scene's speed scale v_max (m/s)."""
+    return v_max / (2.0 * h)
 
 
 def describe(cutoff: dict[str, float]) -> dict:

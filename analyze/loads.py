@@ -583,6 +583,21 @@ def load_cutoffs(reader: RunReader, meshes: Mapping | None = None) -> dict[int, 
     return out
 
 
+def pressure_cutoff(reader: RunReader) -> float | None:
+    """The pressure gauges' filter cut-off (Hz, analyze/load_filter.py): v_max / (2 h) from the
+    recording's derived parameters; None when they are missing or not finite positive numbers
+    (the gauges' peaks are then reported raw only)."""
+    derived = reader.metadata.get("derived")
+    if not isinstance(derived, dict):
+        return None
+    h, v = derived.get("h"), derived.get("v_max")
+    for x in (h, v):
+        if isinstance(x, bool) or not isinstance(x, (int, float)) or not (math.isfinite(x) and x > 0):
+            return None
+    fc = load_filter.pressure_cutoff_hz(float(h), float(v))
+    return fc if math.isfinite(fc) else None
+
+
 def _num(x: float) -> float | None:
     return float(x) if math.isfinite(x) else None  # JSON has no NaN or infinity
 
@@ -613,9 +628,12 @@ class LoadTables:
         gauges: Sequence[Mapping],
         rate: float | None,
         cutoffs: Mapping[int, float] | None = None,
+        pressure_cutoff: float | None = None,
     ) -> None:
         self.out = Path(out)
         self.cutoffs = dict(cutoffs or {})  # surface id -> the load filter's cut-off, Hz
+        self.pressure_cutoff = pressure_cutoff  # the pressure gauges' cut-off, Hz (None: raw only)
+        self.gauge_sensors = [g.get("kind") == "point" and bool(g.get("sensor")) for g in gauges]
         self.surfaces = tuple(surfaces)
         self.gauge_names = [str(g["name"]) for g in gauges]
         self.gauge_kinds = [str(g["kind"]) for g in gauges]
@@ -657,6 +675,65 @@ class LoadTables:
         files.update(self._plot_forces(title))
         files.update(self._plot_gauges(title))
         return files
+
+    def _gauge_arrays(self) -> tuple[np.ndarray, ...]:
+        """The kept gauge samples, concatenated: t, gauge index, level, pressure."""
+        return tuple(np.concatenate([s[k] for s in self._gauge_series]) for k in range(4))
+
+    def _filtered_pressure(self, t: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+        """One point gauge's pressure record low-passed at the pressure cut-off (None: no cut-off,
+        or too few samples to filter)."""
+        if self.pressure_cutoff is None or t.shape[0] < 2:
+            return None
+        order = np.argsort(t, kind="stable")
+        tu, pf = load_filter.lowpass(t[order], p[order], self.pressure_cutoff)
+        return tu, pf
+
+    def gauge_summary(self) -> dict[str, dict]:
+        """summary.json's `gauges`: per gauge (by name) its peaks. A level gauge: the highest
+        level it read, with its time. A point gauge (a
+        pressure sensor on a face, or an interpolating one in the water): the peak of its raw
+        pressure record and of the record low-passed at the pressure cut-off (`filtered`, with
+        the cut-off: analyze/load_filter.py), and the record's impulse per unit area
+        (integral of p dt, Pa s), which the filter keeps. A gauge with no sample: nulls."""
+        out: dict[str, dict] = {}
+        if self._gauge_series:
+            t, g, level, pressure = self._gauge_arrays()
+        else:
+            t = g = level = pressure = np.zeros(0)
+        for i, (name, kind) in enumerate(zip(self.gauge_names, self.gauge_kinds, strict=True)):
+            m = g == i
+            ti = t[m]
+            d: dict = {"kind": kind}
+            if kind == "level":
+                lv = level[m]
+                ok = np.isfinite(lv)
+                k = int(np.argmax(np.where(ok, lv, -np.inf))) if ok.any() else -1
+                d["peak_level"] = _num(lv[k]) if k >= 0 else None
+                d["peak_level_time"] = _num(ti[k]) if k >= 0 else None
+            else:
+                p = pressure[m]
+                ok = np.isfinite(p)
+                ti, p = ti[ok], p[ok]
+                d["sensor"] = self.gauge_sensors[i]
+                if p.size:
+                    k = int(np.argmax(p))
+                    d["peak_pressure"], d["peak_pressure_time"] = _num(p[k]), _num(ti[k])
+                    order = np.argsort(ti, kind="stable")
+                    impulse = float(np.trapezoid(p[order], ti[order])) if p.size > 1 else 0.0
+                    d["pressure_impulse"] = _num(impulse)
+                else:
+                    d["peak_pressure"] = d["peak_pressure_time"] = d["pressure_impulse"] = None
+                filtered = self._filtered_pressure(ti, p) if p.size else None
+                if filtered is not None:
+                    pk, tk = load_filter.peak(*filtered)
+                    d["filtered"] = {
+                        "peak_pressure": _num(pk),
+                        "peak_pressure_time": _num(tk),
+                        "cutoff_hz": round(self.pressure_cutoff, 6),
+                    }
+            out[str(name)] = d
+        return out
 
     def _plot_forces(self, title: str) -> dict[str, Path]:
         from matplotlib.figure import Figure  # a bare Figure: no GUI backend is started
@@ -729,10 +806,7 @@ class LoadTables:
 
         if not self._gauge_series:
             return {}
-        t = np.concatenate([s[0] for s in self._gauge_series])
-        g = np.concatenate([s[1] for s in self._gauge_series])
-        level = np.concatenate([s[2] for s in self._gauge_series])
-        pressure = np.concatenate([s[3] for s in self._gauge_series])
+        t, g, level, pressure = self._gauge_arrays()
         folder = self.out / "gauges"
         folder.mkdir(exist_ok=True)
         files = {}
@@ -745,12 +819,27 @@ class LoadTables:
                 continue
             fig = Figure(figsize=(9, 4.5), dpi=110)
             ax = fig.add_subplot()
-            for i in which:
+            for j, i in enumerate(which):
                 m = g == i
-                ax.plot(t[m], values[m], lw=1.0, label=_label(self.gauge_names[i]))
+                colour = f"C{j % 10}"
+                raw = kind == "point" and self.pressure_cutoff is not None
+                ax.plot(
+                    t[m], values[m], lw=0.6 if raw else 1.0, alpha=0.5 if raw else 1.0, color=colour,
+                    label=_label(self.gauge_names[i]) + (" (raw)" if raw else ""),
+                )  # fmt: skip
+                filtered = self._filtered_pressure(t[m], values[m]) if raw else None
+                if filtered is not None:
+                    name = _label(self.gauge_names[i])
+                    ax.plot(*filtered, lw=1.5, color=colour, label=f"{name} (filtered)")
+            if kind == "point" and self.pressure_cutoff is not None:
+                ax.set_title(
+                    f"{_label(title)}: point gauges, raw and low-passed at {self.pressure_cutoff:.3g} Hz "
+                    "(v_max / 2h)"
+                )
+            else:
+                ax.set_title(f"{_label(title)}: {kind} gauges")
             ax.set_xlabel("t (s)")
             ax.set_ylabel(label)
-            ax.set_title(f"{_label(title)}: {kind} gauges")
             ax.grid(True, alpha=0.3)
             ax.legend(fontsize="small")
             fig.tight_layout()

@@ -23,7 +23,7 @@ from tsim.analyze.heatmap import (
     render_heatmap,
 )
 from tsim.analyze.histogram import ImpulseHistogram
-from tsim.analyze.loads import ForcePeaks, LoadTables
+from tsim.analyze.loads import ForcePeaks, LoadTables, pressure_cutoff
 from tsim.analyze.summary import (
     AnalysisError,
     SummaryAccumulator,
@@ -219,7 +219,7 @@ def analyze(
         heat = HeatmapAccumulator.for_reader(reader, meshes)
         hist = ImpulseHistogram([s.name for s in surfaces], [s.id for s in surfaces])
         summ = SummaryAccumulator(surfaces, frame_interval(reader), peaks)
-        loads = LoadTables(out, surfaces, gauges, peaks.rate, peaks.cutoffs)
+        loads = LoadTables(out, surfaces, gauges, peaks.rate, peaks.cutoffs, pressure_cutoff(reader))
         table = ContactTable(out / "contacts.parquet", names)
         picker = FramePicker(surfaces, figure_frame)
         pvd: dict[str, list[tuple[float, str]]] = {s: [] for s in SERIES}
@@ -343,6 +343,8 @@ def analyze(
         files_out.update(hazard_files)
         seconds["hazard"] = time.perf_counter() - t0
         summary = summ.result(reader, frames, warnings)
+        if gauges:
+            summary["gauges"] = loads.gauge_summary()
         summary["hazard"] = {
             **maps.summary(peak_forces),
             "files": {k: p.name for k, p in hazard_files.items()},

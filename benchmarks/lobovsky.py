@@ -12,7 +12,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))  # the shared case set-ups (tests/*_case.py, tank_metrics.py)
 
-from lobovsky_case import experiment, run  # noqa: E402
+from lobovsky_case import experiment, pulse, run  # noqa: E402
 
 
 def main() -> None:
@@ -26,11 +26,17 @@ def main() -> None:
     print(f"experiment_impact_T={t_imp:.3f}")
     print(f"experiment_peak_P={p_peak:.3f}")
     print(f"experiment_peak_T={t_peak:.3f}")
+    duration, impulse = pulse()
+    print(f"experiment_pulse_duration_T={duration:.3f}")
+    print(f"experiment_pulse_impulse={impulse:.4f}")
     for k, v in out.items():
         print(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}")
     for name in ("sph", "wall"):
         print(f"{name}_impact_error={out[f'{name}_impact_T'] / t_imp - 1:+.3f}")
         print(f"{name}_peak_error={out[f'{name}_peak_P'] / p_peak - 1:+.3f}")
+        print(f"{name}_filtered_peak_error={out[f'{name}_filtered_peak_P'] / p_peak - 1:+.3f}")
+        print(f"{name}_filtered_peak_T_error={out[f'{name}_filtered_peak_T'] / t_peak - 1:+.3f}")
+        print(f"{name}_pulse_impulse_error={out[f'{name}_pulse_impulse'] / impulse - 1:+.3f}")
 
 
 if __name__ == "__main__":

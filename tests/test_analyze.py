@@ -578,6 +578,30 @@ def test_gauges_csv_and_the_plots(mcap, analysed) -> None:
     assert "forces_walls_png" not in analysed.files  # plots: structures and bodies
 
 
+def test_the_gauges_peaks_raw_and_filtered(mcap, analysed) -> None:
+    rows = _csv_rows(analysed.files["gauges_csv"])
+    with RunReader(mcap) as r:
+        derived = r.metadata["derived"]
+        sensor = r.metadata["gauges"][1]["sensor"]
+    assert sensor is not None  # P1 is on the wall's face: a pressure sensor
+    g = analysed.summary["gauges"]
+    level = _floats([r for r in rows if r["gauge"] == "G1"], "t", "level")
+    point = _floats([r for r in rows if r["gauge"] == "P1"], "t", "pressure")
+    k = int(np.argmax(level[:, 1]))
+    assert g["G1"] == {"kind": "level", "peak_level": level[k, 1], "peak_level_time": level[k, 0]}
+    p1 = g["P1"]
+    k = int(np.argmax(point[:, 1]))
+    assert p1["kind"] == "point" and p1["sensor"] is True
+    # the CSV's repr reads back to the bit: the same numbers
+    assert p1["peak_pressure"] == point[k, 1] > 100.0 and p1["peak_pressure_time"] == point[k, 0]
+    assert p1["pressure_impulse"] == pytest.approx(np.trapezoid(point[:, 1], point[:, 0]), rel=1e-12)
+    f = p1["filtered"]
+    assert f["cutoff_hz"] == pytest.approx(derived["v_max"] / (2 * derived["h"]), rel=1e-6)
+    # the low-pass takes the record's spikes: its peak below the raw one, after the first impact
+    assert 0.0 < f["peak_pressure"] < p1["peak_pressure"]
+    assert point[0, 0] <= f["peak_pressure_time"] <= point[-1, 0]
+
+
 # ---------------------------------------------------------------------- frames, errors
 def test_frame_range_selects_frames(mcap, tmp_path: Path) -> None:
     res = analyze(mcap, out_dir=tmp_path / "r", frames=slice(2, 5), render=False)

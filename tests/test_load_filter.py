@@ -55,3 +55,29 @@ def test_irregular_samples_are_resampled_and_a_short_record_is_left_as_it_is() -
     short_t = np.linspace(0, 0.01, 5)
     tu, yf = load_filter.lowpass(short_t, np.ones(5), 10.0)
     assert np.array_equal(yf, np.ones(5))
+
+
+def test_a_water_hammer_is_spread_over_the_kernel_and_keeps_its_impulse() -> None:
+    # A weakly compressible fluid's impact: a spike of rho c0 u for 2h / c0, on top of the
+    # water's own load (a slow pulse of the resolved flow). With c0 and twice c0 the spike's
+    # height doubles and its impulse (rho u 2h) does not: the filtered record (cut-off
+    # v_max / 2h) is nearly the same for both, and it keeps the whole record's impulse.
+    h, v, rho, u = 0.025, 2.4, 1000.0, 3.4
+    fc = load_filter.pressure_cutoff_hz(h, v)
+    assert fc == pytest.approx(v / (2 * h))
+    fs = 200_000.0
+    t = np.arange(0.0, 0.4, 1 / fs)
+    water = 6000.0 * np.exp(-(((t - 0.2) / 0.03) ** 2))  # ~30 ms wide: well below the cut-off
+    peaks = []
+    for c0 in (10 * v, 20 * v):
+        spike = np.where((t >= 0.19) & (t < 0.19 + 2 * h / c0), rho * c0 * u, 0.0)
+        tu, y = load_filter.lowpass(t, water + spike, fc)
+        # the filter's gain is 1 at f = 0: the impulse is kept to the ends' padding's round-off
+        assert np.trapezoid(y, tu) == pytest.approx(np.trapezoid(water + spike, t), rel=1e-3)
+        peaks.append(load_filter.peak(tu, y)[0])
+        assert (water + spike).max() > 3.5 * peaks[-1]  # the raw peak is the spike's
+    # the spike's impulse rho u 2h = 170 Pa s, spread by the filter (its response to a unit
+    # impulse peaks at 2.05 fc: over ~10 ms), adds 16.7 kPa to the water's 5.4 kPa there whatever
+    # c0 is (measured: 22.14 and 22.21 kPa); 2%: the spike's width, 2 and 1 ms, is not quite
+    # nothing against those 10 ms
+    assert peaks[1] == pytest.approx(peaks[0], rel=0.02)

@@ -98,11 +98,20 @@ def test_lobovsky_first_impact_on_the_far_wall() -> None:
     # it within 5% of the measured time (the bound; measured -0.3% by the SPH pressure
     # there and +0.1% by the wall's logged impulse at spacing 0.0125, +4.4% with the former
     # default's pair constraint: the arrival moves by a few per cent with the fluid's settings).
-    # The peak is an acoustic spike of the weakly compressible fluid (c0 = 10 v_max): compared in
-    # the README, not asserted
-    from lobovsky_case import experiment, run
+    # The raw peak is an acoustic spike of the weakly compressible fluid (rho c0 u, c0 = 10
+    # v_max: 22 rho g H on the wall); the sensor's peak is read from its record low-passed at
+    # the kernel's resolution, v_max / 2h (tests/lobovsky_case.py), as tsim analyze reads it.
+    # The bounds: that peak within 30% of the measured 2.84 (measured -10%), its time
+    # within 5% (+3.9%: the filtered record's peak is the second surge, 4 ms after the first),
+    # the pulse's impulse within 20% (-6%; the experiment's scatter at sensor 1 is larger).
+    from lobovsky_case import experiment, pulse, run
 
-    t_impact, _, _ = experiment()
+    t_impact, p_peak, t_peak = experiment()
+    _, pulse_impulse = pulse()
     out = run(0.0125)
     assert out["sph_impact_T"] == pytest.approx(t_impact, rel=0.05)
+    assert out["wall_filtered_peak_P"] == pytest.approx(p_peak, rel=0.30)
+    assert out["wall_filtered_peak_T"] == pytest.approx(t_peak, rel=0.05)
+    assert out["wall_pulse_impulse"] == pytest.approx(pulse_impulse, rel=0.20)
+    assert out["wall_peak_P"] > 3 * out["wall_filtered_peak_P"]  # the filter takes the spike
     assert out["wall_impact_T"] == pytest.approx(t_impact, rel=0.05)
