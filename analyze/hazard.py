@@ -318,24 +318,60 @@ def ground_heights(raster: Raster, meshes: Mapping, surfaces: Iterable[Surface])
     return ground
 
 
-def still_water_level(md: Mapping) -> tuple[float | None, str]:
-    """The still-water level (m) runup is measured above, and where it came from: the scene's
-    [terrain] still_water, else the top of its highest [[water]] volume."""
+STILL_WATER_TOLERANCE = 1e-9  # m: two volumes' tops this close are one level (written as one number)
+
+
+def _finite(x: object) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+
+def still_water_level(md: Mapping) -> tuple[float | None, str, str]:
+    """The still-water level (m) runup is measured above, where it came from and how sure it is:
+    (level, source, basis), basis one of
+
+    - "declared": the scene's [terrain] still_water;
+    - "inferred": the one top every [[water]] volume at rest has (a sea, a tank);
+    - "guessed": what can only be a guess, said so: the volumes at rest have different tops (a dam
+      behind a sea: the lowest, the sea's, is taken) or none is at rest (a tsunami started as a
+      moving block: the lowest moving top, which is the wave's, not the sea's);
+    - "none": no [[water]] volume (an inflow's scene without one), level None.
+
+    A volume at rest is one of zero initial velocity: a moving block's top is the wave's crest."""
     scene = md.get("scene") or {}
     v = (scene.get("terrain") or {}).get("still_water")
-    if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v):
-        return float(v), "terrain.still_water"
-    tops = []
-    for w in scene.get("water") or []:
-        top = w.get("max") if isinstance(w, Mapping) else None
-        if (
-            isinstance(top, list)
-            and len(top) == 3
-            and isinstance(top[2], (int, float))
-            and math.isfinite(top[2])
-        ):
-            tops.append(float(top[2]))
-    return (max(tops), "the top of the highest [[water]] volume") if tops else (None, "none")
+    if _finite(v):
+        return float(v), "terrain.still_water", "declared"
+    vols = []  # (index, top, at rest)
+    for i, w in enumerate(scene.get("water") or []):
+        if not isinstance(w, Mapping):
+            continue
+        top, vel = w.get("max"), w.get("velocity", [0.0, 0.0, 0.0])
+        if isinstance(top, list) and len(top) == 3 and _finite(top[2]):
+            rest = isinstance(vel, list) and all(_finite(c) and c == 0 for c in vel)
+            vols.append((i, float(top[2]), rest))
+    if not vols:
+        return None, "none", "none"
+    resting = [(i, z) for i, z, rest in vols if rest]
+    hint = "; declare [terrain] still_water"
+    if resting:
+        low = min(resting, key=lambda r: r[1])
+        high = max(z for _, z in resting)
+        names = ", ".join(f"water[{i}]" for i, _ in resting)
+        if high - low[1] <= STILL_WATER_TOLERANCE:
+            return low[1], f"the top of the [[water]] at rest ({names})", "inferred"
+        return (
+            low[1],
+            f"the lowest top of the [[water]] volumes at rest, water[{low[0]}]'s (their tops "
+            f"differ, {low[1]:.4g} to {high:.4g} m: a dam behind a sea?){hint}",
+            "guessed",
+        )
+    low = min(vols, key=lambda r: r[1])
+    return (
+        low[1],
+        f"no [[water]] volume is at rest: the top of water[{low[0]}], which moves (a wave's "
+        f"crest, not the sea's level){hint}",
+        "guessed",
+    )
 
 
 def footprints(meshes: Mapping, surfaces: Iterable[Surface]) -> dict[str, tuple[float, float, float, float]]:
@@ -459,6 +495,8 @@ class HazardMaps:
     shoreline: list[tuple[float, float, float, float]] = field(default_factory=list)
     still_water: float | None = None
     still_water_source: str = "none"
+    # "declared" | "inferred" | "guessed" | "none": how sure the level is (still_water_level)
+    still_water_basis: str = "none"
     highest_ground: float | None = None  # m, the highest open ground of the raster
 
     def runup(self) -> dict | None:
@@ -476,6 +514,7 @@ class HazardMaps:
             "y": y,
             "still_water": self.still_water,
             "still_water_source": self.still_water_source,
+            "still_water_basis": self.still_water_basis,
             # the water's edge at the highest ground there is: the runup is at least this (the
             # flood went over the raster's land), not the height the wave would climb
             "reached_highest_ground": self.highest_ground is not None and z >= self.highest_ground - 1e-9,
@@ -643,6 +682,7 @@ class HazardAccumulator:
         ground: np.ndarray | None = None,
         still_water: float | None = None,
         still_water_source: str = "none",
+        still_water_basis: str = "none",
     ) -> None:
         for what, x in (("spacing", spacing), ("rho0", rho0)):
             if isinstance(x, bool) or not isinstance(x, (int, float)) or not 0 < x < math.inf:
@@ -664,6 +704,7 @@ class HazardAccumulator:
         self.ground = None if ground is None else np.asarray(ground, dtype=float).reshape(-1)
         self._open_ground = None if ground is None else self.bed.reshape(-1) <= self.ground + 1e-9
         self.still_water, self.still_water_source = still_water, still_water_source
+        self.still_water_basis = still_water_basis
         self.shoreline: list[tuple[float, float, float, float]] = []
         xc, yc = raster.centres()
         self._centre = (np.repeat(xc, raster.ny), np.tile(yc, raster.nx))
@@ -703,7 +744,7 @@ class HazardAccumulator:
         rho0, rho_source = _number(md, "derived.rho0"), "derived.rho0"
         if rho0 is None:
             rho0, rho_source = _number(md, "scene.fluid.density"), "scene.fluid.density"
-        still_water, still_water_source = still_water_level(md)
+        still_water, still_water_source, still_water_basis = still_water_level(md)
         return cls(
             raster,
             spacing=spacing,
@@ -716,6 +757,7 @@ class HazardAccumulator:
             ground=ground_heights(raster, meshes, reader.surfaces),
             still_water=still_water,
             still_water_source=still_water_source,
+            still_water_basis=still_water_basis,
         )
 
     def _deposit(self, x: np.ndarray, y: np.ndarray, weights: list[np.ndarray]) -> list[np.ndarray]:
@@ -822,6 +864,7 @@ class HazardAccumulator:
             ),
             still_water=self.still_water,
             still_water_source=self.still_water_source,
+            still_water_basis=self.still_water_basis,
         )
 
 

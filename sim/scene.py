@@ -188,8 +188,9 @@ class TerrainConfig:
     scale: float = 1.0
     dock: bool = True  # move the scaled mesh's bounding-box min corner to the origin (never a dem)
     offset: Vec3 = (0.0, 0.0, 0.0)  # translation applied after docking, m
-    # the still-water level, m (z, docked coordinates): what runup is measured above (tsim
-    # analyze); None: the top of the highest [[water]] volume
+    # the still-water level, m (z, the scene's coordinates, inside the domain): the sea's surface
+    # at rest, what runup is measured above (tsim analyze). None: inferred from the [[water]]
+    # volumes at rest when their tops agree, else guessed (and said so; analyze/hazard.py)
     still_water: float | None = None
     # dem only: the part meshed, [xmin, ymin, xmax, ymax] in the raster's coordinates (its CRS
     # units), inside its bounds; None: the whole raster
@@ -975,6 +976,15 @@ def _check_scene(p: _Parser, scene: Scene) -> None:
                         list(r),
                         f"expected inside the domain ({lo[ax]:g} .. {hi[ax]:g})",
                     )
+        t = scene.terrain
+        if t is not None and t.still_water is not None:
+            lo, hi = scene.domain.min[2], scene.domain.max[2]
+            if not lo <= t.still_water <= hi:
+                p.fail(
+                    "terrain.still_water",
+                    t.still_water,
+                    f"expected a level (z, m) inside the domain ({lo:g} <= still_water <= {hi:g})",
+                )
     if scene.domain is not None and scene.domain.periodic and scene.fluid.coupling == "bullet":
         p.fail(
             "fluid.coupling",

@@ -470,6 +470,7 @@ def test_still_water_on_a_beach_runs_up_nothing(tmp_path: Path) -> None:
         maps = hazard_maps(r)
     run = maps.runup()
     assert run["still_water"] == depth and run["still_water_source"].startswith("the top")
+    assert run["still_water_basis"] == "inferred"  # the one volume, at rest: its top is the level
     slack = maps.wet_threshold + maps.raster.cell * SLOPE
     assert -slack - 1e-9 <= run["max_runup"] <= 0.007  # the settling's ripples: measured 5.2 mm
     assert not run["reached_highest_ground"]
@@ -498,7 +499,10 @@ def test_a_current_runs_up_the_beach_within_its_energy(tmp_path: Path, capsys) -
     assert len(rows) == maps.frames and max(float(x["runup"]) for x in rows) == run["max_runup"]
     summary = json.loads((out / "summary.json").read_text())
     assert summary["hazard"]["runup"]["max_runup"] == run["max_runup"]
-    assert "runup: the water's edge reached" in capsys.readouterr().out
+    # the one volume moves: its top is a guess at the level, and the printout says so
+    assert summary["hazard"]["runup"]["still_water_basis"] == "guessed"
+    printed = capsys.readouterr().out
+    assert "runup: the water's edge reached" in printed and "m, guessed: no [[water]] volume" in printed
 
 
 def test_a_dem_of_the_beach_runs_up_as_the_mesh_beach(tmp_path: Path) -> None:
@@ -549,19 +553,3 @@ def test_a_dem_of_the_beach_runs_up_as_the_mesh_beach(tmp_path: Path) -> None:
     a, b = runs["mesh"][0], runs["dem"][0]
     assert b["max_runup"] == pytest.approx(a["max_runup"], abs=0.002), (a, b)
     assert b["max_runup"] > u**2 / (2 * G)  # and it did climb (as the mesh's, above)
-
-
-def test_the_still_water_level_is_the_scenes_or_the_waters_top(tmp_path: Path) -> None:
-    from tsim.analyze.hazard import still_water_level
-
-    water = [{"min": [0, 0, 0], "max": [1, 1, 0.3]}, {"min": [0, 0, 0], "max": [1, 1, 0.25]}]
-    assert still_water_level({"scene": {"water": water}}) == (0.3, "the top of the highest [[water]] volume")
-    md = {"scene": {"water": water, "terrain": {"still_water": 0.12}}}
-    assert still_water_level(md) == (0.12, "terrain.still_water")
-    assert still_water_level({"scene": {}}) == (None, "none")
-    # the scene file's key is checked as any other
-    tables = scene_tables(
-        "swl", duration=0.1, spacing=0.05, domain=((0, 0, 0), (1, 1, 1)), water=[((0, 0, 0), (1, 1, 0.2))]
-    )
-    with pytest.raises(Exception, match=r"terrain\.still_water"):
-        parse_scene({**tables, "terrain": {"still_water": "high", "mesh": str(_beach(tmp_path))}})

@@ -520,10 +520,11 @@ def _print_hazard(h: dict) -> None:
             if r["reached_highest_ground"]
             else ""
         )
+        basis = r.get("still_water_basis", "none")
+        level = f"{r['still_water']:.4g} m, {basis}: {r['still_water_source']}"
         print(
             f"runup: the water's edge reached {r['max_runup']:+.4g} m above still water "
-            f"({r['still_water']:.4g} m, {r['still_water_source']}) at x = {r['x']:.4g} m, "
-            f"y = {r['y']:.4g} m, t = {r['time']:.4g} s{top}"
+            f"({level}) at x = {r['x']:.4g} m, y = {r['y']:.4g} m, t = {r['time']:.4g} s{top}"
         )
     rows = [(n, s) for n, s in h["structures"].items() if s["drag_force"] is not None]
     if rows:
@@ -737,9 +738,10 @@ def build_parser() -> argparse.ArgumentParser:
         "hazard_momentum_flux.png, hazard_arrival.png), and per structure the flow at its seaward "
         "face with the FEMA P-646 drag estimate beside the run's peak horizontal water force "
         "(hazard_structures.csv); with a terrain, the runup above still water ([terrain] "
-        "still_water) per frame (runup.csv); the inundated area, the runup and the rest in "
-        "summary.json's `hazard`. With [run] model_scale = N, summary.json's `prototype` holds the "
-        "headline figures scaled to the 1:N model's prototype (Froude)."
+        "still_water, else inferred or guessed from the [[water]] at rest, and said so) per frame "
+        "(runup.csv); the inundated area, the runup and the rest in summary.json's `hazard`. "
+        "With [run] model_scale = N, summary.json's `prototype` holds the headline figures "
+        "scaled to the 1:N model's prototype (Froude)."
         "\n\nA file whose writer was killed is analysed up to its last complete frame, with a "
         "warning. Exit codes: 0 done, 2 not a tsim recording, no frame to analyse, or a bad "
         "--hazard-cell.",
