@@ -298,6 +298,66 @@ def _path(*parts: str) -> str:
     return "/".join(rr.escape_entity_path_part(p) for p in parts)
 
 
+# each gauge kind's series under plots/gauges/<name>/ (RerunLogger._log_samples), with their units
+GAUGE_SERIES = {
+    "level": (("level", "m"), ("depth", "m"), ("speed", "m/s")),
+    "point": (("pressure", "Pa"), ("speed", "m/s")),
+}
+
+
+def _structures(metadata: dict) -> list[str]:
+    """The names of the run's static structures (surfaces of kind "structure"), in surface order."""
+    return [str(s["name"]) for s in metadata["surfaces"] if s.get("kind") == "structure"]
+
+
+def _has_bodies(metadata: dict) -> bool:
+    """Whether the run has dynamic bodies, whose contacts load the surfaces (plots/contact_force)."""
+    return any(s.get("kind") == "body" for s in metadata["surfaces"])
+
+
+def blueprint(metadata: dict) -> rrb.Blueprint:
+    """The layout a recording opens with: the scene beside the run's plots (impulse per surface,
+    kinetic energy, the energy budget, max speed, particles) and, where the scene has them, what it
+    measured: the force history of each structure (the water's, and the bodies' contacts: debris
+    impact) and the gauges, their levels and their pressures in views of their own (one unit a view)."""
+    plots = [
+        rrb.TimeSeriesView(origin="/plots/impulse", name="impulse per surface (N s per frame)"),
+        rrb.TimeSeriesView(origin="/plots/stats/kinetic_energy", name="kinetic energy (J)"),
+        rrb.TimeSeriesView(origin="/plots/energy", name="work on the fluid since t = 0 (J)"),
+        rrb.TimeSeriesView(origin="/plots/stats/max_speed", name="max speed (m/s)"),
+        rrb.TimeSeriesView(
+            origin="/plots/stats",
+            contents=["/plots/stats/particles", "/plots/stats/lost"],
+            name="particles",
+        ),
+    ]
+    measured = []
+    structures = _structures(metadata)
+    if structures:
+        kinds = ("force", "contact_force") if _has_bodies(metadata) else ("force",)
+        forces = [f"/{_path('plots', kind, n)}" for kind in kinds for n in structures]
+        measured.append(
+            rrb.TimeSeriesView(origin="/plots", contents=forces, name="force on the structures (N)")
+        )
+    gauges = [(str(g["name"]), str(g["kind"])) for g in metadata.get("gauges", [])]
+    for kind, key, title in (
+        ("level", "level", "gauges: water level (m)"),
+        ("point", "pressure", "gauges: pressure (Pa)"),
+    ):
+        paths = [
+            f"/{_path('plots', 'gauges', n, key)}" for n, k in gauges if (k == "level") == (kind == "level")
+        ]
+        if paths:
+            measured.append(rrb.TimeSeriesView(origin="/plots/gauges", contents=paths, name=title))
+    columns = [rrb.Spatial3DView(origin="/world", name="scene"), rrb.Vertical(*plots)]
+    if measured:
+        columns.append(rrb.Vertical(*measured))
+    return rrb.Blueprint(
+        rrb.Horizontal(*columns, column_shares=[3, 2, 2] if measured else [3, 2]),
+        rrb.TimePanel(timeline="sim_time"),
+    )
+
+
 def _mesh3d(mesh: trimesh.Trimesh, colour: tuple[int, int, int]) -> rr.Mesh3D:
     # split vertices at sharp edges: shared corner vertices would give boxes blurred, rounded shading,
     # while a fine terrain keeps its smooth normals
@@ -382,28 +442,21 @@ class RerunLogger:
         # the energy budget (sim.energy): the work each mechanism did on the fluid since t = 0
         for key in ENERGY_WORK:
             s.log(f"plots/energy/{key}", rr.SeriesLines(names=f"{key[5:]} (J)"), static=True)
-        s.send_blueprint(
-            rrb.Blueprint(
-                rrb.Horizontal(
-                    rrb.Spatial3DView(origin="/world", name="scene"),
-                    rrb.Vertical(
-                        rrb.TimeSeriesView(
-                            origin="/plots/impulse", name="impulse per surface (N s per frame)"
-                        ),
-                        rrb.TimeSeriesView(origin="/plots/stats/kinetic_energy", name="kinetic energy (J)"),
-                        rrb.TimeSeriesView(origin="/plots/energy", name="work on the fluid since t = 0 (J)"),
-                        rrb.TimeSeriesView(origin="/plots/stats/max_speed", name="max speed (m/s)"),
-                        rrb.TimeSeriesView(
-                            origin="/plots/stats",
-                            contents=["/plots/stats/particles", "/plots/stats/lost"],
-                            name="particles",
-                        ),
-                    ),
-                    column_shares=[3, 2],
-                ),
-                rrb.TimePanel(timeline="sim_time"),
-            )
-        )
+        # the measured series' legends: a force history per structure, a gauge's readings
+        bodies = _has_bodies(metadata)
+        for name in _structures(metadata):
+            s.log(_path("plots", "force", name), rr.SeriesLines(names=f"{name} |F| (N)"), static=True)
+            if bodies:
+                contact = f"{name} |F| of the bodies' contacts (N)"
+                s.log(_path("plots", "contact_force", name), rr.SeriesLines(names=contact), static=True)
+        for name, kind in self._gauges:
+            for key, unit in GAUGE_SERIES["level" if kind == "level" else "point"]:
+                s.log(
+                    _path("plots", "gauges", name, key),
+                    rr.SeriesLines(names=f"{name} {key} ({unit})"),
+                    static=True,
+                )
+        s.send_blueprint(blueprint(metadata))
 
     def log_frame(self, frame: Frame) -> None:
         s = self.stream

@@ -212,3 +212,71 @@ def test_gauges_and_forces_are_plots_at_their_sample_times(rrd, run) -> None:
     want = np.concatenate([np.linalg.norm(f.forces.force[:, walls], axis=1) for f in frames])
     assert len(t) == sum(f.forces.n for f in frames) > len(frames)
     np.testing.assert_allclose(v, want, rtol=1e-12)
+
+
+def _views(path: Path) -> dict[str, tuple[str, str, list[str]]]:
+    """The blueprint saved in an rrd, read back: per view's name, its class, origin and contents."""
+    reader = rr.chunk.RrdReader(path)
+    (store,) = reader.blueprints()
+    props: dict[str, dict] = {}
+    for ch in reader.stream(store=store):
+        rb = ch.to_record_batch()
+        for col in rb.schema.names:
+            if col.startswith(("ViewBlueprint:", "ViewContents:")):
+                props.setdefault(ch.entity_path.removesuffix("/ViewContents"), {})[col] = rb.column(col)[0]
+    out = {}
+    for p in props.values():
+        if "ViewBlueprint:display_name" in p:
+            name = p["ViewBlueprint:display_name"].as_py()[0]
+            query = p.get("ViewContents:query")
+            out[name] = (
+                p["ViewBlueprint:class_identifier"].as_py()[0],
+                p["ViewBlueprint:space_origin"].as_py()[0],
+                query.as_py() if query is not None else [],
+            )
+    return out
+
+
+def test_the_layout_shows_the_structures_forces_and_the_gauges(rrd, run) -> None:
+    # the scene (a structure, a body, a level gauge and a point gauge): the force history of the
+    # structure (the water's and the body's contacts), the level gauge's level, the point gauge's
+    # pressure, each a time-series view on the entities _log_samples sends
+    views = _views(rrd)
+    assert views["scene"][:2] == ("3D", "/world")
+    assert views["force on the structures (N)"] == (
+        "TimeSeries",
+        "/plots",
+        ["/plots/force/pier", "/plots/contact_force/pier"],
+    )
+    assert views["gauges: water level (m)"] == ("TimeSeries", "/plots/gauges", ["/plots/gauges/G1/level"])
+    assert views["gauges: pressure (Pa)"] == ("TimeSeries", "/plots/gauges", ["/plots/gauges/P1/pressure"])
+    # and those entities hold the samples (a view on a path nothing is logged to would be empty)
+    chunks = _chunks(rrd)
+    for path in ("/plots/force/pier", "/plots/gauges/G1/level", "/plots/gauges/P1/pressure"):
+        assert sum(c.num_rows for c in chunks[path] if not c.is_static) > 0, path
+    # the four plots the layout has always had are still there
+    assert {
+        "impulse per surface (N s per frame)",
+        "kinetic energy (J)",
+        "max speed (m/s)",
+        "particles",
+    } <= set(views)
+
+
+def test_a_scene_without_structures_or_gauges_gets_no_such_views(strict, tmp_path) -> None:
+    # a tank: walls and water only (no frame logged: the layout is sent with the static scene)
+    tables = scene_tables(
+        "bare",
+        duration=0.02,
+        spacing=0.04,
+        domain=((0, 0, 0), (0.4, 0.2, 0.3)),
+        water=[((0, 0, 0), (0.2, 0.2, 0.15))],
+    )
+    with Simulation(parse_scene(tables)) as sim:
+        metadata, meshes = sim.metadata(), sim.surface_meshes()
+    path = tmp_path / "bare.rrd"
+    RerunLogger(open_stream("save", name="bare", rrd_path=path), metadata=metadata, meshes=meshes).close()
+    views = _views(path)
+    assert "scene" in views and "kinetic energy (J)" in views
+    assert not [n for n in views if "structures" in n or "gauges" in n], views
+    assert not [q for _, _, qs in views.values() for q in qs if "/force/" in q or "/gauges/" in q]
