@@ -401,7 +401,7 @@ def _stopped_sweep(tmp_path: Path, monkeypatch, capsys, where: str) -> tuple[int
         monkeypatch.setattr(distributed.Client, "close", close)
     else:  # mid-sweep: c0's recording complete on disk, its result not yet collected
 
-        def as_completed(futures, *a, **k):
+        def stop():
             import time
 
             deadline = time.monotonic() + 300
@@ -409,7 +409,16 @@ def _stopped_sweep(tmp_path: Path, monkeypatch, capsys, where: str) -> tuple[int
                 assert time.monotonic() < deadline
                 time.sleep(0.05)
             raise KeyboardInterrupt
-            yield
+
+        class as_completed:  # noqa: N801 - stands in for distributed's
+            def __init__(self, futures, *a, **k) -> None:
+                pass
+
+            def __getattr__(self, name):  # whatever the sweep's loop asks it first (is_empty, ...)
+                stop()
+
+            def __iter__(self):
+                stop()
 
         monkeypatch.setattr(distributed, "as_completed", as_completed)
     monkeypatch.setenv("NUMBA_NUM_THREADS", "1")

@@ -3,6 +3,7 @@ workers started here on 127.0.0.1; nothing redone, a failure reported, a worker'
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -67,7 +68,9 @@ def local(tmp_path_factory) -> tuple[Path, Path]:
     folder = tmp_path_factory.mktemp("sweep")
     sweep = _sweep_file(folder, grid={"structure.block.max": HEIGHTS})
     out = folder / "local"
-    _tsim("sweep", str(sweep), "-o", str(out), "--workers", "2", "-q")
+    # with its progress line, kept for test_the_progress_line_names_the_running_cases
+    p = _tsim("sweep", str(sweep), "-o", str(out), "--workers", "2")
+    (folder / "progress.txt").write_text(p.stderr)
     return sweep, out
 
 
@@ -171,11 +174,14 @@ def test_the_same_sweep_on_a_real_scheduler_gives_the_same_table(local, tmp_path
     address, procs = _dask_cluster(tmp_path)
     try:
         there = tmp_path / "cluster"
-        _tsim("sweep", str(sweep), "-o", str(there), "--scheduler", address, "-q")
+        p = _tsim("sweep", str(sweep), "-o", str(there), "--scheduler", address)
     finally:
         _stop(procs)
     # the figures to the bit: each run is the same run whichever process records it
     assert [r[:3] + r[4:] for r in _table(there)] == [r[:3] + r[4:] for r in _table(out)]
+    # and the progress line named the cases running there too (the scheduler's own process
+    # answers which its workers execute)
+    assert re.search(r"running [12]: case00\d", p.stderr), p.stderr
 
 
 def test_a_case_that_blows_up_is_reported_and_the_others_finish(tmp_path: Path) -> None:
@@ -301,3 +307,60 @@ def test_tsim_query_answers_across_the_runs_of_a_sweep(local, capsys) -> None:
         assert (alone["s"], alone["n"]) == (r["s"], r["n"])
     assert main(["query", str(out), "SELECT count(DISTINCT run) AS runs FROM sweep", "--json"]) == 0
     assert json.loads(capsys.readouterr().out) == [{"runs": 3}]
+
+
+def test_the_progress_line_names_the_running_cases(local) -> None:
+    # the three cases on two workers: the line said which ran (each case's recording takes seconds,
+    # the workers' heartbeats name what they execute about every second), and at the end that all
+    # three were done, none failed, none running
+    sweep, _ = local
+    text = (sweep.parent / "progress.txt").read_text()
+    lines = re.findall(r"running (\d+)(?:: ([\w, +]+))?", text)
+    assert any(int(n) > 0 for n, _ in lines), text
+    for n, names in lines:
+        named = [x for x in names.split(", ") if x] if names else []
+        assert int(n) <= 2 and len(named) == int(n), text  # two workers: at most two at once
+        assert set(named) <= {"case000", "case001", "case002"}, text
+    assert re.search(r"done 3, failed 0, running 0\b", text), text
+
+
+def _hold(event: str) -> str:
+    """A task that runs until the `event` is set."""
+    from distributed import Event
+
+    Event(event).wait()
+    return event
+
+
+def test_running_cases_are_those_the_workers_execute() -> None:
+    # a real cluster (a scheduler and two single-threaded workers, in this process): three held
+    # tasks, two execute and one waits; the running cases are the two executing, then none
+    from distributed import Client, Event, LocalCluster
+
+    from tsim.sweep import progress_text, running_cases
+
+    with (
+        LocalCluster(n_workers=2, threads_per_worker=1, processes=False, dashboard_address=":0") as cluster,
+        Client(cluster) as client,
+    ):
+        futures = {client.submit(_hold, "go", key=f"tsim-case-{n}", pure=False): n for n in ("a", "b", "c")}
+        keys = {f.key: n for f, n in futures.items()}
+        running: list[str] | None = []
+        deadline = time.monotonic() + 60  # the heartbeats say it within a second or two
+        while len(running or []) < 2 and time.monotonic() < deadline:
+            time.sleep(0.2)
+            running = running_cases(client, keys)
+        assert running is not None and len(running) == 2 and set(running) < {"a", "b", "c"}, running
+        assert progress_text(0, 0, running) == f"done 0, failed 0, running 2: {', '.join(running)}"
+        Event("go", client=client).set()
+        client.gather(list(futures))
+        # a case that finished is not running, even before a heartbeat says so
+        assert running_cases(client, keys, finished={n: {} for n in futures.values()}) == []
+
+
+def test_the_progress_text_counts_what_it_does_not_name() -> None:
+    from tsim.sweep import progress_text
+
+    assert progress_text(4, 1, ["a", "b", "c", "d", "e"]) == "done 4, failed 1, running 5: a, b, c +2"
+    assert progress_text(4, 1, []) == "done 4, failed 1, running 0"
+    assert progress_text(4, 1, None) == "done 4, failed 1"  # the scheduler would not say

@@ -494,6 +494,42 @@ def worker_env(threads: int) -> dict[str, str]:
     return {"NUMBA_NUM_THREADS": t, "OMP_NUM_THREADS": t, "OMP_WAIT_POLICY": "PASSIVE"}
 
 
+# s between two looks at which cases run (a question to the scheduler) while none finishes
+PROGRESS_POLL = 0.5
+PROGRESS_NAMES = 3  # the running cases named on the progress line, the rest counted
+
+
+def running_cases(
+    client, keys: Mapping[str, str], finished: Mapping[str, Any] | None = None
+) -> list[str] | None:
+    """The names of the cases (`keys`: task key -> case) a worker is executing now, sorted, less
+    those `finished` (a heartbeat may still list a task that just ended); None when the scheduler
+    will not say (a cluster that refuses to run a function on its scheduler)."""
+
+    def executing(dask_scheduler) -> list[str]:
+        # on the scheduler: the keys of the tasks its workers say they execute (each worker's
+        # heartbeat lists them, about every second), not those queued behind them. A nested
+        # function travels by value (cloudpickle): a scheduler without tsim installed runs it
+        return [str(ts.key) for ws in dask_scheduler.workers.values() for ts in ws.executing]
+
+    try:
+        keys_now = client.run_on_scheduler(executing)
+    except Exception:  # noqa: BLE001 - the progress line does without: the sweep goes on
+        return None
+    return sorted({keys[k] for k in keys_now if k in keys and keys[k] not in (finished or {})})
+
+
+def progress_text(done: int, failed: int, running: list[str] | None) -> str:
+    """The sweep's progress line after the bar: the cases done (failed ones among them) and the
+    cases running, the first PROGRESS_NAMES of them by name."""
+    text = f"done {done}, failed {failed}"
+    if running is None:
+        return text
+    names = ", ".join(running[:PROGRESS_NAMES])
+    more = f" +{len(running) - PROGRESS_NAMES}" if len(running) > PROGRESS_NAMES else ""
+    return f"{text}, running {len(running)}" + (f": {names}{more}" if running else "")
+
+
 def run_sweep(
     sweep: Sweep,
     out: Path,
@@ -548,17 +584,26 @@ def run_sweep(
             for c in sweep.cases
         }
         bar = tqdm(total=len(futures), unit="case", disable=not progress)
-        failed = 0
+        keys = {fut.key: name for fut, name in futures.items()}
+        failed, running = 0, []
         try:
-            for fut in as_completed(futures):
-                name = futures[fut]
-                try:
-                    results[name] = fut.result()
-                except Exception as e:  # noqa: BLE001 - a worker's death, a bug: the case failed
-                    results[name] = _failed(f"{type(e).__name__}: {e}")
-                failed += results[name]["status"] != "complete"
-                bar.set_postfix_str(f"done {len(results)}, failed {failed}", refresh=False)
-                bar.update(1)
+            pending = as_completed(futures)
+            while not pending.is_empty():
+                batch = pending.next_batch(block=False)
+                for fut in batch:
+                    name = futures[fut]
+                    try:
+                        results[name] = fut.result()
+                    except Exception as e:  # noqa: BLE001 - a worker's death, a bug: the case failed
+                        results[name] = _failed(f"{type(e).__name__}: {e}")
+                    failed += results[name]["status"] != "complete"
+                now = running_cases(client, keys, results) if progress else running
+                if batch or now != running:
+                    running = now
+                    bar.set_postfix_str(progress_text(len(results), failed, running), refresh=not batch)
+                    bar.update(len(batch))
+                if not pending.has_ready():
+                    time.sleep(PROGRESS_POLL)
         finally:
             bar.close()
     except KeyboardInterrupt:
