@@ -330,7 +330,9 @@ def still_water_level(md: Mapping) -> tuple[float | None, str, str]:
     (level, source, basis), basis one of
 
     - "declared": the scene's [terrain] still_water;
-    - "inferred": the one top every [[water]] volume at rest has (a sea, a tank);
+    - "inferred": the one top every [[water]] volume at rest has (a sea, a tank); the hazard maps
+      call it a guess after all when the water at the start does not lie level at it (a dam on
+      a dry beach: HazardAccumulator._check_level);
     - "guessed": what can only be a guess, said so: the volumes at rest have different tops (a dam
       behind a sea: the lowest, the sea's, is taken) or none is at rest (a tsunami started as a
       moving block: the lowest moving top, which is the wave's, not the sea's);
@@ -374,12 +376,14 @@ def still_water_level(md: Mapping) -> tuple[float | None, str, str]:
     )
 
 
-def footprints(meshes: Mapping, surfaces: Iterable[Surface]) -> dict[str, tuple[float, float, float, float]]:
-    """Per structure with a mesh: its x-y bounding box (x0, y0, x1, y1), m."""
+def footprints(
+    meshes: Mapping, surfaces: Iterable[Surface], kind: SurfaceKind = SurfaceKind.STRUCTURE
+) -> dict[str, tuple[float, float, float, float]]:
+    """Per structure (or surface of `kind`) with a mesh: its x-y bounding box (x0, y0, x1, y1), m."""
     out = {}
     for s in surfaces:
         m = meshes.get(s.name)
-        if s.kind == SurfaceKind.STRUCTURE and m is not None and len(m.vertices):
+        if s.kind == kind and m is not None and len(m.vertices):
             b = np.asarray(m.bounds, dtype=float)
             out[s.name] = (float(b[0, 0]), float(b[0, 1]), float(b[1, 0]), float(b[1, 1]))
     return out
@@ -683,6 +687,7 @@ class HazardAccumulator:
         still_water: float | None = None,
         still_water_source: str = "none",
         still_water_basis: str = "none",
+        paddles: Mapping[str, tuple[float, float, float, float]] | None = None,
     ) -> None:
         for what, x in (("spacing", spacing), ("rho0", rho0)):
             if isinstance(x, bool) or not isinstance(x, (int, float)) or not 0 < x < math.inf:
@@ -705,6 +710,7 @@ class HazardAccumulator:
         self._open_ground = None if ground is None else self.bed.reshape(-1) <= self.ground + 1e-9
         self.still_water, self.still_water_source = still_water, still_water_source
         self.still_water_basis = still_water_basis
+        self.paddles = dict(paddles or {})  # per wavemaker, its x-y box at rest: it holds water back
         self.shoreline: list[tuple[float, float, float, float]] = []
         xc, yc = raster.centres()
         self._centre = (np.repeat(xc, raster.ny), np.tile(yc, raster.nx))
@@ -758,6 +764,7 @@ class HazardAccumulator:
             still_water=still_water,
             still_water_source=still_water_source,
             still_water_basis=still_water_basis,
+            paddles=footprints(meshes, reader.surfaces, SurfaceKind.WAVEMAKER),
         )
 
     def _deposit(self, x: np.ndarray, y: np.ndarray, weights: list[np.ndarray]) -> list[np.ndarray]:
@@ -831,8 +838,39 @@ class HazardAccumulator:
         if self.initially_wet is None:
             self.initially_wet = wet.copy()
             self.start_time = float(frame.time)
+            if self.still_water_basis == "inferred" and int(frame.index) == 0:
+                self._check_level(wet)
         self.end_time = float(frame.time)
         self.frames += 1
+
+    def _check_level(self, wet: np.ndarray) -> None:
+        """At the run's start: an inferred level (the one top of the water at rest) is a guess
+        after all when the water does not lie level at it. Water at rest at a level L covers every
+        open cell beside it whose ground lies below L by more than the wet threshold and a spacing
+        (the fill's stand-off from the ground, and the threshold the edge reads short by); a dry
+        one there is beside a dam, or a column, not a sea. A paddle holds the water back: the cells
+        within a cell of a wavemaker's box are not looked at (dry behind it)."""
+        if self.ground is None or self.still_water is None:
+            return
+        w = wet.reshape(self.raster.shape)
+        beside = np.zeros_like(w)
+        beside[1:] |= w[:-1]
+        beside[:-1] |= w[1:]
+        beside[:, 1:] |= w[:, :-1]
+        beside[:, :-1] |= w[:, 1:]
+        ground = self.ground.reshape(w.shape)
+        low = beside & ~w & self._open_ground.reshape(w.shape)
+        low &= ground < self.still_water - self.wet_threshold - self.spacing
+        xc, yc = (c.reshape(w.shape) for c in self._centre)
+        grow = self.raster.cell
+        for x0, y0, x1, y1 in self.paddles.values():
+            low &= ~((xc > x0 - grow) & (xc < x1 + grow) & (yc > y0 - grow) & (yc < y1 + grow))
+        if low.any():
+            self.still_water_basis = "guessed"
+            self.still_water_source += (
+                f", but the dry ground beside it at the start lies as low as z = {ground[low].min():.4g} m: "
+                "not water at rest at one level (a dam?); declare [terrain] still_water"
+            )
 
     def result(self) -> HazardMaps:
         shape = self.raster.shape

@@ -470,7 +470,13 @@ def test_still_water_on_a_beach_runs_up_nothing(tmp_path: Path) -> None:
         maps = hazard_maps(r)
     run = maps.runup()
     assert run["still_water"] == depth and run["still_water_source"].startswith("the top")
-    assert run["still_water_basis"] == "inferred"  # the one volume, at rest: its top is the level
+    # the one volume at rest, but it stops at the beach's toe: the beach up to its top (x = 0.6 to
+    # 0.84 m) starts dry, water at rest at 0.08 m would cover it, so 0.08 m is a guess (the water
+    # spills up the wedge, about 1/5 of its volume, and settles lower) and said so
+    assert (
+        run["still_water_basis"] == "guessed"
+        and "not water at rest at one level" in run["still_water_source"]
+    )
     slack = maps.wet_threshold + maps.raster.cell * SLOPE
     assert -slack - 1e-9 <= run["max_runup"] <= 0.007  # the settling's ripples: measured 5.2 mm
     assert not run["reached_highest_ground"]

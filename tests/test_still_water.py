@@ -199,3 +199,21 @@ def test_analyze_says_a_dam_behind_a_sea_is_a_guess(tmp_path: Path, capsys) -> N
     assert runup["still_water"] == 0.06 and runup["still_water_basis"] == "guessed"
     assert "water[1]" in runup["still_water_source"]
     assert "(0.06 m, guessed: the lowest top" in out and "declare [terrain] still_water" in out
+
+
+def test_analyze_infers_a_sea_at_rest(tmp_path: Path, capsys) -> None:
+    # water at rest 0.08 m deep, from the offshore wall onto the beach: it lies level, its top is
+    # the level
+    runup, out = _analyze(tmp_path, _tables(tmp_path, [{"min": [0, 0, 0], "max": [1.5, 0.1, 0.08]}]), capsys)
+    assert runup["still_water"] == 0.08 and runup["still_water_basis"] == "inferred", runup
+    assert "(0.08 m, inferred: the top of the [[water]] at rest (water[0]))" in out
+
+
+def test_analyze_says_a_dam_on_a_dry_floor_is_a_guess(tmp_path: Path, capsys) -> None:
+    # one column at rest, 0.2 m high, on the flat floor in front of the beach: its top is the one
+    # top at rest, but the dry floor beside it lies 0.2 m below that, which water at rest at
+    # 0.2 m would cover: a guess, and said so
+    runup, out = _analyze(tmp_path, _tables(tmp_path, [{"min": [0, 0, 0], "max": [0.3, 0.1, 0.2]}]), capsys)
+    assert runup["still_water"] == 0.2 and runup["still_water_basis"] == "guessed", runup
+    assert "the dry ground beside it at the start lies as low as z = 0 m" in runup["still_water_source"]
+    assert "(0.2 m, guessed: the top of the [[water]] at rest (water[0]), but the dry ground" in out
