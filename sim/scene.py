@@ -53,19 +53,6 @@ _REQUIRED_HINTS = {
     "mesh": "a mesh file path (relative to the scene file)",
     "dem": "an elevation raster path, GeoTIFF or ESRI ASCII grid (relative to the scene file)",
 }
-_TABLES = (
-    "run",
-    "fluid",
-    "domain",
-    "terrain",
-    "physics",
-    "water",
-    "structure",
-    "body",
-    "gauge",
-    "wavemaker",
-    "inflow",
-)
 INFLOW_FACES = ("x-", "x+", "y-", "y+")  # the faces an [[inflow]] may enter through
 
 
@@ -85,91 +72,146 @@ class SceneWarning(UserWarning):
     `tsim: warning: ...`."""
 
 
+def _key(default: Any = dataclasses.MISSING, *, unit: str, doc: str, none: str | None = None) -> Any:
+    """A scene key's dataclass field, with what the manual's scene reference says of it: its unit
+    ("-" for a dimensionless number, a name, a choice or a path), its meaning, and for a key whose
+    default is None what leaving it out means. The reference (docs/, generated from SCHEMA) takes
+    these, the default and the limits its check enforces from here, so they cannot drift."""
+    metadata = {"unit": unit, "doc": doc}
+    if none is not None:
+        metadata["none"] = none
+    if default is dataclasses.MISSING:
+        return dataclasses.field(metadata=metadata)
+    return dataclasses.field(default=default, metadata=metadata)
+
+
 @dataclass(frozen=True)
 class RunConfig:
     """[run]: what to simulate for how long and how often to write a frame."""
 
-    name: str  # run name, used for output file names; [A-Za-z0-9_.-]+ only
-    duration: float  # simulated time to run, s (> 0)
-    fps: float = 50.0  # output frames per simulated second, 1/s (> 0)
-    # a checkpoint (what `tsim record --resume` goes on from) every this many frames, int (>= 1);
-    # an interrupted run also checkpoints its last frame
-    checkpoint_every: int = 25
-    # force history samples per simulated second, 1/s (> 0); None: every time step. Each sample
-    # is the impulse over its interval divided by the interval (a frame also ends one), so the
-    # history integrates exactly to the impulse log
-    force_rate: float | None = None
-    # the scene is a laboratory model at 1:model_scale (> 0; Froude similarity): tsim analyze adds
-    # the prototype's figures (analyze/froude.py); None: the scene is at full scale
-    model_scale: float | None = None
+    name: str = _key(unit="-", doc="run name, used for output file names (runs/<name>.mcap)")
+    duration: float = _key(unit="s", doc="simulated time to run")
+    fps: float = _key(
+        50.0, unit="1/s", doc="output frames per simulated second (duration * fps must be at least 1)"
+    )
+    checkpoint_every: int = _key(
+        25,
+        unit="-",
+        doc="a checkpoint (what `tsim record --resume` goes on from) every this many frames; an "
+        "interrupted run also checkpoints its last frame",
+    )
+    force_rate: float | None = _key(
+        None,
+        unit="1/s",
+        doc="force history samples per simulated second. Each sample is the impulse over its "
+        "interval divided by the interval (a frame also ends one), so the history integrates exactly "
+        "to the impulse log",
+        none="every time step",
+    )
+    model_scale: float | None = _key(
+        None,
+        unit="-",
+        doc="the scene is a laboratory model at 1:model_scale (Froude similarity): tsim analyze adds "
+        "the prototype's figures (analyze/froude.py)",
+        none="the scene is at full scale",
+    )
 
 
 @dataclass(frozen=True)
 class FluidConfig:
     """[fluid]: SPH discretisation and material parameters."""
 
-    spacing: float  # particle spacing = HCP nearest-neighbour distance 2r, m (> 0)
-    density: float = 1000.0  # rest density rho0, kg/m^3 (> 0)
-    # equation of state: "tait" (paper eq. 11, Becker & Teschner 2007) | "ideal" (eq. 10)
-    eos: Literal["tait", "ideal"] = "tait"
-    gamma: float = 7.0  # Tait exponent, dimensionless (>= 1)
-    viscosity: float = 1.0e-6  # kinematic viscosity nu, m^2/s (>= 0); water 1e-6
-    # Monaghan alpha, dimensionless (>= 0): adds nu_art = alpha*h*c0/10, m^2/s (h the support,
-    # twice the smoothing length). None: the kernel's default (sim.params.ARTIFICIAL_VISCOSITY:
-    # 0.002 "wendland", low so that a wave keeps its height, README "Waves that travel"; 0.02
-    # "paper", as it was built with)
-    artificial_viscosity: float | None = None
-    neighbours: int = 50  # target neighbour count that fixes h, dimensionless (int, 10..200)
-    sound_speed: float | None = None  # numerical speed of sound c0, m/s (> 0); None: 10 * v_max
-    courant: float = 0.5  # Courant number C of eq. (6), dimensionless (0 < C <= 1)
-    iterations: int = 2  # constraint projection iterations per step, dimensionless (1..50)
-    # fluid-solid coupling mode: "constraints" (the particles are spheres kept apart and off the
-    # solids by geometric constraints) | "bullet" (the paper's: every particle a Bullet sphere)
-    coupling: Literal["constraints", "bullet"] = "constraints"
-    # SPH formulation: "wendland" (Wendland C2 kernel, density by the continuity equation with
-    # delta-SPH diffusion, Morris viscosity) | "paper" (the paper's poly6 summation density, spiky
-    # pressure gradient and viscosity-kernel Laplacian, eqs. 1, 7-9)
-    kernel: Literal["wendland", "paper"] = "wendland"
-    # delta-SPH density diffusion coefficient delta, dimensionless (0..1; "wendland" only): 0.03,
-    # measured against 0.1 (README, "Waves that travel": the settled tank stands 1% higher, a
-    # solitary wave keeps 2% more of its height)
-    density_diffusion: float = 0.03
-    # the pair constraint's distance as a fraction of the spacing (0.3..1); None: the kernel's
-    # default (sim.params.PAIR_CONTACT_FRACTION: 0.5 "wendland", a safety net on the pairs a step
-    # brings closer; 0.8 "paper", on every pair). An expert key: at 0.87 the constraint acts
-    # between most nearest neighbours of a settled liquid and takes a third of a solitary wave's
-    # height within 5 depths (README, "Waves that travel")
-    contact_fraction: float | None = None
-    # particle shifting during the run ("wendland" only): "none" | "sun2017" (the delta+-SPH
-    # shifting of Sun et al. 2017: dr = -A h v_max dt sum_j V_j (1 + 0.2 (W_ij/W(spacing))^4)
-    # grad W_ij, none at the free surface, tangential near it and along the walls). An expert key,
-    # measured against the default and not adopted (README, "Waves that travel")
-    shifting: Literal["none", "sun2017"] = "none"
-    shifting_coefficient: float = 2.0  # A, dimensionless (> 0): Sun et al.'s CFL Ma (2 h_s)^2
-    # the terrain's and the structures' kernel terms ("wendland" only; sim.sph.mesh_terms): their
-    # share of the kernel sums, a mirrored pressure, their share of the gradient correction, as
-    # the walls have, and a fill that meets a mesh as a wall. Measured (README, "Loads on
-    # structures at rest"): a column's faces within 1% of hydrostatic at spacing 0.02 and a
-    # submerged block's top within 0.2% (4% and 11% under without); not yet the default (bodies
-    # and wavemakers keep their constraints alone, the coast figures are measured without it)
-    mesh_terms: bool = False
+    spacing: float = _key(unit="m", doc="particle spacing = HCP nearest-neighbour distance 2r")
+    density: float = _key(1000.0, unit="kg/m^3", doc="rest density rho0")
+    eos: Literal["tait", "ideal"] = _key(
+        "tait",
+        unit="-",
+        doc='equation of state: "tait" (paper eq. 11, Becker & Teschner 2007) | "ideal" (eq. 10)',
+    )
+    gamma: float = _key(7.0, unit="-", doc="Tait exponent")
+    viscosity: float = _key(1.0e-6, unit="m^2/s", doc="kinematic viscosity nu; water 1e-6")
+    artificial_viscosity: float | None = _key(
+        None,
+        unit="-",
+        doc="Monaghan alpha: adds nu_art = alpha*h*c0/10, m^2/s (h the support, twice the smoothing length)",
+        none='the kernel\'s default (sim.params.ARTIFICIAL_VISCOSITY: 0.002 "wendland", low so that a '
+        'wave keeps its height, the manual\'s "Waves that travel"; 0.02 "paper", as it was built with)',
+    )
+    neighbours: int = _key(50, unit="-", doc="target neighbour count that fixes h")
+    sound_speed: float | None = _key(None, unit="m/s", doc="numerical speed of sound c0", none="10 * v_max")
+    courant: float = _key(0.5, unit="-", doc="Courant number C of eq. (6)")
+    iterations: int = _key(2, unit="-", doc="constraint projection iterations per step")
+    coupling: Literal["constraints", "bullet"] = _key(
+        "constraints",
+        unit="-",
+        doc='fluid-solid coupling mode: "constraints" (the particles are spheres kept apart and off '
+        'the solids by geometric constraints) | "bullet" (the paper\'s: every particle a Bullet sphere)',
+    )
+    kernel: Literal["wendland", "paper"] = _key(
+        "wendland",
+        unit="-",
+        doc='SPH formulation: "wendland" (Wendland C2 kernel, density by the continuity equation with '
+        'delta-SPH diffusion, Morris viscosity) | "paper" (the paper\'s poly6 summation density, spiky '
+        "pressure gradient and viscosity-kernel Laplacian, eqs. 1, 7-9)",
+    )
+    density_diffusion: float = _key(
+        0.03,
+        unit="-",
+        doc='delta-SPH density diffusion coefficient delta ("wendland" only): 0.03, measured against '
+        '0.1 (the manual\'s "Waves that travel": the settled tank stands 1% higher, a solitary wave '
+        "keeps 2% more of its height)",
+    )
+    contact_fraction: float | None = _key(
+        None,
+        unit="-",
+        doc="the pair constraint's distance as a fraction of the spacing. An expert key: at 0.87 the "
+        "constraint acts between most nearest neighbours of a settled liquid and takes a third of a "
+        "solitary wave's height within 5 depths (the manual's \"Waves that travel\")",
+        none='the kernel\'s default (sim.params.PAIR_CONTACT_FRACTION: 0.5 "wendland", a safety net on '
+        'the pairs a step brings closer; 0.8 "paper", on every pair)',
+    )
+    shifting: Literal["none", "sun2017"] = _key(
+        "none",
+        unit="-",
+        doc='particle shifting during the run ("wendland" only): "none" | "sun2017" (the delta+-SPH '
+        "shifting of Sun et al. 2017: dr = -A h v_max dt sum_j V_j (1 + 0.2 (W_ij/W(spacing))^4) "
+        "grad W_ij, none at the free surface, tangential near it and along the walls). An expert key, "
+        'measured against the default and not adopted (the manual\'s "Waves that travel")',
+    )
+    shifting_coefficient: float = _key(2.0, unit="-", doc="A: Sun et al.'s CFL Ma (2 h_s)^2")
+    mesh_terms: bool = _key(
+        False,
+        unit="-",
+        doc="the terrain's and the structures' kernel terms (\"wendland\" only; sim.sph.mesh_terms): "
+        "their share of the kernel sums, a mirrored pressure, their share of the gradient correction, "
+        "as the walls have, and a fill that meets a mesh as a wall. Measured (the manual's \"Loads on "
+        "structures at rest\"): a column's faces within 1% of hydrostatic at spacing 0.02 and a "
+        "submerged block's top within 0.2% (4% and 11% under without); not yet the default (bodies "
+        "and wavemakers keep their constraints alone, the coast figures are measured without it)",
+    )
 
 
 @dataclass(frozen=True)
 class DomainConfig:
     """[domain]: the axis-aligned simulation box."""
 
-    min: Vec3  # lower corner, m
-    max: Vec3  # upper corner, m (each component > min)
-    # the faces of the box that are solid walls, of WALL_FACES; the top is always open. TOML:
-    # true (all five, the default), false (none) or a list of names, e.g. ["x-", "y-", "y+",
-    # "floor"] leaves the x+ side open: water that crosses it leaves the domain and is counted.
-    # With periodic axes, true means every face but theirs, and a list may not name theirs
-    walls: tuple[str, ...] = WALL_FACES
-    # the axes along which the box repeats, of PERIODIC_AXES: water leaving through one of the
-    # axis's faces comes back through the other, and the SPH sums reach across (a slab a few
-    # kernel widths wide stands for a 2D flume). TOML: a list, e.g. ["y"]; default none
-    periodic: tuple[str, ...] = ()
+    min: Vec3 = _key(unit="m", doc="lower corner")
+    max: Vec3 = _key(unit="m", doc="upper corner (each component > min)")
+    walls: tuple[str, ...] = _key(
+        WALL_FACES,
+        unit="-",
+        doc="the faces of the box that are solid walls, of WALL_FACES; the top is always open. TOML: "
+        'true (all five, the default), false (none) or a list of names, e.g. ["x-", "y-", "y+", '
+        '"floor"] leaves the x+ side open: water that crosses it leaves the domain and is counted. '
+        "With periodic axes, true means every face but theirs, and a list may not name theirs",
+    )
+    periodic: tuple[str, ...] = _key(
+        (),
+        unit="-",
+        doc="the axes along which the box repeats, of PERIODIC_AXES: water leaving through one of "
+        "the axis's faces comes back through the other, and the SPH sums reach across (a slab a few "
+        'kernel widths wide stands for a 2D flume). TOML: a list, e.g. ["y"]; default none',
+    )
 
 
 @dataclass(frozen=True)
@@ -180,52 +222,82 @@ class TerrainConfig:
     scene file's folder). A dem is meshed by sim/dem.py: x = (X - window xmin) * scale,
     y = (Y - window ymin) * scale, z = elevation * scale (its datum kept), then + offset."""
 
-    mesh: Path | None = None  # a triangle mesh file (OBJ, STL, PLY, GLB, OFF)
-    # an elevation raster (GeoTIFF, ESRI ASCII grid .asc, what GDAL reads): band 1, north-up
-    # geotransform, projected coordinates in metres
-    dem: Path | None = None
-    # uniform scale factor, dimensionless (> 0); a dem's default: 1 / [run] model_scale if given
-    scale: float = 1.0
-    dock: bool = True  # move the scaled mesh's bounding-box min corner to the origin (never a dem)
-    offset: Vec3 = (0.0, 0.0, 0.0)  # translation applied after docking, m
-    # the still-water level, m (z, docked coordinates): what runup is measured above (tsim
-    # analyze); None: the top of the highest [[water]] volume
-    still_water: float | None = None
-    # dem only: the part meshed, [xmin, ymin, xmax, ymax] in the raster's coordinates (its CRS
-    # units), inside its bounds; None: the whole raster
-    window: tuple[float, float, float, float] | None = None
-    # dem only: its no-data cells: "refuse" (a dem's default) | "fill" (each the elevation of the
-    # nearest valid cell)
-    nodata: Literal["refuse", "fill"] | None = None
-    cell: float | None = None  # dem only: resample to cells of about this, model m (> 0); None: its own
-    # dem only: the z of the solid's flat bottom, m (model coordinates); None: the lowest
-    # elevation minus max(10% of the relief, one cell)
-    base: float | None = None
+    mesh: Path | None = _key(
+        None, unit="-", doc="a triangle mesh file (OBJ, STL, PLY, GLB, OFF)", none="no mesh (then dem)"
+    )
+    dem: Path | None = _key(
+        None,
+        unit="-",
+        doc="an elevation raster (GeoTIFF, ESRI ASCII grid .asc, what GDAL reads): band 1, north-up "
+        "geotransform, projected coordinates in metres",
+        none="no raster (then mesh)",
+    )
+    scale: float = _key(
+        1.0, unit="-", doc="uniform scale factor; a dem's default: 1 / [run] model_scale if given"
+    )
+    dock: bool = _key(
+        True, unit="-", doc="move the scaled mesh's bounding-box min corner to the origin (never a dem)"
+    )
+    offset: Vec3 = _key((0.0, 0.0, 0.0), unit="m", doc="translation applied after docking")
+    still_water: float | None = _key(
+        None,
+        unit="m",
+        doc="the still-water level (z, docked coordinates): what runup is measured above (tsim analyze)",
+        none="the top of the highest [[water]] volume",
+    )
+    window: tuple[float, float, float, float] | None = _key(
+        None,
+        unit="m",
+        doc="dem only: the part meshed, [xmin, ymin, xmax, ymax] in the raster's coordinates (its CRS "
+        "units), inside its bounds",
+        none="the whole raster",
+    )
+    nodata: Literal["refuse", "fill"] | None = _key(
+        None,
+        unit="-",
+        doc='dem only: its no-data cells: "refuse" | "fill" (each the elevation of the nearest valid cell)',
+        none='"refuse" (a dem\'s default)',
+    )
+    cell: float | None = _key(
+        None, unit="m", doc="dem only: resample to cells of about this, model m", none="its own cells"
+    )
+    base: float | None = _key(
+        None,
+        unit="m",
+        doc="dem only: the z of the solid's flat bottom (model coordinates)",
+        none="the lowest elevation minus max(10% of the relief, one cell)",
+    )
 
 
 @dataclass(frozen=True)
 class WaterConfig:
     """[[water]]: one axis-aligned box filled with fluid particles at t = 0."""
 
-    min: Vec3  # lower corner of the volume, m
-    max: Vec3  # upper corner, m (each component > min)
-    velocity: Vec3 = (0.0, 0.0, 0.0)  # initial velocity, m/s
+    min: Vec3 = _key(unit="m", doc="lower corner of the volume")
+    max: Vec3 = _key(unit="m", doc="upper corner (each component > min)")
+    velocity: Vec3 = _key((0.0, 0.0, 0.0), unit="m/s", doc="initial velocity")
 
 
 @dataclass(frozen=True)
 class SolidConfig:
     """[[structure]] (static) or [[body]] (dynamic rigid body): a box or a mesh."""
 
-    name: str  # unique among all structures and bodies; not "walls"/"terrain"; [A-Za-z0-9_.-]+
-    min: Vec3 | None = None  # box lower corner, m (box form)
-    max: Vec3 | None = None  # box upper corner, m (box form)
-    mesh: Path | None = None  # mesh form (absolute resolved path), exclusive with min/max
-    scale: float = 1.0  # mesh scale factor, dimensionless (> 0), mesh form only
-    offset: Vec3 = (0.0, 0.0, 0.0)  # mesh translation after scaling, m, mesh form only
-    mass: float | None = None  # bodies only: kg (> 0)
-    # bodies only: kg/m^3 (> 0); exactly one of mass/density for a body, neither for a structure
-    density: float | None = None
-    friction: float = 0.5  # Bullet lateral friction coefficient, dimensionless (>= 0)
+    name: str = _key(unit="-", doc='unique among all structures and bodies; not "walls"/"terrain"')
+    min: Vec3 | None = _key(None, unit="m", doc="box lower corner (box form)", none="mesh form")
+    max: Vec3 | None = _key(None, unit="m", doc="box upper corner (box form)", none="mesh form")
+    mesh: Path | None = _key(
+        None, unit="-", doc="mesh form (a triangle mesh file), exclusive with min/max", none="box form"
+    )
+    scale: float = _key(1.0, unit="-", doc="mesh scale factor, mesh form only")
+    offset: Vec3 = _key((0.0, 0.0, 0.0), unit="m", doc="mesh translation after scaling, mesh form only")
+    mass: float | None = _key(None, unit="kg", doc="bodies only: the body's mass", none="density gives it")
+    density: float | None = _key(
+        None,
+        unit="kg/m^3",
+        doc="bodies only; exactly one of mass/density for a body, neither for a structure",
+        none="mass gives it",
+    )
+    friction: float = _key(0.5, unit="-", doc="Bullet lateral friction coefficient")
 
     @property
     def is_box(self) -> bool:
@@ -242,12 +314,18 @@ class GaugeConfig:
     at = [x, y, z]: a point gauge: pressure and velocity at the point; placed on a solid's face,
     a pressure sensor."""
 
-    name: str  # unique among the gauges; [A-Za-z0-9_.-]+
-    at: tuple[float, ...]  # (x, y) or (x, y, z), m
-    rate: float | None = None  # samples per simulated second, 1/s (> 0); None: every time step
-    # point gauges only: the radius they read over, m (> 0); None: the run's support radius h.
-    # A sensor's disc on its face (a transducer's diaphragm), else the interpolation's support
-    radius: float | None = None
+    name: str = _key(unit="-", doc="unique among the gauges")
+    at: tuple[float, ...] = _key(
+        unit="m", doc="(x, y): a level gauge; (x, y, z): a point gauge, on a solid's face a pressure sensor"
+    )
+    rate: float | None = _key(None, unit="1/s", doc="samples per simulated second", none="every time step")
+    radius: float | None = _key(
+        None,
+        unit="m",
+        doc="point gauges only: the radius they read over. A sensor's disc on its face (a transducer's "
+        "diaphragm), else the interpolation's support",
+        none="the run's support radius h",
+    )
 
     @property
     def kind(self) -> str:
@@ -261,26 +339,48 @@ class WavemakerConfig:
     normal +x at x = x0 at rest, spanning y and z; a box `thickness` deep behind its face.
     Driven by `wave` (with height and depth) or by `motion` (a CSV of t, x), exactly one."""
 
-    name: str  # unique among structures, bodies and wavemakers; [A-Za-z0-9_.-]+
-    x0: float  # the paddle face's rest position, m
-    kind: Literal["piston"] = "piston"
-    # "solitary": a piston's trajectory (Goring's 1978 principle) for a solitary wave of `height`
-    # H on `depth` d, after the solitary-wave theory `trajectory` names
-    wave: Literal["solitary"] | None = None
-    height: float | None = None  # the target wave height H, m (> 0, H/d <= 0.6)
-    depth: float | None = None  # the still-water depth d in front of the paddle, m (> 0)
-    # wave = "solitary": the solitary wave the paddle follows (sim.wavemaker.SolitaryPaddle):
-    # "guizien2002" (Rayleigh's, Guizien & Barthelemy 2002: the default, its wave the nearest H
-    # as it travels) | "grimshaw1971" (Grimshaw's third-order wave: the full wave's volume and
-    # celerity) | "goring1978" (Boussinesq's, Goring's own: 7% short of the full wave's volume at
-    # H/d = 0.3)
-    trajectory: Literal["grimshaw1971", "guizien2002", "goring1978"] | None = None  # None: guizien2002
-    # a paddle record: a CSV with columns t (s) and x (m, the displacement from x0), as lab
-    # wavemakers write it (absolute resolved path)
-    motion: Path | None = None
-    y: tuple[float, float] | None = None  # the paddle's extent across, m; None: the domain's
-    z: tuple[float, float] | None = None  # its extent up, m; None: the domain's
-    thickness: float | None = None  # m (> 0); None: 4 particle spacings
+    name: str = _key(unit="-", doc="unique among structures, bodies and wavemakers")
+    x0: float = _key(unit="m", doc="the paddle face's rest position")
+    kind: Literal["piston"] = _key("piston", unit="-", doc="the paddle's kind")
+    wave: Literal["solitary"] | None = _key(
+        None,
+        unit="-",
+        doc="\"solitary\": a piston's trajectory (Goring's 1978 principle) for a solitary wave of "
+        "`height` H on `depth` d, after the solitary-wave theory `trajectory` names",
+        none="motion drives the paddle",
+    )
+    height: float | None = _key(
+        None, unit="m", doc="the target wave height H (H/d <= 0.6), with wave", none="no wave"
+    )
+    depth: float | None = _key(
+        None, unit="m", doc="the still-water depth d in front of the paddle, with wave", none="no wave"
+    )
+    trajectory: Literal["grimshaw1971", "guizien2002", "goring1978"] | None = _key(
+        None,
+        unit="-",
+        doc='wave = "solitary": the solitary wave the paddle follows (sim.wavemaker.SolitaryPaddle): '
+        '"guizien2002" (Rayleigh\'s, Guizien & Barthelemy 2002: the default, its wave the nearest H '
+        "as it travels) | \"grimshaw1971\" (Grimshaw's third-order wave: the full wave's volume and "
+        "celerity) | \"goring1978\" (Boussinesq's, Goring's own: 7% short of the full wave's volume "
+        "at H/d = 0.3)",
+        none='"guizien2002"',
+    )
+    motion: Path | None = _key(
+        None,
+        unit="-",
+        doc="a paddle record: a CSV with columns t (s) and x (m, the displacement from x0), as lab "
+        "wavemakers write it",
+        none="wave drives the paddle",
+    )
+    y: tuple[float, float] | None = _key(
+        None, unit="m", doc="the paddle's extent across, [low, high]", none="the domain's"
+    )
+    z: tuple[float, float] | None = _key(
+        None, unit="m", doc="its extent up, [low, high]", none="the domain's"
+    )
+    thickness: float | None = _key(
+        None, unit="m", doc="the paddle's depth behind its face", none="4 particle spacings"
+    )
 
 
 @dataclass(frozen=True)
@@ -289,17 +389,23 @@ class InflowConfig:
     record at the face (sim/inflow.py): a CSV series of depth h(t) and velocity u(t), or a constant
     depth and velocity, exactly one."""
 
-    face: Literal["x-", "x+", "y-", "y+"]  # the face, open (not in [domain] walls)
-    # a CSV with columns t (s), h (m, the depth above the bed at the face) and u (m/s, normal to
-    # the face, into the domain, >= 0); '#' comments (absolute resolved path)
-    series: Path | None = None
-    depth: float | None = None  # a constant h, m (> 0), with velocity
-    velocity: float | None = None  # a constant u, m/s (> 0), with depth
-    bed: float | None = None  # the bed's z at the face, m; None: the domain's floor
-    # the span along the face, m: y = [low, high] on an x face, x = [low, high] on a y face;
-    # None: the whole face
-    y: tuple[float, float] | None = None
-    x: tuple[float, float] | None = None
+    face: Literal["x-", "x+", "y-", "y+"] = _key(unit="-", doc="the face, open (not in [domain] walls)")
+    series: Path | None = _key(
+        None,
+        unit="-",
+        doc="a CSV with columns t (s), h (m, the depth above the bed at the face) and u (m/s, normal to "
+        "the face, into the domain, >= 0); '#' comments",
+        none="a constant depth and velocity",
+    )
+    depth: float | None = _key(None, unit="m", doc="a constant h, with velocity", none="series")
+    velocity: float | None = _key(None, unit="m/s", doc="a constant u, with depth", none="series")
+    bed: float | None = _key(None, unit="m", doc="the bed's z at the face", none="the domain's floor")
+    y: tuple[float, float] | None = _key(
+        None, unit="m", doc="the span along an x face, [low, high]", none="the whole face"
+    )
+    x: tuple[float, float] | None = _key(
+        None, unit="m", doc="the span along a y face, [low, high]", none="the whole face"
+    )
 
     @property
     def span(self) -> tuple[float, float] | None:
@@ -320,7 +426,9 @@ class Scene:
     gauges: tuple[GaugeConfig, ...] = ()  # [[gauge]] level and point gauges
     wavemakers: tuple[WavemakerConfig, ...] = ()  # [[wavemaker]] kinematic paddles
     inflows: tuple[InflowConfig, ...] = ()  # [[inflow]] water entering through open faces
-    gravity: Vec3 = (0.0, 0.0, -9.81)  # gravitational acceleration, m/s^2 ([physics] gravity)
+    gravity: Vec3 = _key(
+        (0.0, 0.0, -9.81), unit="m/s^2", doc="gravitational acceleration ([physics] gravity)"
+    )
     source: Path | None = None  # the scene file (absolute), if loaded from one
 
 
@@ -452,10 +560,11 @@ class _Parser:
         self,
         value: Any,
         key: str,
-        spec: Mapping[str, Converter],
+        spec: Mapping[str, Check],
         required: tuple[str, ...] = (),
     ) -> dict[str, Any]:
-        """Validate one table: type, unknown keys, required keys, each value."""
+        """Validate one table: type, unknown keys, required keys, each value (spec: its keys'
+        checks, in the order a message lists them)."""
         if not isinstance(value, Mapping):
             self.fail(key, value, "expected a table")
         self.check_keys(value, key, tuple(spec))
@@ -463,7 +572,7 @@ class _Parser:
             if k not in value:
                 hint = _REQUIRED_HINTS.get(k, "a value")
                 self.fail_key(f"{key}.{k}", f"missing required key; expected {hint}")
-        return {k: spec[k](v, f"{key}.{k}") for k, v in value.items()}
+        return {k: spec[k](self, v, f"{key}.{k}") for k, v in value.items()}
 
     def array_of_tables(self, value: Any, key: str) -> list[Mapping[str, Any]]:
         if not isinstance(value, list | tuple) or not all(isinstance(t, Mapping) for t in value):
@@ -475,19 +584,133 @@ class _Parser:
             self.fail(f"{key}.max", hi, f"expected each component > {key}.min = {list(lo)}")
 
 
+# --------------------------------------------------------------------------- the keys' checks
+#
+# Each key of a table is read by one Check: a callable (parser, value, dotted key) -> the value
+# converted, which raises SceneError through the parser, and which says in `limits` what it
+# accepts. The tables of checks (SCHEMA, below) are the parser's accepted keys and the manual's
+# scene reference at once (docs/_ext/tsim_docs.py renders them with the dataclass fields' units,
+# meanings and defaults).
+
+
+class Check:
+    """What one key accepts: called as check(p, value, key); `limits` states it for the manual."""
+
+    limits = ""
+
+    def __call__(self, p: _Parser, value: Any, key: str) -> Any:
+        raise NotImplementedError
+
+
+@dataclass(frozen=True)
+class Number(Check):
+    """A finite number, within the bounds given (gt: >, ge: >=, le: <=)."""
+
+    gt: float | None = None
+    ge: float | None = None
+    le: float | None = None
+
+    def __call__(self, p: _Parser, value: Any, key: str) -> float:
+        return p.number(value, key, gt=self.gt, ge=self.ge, le=self.le)
+
+    @property
+    def limits(self) -> str:  # type: ignore[override]
+        parts = [
+            f"> {self.gt:g}" if self.gt is not None else "",
+            f">= {self.ge:g}" if self.ge is not None else "",
+        ]
+        parts.append(f"<= {self.le:g}" if self.le is not None else "")
+        bound = " and ".join(q for q in parts if q)
+        return f"a number {bound}" if bound else "a finite number"
+
+
+@dataclass(frozen=True)
+class Integer(Check):
+    """An integer in lo..hi."""
+
+    lo: int
+    hi: int
+
+    def __call__(self, p: _Parser, value: Any, key: str) -> int:
+        return p.integer_in(self.lo, self.hi)(value, key)
+
+    @property
+    def limits(self) -> str:  # type: ignore[override]
+        return f"an integer in {self.lo}..{self.hi}"
+
+
+@dataclass(frozen=True)
+class Boolean(Check):
+    limits = "true or false"
+
+    def __call__(self, p: _Parser, value: Any, key: str) -> bool:
+        return p.boolean(value, key)
+
+
+@dataclass(frozen=True)
+class Name(Check):
+    limits = "letters, digits, '_', '.', '-', not only dots"
+
+    def __call__(self, p: _Parser, value: Any, key: str) -> str:
+        return p.name(value, key)
+
+
+@dataclass(frozen=True)
+class Choice(Check):
+    """One of the strings given."""
+
+    allowed: tuple[str, ...]
+
+    def __call__(self, p: _Parser, value: Any, key: str) -> str:
+        return p.choice(*self.allowed)(value, key)
+
+    @property
+    def limits(self) -> str:  # type: ignore[override]
+        return "one of " + ", ".join(f'"{a}"' for a in self.allowed)
+
+
+@dataclass(frozen=True)
+class Vector(Check):
+    limits = "[x, y, z], 3 finite numbers"
+
+    def __call__(self, p: _Parser, value: Any, key: str) -> Vec3:
+        return p.vector(value, key)
+
+
+@dataclass(frozen=True)
+class File(Check):
+    """An existing file, relative to the scene file's folder; `what` names it in the error."""
+
+    what: str = "mesh file"
+
+    def __call__(self, p: _Parser, value: Any, key: str) -> Path:
+        return p.path(value, key, what=self.what)
+
+    @property
+    def limits(self) -> str:  # type: ignore[override]
+        return f"a path to an existing {self.what}, relative to the scene file"
+
+
+@dataclass(frozen=True)
+class Custom(Check):
+    """A key's own reader, fn(p, value, key), and what it accepts."""
+
+    fn: Callable[[_Parser, Any, str], Any]
+    text: str
+
+    def __call__(self, p: _Parser, value: Any, key: str) -> Any:
+        return self.fn(p, value, key)
+
+    @property
+    def limits(self) -> str:  # type: ignore[override]
+        return self.text
+
+
 # --------------------------------------------------------------------------- sections
 
 
 def _parse_run(p: _Parser, value: Any) -> RunConfig:
-    spec = {
-        "name": p.name,
-        "duration": p.positive,
-        "fps": p.positive,
-        "checkpoint_every": p.integer_in(1, 1_000_000),
-        "force_rate": p.positive,
-        "model_scale": p.positive,
-    }
-    run = RunConfig(**p.section(value, "run", spec, required=("name", "duration")))
+    run = RunConfig(**p.section(value, "run", SCHEMA["run"].keys, SCHEMA["run"].required))
     if run.duration * run.fps < 1:  # else the run ends before its first output frame after t = 0
         p.fail(
             "run.fps",
@@ -499,26 +722,7 @@ def _parse_run(p: _Parser, value: Any) -> RunConfig:
 
 
 def _parse_fluid(p: _Parser, value: Any) -> FluidConfig:
-    spec: dict[str, Converter] = {
-        "spacing": p.positive,
-        "density": p.positive,
-        "eos": p.choice("tait", "ideal"),
-        "gamma": lambda v, k: p.number(v, k, ge=1.0),
-        "viscosity": p.non_negative,
-        "artificial_viscosity": p.non_negative,
-        "neighbours": p.integer_in(10, 200),
-        "sound_speed": p.positive,
-        "courant": lambda v, k: p.number(v, k, gt=0.0, le=1.0),
-        "iterations": p.integer_in(1, 50),
-        "coupling": p.choice("constraints", "bullet"),
-        "kernel": p.choice("wendland", "paper"),
-        "density_diffusion": lambda v, k: p.number(v, k, ge=0.0, le=1.0),
-        "contact_fraction": lambda v, k: p.number(v, k, ge=0.3, le=1.0),
-        "shifting": p.choice("none", "sun2017"),
-        "shifting_coefficient": lambda v, k: p.number(v, k, gt=0.0, le=20.0),
-        "mesh_terms": p.boolean,
-    }
-    return FluidConfig(**p.section(value, "fluid", spec, required=("spacing",)))
+    return FluidConfig(**p.section(value, "fluid", SCHEMA["fluid"].keys, SCHEMA["fluid"].required))
 
 
 def _distinct_of(value: Any, allowed: tuple[str, ...]) -> bool:
@@ -555,13 +759,7 @@ def _periodic_axes(p: _Parser, value: Any, key: str) -> tuple[str, ...]:
 
 
 def _parse_domain(p: _Parser, value: Any) -> DomainConfig:
-    spec = {
-        "min": p.vector,
-        "max": p.vector,
-        "walls": lambda v, k: _wall_faces(p, v, k),
-        "periodic": lambda v, k: _periodic_axes(p, v, k),
-    }
-    fields = p.section(value, "domain", spec, required=("min", "max"))
+    fields = p.section(value, "domain", SCHEMA["domain"].keys, SCHEMA["domain"].required)
     periodic = fields.get("periodic", ())
     # a periodic axis's faces are no walls: `walls = true` (the default) is every other face, and
     # a list naming one of them is refused
@@ -585,36 +783,21 @@ def _parse_domain(p: _Parser, value: Any) -> DomainConfig:
 _DEM_ONLY = ("window", "nodata", "cell", "base")  # [terrain] keys of a dem only
 
 
-def _dem_window(p: _Parser) -> Converter:
-    def convert(value: Any, key: str) -> tuple[float, float, float, float]:
-        ok = isinstance(value, list | tuple) and len(value) == 4
-        ok = ok and all(_is_number(c) and math.isfinite(c) for c in value)
-        if not ok or not (value[0] < value[2] and value[1] < value[3]):
-            p.fail(
-                key,
-                value,
-                "expected [xmin, ymin, xmax, ymax], 4 finite numbers with xmin < xmax and ymin < ymax "
-                "(the raster's coordinates)",
-            )
-        return (float(value[0]), float(value[1]), float(value[2]), float(value[3]))
-
-    return convert
+def _dem_window(p: _Parser, value: Any, key: str) -> tuple[float, float, float, float]:
+    ok = isinstance(value, list | tuple) and len(value) == 4
+    ok = ok and all(_is_number(c) and math.isfinite(c) for c in value)
+    if not ok or not (value[0] < value[2] and value[1] < value[3]):
+        p.fail(
+            key,
+            value,
+            "expected [xmin, ymin, xmax, ymax], 4 finite numbers with xmin < xmax and ymin < ymax "
+            "(the raster's coordinates)",
+        )
+    return (float(value[0]), float(value[1]), float(value[2]), float(value[3]))
 
 
 def _parse_terrain(p: _Parser, value: Any, model_scale: float | None = None) -> TerrainConfig:
-    spec = {
-        "mesh": p.path,
-        "dem": lambda v, k: p.path(v, k, what="raster file"),
-        "scale": p.positive,
-        "dock": p.boolean,
-        "offset": p.vector,
-        "still_water": p.finite,
-        "window": _dem_window(p),
-        "nodata": p.choice("refuse", "fill"),
-        "cell": p.positive,
-        "base": p.finite,
-    }
-    kw = p.section(value, "terrain", spec)
+    kw = p.section(value, "terrain", SCHEMA["terrain"].keys, SCHEMA["terrain"].required)
     if "mesh" in kw and "dem" in kw:
         p.fail("terrain.dem", value["dem"], "expected either mesh or dem, not both")
     if "mesh" not in kw and "dem" not in kw:
@@ -655,26 +838,15 @@ def _parse_water(p: _Parser, value: Any, *, inflow: bool = False) -> tuple[Water
     out = []
     for i, table in enumerate(tables):
         key = f"water[{i}]"
-        spec = {"min": p.vector, "max": p.vector, "velocity": p.vector}
-        water = WaterConfig(**p.section(table, key, spec, required=("min", "max")))
+        water = WaterConfig(**p.section(table, key, SCHEMA["water"].keys, SCHEMA["water"].required))
         p.box_order(key, water.min, water.max)
         out.append(water)
     return tuple(out)
 
 
 def _parse_solid(p: _Parser, table: Any, key: str, *, body: bool) -> SolidConfig:
-    spec = {
-        "name": p.name,
-        "min": p.vector,
-        "max": p.vector,
-        "mesh": p.path,
-        "scale": p.positive,
-        "offset": p.vector,
-        "mass": p.positive,
-        "density": p.positive,
-        "friction": p.non_negative,
-    }
-    kw = p.section(table, key, spec, required=("name",))
+    schema = SCHEMA["body" if body else "structure"]
+    kw = p.section(table, key, schema.keys, schema.required)
     has_box = "min" in kw or "max" in kw
     if has_box and "mesh" in kw:
         p.fail(f"{key}.mesh", table["mesh"], "expected either a box (min and max) or a mesh, not both")
@@ -722,8 +894,7 @@ def _parse_gauges(p: _Parser, value: Any) -> tuple[GaugeConfig, ...]:
         )
     for i, table in enumerate(tables):
         key = f"gauge[{i}]"
-        spec = {"name": p.name, "at": _gauge_at(p), "rate": p.positive, "radius": p.positive}
-        kw = p.section(table, key, spec, ("name", "at"))
+        kw = p.section(table, key, SCHEMA["gauge"].keys, SCHEMA["gauge"].required)
         if "radius" in kw and len(kw["at"]) == 2:
             p.fail(f"{key}.radius", kw["radius"], "expected no radius on a level gauge (at = [x, y])")
         if kw["name"] in seen:
@@ -742,34 +913,18 @@ def _parse_gauges(p: _Parser, value: Any) -> tuple[GaugeConfig, ...]:
 MAX_SOLITARY_RATIO = 0.6
 
 
-def _interval(p: _Parser) -> Converter:
-    def convert(value: Any, key: str) -> tuple[float, float]:
-        ok = isinstance(value, list | tuple) and len(value) == 2
-        if not ok or not all(_is_number(c) and math.isfinite(c) for c in value) or not value[1] > value[0]:
-            p.fail(key, value, "expected [low, high], two finite numbers with high > low, m")
-        return (float(value[0]), float(value[1]))
-
-    return convert
+def _interval(p: _Parser, value: Any, key: str) -> tuple[float, float]:
+    ok = isinstance(value, list | tuple) and len(value) == 2
+    if not ok or not all(_is_number(c) and math.isfinite(c) for c in value) or not value[1] > value[0]:
+        p.fail(key, value, "expected [low, high], two finite numbers with high > low, m")
+    return (float(value[0]), float(value[1]))
 
 
 def _parse_wavemakers(p: _Parser, value: Any) -> tuple[WavemakerConfig, ...]:
     out = []
     for i, table in enumerate(p.array_of_tables(value, "wavemaker")):
         key = f"wavemaker[{i}]"
-        spec = {
-            "name": p.name,
-            "x0": p.finite,
-            "kind": p.choice("piston"),
-            "wave": p.choice("solitary"),
-            "height": p.positive,
-            "depth": p.positive,
-            "trajectory": p.choice("grimshaw1971", "guizien2002", "goring1978"),
-            "motion": lambda v, k: p.path(v, k, what="CSV file (columns t, x)"),
-            "y": _interval(p),
-            "z": _interval(p),
-            "thickness": p.positive,
-        }
-        kw = p.section(table, key, spec, ("name", "x0"))
+        kw = p.section(table, key, SCHEMA["wavemaker"].keys, SCHEMA["wavemaker"].required)
         if ("wave" in kw) == ("motion" in kw):
             p.fail_key(key, "expected exactly one of wave (with height and depth) or motion (a CSV of t, x)")
         if "wave" in kw:
@@ -802,16 +957,7 @@ def _parse_inflows(p: _Parser, value: Any) -> tuple[InflowConfig, ...]:
     out = []
     for i, table in enumerate(p.array_of_tables(value, "inflow")):
         key = f"inflow[{i}]"
-        spec = {
-            "face": p.choice(*INFLOW_FACES),
-            "series": lambda v, k: p.path(v, k, what="CSV file (columns t, h, u)"),
-            "depth": p.positive,
-            "velocity": p.positive,
-            "bed": p.finite,
-            "y": _interval(p),
-            "x": _interval(p),
-        }
-        kw = p.section(table, key, spec, ("face",))
+        kw = p.section(table, key, SCHEMA["inflow"].keys, SCHEMA["inflow"].required)
         constant = "depth" in kw or "velocity" in kw
         if ("series" in kw) == constant:
             p.fail_key(
@@ -837,18 +983,197 @@ def _parse_inflows(p: _Parser, value: Any) -> tuple[InflowConfig, ...]:
     return tuple(out)
 
 
-def _gauge_at(p: _Parser) -> Converter:
-    def convert(value: Any, key: str) -> tuple[float, ...]:
-        ok = isinstance(value, list | tuple) and len(value) in (2, 3)
-        if not ok or not all(_is_number(c) and math.isfinite(c) for c in value):
-            p.fail(
-                key,
-                value,
-                "expected [x, y] (a level gauge) or [x, y, z] (a point gauge) of finite numbers, m",
-            )
-        return tuple(float(c) for c in value)
+def _gauge_at(p: _Parser, value: Any, key: str) -> tuple[float, ...]:
+    ok = isinstance(value, list | tuple) and len(value) in (2, 3)
+    if not ok or not all(_is_number(c) and math.isfinite(c) for c in value):
+        p.fail(
+            key,
+            value,
+            "expected [x, y] (a level gauge) or [x, y, z] (a point gauge) of finite numbers, m",
+        )
+    return tuple(float(c) for c in value)
 
-    return convert
+
+# --------------------------------------------------------------------------- the schema
+
+
+@dataclass(frozen=True)
+class TableSchema:
+    """One table of a scene file: its keys' checks (the parser's accepted keys, in the order its
+    messages list them), the dataclass whose fields of the same names hold their values (with
+    their units, meanings and defaults, see _key), the keys it requires, and whether it is an
+    array of tables ([[...]])."""
+
+    cls: type
+    keys: Mapping[str, Check]
+    required: tuple[str, ...] = ()
+    array: bool = False
+    doc: str = ""  # what the manual adds to the dataclass's docstring: the rules across keys
+
+
+_POSITIVE = Number(gt=0.0)
+_SPAN = Custom(_interval, "[low, high], two finite numbers with high > low")
+_SOLID_KEYS: dict[str, Check] = {
+    "name": Name(),
+    "min": Vector(),
+    "max": Vector(),
+    "mesh": File(),
+    "scale": _POSITIVE,
+    "offset": Vector(),
+    "mass": _POSITIVE,
+    "density": _POSITIVE,
+    "friction": Number(ge=0.0),
+}
+
+# every table a scene file may have, in the order the parser's messages list them
+SCHEMA: dict[str, TableSchema] = {
+    "run": TableSchema(
+        RunConfig,
+        {
+            "name": Name(),
+            "duration": _POSITIVE,
+            "fps": _POSITIVE,
+            "checkpoint_every": Integer(1, 1_000_000),
+            "force_rate": _POSITIVE,
+            "model_scale": _POSITIVE,
+        },
+        required=("name", "duration"),
+    ),
+    "fluid": TableSchema(
+        FluidConfig,
+        {
+            "spacing": _POSITIVE,
+            "density": _POSITIVE,
+            "eos": Choice(("tait", "ideal")),
+            "gamma": Number(ge=1.0),
+            "viscosity": Number(ge=0.0),
+            "artificial_viscosity": Number(ge=0.0),
+            "neighbours": Integer(10, 200),
+            "sound_speed": _POSITIVE,
+            "courant": Number(gt=0.0, le=1.0),
+            "iterations": Integer(1, 50),
+            "coupling": Choice(("constraints", "bullet")),
+            "kernel": Choice(("wendland", "paper")),
+            "density_diffusion": Number(ge=0.0, le=1.0),
+            "contact_fraction": Number(ge=0.3, le=1.0),
+            "shifting": Choice(("none", "sun2017")),
+            "shifting_coefficient": Number(gt=0.0, le=20.0),
+            "mesh_terms": Boolean(),
+        },
+        required=("spacing",),
+    ),
+    "domain": TableSchema(
+        DomainConfig,
+        {
+            "min": Vector(),
+            "max": Vector(),
+            "walls": Custom(
+                _wall_faces,
+                "true, false or a list of distinct faces from " + ", ".join(f'"{f}"' for f in WALL_FACES),
+            ),
+            "periodic": Custom(
+                _periodic_axes,
+                "a list of distinct axes from " + ", ".join(f'"{a}"' for a in PERIODIC_AXES) + " (never z)",
+            ),
+        },
+        required=("min", "max"),
+        doc="Optional: without it the run is unbounded. Every water volume, box solid, wavemaker and "
+        "gauge must lie inside it.",
+    ),
+    "terrain": TableSchema(
+        TerrainConfig,
+        {
+            "mesh": File(),
+            "dem": File("raster file"),
+            "scale": _POSITIVE,
+            "dock": Boolean(),
+            "offset": Vector(),
+            "still_water": Number(),
+            "window": Custom(
+                _dem_window, "[xmin, ymin, xmax, ymax], 4 finite numbers, xmin < xmax and ymin < ymax"
+            ),
+            "nodata": Choice(("refuse", "fill")),
+            "cell": _POSITIVE,
+            "base": Number(),
+        },
+        doc="Exactly one of mesh and dem. The dem-only keys (window, nodata, cell, base) are refused "
+        "with a mesh, dock with a dem; with [run] model_scale = N a dem's scale is 1/N.",
+    ),
+    "physics": TableSchema(Scene, {"gravity": Vector()}, doc="Its magnitude at most MAX_GRAVITY."),
+    "water": TableSchema(
+        WaterConfig,
+        {"min": Vector(), "max": Vector(), "velocity": Vector()},
+        required=("min", "max"),
+        array=True,
+        doc="At least one, unless an [[inflow]] brings the water; each at least one spacing thick "
+        "along every axis.",
+    ),
+    "structure": TableSchema(
+        SolidConfig,
+        _SOLID_KEYS,
+        required=("name",),
+        array=True,
+        doc="A box (min and max) or a mesh (mesh, with scale and offset), not both; no mass or "
+        "density (a [[body]]'s).",
+    ),
+    "body": TableSchema(
+        SolidConfig,
+        _SOLID_KEYS,
+        required=("name",),
+        array=True,
+        doc="A box (min and max) or a mesh (mesh, with scale and offset), not both; exactly one of "
+        "mass and density.",
+    ),
+    "gauge": TableSchema(
+        GaugeConfig,
+        {
+            "name": Name(),
+            "at": Custom(_gauge_at, "[x, y] (a level gauge) or [x, y, z] (a point gauge), finite"),
+            "rate": _POSITIVE,
+            "radius": _POSITIVE,
+        },
+        required=("name", "at"),
+        array=True,
+        doc="At most MAX_GAUGES; no radius on a level gauge.",
+    ),
+    "wavemaker": TableSchema(
+        WavemakerConfig,
+        {
+            "name": Name(),
+            "x0": Number(),
+            "kind": Choice(("piston",)),
+            "wave": Choice(("solitary",)),
+            "height": _POSITIVE,
+            "depth": _POSITIVE,
+            "trajectory": Choice(("grimshaw1971", "guizien2002", "goring1978")),
+            "motion": File("CSV file (columns t, x)"),
+            "y": _SPAN,
+            "z": _SPAN,
+            "thickness": _POSITIVE,
+        },
+        required=("name", "x0"),
+        array=True,
+        doc="Exactly one of wave (with height and depth, height at most MAX_SOLITARY_RATIO x depth) "
+        "and motion; needs a [domain], x not periodic, and the constraints coupling.",
+    ),
+    "inflow": TableSchema(
+        InflowConfig,
+        {
+            "face": Choice(INFLOW_FACES),
+            "series": File("CSV file (columns t, h, u)"),
+            "depth": _POSITIVE,
+            "velocity": _POSITIVE,
+            "bed": Number(),
+            "y": _SPAN,
+            "x": _SPAN,
+        },
+        required=("face",),
+        array=True,
+        doc="Exactly one of series and a constant depth and velocity; on an open face of a [domain]; "
+        "y on an x face, x on a y face; no two overlapping on a face; the constraints coupling.",
+    ),
+}
+_TABLES = tuple(SCHEMA)
 
 
 # --------------------------------------------------------------------------- cross checks
@@ -1098,7 +1423,7 @@ def parse_scene(
     if "inflow" in data:
         kwargs["inflows"] = _parse_inflows(p, data["inflow"])
     if "physics" in data:
-        physics = p.section(data["physics"], "physics", {"gravity": p.vector})
+        physics = p.section(data["physics"], "physics", SCHEMA["physics"].keys)
         if "gravity" in physics:
             g = math.hypot(*physics["gravity"])
             if not g <= MAX_GRAVITY:
