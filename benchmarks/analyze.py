@@ -14,7 +14,6 @@ analyze.run.analyze() with every output, heatmap.png included. The last line is
 import argparse
 import json
 import math
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -100,4 +99,6 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from bench_figures import run
+
+    run(main)

@@ -9,7 +9,6 @@ locality each order gives the hot loops).
 """
 
 import argparse
-import sys
 import time
 
 import numba
@@ -128,4 +127,6 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from bench_figures import run
+
+    run(main)

@@ -12,7 +12,6 @@ instrumented one for the gauges and forces only. The last line is `overhead=<fra
 
 import argparse
 import dataclasses
-import sys
 import time
 
 from step import dam_break
@@ -80,4 +79,6 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from bench_figures import run
+
+    run(main)

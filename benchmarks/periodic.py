@@ -14,7 +14,6 @@ pairs).
 
 import argparse
 import math
-import sys
 import time
 
 import numpy as np
@@ -102,4 +101,6 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from bench_figures import run
+
+    run(main)

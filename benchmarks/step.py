@@ -10,7 +10,6 @@ flow is slower), then --steps steps are timed. The last line is `particle_steps_
 import argparse
 import math
 import resource
-import sys
 import time
 
 from tsim.sim.scene import parse_scene
@@ -86,4 +85,6 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from bench_figures import run
+
+    run(main)
