@@ -21,6 +21,7 @@ import re
 import shlex
 import subprocess
 import sys
+import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
@@ -118,17 +119,26 @@ def _commit() -> str:
     return f"commit {head}" + (" with local changes" if dirty else "")
 
 
-def markdown(cmd: str, lines: list[str], *, today: str | None = None) -> str:
+def _anonymous(line: str) -> str:
+    """A line of output without this machine's paths: the repository as `.`, the temporary folder
+    as `$TMPDIR`, the home folder as `~`."""
+    for path, name in ((ROOT, "."), (Path(tempfile.gettempdir()), "$TMPDIR"), (Path.home(), "~")):
+        line = line.replace(str(path), name)
+    return line
+
+
+def markdown(cmd: str, lines: list[str], *, today: str | None = None, commit: str | None = None) -> str:
     """The MyST fragment of one run's output."""
     import numba
 
-    pairs, rest = figures(lines)
+    pairs, rest = figures([_anonymous(line) for line in lines])
     today = today or datetime.datetime.now(datetime.UTC).date().isoformat()
+    commit = commit or _commit()
     out = [
         f"<!-- written by benchmarks/bench_figures.py (--markdown): rerun `{cmd}` to update -->",
         "",
         f"Measured by `{cmd}` on {today}, {os.cpu_count()} CPU cores ({platform.machine()}), "
-        f"numba {numba.__version__}, {_commit()}:",
+        f"numba {numba.__version__}, {commit}:",
         "",
         "| figure | value |",
         "| --- | --- |",
@@ -145,6 +155,7 @@ def run(main: Callable[[], int | None]) -> None:
     script = sys.argv[0]
     argv, path = split_option(sys.argv[1:])
     sys.argv[1:] = argv
+    commit = _commit() if path else None  # the code as it was when the run started
     tee = _Tee(sys.stdout) if path else None
     if tee is not None:
         sys.stdout = tee
@@ -160,6 +171,6 @@ def run(main: Callable[[], int | None]) -> None:
     if tee is not None and status in (0, None):
         out = Path(path)
         out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(markdown(command(script, argv), "".join(tee.text).splitlines()))
+        out.write_text(markdown(command(script, argv), "".join(tee.text).splitlines(), commit=commit))
         print(f"markdown={out}", file=sys.stderr)
     sys.exit(status or 0)

@@ -35,6 +35,7 @@ def test_run_writes_the_table_with_its_command(tmp_path: Path, monkeypatch: pyte
     def main() -> int:
         seen["argv"] = list(sys.argv[1:])
         print("warm-up done")
+        print(f"work folder {ROOT / 'runs'}")
         print("speed_ratio=71.3")
         return 0
 
@@ -45,7 +46,7 @@ def test_run_writes_the_table_with_its_command(tmp_path: Path, monkeypatch: pyte
     text = out.read_text()
     assert "`NUMBA_NUM_THREADS=1 python benchmarks/fake.py --steps 3`" in text
     assert "| `speed_ratio` | 71.3 |" in text and "warm-up done" in text
-    assert str(ROOT) not in text  # no path of this machine in a committed file
+    assert str(ROOT) not in text and "work folder ./runs" in text  # no path of this machine in it
 
 
 def test_a_failed_run_writes_nothing(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
