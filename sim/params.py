@@ -17,14 +17,14 @@ from tsim.sim.sph.lattice import HCP_VOLUME_PER_PARTICLE, hcp_points, hcp_shells
 # spacing, 5% of them below 0.72; a solitary wave's passage moves no pair below 0.5), so the
 # pressure alone carries the water and the constraint takes no energy from a wave (at 0.87, where
 # it acted between most nearest neighbours of a settled liquid, each projection an inelastic
-# collision, a solitary wave lost a third of its height within 5 depths: README, "Waves that
+# collision, a solitary wave lost a third of its height within 5 depths: docs/waves.md, "Waves that
 # travel"). It still stops what the pressure cannot: a jet's particles meeting head-on.
 # "paper": 0.8 on every pair closer than it, as the paper's formulation was built with.
 PAIR_CONTACT_FRACTION = {"wendland": 0.5, "paper": 0.8}
 # Monaghan's alpha of the artificial viscosity by kernel ([fluid] artificial_viscosity's default).
 # "wendland": 0.002 (0.004 in the smoothing length's terms, a fifth of what delta-SPH codes
 # commonly take): a solitary wave of 3 particles per height keeps 95% of its height at 5 depths
-# and 93% at 10, where more viscosity takes a few per cent more (README, "Waves that travel");
+# and 93% at 10, where more viscosity takes a few per cent more (docs/waves.md, "Waves that travel");
 # the delta-SPH density diffusion damps the acoustic noise.
 # "paper": 0.02, as the paper's formulation was built with.
 ARTIFICIAL_VISCOSITY = {"wendland": 0.002, "paper": 0.02}

@@ -47,7 +47,7 @@ class MotionError(ValueError):
 # the solitary-wave theories a piston's trajectory can follow ([[wavemaker]] trajectory)
 TRAJECTORIES = ("grimshaw1971", "guizien2002", "goring1978")
 # Guizien & Barthelemy's: measured in the default fluid at 10 spacings a depth (benchmarks/wavemaker.py,
-# README "Waves that travel"), its wave keeps the height nearest H at every distance (0.97 H at 5
+# docs/waves.md "Waves that travel"), its wave keeps the height nearest H at every distance (0.97 H at 5
 # and 10 depths, 0.89 H at 30) with its celerity within 1%; Grimshaw's, the full wave's volume,
 # 2-4% lower at every distance (the fluid's damping is the same with both)
 DEFAULT_TRAJECTORY = "guizien2002"

@@ -1,7 +1,7 @@
 """A piston wavemaker's solitary wave in a flume: the wave it makes, measured as it travels.
 
 Shared by tests/test_wavemaker.py (the validation run) and benchmarks/wavemaker.py (the same
-figures for other spacings and settings, for the README). Still water `depth` deep from the
+figures for other spacings and settings, for the manual, docs/waves.md). Still water `depth` deep from the
 paddle's face at x0 = 0.1 m to the flume's end. The flume is a slab 6 spacings wide, periodic
 across (a 2D flume: no side wall that a flume 4 spacings wide would make of every particle), and
 ends 4 depths beyond the farthest station, so that the wave's front reflected from the end wall
@@ -14,7 +14,8 @@ Its crest is that depth's largest value (refined by a parabola through the three
 it) less the still depth; the wave's height at a station g is the crest's mean while it passes
 from g - 1 to g + 1 depths (its frame-to-frame jitter, a per cent or two, averaged), and the
 celerity is the crest's speed between the stations (a straight line through its positions from
-the first to the last). Also the level gauges' (sim.gauges) reading at the two stations of the README's table.
+the first to the last). Also the level gauges' (sim.gauges) reading at the two stations of the
+table in docs/waves.md.
 """
 
 import math

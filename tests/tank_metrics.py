@@ -1,7 +1,7 @@
 """What a settled tank says about the water: its level, its particles' spacing, its pressure.
 
 Shared by tests/test_water.py and benchmarks/water.py (which prints the same figures for both
-kernels, for the README).
+kernels, for the manual: docs/validation.md).
 """
 
 from collections.abc import Callable

@@ -121,7 +121,7 @@ def test_a_sensors_integral_is_the_impulse_logged_on_its_disc(tank) -> None:
     # LP cell (0.04 m), so the cells the disc's rim cuts go wholly in or out: a quarter of the
     # disc's area lies in those cells, so the two agree to the load's unevenness over them:
     # measured 0.04% with a stiffer, quieter fluid, -4.4% with the default one (a still tank's
-    # particles jitter at a few cm/s: README, "The water"); asserted 6%
+    # particles jitter at a few cm/s: docs/validation.md, "The water"); asserted 6%
     samples, wall_records, _, _, h = tank
     s = samples["patch"]
     dt = np.diff(s[:, 0]).mean()

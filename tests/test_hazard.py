@@ -94,7 +94,7 @@ def test_settled_tank_reads_its_depth_inside_and_nothing_outside(tank_run) -> No
     assert np.all(np.abs(core - 1) < 0.04), core
     # The cells along the walls: within 10% (measured -2% to -9%, the corners lowest): the
     # particles stand off a structure's faces by more than their radius (the mesh solids have no
-    # wall kernel terms yet: README, "The water"), a thin gap the volume per unit area counts.
+    # wall kernel terms yet: docs/validation.md, "The water"), a thin gap the volume per unit area counts.
     tank = depth[inside]
     assert np.all(np.abs(tank - 1) < 0.10), depth[a:b, a:b]
     # The tank as a whole holds its water: the mean over its cells within 3% of H. Measured -1.6%:

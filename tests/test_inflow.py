@@ -51,7 +51,7 @@ def _balanced(sim: Simulation, frame) -> None:
 # ---------------------------------------------------------------------------- steady flow
 def test_a_constant_inflow_reaches_its_depth_and_flux_downstream() -> None:
     # h = 0.04 m, u = 1 m/s: Froude 1.6, a supercritical flow, whose depth and velocity the face
-    # alone sets (a subcritical one, u < sqrt(g h), takes its depth from the outfall: README). A
+    # alone sets (a subcritical one, u < sqrt(g h), takes its depth from the outfall: docs/scene.md). A
     # dry 1 m channel (5 particle rows deep, ~5,000 particles once full): the front has passed the
     # gauges by 1 s; their readings over the last half second, downstream of the buffer zone
     h, u, width = 0.04, 1.0, 0.1

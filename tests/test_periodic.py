@@ -301,7 +301,7 @@ def test_a_periodic_tank_keeps_its_level_and_pressure_as_a_walled_one(tanks) -> 
     # a third of a spacing as a top particle changes column), the bulk's pressure slope and its
     # value at the floor within 3% of hydrostatic and 4% of the walled tank's (measured 0.978 and
     # 0.987 against 1.013 and 1.008: the fit over the settled window carries the still water's
-    # jitter, a few cm/s, README "The water"), the walls' vertical impulse the water's weight (1%,
+    # jitter, a few cm/s, docs/validation.md "The water"), the walls' vertical impulse the water's weight (1%,
     # as test_water), nothing lost, the mass asked, no clumping (as test_water)
     walled, periodic, _ = tanks
     assert periodic.lost == 0 and periodic.particles == walled.particles

@@ -58,7 +58,7 @@ def test_front_follows_martin_moyce(dam_break_front) -> None:
     # Martin & Moyce (1952), square column, a/40. The issue asks 10% at every tabulated time; the
     # default formulation runs ahead of the experiment: measured +10.5% at T = 0.43, +16.0% at
     # 0.61, +11-15% from T = 0.8 on (the former default, with 10 times the artificial viscosity
-    # and a pair constraint acting between most neighbours, was +8..+13%; README, "The water").
+    # and a pair constraint acting between most neighbours, was +8..+13%; docs/validation.md, "The water").
     # Free-slip walls and an ideal release: the experiment's gate and the tank's friction hold
     # its front back, most in the collapse. Asserted at 17%, so that a slower or faster front shows
     ref = _reference("martin_moyce_1952_front_n2_1.csv")
@@ -99,7 +99,7 @@ def test_lobovsky_first_impact_on_the_far_wall() -> None:
     # there and +0.1% by the wall's logged impulse at spacing 0.0125, +4.4% with the former
     # default's pair constraint: the arrival moves by a few per cent with the fluid's settings).
     # The peak is an acoustic spike of the weakly compressible fluid (c0 = 10 v_max): compared in
-    # the README, not asserted
+    # the manual (docs/validation.md), not asserted
     from lobovsky_case import experiment, run
 
     t_impact, _, _ = experiment()

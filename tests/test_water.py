@@ -95,7 +95,7 @@ def test_settled_particles_are_a_liquid_not_clumped(settled) -> None:
     # the water settles into a liquid-like arrangement, not a lattice: its nearest neighbours sit
     # at 0.79 spacing (median, measured), 81% of the bulk closer than 0.85 spacing (the issue's
     # lattice-like bound of 5% is not met by design: a constraint that holds that tail out acts
-    # between most neighbours and takes a travelling wave's energy, README "Waves that travel").
+    # between most neighbours and takes a travelling wave's energy, docs/waves.md "Waves that travel").
     # What the arrangement must not do is clump, as a pairing instability would: no pair closer
     # than the safety net's 0.5 spacing (measured 0.51 the closest), fewer than 2% closer than
     # 0.6 (measured 0.9%, all of them at the walls), the median between 0.75 and 0.9. And about
@@ -124,7 +124,7 @@ def test_settled_tank_walls_carry_the_weight(settled) -> None:
 def test_the_papers_kernels_stay_available() -> None:
     # [fluid] kernel = "paper": poly6 summation density, spiky pressure gradient, viscosity
     # Laplacian (eqs. 1, 7-9). It carries the weight as any momentum-conserving run does (1%), but
-    # its particles pair and its bulk pressure runs high (README, "The paper's kernels"): measured
+    # its particles pair and its bulk pressure runs high (docs/validation.md, "The paper's kernels"): measured
     # on this tank, 71% of the bulk closer than 0.85 spacing, slope 1.36, floor 1.20, level -4.9%.
     # Asserted as what it is, so that a change to it shows: pairing over 40%, slope over 1.1
     fig = settle(tank_scene(spacing=0.035, kernel="paper"))
