@@ -26,7 +26,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-_FIGURE = re.compile(r"[A-Za-z_][A-Za-z0-9_]*=\S+")
+_FIGURE = re.compile(r"[A-Za-z_][A-Za-z0-9_.]*=\S+")
 OPTION_HELP = (
     "  --markdown FILE       also write the printed figures (name=value) as a MyST table to FILE, "
     "with the command that measured them (docs/figures/<script>.md: the manual includes it)"

@@ -19,9 +19,9 @@ def test_the_option_is_taken_out_of_the_arguments() -> None:
 
 
 def test_figures_are_the_lines_of_name_value_tokens_only() -> None:
-    lines = ["constraints: 1254 particles, 1.2 ms/step", "speed_ratio=71.3", "a=1 b=2.5e-3", "x = 3", ""]
+    lines = ["constraints: 1254 particles, 1.2 ms/step", "speed_ratio=71.3", "a=1 b.c=2.5e-3", "x = 3", ""]
     pairs, rest = bf.figures(lines)
-    assert pairs == [("speed_ratio", "71.3"), ("a", "1"), ("b", "2.5e-3")]
+    assert pairs == [("speed_ratio", "71.3"), ("a", "1"), ("b.c", "2.5e-3")]
     assert rest == ["constraints: 1254 particles, 1.2 ms/step", "x = 3"]
 
 

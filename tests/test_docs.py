@@ -2,6 +2,7 @@
 does: every key the scene parser accepts, every subcommand and option, every recording topic."""
 
 import dataclasses
+import importlib.util
 import re
 import shutil
 import subprocess
@@ -16,14 +17,13 @@ from tsim.sim.scene import SCHEMA, SceneError, parse_scene
 ROOT = Path(__file__).resolve().parent.parent
 DOCS = ROOT / "docs"
 
-pytest.importorskip("sphinx", reason="the manual needs the docs extra: pip install -e '.[test,docs]'")
-pytest.importorskip("myst_parser")
-pytest.importorskip("furo")
-
 
 @pytest.fixture(scope="module")
 def built(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The manual built from a copy of docs/ (so that the generated pages land in the copy), -W."""
+    for module in ("sphinx", "myst_parser", "furo"):  # not a skip: the README's test command installs them
+        if importlib.util.find_spec(module) is None:
+            pytest.fail(f"{module} is missing: the docs extra: pip install -e '.[test,docs]'")
     tmp = tmp_path_factory.mktemp("manual")
     src = tmp / "docs"
     shutil.copytree(DOCS, src, ignore=shutil.ignore_patterns("_build", "_generated", "__pycache__"))
@@ -147,3 +147,12 @@ def test_pages_link_to_no_missing_picture() -> None:
             assert (DOCS / target).is_file(), f"{page.name}: {target}"
     for target in re.findall(r"\]\((docs/[^)#]+)", (ROOT / "README.md").read_text()):
         assert (ROOT / target).is_file(), f"README.md: {target}"
+
+
+def test_every_benchmark_figures_file_is_on_a_page() -> None:
+    # docs/figures/*.md are written by the benchmarks' --markdown; one no page includes is lost
+    included = set()
+    for page in DOCS.glob("*.md"):
+        included |= set(re.findall(r"```\{include\} (figures/[^\s`]+)", page.read_text()))
+    for path in (DOCS / "figures").glob("*.md"):
+        assert f"figures/{path.name}" in included, f"docs/figures/{path.name} is on no page"
