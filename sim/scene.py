@@ -1096,10 +1096,10 @@ SCHEMA: dict[str, TableSchema] = {
             "cell": _POSITIVE,
             "base": Number(),
         },
-        doc="Exactly one of mesh and dem. The dem-only keys (window, nodata, cell, base) are refused "
-        "with a mesh, dock with a dem; with [run] model_scale = N a dem's scale is 1/N.",
+        doc="The dem-only keys (window, nodata, cell, base) are refused with a mesh, dock with a dem; "
+        "with [run] model_scale = N a dem's scale is 1/N.",
     ),
-    "physics": TableSchema(Scene, {"gravity": Vector()}, doc="Its magnitude at most MAX_GRAVITY."),
+    "physics": TableSchema(Scene, {"gravity": Vector()}, doc="Its magnitude at most MAX_GRAVITY m/s^2."),
     "water": TableSchema(
         WaterConfig,
         {"min": Vector(), "max": Vector(), "velocity": Vector()},
