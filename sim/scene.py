@@ -244,8 +244,7 @@ class TerrainConfig:
         unit="m",
         doc="the still-water level (z, the scene's coordinates, inside the domain): the sea's surface "
         "at rest, what runup is measured above (tsim analyze)",
-        none="inferred from the [[water]] volumes at rest when their tops agree, else guessed (and "
-        "said so)",
+        none="inferred from the [[water]] volumes at rest when their tops agree, else guessed (and said so)",
     )
     window: tuple[float, float, float, float] | None = _key(
         None,
