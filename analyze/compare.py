@@ -15,6 +15,7 @@ from typing import TextIO
 import numpy as np
 
 from tsim.analyze.query import QueryError, connect_read_only, ensure_cache, surface_totals
+from tsim.analyze.report import REPORT, write_compare_report
 from tsim.analyze.summary import AnalysisError, SurfaceTotals
 from tsim.record.reader import RecordingError, RecordingWarning, RunReader, printable
 
@@ -258,7 +259,8 @@ def compare(
     strict: bool = False,
     hazard_cell: float | None = None,
 ) -> tuple[list[SurfaceComparison], dict]:
-    """Compare two recordings; writes compare.json, compare.csv, heatmaps.png (both runs'
+    """Compare two recordings; writes report.html (all of it on one self-contained page:
+    analyze/report.py), compare.json, compare.csv, heatmaps.png (both runs'
     heatmaps side by side on one colour scale), for a shared terrain difference.vtp and
     difference.png, and for a shared domain the hazard maps of both on one raster (cells of
     `hazard_cell` m, default the coarser of the runs' LP cells) with B - A: hazard_compare.vti,
@@ -296,6 +298,7 @@ def compare(
     (out_dir / "compare.json").write_text(json.dumps(result, indent=1, allow_nan=False) + "\n")
     with open(out_dir / "compare.csv", "w", newline="") as f:
         write_csv(rows, f)
+    write_compare_report(out_dir, result, path_a=path_a, path_b=path_b)
     return rows, result
 
 
@@ -468,7 +471,7 @@ def run_cli(
     print(f"A: {path_a}\nB: {path_b}", file=out)
     print(format_table(rows), file=out)
     d = result["difference"]
-    files = [target / "compare.json", target / "compare.csv"]
+    files = [target / REPORT, target / "compare.json", target / "compare.csv"]
     if d["written"]:
         files += [Path(d["vtp"]), Path(d["png"])]
         print(

@@ -24,6 +24,7 @@ from tsim.analyze.heatmap import (
 )
 from tsim.analyze.histogram import ImpulseHistogram
 from tsim.analyze.loads import ForcePeaks, LoadTables
+from tsim.analyze.report import write_run_report
 from tsim.analyze.summary import (
     AnalysisError,
     SummaryAccumulator,
@@ -56,7 +57,8 @@ class AnalysisResult:
     files: dict[str, Path]  # "summary", "parquet", "histogram_csv", "histogram_png", "heatmap_vtp",
     #                         "heatmap_png" (absent when not rendered), "<series>_pvd", "hazard_vti",
     #                         "hazard_csv", "hazard_structures_csv", "hazard_<map>_png", "forces_csv",
-    #                         "gauges_csv", "forces_<surface>_png", "gauges_level_png", "gauges_pressure_png"
+    #                         "gauges_csv", "forces_<surface>_png", "gauges_level_png", "gauges_pressure_png",
+    #                         "report" (report.html)
     frames: int  # frames analysed
     warnings: list[str] = field(default_factory=list)  # the reader's, then the analysis's own
     seconds: dict[str, float] = field(default_factory=dict)  # wall time per stage
@@ -181,7 +183,8 @@ def analyze(
     analyze/hazard.py; cells of `hazard_cell` m, default the run's LP cell), the force history
     and the gauges (forces.csv, gauges.csv, forces/<surface>.png per structure and body,
     gauges/level.png, gauges/pressure.png: see analyze/loads.py), summary.json,
-    contacts.parquet and overview.png (unless render=False: the paper's Fig. 2, of frame number
+    report.html (all of it on one self-contained page: analyze/report.py), contacts.parquet and
+    overview.png (unless render=False: the paper's Fig. 2, of frame number
     `figure_frame`, default the frame with the largest impulse on the solids). `frames` selects
     frame positions (a slice; None: all). `peak_forces` (structure name -> N): each structure's
     simulated peak force, written beside its FEMA drag estimate (None: the force history's peak
@@ -357,6 +360,9 @@ def analyze(
             summary["warnings"] = [*summary["warnings"], warnings[-1]]
         files_out["summary"] = out / "summary.json"
         files_out["summary"].write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
+        files_out["report"] = write_run_report(
+            out, summary, files_out, recording=reader.path, metadata=reader.metadata
+        )
     seconds["total"] = time.perf_counter() - t_start
     return AnalysisResult(
         out_dir=out,

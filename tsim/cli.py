@@ -477,6 +477,7 @@ def _analyze(args: argparse.Namespace) -> int:
             f"{v['records']} records"
         )
     _print_hazard(s["hazard"])
+    print(f"report: {printable(result.files['report'])}")
     proto = s.get("prototype")
     if proto:
         n = proto["scale"]
@@ -740,6 +741,9 @@ def build_parser() -> argparse.ArgumentParser:
         "still_water) per frame (runup.csv); the inundated area, the runup and the rest in "
         "summary.json's `hazard`. With [run] model_scale = N, summary.json's `prototype` holds the "
         "headline figures scaled to the 1:N model's prototype (Froude)."
+        "\n\nAll of it on one page: report.html, self-contained (the pictures embedded, the "
+        "VTK series, Parquet and CSV files linked beside it, the command that opens the run in "
+        "Rerun), for a browser, offline."
         "\n\nA file whose writer was killed is analysed up to its last complete frame, with a "
         "warning. Exit codes: 0 done, 2 not a tsim recording, no frame to analyse, or a bad "
         "--hazard-cell.",
@@ -829,7 +833,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="Compare run A with run B (e.g. without and with a seawall): per surface the "
         "total impulse |sum J|, sum |J|, the peak frame-mean force and the first contact, side by "
         "side with the reduction (A - B) / A in percent; a surface only one run has shows '-' for "
-        "the other. Writes compare.json, compare.csv, heatmaps.png (both runs' impulse heatmaps side "
+        "the other. Writes report.html (all of it on one self-contained page), compare.json, "
+        "compare.csv, heatmaps.png (both runs' impulse heatmaps side "
         "by side on one colour scale) and heatmaps_structures.png (the same, the camera on the "
         "structures), and, when both runs have the same "
         "'terrain' mesh, difference.vtp (per-face |sum J| of A, B and B - A) and difference.png "
