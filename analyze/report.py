@@ -166,10 +166,12 @@ def write_run_report(
     *,
     recording: str | Path,
     metadata: Mapping,
+    wall_time: float | None = None,
 ) -> Path:
     """Write out_dir/report.html for one analysed run: `summary` is summary.json's content,
     `files` AnalysisResult.files (what the analysis wrote, by key), `recording` the MCAP file,
-    `metadata` its RunReader.metadata. Returns the page's path."""
+    `metadata` its RunReader.metadata, `wall_time` the recording's wall-clock seconds at the last
+    analysed frame (its /stats; None: not shown). Returns the page's path."""
     out = Path(out_dir)
     hazard = summary.get("hazard") or {}
     hfiles = {k: out / v for k, v in (hazard.get("files") or {}).items()}
@@ -188,7 +190,7 @@ def write_run_report(
         "title": f"{summary['name']}: tsim run report",
         "summary": summary,
         "scene_sentence": _scene_sentence(metadata, summary),
-        "wall_time": summary.get("wall_time"),
+        "wall_time": wall_time,
         "gauge_count": len(scene.get("gauge") or []),
         "pictures": pictures,
         "maps": maps,
@@ -219,7 +221,7 @@ def write_compare_report(
     per-surface rows, difference, heatmaps and hazard entries). Returns the page's path."""
     out = Path(out_dir)
     diff, heat, hazard = result["difference"], result["heatmaps"], result["hazard"]
-    pictures = [
+    heatmaps = [  # two panels each: the page's width
         {
             "title": "cumulative impulse, A left, B right, one colour scale",
             "image": image_uri(heat.get("png")),
@@ -230,6 +232,8 @@ def write_compare_report(
             "image": image_uri(heat.get("structures_png")),
             "reason": heat.get("reason") or "no structure or body in either run",
         },
+    ]
+    maps = [
         {
             "title": "terrain: B - A of the impulse per face",
             "image": image_uri(diff.get("png")),
@@ -259,7 +263,8 @@ def write_compare_report(
         "table": result["surfaces"],
         "difference": diff,
         "hazard": hazard,
-        "pictures": pictures,
+        "heatmaps": heatmaps,
+        "maps": maps,
         "links": [
             {"href": h, "what": w, "name": Path(h).name}
             for p, w in linked

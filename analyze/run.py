@@ -361,7 +361,13 @@ def analyze(
         files_out["summary"] = out / "summary.json"
         files_out["summary"].write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
         files_out["report"] = write_run_report(
-            out, summary, files_out, recording=reader.path, metadata=reader.metadata
+            out,
+            summary,
+            files_out,
+            recording=reader.path,
+            metadata=reader.metadata,
+            # not in summary.json, which a resumed run's analysis must reproduce to the bit
+            wall_time=summ.last.stats.wall_time,
         )
     seconds["total"] = time.perf_counter() - t_start
     return AnalysisResult(

@@ -201,8 +201,6 @@ class SummaryAccumulator:
             "particles_lost": last.stats.lost if last else 0,  # by the last analysed frame
             "particles_entered": last.stats.entered if last else 0,  # through the inflows, by then
             "particles": last.stats.particles if last else 0,  # alive in the last analysed frame
-            # s, wall-clock time of the recording run from its start to the last analysed frame
-            "wall_time": last.stats.wall_time if last else None,
             "analysed": {
                 "frames": self.frames,
                 "range": _slice_text(frames),

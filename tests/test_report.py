@@ -13,7 +13,7 @@ chromium --headless --remote-debugging-port=0, read the port from DevToolsActive
 page target's websocket, send Page.navigate, wait for Page.loadEventFired, Runtime.evaluate the
 images' state, Page.captureScreenshot. Skipped only when no chromium binary is found (CI
 installs Debian's package: .ci/run). Run as a script it screenshots a page:
-    python tests/test_report.py runs/coast/report.html docs/img/report_coast.png --height 2600
+    python tests/test_report.py runs/coast/report.html docs/img/report_coast.png --height 2600 --colours 256
 """
 
 import asyncio
@@ -178,11 +178,17 @@ async def _load(port: int, url: str, height: int | None) -> PageState:
         state.requests = [
             e["params"]["request"]["url"] for e in dt.events if e.get("method") == "Network.requestWillBeSent"
         ]
-        full = max(1, state.height if height is None else min(height, state.height))
+        # the window as tall as the page (no scrollbar narrows it), then its top `height` px
         await dt.call(
-            "Emulation.setDeviceMetricsOverride", width=WIDTH, height=full, deviceScaleFactor=1, mobile=False
+            "Emulation.setDeviceMetricsOverride",
+            width=WIDTH,
+            height=max(1, state.height),
+            deviceScaleFactor=1,
+            mobile=False,
         )
-        shot = await dt.call("Page.captureScreenshot", format="png", captureBeyondViewport=True)
+        top = max(1, state.height if height is None else min(height, state.height))
+        clip = {"x": 0, "y": 0, "width": WIDTH, "height": top, "scale": 1}
+        shot = await dt.call("Page.captureScreenshot", format="png", clip=clip, captureBeyondViewport=True)
         state.screenshot = base64.b64decode(shot["data"])
         return state
     finally:
@@ -254,7 +260,7 @@ def _check_page(state: PageState, folder: Path) -> None:
         assert not re.match(r"^[a-z][a-z0-9+.-]*:|^/", href), f"a link that is not relative: {href}"
         assert (folder / href).exists(), f"a link to a missing file: {href}"
     w, h = _png_size(state.screenshot)
-    assert w == WIDTH and h >= 600, (w, h)
+    assert w == WIDTH and h >= min(600, state.height), (w, h)
 
 
 @needs_chromium
@@ -361,12 +367,21 @@ def main(argv: list[str]) -> int:
     p.add_argument("page", type=Path)
     p.add_argument("png", type=Path)
     p.add_argument("--height", type=int, help="the top HEIGHT px only (default: the whole page)")
+    p.add_argument("--colours", type=int, help="quantize to this many colours (a smaller file for docs/)")
     args = p.parse_args(argv)
     state = open_page(args.page, height=args.height)
     _check_page(state, args.page.parent)
-    args.png.write_bytes(state.screenshot)
-    w, h = _png_size(state.screenshot)
-    print(f"{args.png}: {w} x {h} px, {len(state.images)} pictures, {len(state.screenshot)} bytes")
+    shot = state.screenshot
+    if args.colours:
+        from PIL import Image  # Pillow comes with matplotlib
+
+        img = Image.open(io.BytesIO(shot)).convert("RGB").quantize(args.colours, dither=Image.Dither.NONE)
+        buf = io.BytesIO()
+        img.save(buf, format="PNG", optimize=True)
+        shot = buf.getvalue()
+    args.png.write_bytes(shot)
+    w, h = _png_size(shot)
+    print(f"{args.png}: {w} x {h} px, {len(state.images)} pictures, {len(shot)} bytes")
     return 0
 
 
