@@ -68,7 +68,7 @@ def _environment():
 
 def _number(x, fmt: str = ".4g") -> str:
     """A figure as the page prints it; None or a non-finite number (null in summary.json) as '–'."""
-    if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
+    if not _is_number(x):
         return "–"
     return format(x, fmt)
 
@@ -93,15 +93,24 @@ def _link(path: str | Path | None, folder: Path) -> str | None:
     return Path(os.path.relpath(Path(path).resolve(), folder.resolve())).as_posix()
 
 
+def _table(x) -> Mapping:
+    return x if isinstance(x, Mapping) else {}
+
+
+def _is_number(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+
 def _scene_sentence(md: Mapping, summary: Mapping) -> str:
     """The scene in one sentence, from the recording's metadata (the resolved scene)."""
-    scene = md.get("scene") or {}
-    lo, hi = (scene.get("domain") or {}).get("min"), (scene.get("domain") or {}).get("max")
-    spacing = (scene.get("fluid") or {}).get("spacing")
+    scene = _table(md.get("scene"))  # the recording's: any shape a forged file gives it
+    domain = _table(scene.get("domain"))
+    lo, hi = domain.get("min"), domain.get("max")
+    spacing = _table(scene.get("fluid")).get("spacing")
     parts = [f"{summary['initial_particles']:,} water particles"]
-    if isinstance(spacing, (int, float)):
+    if _is_number(spacing):
         parts[0] += f" {spacing:g} m apart"
-    if lo and hi and len(lo) == len(hi) == 3:
+    if all(isinstance(v, list) and len(v) == 3 and all(map(_is_number, v)) for v in (lo, hi)):
         size = " × ".join(f"{b - a:g}" for a, b in zip(lo, hi, strict=True))
         parts[0] += f" in a {size} m domain"
     things = []
@@ -114,19 +123,19 @@ def _scene_sentence(md: Mapping, summary: Mapping) -> str:
         ("wavemaker", "wavemaker", "wavemakers"),
         ("inflow", "inflow", "inflows"),
     ):
-        n = len(scene.get(key) or [])
+        n = len(v) if isinstance(v := scene.get(key), list) else 0
         if n:
             things.append(f"{n} {one if n == 1 else many}")
     if things:
         parts.append(
             "with " + (", ".join(things[:-1]) + " and " + things[-1] if len(things) > 1 else things[0])
         )
-    run = scene.get("run") or {}
+    run = _table(scene.get("run"))
     duration, fps = run.get("duration"), run.get("fps")
     tail = ""
-    if isinstance(duration, (int, float)):
+    if _is_number(duration):
         tail = f", {duration:g} s simulated"
-        if isinstance(fps, (int, float)):
+        if _is_number(fps):
             tail += f" at {fps:g} frames per second"
     return " ".join(parts) + tail + "."
 
@@ -185,13 +194,13 @@ def write_run_report(
         {"title": t, "image": image_uri(files.get(k))}
         for k, t in (("gauges_level_png", "free-surface level"), ("gauges_pressure_png", "pressure"))
     ]
-    scene = metadata.get("scene") or {}
+    scene = _table(metadata.get("scene"))
     context = {
         "title": f"{summary['name']}: tsim run report",
         "summary": summary,
         "scene_sentence": _scene_sentence(metadata, summary),
         "wall_time": wall_time,
-        "gauge_count": len(scene.get("gauge") or []),
+        "gauge_count": len(g) if isinstance(g := scene.get("gauge"), list) else 0,
         "pictures": pictures,
         "maps": maps,
         "hazard": hazard,
