@@ -20,8 +20,9 @@ about 2 h / c0, whose height is the artificial sound speed's and whose impulse (
 duration, rho u 2 h) is the water's; the filter spreads the spike over the time the resolved
 flow takes, keeping its impulse. Measured on Lobovsky et al.'s dam break (H = 300 mm, spacing
 12.5 mm: benchmarks/lobovsky.py): the wall's load at the lowest sensor peaks at 22.2 rho g H raw
-and 2.57 filtered (measured: 2.84), its pulse's impulse within 1% of the experiment's either way;
-doubling c0 doubles the raw peak and leaves the filtered one where it was.
+and 2.57 filtered (measured: 2.84), its pulse's impulse 6% under the experiment's either way
+(the filter keeps it). With c0 doubled the raw peak is 36.6, the filtered one 2.33 (-9%), the
+impulse 2% more.
 """
 
 import math

@@ -12,7 +12,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))  # the shared case set-ups (tests/*_case.py, tank_metrics.py)
 
-from lobovsky_case import experiment, pulse, run  # noqa: E402
+from lobovsky_case import experiment, pulse  # noqa: E402
+from lobovsky_case import run as run_case  # noqa: E402  (bench_figures.run is the script runner)
 
 
 def main() -> None:
@@ -22,7 +23,7 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=None)
     a = ap.parse_args()
     t_imp, p_peak, t_peak = experiment()
-    out = run(a.spacing, a.kernel, a.threads)
+    out = run_case(a.spacing, a.kernel, a.threads)
     print(f"experiment_impact_T={t_imp:.3f}")
     print(f"experiment_peak_P={p_peak:.3f}")
     print(f"experiment_peak_T={t_peak:.3f}")

@@ -2,13 +2,14 @@
 vertical load against the water's weight, the mass against rho V.
 
 A flume 0.9 m x 0.2 m; the terrain a flat bed at z = 0.02 m for x < 0.3 m, then a 1:3 ramp up
-to z = 0.22 m at the far wall. Water to z = 0.2 m at rest (0.18 m deep over the flat; the ramp's
-shoreline at x = 0.84 m). Over the settled frames: the level (each 2 x 2 spacing column's top
-particle plus half its size, averaged) over the flat (x 0.05-0.25) and over the slope (x
-0.4-0.7, depth 0.147-0.047 m); the terrain's load from its contact records, the mean vertical
-force over the window, against the weight of the water above it (all of it: the terrain is the
-whole bed, and the flume's vertical walls carry no weight of water at rest). Shared by
-tests/test_mesh_terms.py and benchmarks/ramp.py.
+to z = 0.22 m at the far wall; the floor open (the terrain is the whole bed). Water to z = 0.2 m
+at rest (0.18 m deep over the flat; the ramp's shoreline at x = 0.84 m). Over the settled frames
+(1-2 s: the first second holds the fill's seiche): the level (the bed plus the water's volume
+over the strip's area) over the flat (x 0.05-0.25) and over the slope (x 0.4-0.7, depth
+0.147-0.047 m); the terrain's load from its contact records, the mean vertical force over the
+window, against the weight of the water above it (all of it: the terrain is the whole bed, and
+the flume's vertical walls carry no weight of water at rest). Shared by tests/test_mesh_terms.py
+and benchmarks/ramp.py.
 """
 
 import time
@@ -50,12 +51,14 @@ def water_volume() -> float:
     return (LEVEL * LENGTH - under) * WIDTH
 
 
-def scene(terrain: Path, *, spacing: float, duration: float = 1.2, fluid: dict | None = None) -> Scene:
+def scene(terrain: Path, *, spacing: float, duration: float = 2.0, fluid: dict | None = None) -> Scene:
     return parse_scene(
         {
             "run": {"name": "ramp", "duration": duration, "fps": 50},
             "fluid": {"spacing": spacing, "mesh_terms": True, **(fluid or {})},
-            "domain": {"min": [0, 0, 0], "max": [LENGTH, WIDTH, 0.35]},
+            # the terrain is the whole bed: the floor is open (its wall terms would reach through
+            # the ground to the water over the flat bed, 2 cm above it)
+            "domain": {"min": [0, 0, 0], "max": [LENGTH, WIDTH, 0.35], "walls": ["x-", "x+", "y-", "y+"]},
             "terrain": {"mesh": str(terrain), "dock": False},
             "water": [{"min": [0, 0, 0], "max": [LENGTH, WIDTH, LEVEL]}],
         }
@@ -72,18 +75,15 @@ class RampFigures:
     seconds: float
 
 
-def _level(x: np.ndarray, m: np.ndarray, rho: np.ndarray, spacing: float, xr: tuple[float, float]) -> float:
-    sel = (x[:, 0] > xr[0]) & (x[:, 0] < xr[1]) & (x[:, 1] > 2 * spacing) & (x[:, 1] < WIDTH - 2 * spacing)
-    size = 0.5 * np.cbrt(m[sel] / rho[sel])
-    col = np.floor(x[sel, :2] / (2.0 * spacing)).astype(np.int64)
-    key = col[:, 0] * 100_000 + col[:, 1]
-    top: dict[int, float] = {}
-    for k, z in zip(key.tolist(), (x[sel, 2] + size).tolist(), strict=True):
-        top[k] = max(top.get(k, -np.inf), z)
-    return float(np.mean(list(top.values())))
+def _level(x: np.ndarray, m: np.ndarray, rho: np.ndarray, xr: tuple[float, float]) -> float:
+    """The level over x in xr: the bed's mean height there plus the water's volume (sum m / rho)
+    over the strip's area (a top particle's height would read the particles' jitter as a rise)."""
+    sel = (x[:, 0] >= xr[0]) & (x[:, 0] < xr[1])
+    bed_mean = BED + SLOPE * np.mean(np.clip(np.linspace(xr[0], xr[1], 1001) - TOE, 0.0, None))
+    return float(bed_mean + (m[sel] / rho[sel]).sum() / ((xr[1] - xr[0]) * WIDTH))
 
 
-def measure(sc: Scene, *, settled_after: float = 0.6, threads: int | None = None) -> RampFigures:
+def measure(sc: Scene, *, settled_after: float = 1.0, threads: int | None = None) -> RampFigures:
     t0 = time.perf_counter()
     with Simulation(sc, threads=threads) as sim:
         rho0 = sim.params.rho0
@@ -97,8 +97,8 @@ def measure(sc: Scene, *, settled_after: float = 0.6, threads: int | None = None
             c = f.contacts
             fz += float(c.impulse[c.surface == terrain, 2].sum())
             x, m, rho = f.fluid.x, f.fluid.m, f.fluid.rho
-            flat.append(_level(x, m, rho, sc.fluid.spacing, FLAT))
-            slope.append(_level(x, m, rho, sc.fluid.spacing, ON_SLOPE))
+            flat.append(_level(x, m, rho, FLAT))
+            slope.append(_level(x, m, rho, ON_SLOPE))
         return RampFigures(
             particles=sim.initial_particles,
             mass_error=mass / (rho0 * water_volume()) - 1.0,

@@ -130,3 +130,22 @@ def test_still_water_loads_the_structures_faces_hydrostatically() -> None:
     assert x_pair == pytest.approx(1.0, abs=0.03), fig
     assert y_pair == pytest.approx(1.0, abs=0.03), fig
     assert fig.block_top == pytest.approx(1.0, abs=0.04), fig
+
+
+@pytest.mark.validation
+def test_still_water_over_a_terrain_ramp_lies_level_and_weighs_on_the_ground(tmp_path) -> None:
+    # A 0.9 m flume, a flat bed 2 cm up then a 1:3 ramp (tests/ramp_case.py), water to 0.2 m,
+    # spacing 0.02 (3,696 particles), averaged over 1-2 s (the fill's seiche, ~1.3 s, is in the
+    # first second). The issue's bounds, 1% each: the level over the flat and over the slope
+    # (measured +0.55% and -0.55% with the mesh terms; +2.9% and -1.75% without them, the cut
+    # kernel beside the ground pushing the water off the slope onto the flat), the ground's
+    # vertical load against the water's weight (measured 0.9999: at rest it carries all of it,
+    # the flume's vertical walls none) and the mass against rho V (-0.42%, the cut cells' sampling).
+    from ramp_case import measure, write_terrain
+    from ramp_case import scene as ramp_scene
+
+    fig = measure(ramp_scene(write_terrain(tmp_path / "ramp.obj"), spacing=0.02), threads=None)
+    assert abs(fig.mass_error) < 0.01, fig
+    assert fig.level_flat == pytest.approx(0.2, rel=0.01), fig
+    assert fig.level_slope == pytest.approx(0.2, rel=0.01), fig
+    assert fig.terrain_load == pytest.approx(1.0, abs=0.01), fig
