@@ -25,17 +25,34 @@ disc, found once at the start from the solids' top heights), is below a quarter 
 than a particle layer): a dry gauge reads depth 0, level = bed, velocity 0, wet false.
 
 A point gauge on a solid's face (within half a spacing of a closed domain wall, the terrain or a
-structure) is a pressure sensor: it reads the pressure the fluid puts on that face, the normal
-impulse of the step's contact records on the face (those of its surface whose normal is the
-face's) within its radius R ([[gauge]] radius, default h), divided by the disc's area pi R^2
-and dt: a transducer whose diaphragm has radius R. Its time integral times pi R^2 is then the
-impulse the log records on that disc. It reads the wall's load, not the particles' pressure
-beside it, which is off by several per cent where the load is right (a settled tank: the near-
-floor particles' pressure 5% low, its floor load within 0.1% of the weight). The load's spread
-over a wall follows the particles' layers: a disc of a few spacings reads it within about 5-10%
-(measured, tests/test_gauges.py), a larger one better. Keep the disc inside its face (it would
-read the part past an edge as zero load). At t = 0, before any step, a sensor reads the
-interpolated pressure.
+structure) is a pressure sensor: a transducer whose diaphragm is a disc of radius R ([[gauge]]
+radius, default h) in the face's plane, centred on the gauge projected onto it. It reads the
+normal impulse of the step's contact records on the disc (those of its surface whose normal is
+within SENSOR_CONE of the face's and whose point lies over the disc, within R of its plane),
+divided by dt and by the area of the part of the disc that lies on the face: the disc clipped to
+the face, so that a sensor at an edge or a corner reads the face and not the air beyond it
+(divided by pi R^2, a disc half over a wall's foot read 45% of hydrostatics, tests/test_sensors.py).
+The clipped area is found once, at the start (SolidFaces.disc), on _FACE_RINGS x _FACE_SECTORS
+cells of equal area: a cell is on the face where the face's own surface lies under it, along the
+normal and within R of the plane (a closed wall's rectangle of the domain box; the terrain's or a
+structure's triangles whose normal is in the cone, counted by their area projected on the plane,
+as the records' normal impulse is), and no other solid covers the face there (a point just in
+front of it inside another static mesh, a structure standing on the floor, or outside the domain
+box). A straight edge across the disc is placed within about 0.02% of the disc's area; an edge
+or a corner through its centre halves or quarters it exactly. The moving solids (bodies,
+wavemakers) do not clip it. A sensor with less than MIN_FACE_FRACTION of its disc on its face
+(its centre past the face's edge, or under another solid) is refused at the start, naming it.
+The clipped area, its fraction of pi R^2 and its centroid are in the recording's gauge metadata
+(describe()); the centroid is where the reading's mean pressure is (the hydrostatic pressure over
+the clipped disc is the one at its centroid). The sensor's time integral times the clipped area
+is the impulse the log records on that disc. It reads the wall's load, not the particles'
+pressure beside it, which is off by several per cent where the load is right (a settled tank:
+the near-floor particles' pressure 5% low, its floor load within 0.1% of the weight). The load's
+spread over a face follows the particles' layers: a disc of a few spacings reads it within about
+5-10% (measured, tests/test_gauges.py, tests/test_sensors.py), a larger one better, and an edge's
+clipped disc within 10% where R is 2h (the load thins where the particles' layers end; a corner's
+quarter disc of radius h read -21%). At t = 0, before any step, a sensor reads the interpolated
+pressure.
 
 Any other point gauge reads pressure and velocity by SPH interpolation with the 3D Wendland C2
 kernel of support R (radius, default h). The pressure is a first-order moving least squares fit
@@ -53,11 +70,12 @@ side, and a level gauge's bed and open fraction are read a period back inside th
 """
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
 
-from tsim.sim.scene import GaugeConfig
+from tsim.sim.scene import GaugeConfig, SceneError
 from tsim.sim.state import GaugeLog
 
 # a level gauge is dry below this depth, in particle spacings (a particle layer is about 0.7 s
@@ -73,6 +91,22 @@ DRY_KERNEL_SUM = 0.1
 # (even: no row of samples on the disc's centre lines, where a wall through the gauge would
 # count them as open)
 _DISC_SAMPLES = 40
+# a sensor reads the contact records of its surface whose normal is within this cosine of its
+# face's (about 26 degrees: a mesh's edge between two faces at a right angle, 0.71, is out)
+SENSOR_CONE = 0.9
+# a sensor's disc is sampled on _FACE_RINGS x _FACE_SECTORS cells of equal area to find the part
+# of it on its face (6,144 points: a straight edge across the disc is placed within about 0.1%
+# of the disc's area, tests/test_sensors.py; the sectors, a multiple of 4, are centred off the
+# disc's axes, so that an edge through the disc's centre along one halves it exactly)
+_FACE_RINGS = 48
+_FACE_SECTORS = 128
+# a point this many gauge tolerances (half spacings) in front of a face is tested for another
+# solid covering the face there (a structure standing on the floor)
+_COVER_PROBE = 0.02
+# a sensor must have at least this share of its disc on its face: a quarter is the least a disc
+# centred on a rectangular face (at its corner) keeps; less means a centre past the face's edge
+# or an acute corner, where a sliver of the disc would carry the reading on a record or two
+MIN_FACE_FRACTION = 0.2
 # sample points of the level gauges' discs sent to bed_height at once (~1,250 a disc; bounds the
 # rays in flight, a few tens of MB)
 _OPEN_BATCH = 200_000
@@ -189,20 +223,26 @@ def _point_add(x, v, m, rho, p, xyz, radius, period, i, out):
 
 
 @njit(cache=True)
-def _sensor_sums(keys, vec, at, radius, sid, normal, period, out):
-    """out[k] = (the normal impulse into sensor k's face of the records on its disc, their count);
-    a disc across a periodic side takes the records on its other part, by the nearest image."""
+def _sensor_sums(keys, vec, centre, radius, sid, normal, period, out):
+    """out[k] = (the normal impulse into sensor k's face of the records on its disc, their count):
+    the records of its surface whose normal is within the cone SENSOR_CONE of its face's and
+    whose point lies within radius[k] of its disc's centre in the face's plane and within
+    radius[k] of the plane (a cylinder over the disc, as SolidFaces.disc clips it); a disc across
+    a periodic side takes the records on its other part, by the nearest image."""
+    cone = SENSOR_CONE
     for r in range(keys.shape[0]):
-        for k in range(at.shape[0]):
+        for k in range(centre.shape[0]):
             if keys[r, 0] != sid[k]:
                 continue
             n0, n1, n2 = normal[k, 0], normal[k, 1], normal[k, 2]
-            if vec[r, 6] * n0 + vec[r, 7] * n1 + vec[r, 8] * n2 <= 0.9:
+            if vec[r, 6] * n0 + vec[r, 7] * n1 + vec[r, 8] * n2 <= cone:
                 continue
-            dx = _nearest(vec[r, 3] - at[k, 0], period[0])
-            dy = _nearest(vec[r, 4] - at[k, 1], period[1])
-            dz = vec[r, 5] - at[k, 2]
-            if dx * dx + dy * dy + dz * dz >= radius[k] * radius[k]:
+            dx = _nearest(vec[r, 3] - centre[k, 0], period[0])
+            dy = _nearest(vec[r, 4] - centre[k, 1], period[1])
+            dz = vec[r, 5] - centre[k, 2]
+            dn = dx * n0 + dy * n1 + dz * n2
+            r2 = radius[k] * radius[k]
+            if dn * dn >= r2 or dx * dx + dy * dy + dz * dz - dn * dn >= r2:
                 continue
             out[k, 0] -= vec[r, 0] * n0 + vec[r, 1] * n1 + vec[r, 2] * n2
             out[k, 1] += 1.0
@@ -231,32 +271,186 @@ def _mls_pressure(o: np.ndarray) -> float:
     return float(np.linalg.solve(a, rhs)[0])
 
 
-def solid_face(world, tolerance: float):
-    """faces(xyz) for a World: the static surface whose face the point lies on (within
-    `tolerance`) as (surface id, the face's outward unit normal), or None. Closed domain walls
-    first, then the terrain's and the structures' meshes."""
-    from tsim.sim.state import SurfaceKind
+class Face(NamedTuple):
+    """The solid face a point gauge sits on: what makes it a pressure sensor."""
 
-    ids = {s.name: s.id for s in world.surfaces}
-    walls = next((s.id for s in world.surfaces if s.kind == SurfaceKind.WALLS), None)
+    surface: int  # the surface table's id
+    normal: np.ndarray  # (3,) the face's outward unit normal (into the water)
+    point: np.ndarray  # (3,) the face's point nearest the gauge, m
 
-    def faces(xyz: np.ndarray):
+
+class SensorDisc(NamedTuple):
+    """A sensor's disc as clipped to its face."""
+
+    centre: np.ndarray  # (3,) the gauge projected onto its face's plane, m
+    area: float  # the part of the disc on the face, not covered by another solid, m^2
+    fraction: float  # that area over pi R^2
+    centroid: np.ndarray  # (3,) the centroid of that part, m
+
+
+def _disc_samples() -> np.ndarray:
+    """(n,2) the unit disc's sample points, one per cell of equal area: _FACE_RINGS rings at the
+    radii that halve their cells' areas, _FACE_SECTORS sectors centred off the disc's axes."""
+    rho = np.sqrt((np.arange(_FACE_RINGS) + 0.5) / _FACE_RINGS)
+    theta = (np.arange(_FACE_SECTORS) + 0.5) * (2.0 * math.pi / _FACE_SECTORS)
+    r, t = np.meshgrid(rho, theta, indexing="ij")
+    return np.stack([(r * np.cos(t)).ravel(), (r * np.sin(t)).ravel()], axis=1)
+
+
+def _plane_basis(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two unit vectors u, v spanning the plane normal to the unit vector n."""
+    e = np.zeros(3)
+    e[int(np.argmin(np.abs(n)))] = 1.0
+    u = np.cross(n, e)
+    u /= np.linalg.norm(u)
+    return u, np.cross(n, u)
+
+
+class SolidFaces:
+    """The static solids' faces for the point gauges of a World: which face a gauge sits on
+    (__call__) and how much of a sensor's disc lies on it (disc)."""
+
+    def __init__(self, world, tolerance: float) -> None:
+        from tsim.sim.state import SurfaceKind
+
+        self.source = world.source
+        self.tolerance = float(tolerance)
+        self._world = world
+        self._ids = {s.name: s.id for s in world.surfaces}
+        self.names = {s.id: s.name for s in world.surfaces}
+        self._walls = next((s.id for s in world.surfaces if s.kind == SurfaceKind.WALLS), None)
+        self._meshes = {self._ids[name]: (mesh, box) for name, mesh, box in world.static_meshes}
+        self._lo, self._hi = np.asarray(world.lo, dtype=np.float64), np.asarray(world.hi, dtype=np.float64)
+        self._period = np.asarray(world.grid.period, dtype=np.float64)
+
+    def __call__(self, xyz) -> Face | None:
+        """The static surface whose face the point lies on (within the tolerance), or None.
+        Closed domain walls first, then the terrain's and the structures' meshes."""
         xyz = np.asarray(xyz, dtype=np.float64)
         best = None
-        if walls is not None:
-            for ax, lower, plane in world.closed_faces():
+        if self._walls is not None:
+            for ax, lower, plane in self._world.closed_faces():
                 d = abs(xyz[ax] - plane)
-                if d <= tolerance and (best is None or d < best[0]):
+                if d <= self.tolerance and (best is None or d < best[0]):
                     n = np.zeros(3)
                     n[ax] = 1.0 if lower else -1.0
-                    best = (d, walls, n)
-        for name, mesh, _ in world.static_meshes:
+                    point = xyz.copy()
+                    point[ax] = plane
+                    best = (d, Face(self._walls, n, point))
+        for sid, (mesh, _) in self._meshes.items():
             closest, dist, tri = mesh.nearest.on_surface(xyz[None])
-            if dist[0] <= tolerance and (best is None or dist[0] < best[0]):
-                best = (float(dist[0]), ids[name], np.array(mesh.face_normals[tri[0]], dtype=np.float64))
-        return None if best is None else (best[1], best[2])
+            if dist[0] <= self.tolerance and (best is None or dist[0] < best[0]):
+                n = np.array(mesh.face_normals[tri[0]], dtype=np.float64)
+                best = (float(dist[0]), Face(sid, n, np.array(closest[0], dtype=np.float64)))
+        return None if best is None else best[1]
 
-    return faces
+    def disc(self, face: Face, xyz, radius: float) -> SensorDisc:
+        """The sensor's disc clipped to its face: centred on the gauge projected onto the face's
+        plane, radius `radius` in that plane. A sample point of the disc is on the face where the
+        face's surface lies under it along the normal within `radius` of the plane, by a face
+        whose normal is within the sensor's cone of it (the records it reads: a closed wall's
+        rectangle, a mesh's triangles), and no other solid covers it there (a point just in
+        front of the face inside another static mesh or outside the domain box)."""
+        n = np.asarray(face.normal, dtype=np.float64)
+        xyz = np.asarray(xyz, dtype=np.float64)
+        centre = xyz - float(np.dot(xyz - face.point, n)) * n
+        u, v = _plane_basis(n)
+        uv = radius * _disc_samples()
+        pts = centre + uv[:, :1] * u + uv[:, 1:] * v  # (P,3) the disc's samples, in its plane
+        inside = self._in_box(pts)  # along a periodic axis every sample is in, a period back
+        box = self._wrapped(pts)
+        if face.surface == self._walls:  # a closed wall's face is the box's side
+            on = inside.copy()
+            lift = np.zeros(len(pts))
+        else:
+            on, lift = self._on_mesh(face.surface, n, box, radius)
+            on &= inside
+        front = box + lift[:, None] * n + (_COVER_PROBE * self.tolerance) * n
+        on[on] &= ~self._covered(front[on], face.surface)
+        count = int(on.sum())
+        if not count:
+            return SensorDisc(centre, 0.0, 0.0, centre.copy())
+        centroid = (pts[on] + lift[on, None] * n).mean(axis=0)
+        fraction = count / len(pts)
+        return SensorDisc(centre, math.pi * radius * radius * fraction, fraction, centroid)
+
+    def _wrapped(self, pts: np.ndarray) -> np.ndarray:
+        """The points along each periodic axis a period back inside the box."""
+        out = pts.copy()
+        for ax in range(3):
+            if self._period[ax] > 0:
+                out[:, ax] = self._lo[ax] + np.mod(out[:, ax] - self._lo[ax], self._period[ax])
+        return out
+
+    def _in_box(self, pts: np.ndarray) -> np.ndarray:
+        """Mask of the points inside the domain box (along a periodic axis: all)."""
+        eps = 1e-9 * (1.0 + float(np.abs(np.concatenate([self._lo, self._hi])).max()))
+        ok = np.ones(len(pts), dtype=bool)
+        for ax in range(3):
+            if self._period[ax] == 0:
+                ok &= (pts[:, ax] >= self._lo[ax] - eps) & (pts[:, ax] <= self._hi[ax] + eps)
+        return ok
+
+    def _on_mesh(self, sid: int, n: np.ndarray, pts: np.ndarray, radius: float):
+        """(mask of the points (P,3) over a triangle of mesh `sid` whose normal is in the
+        sensor's cone and which lies within `radius` of the point along n, the signed distance
+        along n from the point to that triangle)."""
+        mesh, _ = self._meshes[sid]
+        tri = np.asarray(mesh.triangles, dtype=np.float64)  # (F,3,3)
+        cone = np.asarray(mesh.face_normals, dtype=np.float64) @ n > SENSOR_CONE
+        reach = radius * math.sqrt(2.0) + self.tolerance
+        lo, hi = pts.min(axis=0) - reach, pts.max(axis=0) + reach
+        near = cone & np.all(tri.max(axis=1) >= lo, axis=1) & np.all(tri.min(axis=1) <= hi, axis=1)
+        tri = tri[near]
+        on = np.zeros(len(pts), dtype=bool)
+        lift = np.zeros(len(pts))
+        if not len(tri):
+            return on, lift
+        u, v = _plane_basis(n)
+        # the triangles and the points in the plane's coordinates (a, b along u, v; w along n)
+        ta, tb, tw = tri @ u, tri @ v, tri @ n  # (T,3)
+        pa, pb, pw = pts @ u, pts @ v, pts @ n  # (P,)
+        best = np.full(len(pts), np.inf)
+        for k in range(len(tri)):
+            (a0, a1, a2), (b0, b1, b2) = ta[k], tb[k]
+            det = (b1 - b2) * (a0 - a2) + (a2 - a1) * (b0 - b2)
+            if abs(det) < 1e-300:
+                continue
+            l0 = ((b1 - b2) * (pa - a2) + (a2 - a1) * (pb - b2)) / det
+            l1 = ((b2 - b0) * (pa - a2) + (a0 - a2) * (pb - b2)) / det
+            l2 = 1.0 - l0 - l1
+            eps = -1e-12
+            over = (l0 >= eps) & (l1 >= eps) & (l2 >= eps)
+            dw = l0 * tw[k, 0] + l1 * tw[k, 1] + l2 * tw[k, 2] - pw
+            take = over & (np.abs(dw) < radius) & (np.abs(dw) < best)
+            best[take] = np.abs(dw[take])
+            lift[take] = dw[take]
+            on |= take
+        return on, lift
+
+    def _covered(self, pts: np.ndarray, sid: int) -> np.ndarray:
+        """Mask of the points (just in front of a face of surface `sid`) that water cannot reach:
+        outside the domain box, or inside another static mesh (a box by its bounds)."""
+        out = ~self._in_box(pts)
+        for other, (mesh, is_box) in self._meshes.items():
+            if other == sid:
+                continue
+            lo_m, hi_m = mesh.bounds
+            cand = np.flatnonzero(~out & np.all((pts > lo_m) & (pts < hi_m), axis=1))
+            if not cand.size:
+                continue
+            if is_box:
+                out[cand] = True
+            else:
+                out[cand] = mesh.contains(pts[cand])
+        return out
+
+
+def solid_face(world, tolerance: float) -> SolidFaces:
+    """The faces of a World's static solids, for the point gauges: faces(xyz) is the face a
+    point lies on (within `tolerance`) as a Face (surface id, outward unit normal, nearest
+    point), or None; faces.disc(...) a sensor's disc clipped to it."""
+    return SolidFaces(world, tolerance)
 
 
 def solid_top(world):
@@ -326,9 +520,36 @@ class GaugeSampler:
         self._z_min = self.bed - 0.5 * self.spacing
         self._rates = np.array([np.inf if g.rate is None else g.rate for g in gauges])
         self._rows: list[tuple] = []
-        # the point gauges on a solid's face: (surface id, outward unit normal) or None
+        # the point gauges on a solid's face (a Face: surface id, outward unit normal, nearest
+        # point) or None, and each sensor's disc clipped to its face (SensorDisc) or None
         self.faces = [faces(xyz) if faces is not None else None for xyz in self._xyz]
         self._radius = np.array([gauges[i].radius or self.h for i in self._point], dtype=np.float64)
+        # (a plain faces(xyz) -> (surface id, normal) callable, as a test gives, has no disc: the
+        # whole disc about the gauge is taken as on the face)
+        clip = getattr(faces, "disc", None) or (lambda f, xyz, r: SensorDisc(xyz, math.pi * r * r, 1.0, xyz))
+        self.discs = [
+            None if face is None else clip(face, xyz, r)
+            for face, xyz, r in zip(self.faces, self._xyz, self._radius, strict=True)
+        ]
+        for k, disc in enumerate(self.discs):
+            if disc is not None and disc.fraction < MIN_FACE_FRACTION:
+                i = int(self._point[k])
+                g, face = gauges[i], self.faces[k]
+                raise SceneError(
+                    f"{faces.source}: gauge[{i}] ({g.name!r}) at = {list(g.at)}: a pressure sensor on "
+                    f"{faces.names.get(face.surface, face.surface)!r}'s face of normal "
+                    f"{np.round(face.normal, 3).tolist()} with {disc.fraction:.0%} of its disc (radius "
+                    f"{self._radius[k]:.4g} m) on the face; expected at least {MIN_FACE_FRACTION:.0%}: "
+                    "move it onto the face (its centre is past the face's edge or where another solid "
+                    "covers it), shrink its radius, or move it more than half a spacing off the face "
+                    "(a point gauge in the water)"
+                )
+        # the sensors' discs' centres (the gauges on their faces' planes) and clipped areas, m^2
+        self._centre = np.array(
+            [xyz if d is None else d.centre for d, xyz in zip(self.discs, self._xyz, strict=True)],
+            dtype=np.float64,
+        ).reshape(-1, 3)
+        self._area = np.array([math.nan if d is None else d.area for d in self.discs], dtype=np.float64)
 
     def _open_fractions(self, bed_height) -> np.ndarray:
         """Each level gauge's kernel-weighted fraction of its disc that water can fill: the sample
@@ -361,7 +582,9 @@ class GaugeSampler:
     def describe(self) -> list[dict]:
         """Each gauge as the recording's metadata keeps it: name, kind, at, rate (None: every
         step); a level gauge's bed (m) and its disc's open fraction too, a point gauge's sensor
-        (the surface id and the outward normal of the face it is on, or None)."""
+        (the surface id and the outward normal of the face it is on, its disc's radius (m), the
+        area of the disc on the face (m^2), that area's fraction of pi R^2 and its centroid (m),
+        or None)."""
         out = []
         for i, g in enumerate(self.gauges):
             d = {"name": g.name, "kind": g.kind, "at": list(g.at), "rate": g.rate}
@@ -370,8 +593,20 @@ class GaugeSampler:
                 d["bed"] = float(self.bed[k])
                 d["open_fraction"] = float(self.open_fraction[k])
             else:
-                face = self.faces[int(np.searchsorted(self._point, i))]
-                d["sensor"] = None if face is None else {"surface": int(face[0]), "normal": face[1].tolist()}
+                k = int(np.searchsorted(self._point, i))
+                face, disc = self.faces[k], self.discs[k]
+                d["sensor"] = (
+                    None
+                    if face is None
+                    else {
+                        "surface": int(face[0]),
+                        "normal": np.asarray(face[1], dtype=np.float64).tolist(),
+                        "radius": float(self._radius[k]),
+                        "area": float(disc.area),
+                        "face_fraction": float(disc.fraction),
+                        "centroid": np.asarray(disc.centroid, dtype=np.float64).tolist(),
+                    }
+                )
             out.append(d)
         return out
 
@@ -440,14 +675,14 @@ class GaugeSampler:
 
     def _sensor_pressures(self, sensors: np.ndarray, keys: np.ndarray, vec: np.ndarray, dt: float):
         """The readings of the sensors (indices into the point gauges): the normal load of the
-        step's contact records on each one's face within its radius, over the disc's area
-        pi R^2 and the step (a transducer's diaphragm: the mean pressure over it); wet where
-        some record fell on the disc."""
+        step's contact records on each one's disc, over the part of the disc on its face and the
+        step (a transducer's diaphragm: the mean pressure over it); wet where some record fell
+        on the disc."""
         sid = np.array([self.faces[k][0] for k in sensors], dtype=np.int64)
         normal = np.array([self.faces[k][1] for k in sensors], dtype=np.float64).reshape(-1, 3)
         out = np.zeros((len(sensors), 2))
-        _sensor_sums(keys, vec, self._xyz[sensors], self._radius[sensors], sid, normal, self.period, out)
-        return out[:, 0] / (np.pi * self._radius[sensors] ** 2 * dt), out[:, 1] > 0
+        _sensor_sums(keys, vec, self._centre[sensors], self._radius[sensors], sid, normal, self.period, out)
+        return out[:, 0] / (self._area[sensors] * dt), out[:, 1] > 0
 
     def take(self) -> GaugeLog:
         """The samples since the last take(), in time order then gauge order."""
