@@ -31,7 +31,7 @@ normal impulse of the step's contact records on the disc (those of its surface w
 within SENSOR_CONE of the face's and whose point lies over the disc, within R of its plane),
 divided by dt and by the area of the part of the disc that lies on the face: the disc clipped to
 the face, so that a sensor at an edge or a corner reads the face and not the air beyond it
-(divided by pi R^2, a disc half over a wall's foot read 45% of hydrostatics, tests/test_sensors.py).
+(divided by pi R^2, a disc half over a wall's foot read 44% of hydrostatics, tests/test_sensors.py).
 The clipped area is found once, at the start (SolidFaces.disc), on _FACE_RINGS x _FACE_SECTORS
 cells of equal area: a cell is on the face where the face's own surface lies under it, along the
 normal and within R of the plane (a closed wall's rectangle of the domain box; the terrain's or a
@@ -49,10 +49,10 @@ is the impulse the log records on that disc. It reads the wall's load, not the p
 pressure beside it, which is off by several per cent where the load is right (a settled tank:
 the near-floor particles' pressure 5% low, its floor load within 0.1% of the weight). The load's
 spread over a face follows the particles' layers: a disc of a few spacings reads it within about
-5-10% (measured, tests/test_gauges.py, tests/test_sensors.py), a larger one better, and an edge's
-clipped disc within 10% where R is 2h (the load thins where the particles' layers end; a corner's
-quarter disc of radius h read -21%). At t = 0, before any step, a sensor reads the interpolated
-pressure.
+5-10% (measured, tests/test_gauges.py, tests/test_sensors.py), a larger one better; a disc
+clipped at an edge within about 6%, at a corner within 8% where R is 2h (the load thins where
+the particles' layers end: a corner's quarter disc of radius h read -16%). At t = 0, before any
+step, a sensor reads the interpolated pressure.
 
 Any other point gauge reads pressure and velocity by SPH interpolation with the 3D Wendland C2
 kernel of support R (radius, default h). The pressure is a first-order moving least squares fit

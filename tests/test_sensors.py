@@ -16,7 +16,7 @@ from tsim.sim.world import build_world
 G = 9.81
 H = 0.3  # the still water's depth, m
 SPACING = 0.02
-SETTLED = 0.5  # s: the start's ringing is over (tests/test_gauges.py settles as long)
+SETTLED = 0.5  # s: the start's ringing is over (tests/test_gauges.py settles as long), 0.7 s averaged
 # a column standing on the floor through the surface, its x- face 0.2 m wide at x = 0.2 (a disc of
 # 2h = 0.08 m fits on it), 0.05 m from the tank's y walls
 COLUMN = ((0.2, 0.05, 0.0), (0.3, 0.25, 0.4))
@@ -176,7 +176,12 @@ def test_face_sensors_read_hydrostatic_pressure(still) -> None:
     # sensors of radius 2h on the column's x- face at three depths: the mean settled reading
     # within 5% of rho g (level - z) (the issue's bound: the mesh kernel terms carry the faces'
     # load within 1-3% of hydrostatics, tests/test_structures.py, and a disc of 2h averages the
-    # load's unevenness between the particles' layers down to a few per cent; measured ...)
+    # load's unevenness between the particles' layers down to a few per cent): measured +0.3%,
+    # +0.4%, +0.6% at 0.09, 0.15, 0.21 m against the still level over the open water (0.305 m).
+    # Without the mesh terms +3.8%, +4.1%, +0.4% (level 0.293 m): inside 5% too, but by less than
+    # a per cent, hence the terms here. Radius h: -1.0%, +1.0%, -3.0% (+3.8%, +2.1%, +2.6%). In a
+    # tank 0.05 m shorter averaged over 0.5 s: -1.5%, -1.4%, -2.5% (without the terms +8.2%,
+    # +6.2%, +2.4%)
     readings, meta, level, rho0, _ = still
     for z in DEPTHS:
         m = meta[f"face_{z}"]
@@ -189,7 +194,11 @@ def test_edge_sensors_read_the_face_not_the_air_beyond(still) -> None:
     # vertical edge and at its foot (half the disc on the face), at the tank's wall/floor edge
     # and corner (half and a quarter), within 10% of the hydrostatic pressure at the clipped
     # disc's centroid (the issue's bound: the load thins towards an edge, where the particles'
-    # layers end; measured ...). Divided by pi R^2 they read about half and a quarter of it
+    # layers end): measured +1.2% at the column's edge, +0.1% at its foot, -6.4% at the wall's
+    # foot (radius h), -4.9% in the corner (2h); without the mesh terms +2.8%, +1.0%, -4.3%,
+    # -3.5%; in the shorter tank -1.8%, -2.1%, -5.8%, -7.8%. The corner's quarter disc of radius
+    # h reads -16% (-21%): not asserted. Divided by pi R^2, as before the clipping, they read
+    # 44-51% of it, the corner 21-24%
     readings, meta, level, rho0, _ = still
     for name, share in (("edge", 0.5), ("foot", 0.5), ("wall_foot", 0.5), ("corner", 0.25)):
         m = meta[name]
