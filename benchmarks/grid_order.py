@@ -98,8 +98,9 @@ def main() -> int:
     xr = np.zeros_like(x0)
     gather_rows(x0, order, xr)
     cr = cells[order]
+    mr = sim.state.m[order]
     args_nb = (xr, cr, start, g.dims, h, nbr, cnt)
-    args_rho = (xr, nbr, cnt, k, rho, p)
+    args_rho = (xr, mr, nbr, cnt, None, k, rho, p)  # no periodic images
     results["row-major, 9 runs (tsim)"] = (
         best_of(lambda: build_neighbours(*args_nb)),
         best_of(lambda: density_pressure(*args_rho)),
@@ -113,9 +114,10 @@ def main() -> int:
     counting_sort(mcells, mstart, order)
     xm = np.zeros_like(x0)
     gather_rows(x0, order, xm)
+    mm = sim.state.m[order]
     results["Morton, 27 cells"] = (
         best_of(lambda: morton_neighbours(xm, g.origin, g.cell, mstart, h, nbr, cnt)),
-        best_of(lambda: density_pressure(xm, nbr, cnt, k, rho, p)),
+        best_of(lambda: density_pressure(xm, mm, nbr, cnt, None, k, rho, p)),
         int(cnt.sum()),
     )
     print(f"particles={n} threads={numba.get_num_threads()} steps_developed={sim.step_count}")

@@ -95,3 +95,20 @@ def test_synolakis_script_reads_a_beach_run_and_draws_it(tmp_path: Path) -> None
     assert float(figures["law_R_over_d"]) == pytest.approx(2.831 * 19.85**0.5 * 0.04**1.25, rel=1e-3)
     assert {"edge_R_over_d", "tip_R_over_d", "tip_rise_R_over_d"} <= figures.keys()
     assert (tmp_path / "runup.png").stat().st_size > 10_000
+
+
+def test_grid_order_script_builds_the_same_neighbours_in_both_orders() -> None:
+    # benchmarks/grid_order.py sorts a developed dam break by row-major cells and by Morton
+    # cells and builds the neighbour list from each: the same pairs either way (the orders
+    # differ in memory layout only), and both density passes run on the solver's signature
+    out = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "grid_order.py"), "--particles", "3000", "--threads", "1",
+         "--warmup", "5"],
+        capture_output=True, text=True, timeout=600, cwd=ROOT,
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    rows = [line.split() for line in out.stdout.splitlines() if line.startswith("  ")]
+    assert len(rows) == 2, out.stdout
+    pairs = [int(r[-1]) for r in rows]
+    assert pairs[0] == pairs[1] > 3000 * 20, out.stdout  # ~50 neighbours a particle in the bulk
+    assert all(float(r[-3]) > 0 and float(r[-2]) > 0 for r in rows), out.stdout
