@@ -1,5 +1,5 @@
-"""The paper's kernels (eqs. 7-9): normalised, non-negative, and their derivatives match finite
-differences."""
+"""The kernels: the paper's (eqs. 7-9) and the default's Wendland C2, normalised, non-negative,
+compact, and their derivatives match finite differences."""
 
 import math
 
@@ -10,11 +10,14 @@ from scipy.integrate import quad
 from tsim.sim.sph.kernels import (
     grad_w_poly6_scalar,
     grad_w_spiky_scalar,
+    grad_w_wendland_scalar,
     kernel_constants,
     lap_w_viscosity,
     w_poly6,
     w_spiky,
     w_viscosity,
+    w_wendland,
+    wendland_constants,
 )
 
 H = 0.04
@@ -22,6 +25,8 @@ H = 0.04
 
 def _w(name: str, r: float, h: float = H) -> float:
     c_poly6, _, _ = kernel_constants(h)
+    if name == "wendland":
+        return w_wendland(r, h, wendland_constants(h)[0])
     if name == "poly6":
         return w_poly6(r * r, h * h, c_poly6)
     if name == "spiky":
@@ -29,7 +34,7 @@ def _w(name: str, r: float, h: float = H) -> float:
     return w_viscosity(r, h)
 
 
-@pytest.mark.parametrize("name", ["poly6", "spiky", "viscosity"])
+@pytest.mark.parametrize("name", ["poly6", "spiky", "viscosity", "wendland"])
 @pytest.mark.parametrize("h", [0.01, 0.04, 1.0])
 def test_kernel_integrates_to_one(name: str, h: float) -> None:
     # integral of W over the ball of radius h, 4 pi r^2 dr; quad is accurate to ~1e-10, the
@@ -38,7 +43,7 @@ def test_kernel_integrates_to_one(name: str, h: float) -> None:
     assert val == pytest.approx(1.0, rel=1e-8)
 
 
-@pytest.mark.parametrize("name", ["poly6", "spiky", "viscosity"])
+@pytest.mark.parametrize("name", ["poly6", "spiky", "viscosity", "wendland"])
 def test_kernel_non_negative_and_compact(name: str) -> None:
     rs = np.linspace(1e-6, 1.5 * H, 400)
     vals = np.array([_w(name, r) for r in rs])
@@ -56,6 +61,37 @@ def test_gradients_match_finite_differences(r: float) -> None:
     assert grad_w_spiky_scalar(r, H, c_spiky) * r == pytest.approx(fd_spiky, rel=1e-5)
     fd_poly6 = (_w("poly6", r + e) - _w("poly6", r - e)) / (2 * e)
     assert grad_w_poly6_scalar(r * r, H * H, c_poly6) * r == pytest.approx(fd_poly6, rel=1e-5)
+
+
+@pytest.mark.parametrize("r", [0.0, 0.1 * H, 0.37 * H, 0.5 * H, 0.81 * H, 0.99 * H, H, 1.2 * H])
+def test_wendland_gradient_matches_finite_differences(r: float) -> None:
+    # grad_w_wendland_scalar is dW/dr / r (grad W = it times x_ij): against central differences
+    # as above; at r = 0 it is finite (the kernel's peak is smooth: no force, no 0/0) and beyond
+    # the support zero
+    c_w, c_g = wendland_constants(H)
+    e = 1e-7 * H
+    if r == 0.0:
+        # W ~ c_w (1 - 10 q^2): dW/dr / r -> -20 c_w / h^2 = c_g
+        assert grad_w_wendland_scalar(0.0, H, c_g) == pytest.approx(c_g, rel=1e-12)
+        return
+    if r >= H:
+        assert grad_w_wendland_scalar(r, H, c_g) == 0.0 and w_wendland(r, H, c_w) == 0.0
+        return
+    fd = (w_wendland(r + e, H, c_w) - w_wendland(r - e, H, c_w)) / (2 * e)
+    assert grad_w_wendland_scalar(r, H, c_g) * r == pytest.approx(fd, rel=1e-5)
+
+
+def test_wendland_is_c2_at_its_support() -> None:
+    # C2: W, W' and W'' all vanish at r = h, so a neighbour crossing the support edge adds no jump
+    # to the density or the force (the reason it is the default); one-sided differences of step
+    # 1e-4 h inside the edge: W ~ (1-q)^4, so W, W', W'' are O(e^4), O(e^3), O(e^2) there
+    c_w, _ = wendland_constants(H)
+    e = 1e-4 * H
+    w = [w_wendland(H - k * e, H, c_w) for k in range(3)]
+    peak = w_wendland(0.0, H, c_w)
+    assert w[0] == 0.0
+    assert abs((w[0] - w[1]) / e) < 1e-6 * peak / H
+    assert abs((w[0] - 2 * w[1] + w[2]) / e**2) < 1e-3 * peak / H**2
 
 
 @pytest.mark.parametrize("r", [0.2 * H, 0.5 * H, 0.9 * H])

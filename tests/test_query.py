@@ -425,7 +425,8 @@ def test_compare_totals_and_reductions(runs, raw, tmp_path, capsys) -> None:
 def test_compare_agrees_with_the_summary(runs, tmp_path) -> None:
     # one computation of the totals (analyze.summary.SurfaceImpulse, stored in the query cache for
     # compare): compare's numbers are summary.json's to the last bit
-    summary = pytest.importorskip("tsim.analyze.summary")
+    from tsim.analyze import summary
+
     rows, _ = C.compare(runs["a"], runs["b"], tmp_path, err=io.StringIO())
     for run, key in ((runs["a"], "a"), (runs["b"], "b")):
         with RunReader(run) as reader:

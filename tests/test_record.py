@@ -560,7 +560,6 @@ def test_recording_without_rerun_never_imports_it(tmp_path: Path) -> None:
 
 # ---------------------------------------------------------------------- with Rerun
 def test_record_save_and_view_rebuild_the_rrd(tmp_path: Path, capsys) -> None:
-    pytest.importorskip("tsim.record.rerun_log")
     scene = write_scene(tmp_path, TABLES, "s.toml")
     out = tmp_path / "r.mcap"
     assert main(["record", str(scene), "-o", str(out), "--frames", "3", "-q", "--threads", "1"]) == 0
