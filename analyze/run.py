@@ -33,7 +33,7 @@ from tsim.analyze.summary import (
     iter_frames,
     json_safe,
 )
-from tsim.analyze.surface import free_surface
+from tsim.analyze.surface import SurfaceMethodError, check_method, free_surface
 from tsim.record.reader import RunReader, printable
 from tsim.sim.state import ContactLog
 
@@ -175,6 +175,7 @@ def analyze(
     strict: bool = False,
     hazard_cell: float | None = None,
     peak_forces: Mapping[str, float] | None = None,
+    surface: str = "vtk",
 ) -> AnalysisResult:
     """Analyse the recording `path` in one pass, one frame in memory at a time, into `out_dir`
     (default runs/<run name>/): vtk/ (per frame particles, contacts, colour field, free surface;
@@ -188,7 +189,8 @@ def analyze(
     `figure_frame`, default the frame with the largest impulse on the solids). `frames` selects
     frame positions (a slice; None: all). `peak_forces` (structure name -> N): each structure's
     simulated peak force, written beside its FEMA drag estimate (None: the force history's peak
-    horizontal force of the water alone; left empty for a recording without one).
+    horizontal force of the water alone; left empty for a recording without one). `surface`: the
+    free surface's extractor, "vtk" (flying edges) or "skimage" (marching cubes; analyze/surface.py).
 
     Raises RecordingError (not a tsim recording) and AnalysisError (no frame to analyse; a bad
     hazard_cell, HazardError, before any file is written). The reader's RecordingWarnings (a
@@ -196,6 +198,10 @@ def analyze(
     and in summary.json."""
     t_start = time.perf_counter()
     seconds: dict[str, float] = {}
+    try:
+        check_method(surface)  # before anything is read or written
+    except SurfaceMethodError as e:
+        raise AnalysisError(str(e)) from None
     reader = RunReader(path, max_record_size=max_record_size, strict=strict)
     with reader:
         name = reader.run_name  # from the file: only ever printed (escaped) or passed through safe_name
@@ -247,7 +253,7 @@ def analyze(
                 if frame.colour is not None:
                     files["colour"] = vtk_export.colour_image(frame.colour)
                 t2 = time.perf_counter()
-                files["surface"] = free_surface(frame.colour)
+                files["surface"] = free_surface(frame.colour, method=surface)
                 t3 = time.perf_counter()
                 for s, data in files.items():
                     fname = f"{s}_{tag}{_SERIES_EXT[s]}"

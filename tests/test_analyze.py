@@ -162,6 +162,38 @@ def test_free_surface_of_a_recorded_frame(mcap) -> None:
     assert b[2, 1] == pytest.approx(0.25, abs=2 * f.colour.spacing)
 
 
+def test_free_surface_by_skimage_is_vtks_and_faces_the_air() -> None:
+    # --surface skimage: scikit-image's marching cubes through analyze/surface.py gives the same
+    # triangles as the default's flying edges (vertices to round-off: both interpolate the same
+    # edges linearly, in float32: measured 2.2e-6 of a node, asserted 1e-5), and its normals point
+    # out of the water as VTK's do
+    R, h = 0.3, 0.02
+    centre = np.array([0.41, 0.52, 0.47])
+    g = h * np.arange(48)
+    x, y, z = np.meshgrid(g, g, g, indexing="ij")
+    r = np.sqrt((x - centre[0]) ** 2 + (y - centre[1]) ** 2 + (z - centre[2]) ** 2)
+    field = ColourField(origin=np.zeros(3), spacing=h, values=(0.5 * (1 - np.tanh((r - R) / (1.5 * h)))))
+    a, b = free_surface(field), free_surface(field, method="skimage")
+    assert (a.n_points, a.n_cells) == (b.n_points, b.n_cells) > (1000, 1000)
+    gap, _ = cKDTree(np.asarray(a.points)).query(np.asarray(b.points))
+    assert gap.max() < 1e-5 * h
+    assert b.area == pytest.approx(a.area, rel=1e-6)
+    out = np.asarray(b.points) - centre
+    out /= np.linalg.norm(out, axis=1)[:, None]
+    assert (b.point_data["Normals"] * out).sum(axis=1).min() > 0.9
+    with pytest.raises(ValueError, match="expected one of vtk, skimage"):
+        free_surface(field, method="marching")
+
+
+def test_analyze_with_skimages_surface_and_a_bad_method(mcap, tmp_path: Path) -> None:
+    res = analyze(mcap, out_dir=tmp_path / "sk", frames=slice(-1, None), render=False, surface="skimage")
+    surf = pv.read(next((tmp_path / "sk" / "vtk").glob("surface_*.vtp")))
+    assert surf.n_cells > 0 and res.summary["analysed"]["frames"] == 1
+    with pytest.raises(AnalysisError, match="surface method 'nope'"):
+        analyze(mcap, out_dir=tmp_path / "bad", surface="nope")
+    assert not (tmp_path / "bad").exists()  # refused before anything is written
+
+
 def test_free_surface_of_every_recorded_frame_is_skimages(mcap) -> None:
     # the recorded fields (a box of nodes longer in x than in y, the surface open at the floor and walls)
     # through VTK's axis order, origin and spacing, against scikit-image's marching cubes

@@ -440,6 +440,7 @@ def _analyze(args: argparse.Namespace) -> int:
                 max_record_size=args.max_record_size,
                 strict=args.strict,
                 hazard_cell=args.hazard_cell,
+                surface=args.surface,
             )
     except (RecordingError, AnalysisError) as e:
         return _error(printable(e))
@@ -766,6 +767,14 @@ def build_parser() -> argparse.ArgumentParser:
         "the terrain, structures and bodies)",
     )
     p.add_argument("--no-render", action="store_true", help="do not render heatmap.png and overview.png")
+    p.add_argument(
+        "--surface",
+        choices=("vtk", "skimage"),
+        default="vtk",
+        help="the free surface's extractor: VTK's flying edges (the default: the faster, "
+        "benchmarks/surface.py) or scikit-image's marching cubes (the same triangles; needs "
+        'scikit-image: pip install "tsim[skimage]")',
+    )
     _add_hazard_cell(p)
     _add_quiet(p)
     _add_read_options(p)
