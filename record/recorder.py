@@ -27,7 +27,7 @@ import threading
 import time
 import warnings
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
@@ -103,6 +103,10 @@ class RecordResult:
     surface_names: tuple[str, ...]
     surface_impulse: np.ndarray  # (S,3) impulse on each surface since t = 0, N s
     last_frame: Frame | None  # the last frame written
+    # wall seconds by phase: the solver's step (Simulation.phase_seconds) and the recorder's own,
+    # "checkpoint", "mcap" (encoding and writing the frames), "rerun" (logging them), and "frames",
+    # the loop over the run's frames in all (the rest of it: the frames' assembly, the progress)
+    phase_seconds: dict[str, float] = field(default_factory=dict)
 
     @property
     def exit_code(self) -> int:
@@ -614,6 +618,7 @@ def _run(
     every = scene.run.checkpoint_every if scene.fluid.coupling == "constraints" else 0
     status, message, signum = "complete", "", None
     writer = logger = bar = last = new_lock = None
+    spent = dict.fromkeys(("checkpoint", "mcap", "rerun", "frames"), 0.0)  # the recorder's phases, s
     target = out if kept is None else out.with_name(out.name + ".resuming")
     rrd_target = rrd_path
     if kept is not None and rrd_path is not None:
@@ -666,15 +671,24 @@ def _run(
                         bar.update(1)
                     if writer.frames_written >= replaces:
                         swap()
+            loop_start = time.perf_counter()
             for frame in sim.frames(max_frames=total):
                 guard.check()
                 _check_disk(outputs, writer.frames_written)
                 due = every and frame.index > 0 and frame.index % every == 0
+                t1 = time.perf_counter()
                 checkpoint = sim.checkpoint() if due else None
+                t2 = time.perf_counter()
                 with guard.hold():  # a frame is written whole, to both, or not at all
                     writer.write_frame(frame, checkpoint)
+                    t3 = time.perf_counter()
                     if logger is not None:
                         logger.log_frame(frame)
+                    t4 = time.perf_counter()
+                    spent["checkpoint"] += t2 - t1
+                    spent["mcap"] += t3 - t2
+                    spent["rerun"] += t4 - t3
+                    spent["frames"] = t4 - loop_start
                     last = frame
                     if not swapped and writer.frames_written >= replaces:
                         swap()  # every frame the recording had is in the new file
@@ -755,4 +769,5 @@ def _run(
         surface_names=sim.surface_names,
         surface_impulse=impulse,
         last_frame=last,
+        phase_seconds={**sim.phase_seconds, **spent},
     )
