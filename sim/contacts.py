@@ -46,8 +46,7 @@ class ContactAccumulator:
         vec = np.concatenate([v for _, v, _ in self._fluid])
         tt = np.concatenate([np.full(k.shape[0], t) for k, _, t in self._fluid])
         self._fluid = []
-        uniq, inv = np.unique(keys, axis=0, return_inverse=True)
-        inv = inv.ravel()
+        uniq, inv = _unique_rows(keys)
         m = uniq.shape[0]
         w = np.linalg.norm(vec[:, :3], axis=1) + 1e-300
         wsum = np.bincount(inv, weights=w, minlength=m)
@@ -95,3 +94,28 @@ class ContactAccumulator:
         """Drop the records since the last frame (a frame that does not report them)."""
         self._fluid = []
         self._rigid = []
+
+
+def _unique_rows(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """np.unique(keys, axis=0, return_inverse=True) for integer rows (surface, face, cell), the
+    same rows in the same (lexicographic) order and the same inverse, by one int64 per row: each
+    column less its minimum, in mixed radix, which keeps the rows' order. A frame's records are
+    some 10^5-10^6 rows, and sorting them as rows (numpy's void view) took about a second a frame
+    on the coastline sample, 40% of its recording; one int64 sorts ten times faster. Rows whose
+    radix product would not fit in 63 bits fall back to the rows' sort."""
+    if keys.shape[0] == 0:
+        return keys[:0], np.zeros(0, dtype=np.int64)
+    lo = keys.min(axis=0).astype(np.int64)
+    span = keys.max(axis=0).astype(np.int64) - lo + 1
+    if float(span[0]) * float(span[1]) * float(span[2]) >= 2.0**62:
+        uniq, inv = np.unique(keys, axis=0, return_inverse=True)
+        return uniq, inv.ravel()
+    k = keys.astype(np.int64) - lo
+    packed = (k[:, 0] * span[1] + k[:, 1]) * span[2] + k[:, 2]
+    order, inv = np.unique(packed, return_inverse=True)
+    uniq = np.empty((order.shape[0], keys.shape[1]), dtype=keys.dtype)
+    uniq[:, 2] = order % span[2] + lo[2]
+    rest = order // span[2]
+    uniq[:, 1] = rest % span[1] + lo[1]
+    uniq[:, 0] = rest // span[1] + lo[0]
+    return uniq, inv.ravel()
