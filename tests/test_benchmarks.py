@@ -112,3 +112,21 @@ def test_grid_order_script_builds_the_same_neighbours_in_both_orders() -> None:
     pairs = [int(r[-1]) for r in rows]
     assert pairs[0] == pairs[1] > 3000 * 20, out.stdout  # ~50 neighbours a particle in the bulk
     assert all(float(r[-3]) > 0 and float(r[-2]) > 0 for r in rows), out.stdout
+
+
+def test_phases_script_accounts_for_the_whole_loop() -> None:
+    # benchmarks/phases.py: the solver's phases, the recorder's and "other" add up to the loop
+    # over the frames (the shares to 100% but for the table's rounding: 0.1% a row)
+    out = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "phases.py"), str(ROOT / "samples" / "tank.toml"),
+         "--threads", "1", "--duration", "0.1"],
+        capture_output=True, text=True, timeout=600, cwd=ROOT,
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    tokens = [tok for line in out.stdout.splitlines() for tok in line.split()]
+    figures = dict(tok.split("=", 1) for tok in tokens if "=" in tok)
+    for name in ("sort", "neighbours", "density", "forces", "checks", "mcap", "other"):
+        assert float(figures[f"{name}_ms_per_step"]) >= 0.0, name
+    shares = [float(line.split()[-1].rstrip("%")) for line in out.stdout.splitlines() if line.endswith("%")]
+    assert sum(shares) == pytest.approx(100.0, abs=0.1 * len(shares))
+    assert float(figures["loop_seconds"]) <= float(figures["wall_seconds"])
