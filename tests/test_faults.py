@@ -29,11 +29,27 @@ def record_args(tmp_path: Path, duration: float, out: Path, *, rerun: str | None
     return args if rerun is None else [*args, "--rerun", rerun]
 
 
+_STARTED: list[subprocess.Popen] = []  # the tsim processes start() made, reaped after each test
+
+
+@pytest.fixture(autouse=True)
+def _reap_started():
+    """A test that fails before its tsim has exited (a Ctrl-C that did not stop it) leaves no
+    process running on: each one start() made is killed after the test."""
+    yield
+    while _STARTED:
+        p = _STARTED.pop()
+        if p.poll() is None:
+            p.kill()
+            p.wait(timeout=30)
+
+
 def start(args, cwd: Path) -> tuple[subprocess.Popen, Path]:
     err = cwd / f"stderr-{time.monotonic_ns()}.txt"
     p = subprocess.Popen(
         [*TSIM, *map(str, args)], cwd=cwd, env=ENV, stdout=subprocess.DEVNULL, stderr=open(err, "w")
     )
+    _STARTED.append(p)
     return p, err
 
 
