@@ -651,6 +651,8 @@ class LoadTables:
         self._cols = np.array([s.id for s in self.plotted], dtype=np.int64)
         self._force_series: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # t, F, C (K,P,3)
         self._gauge_series: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
+        self._gauge_cache: tuple[np.ndarray, ...] | None = None  # the series concatenated
+        self._filtered_gauges: dict[int, tuple[np.ndarray, np.ndarray] | None] = {}
 
     def add(self, frame: int, forces: ForceLog | None, gauges: GaugeLog | None) -> None:
         if forces is not None and forces.n:
@@ -662,6 +664,7 @@ class LoadTables:
         if gauges is not None and gauges.n:
             self.gauges.add(gauge_columns(frame, gauges, self.gauge_kinds))
             self._gauge_series.append((gauges.t, gauges.gauge, gauges.level, gauges.pressure))
+            self._gauge_cache, self._filtered_gauges = None, {}
 
     def close(self) -> None:
         self.forces.close()
@@ -677,17 +680,27 @@ class LoadTables:
         return files
 
     def _gauge_arrays(self) -> tuple[np.ndarray, ...]:
-        """The kept gauge samples, concatenated: t, gauge index, level, pressure."""
-        return tuple(np.concatenate([s[k] for s in self._gauge_series]) for k in range(4))
+        """The kept gauge samples, concatenated: t, gauge index, level, pressure (once: the
+        summary and the plots read the same arrays after the last frame)."""
+        if self._gauge_cache is None:
+            self._gauge_cache = tuple(np.concatenate([s[k] for s in self._gauge_series]) for k in range(4))
+        return self._gauge_cache
 
-    def _filtered_pressure(self, t: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
-        """One point gauge's pressure record low-passed at the pressure cut-off (None: no cut-off,
-        or too few samples to filter)."""
-        if self.pressure_cutoff is None or t.shape[0] < 2:
-            return None
-        order = np.argsort(t, kind="stable")
-        tu, pf = load_filter.lowpass(t[order], p[order], self.pressure_cutoff)
-        return tu, pf
+    def _point_record(self, i: int) -> tuple[np.ndarray, np.ndarray]:
+        """Point gauge i's pressure record, its finite samples in time order: (t, p)."""
+        t, g, _, pressure = self._gauge_arrays()
+        m = (g == i) & np.isfinite(pressure)
+        order = np.argsort(t[m], kind="stable")
+        return t[m][order], pressure[m][order]
+
+    def _filtered_pressure(self, i: int) -> tuple[np.ndarray, np.ndarray] | None:
+        """Point gauge i's pressure record low-passed at the pressure cut-off, filtered once for
+        the summary and the plot (None: no cut-off, or fewer than 2 samples)."""
+        if i not in self._filtered_gauges:
+            t, p = self._point_record(i)
+            ok = self.pressure_cutoff is not None and t.shape[0] >= 2
+            self._filtered_gauges[i] = load_filter.lowpass(t, p, self.pressure_cutoff) if ok else None
+        return self._filtered_gauges[i]
 
     def gauge_summary(self) -> dict[str, dict]:
         """summary.json's `gauges`: per gauge (by name) its peaks. A level gauge: the highest
@@ -712,19 +725,16 @@ class LoadTables:
                 d["peak_level"] = _num(lv[k]) if k >= 0 else None
                 d["peak_level_time"] = _num(ti[k]) if k >= 0 else None
             else:
-                p = pressure[m]
-                ok = np.isfinite(p)
-                ti, p = ti[ok], p[ok]
+                ti, p = self._point_record(i) if self._gauge_series else (ti, pressure[m])
                 d["sensor"] = self.gauge_sensors[i]
                 if p.size:
                     k = int(np.argmax(p))
                     d["peak_pressure"], d["peak_pressure_time"] = _num(p[k]), _num(ti[k])
-                    order = np.argsort(ti, kind="stable")
-                    impulse = float(np.trapezoid(p[order], ti[order])) if p.size > 1 else 0.0
+                    impulse = float(np.trapezoid(p, ti)) if p.size > 1 else 0.0
                     d["pressure_impulse"] = _num(impulse)
                 else:
                     d["peak_pressure"] = d["peak_pressure_time"] = d["pressure_impulse"] = None
-                filtered = self._filtered_pressure(ti, p) if p.size else None
+                filtered = self._filtered_pressure(i) if p.size else None
                 if filtered is not None:
                     pk, tk = load_filter.peak(*filtered)
                     d["filtered"] = {
@@ -827,7 +837,7 @@ class LoadTables:
                     t[m], values[m], lw=0.6 if raw else 1.0, alpha=0.5 if raw else 1.0, color=colour,
                     label=_label(self.gauge_names[i]) + (" (raw)" if raw else ""),
                 )  # fmt: skip
-                filtered = self._filtered_pressure(t[m], values[m]) if raw else None
+                filtered = self._filtered_pressure(i) if raw else None
                 if filtered is not None:
                     name = _label(self.gauge_names[i])
                     ax.plot(*filtered, lw=1.5, color=colour, label=f"{name} (filtered)")
