@@ -76,6 +76,7 @@ import numpy as np
 from numba import njit
 
 from tsim.sim.scene import GaugeConfig, SceneError
+from tsim.sim.sph.grid import wrap_positions
 from tsim.sim.state import GaugeLog
 
 # a level gauge is dry below this depth, in particle spacings (a particle layer is about 0.7 s
@@ -376,10 +377,8 @@ class SolidFaces:
 
     def _wrapped(self, pts: np.ndarray) -> np.ndarray:
         """The points along each periodic axis a period back inside the box."""
-        out = pts.copy()
-        for ax in range(3):
-            if self._period[ax] > 0:
-                out[:, ax] = self._lo[ax] + np.mod(out[:, ax] - self._lo[ax], self._period[ax])
+        out = np.array(pts, dtype=np.float64)  # a copy, C-contiguous
+        wrap_positions(out, self._lo, self._period)
         return out
 
     def _in_box(self, pts: np.ndarray) -> np.ndarray:
