@@ -717,7 +717,7 @@ def build_parser() -> argparse.ArgumentParser:
         _analyze,
         reads="run",
         help="analyse a recorded run (MCAP): VTK, impulse heatmap, overview picture, histogram, force "
-        "history, gauges, hazard maps, runup, summary",
+        "history, gauges, hazard maps, runup, summary, report.html",
         description="Read RUN.mcap (written by `tsim record`) frame by frame, in bounded memory, "
         "and write to DIR (default runs/<run name>/): vtk/ with every frame's particles, contacts, "
         "colour field and free surface (a .pvd time series each, for ParaView) and heatmap.vtp "
@@ -733,7 +733,9 @@ def build_parser() -> argparse.ArgumentParser:
         "the history's peak force, with and without the contact force, in summary.json; per "
         "structure and body also the peaks of the history low-passed as a load cell's signal "
         "(zero-phase Butterworth at sqrt(g / B) Hz, B its smallest horizontal size), drawn in its "
-        "plot."
+        "plot; per gauge its peaks in summary.json's `gauges`, a pressure gauge's raw and low-passed "
+        "at the kernel's resolution, v_max / (2 h) Hz (an impact's water-hammer spike is the "
+        "artificial sound speed's), both drawn in gauges/pressure.png."
         "\n\nHazard maps on a horizontal raster (--hazard-cell): per cell the bed, the max flow "
         "depth (the water's volume per unit area), the max depth-averaged speed and momentum flux "
         "h u^2, the arrival time (hazard.vti, hazard.csv, hazard_depth.png, hazard_speed.png, "
@@ -840,7 +842,8 @@ def build_parser() -> argparse.ArgumentParser:
         "compare",
         _compare,
         reads=None,
-        help="compare two runs' impulse per surface, side-by-side heatmaps, terrain difference, hazard maps",
+        help="compare two runs' impulse per surface, side-by-side heatmaps, terrain difference, hazard "
+        "maps, report.html",
         description="Compare run A with run B (e.g. without and with a seawall): per surface the "
         "total impulse |sum J|, sum |J|, the peak frame-mean force and the first contact, side by "
         "side with the reduction (A - B) / A in percent; a surface only one run has shows '-' for "
