@@ -78,6 +78,38 @@ def figures(lines: list[str]) -> tuple[list[tuple[str, str]], list[str]]:
     return pairs, rest
 
 
+def side_by_side(pairs: list[tuple[str, str]]) -> tuple[list[str], list[tuple[str, list[str]]]] | None:
+    """The figures of several runs as a matrix, when every name is `RUN.figure` and there are two
+    runs or more (wavemaker.py's `run1.height_5d`, structures.py's `on.level`): the runs (columns,
+    in the order printed) and, per figure, its value in each run ('' where a run lacks it).
+    None when the figures are one run's."""
+    split = [(name.split(".", 1), value) for name, value in pairs]
+    if any(len(parts) != 2 for parts, _ in split):
+        return None
+    runs = list(dict.fromkeys(parts[0] for parts, _ in split))
+    if len(runs) < 2:
+        return None
+    rows: dict[str, dict[str, str]] = {}
+    for (run_name, figure), value in split:
+        if run_name in rows.setdefault(figure, {}):
+            return None  # a figure printed twice for one run: keep the plain list
+        rows[figure][run_name] = value
+    return runs, [(figure, [values.get(r, "") for r in runs]) for figure, values in rows.items()]
+
+
+def _table(pairs: list[tuple[str, str]]) -> list[str]:
+    """The figures as Markdown table lines: one column per run where there are several."""
+    matrix = side_by_side(pairs)
+    if matrix is None:
+        return ["| figure | value |", "| --- | --- |", *(f"| `{name}` | {value} |" for name, value in pairs)]
+    runs, rows = matrix
+    return [
+        "| figure | " + " | ".join(f"`{r}`" for r in runs) + " |",
+        "| --- | " + " | ".join("---" for _ in runs) + " |",
+        *(f"| `{figure}` | " + " | ".join(values) + " |" for figure, values in rows),
+    ]
+
+
 def _relative(arg: str) -> str:
     """An argument that is a path inside the repository, relative to it (no machine's path in docs)."""
     path = Path(arg)
@@ -140,9 +172,7 @@ def markdown(cmd: str, lines: list[str], *, today: str | None = None, commit: st
         f"Measured by `{cmd}` on {today}, {os.cpu_count()} CPU cores ({platform.machine()}), "
         f"numba {numba.__version__}, {commit}:",
         "",
-        "| figure | value |",
-        "| --- | --- |",
-        *(f"| `{name}` | {value} |" for name, value in pairs),
+        *_table(pairs),
         "",
     ]
     if rest:

@@ -11,7 +11,8 @@ passes the last station. Each `--fluid` / `--wavemaker` setting is one run, side
     python benchmarks/wavemaker.py --fluid "" --fluid "contact_fraction=0.87,artificial_viscosity=0.02"
     python benchmarks/wavemaker.py --wavemaker trajectory=goring1978 --wavemaker trajectory=grimshaw1971
 
-Prints one `tag.name=value` line per figure (tag: the spacing and the settings).
+Prints one `runK.name=value` line per figure, run K's spacing and settings first (`--markdown`
+sets the runs side by side, a column each).
 """
 
 import argparse
@@ -51,6 +52,7 @@ def main() -> None:
     stations = tuple(float(s) for s in a.stations.split(","))
     fluids = a.fluid or [""]
     makers = a.wavemaker or [""]
+    count = 0
     for spacing in (float(s) for s in a.spacing.split(",")):
         for fluid in fluids:
             for maker in makers:
@@ -62,7 +64,11 @@ def main() -> None:
                     wavemaker=_settings(maker),
                 )
                 w = generated_wave(scene, threads=a.threads)
-                tag = "/".join(filter(None, (f"{spacing:g}", fluid, maker))) or "default"
+                count += 1
+                tag = f"run{count}"
+                print(f"{tag}.spacing={spacing:g}")
+                print(f"{tag}.fluid={fluid.replace(' ', '') or 'default'}")
+                print(f"{tag}.wavemaker={maker.replace(' ', '') or 'default'}")
                 print(f"{tag}.particles={w.particles}")
                 print(f"{tag}.d_over_spacing={0.1 / spacing:.3g}")
                 print(f"{tag}.trajectory={scene.wavemakers[0].trajectory or DEFAULT_TRAJECTORY}")

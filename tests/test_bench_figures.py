@@ -60,3 +60,16 @@ def test_a_failed_run_writes_nothing(tmp_path: Path, monkeypatch: pytest.MonkeyP
     with pytest.raises(SystemExit) as done:
         bf.run(main)
     assert done.value.code == 2 and not out.exists()
+
+
+def test_several_runs_stand_side_by_side() -> None:
+    pairs = [("run1.spacing", "0.01"), ("run1.height_5d", "0.97")]
+    pairs += [("run2.spacing", "0.02"), ("run2.extra", "1")]
+    runs, rows = bf.side_by_side(pairs)
+    assert runs == ["run1", "run2"]
+    assert rows == [("spacing", ["0.01", "0.02"]), ("height_5d", ["0.97", ""]), ("extra", ["", "1"])]
+    text = bf.markdown("python benchmarks/fake.py", [f"{n}={v}" for n, v in pairs], today="d", commit="c")
+    assert "| figure | `run1` | `run2` |" in text and "| `height_5d` | 0.97 |  |" in text
+    # one run's figures, or names without a run, stay a plain list
+    assert bf.side_by_side([("run1.a", "1"), ("run1.b", "2")]) is None
+    assert bf.side_by_side([("a", "1"), ("run2.b", "2")]) is None
