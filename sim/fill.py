@@ -8,7 +8,7 @@ import numpy as np
 
 from tsim.sim.params import RELAX_CONTACT_FRACTION, Derived
 from tsim.sim.scene import Scene, SceneError
-from tsim.sim.sph.boundary import Poses, empty_slots, project_solids, wall_concentration
+from tsim.sim.sph.boundary import Poses, Walls, empty_slots, project_solids, wall_concentration
 from tsim.sim.sph.constraints import add_rows, project_pairs
 from tsim.sim.sph.eos import EOS, EOS_NAMES, apply_eos
 from tsim.sim.sph.forces import Kernel, concentration, shift_particles
@@ -89,7 +89,9 @@ def _fill_volume(world: World, poses: Poses, i: int, w, *, touching: bool) -> tu
         # along a periodic axis a volume spanning the whole period is tiled across the seam
         tiled = (world.period > 0.0) & (lo <= world.lo) & (hi >= world.hi)
         pts, pitch = hcp_fill(lo, hi, p.r, periodic=tiled)
-    for ax, lower, plane in world.closed_faces():
+    # the lattice's points kept r off the closed walls; not off a floor under the terrain, which
+    # the water never reaches (with the mesh terms the terrain is met as a wall is, below)
+    for ax, lower, plane in world.closed_faces(world.terms_walls(world.scene.fluid.mesh_terms)):
         if lower:
             np.maximum(pts[:, ax], plane + p.r, out=pts[:, ax])
         else:
@@ -172,6 +174,7 @@ def relax(
     shifting: bool,
     wall_terms: bool,
     mesh_active: np.ndarray | None = None,
+    terms_walls: Walls | None = None,
 ) -> np.ndarray:
     """Before t = 0, the positions alone (no velocity, no impulse): with `shifting`, the fitted
     lattice is relaxed by particle shifting, walls included, to an even concentration (the
@@ -184,8 +187,10 @@ def relax(
     mesh_active (S,) bool: the mesh solids whose kernel terms act (sim.sph.mesh_terms): their
     share of the concentration is in the shifting too, and the particles within h of them shift
     as those near a wall do (the fill drops the lattice's points nearer a mesh than r, which
-    leaves a gap of up to a pitch that the mesh terms would otherwise hold)."""
+    leaves a gap of up to a pitch that the mesh terms would otherwise hold). terms_walls: the
+    walls whose kernel terms act (World.terms_walls; default every closed wall)."""
     p, sph = world.params, world.constants
+    kw = world.walls if terms_walls is None else terms_walls
     n = st.n
     conc = np.zeros(n)
     if n == 0:
@@ -212,14 +217,14 @@ def relax(
         if shifting and it < INITIAL_SHIFT_PASSES:
             concentration(st.x, st.m, st.rho, lp.nbr, lp.count, lp.images, sph, conc, grad_conc)
             if wall_terms:
-                wall_concentration(st.x, world.walls, p.h, conc, grad_conc)
-            near_wall = world.near_closed_wall(st.x, p.h)
+                wall_concentration(st.x, kw, p.h, conc, grad_conc)
+            near_wall = world.near_closed_wall(st.x, p.h, kw)
             if mesh_active is not None:
                 if near.count.shape[0] != st.n:
                     near = empty_near(st.n)
                 g = world.scene.gravity
                 ms = world.solids_in_reach
-                near_solids(st.x, world.walls, ms, poses, mesh_active, p.h, g, zeros[:0], near)
+                near_solids(st.x, kw, ms, poses, mesh_active, p.h, g, zeros[:0], near)
                 mesh_concentration(near, world.walls.table, p.h, conc, grad_conc)
                 near_wall |= near.count > 0
             # only the particles within h of a closed wall or a mesh (the dent is there): the free

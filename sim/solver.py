@@ -258,6 +258,8 @@ class Simulation:
             and self.coupling.mesh_terms
             and bool(self._mesh_active.any())
         )
+        # the walls whose kernel terms act: a floor under the terrain leaves them to its mesh's
+        self._terms_walls = w.terms_walls(self._mesh_terms)
         self._solid_motion = tuple(np.zeros((len(w.solid_bounds), 3)) for _ in range(3))  # v, omega, centre
         self._buf.conc = fill.relax(
             w,
@@ -267,6 +269,7 @@ class Simulation:
             shifting=shifting,
             wall_terms=self._wall_terms,
             mesh_active=self._mesh_active if self._mesh_terms else None,
+            terms_walls=self._terms_walls,
         )
         fill.initial_density(w, self.state, tops)
         self.coupling.start(self.state)
@@ -387,12 +390,13 @@ class Simulation:
         # the continuity equation (with delta-SPH diffusion), EOS; the kernel gradient
         # correction and the concentration in the same pass
         h = w.params.h
-        wall_normalisation(st.x, w.walls if wall_terms else w.no_walls, h, b.wall_norm)
+        kw = self._terms_walls
+        wall_normalisation(st.x, kw if wall_terms else w.no_walls, h, b.wall_norm)
         b.gate_conc = b.conc  # the last step's concentration, before the pass overwrites it
         if self._mesh_terms:
             near_solids(
                 st.x,
-                w.walls,
+                kw,
                 w.solids_in_reach,
                 self._solid_poses.poses,
                 self._mesh_active,
@@ -404,7 +408,7 @@ class Simulation:
             mesh_normalisation(b.near, b.wall_norm)
             b.gate_conc = b.conc + b.near.share
         if wall_terms:
-            wall_density_rate(st.x, st.v, st.rho, w.walls, h, b.gate_conc, b.drho_wall, b.slots)
+            wall_density_rate(st.x, st.v, st.rho, kw, h, b.gate_conc, b.drho_wall, b.slots)
         elif self._mesh_terms:
             b.drho_wall[:] = 0.0
         if self._mesh_terms:
@@ -433,7 +437,7 @@ class Simulation:
         st, b, w = self.state, self._buf, self.world
         h, spacing = w.params.h, self.scene.fluid.spacing
         if self._wall_terms:
-            wall_concentration(st.x, w.walls, h, self._shift_scratch(st.n), b.grad_conc)
+            wall_concentration(st.x, self._terms_walls, h, self._shift_scratch(st.n), b.grad_conc)
         if self._mesh_terms:
             mesh_concentration(b.near, w.walls.table, h, self._shift_scratch(st.n), b.grad_conc)
         coefficient = self.scene.fluid.shifting_coefficient * h * w.params.v_max * dt
@@ -487,7 +491,7 @@ class Simulation:
                 st.m,
                 st.rho,
                 st.p,
-                w.walls,
+                self._terms_walls,
                 w.params.h,
                 self.scene.gravity,
                 sph.nu * self._wall_friction,

@@ -74,6 +74,10 @@ class World:
     lowest_z: float  # the lowest point the water can fall to, m
     walls: Walls  # the domain walls as the fluid sees them
     no_walls: Walls  # the same box with no wall closed (for what the meshes alone decide)
+    # the terrain lies over every point of a closed floor: with the mesh kernel terms the floor's
+    # own (its share of the kernel sums, its mirrored pressure) would count the half-space under
+    # the ground a second time, so the terrain's alone act there (terms_walls); its constraint stays
+    floor_under_terrain: bool
     solids: MeshSolids  # every mesh solid (static first, then bodies) in its own frame
     solids_in_reach: MeshSolids  # the same, bucketed within the mesh terms' reach (solids without them)
     solid_bounds: tuple[np.ndarray, ...]  # (2,3) each solid's bounds in its own frame
@@ -112,18 +116,30 @@ class World:
         """The solid-table index of the first wavemaker."""
         return len(self.static_meshes)
 
-    def closed_faces(self) -> Iterator[tuple[int, bool, float]]:
-        """(axis, whether it is the lower face, the plane's coordinate) of every closed wall."""
+    def terms_walls(self, mesh_terms: bool) -> Walls:
+        """The walls whose kernel terms act: the closed walls, but for a floor the terrain covers
+        when the mesh solids' terms act too (floor_under_terrain). The constraints keep every
+        closed wall (walls)."""
+        if not (mesh_terms and self.floor_under_terrain):
+            return self.walls
+        closed = self.walls.closed.copy()
+        closed[WallFace.FLOOR] = False
+        return self.walls._replace(closed=closed)
+
+    def closed_faces(self, walls: Walls | None = None) -> Iterator[tuple[int, bool, float]]:
+        """(axis, whether it is the lower face, the plane's coordinate) of every closed wall (of
+        `walls`, default the domain's: terms_walls' for the faces whose kernel terms act)."""
+        closed = (self.walls if walls is None else walls).closed
         for face in WallFace:
-            if self.walls.closed[face]:
+            if closed[face]:
                 lower = face in _LOWER_FACES
                 ax = _FACE_AXIS[face]
                 yield ax, lower, float((self.lo if lower else self.hi)[ax])
 
-    def near_closed_wall(self, x: np.ndarray, d: float) -> np.ndarray:
-        """Mask of the points nearer than d to a closed wall of the domain."""
+    def near_closed_wall(self, x: np.ndarray, d: float, walls: Walls | None = None) -> np.ndarray:
+        """Mask of the points nearer than d to a closed wall of the domain (of `walls`)."""
         near = np.zeros(x.shape[0], dtype=bool)
-        for ax, lower, plane in self.closed_faces():
+        for ax, lower, plane in self.closed_faces(walls):
             near |= (x[:, ax] - plane if lower else plane - x[:, ax]) < d
         return near
 
@@ -269,6 +285,9 @@ def build_world(scene: Scene) -> tuple[World, RigidWorld]:
         lowest_z=lowest_z,
         walls=walls,
         no_walls=walls._replace(surface=-1, closed=np.zeros(len(WallFace), dtype=np.bool_)),
+        floor_under_terrain=scene.fluid.mesh_terms
+        and bool(walls.closed[WallFace.FLOOR])
+        and _terrain_covers(static_meshes, surfaces, lo, hi, scene.fluid.spacing),
         solids=concat_surfaces(prepared, [ids[s.name] for s in prepared]),
         solids_in_reach=concat_surfaces(reaching, [ids[s.name] for s in reaching]),
         solid_bounds=tuple(s.bounds for s in prepared),
@@ -278,6 +297,26 @@ def build_world(scene: Scene) -> tuple[World, RigidWorld]:
         constants=sph_constants(scene, p),
     )
     return world, rigid
+
+
+def _terrain_covers(static_meshes, surfaces, lo: np.ndarray, hi: np.ndarray, spacing: float) -> bool:
+    """Whether the terrain lies over every point of the floor [lo, hi] (x, y): a ray cast down
+    from above the domain at the centre of every cell of a spacing's grid hits it."""
+    import trimesh
+
+    terrain = {s.name for s in surfaces if s.kind == SurfaceKind.TERRAIN}
+    meshes = [m for name, m, _ in static_meshes if name in terrain]
+    if not meshes:
+        return False
+    mesh = meshes[0]
+    n = np.maximum(np.ceil((hi[:2] - lo[:2]) / spacing).astype(int), 1)
+    gx, gy = (lo[a] + (np.arange(n[a]) + 0.5) * (hi[a] - lo[a]) / n[a] for a in range(2))
+    top = max(float(hi[2]), float(mesh.bounds[1, 2])) + 1.0
+    xx, yy = np.meshgrid(gx, gy, indexing="ij")
+    origins = np.column_stack([xx.ravel(), yy.ravel(), np.full(xx.size, top)])
+    dirs = np.tile([0.0, 0.0, -1.0], (origins.shape[0], 1))
+    hit = trimesh.ray.ray_triangle.RayMeshIntersector(mesh).intersects_any(origins, dirs)
+    return bool(np.all(hit))
 
 
 def sph_constants(scene: Scene, p: Derived) -> SPHConstants:

@@ -51,14 +51,18 @@ def water_volume() -> float:
     return (LEVEL * LENGTH - under) * WIDTH
 
 
-def scene(terrain: Path, *, spacing: float, duration: float = 2.0, fluid: dict | None = None) -> Scene:
+def scene(
+    terrain: Path, *, spacing: float, duration: float = 2.0, fluid: dict | None = None, floor: bool = False
+) -> Scene:
+    """The ramp's scene; `floor`: the domain's floor closed under the terrain as well (the terrain
+    covers it, so with the mesh terms its wall terms leave the water to the terrain's:
+    sim.world.World.terms_walls; by default the floor is open, the terrain the whole bed)."""
+    walls = ["x-", "x+", "y-", "y+"] + (["floor"] if floor else [])
     return parse_scene(
         {
             "run": {"name": "ramp", "duration": duration, "fps": 50},
             "fluid": {"spacing": spacing, "mesh_terms": True, **(fluid or {})},
-            # the terrain is the whole bed: the floor is open (its wall terms would reach through
-            # the ground to the water over the flat bed, 2 cm above it)
-            "domain": {"min": [0, 0, 0], "max": [LENGTH, WIDTH, 0.35], "walls": ["x-", "x+", "y-", "y+"]},
+            "domain": {"min": [0, 0, 0], "max": [LENGTH, WIDTH, 0.35], "walls": walls},
             "terrain": {"mesh": str(terrain), "dock": False},
             "water": [{"min": [0, 0, 0], "max": [LENGTH, WIDTH, LEVEL]}],
         }

@@ -149,3 +149,42 @@ def test_still_water_over_a_terrain_ramp_lies_level_and_weighs_on_the_ground(tmp
     assert fig.level_flat == pytest.approx(0.2, rel=0.01), fig
     assert fig.level_slope == pytest.approx(0.2, rel=0.01), fig
     assert fig.terrain_load == pytest.approx(1.0, abs=0.01), fig
+
+
+def test_a_floor_under_the_terrain_leaves_its_kernel_terms_to_the_terrain(tmp_path) -> None:
+    # The ramp's flume with its floor closed as well, 2 cm under the flat bed: the floor's own
+    # kernel terms (its share of the sums, its mirrored pressure) would count the half-space under
+    # the ground a second time, within h = 0.04 m of the water over the flat. With the terrain
+    # over every point of the floor they are off (its constraint stays, and the water never
+    # reaches it), so the run is the open floor's to the bit; a terrain over part of the floor
+    # keeps them. Exact equality: the same arithmetic in the same order, nothing to tolerate.
+    from ramp_case import scene as ramp_scene
+    from ramp_case import write_terrain
+
+    from tsim.sim.solver import Simulation
+    from tsim.sim.world import build_world
+
+    terrain = write_terrain(tmp_path / "ramp.obj")
+    walled = ramp_scene(terrain, spacing=0.04, duration=0.1, floor=True)
+    world, rigid = build_world(walled)
+    rigid.close()
+    assert world.floor_under_terrain
+    assert not world.terms_walls(True).closed[-1] and world.terms_walls(False).closed[-1]
+    assert world.walls.closed[-1]  # the constraint keeps the floor
+    runs = []
+    for sc in (walled, ramp_scene(terrain, spacing=0.04, duration=0.1)):
+        with Simulation(sc, threads=1) as sim:
+            frames = [(f.fluid.x.copy(), f.fluid.rho.copy()) for f in sim.frames()]
+        runs.append(frames)
+    for (xa, ra), (xb, rb) in zip(*runs, strict=True):
+        assert np.array_equal(xa, xb) and np.array_equal(ra, rb)
+
+    half = tmp_path / "half.obj"  # the same bed over x < 0.45 m only: the floor's terms stay
+    trimesh.Trimesh(
+        [[0, 0, 0.02], [0.45, 0, 0.02], [0.45, 0.2, 0.02], [0, 0.2, 0.02]],
+        [[0, 1, 2], [0, 2, 3]],
+        process=False,
+    ).export(half)
+    world, rigid = build_world(ramp_scene(half, spacing=0.04, duration=0.1, floor=True))
+    rigid.close()
+    assert not world.floor_under_terrain and world.terms_walls(True).closed[-1]
