@@ -2,7 +2,7 @@
 measurement, and Lobovsky et al.'s (2014) sensor 1 (3 mm up) in the same run, plotted.
 
 Buchner's column is H x 2H in a tank 5.366 H long, his probe on the far wall at 0.2 H: the
-geometry of Lobovsky's tank (tests/lobovsky_case.py: H = 0.3 m, 1.61 m long, 0.15 m wide, free-
+geometry of Lobovsky's tank (cases/lobovsky.py: H = 0.3 m, 1.61 m long, 0.15 m wide, free-
 slip side walls, so the flow is the 2D one across the width). Each step's wall load on a patch
 of 1.5 spacings around each sensor (the impulse log), raw and low-passed at the kernel's
 resolution v_max / (2h) (analyze/load_filter.py, as tsim analyze reads a pressure gauge), to
@@ -14,17 +14,14 @@ peak (T = 5.8 in the experiment). Prints `name=value` lines; --plot writes the f
 
 import argparse
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "tests"))  # the shared case set-ups (tests/*_case.py)
-
-from lobovsky_case import H, measured, record_sensors  # noqa: E402
 
 from tsim.analyze import load_filter  # noqa: E402
+from tsim.cases.lobovsky import H, measured, record_sensors  # noqa: E402
 
 DATA = ROOT / "tests" / "data" / "buchner2002_dambreak_wall_pressure.csv"
 PLATEAU = (3.0, 5.0)  # T: the run-up's quasi-steady load, between the impact and the return

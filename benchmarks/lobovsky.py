@@ -1,19 +1,17 @@
 """Lobovsky et al. (2014) 3D dam break, H = 300 mm: the first impact on the far wall's lowest sensor
-and its peak pressure, against the experiment (tests/lobovsky_case.py says how they are measured).
+and its peak pressure, against the experiment (cases/lobovsky.py says how they are measured).
 Prints `name=value` lines:
 
     python benchmarks/lobovsky.py --spacing 0.0125 --threads 2
 """
 
 import argparse
-import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "tests"))  # the shared case set-ups (tests/*_case.py, tank_metrics.py)
 
-from lobovsky_case import experiment, pulse  # noqa: E402
-from lobovsky_case import run as run_case  # noqa: E402  (bench_figures.run is the script runner)
+from tsim.cases.lobovsky import experiment, pulse  # noqa: E402
+from tsim.cases.lobovsky import run as run_case  # noqa: E402  (bench_figures.run is the script runner)
 
 
 def main() -> None:

@@ -1,4 +1,4 @@
-"""Still water over a 1:3 terrain ramp (tests/ramp_case.py): the level over the flat and over the
+"""Still water over a 1:3 terrain ramp (cases/ramp.py): the level over the flat and over the
 slope, the terrain's vertical load against the water's weight, the mass against rho V, with the
 mesh kernel terms ([fluid] mesh_terms) and without, side by side. Prints `on.name=value` /
 `off.name=value` lines:
@@ -8,14 +8,12 @@ mesh kernel terms ([fluid] mesh_terms) and without, side by side. Prints `on.nam
 
 import argparse
 import dataclasses
-import sys
 import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "tests"))  # the shared case set-ups (tests/*_case.py)
 
-from ramp_case import measure, scene, write_terrain  # noqa: E402
+from tsim.cases.ramp import measure, scene, write_terrain  # noqa: E402
 
 
 def main() -> None:

@@ -1,4 +1,4 @@
-"""Still water around two structures on the floor (tests/structures_case.py): the force on each
+"""Still water around two structures on the floor (cases/structures.py): the force on each
 of a column's vertical faces against (1/2) rho g H^2 B, on a submerged block's top against
 rho g (H - h) A, the mass against rho V and the level, with the mesh kernel terms ([fluid]
 mesh_terms) and without, side by side. Prints `on.name=value` / `off.name=value` lines:
@@ -8,13 +8,11 @@ mesh_terms) and without, side by side. Prints `on.name=value` / `off.name=value`
 
 import argparse
 import dataclasses
-import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "tests"))  # the shared case set-ups (tests/*_case.py)
 
-from structures_case import measure, scene  # noqa: E402
+from tsim.cases.structures import measure, scene  # noqa: E402
 
 
 def main() -> None:

@@ -1,7 +1,7 @@
 """The water's invariants in a settled tank, for both SPH formulations side by side.
 
 A 0.6 m x 0.6 m tank with 0.4 m of water at rest, settled for 0.5 s and measured over the next
-0.5 s (tests/tank_metrics.py): the mass the particles carry against the scene's, the free-surface
+0.5 s (cases/tank.py): the mass the particles carry against the scene's, the free-surface
 level against the depth asked, the share of particles closer than 0.85 spacing to a neighbour in
 the bulk and at the walls, the bulk pressure's slope and floor value against hydrostatic, the
 walls' load against the weight. Prints one `kernel.name=value` line per figure:
@@ -11,14 +11,12 @@ walls' load against the weight. Prints one `kernel.name=value` line per figure:
 
 import argparse
 import dataclasses
-import sys
 import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "tests"))  # the shared case set-ups (tests/*_case.py, tank_metrics.py)
 
-from tank_metrics import settle, tank_scene  # noqa: E402
+from tsim.cases.tank import settle, tank_scene  # noqa: E402
 
 
 def main() -> None:

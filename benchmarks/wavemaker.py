@@ -1,7 +1,7 @@
 """The solitary wave a piston wavemaker makes, read as it travels down a flume.
 
 Goring's principle (the paddle moves with the wave's depth-averaged velocity) for H = 0.03 m on
-d = 0.1 m, in a slab 6 spacings wide and periodic across (tests/flume_case.py): the crest's height
+d = 0.1 m, in a slab 6 spacings wide and periodic across (cases/flume.py): the crest's height
 over the target H as it passes each station (depths in front of the paddle), its celerity over
 the target wave's, the level gauges' peaks, and the fluid's energy budget (sim.energy) as the crest
 passes the last station. Each `--fluid` / `--wavemaker` setting is one run, side by side:
@@ -17,14 +17,11 @@ sets the runs side by side, a column each).
 
 import argparse
 import json
-import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "tests"))  # the shared case set-ups (tests/*_case.py)
 
-from flume_case import flume_scene, generated_wave, solitary_wave_energy  # noqa: E402
-
+from tsim.cases.flume import flume_scene, generated_wave, solitary_wave_energy  # noqa: E402
 from tsim.sim.wavemaker import DEFAULT_TRAJECTORY  # noqa: E402
 
 

@@ -4,8 +4,8 @@ the wall table, and still water around two structures against hydrostatics."""
 import numpy as np
 import pytest
 import trimesh
-from structures_case import measure, scene
 
+from tsim.cases.structures import measure, scene
 from tsim.sim.geometry import prepare_surface
 from tsim.sim.sph.boundary import wall_table
 from tsim.sim.sph.kernels import wendland_constants
@@ -134,15 +134,15 @@ def test_still_water_loads_the_structures_faces_hydrostatically() -> None:
 
 @pytest.mark.validation
 def test_still_water_over_a_terrain_ramp_lies_level_and_weighs_on_the_ground(tmp_path) -> None:
-    # A 0.9 m flume, a flat bed 2 cm up then a 1:3 ramp (tests/ramp_case.py), water to 0.2 m,
+    # A 0.9 m flume, a flat bed 2 cm up then a 1:3 ramp (cases/ramp.py), water to 0.2 m,
     # spacing 0.02 (3,696 particles), averaged over 1-2 s (the fill's seiche, ~1.3 s, is in the
     # first second). The issue's bounds, 1% each: the level over the flat and over the slope
     # (measured +0.55% and -0.55% with the mesh terms; +2.9% and -1.75% without them, the cut
     # kernel beside the ground pushing the water off the slope onto the flat), the ground's
     # vertical load against the water's weight (measured 0.9999: at rest it carries all of it,
     # the flume's vertical walls none) and the mass against rho V (-0.42%, the cut cells' sampling).
-    from ramp_case import measure, write_terrain
-    from ramp_case import scene as ramp_scene
+    from tsim.cases.ramp import measure, write_terrain
+    from tsim.cases.ramp import scene as ramp_scene
 
     fig = measure(ramp_scene(write_terrain(tmp_path / "ramp.obj"), spacing=0.02), threads=None)
     assert abs(fig.mass_error) < 0.01, fig
@@ -158,9 +158,8 @@ def test_a_floor_under_the_terrain_leaves_its_kernel_terms_to_the_terrain(tmp_pa
     # over every point of the floor they are off (its constraint stays, and the water never
     # reaches it), so the run is the open floor's to the bit; a terrain over part of the floor
     # keeps them. Exact equality: the same arithmetic in the same order, nothing to tolerate.
-    from ramp_case import scene as ramp_scene
-    from ramp_case import write_terrain
-
+    from tsim.cases.ramp import scene as ramp_scene
+    from tsim.cases.ramp import write_terrain
     from tsim.sim.solver import Simulation
     from tsim.sim.world import build_world
 

@@ -7,8 +7,8 @@ field read there what they read in the middle."""
 import numpy as np
 import pytest
 from scenes import box_table, scene_tables
-from tank_metrics import settle, tank_scene
 
+from tsim.cases.tank import settle, tank_scene
 from tsim.sim.scene import SceneError, parse_scene, scene_to_dict
 from tsim.sim.solver import Simulation
 from tsim.sim.sph.grid import GridSpec, LPGrid, brute_force_neighbours, image_of
@@ -262,7 +262,7 @@ SEAM_GAUGES = [
 
 @pytest.fixture(scope="module")
 def tanks():
-    """tests/tank_metrics.py's tank (0.6 m x 0.6 m, 0.4 m deep, spacing 0.035) walled on every
+    """cases/tank.py's tank (0.6 m x 0.6 m, 0.4 m deep, spacing 0.035) walled on every
     side, and the same tank with its y sides periodic (x walls and floor closed), settled 0.5 s and
     measured over 0.5 s more; in the periodic one, every settled frame's seam and bulk figures."""
     walled = settle(tank_scene(spacing=0.035))

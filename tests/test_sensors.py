@@ -123,7 +123,7 @@ def test_a_sensor_mostly_off_its_face_is_refused(gauge, share) -> None:
 def _level(x: np.ndarray, m: np.ndarray, rho: np.ndarray) -> float:
     """The free surface over the open water before the column's x- face (x 0.04-0.16 m, y
     0.04-0.26 m): each 2 x 2 spacing column's top particle plus half its size (as
-    tests/structures_case.py measures it)."""
+    cases/structures.py measures it)."""
     sel = (x[:, 0] > 0.04) & (x[:, 0] < 0.16) & (x[:, 1] > 0.04) & (x[:, 1] < 0.26)
     top = x[sel, 2] + 0.5 * np.cbrt(m[sel] / rho[sel])
     col = np.floor(x[sel, :2] / (2.0 * SPACING)).astype(np.int64)

@@ -100,11 +100,11 @@ def test_lobovsky_first_impact_on_the_far_wall() -> None:
     # default's pair constraint: the arrival moves by a few per cent with the fluid's settings).
     # The raw peak is an acoustic spike of the weakly compressible fluid (rho c0 u, c0 = 10
     # v_max: 22 rho g H on the wall); the sensor's peak is read from its record low-passed at
-    # the kernel's resolution, v_max / 2h (tests/lobovsky_case.py), as tsim analyze reads it.
+    # the kernel's resolution, v_max / 2h (cases/lobovsky.py), as tsim analyze reads it.
     # The bounds: that peak within 30% of the measured 2.84 (measured -10%), its time
     # within 5% (+3.9%: the filtered record's peak is the second surge, 4 ms after the first),
     # the pulse's impulse within 20% (-6%; the experiment's scatter at sensor 1 is larger).
-    from lobovsky_case import experiment, pulse, run
+    from tsim.cases.lobovsky import experiment, pulse, run
 
     t_impact, p_peak, t_peak = experiment()
     _, pulse_impulse = pulse()

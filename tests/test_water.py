@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 import trimesh
 from scenes import box_table, scene_tables
-from tank_metrics import settle, tank_scene
 
+from tsim.cases.tank import settle, tank_scene
 from tsim.sim.scene import parse_scene
 from tsim.sim.solver import Simulation
 
@@ -78,11 +78,11 @@ def test_terrain_under_a_volume_is_not_water(tmp_path) -> None:
 
 def test_ground_above_the_floor_is_not_water(tmp_path) -> None:
     # a terrain whose lowest point is above the domain's floor (a flat bed 2 cm up, then a 1:3
-    # ramp: tests/ramp_case.py): the layer between the floor and the ground is under the ground,
+    # ramp: cases/ramp.py): the layer between the floor and the ground is under the ground,
     # not water (it was counted as water, 16-19% of the mass, where the ground's bounding box
     # ended above the floor). 1%: as above (measured -0.4% at spacing 0.02)
-    from ramp_case import scene as ramp_scene
-    from ramp_case import water_volume, write_terrain
+    from tsim.cases.ramp import scene as ramp_scene
+    from tsim.cases.ramp import water_volume, write_terrain
 
     sc = ramp_scene(write_terrain(tmp_path / "ramp.obj"), spacing=0.02, duration=0.02)
     with Simulation(sc) as sim:

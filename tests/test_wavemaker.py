@@ -198,14 +198,14 @@ def test_the_paddle_is_recorded_with_its_pose_per_frame(tmp_path: Path) -> None:
 def test_the_solitary_wave_it_makes_travels() -> None:
     # H = 0.03 m on d = 0.1 m (H/d = 0.3) at d/spacing = 10 (H is 3 spacings), the default
     # trajectory (Guizien & Barthelemy's) and fluid, in a periodic slab 6 spacings wide
-    # (tests/flume_case.py; benchmarks/wavemaker.py prints the same for other settings). The
+    # (cases/flume.py; benchmarks/wavemaker.py prints the same for other settings). The
     # issue's bounds, asserted: the crest within 5% of H at 5 depths from the paddle and 8% at 10,
     # the celerity within 2% of the target wave's. Measured in this flume (14 depths long) 0.972 H
     # at both, celerity 0.998; in one 34 depths long 0.974 H and 0.963 H, celerity 0.994 (docs/waves.md,
     # "Waves that travel"): the crest's height is read to ~0.3% of H, but the particles' jitter
     # moves it by about 0.5% from one flume to another, well inside the bounds' margins.
     # It does not grow on its way (by more than the reading's 1%)
-    from flume_case import flume_scene, generated_wave
+    from tsim.cases.flume import flume_scene, generated_wave
 
     w = generated_wave(flume_scene(spacing=0.01), threads=2)
     assert w.height[0] == pytest.approx(1.0, abs=0.05), w
