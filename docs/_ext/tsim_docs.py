@@ -273,6 +273,7 @@ LAYERS = (
     ("record", "record/", "a running simulation to an MCAP file and a Rerun stream, and back"),
     ("analyze", "analyze/", "reads recordings, never the solver"),
     ("tsim", "tsim/", "the command line"),
+    ("cases", "cases/", "the validation cases, which tests/ asserts and benchmarks/ measures"),
 )
 
 
