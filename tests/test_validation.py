@@ -6,14 +6,12 @@ shared validation set, so that a clean checkout runs them too (a missing table f
 Long runs: marked `validation` (skipped by `pytest -m "not validation"`, run in CI).
 """
 
-import math
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from tsim.sim.scene import load_scene
-from tsim.sim.solver import Simulation
+from tsim.cases import dambreak
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = Path(__file__).resolve().parent / "data"
@@ -28,29 +26,20 @@ def _reference(name: str) -> np.ndarray:
 
 @pytest.fixture(scope="module")
 def dam_break_front():
-    """Front position Z = x/a against T = t sqrt(g/a) for samples/dambreak.toml (a = 0.25 m)."""
-    scene = load_scene(ROOT / "samples" / "dambreak.toml")
-    a = scene.water[0].max[0] - scene.water[0].min[0]
-    assert scene.water[0].max[2] == pytest.approx(a)  # square column, n^2 = 1
-    with Simulation(scene) as sim:
-        t, z, momentum, impulse_log = [], [], [], np.zeros(3)
-        for frame in sim.frames():
-            m = frame.fluid.m[:, None]
-            # the front is the leading edge of the water: the foremost sphere's front
-            t.append(frame.time * math.sqrt(G / a))
-            z.append((frame.fluid.x[:, 0].max() + sim.params.r) / a)
-            momentum.append((m * frame.fluid.v).sum(axis=0))
-            impulse_log += frame.contacts.impulse.sum(axis=0)
-        assert sim.lost == 0
-        budget = dict(
-            p0=momentum[0],
-            p1=momentum[-1],
-            log=impulse_log,
-            weight=float(m.sum()) * G,
-            t=sim.time,
-            total=sim.surface_impulse.sum(axis=0),
-        )
-    return np.array(t), np.array(z), budget
+    """Front position Z = x/a against T = t sqrt(g/a) for samples/dambreak.toml (a = 0.25 m):
+    tsim.cases.dambreak, which benchmarks/dambreak.py prints."""
+    run = dambreak.run()
+    assert run.a == pytest.approx(0.25)
+    assert run.lost == 0
+    budget = dict(
+        p0=run.momentum[0],
+        p1=run.momentum[-1],
+        log=run.impulse_log,
+        weight=run.weight,
+        t=run.t_end,
+        total=run.total_impulse,
+    )
+    return run.T, run.Z, budget
 
 
 @pytest.mark.validation
