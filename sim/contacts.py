@@ -13,23 +13,26 @@ class ContactAccumulator:
     Each step hands in its fluid-solid records, keys (M,3) int64 = surface, face, LP cell and
     vec (M,9) = impulse on the solid (N s), contact point, outward normal, and the bodies' own
     contacts (RigidContacts). The run's per-surface totals are always kept; the per-frame records
-    only when `keep_frames` (a consumer that reads only the statistics does not pay for them).
+    only when the step says to keep them (a consumer that reads only the statistics does not pay
+    for them).
     """
 
-    def __init__(self, surface_names: tuple[str, ...], *, keep_frames: bool = True) -> None:
+    def __init__(self, surface_names: tuple[str, ...]) -> None:
         self._ids = {name: i for i, name in enumerate(surface_names)}
         self.total = np.zeros((len(surface_names), 3))  # (S,3) impulse since the start, N s
-        self.keep_frames = keep_frames
         self._fluid: list[tuple[np.ndarray, np.ndarray, float]] = []
         self._rigid: list[tuple[float, RigidContacts]] = []
 
-    def add(self, t: float, keys: np.ndarray, vec: np.ndarray, rigid: RigidContacts | None) -> None:
-        """The records of the step that ended at time t."""
+    def add(
+        self, t: float, keys: np.ndarray, vec: np.ndarray, rigid: RigidContacts | None, *, keep: bool = True
+    ) -> None:
+        """The records of the step that ended at time t; `keep`: for the next frame too (else the
+        totals alone)."""
         if keys.shape[0]:
             np.add.at(self.total, keys[:, 0], vec[:, :3])
-            if self.keep_frames:
+            if keep:
                 self._fluid.append((keys, vec, t))
-        if rigid is not None and len(rigid.body_a) and self.keep_frames:
+        if rigid is not None and len(rigid.body_a) and keep:
             self._rigid.append((t, rigid))
 
     @property

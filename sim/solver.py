@@ -33,7 +33,7 @@ from tsim.sim.sph.boundary import (
     wall_pressure_force,
 )
 from tsim.sim.sph.colour import colour_field
-from tsim.sim.sph.eos import EOS_NAMES, apply_eos
+from tsim.sim.sph.eos import apply_eos
 from tsim.sim.sph.forces import (
     SHIFT_FREE,
     SHIFT_STEP_LIMIT,
@@ -244,7 +244,6 @@ class Simulation:
         self._buf = _SPHBuffers(self.state.n)
         # the walls' kernel terms (sim.sph.boundary.wall_table) are those of Wendland C2
         self._wall_terms = w.kernel == Kernel.WENDLAND and self.coupling.wall_terms
-        self._wall_friction = 0.0  # free-slip walls (no viscosity against the mirror)
         shifting = w.kernel == Kernel.WENDLAND and self.coupling.initial_shifting
         # the mesh solids' kernel terms (sim.sph.mesh_terms): the terrain and the structures; the
         # wavemakers' paddles and the bodies are held by their constraints alone (measured with
@@ -306,22 +305,24 @@ class Simulation:
                     f"(min = {w.lo.tolist()}, max = {w.hi.tolist()})"
                 )
         self._loads = self._force_history(0.0)
-        self._outputs = FRAME_OUTPUTS  # what the frames being handed out carry
 
     def _force_history(self, t: float) -> ForceHistory:
-        w, nb = self.world, len(self.scene.bodies)
-        bodies = np.array([s.id for s in w.surfaces[len(w.surfaces) - nb :]] if nb else [], dtype=np.int64)
-        forces = ForceHistory(self.surface_names, reference_points(w), bodies, self.scene.run.force_rate)
+        w = self.world
+        forces = ForceHistory(
+            self.surface_names, reference_points(w), w.body_surfaces, self.scene.run.force_rate
+        )
         forces.start(t)
         return forces
 
     # ------------------------------------------------------------------ the time step
-    def step(self) -> None:
-        """Advance the fluid and the bodies by one time step dt."""
+    def step(self, outputs=FRAME_OUTPUTS) -> None:
+        """Advance the fluid and the bodies by one time step dt. `outputs`: what the next frame
+        will carry (frames()'s): the step samples the gauges and the force history, and keeps its
+        contact records for the frame, only where they are asked for."""
         with self._numba_threads():
-            self._step()
+            self._step(frozenset(outputs))
 
-    def _step(self) -> None:
+    def _step(self, outputs: frozenset) -> None:
         st, h, dt, lap = self.state, self.world.params.h, self.dt, self._clock.start()
         zone = None
         if st.n:
@@ -339,7 +340,7 @@ class Simulation:
             self._forces(self._sph, dt, wall_terms=self._wall_terms)
             lap("forces")
         # the bodies' centres of mass the fluid's impulses are applied about
-        forces = "forces" in self._outputs
+        forces = "forces" in outputs
         com = (
             self._solid_poses.poses.pos[self.world.n_static :].copy()
             if forces and self.scene.bodies
@@ -364,7 +365,7 @@ class Simulation:
         t_prev = self.time
         self.time += dt
         self.step_count += 1
-        self._contacts.add(self.time, keys, vec, rigid)
+        self._contacts.add(self.time, keys, vec, rigid, keep="contacts" in outputs)
         if forces:
             self._loads.add(self.time, keys, vec, rigid, com)
         if st.n:
@@ -373,7 +374,7 @@ class Simulation:
         if self.world.inflows:
             self._enter(t_prev, dt)
             lap("inflow")
-        if len(self._gauges) and "gauges" in self._outputs:
+        if len(self._gauges) and "gauges" in outputs:
             due = self._gauges.due(t_prev, self.time)
             if due.any():
                 self._gauges.sample(self.time, self.state, due, (keys, vec, dt))
@@ -494,7 +495,7 @@ class Simulation:
                 self._terms_walls,
                 w.params.h,
                 self.scene.gravity,
-                sph.nu * self._wall_friction,
+                0.0,  # free-slip walls: no viscosity against the mirror (no-slip, tried: docs/validation.md)
                 dt,
                 b.gate_conc,
                 b.a,
@@ -530,7 +531,8 @@ class Simulation:
         w, sc = self.world, self.scene
         rho = fill.hydrostatic_density(depth, sc, w.params)
         p = np.zeros_like(rho)
-        apply_eos(rho, p, int(EOS_NAMES[sc.fluid.eos]), w.params.rho0, w.params.stiffness, sc.fluid.gamma)
+        c = w.constants
+        apply_eos(rho, p, c.eos, c.rho0, c.stiffness, c.gamma)
         return rho, p
 
     def _enter(self, t: float, dt: float) -> None:
@@ -626,14 +628,12 @@ class Simulation:
                 f"unknown frame outputs {sorted(outputs - FRAME_OUTPUTS)}: "
                 f"expected some of {sorted(FRAME_OUTPUTS)}"
             )
-        self._contacts.keep_frames = "contacts" in outputs
-        self._outputs = outputs
         total = self.n_frames if max_frames is None else min(self.n_frames, max_frames)
         while self.frame_index < total:
             with self._numba_threads():
                 if self.frame_index > 0:
                     for _ in range(self.steps_per_frame):
-                        self._step()
+                        self._step(outputs)
                 frame = self._frame(outputs)
             yield frame
             self.frame_index += 1
@@ -990,11 +990,12 @@ class Simulation:
 
     def fluid_energy(self) -> tuple[float, float, float]:
         """The fluid's kinetic, potential and elastic energy now, J (sim.energy)."""
-        st, p, f = self.state, self.world.params, self.scene.fluid
+        st = self.state
         if st.n == 0:
             return 0.0, 0.0, 0.0
         g = np.asarray(self.scene.gravity, dtype=np.float64)
-        return fluid_energy(st.x, st.v, st.m, st.rho, g, int(EOS_NAMES[f.eos]), p.rho0, p.stiffness, f.gamma)
+        c = self.world.constants
+        return fluid_energy(st.x, st.v, st.m, st.rho, g, c.eos, c.rho0, c.stiffness, c.gamma)
 
     @property
     def surface_impulse(self) -> np.ndarray:
