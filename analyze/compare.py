@@ -218,10 +218,12 @@ def render_difference(poly, png: Path, title: str) -> None:
 
 # ---------------------------------------------------------------------------- the command
 class _Warnings:
-    """Prints each distinct warning about a file once (compare opens each run several times)."""
+    """Prints each distinct warning about a file once (compare opens each run several times), and
+    carries how the runs are read (RunReader's max_record_size and strict) to every opening."""
 
-    def __init__(self, err: TextIO) -> None:
+    def __init__(self, err: TextIO, **read_options) -> None:
         self.err = err
+        self.read_options = read_options
         self.seen: set[tuple[str, str]] = set()
 
     def __call__(self, path: Path, msg: str) -> None:
@@ -230,16 +232,13 @@ class _Warnings:
             print(f"tsim: warning: {printable(path)}: {printable(msg)}", file=self.err)
 
 
-_READ_OPTIONS: dict = {}  # max_record_size, strict: set by compare() for every RunReader it opens
-
-
 @contextmanager
 def _open_run(path: Path, err) -> Iterator[RunReader]:
     """The run, open; every warning it gave (on opening or while read) reported once at the end."""
     report = err if isinstance(err, _Warnings) else _Warnings(err)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RecordingWarning)
-        run = RunReader(path, **_READ_OPTIONS)
+        run = RunReader(path, **report.read_options)
     try:
         with run, warnings.catch_warnings():
             warnings.simplefilter("ignore", RecordingWarning)
@@ -273,9 +272,7 @@ def compare(
     if hazard_cell is not None:
         hazard_cell = check_cell(hazard_cell)
     err = sys.stderr if err is None else err
-    _READ_OPTIONS.clear()
-    _READ_OPTIONS.update(max_record_size=max_record_size, strict=strict)
-    report = _Warnings(err)
+    report = _Warnings(err, max_record_size=max_record_size, strict=strict)
     err_stream = err
     err = report
     path_a, path_b, out_dir = Path(path_a), Path(path_b), Path(out_dir)
