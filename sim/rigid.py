@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ctypes
+import functools
 import os
 import sys
 import tempfile
@@ -40,20 +41,13 @@ def _quiet_stdout():
         os.close(devnull)
 
 
-# pybullet, imported by the first RigidWorld (pybullet() below) with its banner silenced: importing
-# this module changes no file descriptor
-p = None
-
-
+@functools.cache
 def pybullet():
-    """The pybullet module, imported on first use with its start-up banner kept off stdout."""
-    global p
-    if p is None:
-        with _quiet_stdout():
-            import pybullet
-
-        p = pybullet
-    return p
+    """The pybullet module, imported on first use (by the first RigidWorld) with its start-up
+    banner kept off stdout: importing this module changes no file descriptor."""
+    with _quiet_stdout():
+        import pybullet as module
+    return module
 
 
 __all__ = ["COLLISION_MARGIN", "ContactPoints", "RigidContacts", "RigidWorld", "contact_points", "pybullet"]
@@ -135,7 +129,8 @@ def contact_points(client: int, dt: float) -> ContactPoints:
     pybullet reports forces = applied impulse / dt: the impulse on A is dt (f_n n + f_1 d_1 +
     f_2 d_2), n = contactNormalOnB, d_1 and d_2 the lateral friction directions (tuple fields
     1, 2 the uids, 5, 6 the points on A and B, 7 n, 9 f_n, 10 f_1, 11 d_1, 12 f_2, 13 d_2)."""
-    cs = p.getContactPoints(physicsClientId=client)
+    pb = pybullet()
+    cs = pb.getContactPoints(physicsClientId=client)
     k = len(cs)
     if k == 0:
         z = np.zeros((0, 3))
@@ -221,14 +216,14 @@ class RigidWorld:
             raise ValueError(msg)
         self.dt = dt
         self._gravity = tuple(float(g) for g in gravity)
-        pybullet()
+        pb = pybullet()
         with _quiet_stdout():
-            self._cid = p.connect(p.DIRECT)
+            self._cid = pb.connect(pb.DIRECT)
         if self._cid < 0:
             msg = "could not start a pybullet DIRECT client"
             raise RuntimeError(msg)
-        p.setGravity(*self._gravity, physicsClientId=self._cid)
-        p.setPhysicsEngineParameter(
+        pb.setGravity(*self._gravity, physicsClientId=self._cid)
+        pb.setPhysicsEngineParameter(
             fixedTimeStep=dt,
             numSubSteps=0,
             numSolverIterations=SOLVER_ITERATIONS,
@@ -247,12 +242,13 @@ class RigidWorld:
     def set_dt(self, dt: float) -> None:
         """Change the step length (Bullet's fixedTimeStep and the force -> impulse factor of
         contacts()); the owner must step Bullet with exactly the dt it advances its own clock by."""
+        pb = pybullet()
         dt = float(dt)
         if not np.isfinite(dt) or dt <= 0.0:
             msg = f"rigid time step must be positive and finite, got {dt}"
             raise ValueError(msg)
         self.dt = dt
-        p.setPhysicsEngineParameter(fixedTimeStep=dt, physicsClientId=self._client())
+        pb.setPhysicsEngineParameter(fixedTimeStep=dt, physicsClientId=self._client())
 
     # ---------------------------------------------------------------- lifetime
 
@@ -261,9 +257,10 @@ class RigidWorld:
         return self._cid
 
     def close(self) -> None:
+        pb = pybullet()
         if self._cid is not None and self._cid >= 0:
             try:
-                p.disconnect(physicsClientId=self._cid)
+                pb.disconnect(physicsClientId=self._cid)
             finally:
                 self._cid = None
 
@@ -295,24 +292,26 @@ class RigidWorld:
     # ---------------------------------------------------------------- static geometry
 
     def _add_static(self, name: str, shape: int, position=(0.0, 0.0, 0.0), margin=None) -> int:
+        pb = pybullet()
         cid = self._client()
         if shape < 0:
             msg = f"pybullet could not create the collision shape of '{name}'"
             raise RuntimeError(msg)
-        uid = p.createMultiBody(
+        uid = pb.createMultiBody(
             baseMass=0.0,
             baseCollisionShapeIndex=shape,
             basePosition=[float(x) for x in position],
             physicsClientId=cid,
         )
         kwargs = {} if margin is None else {"collisionMargin": margin}
-        p.changeDynamics(uid, -1, lateralFriction=STATIC_FRICTION, physicsClientId=cid, **kwargs)
+        pb.changeDynamics(uid, -1, lateralFriction=STATIC_FRICTION, physicsClientId=cid, **kwargs)
         self._names[uid] = name
         return uid
 
     @_built
     def add_static_mesh(self, name: str, mesh: trimesh.Trimesh) -> None:
         """Static concave triangle mesh (world coordinates), e.g. terrain or a structure."""
+        pb = pybullet()
         cid = self._client()
         vertices = np.asarray(mesh.vertices, dtype=np.float64)
         faces = np.asarray(mesh.faces, dtype=np.int64).reshape(-1, 3)
@@ -322,11 +321,11 @@ class RigidWorld:
         self._claim_name(name, static=True)
         for chunk in _split_faces(faces):
             used, local = np.unique(chunk, return_inverse=True)
-            shape = p.createCollisionShape(
-                p.GEOM_MESH,
+            shape = pb.createCollisionShape(
+                pb.GEOM_MESH,
                 vertices=vertices[used].tolist(),
                 indices=local.reshape(-1).astype(np.int32).tolist(),
-                flags=p.GEOM_FORCE_CONCAVE_TRIMESH,
+                flags=pb.GEOM_FORCE_CONCAVE_TRIMESH,
                 physicsClientId=cid,
             )
             self._add_static(name, shape, margin=COLLISION_MARGIN)
@@ -338,13 +337,14 @@ class RigidWorld:
         self._add_box(name, lo, hi)
 
     def _add_box(self, name: str, lo, hi) -> int:
+        pb = pybullet()
         lo = np.asarray(lo, dtype=np.float64)
         hi = np.asarray(hi, dtype=np.float64)
         if lo.shape != (3,) or hi.shape != (3,) or not np.all(hi > lo):
             msg = f"box '{name}' needs lo < hi componentwise, got lo={lo} hi={hi}"
             raise ValueError(msg)
-        shape = p.createCollisionShape(
-            p.GEOM_BOX, halfExtents=(0.5 * (hi - lo)).tolist(), physicsClientId=self._client()
+        shape = pb.createCollisionShape(
+            pb.GEOM_BOX, halfExtents=(0.5 * (hi - lo)).tolist(), physicsClientId=self._client()
         )
         return self._add_static(name, shape, position=0.5 * (lo + hi))
 
@@ -362,8 +362,9 @@ class RigidWorld:
 
     def move_kinematic(self, name: str, translation) -> None:
         """Put the kinematic box `name` at its rest pose translated by `translation`, m."""
+        pb = pybullet()
         uid, centre = self._kinematic[name]
-        p.resetBasePositionAndOrientation(
+        pb.resetBasePositionAndOrientation(
             uid,
             (centre + np.asarray(translation, dtype=np.float64)).tolist(),
             [0.0, 0.0, 0.0, 1.0],
@@ -417,6 +418,7 @@ class RigidWorld:
         density, scaled to ``mass``). A tensor that is not diagonal in the world axes is
         diagonalised: Bullet runs the body in its principal frame, converted back in poses().
         """
+        pb = pybullet()
         cid = self._client()
         mass = float(mass)
         if not np.isfinite(mass) or mass <= 0.0:
@@ -447,7 +449,9 @@ class RigidWorld:
                 )
             )
             axes = np.eye(3)
-            shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=(0.5 * ext).tolist(), physicsClientId=cid)
+            shape = pb.createCollisionShape(
+                pb.GEOM_BOX, halfExtents=(0.5 * ext).tolist(), physicsClientId=cid
+            )
             margin = None
         else:
             com = np.asarray(mesh.center_mass, dtype=np.float64)
@@ -455,12 +459,14 @@ class RigidWorld:
             moments, axes = _principal_frame(inertia)
             hull = mesh.convex_hull
             hull_principal = (np.asarray(hull.vertices) - com) @ axes  # v_p = P^T (v - com)
-            shape = p.createCollisionShape(p.GEOM_MESH, vertices=hull_principal.tolist(), physicsClientId=cid)
+            shape = pb.createCollisionShape(
+                pb.GEOM_MESH, vertices=hull_principal.tolist(), physicsClientId=cid
+            )
             margin = COLLISION_MARGIN
         if shape < 0:
             msg = f"pybullet could not create the collision shape of body '{name}'"
             raise RuntimeError(msg)
-        uid = p.createMultiBody(
+        uid = pb.createMultiBody(
             baseMass=mass,
             baseCollisionShapeIndex=shape,
             basePosition=com.tolist(),
@@ -468,14 +474,14 @@ class RigidWorld:
             physicsClientId=cid,
         )
         kwargs = {} if margin is None else {"collisionMargin": margin}
-        p.changeDynamics(
+        pb.changeDynamics(
             uid,
             -1,
             localInertiaDiagonal=moments.tolist(),
             linearDamping=0.0,
             angularDamping=0.0,
             lateralFriction=float(friction),
-            activationState=p.ACTIVATION_STATE_DISABLE_SLEEPING,
+            activationState=pb.ACTIVATION_STATE_DISABLE_SLEEPING,
             physicsClientId=cid,
             **kwargs,
         )
@@ -514,8 +520,9 @@ class RigidWorld:
         return self._bodies[i].surface.copy()
 
     def _bullet_pose(self, b: _Body) -> tuple[np.ndarray, np.ndarray]:
-        pos, quat = p.getBasePositionAndOrientation(b.uid, physicsClientId=self._client())
-        rot = np.asarray(p.getMatrixFromQuaternion(quat), dtype=np.float64).reshape(3, 3)
+        pb = pybullet()
+        pos, quat = pb.getBasePositionAndOrientation(b.uid, physicsClientId=self._client())
+        rot = np.asarray(pb.getMatrixFromQuaternion(quat), dtype=np.float64).reshape(3, 3)
         return np.asarray(pos, dtype=np.float64), rot
 
     def poses(self) -> tuple[np.ndarray, np.ndarray]:
@@ -536,10 +543,11 @@ class RigidWorld:
 
     def velocities(self) -> tuple[np.ndarray, np.ndarray]:
         """Linear velocity of the COM (B,3) and angular velocity (B,3), world frame."""
+        pb = pybullet()
         lin = np.zeros((len(self._bodies), 3))
         ang = np.zeros((len(self._bodies), 3))
         for i, b in enumerate(self._bodies):
-            v, w = p.getBaseVelocity(b.uid, physicsClientId=self._client())
+            v, w = pb.getBaseVelocity(b.uid, physicsClientId=self._client())
             lin[i] = v
             ang[i] = w
         return lin, ang
@@ -547,10 +555,11 @@ class RigidWorld:
     def base_states(self) -> np.ndarray:
         """(B,13) every body's state as Bullet holds it: COM position (3), orientation of its
         principal frame as a quaternion x, y, z, w (4), linear and angular velocity (3, 3), world."""
+        pb = pybullet()
         out = np.zeros((len(self._bodies), 13))
         for i, b in enumerate(self._bodies):
-            pos, quat = p.getBasePositionAndOrientation(b.uid, physicsClientId=self._client())
-            v, w = p.getBaseVelocity(b.uid, physicsClientId=self._client())
+            pos, quat = pb.getBasePositionAndOrientation(b.uid, physicsClientId=self._client())
+            v, w = pb.getBaseVelocity(b.uid, physicsClientId=self._client())
             out[i] = (*pos, *quat, *v, *w)
         return out
 
@@ -558,11 +567,12 @@ class RigidWorld:
         """Bullet's own serialisation of the world (a .bullet file: poses, velocities and the
         contact manifolds its solver warm-starts from), for restore() and rebuild(); empty
         without bodies (a world of static solids alone never changes)."""
+        pb = pybullet()
         if not self._bodies:
             return b""
         with tempfile.TemporaryDirectory() as d:
             f = os.path.join(d, "world.bullet")
-            p.saveBullet(f, physicsClientId=self._client())
+            pb.saveBullet(f, physicsClientId=self._client())
             with open(f, "rb") as fh:
                 return fh.read()
 
@@ -575,6 +585,7 @@ class RigidWorld:
         world the snapshot was taken of; rebuild() makes both worlds the same. A snapshot from
         elsewhere is first tried in a forked copy (_restore_fails); `trusted` is for this run's
         own, just taken."""
+        pb = pybullet()
         states = np.asarray(states, dtype=np.float64).reshape(-1, 13)
         if states.shape[0] != len(self._bodies):
             msg = f"a state for {states.shape[0]} bodies, the world has {len(self._bodies)}"
@@ -587,14 +598,14 @@ class RigidWorld:
                 why = None if trusted else self._restore_fails(f)
                 if why:
                     raise ValueError(f"bullet: Bullet's snapshot of its world {why}")
-                p.restoreState(fileName=f, physicsClientId=self._client())
+                pb.restoreState(fileName=f, physicsClientId=self._client())
         if not np.array_equal(self.base_states(), states):
             for b, s in zip(self._bodies, states, strict=True):
                 cid = self._client()
-                p.resetBasePositionAndOrientation(
+                pb.resetBasePositionAndOrientation(
                     b.uid, s[0:3].tolist(), s[3:7].tolist(), physicsClientId=cid
                 )
-                p.resetBaseVelocity(b.uid, s[7:10].tolist(), s[10:13].tolist(), physicsClientId=cid)
+                pb.resetBaseVelocity(b.uid, s[7:10].tolist(), s[10:13].tolist(), physicsClientId=cid)
 
     def _restore_fails(self, path: str) -> str | None:
         """Why Bullet cannot restore the snapshot file `path` into this world, or None. The file
@@ -602,6 +613,7 @@ class RigidWorld:
         (half of a real snapshot made it read past its buffers: SIGSEGV): it is restored first in a
         forked copy of this process, which runs nothing but that call and exits, so that a crash
         or a non-finite pose takes the copy down and never the process holding the recording."""
+        pb = pybullet()
         cid = self._client()
         pid = os.fork()
         if pid == 0:  # the copy: pybullet only (DIRECT: in-process, no thread), then _exit
@@ -611,9 +623,9 @@ class RigidWorld:
                 os.dup2(devnull, 1)
                 os.dup2(devnull, 2)
                 try:
-                    p.restoreState(fileName=path, physicsClientId=cid)
+                    pb.restoreState(fileName=path, physicsClientId=cid)
                     code = 0 if np.all(np.isfinite(self.base_states())) else 3
-                except p.error:
+                except pb.error:
                     code = 2
             finally:
                 os._exit(code)
@@ -641,11 +653,12 @@ class RigidWorld:
         resumed from that checkpoint (a new process: its world built, then rebuilt from the
         snapshot), then hold the same Bullet state, the part outside the snapshot too (restore()),
         and step to the bit alike. Without bodies nothing changes: there is nothing to rebuild."""
+        pb = pybullet()
         if not self._bodies:
             self.restore(snapshot, states, trusted=trusted)
             return
         cid = self._client()
-        if p.getNumBodies(physicsClientId=cid) != len(self._names):
+        if pb.getNumBodies(physicsClientId=cid) != len(self._names):
             msg = "this Bullet world holds bodies that its add_* calls did not make: it cannot be rebuilt"
             raise RuntimeError(msg)
         fresh = RigidWorld(gravity=self._gravity, dt=self.dt)
@@ -693,17 +706,18 @@ class RigidWorld:
         because Bullet adds it with the pre-step inertia outside its implicit gyroscopic update;
         pybullet's LINK_FRAME flags have further known quirks, so neither call is used.
         """
+        pb = pybullet()
         cid = self._client()
         active = np.flatnonzero(
             np.any(self._impulse != 0.0, axis=1) | np.any(self._angular_impulse != 0.0, axis=1)
         )
         for i in active:
             b = self._bodies[i]
-            v, w = p.getBaseVelocity(b.uid, physicsClientId=cid)
+            v, w = pb.getBaseVelocity(b.uid, physicsClientId=cid)
             _, r = self._bullet_pose(b)
             dv = self._impulse[i] / b.mass
             dw = r @ ((r.T @ self._angular_impulse[i]) / b.inertia_principal)
-            p.resetBaseVelocity(
+            pb.resetBaseVelocity(
                 b.uid,
                 linearVelocity=(np.asarray(v) + dv).tolist(),
                 angularVelocity=(np.asarray(w) + dw).tolist(),
@@ -711,7 +725,7 @@ class RigidWorld:
             )
         self._impulse[:] = 0.0
         self._angular_impulse[:] = 0.0
-        p.stepSimulation(physicsClientId=cid)
+        pb.stepSimulation(physicsClientId=cid)
 
     def contacts(self) -> RigidContacts:
         """Contact points and impulses of the last step involving at least one dynamic body.
