@@ -163,9 +163,9 @@ class ConstraintCoupling:
         if not bodies:
             return None
         pos, _ = self.rigid.poses()
-        first = self.world.surfaces[-len(bodies)].id
+        ids = self.world.body_surfaces
         for b in range(len(bodies)):
-            sel = keys[:, 0] == first + b
+            sel = keys[:, 0] == ids[b]
             if np.any(sel):
                 j = vec[sel, :3]
                 arm = vec[sel, 3:6] - pos[b]

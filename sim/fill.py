@@ -257,4 +257,5 @@ def initial_density(world: World, st: FluidState, tops: np.ndarray) -> None:
         return
     p, sc = world.params, world.scene
     st.rho = hydrostatic_density(tops[st.ids] - st.x[:, 2], sc, p)
-    apply_eos(st.rho, st.p, int(EOS_NAMES[sc.fluid.eos]), p.rho0, p.stiffness, sc.fluid.gamma)
+    c = world.constants
+    apply_eos(st.rho, st.p, c.eos, c.rho0, c.stiffness, c.gamma)

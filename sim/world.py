@@ -112,6 +112,12 @@ class World:
         return tuple("xyz"[a] for a in range(3) if self.grid.period[a] > 0)
 
     @property
+    def body_surfaces(self) -> np.ndarray:
+        """(B,) int64 the bodies' surface ids, in the scene's order of [[body]] (the i-th body's
+        impulse records carry body_surfaces[i])."""
+        return np.array([s.id for s in self.surfaces if s.kind == SurfaceKind.BODY], dtype=np.int64)
+
+    @property
     def first_wavemaker(self) -> int:
         """The solid-table index of the first wavemaker."""
         return len(self.static_meshes)
