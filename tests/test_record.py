@@ -453,7 +453,7 @@ def test_signal_whose_exception_a_library_mangles_still_interrupts(tmp_path: Pat
             os.kill(os.getpid(), signal.SIGINT)
             time.sleep(0.05)  # the handler runs here, inside the finalizer
 
-    def mangling_step(self):
+    def mangling_step(self, outputs):
         calls["n"] += 1
         if calls["n"] == 2 * self.steps_per_frame + 3 and fate == "finalizer":
             Disposed()  # made and dropped: its __del__ runs now
@@ -469,7 +469,7 @@ def test_signal_whose_exception_a_library_mangles_still_interrupts(tmp_path: Pat
             except BaseException as e:
                 if fate == "converted":
                     raise TypeError("Cannot compare structured arrays") from e
-        step(self)
+        step(self, outputs)
 
     printed = []  # what Python would print as "Exception ignored in ..."
     with pytest.MonkeyPatch.context() as mp:
@@ -496,11 +496,11 @@ def test_blowup_keeps_the_frames_before_it_and_exits_3(tmp_path: Path, monkeypat
     step = Simulation._step  # the one time step, whether frames() or step() takes it
     calls = {"n": 0}
 
-    def failing_step(self):
+    def failing_step(self, outputs):
         calls["n"] += 1
         if calls["n"] > 2 * self.steps_per_frame + 3:  # during frame 3
             raise SimulationBlowup(f"numerical blow-up at t = {self.time:.6g} s (injected)")
-        step(self)
+        step(self, outputs)
 
     monkeypatch.setattr(Simulation, "_step", failing_step)
     result = record(
