@@ -36,13 +36,12 @@ from tqdm import tqdm
 
 import tsim
 from tsim.record.mcap_writer import RunWriter
+from tsim.record.modes import RERUN_MODES, RerunMode
 from tsim.record.packing import to_ns
 from tsim.sim.scene import Scene, load_scene
 from tsim.sim.solver import Simulation, SimulationBlowup
 from tsim.sim.state import Checkpoint, Frame
 
-RerunMode = Literal["off", "save", "spawn", "serve"]
-RERUN_MODES = ("off", "save", "spawn", "serve")
 EXIT_BLOWUP = 3  # as tsim.cli.EXIT_BLOWUP
 
 
@@ -278,7 +277,7 @@ def check_outputs(out: Path, rerun: str) -> None:
     MCAP file, and the .rrd with rerun="save"): checked before any is touched, so that a path that
     cannot be used never costs the file at another."""
     paths = [(out, "the recording")]
-    if rerun == "save":
+    if rerun == RerunMode.SAVE:
         paths.append((out.with_suffix(".rrd"), "the .rrd that --rerun save writes beside it"))
     for path, what in paths:
         if path.is_dir():
@@ -613,7 +612,7 @@ def _run(
     own beside `out` (and beside the .rrd), made exclusively; once it has as many frames as the
     recording had, it replaces it (so that a stop at any moment leaves a recording with every
     frame finished); then the run's own frames, a checkpoint every run.checkpoint_every frames."""
-    rrd_path = out.with_suffix(".rrd") if rerun == "save" else None
+    rrd_path = out.with_suffix(".rrd") if rerun == RerunMode.SAVE else None
     total = sim.n_frames if frames is None else min(sim.n_frames, frames)
     every = scene.run.checkpoint_every if scene.fluid.coupling == "constraints" else 0
     status, message, signum = "complete", "", None
@@ -641,7 +640,7 @@ def _run(
                 out.parent.mkdir(parents=True, exist_ok=True)
                 metadata, meshes = sim.metadata(), sim.surface_meshes()
                 metadata = {**metadata, "source": source, "resumes": resumes}
-                if rerun != "off":  # first: a stream that cannot be opened costs no recording
+                if rerun != RerunMode.OFF:  # first: a stream that cannot be opened costs no recording
                     from tsim.record.rerun_log import RerunLogger, open_stream
 
                     if rrd_target != rrd_path:
@@ -649,7 +648,7 @@ def _run(
                     try:
                         stream = open_stream(rerun, name=scene.run.name, rrd_path=rrd_target)
                     except RuntimeError as e:  # Rerun's own error for a file it cannot write
-                        if rerun != "save":
+                        if rerun != RerunMode.SAVE:
                             raise
                         raise OutputError(f"{rrd_path}: Rerun cannot write it: {e}") from None
                     logger = RerunLogger(stream, metadata=metadata, meshes=meshes)
@@ -723,7 +722,7 @@ def _run(
                 if writer is not None:
                     writer.close(status=status, message=message)
             finally:
-                if logger is not None and rerun != "serve":
+                if logger is not None and rerun != RerunMode.SERVE:
                     logger.close()
                 if not swapped and status == "complete" and writer is not None:
                     swap()  # the whole run (fewer frames only where a forced scene has fewer)
@@ -734,7 +733,7 @@ def _run(
                 if new_lock is not None:
                     os.close(new_lock)
         impulse = sim.surface_impulse
-    if logger is not None and rerun == "serve":
+    if logger is not None and rerun == RerunMode.SERVE:
         # the live stream outlives the run: keep serving the recording until asked to stop
         try:
             if status == "complete":

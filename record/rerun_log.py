@@ -14,13 +14,14 @@ import tempfile
 import time
 import uuid
 from pathlib import Path
-from typing import TYPE_CHECKING, Literal
+from typing import TYPE_CHECKING
 from urllib.parse import quote
 
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from tsim.record.modes import RerunMode
 from tsim.record.packing import ENERGY_STATS
 
 if TYPE_CHECKING:
@@ -100,7 +101,7 @@ def check_can_spawn() -> None:
 
 
 def open_stream(
-    mode: Literal["save", "spawn", "serve"],
+    mode: RerunMode,
     *,
     name: str,
     rrd_path: Path | None = None,
@@ -112,9 +113,9 @@ def open_stream(
     save: write to rrd_path. spawn: start a native viewer (or reuse the one on grpc_port) and stream to it.
     serve: host the gRPC stream in this process and a web viewer, both bound to 127.0.0.1 only; the URL to
     open goes to stderr. The web viewer runs as a `rerun` child process until close()."""
-    if mode == "save" and rrd_path is None:
+    if mode == RerunMode.SAVE and rrd_path is None:
         raise ValueError("open_stream('save') needs rrd_path")
-    if mode not in ("save", "spawn", "serve"):
+    if mode not in (RerunMode.SAVE, RerunMode.SPAWN, RerunMode.SERVE):
         raise ValueError(f"unknown rerun mode {mode!r}; expected save, spawn or serve")
     # a random id per run: two runs of one scene must not merge into one recording in the viewer.
     # SIGINT and SIGTERM are held while it is made (and delivered right after): interrupted in its
@@ -125,10 +126,10 @@ def open_stream(
         stream = rr.RecordingStream(application_id=APPLICATION_ID, recording_id=uuid.uuid4())
     finally:
         signal.pthread_sigmask(signal.SIG_SETMASK, old)
-    if mode == "save":
+    if mode == RerunMode.SAVE:
         Path(rrd_path).parent.mkdir(parents=True, exist_ok=True)
         stream.save(rrd_path)
-    elif mode == "spawn":
+    elif mode == RerunMode.SPAWN:
         check_can_spawn()
         stream.spawn(port=grpc_port, memory_limit=MEMORY_LIMIT)
     else:

@@ -65,6 +65,7 @@ from collections.abc import Sequence  # noqa: E402
 from typing import Literal  # noqa: E402
 
 from tsim import __version__  # noqa: E402
+from tsim.record.modes import RERUN_MODES, RerunMode  # noqa: E402
 
 EXIT_BAD_INPUT = 2  # the scene (or another input) is wrong: the message says where
 EXIT_BLOWUP = 3  # the run became numerically unstable
@@ -218,8 +219,8 @@ def _record(args: argparse.Namespace) -> int:
     if not args.quiet:
         print(
             f"tsim {__version__}: recording {scene.run.name} to {out}"
-            + (f" and {out.with_suffix('.rrd')}" if args.rerun == "save" else "")
-            + (f" (Rerun: {args.rerun})" if args.rerun in ("spawn", "serve") else ""),
+            + (f" and {out.with_suffix('.rrd')}" if args.rerun == RerunMode.SAVE else "")
+            + (f" (Rerun: {args.rerun})" if RerunMode(args.rerun).streams else ""),
             file=sys.stderr,
         )
     try:
@@ -301,13 +302,13 @@ def _record_ended(result, name: str) -> int:
 def _rerun_unavailable(mode: str) -> str | None:
     """Why Rerun cannot be used in `mode` here ('spawn': no display for its viewer; 'serve': one
     of its ports is taken), checked before anything runs; None when it can, and for 'save', 'off'."""
-    if mode not in ("spawn", "serve"):
+    if not RerunMode(mode).streams:
         return None  # rerun is not imported: a run with --rerun off never loads it
     from tsim.record import rerun_log
 
     check, error = {
-        "spawn": (rerun_log.check_can_spawn, rerun_log.NoDisplayError),
-        "serve": (rerun_log.check_can_serve, rerun_log.ServeError),
+        RerunMode.SPAWN: (rerun_log.check_can_spawn, rerun_log.NoDisplayError),
+        RerunMode.SERVE: (rerun_log.check_can_serve, rerun_log.ServeError),
     }[mode]
     try:
         check()
@@ -346,7 +347,7 @@ def _view_run(args: argparse.Namespace) -> int:
     with run:
         from tsim.record.rerun_log import RerunLogger, open_stream
 
-        why = None if rrd is not None else _rerun_unavailable("spawn")
+        why = None if rrd is not None else _rerun_unavailable(RerunMode.SPAWN)
         if why:
             return _error(why)
         try:
@@ -357,7 +358,9 @@ def _view_run(args: argparse.Namespace) -> int:
             return _error(printable(e))
         except OSError as e:
             return _error(f"--save {printable(rrd)}: {e.strerror or e}")
-        stream = open_stream("save" if rrd is not None else "spawn", name=run.run_name, rrd_path=rrd)
+        stream = open_stream(
+            RerunMode.SAVE if rrd is not None else RerunMode.SPAWN, name=run.run_name, rrd_path=rrd
+        )
         logger = RerunLogger(stream, metadata=run.metadata, meshes=meshes)
         try:
             with tqdm(total=run.frame_count, unit="frame", disable=args.quiet, file=sys.stderr) as bar:
@@ -684,8 +687,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--rerun",
-        choices=("off", "save", "spawn", "serve"),
-        default="save",
+        choices=RERUN_MODES,
+        default=RerunMode.SAVE.value,
         help="also log to Rerun: 'save' (default) writes OUT.rrd beside the .mcap; "
         "'spawn' opens the Rerun viewer; 'serve' serves the run live with a web viewer on "
         "127.0.0.1 and prints its URL; 'off' writes the MCAP file only",
@@ -980,7 +983,7 @@ def _preload(args: argparse.Namespace) -> None:
     import importlib
 
     names = list(_PRELOAD.get(args.command, ()))
-    if args.command == "view" or getattr(args, "rerun", "off") != "off":
+    if args.command == "view" or getattr(args, "rerun", RerunMode.OFF) != RerunMode.OFF:
         names.append("tsim.record.rerun_log")  # never with --rerun off: recording without rerun
     for n in names:
         importlib.import_module(n)
