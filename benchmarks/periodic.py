@@ -50,11 +50,13 @@ def passes(sim: Simulation) -> dict:
     st, lp, sph = sim.state, sim.lp, sim._sph
     xp, corr = st.x.copy(), np.zeros_like(st.x)
     d = sim.params.contact_distance
+    # the pairs the step brings closer (the default), or every pair closer than d (the paper's)
+    x0 = st.x if sim.params.contact_approaching else st.x[:0]
     return {
         "neighbours": lambda: lp.build(st.x, sim.params.h),
         "density": lambda: sim._density(sph, sim.dt, wall_terms=sim._wall_terms),
         "forces": lambda: sim._forces(sph, sim.dt, wall_terms=sim._wall_terms),
-        "pairs": lambda: project_pairs(xp, lp.nbr, lp.count, lp.images, d, 0.5, corr),
+        "pairs": lambda: project_pairs(xp, lp.nbr, lp.count, lp.images, d, 0.5, corr, x0),
         "step": sim.step,
     }
 

@@ -58,11 +58,10 @@ def synthetic_cache(folder: Path, rows: int, frames: int) -> Path:
     n_s = len(SURFACES)
     with duckdb.connect(str(cache)) as con:
         con.execute("SELECT setseed(0.25)")
-        for table, schema in (
-            ("contacts", Q.CONTACTS_SCHEMA),
-            ("frames", Q.FRAMES_SCHEMA),
-            ("surfaces", Q.SURFACES_SCHEMA),
-        ):
+        con.execute("CREATE SCHEMA tsim_cache")
+        # every table a built cache has, with tsim query's own schemas (the synthetic rows fill
+        # contacts, frames and surfaces; the others stay empty)
+        for table, schema in (*Q.RUN_TABLES, (Q.TOTALS, Q.TOTALS_SCHEMA)):
             con.execute(f"CREATE TABLE {table} ({', '.join(f'{n} {t}' for n, t in schema)})")
         con.executemany(
             "INSERT INTO surfaces VALUES (?, ?, ?)",
@@ -82,9 +81,10 @@ def synthetic_cache(folder: Path, rows: int, frames: int) -> Path:
             {"names": list(SURFACES)},
         )
         con.execute(f"""
-            INSERT INTO frames SELECT i, i * 0.01, i * 40, 2.5e-4, 1000000, 0, 1.0, 3.0, i * 1.0
+            INSERT INTO frames BY NAME
+            SELECT i AS frame, i * 0.01 AS t, i * 40 AS steps, 2.5e-4 AS dt, 1000000 AS particles,
+                   0 AS lost, 0 AS entered, 1.0 AS kinetic_energy, 3.0 AS max_speed, i * 1.0 AS wall_time
             FROM range({frames}) r(i)""")
-        con.execute("CREATE SCHEMA tsim_cache")
         con.execute(f"CREATE TABLE {Q._INFO} (key VARCHAR, value VARCHAR)")
         info = {**key, "source": "synthetic", "warnings": "[]"}
         con.executemany(f"INSERT INTO {Q._INFO} VALUES (?, ?)", list(info.items()))

@@ -2,14 +2,25 @@
 
     python benchmarks/step.py --particles 100000 --threads 2
     python benchmarks/step.py --particles 20000 --threads 1 --periodic   # the tank's y sides periodic
+    python benchmarks/step.py --particles 100000 --threads 2 --reference ../shared/bench/numba_ref_sph.py
 
 The flow is first developed for --warmup steps (it must leave its initial lattice: a disordered
-flow is slower), then --steps steps are timed. The last line is `particle_steps_per_s=<number>`.
+flow is slower), then --steps steps are timed; then `particle_steps_per_s=<number>`.
+With `--reference SCRIPT` (a bare numba WCSPH step, such as the project's shared
+numba_ref_sph.py, which prints `pst/s=<rate>`), that script runs before and after tsim in the
+same sitting, on the same threads, with --reference-args, and the lines after it are its two
+rates and `ratio=` tsim's rate over their mean (issue 21's measure: tsim per particle-step
+against the bare kernel).
 """
 
 import argparse
 import math
+import os
+import re
 import resource
+import shlex
+import subprocess
+import sys
 import time
 
 from tsim.sim.scene import parse_scene
@@ -36,6 +47,23 @@ def dam_break(particles: int, kernel: str = "wendland", periodic: bool = False):
     )
 
 
+REFERENCE_ARGS = "50 50 40 --nlist --f32 --steps 40 --warm 200"
+
+
+def reference_rate(script: str, args: str, threads: int | None) -> float:
+    """The bare kernel's particle-steps per second: its last `pst/s=` figure."""
+    env = dict(os.environ)
+    if threads:
+        env["NUMBA_NUM_THREADS"] = str(threads)
+    out = subprocess.run(
+        [sys.executable, script, *shlex.split(args)], env=env, capture_output=True, text=True, check=True
+    ).stdout
+    rates = re.findall(r"pst/s=([0-9.eE+-]+)", out)
+    if not rates:
+        raise SystemExit(f"error: {script} printed no pst/s= figure")
+    return float(rates[-1])
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--particles", type=int, default=100_000)
@@ -49,7 +77,10 @@ def main() -> int:
         help="the SPH formulation ([fluid] kernel)",
     )
     ap.add_argument("--periodic", action="store_true", help="the tank's y sides periodic ([domain] periodic)")
+    ap.add_argument("--reference", default=None, help="a bare WCSPH step script, run before and after")
+    ap.add_argument("--reference-args", default=REFERENCE_ARGS, help="its arguments")
     args = ap.parse_args()
+    before = reference_rate(args.reference, args.reference_args, args.threads) if args.reference else None
     rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     sim = Simulation(dam_break(args.particles, args.kernel, args.periodic), threads=args.threads)
     n = sim.state.n
@@ -79,8 +110,14 @@ def main() -> int:
         f"peak_rss_bytes_per_particle={(rss1 - 0) * 1024 / n:.0f} "
         f"(solver-only estimate {(rss1 - rss0) * 1024 / n:.0f})"
     )
-    print(f"particle_steps_per_s={n * args.steps / wall:.0f}")
+    rate = n * args.steps / wall
+    print(f"particle_steps_per_s={rate:.0f}")
     sim.close()
+    if before is not None:
+        after = reference_rate(args.reference, args.reference_args, args.threads)
+        print(f"reference: {args.reference} {args.reference_args}, run before and after")
+        print(f"reference_before={before:.4g} reference_after={after:.4g}")
+        print(f"ratio={rate / (0.5 * (before + after)):.3f}")
     return 0
 
 

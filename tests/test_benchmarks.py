@@ -130,3 +130,91 @@ def test_phases_script_accounts_for_the_whole_loop() -> None:
     shares = [float(line.split()[-1].rstrip("%")) for line in out.stdout.splitlines() if line.endswith("%")]
     assert sum(shares) == pytest.approx(100.0, abs=0.1 * len(shares))
     assert float(figures["loop_seconds"]) <= float(figures["wall_seconds"])
+
+
+def test_step_script_sets_tsim_beside_the_bare_kernel(tmp_path: Path) -> None:
+    # --reference runs the bare kernel before and after tsim and prints tsim's rate over their
+    # mean: a stand-in kernel printing 1e6 and 3e6 particle-steps/s must give ratio = rate / 2e6
+    fake = tmp_path / "bare.py"
+    count = tmp_path / "runs"
+    fake.write_text(
+        "import pathlib, sys\n"
+        f"p = pathlib.Path({str(count)!r}); k = int(p.read_text()) if p.exists() else 0\n"
+        "p.write_text(str(k + 1))\n"
+        "print('RESULT n=1 pst/s=%.3e cpu_s=1' % (1e6 if k == 0 else 3e6))\n"
+    )
+    out = subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "benchmarks" / "step.py"),
+            "--particles",
+            "2000",
+            "--threads",
+            "1",
+            "--steps",
+            "5",
+            "--reference",
+            str(fake),
+            "--reference-args=--ignored",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=True,
+    ).stdout
+    figures = dict(t.split("=", 1) for line in out.splitlines() for t in line.split() if "=" in t)
+    assert figures["reference_before"] == "1e+06" and figures["reference_after"] == "3e+06"
+    rate = float(figures["particle_steps_per_s"])
+    # the ratio is printed to 3 decimals: equal to that
+    assert float(figures["ratio"]) == pytest.approx(rate / 2e6, abs=5.1e-4)
+
+
+def test_query_script_times_the_forensic_queries_on_a_synthetic_cache(tmp_path: Path) -> None:
+    # the synthetic cache is built with tsim query's own table schemas, so that a schema change
+    # shows here (it went stale once: the frames table had grown to 17 columns)
+    out = subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "benchmarks" / "query.py"),
+            "--rows",
+            "20000",
+            "--frames",
+            "20",
+            "--repeats",
+            "1",
+            "--mcap",
+            str(tmp_path / "none.mcap"),
+            "--dir",
+            str(tmp_path / "work"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=True,
+    ).stdout
+    assert "synthetic cache: 20000 contacts, 20 frames" in out
+    assert float(out.strip().splitlines()[-1].split("=", 1)[1]) > 0.0  # query_seconds
+
+
+def test_periodic_script_times_every_pass_both_ways() -> None:
+    # the passes are called as the step calls them (it went stale once: the pair constraint had
+    # gained its argument for the approaching pairs)
+    out = subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "benchmarks" / "periodic.py"),
+            "--particles",
+            "3000",
+            "--threads",
+            "1",
+            "--warmup",
+            "5",
+            "--rounds",
+            "1",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=True,
+    ).stdout
+    assert float(out.strip().splitlines()[-1].split("=", 1)[1]) > 0.0  # per_pair_ratio
