@@ -28,7 +28,7 @@ from tsim.sim.solver import Simulation
 G = 9.81
 H = 0.3
 SENSOR = np.array([1.61, 0.075, 0.003])
-DATA = Path(__file__).resolve().parent / "data" / "lobovsky2014_H300_pressure_digitised.csv"
+DATA = Path(__file__).resolve().parents[1] / "tests" / "data" / "lobovsky2014_H300_pressure_digitised.csv"
 IMPACT_LEVEL = 0.3  # P = p / (rho g H) that marks the first impact
 
 
