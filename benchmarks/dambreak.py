@@ -12,19 +12,10 @@ and the energy budget at the run's end: the potential energy released, what each
 """
 
 import argparse
-from pathlib import Path
 
 import numpy as np
 
 from tsim.cases import dambreak
-
-DATA = Path(__file__).resolve().parents[1] / "tests" / "data" / "martin_moyce_1952_front_n2_1.csv"
-
-
-def martin_moyce() -> np.ndarray:
-    """(K,2) the experiment's T and Z (tests/data, with its source header)."""
-    rows = [line for line in DATA.read_text().splitlines() if line and not line.startswith("#")]
-    return np.array([[float(v) for v in row.split(",")] for row in rows[1:]])
 
 
 def main() -> int:
@@ -32,7 +23,7 @@ def main() -> int:
     ap.add_argument("--threads", type=int, default=None)
     a = ap.parse_args()
     run = dambreak.run(threads=a.threads)
-    ref = martin_moyce()
+    ref = dambreak.martin_moyce()
     z = np.interp(ref[:, 0], run.T, run.Z)
     err = z / ref[:, 1] - 1.0
     print(f"particles={run.particles} lost={run.lost} wall_seconds={run.seconds:.1f}")

@@ -92,20 +92,12 @@ def main() -> int:
                 f"{label}_without.{key}={_num(va)} {label}_with.{key}={_num(vb)} "
                 f"{label}_change.{key}={_change(va, vb)}"
             )
-    for name in names:
-        if name == BUILDINGS:
-            continue
-        r = rows[name]
-        fa = r["a"]["first_contact"] if r.get("a") else None
-        fb = r["b"]["first_contact"] if r.get("b") else None
-        print(f"first_without.{name}={_num(fa, '.3f')} first_with.{name}={_num(fb, '.3f')}")
-    for name in names:
-        if name == BUILDINGS:
-            continue
-        r = rows[name]
-        pa = r["a"]["peak_force"] if r.get("a") else None
-        pb = r["b"]["peak_force"] if r.get("b") else None
-        print(f"peak_frame_force_without.{name}={_num(pa)} peak_frame_force_with.{name}={_num(pb)}")
+    for metric, label, fmt in (("first_contact", "first", ".3f"), ("peak_force", "peak_frame_force", ".4g")):
+        for name in rows:
+            r = rows[name]
+            va = r["a"][metric] if r.get("a") else None
+            vb = r["b"][metric] if r.get("b") else None
+            print(f"{label}_without.{name}={_num(va, fmt)} {label}_with.{name}={_num(vb, fmt)}")
 
     hazard = result["hazard"]
     print("in front of each structure (its seaward face's strip of cells), without -> with:")

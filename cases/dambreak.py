@@ -19,6 +19,14 @@ from tsim.sim.solver import Simulation
 
 G = 9.81
 SAMPLE = Path(__file__).resolve().parents[1] / "samples" / "dambreak.toml"
+# the experiment's front, T and Z, with its source header (tests/data, beside the other references)
+MARTIN_MOYCE = Path(__file__).resolve().parents[1] / "tests" / "data" / "martin_moyce_1952_front_n2_1.csv"
+
+
+def martin_moyce() -> np.ndarray:
+    """(K,2) Martin & Moyce's measured front: T = t sqrt(g/a) and Z = x/a."""
+    rows = [line for line in MARTIN_MOYCE.read_text().splitlines() if line and not line.startswith("#")]
+    return np.array([[float(v) for v in row.split(",")] for row in rows[1:]])
 
 
 @dataclass

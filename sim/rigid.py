@@ -257,10 +257,9 @@ class RigidWorld:
         return self._cid
 
     def close(self) -> None:
-        pb = pybullet()
         if self._cid is not None and self._cid >= 0:
             try:
-                pb.disconnect(physicsClientId=self._cid)
+                pybullet().disconnect(physicsClientId=self._cid)
             finally:
                 self._cid = None
 

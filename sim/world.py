@@ -7,6 +7,7 @@ the mesh table of the constraint queries, the domain walls and the LP grid. The 
 returns does not change during the run; what moves (the bodies' poses) is in `SolidPoses`.
 """
 
+import functools
 from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
@@ -111,10 +112,10 @@ class World:
         """The periodic axes' names ("x", "y")."""
         return tuple("xyz"[a] for a in range(3) if self.grid.period[a] > 0)
 
-    @property
+    @functools.cached_property
     def body_surfaces(self) -> np.ndarray:
         """(B,) int64 the bodies' surface ids, in the scene's order of [[body]] (the i-th body's
-        impulse records carry body_surfaces[i])."""
+        impulse records carry body_surfaces[i]); found once, read every step."""
         return np.array([s.id for s in self.surfaces if s.kind == SurfaceKind.BODY], dtype=np.int64)
 
     @property

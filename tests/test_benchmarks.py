@@ -132,6 +132,17 @@ def test_phases_script_accounts_for_the_whole_loop() -> None:
     assert float(figures["loop_seconds"]) <= float(figures["wall_seconds"])
 
 
+def _script(name: str, *args: str) -> str:
+    """A benchmark script's standard output (it must exit 0)."""
+    return subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / name), *args],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=True,
+    ).stdout
+
+
 def test_step_script_sets_tsim_beside_the_bare_kernel(tmp_path: Path) -> None:
     # --reference runs the bare kernel before and after tsim and prints tsim's rate over their
     # mean: a stand-in kernel printing 1e6 and 3e6 particle-steps/s must give ratio = rate / 2e6
@@ -143,25 +154,18 @@ def test_step_script_sets_tsim_beside_the_bare_kernel(tmp_path: Path) -> None:
         "p.write_text(str(k + 1))\n"
         "print('RESULT n=1 pst/s=%.3e cpu_s=1' % (1e6 if k == 0 else 3e6))\n"
     )
-    out = subprocess.run(
-        [
-            sys.executable,
-            str(ROOT / "benchmarks" / "step.py"),
-            "--particles",
-            "2000",
-            "--threads",
-            "1",
-            "--steps",
-            "5",
-            "--reference",
-            str(fake),
-            "--reference-args=--ignored",
-        ],
-        capture_output=True,
-        text=True,
-        timeout=600,
-        check=True,
-    ).stdout
+    out = _script(
+        "step.py",
+        "--particles",
+        "2000",
+        "--threads",
+        "1",
+        "--steps",
+        "5",
+        "--reference",
+        str(fake),
+        "--reference-args=--ignored",
+    )
     figures = dict(t.split("=", 1) for line in out.splitlines() for t in line.split() if "=" in t)
     assert figures["reference_before"] == "1e+06" and figures["reference_after"] == "3e+06"
     rate = float(figures["particle_steps_per_s"])
@@ -172,26 +176,19 @@ def test_step_script_sets_tsim_beside_the_bare_kernel(tmp_path: Path) -> None:
 def test_query_script_times_the_forensic_queries_on_a_synthetic_cache(tmp_path: Path) -> None:
     # the synthetic cache is built with tsim query's own table schemas, so that a schema change
     # shows here (it went stale once: the frames table had grown to 17 columns)
-    out = subprocess.run(
-        [
-            sys.executable,
-            str(ROOT / "benchmarks" / "query.py"),
-            "--rows",
-            "20000",
-            "--frames",
-            "20",
-            "--repeats",
-            "1",
-            "--mcap",
-            str(tmp_path / "none.mcap"),
-            "--dir",
-            str(tmp_path / "work"),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=600,
-        check=True,
-    ).stdout
+    out = _script(
+        "query.py",
+        "--rows",
+        "20000",
+        "--frames",
+        "20",
+        "--repeats",
+        "1",
+        "--mcap",
+        str(tmp_path / "none.mcap"),
+        "--dir",
+        str(tmp_path / "work"),
+    )
     assert "synthetic cache: 20000 contacts, 20 frames" in out
     assert float(out.strip().splitlines()[-1].split("=", 1)[1]) > 0.0  # query_seconds
 
@@ -199,22 +196,15 @@ def test_query_script_times_the_forensic_queries_on_a_synthetic_cache(tmp_path: 
 def test_periodic_script_times_every_pass_both_ways() -> None:
     # the passes are called as the step calls them (it went stale once: the pair constraint had
     # gained its argument for the approaching pairs)
-    out = subprocess.run(
-        [
-            sys.executable,
-            str(ROOT / "benchmarks" / "periodic.py"),
-            "--particles",
-            "3000",
-            "--threads",
-            "1",
-            "--warmup",
-            "5",
-            "--rounds",
-            "1",
-        ],
-        capture_output=True,
-        text=True,
-        timeout=600,
-        check=True,
-    ).stdout
+    out = _script(
+        "periodic.py",
+        "--particles",
+        "3000",
+        "--threads",
+        "1",
+        "--warmup",
+        "5",
+        "--rounds",
+        "1",
+    )
     assert float(out.strip().splitlines()[-1].split("=", 1)[1]) > 0.0  # per_pair_ratio

@@ -6,22 +6,10 @@ shared validation set, so that a clean checkout runs them too (a missing table f
 Long runs: marked `validation` (skipped by `pytest -m "not validation"`, run in CI).
 """
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
 from tsim.cases import dambreak
-
-ROOT = Path(__file__).resolve().parents[1]
-DATA = Path(__file__).resolve().parent / "data"
-G = 9.81
-
-
-def _reference(name: str) -> np.ndarray:
-    path = DATA / name
-    rows = [line for line in path.read_text().splitlines() if line and not line.startswith("#")]
-    return np.array([[float(v) for v in row.split(",")] for row in rows[1:]])
 
 
 @pytest.fixture(scope="module")
@@ -50,7 +38,7 @@ def test_front_follows_martin_moyce(dam_break_front) -> None:
     # and a pair constraint acting between most neighbours, was +8..+13%; docs/validation.md, "The water").
     # Free-slip walls and an ideal release: the experiment's gate and the tank's friction hold
     # its front back, most in the collapse. Asserted at 17%, so that a slower or faster front shows
-    ref = _reference("martin_moyce_1952_front_n2_1.csv")
+    ref = dambreak.martin_moyce()
     t, z, _ = dam_break_front
     sim_z = np.interp(ref[:, 0], t, z)
     err = sim_z / ref[:, 1] - 1.0
