@@ -21,7 +21,7 @@ from tsim.sim.rigid import RigidWorld
 from tsim.sim.scene import WALL_FACES, Scene, SceneError
 from tsim.sim.sph.boundary import MeshSolids, Poses, WallFace, Walls, wall_table
 from tsim.sim.sph.eos import EOS_NAMES
-from tsim.sim.sph.forces import KERNEL_NAMES, SHIFT_ANTI_CLUMPING, Kernel, SPHConstants
+from tsim.sim.sph.forces import DENSITY_FLOOR, KERNEL_NAMES, SHIFT_ANTI_CLUMPING, Kernel, SPHConstants
 from tsim.sim.sph.grid import GridSpec
 from tsim.sim.sph.kernels import kernel_constants, wendland_constants
 from tsim.sim.state import SurfaceKind
@@ -342,6 +342,7 @@ def sph_constants(scene: Scene, p: Derived) -> SPHConstants:
         eos=int(EOS_NAMES[scene.fluid.eos]),
         stiffness=p.stiffness,
         gamma=scene.fluid.gamma,
+        rho_min=DENSITY_FLOOR * p.rho0,
         nu=p.nu,
         diffusion=p.diffusion,
         eta2=ETA2_FRACTION * p.h**2,

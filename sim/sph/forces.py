@@ -46,6 +46,14 @@ SHIFT_STEP_LIMIT = 0.05
 SHIFT_WALL_BAND = 0.75
 # Sun et al.'s (2017) anti-clumping weight R of the shifting's gradient (with their n = 4)
 SHIFT_ANTI_CLUMPING = 0.2
+# the continuity density's floor, a fraction of rho0 (integrate_density). The pressure is 0 below
+# rho0 (the EOS's clamp), so a density there sets only the particle's volume m/rho in its
+# neighbours' sums. A spray particle flying apart from its few neighbours would otherwise thin
+# without bound (0.07 rho0 in a 3D dam break's splash); the density diffusion, weighted by those
+# volumes, then overshoots to negative densities and the run blows up. The water's own acoustic
+# range (|rho - rho0| ~ (v_max / c0)^2 ~ 1%) stays above the floor: a settled tank never meets it
+# (its least density 0.989 rho0), while a floor at rho0 itself moves the tank's pressure slope.
+DENSITY_FLOOR = 0.9
 
 
 class Kernel(IntEnum):
@@ -72,6 +80,7 @@ class SPHConstants(NamedTuple):
     eos: int  # the equation of state, an EOS (sim.sph.eos) as int
     stiffness: float  # k (ideal, m^2/s^2) or B (Tait, Pa)
     gamma: float  # Tait exponent
+    rho_min: float  # the continuity density's floor, kg/m^3 (DENSITY_FLOOR rho0; "wendland")
     nu: float  # kinematic viscosity (physical + artificial), m^2/s
     diffusion: float  # delta-SPH coefficient delta * h * c0, m^2/s (h the support = 2 x smoothing length)
     eta2: float  # regularisation of 1/r^2 in the viscosity and diffusion terms, m^2
@@ -466,9 +475,11 @@ def shift_particles(
 
 @njit(cache=True, parallel=True, fastmath=True)
 def integrate_density(rho: np.ndarray, drho: np.ndarray, dt: float, sph: SPHConstants, p: np.ndarray) -> None:
-    """ "wendland": rho += dt drho, then the pressure by eq. (10) or (11)."""
+    """ "wendland": rho += dt drho, no lower than sph.rho_min (DENSITY_FLOOR), then the pressure
+    by eq. (10) or (11)."""
+    rho_min = sph.rho_min
     for i in prange(rho.shape[0]):
-        r = rho[i] + dt * drho[i]
+        r = max(rho[i] + dt * drho[i], rho_min)
         rho[i] = r
         p[i] = pressure(r, sph.eos, sph.rho0, sph.stiffness, sph.gamma)
 
