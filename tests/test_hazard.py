@@ -557,5 +557,10 @@ def test_a_dem_of_the_beach_runs_up_as_the_mesh_beach(tmp_path: Path) -> None:
     # the same plane: float32 elevations (up to 22.5 m) round by 1e-6 m, 2e-8 m at 1:50
     np.testing.assert_allclose(heights["dem"], heights["mesh"], atol=1e-6)
     a, b = runs["mesh"][0], runs["dem"][0]
-    assert b["max_runup"] == pytest.approx(a["max_runup"], abs=0.002), (a, b)
+    # the same run up to the flow's chaos: the two grounds differ by round-off, and at 4 particles
+    # of depth the swash's tip is a particle or two, so its highest wet cell moves by up to about a
+    # spacing between such runs (measured 45.0 and 58.3 mm; within the 2 mm this asserted before
+    # the continuity density's floor, when the tip's thinned particles counted up to five times
+    # their volume, so that the tip read deeper, and wet, more evenly)
+    assert b["max_runup"] == pytest.approx(a["max_runup"], abs=0.02), (a, b)
     assert b["max_runup"] > u**2 / (2 * G)  # and it did climb (as the mesh's, above)
