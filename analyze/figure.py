@@ -9,7 +9,7 @@ import pyvista as pv
 
 from tsim.analyze.heatmap import _quiet_vtk_logger, _rotation, body_poses, oblique_view
 from tsim.analyze.histogram import ImpulseHistogram
-from tsim.record.reader import Surface
+from tsim.record.reader import RecordedSurface
 from tsim.sim.state import ContactLog, SurfaceKind
 
 
@@ -19,7 +19,7 @@ class FramePicker:
     terrain's, then the walls', when none of those is hit): the moment the water strikes the
     town. Holds one frame's surface and contacts at a time."""
 
-    def __init__(self, surfaces: tuple[Surface, ...], index: int | None = None) -> None:
+    def __init__(self, surfaces: tuple[RecordedSurface, ...], index: int | None = None) -> None:
         self.index = index
         kind = {s.id: s.kind for s in surfaces}
         self._rank = np.zeros(max(kind, default=-1) + 1, dtype=np.int64)  # 0 walls, 1 terrain, 2 the rest
@@ -46,7 +46,7 @@ class FramePicker:
             self.best = (score, frame.index, frame.time, surface, frame.contacts, frame.bodies)
 
 
-def scene_meshes(meshes: Mapping, surfaces: tuple[Surface, ...], bodies) -> pv.PolyData:
+def scene_meshes(meshes: Mapping, surfaces: tuple[RecordedSurface, ...], bodies) -> pv.PolyData:
     """Terrain, structures and bodies (at their poses in `bodies`) as one PolyData, world frame."""
     poses = body_poses(bodies) if bodies is not None else {}
     parts = []
@@ -82,7 +82,7 @@ def render_overview(
     *,
     picker: FramePicker,
     meshes: Mapping,
-    surfaces: tuple[Surface, ...],
+    surfaces: tuple[RecordedSurface, ...],
     histogram: ImpulseHistogram,
     domain: tuple | None = None,
     title: str = "",

@@ -61,7 +61,7 @@ from pathlib import Path
 import numpy as np
 
 from tsim.analyze.summary import AnalysisError, iter_frames
-from tsim.record.reader import RunReader, Surface, printable
+from tsim.record.reader import RecordedSurface, RunReader, printable
 from tsim.sim.state import Frame, SurfaceKind
 
 MAX_CELLS = 1_000_000  # raster cells at most (about 100 bytes each in memory, a CSV row each)
@@ -287,7 +287,7 @@ def rasterize_top(raster: Raster, vertices: np.ndarray, faces: np.ndarray, out: 
     return total
 
 
-def bed_heights(raster: Raster, meshes: Mapping, surfaces: Iterable[Surface]) -> np.ndarray:
+def bed_heights(raster: Raster, meshes: Mapping, surfaces: Iterable[RecordedSurface]) -> np.ndarray:
     """(nx, ny) the bed (m): the highest of the domain floor, the terrain and the structures at each
     cell centre (see the module docstring)."""
     bed = np.full(raster.shape, raster.floor)
@@ -305,7 +305,7 @@ def bed_heights(raster: Raster, meshes: Mapping, surfaces: Iterable[Surface]) ->
     return bed
 
 
-def ground_heights(raster: Raster, meshes: Mapping, surfaces: Iterable[Surface]) -> np.ndarray | None:
+def ground_heights(raster: Raster, meshes: Mapping, surfaces: Iterable[RecordedSurface]) -> np.ndarray | None:
     """(nx, ny) the ground (m): the terrain's top at each cell centre, the domain floor where the
     terrain has none; None without a terrain mesh (no ground to run up)."""
     terrain = [s for s in surfaces if s.kind == SurfaceKind.TERRAIN and meshes.get(s.name) is not None]
@@ -377,7 +377,7 @@ def still_water_level(md: Mapping) -> tuple[float | None, str, str]:
 
 
 def footprints(
-    meshes: Mapping, surfaces: Iterable[Surface], kind: SurfaceKind = SurfaceKind.STRUCTURE
+    meshes: Mapping, surfaces: Iterable[RecordedSurface], kind: SurfaceKind = SurfaceKind.STRUCTURE
 ) -> dict[str, tuple[float, float, float, float]]:
     """Per structure (or surface of `kind`) with a mesh: its x-y bounding box (x0, y0, x1, y1), m."""
     out = {}

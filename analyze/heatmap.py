@@ -8,12 +8,12 @@ from pathlib import Path
 import numpy as np
 import pyvista as pv
 
-from tsim.record.reader import RunReader, Surface
-from tsim.sim.scene import WALL_FACES  # the wall face numbers 0..4, as the solver logs them
+from tsim.record.reader import RecordedSurface, RunReader
+from tsim.sim.faces import FACES, WALL_FACES  # the wall face numbers 0..4, as the solver logs them
 from tsim.sim.state import BodyStates, ContactLog, SurfaceKind
 
-_WALL_AXES = ((1, 2), (1, 2), (0, 2), (0, 2), (0, 1))  # the in-plane axes (u, v) of each wall face
-_WALL_PLANE = ((0, 0), (0, 1), (1, 0), (1, 1), (2, 0))  # (normal axis, 0: at lo / 1: at hi)
+_WALL_AXES = tuple(f.in_plane for f in FACES)  # the in-plane axes (u, v) of each wall face
+_WALL_PLANE = tuple((f.axis, 0 if f.lower else 1) for f in FACES)  # (normal axis, 0: at lo / 1: at hi)
 _MAX_TILES = 400  # along a wall's edge: keeps a large domain's wall heatmap small
 
 
@@ -107,7 +107,10 @@ class HeatmapAccumulator:
     placed; `unplaced` counts them per surface name, so that no impulse disappears silently."""
 
     def __init__(
-        self, surfaces: tuple[Surface, ...], face_counts: Mapping[str, int], walls: WallTiles | None = None
+        self,
+        surfaces: tuple[RecordedSurface, ...],
+        face_counts: Mapping[str, int],
+        walls: WallTiles | None = None,
     ) -> None:
         self.data: dict[str, HeatmapData] = {}
         self._by_id: dict[int, HeatmapData] = {}
@@ -216,7 +219,7 @@ def heatmap_mesh(
     meshes: Mapping,
     data: Mapping[str, HeatmapData],
     *,
-    surfaces: tuple[Surface, ...],
+    surfaces: tuple[RecordedSurface, ...],
     poses: Mapping[str, tuple[np.ndarray, np.ndarray]] | None = None,
 ) -> tuple[pv.PolyData, list[str]]:
     """Every surface of `data` in world coordinates as one PolyData with cell data per face:
@@ -301,7 +304,7 @@ def _quiet_vtk_logger() -> None:
         vtk.vtkLogger.SetStderrVerbosity(vtk.vtkLogger.VERBOSITY_ERROR)
 
 
-def shown_heatmap(mesh: pv.PolyData, surfaces: tuple[Surface, ...] = ()) -> pv.PolyData:
+def shown_heatmap(mesh: pv.PolyData, surfaces: tuple[RecordedSurface, ...] = ()) -> pv.PolyData:
     """What a render shows of `mesh`: not the two near walls (x-, y-), which would hide the scene.
     Where a terrain lies on the floor (a seabed at the floor's height) the two fight for the
     pixels; there the floor is drawn a hair below the terrain, and the terrain's faces on the
@@ -353,7 +356,7 @@ def add_heatmap(
     pl: pv.Plotter,
     mesh: pv.PolyData,
     *,
-    surfaces: tuple[Surface, ...] = (),
+    surfaces: tuple[RecordedSurface, ...] = (),
     clim: tuple[float, float] | None = None,
     scalar_bar: bool = True,
 ) -> None:
@@ -410,7 +413,7 @@ def oblique_view(pl: pv.Plotter, bounds=None) -> None:
     pl.camera.zoom(1.1)
 
 
-def structure_bounds(mesh: pv.PolyData, surfaces: tuple[Surface, ...], margin: float = 0.15):
+def structure_bounds(mesh: pv.PolyData, surfaces: tuple[RecordedSurface, ...], margin: float = 0.15):
     """The bounds of the structures and bodies in `mesh`, grown by `margin` of their size on each
     side; None when there are none."""
     ids = [s.id for s in surfaces if s.kind in (SurfaceKind.STRUCTURE, SurfaceKind.BODY)]
@@ -427,7 +430,12 @@ def structure_bounds(mesh: pv.PolyData, surfaces: tuple[Surface, ...], margin: f
 
 
 def _heatmap_image(
-    mesh: pv.PolyData, surfaces: tuple[Surface, ...], title: str, window_size: tuple[int, int], clim, bounds
+    mesh: pv.PolyData,
+    surfaces: tuple[RecordedSurface, ...],
+    title: str,
+    window_size: tuple[int, int],
+    clim,
+    bounds,
 ) -> np.ndarray:
     """One off-screen heatmap render (add_heatmap, oblique_view) as an RGB(A) image array."""
     pl = pv.Plotter(off_screen=True, window_size=list(window_size))
@@ -446,7 +454,7 @@ def render_heatmap(
     mesh: pv.PolyData,
     path: str | Path,
     *,
-    surfaces: tuple[Surface, ...] = (),
+    surfaces: tuple[RecordedSurface, ...] = (),
     title: str = "",
     window_size: tuple[int, int] = (1600, 1000),
     clim: tuple[float, float] | None = None,

@@ -29,7 +29,7 @@ import numpy as np
 
 from tsim import __version__
 from tsim.analyze.contacts_table import CONTACTS_SCHEMA, ContactRows
-from tsim.analyze.loads import (
+from tsim.analyze.histories import (
     FORCES_SCHEMA,
     GAUGES_SCHEMA,
     RIGID_CONTACTS_SCHEMA,
@@ -44,7 +44,7 @@ from tsim.analyze.summary import SurfaceImpulse, SurfaceTotals, frame_interval
 from tsim.record import topics as T
 from tsim.record.packing import STATS_FIELDS, to_ns
 from tsim.record.reader import RecordingError, RecordingWarning, RunReader, printable
-from tsim.sim.state import ContactLog, RigidContactLog, SurfaceKind
+from tsim.sim.state import ContactLog, GaugeKind, RigidContactLog, SurfaceKind
 
 # bump when the tables' layout changes: older caches are rebuilt (4: gauges, forces, rigid_contacts;
 # 5: frames.entered; 6: the frames' energy budget)
@@ -56,7 +56,7 @@ BATCH_ROWS = 1 << 20  # contacts appended to DuckDB per batch while building
 FRAMES_SCHEMA = tuple((f.name, f.sql_type) for f in sorted(STATS_FIELDS, key=lambda f: f.name != "frame"))
 SURFACES_SCHEMA = (("id", "INTEGER"), ("name", "VARCHAR"), ("kind", "VARCHAR"))
 # every table of a run's cache, in the order built (a sweep's cache has each with a `run` column);
-# gauges, forces, rigid_contacts: analyze/loads.py
+# gauges, forces, rigid_contacts: analyze/histories.py
 RUN_TABLES = (
     ("contacts", CONTACTS_SCHEMA),
     ("frames", FRAMES_SCHEMA),
@@ -367,7 +367,7 @@ def _fill(con: duckdb.DuckDBPyConnection, run: RunReader) -> tuple[int, int]:
         con,
         "gauges",
         GAUGES_SCHEMA,
-        {"gauge": list(run.gauge_names), "kind": ["level", "point"]},
+        {"gauge": list(run.gauge_names), "kind": [k.value for k in GaugeKind]},
         batch_rows=BATCH_ROWS,
     )
     for frame, _, gauges, forces in run.sample_frames():

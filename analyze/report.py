@@ -4,7 +4,7 @@ compare), so that an engineer reads a run on one page instead of a dozen PNGs an
 Design. The page is rendered from a Jinja2 template shipped with the package
 (analyze/templates/report.html.j2 for a run, compare.html.j2 for a pair, sharing _base.html.j2),
 with autoescaping on: every name a recording gives (run, surface, gauge names are untrusted, see
-analyze.run.safe_name) reaches the page only through the template's escaping, and this module
+analyze.pipeline.safe_name) reaches the page only through the template's escaping, and this module
 writes no HTML at all. The context handed to the template is plain data taken from what the
 analysis already wrote (summary.json's content, compare.json's, the files' paths): the page shows
 the analysis's numbers, it computes none of its own beyond unit-free ratios.

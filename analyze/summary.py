@@ -7,9 +7,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from tsim.analyze.loads import ForcePeaks
+from tsim.analyze.histories import ForcePeaks
 from tsim.record.packing import to_ns, to_seconds
-from tsim.record.reader import RunReader, Surface
+from tsim.record.reader import RecordedSurface, RunReader
 from tsim.sim.state import ContactLog, Frame
 
 
@@ -93,7 +93,7 @@ class SurfaceImpulse:
     """Streams frames' contact logs into per-surface impulse totals (O(surfaces) memory): the one
     place they are computed, for summary.json and for tsim compare (through the query cache)."""
 
-    def __init__(self, surfaces: tuple[Surface, ...], frame_interval: float) -> None:
+    def __init__(self, surfaces: tuple[RecordedSurface, ...], frame_interval: float) -> None:
         self.surfaces = surfaces
         self.frame_interval = float(frame_interval)
         n = max((s.id for s in surfaces), default=-1) + 1
@@ -162,7 +162,7 @@ class SummaryAccumulator:
     (ForcePeaks.for_reader; None: a run without one, summary.json says so)."""
 
     def __init__(
-        self, surfaces: tuple[Surface, ...], frame_interval: float, peaks: ForcePeaks | None = None
+        self, surfaces: tuple[RecordedSurface, ...], frame_interval: float, peaks: ForcePeaks | None = None
     ) -> None:
         self.surface_impulse = SurfaceImpulse(surfaces, frame_interval)
         self.frame_interval = self.surface_impulse.frame_interval

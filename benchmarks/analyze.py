@@ -7,7 +7,7 @@ Records --frames output frames of a ~--particles dam break (a 3D column 1 x 1 x 
 a = 0.5 m, tank 4a long, a block 2.4a..2.6a downstream) to MCAP only (no Rerun), unless --mcap
 gives a recording. The recording's wall time is the /stats wall_time of its last frame (wall
 seconds since the start of the run, as the recorder measured it); the analysis' is
-analyze.run.analyze() with every output, heatmap.png included. The last line is
+analyze.pipeline.analyze() with every output, heatmap.png included. The last line is
 `analysis_to_record_ratio=<x>`: analysis / recording wall time; the target is <= 0.25.
 """
 
@@ -18,7 +18,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from tsim.analyze.run import analyze  # noqa: E402
+from tsim.analyze.pipeline import analyze  # noqa: E402
 from tsim.record.reader import RunReader  # noqa: E402
 
 

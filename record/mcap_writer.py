@@ -63,7 +63,7 @@ from tsim.record.packing import (
     packed_dtype,
     to_ns,
 )
-from tsim.sim.state import Checkpoint, Frame
+from tsim.sim.state import Checkpoint, Frame, GaugeKind
 
 STATS_JSON_SCHEMA = {
     "title": T.STATS_SCHEMA,
@@ -192,7 +192,7 @@ POINT_GAUGES_JSON_SCHEMA = _samples_schema(
 )
 FORCES_JSON_SCHEMA = {
     "title": T.FORCES_SCHEMA,
-    "description": "The loads on the surfaces over (t - duration, t] (sim.loads): impulse over the "
+    "description": "The loads on the surfaces over (t - duration, t] (sim.force_history): impulse over the "
     "interval divided by it; a surface absent here took none",
     "type": "object",
     "properties": {
@@ -645,7 +645,7 @@ def _gauge_messages(log, names: list[tuple[str, str]]) -> list[tuple[str, int, b
             name, kind = names[int(log.gauge[k])]
             u = [float(c) for c in log.velocity[k]]
             wet = bool(log.wet[k])
-            if kind == "level":
+            if kind == GaugeKind.LEVEL:
                 speed = math.hypot(u[0], u[1])
                 depth = float(log.depth[k])
                 level[name] = {

@@ -60,6 +60,7 @@ from tsim.sim.state import (
     ForceLog,
     Frame,
     FrameStats,
+    GaugeKind,
     GaugeLog,
     RigidContactLog,
     SurfaceKind,
@@ -126,8 +127,9 @@ class RecordingWarning(UserWarning):
 
 
 @dataclass(frozen=True)
-class Surface:
-    """A named surface of the recorded run (as the solver's Surface, without importing the solver)."""
+class RecordedSurface:
+    """A named surface of the recorded run, as the metadata's surface table gives it (the solver's
+    sim.world.Surface, read back without importing the solver)."""
 
     id: int
     name: str
@@ -585,7 +587,7 @@ class RunReader:
 
     @property
     def run_name(self) -> str:
-        """The recorded run's name as the file gives it (untrusted: see analyze.run.safe_name)."""
+        """The recorded run's name as the file gives it (untrusted: see analyze.pipeline.safe_name)."""
         return self.metadata["scene"]["run"]["name"]
 
     def _warn(self, msg: str, stacklevel: int = 3) -> None:
@@ -617,7 +619,7 @@ class RunReader:
             raise ValueError(f"time.frame_interval: {fi!r} is not a positive number of seconds")
         return out
 
-    def _decode_surfaces(self) -> tuple[Surface, ...]:
+    def _decode_surfaces(self) -> tuple[RecordedSurface, ...]:
         out = []
         kinds = ", ".join(k.name.lower() for k in SurfaceKind)
         for s in self.metadata["surfaces"]:
@@ -632,7 +634,7 @@ class RunReader:
                 raise ValueError(
                     f"surface {sid} ({name!r}): unknown kind {kind!r} (expected one of {kinds})"
                 ) from None
-            out.append(Surface(sid, name, k))
+            out.append(RecordedSurface(sid, name, k))
         return tuple(out)
 
     def _scan(self, reason: str) -> None:
@@ -1171,7 +1173,7 @@ class RunReader:
     def _gauge_meta(self) -> list[dict]:
         gauges = self.metadata.get("gauges") or []
         if not isinstance(gauges, list) or not all(
-            isinstance(g, dict) and isinstance(g.get("name"), str) and g.get("kind") in ("level", "point")
+            isinstance(g, dict) and isinstance(g.get("name"), str) and g.get("kind") in tuple(GaugeKind)
             for g in gauges
         ):
             raise RecordingError(self.path, "metadata 'gauges': expected a list of {name, kind, ...}")
@@ -1184,7 +1186,7 @@ class RunReader:
         for topic, ns, content in samples:
             if topic not in (T.GAUGES_LEVEL, T.GAUGES_POINT):
                 continue
-            kind = "level" if topic == T.GAUGES_LEVEL else "point"
+            kind = GaugeKind.LEVEL if topic == T.GAUGES_LEVEL else GaugeKind.POINT
             try:
                 t = _sample_time(content, ns)
                 gauges = content["gauges"]
@@ -1199,7 +1201,7 @@ class RunReader:
                         raise _Malformed(f"gauges.{name}.wet", f"{wet!r} is not true or false")
                     u = v["u"]
                     lim = MAX_SAMPLE_MAGNITUDE
-                    if kind == "level":
+                    if kind == GaugeKind.LEVEL:
                         vel = (_number(u, "x", lim), _number(u, "y", lim), 0.0)
                         level, depth = _number(v, "level", lim), _number(v, "depth", lim)
                         rows.append((t, g, level, depth, math.nan, *vel, wet))

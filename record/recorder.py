@@ -34,7 +34,6 @@ from typing import Literal
 import numpy as np
 from tqdm import tqdm
 
-import tsim
 from tsim.record.mcap_writer import RunWriter
 from tsim.record.modes import RERUN_MODES, RerunMode
 from tsim.record.packing import to_ns
@@ -121,7 +120,8 @@ class _SignalGuard:
     """While active (main thread only), SIGINT and SIGTERM raise RecordingInterrupted, except
     inside `hold()`, where they are remembered and raised when the outermost hold() ends."""
 
-    def __init__(self) -> None:
+    def __init__(self, noted_interrupt: Callable[[], bool] | None = None) -> None:
+        self._noted_interrupt = noted_interrupt
         self._old: dict[int, object] = {}
         self._holding = 0
         self.held: int | None = None
@@ -133,10 +133,9 @@ class _SignalGuard:
                 self._old[s] = signal.signal(s, self._handler)
             self._old_hook = sys.unraisablehook
             sys.unraisablehook = self._unraisable
-            # a Ctrl-C before the guard whose KeyboardInterrupt a library dropped (tsim.cli notes
-            # it in tsim.STARTUP_SIGINT): the run stops at its first check()
-            if tsim.STARTUP_SIGINT["hit"]:
-                tsim.STARTUP_SIGINT["hit"] = False
+            # a Ctrl-C before the guard whose KeyboardInterrupt a library dropped (the caller
+            # noted it: tsim.cli.noted_ctrl_c): the run stops at its first check()
+            if self._noted_interrupt is not None and self._noted_interrupt():
                 self.fired = int(signal.SIGINT)
         return self
 
@@ -394,13 +393,16 @@ def record(
     threads: int | None = None,
     progress: bool = True,
     overwrite: bool = False,
+    noted_interrupt: Callable[[], bool] | None = None,
 ) -> RecordResult:
     """Run `scene` and record every output frame to the MCAP file `out` and, unless rerun is
     "off", to Rerun ("save": `out` with suffix .rrd; "spawn": a viewer; "serve": a gRPC + web
     viewer on 127.0.0.1, URL printed). `frames`: stop after that many frames. Raises SceneError
     for bad input before anything is written; ResumeError if `out` holds an unfinished
     recording (continue it with resume(), or pass overwrite); see the module docstring for the
-    endings."""
+    endings. `noted_interrupt`: the caller's record of a Ctrl-C before the run whose
+    KeyboardInterrupt a library may have dropped (True: the run stops at its first check; the
+    command line passes tsim.cli.noted_ctrl_c)."""
     if rerun not in RERUN_MODES:
         raise ValueError(f"rerun={rerun!r}: expected one of {', '.join(RERUN_MODES)}")
     if not isinstance(scene, Scene):
@@ -419,7 +421,18 @@ def record(
         t0 = time.perf_counter()
         sim = Simulation(scene, threads=threads)
         source = _source(scene, scene_digest(scene))
-        return _run(sim, scene, out, rerun, frames, progress, t0, source=source, resumes=[])
+        return _run(
+            sim,
+            scene,
+            out,
+            rerun,
+            frames,
+            progress,
+            t0,
+            source=source,
+            resumes=[],
+            noted_interrupt=noted_interrupt,
+        )
     except BaseException:
         if not existed and out.is_file() and out.stat().st_size == 0:
             out.unlink()  # refused before anything was written: the lock's empty file goes,
@@ -441,6 +454,7 @@ def resume(
     force: bool = False,
     threads: int | None = None,
     progress: bool = True,
+    noted_interrupt: Callable[[], bool] | None = None,
 ) -> RecordResult | None:
     """Continue the unfinished recording `mcap` from its last checkpoint, as if it had never
     stopped: the frames up to the checkpoint are kept, the run goes on from there and the file
@@ -459,13 +473,13 @@ def resume(
     check_outputs(mcap, rerun)
     lock = _lock(mcap, create=False)  # held until the run is over: one writer at a time
     try:
-        return _resume(mcap, rerun, scene_file, force, threads, progress)
+        return _resume(mcap, rerun, scene_file, force, threads, progress, noted_interrupt)
     finally:
         os.close(lock)
 
 
 def _resume(
-    mcap: Path, rerun: RerunMode, scene_file, force: bool, threads, progress: bool
+    mcap: Path, rerun: RerunMode, scene_file, force: bool, threads, progress: bool, noted_interrupt
 ) -> RecordResult | None:
     """resume(), the recording's lock held."""
     from tsim.record.reader import RecordingError, RecordingWarning, RunReader, printable
@@ -567,6 +581,7 @@ def _resume(
             source=source,
             resumes=resumes,
             kept=(kept, checkpoint_of, reader.frame_count),
+            noted_interrupt=noted_interrupt,
         )
 
 
@@ -606,6 +621,7 @@ def _run(
     source: dict,
     resumes: list,
     kept: tuple[Iterator[Frame], Callable[[Frame], Checkpoint | None], int] | None = None,
+    noted_interrupt: Callable[[], bool] | None = None,
 ) -> RecordResult:
     """Record the run `sim` to `out` (and Rerun): the frames of a resumed run's `kept` (frames,
     each one's checkpoint or None, and the frames the recording has) first, into a file of its
@@ -634,7 +650,7 @@ def _run(
             os.replace(rrd_target, rrd_path)
         swapped = True
 
-    with sim, _SignalGuard() as guard:
+    with sim, _SignalGuard(noted_interrupt) as guard:
         try:
             with guard.hold():  # a half-made file or stream is worse than a finished empty one
                 out.parent.mkdir(parents=True, exist_ok=True)

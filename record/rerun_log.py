@@ -23,6 +23,7 @@ import rerun.blueprint as rrb
 
 from tsim.record.modes import RerunMode
 from tsim.record.packing import ENERGY_STATS
+from tsim.sim.state import GaugeKind
 
 if TYPE_CHECKING:
     import trimesh
@@ -301,8 +302,8 @@ def _path(*parts: str) -> str:
 
 # each gauge kind's series under plots/gauges/<name>/ (RerunLogger._log_samples), with their units
 GAUGE_SERIES = {
-    "level": (("level", "m"), ("depth", "m"), ("speed", "m/s")),
-    "point": (("pressure", "Pa"), ("speed", "m/s")),
+    GaugeKind.LEVEL: (("level", "m"), ("depth", "m"), ("speed", "m/s")),
+    GaugeKind.POINT: (("pressure", "Pa"), ("speed", "m/s")),
 }
 
 
@@ -342,11 +343,13 @@ def blueprint(metadata: dict) -> rrb.Blueprint:
         )
     gauges = [(str(g["name"]), str(g["kind"])) for g in metadata.get("gauges", [])]
     for kind, key, title in (
-        ("level", "level", "gauges: water level (m)"),
-        ("point", "pressure", "gauges: pressure (Pa)"),
+        (GaugeKind.LEVEL, "level", "gauges: water level (m)"),
+        (GaugeKind.POINT, "pressure", "gauges: pressure (Pa)"),
     ):
         paths = [
-            f"/{_path('plots', 'gauges', n, key)}" for n, k in gauges if (k == "level") == (kind == "level")
+            f"/{_path('plots', 'gauges', n, key)}"
+            for n, k in gauges
+            if (k == GaugeKind.LEVEL) == (kind == GaugeKind.LEVEL)
         ]
         if paths:
             measured.append(rrb.TimeSeriesView(origin="/plots/gauges", contents=paths, name=title))
@@ -451,7 +454,7 @@ class RerunLogger:
                 contact = f"{name} |F| of the bodies' contacts (N)"
                 s.log(_path("plots", "contact_force", name), rr.SeriesLines(names=contact), static=True)
         for name, kind in self._gauges:
-            for key, unit in GAUGE_SERIES["level" if kind == "level" else "point"]:
+            for key, unit in GAUGE_SERIES[GaugeKind.LEVEL if kind == GaugeKind.LEVEL else GaugeKind.POINT]:
                 s.log(
                     _path("plots", "gauges", name, key),
                     rr.SeriesLines(names=f"{name} {key} ({unit})"),
@@ -553,7 +556,11 @@ class RerunLogger:
                 if not rows.any():
                     continue
                 index = [rr.TimeColumn("sim_time", duration=g.t[rows])]
-                series = {"level": g.level, "depth": g.depth} if kind == "level" else {"pressure": g.pressure}
+                series = (
+                    {"level": g.level, "depth": g.depth}
+                    if kind == GaugeKind.LEVEL
+                    else {"pressure": g.pressure}
+                )
                 series["speed"] = speed
                 for key, values in series.items():
                     s.send_columns(

@@ -4,8 +4,9 @@ import numpy as np
 from numba import njit
 
 from tsim.sim.coupling import StepContacts
+from tsim.sim.faces import WALL_FACES
 from tsim.sim.rigid import RigidContacts, RigidWorld, contact_points, pybullet
-from tsim.sim.scene import WALL_FACES, SceneError
+from tsim.sim.scene import SceneError
 from tsim.sim.sph.boundary import ContactSlots, MeshSolids, mesh_query
 from tsim.sim.sph.grid import LPGrid
 from tsim.sim.state import FluidState
@@ -24,9 +25,8 @@ SPHERE_FRICTION = 0.0
 # createMultiBody(batchPositions=...) in chunks, well inside pybullet's command stream size.
 _BATCH = 4096
 
-# RigidWorld.add_walls creates the wall boxes in this order (floor, x-, x+, y-, y+; the open faces
-# left out); the default mode numbers the wall faces 0 x-, 1 x+, 2 y-, 3 y+, 4 floor (WALL_FACES).
-_WALL_FACE_OF_BOX = (4, 0, 1, 2, 3)
+# the wall face (sim.faces' number) of each box RigidWorld.add_walls creates, in its order
+_WALL_FACE_OF_BOX = tuple(WALL_FACES.index(name) for name in RigidWorld.WALL_BOX_ORDER)
 
 
 @njit(cache=True)

@@ -77,7 +77,7 @@ from numba import njit
 
 from tsim.sim.scene import GaugeConfig, SceneError
 from tsim.sim.sph.grid import wrap_positions
-from tsim.sim.state import GaugeLog
+from tsim.sim.state import GaugeKind, GaugeLog
 
 # a level gauge is dry below this depth, in particle spacings (a particle layer is about 0.7 s
 # deep on the HCP lattice: a lone particle's volume spread over the disc is far less)
@@ -508,8 +508,8 @@ class GaugeSampler:
         self.h, self.spacing = float(h), float(spacing)
         # (2,) the period along x and y (0: not periodic): the kernel sums take the nearest image
         self.period = np.ascontiguousarray(np.asarray(period, dtype=np.float64)[:2])
-        self._level = np.array([i for i, g in enumerate(gauges) if g.kind == "level"], dtype=np.int64)
-        self._point = np.array([i for i, g in enumerate(gauges) if g.kind == "point"], dtype=np.int64)
+        self._level = np.array([i for i, g in enumerate(gauges) if g.kind == GaugeKind.LEVEL], dtype=np.int64)
+        self._point = np.array([i for i, g in enumerate(gauges) if g.kind == GaugeKind.POINT], dtype=np.int64)
         self._xy = np.array([gauges[i].at for i in self._level], dtype=np.float64).reshape(-1, 2)
         self._xyz = np.array([gauges[i].at for i in self._point], dtype=np.float64).reshape(-1, 3)
         self.bed = bed_height(self._xy) if len(self._xy) else np.zeros(0)
@@ -586,8 +586,8 @@ class GaugeSampler:
         or None)."""
         out = []
         for i, g in enumerate(self.gauges):
-            d = {"name": g.name, "kind": g.kind, "at": list(g.at), "rate": g.rate}
-            if g.kind == "level":
+            d = {"name": g.name, "kind": g.kind.value, "at": list(g.at), "rate": g.rate}
+            if g.kind == GaugeKind.LEVEL:
                 k = int(np.searchsorted(self._level, i))
                 d["bed"] = float(self.bed[k])
                 d["open_fraction"] = float(self.open_fraction[k])

@@ -47,6 +47,7 @@ from pathlib import Path
 
 import numpy as np
 
+from tsim.sim.faces import FACE, SIDE_FACES
 from tsim.sim.tables import csv_lines
 
 # The most rows of an inflow series (a t,h,u CSV), counted while it is read: a tide gauge's
@@ -54,8 +55,8 @@ from tsim.sim.tables import csv_lines
 MAX_SERIES_ROWS = 1_000_000
 
 # the inflow faces, the axis each is normal to, and the sign of its inward normal on that axis
-FACE_AXIS = {"x-": 0, "x+": 0, "y-": 1, "y+": 1}
-FACE_INWARD = {"x-": 1.0, "x+": -1.0, "y-": 1.0, "y+": -1.0}
+FACE_AXIS = {name: FACE[name].axis for name in SIDE_FACES}
+FACE_INWARD = {name: FACE[name].inward for name in SIDE_FACES}
 # the HCP lattice of eq. (5) for spheres of radius r: the pitch of its columns along the face, of
 # its rows up, and of its layers normal to the face (x rows of eq. 5: every other (j, k) a layer)
 COLUMN_PITCH = math.sqrt(3.0)  # times r

@@ -14,7 +14,7 @@ from functools import wraps
 import numpy as np
 import trimesh
 
-from tsim.sim.scene import WALL_FACES
+from tsim.sim.faces import WALL_FACES
 
 _LIBC = ctypes.CDLL(None)
 
@@ -370,10 +370,13 @@ class RigidWorld:
             physicsClientId=self._client(),
         )
 
+    # the order add_walls creates the wall boxes in (the open faces left out)
+    WALL_BOX_ORDER = ("floor", "x-", "x+", "y-", "y+")
+
     @_built
     def add_walls(self, lo, hi, *, thickness: float, faces: tuple[str, ...] = WALL_FACES) -> None:
         """Domain container just outside [lo, hi], "walls": the floor and side walls named in
-        `faces` (of WALL_FACES), created in the order floor, x-, x+, y-, y+; the top is open."""
+        `faces` (of WALL_FACES), created in WALL_BOX_ORDER; the top is open."""
         lo = np.asarray(lo, dtype=np.float64)
         hi = np.asarray(hi, dtype=np.float64)
         t = float(thickness)
@@ -382,7 +385,7 @@ class RigidWorld:
             raise ValueError(msg)
         self._claim_name("walls", static=True)
         (x0, y0, z0), (x1, y1, z1) = lo, hi
-        boxes = {
+        boxes = {  # in WALL_BOX_ORDER
             "floor": ((x0 - t, y0 - t, z0 - t), (x1 + t, y1 + t, z0)),  # under z = lo.z
             "x-": ((x0 - t, y0 - t, z0), (x0, y1 + t, z1)),  # x = lo.x
             "x+": ((x1, y0 - t, z0), (x1 + t, y1 + t, z1)),  # x = hi.x
@@ -393,9 +396,9 @@ class RigidWorld:
         if unknown or not faces:
             msg = f"wall faces must be a non-empty selection of {tuple(boxes)}, got {faces}"
             raise ValueError(msg)
-        for face, (blo, bhi) in boxes.items():
+        for face in self.WALL_BOX_ORDER:
             if face in faces:
-                self._add_box("walls", blo, bhi)
+                self._add_box("walls", *boxes[face])
 
     # ---------------------------------------------------------------- dynamic bodies
 

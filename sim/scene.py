@@ -15,6 +15,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal, NoReturn
 
+from tsim.sim.faces import FACE, SIDE_FACES, WALL_FACES
+from tsim.sim.state import GaugeKind
+
 __all__ = [
     "DomainConfig",
     "FluidConfig",
@@ -38,7 +41,6 @@ Vec3 = tuple[float, float, float]
 _NAME_RE = re.compile(r"[A-Za-z0-9_.-]+")
 _RESERVED_NAMES = ("walls", "terrain")
 MAX_GRAVITY = 1000.0  # m/s^2, about 100 g: [physics] gravity beyond it is refused
-WALL_FACES = ("x-", "x+", "y-", "y+", "floor")  # the domain's wall faces, in the solver's face order
 PERIODIC_AXES = ("x", "y")  # the axes a domain may be periodic along (never z: gravity's)
 # memory of one fluid particle over a run, bytes: peak RSS per particle measured by
 # benchmarks/step.py at 1M particles was 1588 (solver arrays, neighbour list, contact slots)
@@ -53,7 +55,7 @@ _REQUIRED_HINTS = {
     "mesh": "a mesh file path (relative to the scene file)",
     "dem": "an elevation raster path, GeoTIFF or ESRI ASCII grid (relative to the scene file)",
 }
-INFLOW_FACES = ("x-", "x+", "y-", "y+")  # the faces an [[inflow]] may enter through
+INFLOW_FACES = SIDE_FACES  # the faces an [[inflow]] may enter through
 
 
 # The most [[gauge]] tables a scene may have: a wave basin's experiments carry tens to a few
@@ -329,9 +331,9 @@ class GaugeConfig:
     )
 
     @property
-    def kind(self) -> str:
-        """ "level" for at = [x, y], "point" for at = [x, y, z]."""
-        return "level" if len(self.at) == 2 else "point"
+    def kind(self) -> GaugeKind:
+        """LEVEL for at = [x, y], POINT for at = [x, y, z]."""
+        return GaugeKind.LEVEL if len(self.at) == 2 else GaugeKind.POINT
 
 
 @dataclass(frozen=True)
@@ -410,7 +412,7 @@ class InflowConfig:
 
     @property
     def span(self) -> tuple[float, float] | None:
-        return self.y if self.face.startswith("x") else self.x
+        return self.y if FACE[self.face].axis == 0 else self.x
 
 
 @dataclass(frozen=True)
@@ -1251,7 +1253,7 @@ def _check_inflows(p: _Parser, scene: Scene) -> None:
                 f"expected the water's level bed + depth = {bed + f.depth:g} m under the domain's top "
                 f"({d.max[2]:g} m)",
             )
-        ax = 1 if f.face.startswith("x") else 0
+        ax = FACE[f.face].in_plane[0]  # the horizontal axis along the face
         lo, hi = d.min[ax], d.max[ax]
         span = f.span if f.span is not None else (lo, hi)
         if f.span is not None and (span[0] < lo or span[1] > hi):

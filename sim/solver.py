@@ -22,9 +22,10 @@ from tsim.sim.bullet_coupling import BulletSpheres
 from tsim.sim.contacts import ContactAccumulator
 from tsim.sim.coupling import ConstraintCoupling, Coupling
 from tsim.sim.energy import EnergyBudget, elastic_rate, fluid_energy, power
+from tsim.sim.faces import WALL_FACES
+from tsim.sim.force_history import ForceHistory, reference_points
 from tsim.sim.gauges import GaugeSampler, solid_face, solid_top
-from tsim.sim.loads import ForceHistory, reference_points
-from tsim.sim.scene import WALL_FACES, Scene, SceneError, scene_to_dict
+from tsim.sim.scene import Scene, SceneError, scene_to_dict
 from tsim.sim.sph.boundary import (
     empty_slots,
     wall_concentration,

@@ -1,12 +1,20 @@
 """What the solver hands out: the fluid state and one output frame (dataclasses of arrays)."""
 
 from dataclasses import dataclass
-from enum import IntEnum
+from enum import IntEnum, StrEnum
 
 import numpy as np
 
 # the energy budget's mechanisms (sim.energy), in the order /stats and the tables list them
 WORK_NAMES = ("pairs", "solids", "viscosity", "diffusion", "shifting")
+
+
+class GaugeKind(StrEnum):
+    """What a gauge reads ([[gauge]] at = [x, y] or [x, y, z]); the recording's metadata and the
+    query's tables spell it as its value."""
+
+    LEVEL = "level"  # the water's level and depth over a point of the plan, and the depth-mean flow
+    POINT = "point"  # the pressure and velocity at a point (a sensor when it sits on a face)
 
 
 class SurfaceKind(IntEnum):
@@ -128,7 +136,7 @@ class GaugeLog:
 
 @dataclass(frozen=True)
 class ForceLog:
-    """The loads on every surface of one frame, at impact resolution (sim.loads): sample k is the
+    """The loads on every surface of one frame, at impact resolution (sim.force_history): sample k is the
     mean over (t[k] - duration[k], t[k]], so sum_k force[k] duration[k] is the surfaces' impulse."""
 
     t: np.ndarray  # (K,) float64 the sample's end, s

@@ -14,12 +14,13 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from tsim.sim.faces import FACES, WALL_FACES, WallFace
 from tsim.sim.geometry import box_mesh, load_mesh, prepare_surface
 from tsim.sim.inflow import FACE_AXIS, FACE_INWARD, ROW_PITCH, Inflow, InflowSeries, SeriesError
 from tsim.sim.params import Derived, derive
 from tsim.sim.rigid import RigidWorld
-from tsim.sim.scene import WALL_FACES, Scene, SceneError
-from tsim.sim.sph.boundary import MeshSolids, Poses, WallFace, Walls, wall_table
+from tsim.sim.scene import Scene, SceneError
+from tsim.sim.sph.boundary import MeshSolids, Poses, Walls, wall_table
 from tsim.sim.sph.eos import EOS_NAMES
 from tsim.sim.sph.forces import DENSITY_FLOOR, KERNEL_NAMES, SHIFT_ANTI_CLUMPING, Kernel, SPHConstants
 from tsim.sim.sph.grid import GridSpec
@@ -38,15 +39,6 @@ ETA2_FRACTION = 0.0025
 # the wall kernel terms start this fraction of the spacing in front of a wall: the constraint keeps
 # a centre r = 0.5 spacing from it, half the mean pitch of the HCP lattice is 0.445 spacing
 WALL_GAP_FRACTION = 0.055
-# the axis each wall face is normal to, and whether it bounds the domain from below
-_FACE_AXIS = {
-    WallFace.X_MINUS: 0,
-    WallFace.X_PLUS: 0,
-    WallFace.Y_MINUS: 1,
-    WallFace.Y_PLUS: 1,
-    WallFace.FLOOR: 2,
-}
-_LOWER_FACES = (WallFace.X_MINUS, WallFace.Y_MINUS, WallFace.FLOOR)
 
 
 @dataclass(frozen=True)
@@ -137,10 +129,9 @@ class World:
         """(axis, whether it is the lower face, the plane's coordinate) of every closed wall (of
         `walls`, default the domain's: terms_walls' for the faces whose kernel terms act)."""
         closed = (self.walls if walls is None else walls).closed
-        for face in WallFace:
-            if closed[face]:
-                lower = face in _LOWER_FACES
-                ax = _FACE_AXIS[face]
+        for face in FACES:
+            if closed[face.number]:
+                ax, lower = face.axis, face.lower
                 yield ax, lower, float((self.lo if lower else self.hi)[ax])
 
     def near_closed_wall(self, x: np.ndarray, d: float, walls: Walls | None = None) -> np.ndarray:

@@ -24,12 +24,12 @@ from skimage import measure
 
 from tsim.analyze.figure import FramePicker
 from tsim.analyze.heatmap import accumulate_heatmap, heatmap_range, shown_heatmap
-from tsim.analyze.run import PARQUET_COLUMNS, AnalysisError, analyze
+from tsim.analyze.pipeline import PARQUET_COLUMNS, AnalysisError, analyze
 from tsim.analyze.summary import parse_frames, summarize
 from tsim.analyze.surface import free_surface
 from tsim.cli import EXIT_BAD_INPUT, main
 from tsim.record import topics as T
-from tsim.record.reader import RecordingWarning, RunReader, Surface
+from tsim.record.reader import RecordedSurface, RecordingWarning, RunReader
 from tsim.record.recorder import record
 from tsim.sim.scene import parse_scene
 from tsim.sim.state import ColourField, SurfaceKind
@@ -278,7 +278,10 @@ def test_a_seabed_on_the_floor_shows_whichever_took_the_load() -> None:
     # a terrain square lying on the floor (z = 0), of which one triangle took impulse, over a
     # floor tile that took some too: the untouched terrain triangle is left out, the touched one
     # stays, the floor tile stays but is drawn below the terrain; the near walls are left out
-    walls, terrain = Surface(0, "walls", SurfaceKind.WALLS), Surface(1, "terrain", SurfaceKind.TERRAIN)
+    walls, terrain = (
+        RecordedSurface(0, "walls", SurfaceKind.WALLS),
+        RecordedSurface(1, "terrain", SurfaceKind.TERRAIN),
+    )
     pts = np.array(
         [
             [0, 0, 0],

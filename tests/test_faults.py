@@ -128,7 +128,7 @@ def test_ctrl_c_at_any_moment_of_record_exits_130(tmp_path, delay) -> None:
     text = err.read_text()
     ours = [ln for ln in text.splitlines() if ln.lstrip().startswith("File ") and _our_file(ln)]
     if delay < 0.1 and "Traceback" in text and not ours:
-        # Before the first line of tsim/__init__.py runs (the interpreter's site, the editable
+        # Before the first line of tsim/cli.py runs (the interpreter's site, the editable
         # install's finder, runpy: the first ~50 ms, measured) Python's own handler is all there
         # is: the traceback and the exit code (1 inside site, -2 after) are the interpreter's,
         # and no code of ours can act. It stopped; that is what is left to check there.

@@ -8,7 +8,7 @@ import pytest
 from scenes import block_run, edited
 
 from tsim.analyze.froude import EXPONENTS, factor, to_model, to_prototype
-from tsim.analyze.run import analyze
+from tsim.analyze.pipeline import analyze
 from tsim.record.recorder import record
 from tsim.sim.scene import SceneError, parse_scene
 

@@ -1,4 +1,4 @@
-"""Gauges ([[gauge]]) and the force history (sim.gauges, sim.loads): what they read in a settled
+"""Gauges ([[gauge]]) and the force history (sim.gauges, sim.force_history): what they read in a settled
 tank, against hydrostatics and against the impulse log, and how the scene file declares them."""
 
 import numpy as np

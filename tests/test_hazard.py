@@ -20,7 +20,7 @@ from scenes import box_table, scene_tables
 
 from tsim.analyze import compare as C
 from tsim.analyze.hazard import DRAG_COEFFICIENT, HazardError, Raster, hazard_maps
-from tsim.analyze.run import analyze
+from tsim.analyze.pipeline import analyze
 from tsim.cli import EXIT_BAD_INPUT, main
 from tsim.record.mcap_writer import RunWriter
 from tsim.record.reader import RunReader
@@ -346,7 +346,7 @@ def test_raster_refuses_what_it_cannot_be() -> None:
 
 def test_bed_is_the_highest_solid_at_each_cell_centre() -> None:
     from tsim.analyze.hazard import bed_heights
-    from tsim.record.reader import Surface
+    from tsim.record.reader import RecordedSurface
     from tsim.sim.state import SurfaceKind
 
     # a tilted plane (two triangles) over part of a 1 m x 1 m domain, a box standing on it, and a
@@ -359,9 +359,9 @@ def test_bed_is_the_highest_solid_at_each_cell_centre() -> None:
     box = trimesh.creation.box(bounds=[[0.5, 0.5, 0.0], [0.7, 0.6, 0.4]])
     body = trimesh.creation.box(bounds=[[0.0, 0.0, 0.0], [1.0, 1.0, 2.0]])
     surfaces = (
-        Surface(0, "terrain", SurfaceKind.TERRAIN),
-        Surface(1, "box", SurfaceKind.STRUCTURE),
-        Surface(2, "crate", SurfaceKind.BODY),
+        RecordedSurface(0, "terrain", SurfaceKind.TERRAIN),
+        RecordedSurface(1, "box", SurfaceKind.STRUCTURE),
+        RecordedSurface(2, "crate", SurfaceKind.BODY),
     )
     r = Raster.for_domain((0, 0, -0.1), (1, 1, 1), 0.03, explicit=True)
     bed = bed_heights(r, {"terrain": plane, "box": box, "crate": body}, surfaces)

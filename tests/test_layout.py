@@ -67,7 +67,7 @@ def test_tsim_sim_imports_from_any_folder_and_is_not_shadowed(tmp_path: Path) ->
             f"raise ImportError('the user folder {name}/ was imported')\n"
         )
     code = (
-        "import importlib.util, tsim.sim.solver, tsim.record.reader, tsim.analyze.run\n"
+        "import importlib.util, tsim.sim.solver, tsim.record.reader, tsim.analyze.pipeline\n"
         "print(tsim.sim.solver.__file__)\n"
         "print([n for n in ('sim', 'record', 'analyze') if n in __import__('sys').modules])\n"
     )
@@ -170,3 +170,23 @@ def test_readers_import_neither_numba_nor_pybullet(layer: str, tmp_path: Path) -
     p = _run(code, tmp_path)
     assert p.returncode == 0, p.stderr
     assert p.stdout.strip().splitlines()[-1] == "[]", (mods, p.stdout)
+
+
+def test_the_domains_faces_are_one_table() -> None:
+    # sim.faces is the one encoding of the wall faces: their numbers, names, axes and sides. The
+    # kernels' jitted helpers derive a face's axis and side from its number by arithmetic, and
+    # Bullet's wall boxes come in an order of their own: both must agree with the table.
+    from tsim.sim.bullet_coupling import _WALL_FACE_OF_BOX
+    from tsim.sim.faces import FACE, FACES, SIDE_FACES, WALL_FACES, WallFace
+    from tsim.sim.rigid import RigidWorld
+    from tsim.sim.scene import INFLOW_FACES
+    from tsim.sim.sph.boundary import _face_axis, _is_lower
+
+    assert [f.number for f in FACES] == list(WallFace)
+    assert WALL_FACES == ("x-", "x+", "y-", "y+", "floor") and INFLOW_FACES == SIDE_FACES == WALL_FACES[:4]
+    for f in FACES:
+        assert _face_axis.py_func(int(f.number)) == f.axis
+        assert _is_lower.py_func(int(f.number)) == f.lower
+        assert sorted((*f.in_plane, f.axis)) == [0, 1, 2]
+    assert [WALL_FACES[k] for k in _WALL_FACE_OF_BOX] == list(RigidWorld.WALL_BOX_ORDER)
+    assert FACE["x+"].inward == -1.0 and FACE["floor"].inward == 1.0

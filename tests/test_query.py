@@ -18,7 +18,7 @@ from scenes import box_table, crate_run, scene_tables
 
 from tsim.analyze import compare as C
 from tsim.analyze import query as Q
-from tsim.analyze.loads import FORCES_SCHEMA, GAUGES_SCHEMA
+from tsim.analyze.histories import FORCES_SCHEMA, GAUGES_SCHEMA
 from tsim.cli import main
 from tsim.record.reader import RunReader
 from tsim.record.recorder import record
@@ -213,7 +213,7 @@ def test_parquet_and_the_cache_hold_the_same_contacts_table(runs, tmp_path) -> N
     # contacts.parquet (tsim analyze, from whole frames) and the query cache (from the /contacts
     # and /stats messages alone) are one table: the same columns, types and rows, in log order
     from tsim.analyze.contacts_table import COLUMNS
-    from tsim.analyze.run import analyze
+    from tsim.analyze.pipeline import analyze
 
     parquet = analyze(runs["b"], out_dir=tmp_path / "b", render=False).files["parquet"]
     cache, _ = Q.ensure_cache(runs["b"])

@@ -243,7 +243,7 @@ def runs(tmp_path_factory) -> dict[str, Path]:
 
 @pytest.fixture(scope="module")
 def analysed(runs, tmp_path_factory):
-    from tsim.analyze.run import analyze
+    from tsim.analyze.pipeline import analyze
 
     return analyze(runs["a"], out_dir=tmp_path_factory.mktemp("out") / "rep_a", render=True)
 
@@ -311,7 +311,7 @@ def test_a_broken_picture_is_caught(analysed, tmp_path: Path) -> None:
 
 @needs_chromium
 def test_without_render_the_missing_pictures_are_said_absent(runs, tmp_path: Path) -> None:
-    from tsim.analyze.run import analyze
+    from tsim.analyze.pipeline import analyze
 
     result = analyze(runs["a"], out_dir=tmp_path / "rep", render=False)
     state = open_page(result.files["report"])

@@ -6,25 +6,15 @@ Rerun), tsim.analyze (analyze/: replays recordings); the command line is tsim.cl
 imports only those before it; `tsim.__version__` is here, for all of them, without the CLI.
 """
 
-import _signal  # the C module, loaded with the interpreter: signal.py's enums take ms to build
-import sys as _sys
 
-# The `tsim` command notes a Ctrl-C from its first line on, before any import (see
-# tsim.cli._StartupSigint, which takes the flag over); a library import of tsim changes nothing.
-STARTUP_SIGINT = {"hit": False, "old": None}
-# argv[0]: the console script, or "-m" while `python -m tsim` imports this package
-if _sys.argv and (_sys.argv[0].rsplit("/", 1)[-1] == "tsim" or _sys.argv[0] == "-m"):
-
-    def _noted(_signum, _frame) -> None:
-        STARTUP_SIGINT["hit"] = True
+def __getattr__(name: str):
+    """`tsim.__version__`, read from the installed package's metadata when first asked for (the
+    package root imports nothing: `tsim`'s start-up notes Ctrl-C from tsim.cli's first line)."""
+    if name != "__version__":
+        raise AttributeError(f"module 'tsim' has no attribute {name!r}")
+    from importlib.metadata import PackageNotFoundError, version
 
     try:
-        STARTUP_SIGINT["old"] = _signal.signal(_signal.SIGINT, _noted)
-    except ValueError:  # not the main thread
-        pass
-from importlib.metadata import PackageNotFoundError, version  # noqa: E402 - after the handler
-
-try:
-    __version__ = version("tsim")
-except PackageNotFoundError:  # running from a source tree that is not installed
-    __version__ = "0.0.0"
+        return version("tsim")
+    except PackageNotFoundError:  # running from a source tree that is not installed
+        return "0.0.0"

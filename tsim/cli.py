@@ -1,8 +1,30 @@
 """The `tsim` command line."""
 
-import signal
+import _signal  # the C module, loaded with the interpreter: signal.py's enums take ms to build
 import sys
-import threading
+
+# The one Ctrl-C policy of the command, from its first line (the package root imports nothing):
+# during start-up a Ctrl-C is noted, not raised (_StartupSigint); after it, it raises
+# KeyboardInterrupt and is noted too (_interrupt_and_note), for a recording's guard to act on
+# (noted_ctrl_c) if a library dropped the exception. Only the `tsim` command (the console script,
+# `python -m tsim`) installs it: importing tsim.cli from Python changes nothing.
+_CTRL_C = {"hit": False, "old": None}
+if sys.argv and (
+    sys.argv[0].rsplit("/", 1)[-1] == "tsim"
+    or sys.argv[0] == "-m"
+    or sys.argv[0].endswith("tsim/__main__.py")
+):
+
+    def _noted(_signum, _frame) -> None:
+        _CTRL_C["hit"] = True
+
+    try:
+        _CTRL_C["old"] = _signal.signal(_signal.SIGINT, _noted)
+    except ValueError:  # not the main thread
+        pass
+
+import signal  # noqa: E402 - after the start-up handler, on purpose
+import threading  # noqa: E402
 
 
 class _StartupSigint:
@@ -38,10 +60,8 @@ _STARTUP = _StartupSigint()
 
 
 def _take_over_early_handler() -> None:
-    """tsim/__init__.py noted Ctrl-C from the command's first line: carry on from there."""
-    import tsim
-
-    early = tsim.STARTUP_SIGINT
+    """The first lines of this module noted Ctrl-C: carry on from there."""
+    early = _CTRL_C
     if isinstance(early["old"], int):  # _signal's raw 0 / 1: SIG_DFL / SIG_IGN
         early["old"] = signal.Handlers(early["old"])
     if early["old"] is not None and not _STARTUP.active:
@@ -51,8 +71,6 @@ def _take_over_early_handler() -> None:
             signal.signal(signal.SIGINT, signal.SIG_IGN)
         _STARTUP.hit = _STARTUP.hit or early["hit"]
         early["old"] = None
-    elif sys.argv and (sys.argv[0].rsplit("/", 1)[-1] == "tsim" or sys.argv[0].endswith("tsim/__main__.py")):
-        _STARTUP.install()  # the command, imported some other way
 
 
 _take_over_early_handler()
@@ -157,14 +175,12 @@ _PYTHON_SHOWWARNING = warnings.showwarning
 
 def _interrupt_and_note(_signum, _frame) -> None:
     """Ctrl-C after start-up: KeyboardInterrupt, as Python's own handler raises it, and noted in
-    tsim.STARTUP_SIGINT["hit"] too. Some libraries run Python inside C callbacks, where an
+    _CTRL_C["hit"] too. Some libraries run Python inside C callbacks, where an
     exception is printed and dropped (llvmlite's object cache, while numba loads the kernels
     before a recording's signal guard is in place: measured, a Ctrl-C 1.65 s into `tsim record`
     was lost and the run went on to its end); the note outlives it: the recorder's guard acts on
-    it when it takes over, and main exits 130 when the command returns."""
-    import tsim
-
-    tsim.STARTUP_SIGINT["hit"] = True
+    it when it takes over (noted_ctrl_c), and main exits 130 when the command returns."""
+    _CTRL_C["hit"] = True
     sys.unraisablehook = _unraisable_after_ctrl_c
     raise KeyboardInterrupt
 
@@ -232,6 +248,7 @@ def _record(args: argparse.Namespace) -> int:
             threads=args.threads,
             progress=not args.quiet,
             overwrite=args.overwrite,
+            noted_interrupt=noted_ctrl_c,
         )
     except (SceneError, ResumeError) as e:
         return _error(str(e))
@@ -264,6 +281,7 @@ def _resume(args: argparse.Namespace, mcap) -> int:
             force=args.force,
             threads=args.threads,
             progress=not args.quiet,
+            noted_interrupt=noted_ctrl_c,
         )
     except (SceneError, ResumeError, RecordingError) as e:
         return _error(str(e))
@@ -425,7 +443,7 @@ def _compare(args: argparse.Namespace) -> int:
 
 
 def _analyze(args: argparse.Namespace) -> int:
-    from tsim.analyze.run import AnalysisError, analyze
+    from tsim.analyze.pipeline import AnalysisError, analyze
     from tsim.analyze.summary import parse_frames
     from tsim.record.reader import RecordingError, RecordingWarning, printable
 
@@ -973,7 +991,7 @@ _PRELOAD = {
     "simulate": ("tqdm", "tsim.sim.scene", "tsim.sim.solver"),
     "record": ("tqdm", "tsim.sim.scene", "tsim.record.recorder"),
     "view": ("tqdm", "trimesh", "tsim.record.reader"),
-    "analyze": ("tqdm", "trimesh", "tsim.analyze.run"),
+    "analyze": ("tqdm", "trimesh", "tsim.analyze.pipeline"),
     "query": ("tsim.analyze.query",),
     "compare": ("trimesh", "tsim.analyze.compare", "tsim.analyze.heatmap"),
 }
@@ -1013,6 +1031,13 @@ def _check_args(args: argparse.Namespace) -> str | None:
     return None
 
 
+def noted_ctrl_c() -> bool:
+    """Whether a Ctrl-C was noted since the last call (and forget it): the recorder's signal guard
+    asks when it takes over, so that a Ctrl-C whose KeyboardInterrupt a library dropped stops the run."""
+    hit, _CTRL_C["hit"] = _CTRL_C["hit"], False
+    return hit
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     _take_over_early_handler()
     _STARTUP.install()
@@ -1023,10 +1048,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         _STARTUP.hit = True
     finally:
-        import tsim
-
-        interrupted = _STARTUP.release() or tsim.STARTUP_SIGINT["hit"]
-        tsim.STARTUP_SIGINT["hit"] = False
+        interrupted = _STARTUP.release() or _CTRL_C["hit"]
+        _CTRL_C["hit"] = False
         if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
             signal.signal(signal.SIGINT, _interrupt_and_note)
     try:
@@ -1037,7 +1060,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _error(why)
         rc = args.func(args)
         # a Ctrl-C that a library dropped and nothing acted on since: the command was interrupted
-        return _interrupted() if tsim.STARTUP_SIGINT["hit"] else rc
+        return _interrupted() if _CTRL_C["hit"] else rc
     except KeyboardInterrupt:  # wherever it lands: no traceback, the shell's code for SIGINT
         return _interrupted()
     except BrokenPipeError:

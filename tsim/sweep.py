@@ -329,7 +329,7 @@ def run_case(scene_file: str, mcap: str, analyze: bool, threads: int) -> dict:
         result = record(scene, out=out, rerun="off", threads=threads, progress=False, overwrite=True)
         status, message = result.status, result.message
     if analyze and status == "complete":
-        from tsim.analyze.run import analyze as analyse
+        from tsim.analyze.pipeline import analyze as analyse
 
         summary = out.with_suffix("") / "summary.json"
         if not (done and summary.is_file() and summary.stat().st_mtime >= out.stat().st_mtime):

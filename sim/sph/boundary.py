@@ -7,12 +7,12 @@ sec. 5.1.5) signed by angle-weighted pseudo-normals (Baerentzen & Aanaes 2005), 
 particle that has crossed the surface is pushed back out along the right side.
 """
 
-from enum import IntEnum
 from typing import NamedTuple
 
 import numpy as np
 from numba import njit, prange
 
+from tsim.sim.faces import WallFace
 from tsim.sim.sph.grid import wrapped
 
 # Contacts of one particle in one step are accumulated in a few slots keyed by (surface, face);
@@ -22,17 +22,6 @@ MAX_SLOTS = 3
 
 # Regions of a triangle returned by the closest-point query.
 FACE, VERT_A, VERT_B, VERT_C, EDGE_AB, EDGE_BC, EDGE_CA = range(7)
-
-
-class WallFace(IntEnum):
-    """The domain's wall faces, as the contact records number them (sim.scene.WALL_FACES names
-    them in this order); the top is always open."""
-
-    X_MINUS = 0
-    X_PLUS = 1
-    Y_MINUS = 2
-    Y_PLUS = 3
-    FLOOR = 4
 
 
 N_WALL_FACES = len(WallFace)

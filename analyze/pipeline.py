@@ -23,7 +23,7 @@ from tsim.analyze.heatmap import (
     render_heatmap,
 )
 from tsim.analyze.histogram import ImpulseHistogram
-from tsim.analyze.loads import ForcePeaks, LoadTables, pressure_cutoff
+from tsim.analyze.histories import ForcePeaks, LoadTables, pressure_cutoff
 from tsim.analyze.report import write_run_report
 from tsim.analyze.summary import (
     AnalysisError,
@@ -183,7 +183,7 @@ def analyze(
     the hazard maps (hazard.vti, hazard.csv, hazard_structures.csv, hazard_<map>.png: see
     analyze/hazard.py; cells of `hazard_cell` m, default the run's LP cell), the force history
     and the gauges (forces.csv, gauges.csv, forces/<surface>.png per structure and body,
-    gauges/level.png, gauges/pressure.png: see analyze/loads.py), summary.json,
+    gauges/level.png, gauges/pressure.png: see analyze/histories.py), summary.json,
     report.html (all of it on one self-contained page: analyze/report.py), contacts.parquet and
     overview.png (unless render=False: the paper's Fig. 2, of frame number
     `figure_frame`, default the frame with the largest impulse on the solids). `frames` selects

@@ -2,7 +2,7 @@
 forces, gauges and rigid_contacts tables, and the force-history peaks of summary.json.
 
 A recording carries, between its frames, the loads on every surface at impact resolution
-(/forces: sim/loads.py, a sample per time step or per 1/[run] force_rate) and the gauges'
+(/forces: sim/force_history.py, a sample per time step or per 1/[run] force_rate) and the gauges'
 samples (/gauges/level, /gauges/point: sim/gauges.py); RunReader hands them out with each frame
 (Frame.forces, Frame.gauges) or alone (RunReader.sample_frames). The frame-mean force of the
 impulse log (summary.json's `peak_force`: a frame's |sum J| over the frame interval) smooths an
@@ -27,8 +27,15 @@ import numpy as np
 from tsim.analyze import load_filter
 from tsim.record import topics as T
 from tsim.record.packing import RIGID_CONTACT_FIELDS, to_seconds
-from tsim.record.reader import RecordingError, RunReader, Surface, check_bounded, packed_points, printable
-from tsim.sim.state import ForceLog, Frame, GaugeLog, RigidContactLog, SurfaceKind
+from tsim.record.reader import (
+    RecordedSurface,
+    RecordingError,
+    RunReader,
+    check_bounded,
+    packed_points,
+    printable,
+)
+from tsim.sim.state import ForceLog, Frame, GaugeKind, GaugeLog, RigidContactLog, SurfaceKind
 
 if TYPE_CHECKING:  # duckdb is imported by the callers, when they open a connection
     import duckdb
@@ -95,7 +102,7 @@ GAUGES_CSV_COLUMNS = tuple(n for n, _ in GAUGES_SCHEMA if n != "frame")
 INTEGRAL_RTOL = 1e-9
 
 _KINDS = tuple(k.name.lower() for k in SurfaceKind)  # kind codes: SurfaceKind's values
-_GAUGE_KINDS = ("level", "point")
+_GAUGE_KINDS = tuple(k.value for k in GaugeKind)
 _BATCH_VIEW = "tsim_sample_batch"
 
 
@@ -105,7 +112,7 @@ def rate_text(rate: float | None) -> str:
 
 
 # ---------------------------------------------------------------------------- logs as columns
-def surface_lookups(surfaces: Sequence[Surface]) -> tuple[list[str | None], list[int]]:
+def surface_lookups(surfaces: Sequence[RecordedSurface]) -> tuple[list[str | None], list[int]]:
     """(name per surface id, kind code per surface id) of the surface table."""
     n = max((s.id for s in surfaces), default=-1) + 1
     names: list[str | None] = [None] * n
@@ -115,7 +122,7 @@ def surface_lookups(surfaces: Sequence[Surface]) -> tuple[list[str | None], list
     return names, kinds
 
 
-def force_columns(frame: int, log: ForceLog, surfaces: Sequence[Surface]) -> dict[str, np.ndarray]:
+def force_columns(frame: int, log: ForceLog, surfaces: Sequence[RecordedSurface]) -> dict[str, np.ndarray]:
     """A frame's ForceLog as FORCES_SCHEMA's columns, one row per sample and surface (`surface`
     and `kind` as codes: the surface id, the SurfaceKind)."""
     k, n = log.n, len(surfaces)
@@ -355,7 +362,7 @@ class ForcePeaks:
 
     def __init__(
         self,
-        surfaces: Sequence[Surface],
+        surfaces: Sequence[RecordedSurface],
         rate: float | None,
         recorded: bool,
         path: str | Path = "<run>",
@@ -439,7 +446,7 @@ class ForcePeaks:
         self.scale[1] += (values[2] * d).sum(axis=0)
 
     def filtered_peaks(self) -> dict[int, tuple[float, float, float, float]]:
-        """Surface id -> (peak |fluid + contact|, its time, peak horizontal |fluid|, its time) of
+        """RecordedSurface id -> (peak |fluid + contact|, its time, peak horizontal |fluid|, its time) of
         the filtered history (analyze/load_filter.py), for the surfaces of `cutoffs`."""
         if self._filtered is None:
             self._filtered = {}
@@ -488,7 +495,7 @@ class ForcePeaks:
                     )
         return out
 
-    def surface_dict(self, s: Surface) -> dict:
+    def surface_dict(self, s: RecordedSurface) -> dict:
         """summary.json's surfaces.<name>.force_history."""
         i = s.id
         if not self.recorded:
@@ -567,7 +574,7 @@ class ForcePeaks:
 
 
 def load_cutoffs(reader: RunReader, meshes: Mapping | None = None) -> dict[int, float]:
-    """Surface id -> the load filter's cut-off (Hz) for every structure and body of the
+    """RecordedSurface id -> the load filter's cut-off (Hz) for every structure and body of the
     recording with a mesh: sqrt(g / B), B its mesh's smallest horizontal extent."""
     meshes = reader.meshes() if meshes is None else meshes
     out = {}
@@ -624,7 +631,7 @@ class LoadTables:
     def __init__(
         self,
         out: str | Path,
-        surfaces: Sequence[Surface],
+        surfaces: Sequence[RecordedSurface],
         gauges: Sequence[Mapping],
         rate: float | None,
         cutoffs: Mapping[int, float] | None = None,
@@ -633,7 +640,7 @@ class LoadTables:
         self.out = Path(out)
         self.cutoffs = dict(cutoffs or {})  # surface id -> the load filter's cut-off, Hz
         self.pressure_cutoff = pressure_cutoff  # the pressure gauges' cut-off, Hz (None: raw only)
-        self.gauge_sensors = [g.get("kind") == "point" and bool(g.get("sensor")) for g in gauges]
+        self.gauge_sensors = [g.get("kind") == GaugeKind.POINT and bool(g.get("sensor")) for g in gauges]
         self.surfaces = tuple(surfaces)
         self.gauge_names = [str(g["name"]) for g in gauges]
         self.gauge_kinds = [str(g["kind"]) for g in gauges]
@@ -718,7 +725,7 @@ class LoadTables:
             m = g == i
             ti = t[m]
             d: dict = {"kind": kind}
-            if kind == "level":
+            if kind == GaugeKind.LEVEL:
                 lv = level[m]
                 ok = np.isfinite(lv)
                 k = int(np.argmax(np.where(ok, lv, -np.inf))) if ok.any() else -1
@@ -821,8 +828,8 @@ class LoadTables:
         folder.mkdir(exist_ok=True)
         files = {}
         for kind, key, values, label in (
-            ("level", "level", level, "free-surface level (m)"),
-            ("point", "pressure", pressure, "gauge pressure (Pa)"),
+            (GaugeKind.LEVEL, "level", level, "free-surface level (m)"),
+            (GaugeKind.POINT, "pressure", pressure, "gauge pressure (Pa)"),
         ):
             which = [i for i, k in enumerate(self.gauge_kinds) if k == kind]
             if not which:
@@ -832,7 +839,7 @@ class LoadTables:
             for j, i in enumerate(which):
                 m = g == i
                 colour = f"C{j % 10}"
-                raw = kind == "point" and self.pressure_cutoff is not None
+                raw = kind == GaugeKind.POINT and self.pressure_cutoff is not None
                 ax.plot(
                     t[m], values[m], lw=0.6 if raw else 1.0, alpha=0.5 if raw else 1.0, color=colour,
                     label=_label(self.gauge_names[i]) + (" (raw)" if raw else ""),
@@ -841,7 +848,7 @@ class LoadTables:
                 if filtered is not None:
                     name = _label(self.gauge_names[i])
                     ax.plot(*filtered, lw=1.5, color=colour, label=f"{name} (filtered)")
-            if kind == "point" and self.pressure_cutoff is not None:
+            if kind == GaugeKind.POINT and self.pressure_cutoff is not None:
                 ax.set_title(
                     f"{_label(title)}: point gauges, raw and low-passed at {self.pressure_cutoff:.3g} Hz "
                     "(v_max / 2h)"
