@@ -662,12 +662,12 @@ def _run(
                     if rrd_target != rrd_path:
                         _new_file(_temporary(rrd_target))
                     try:
-                        stream = open_stream(rerun, name=scene.run.name, rrd_path=rrd_target)
+                        sink = open_stream(rerun, name=scene.run.name, rrd_path=rrd_target)
                     except RuntimeError as e:  # Rerun's own error for a file it cannot write
                         if rerun != RerunMode.SAVE:
                             raise
                         raise OutputError(f"{rrd_path}: Rerun cannot write it: {e}") from None
-                    logger = RerunLogger(stream, metadata=metadata, meshes=meshes)
+                    logger = RerunLogger(sink, metadata=metadata, meshes=meshes)
                 if target != out:
                     _temporary(target)
                 writer = RunWriter(target, metadata=metadata, meshes=meshes, exclusive=target != out)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import atexit
+import functools
 import math
 import os
 import shutil
@@ -13,6 +13,8 @@ import sys
 import tempfile
 import time
 import uuid
+import weakref
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 from urllib.parse import quote
@@ -71,8 +73,38 @@ BODY_COLOUR = (200, 140, 80)
 WAVEMAKER_COLOUR = (50, 115, 205)
 WALL_COLOUR = (120, 120, 130)
 
-# web viewer processes of `serve` streams, by recording id, so close() (or exit) can stop them
-_WEB_VIEWERS: dict[str, subprocess.Popen] = {}
+
+@dataclass
+class RerunSink:
+    """Where one run's Rerun log goes: its recording stream, and for `serve` the web viewer that
+    shows it (a `rerun` child process), which close() stops; one still running when tsim exits
+    without close() is killed then (weakref.finalize runs at exit), and one tsim leaves by a signal
+    gets SIGTERM from Linux (_die_with_parent)."""
+
+    stream: rr.RecordingStream
+    viewer: subprocess.Popen | None = None
+
+    def __post_init__(self) -> None:
+        self._kill_at_exit = None if self.viewer is None else weakref.finalize(self, self.viewer.kill)
+
+    def stop_viewer(self) -> None:
+        """Stop the web viewer, if there is one (at once if it will not go within 5 s)."""
+        if self.viewer is None:
+            return
+        self._kill_at_exit.detach()
+        proc, self.viewer = self.viewer, None
+        proc.terminate()
+        try:
+            proc.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+    def close(self) -> None:
+        """Flush everything logged, close the sink (writing an rrd's footer), stop the web viewer."""
+        self.stream.flush(timeout_sec=60.0)
+        self.stream.disconnect()
+        self.stop_viewer()
 
 
 def turbo(u: np.ndarray) -> np.ndarray:
@@ -108,12 +140,12 @@ def open_stream(
     rrd_path: Path | None = None,
     grpc_port: int = GRPC_PORT,
     web_port: int = WEB_PORT,
-) -> rr.RecordingStream:
+) -> RerunSink:
     """A fresh recording stream (never rerun's global one) with its sink attached.
 
     save: write to rrd_path. spawn: start a native viewer (or reuse the one on grpc_port) and stream to it.
     serve: host the gRPC stream in this process and a web viewer, both bound to 127.0.0.1 only; the URL to
-    open goes to stderr. The web viewer runs as a `rerun` child process until close()."""
+    open goes to stderr. The web viewer runs as a `rerun` child process until the sink's close()."""
     if mode == RerunMode.SAVE and rrd_path is None:
         raise ValueError("open_stream('save') needs rrd_path")
     if mode not in (RerunMode.SAVE, RerunMode.SPAWN, RerunMode.SERVE):
@@ -127,6 +159,7 @@ def open_stream(
         stream = rr.RecordingStream(application_id=APPLICATION_ID, recording_id=uuid.uuid4())
     finally:
         signal.pthread_sigmask(signal.SIG_SETMASK, old)
+    viewer = None
     if mode == RerunMode.SAVE:
         Path(rrd_path).parent.mkdir(parents=True, exist_ok=True)
         stream.save(rrd_path)
@@ -134,9 +167,9 @@ def open_stream(
         check_can_spawn()
         stream.spawn(port=grpc_port, memory_limit=MEMORY_LIMIT)
     else:
-        _serve(stream, grpc_port, web_port)
+        viewer = _serve(stream, grpc_port, web_port)
     stream.send_recording_name(name)
-    return stream
+    return RerunSink(stream, viewer)
 
 
 class ServeError(RuntimeError):
@@ -195,9 +228,9 @@ def _owns_listener(pid: int, port: int) -> bool | None:
     return False
 
 
-def _die_with_parent() -> None:  # pragma: no cover - runs in the child between fork and exec
-    """The web viewer gets SIGTERM when tsim goes, however it goes (SIGKILL included): Linux's
-    parent-death signal. If tsim is already gone, the child goes at once."""
+def _die_with_parent(parent: int) -> None:  # pragma: no cover - runs in the child between fork and exec
+    """The web viewer gets SIGTERM when tsim (process `parent`) goes, however it goes (SIGKILL
+    included): Linux's parent-death signal. If tsim is already gone, the child goes at once."""
     import ctypes
     import signal
 
@@ -205,15 +238,13 @@ def _die_with_parent() -> None:  # pragma: no cover - runs in the child between 
         ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM), 0, 0, 0)  # PR_SET_PDEATHSIG
     except (OSError, AttributeError):
         pass
-    if os.getppid() != _PARENT_PID:
+    if os.getppid() != parent:
         os._exit(0)
 
 
-_PARENT_PID = os.getpid()
-
-
-def _serve(stream: rr.RecordingStream, grpc_port: int, web_port: int) -> None:
-    global _PARENT_PID
+def _serve(stream: rr.RecordingStream, grpc_port: int, web_port: int) -> subprocess.Popen:
+    """Serve `stream` on 127.0.0.1: its gRPC sink in this process, and a web viewer for it, the
+    `rerun` child process returned."""
     check_can_serve(grpc_port, web_port)
     # rr.serve_grpc() and rr.serve_web_viewer() bind 0.0.0.0 with no way to narrow it: the gRPC sink
     # takes an explicit bind_ip, and the web viewer comes from the CLI, which takes --bind
@@ -230,20 +261,19 @@ def _serve(stream: rr.RecordingStream, grpc_port: int, web_port: int) -> None:
         time.sleep(0.05)
     grpc_url = f"rerun+http://{LOCALHOST}:{grpc_port}/proxy"
     log = tempfile.TemporaryFile()
-    _PARENT_PID = os.getpid()
+    linux = sys.platform.startswith("linux")
     # the grpc url as argument: the CLI then serves only the viewer's files, no second gRPC server
     proc = subprocess.Popen(
         [_rerun_binary(), "--serve-web", "--bind", LOCALHOST, "--web-viewer-port", str(web_port), grpc_url],
         stdin=subprocess.DEVNULL,
         stdout=log,
         stderr=subprocess.STDOUT,
-        preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None,
+        preexec_fn=functools.partial(_die_with_parent, os.getpid()) if linux else None,
     )
-    _WEB_VIEWERS[stream.get_recording_id()] = proc
     deadline = time.monotonic() + 20.0
     while not (_listening(web_port) and _owns_listener(proc.pid, web_port) is not False):
         if proc.poll() is not None or time.monotonic() > deadline:
-            _stop_web_viewer(stream)
+            RerunSink(stream, proc).stop_viewer()
             log.seek(0)
             tail = log.read()[-2000:].decode(errors="replace")
             stream.disconnect()
@@ -255,6 +285,7 @@ def _serve(stream: rr.RecordingStream, grpc_port: int, web_port: int) -> None:
     log.close()
     url = f"http://{LOCALHOST}:{web_port}/?url={quote(grpc_url, safe='')}"
     print(f"rerun: open {url}", file=sys.stderr, flush=True)
+    return proc
 
 
 def _rerun_binary() -> str:
@@ -276,24 +307,6 @@ def _listening(port: int) -> bool:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.settimeout(0.2)
         return s.connect_ex((LOCALHOST, port)) == 0
-
-
-def _stop_web_viewer(stream: rr.RecordingStream) -> None:
-    proc = _WEB_VIEWERS.pop(stream.get_recording_id(), None)
-    if proc is None:
-        return
-    proc.terminate()
-    try:
-        proc.wait(timeout=5)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait()
-
-
-@atexit.register
-def _stop_all_web_viewers() -> None:
-    for proc in _WEB_VIEWERS.values():
-        proc.kill()
 
 
 def _path(*parts: str) -> str:
@@ -386,10 +399,9 @@ def _box_edges(lo: np.ndarray, hi: np.ndarray) -> list[np.ndarray]:
 class RerunLogger:
     """Logs one run to a stream: the static scene on construction, then log_frame() per frame."""
 
-    def __init__(
-        self, stream: rr.RecordingStream, *, metadata: dict, meshes: dict[str, trimesh.Trimesh]
-    ) -> None:
-        self.stream = stream
+    def __init__(self, sink: RerunSink, *, metadata: dict, meshes: dict[str, trimesh.Trimesh]) -> None:
+        self.sink = sink
+        self.stream = sink.stream
         d = metadata["derived"]
         self.r = float(d["r"])
         self.v_max = float(d["v_max"])
@@ -590,6 +602,4 @@ class RerunLogger:
 
     def close(self) -> None:
         """Flush everything logged, close the sink (writing an rrd's footer) and stop a web viewer."""
-        self.stream.flush(timeout_sec=60.0)
-        self.stream.disconnect()
-        _stop_web_viewer(self.stream)
+        self.sink.close()

@@ -167,8 +167,8 @@ def _listeners(port: int) -> list[ipaddress._BaseAddress]:
 def test_serve_listens_on_localhost_only(run, strict, capsys) -> None:
     metadata, meshes, frames = run
     grpc_port, web_port = _free_port(), _free_port()
-    stream = open_stream("serve", name="rr", grpc_port=grpc_port, web_port=web_port)
-    logger = RerunLogger(stream, metadata=metadata, meshes=meshes)
+    sink = open_stream("serve", name="rr", grpc_port=grpc_port, web_port=web_port)
+    logger = RerunLogger(sink, metadata=metadata, meshes=meshes)
     try:
         url = re.search(r"http://\S+", capsys.readouterr().err).group(0)
         assert url.startswith(

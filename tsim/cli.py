@@ -376,10 +376,10 @@ def _view_run(args: argparse.Namespace) -> int:
             return _error(printable(e))
         except OSError as e:
             return _error(f"--save {printable(rrd)}: {e.strerror or e}")
-        stream = open_stream(
+        sink = open_stream(
             RerunMode.SAVE if rrd is not None else RerunMode.SPAWN, name=run.run_name, rrd_path=rrd
         )
-        logger = RerunLogger(stream, metadata=run.metadata, meshes=meshes)
+        logger = RerunLogger(sink, metadata=run.metadata, meshes=meshes)
         try:
             with tqdm(total=run.frame_count, unit="frame", disable=args.quiet, file=sys.stderr) as bar:
                 for frame in run.frames():
