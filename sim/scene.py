@@ -30,6 +30,7 @@ __all__ = [
     "TerrainConfig",
     "WaterConfig",
     "WavemakerConfig",
+    "check_fits_in_memory",
     "load_scene",
     "parse_scene",
     "scene_to_dict",
@@ -1373,20 +1374,28 @@ def _check_scene(p: _Parser, scene: Scene) -> None:
             f"expected at most {_MAX_PARTICLES} particles, but {volume:.3g} m^3 of water gives "
             f"about {count:.3g} particles; use a spacing >= {fit:.2g} m",
         )
+
+
+# --------------------------------------------------------------------------- public API
+def check_fits_in_memory(scene: Scene) -> None:
+    """SceneError (naming fluid.spacing and the spacing that would fit) if the scene's water holds
+    more particles than this machine's available memory takes. Not part of parsing: a scene is
+    valid or not whatever machine reads it (a sweep's scenes are checked where they are written,
+    and run where the workers are); the solver asks this before it allocates anything."""
+    label = str(scene.source) if scene.source is not None else "<scene>"
+    s = scene.fluid.spacing
+    volume = sum(math.prod(h - lo for lo, h in zip(w.min, w.max, strict=True)) for w in scene.water)
+    count = volume / (s**3 / math.sqrt(2.0))  # an HCP lattice's volume per particle
     available = _available_memory()
     needed = count * _BYTES_PER_PARTICLE
     if available is not None and needed > available:
         fit = _round_up_2sig((volume * math.sqrt(2.0) * _BYTES_PER_PARTICLE / available) ** (1 / 3))
-        p.fail(
-            "fluid.spacing",
-            s,
-            f"expected a spacing whose particles fit in memory: {volume:.3g} m^3 of water gives "
-            f"about {count:.3g} particles needing ~{needed / 2**30:.3g} GiB, but only "
-            f"{available / 2**30:.3g} GiB is available; use a spacing >= {fit:.2g} m",
+        raise SceneError(
+            f"{label}: fluid.spacing = {s!r}: expected a spacing whose particles fit in memory: "
+            f"{volume:.3g} m^3 of water gives about {count:.3g} particles needing "
+            f"~{needed / 2**30:.3g} GiB, but only {available / 2**30:.3g} GiB is available; use a "
+            f"spacing >= {fit:.2g} m"
         )
-
-
-# --------------------------------------------------------------------------- public API
 
 
 def parse_scene(

@@ -25,7 +25,7 @@ from tsim.sim.energy import EnergyBudget, elastic_rate, fluid_energy, power
 from tsim.sim.faces import WALL_FACES
 from tsim.sim.force_history import ForceHistory, reference_points
 from tsim.sim.gauges import GaugeSampler, solid_face, solid_top
-from tsim.sim.scene import Scene, SceneError, scene_to_dict
+from tsim.sim.scene import Scene, SceneError, check_fits_in_memory, scene_to_dict
 from tsim.sim.sph.boundary import (
     empty_slots,
     wall_concentration,
@@ -216,6 +216,7 @@ class Simulation:
     time step. `threads` sets numba's threads for this run's own calls only."""
 
     def __init__(self, scene: Scene, *, threads: int | None = None) -> None:
+        check_fits_in_memory(scene)  # SceneError before anything is allocated
         self.scene = scene
         self.threads = None if threads is None else int(threads)
         self._t_start = time.perf_counter()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import re
 from pathlib import Path
 
 import pytest
@@ -214,11 +215,20 @@ def test_missing_file(tmp_path: Path) -> None:
         load_scene(tmp_path / "nope.toml")
 
 
-def test_memory_check(tmp_path: Path, monkeypatch) -> None:
+def test_memory_check(tmp_path: Path, monkeypatch, capsys) -> None:
+    # a scene is valid whatever machine reads it; the run is refused where it would not fit
+    from tsim.cli import EXIT_BAD_INPUT, main
+    from tsim.sim.solver import Simulation
+
     monkeypatch.setattr(scene_mod, "_available_memory", lambda: 10**6)
     path = write_scene(tmp_path, MINIMAL)
-    with pytest.raises(SceneError, match=r"fluid\.spacing = 0\.02: .*memory.*spacing >= "):
-        load_scene(path)
+    scene = load_scene(path)
+    want = rf"^{re.escape(str(path.resolve()))}: fluid\.spacing = 0\.02: .*memory.*spacing >= "
+    with pytest.raises(SceneError, match=want):
+        Simulation(scene)
+    out = tmp_path / "run.mcap"
+    assert main(["record", str(path), "-o", str(out), "--rerun", "off", "-q"]) == EXIT_BAD_INPUT
+    assert "fit in memory" in capsys.readouterr().err and not out.exists()
 
 
 def _sub(old: str, new: str, base: str = MINIMAL) -> str:
