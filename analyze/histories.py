@@ -207,7 +207,7 @@ def rigid_contact_log(reader: RunReader, content, ns: int) -> RigidContactLog:
             impulse=col("jx", "jy", "jz"),
         )
         check_bounded({"t": log.t, "x": log.point, "nx": log.normal, "jx": log.impulse})
-    except (ValueError, KeyError, TypeError, IndexError, AttributeError, OverflowError) as e:
+    except (ValueError, KeyError, IndexError, OverflowError) as e:  # as the reader's _MALFORMED
         raise reader.malformed(ns, T.RIGID_CONTACTS, e) from None
     ids = np.array([s.id for s in reader.surfaces], dtype=np.int64)
     check_rigid_ids(log, ids, f"frame at t = {to_seconds(ns):.6g} s", reader.path)

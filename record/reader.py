@@ -21,6 +21,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
+from foxglove_schemas_protobuf.PointCloud_pb2 import PointCloud
+from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+from foxglove_schemas_protobuf.VoxelGrid_pb2 import VoxelGrid
 from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
 from mcap.reader import _read_summary_from_stream_reader
@@ -35,7 +39,6 @@ from mcap.records import (
 )
 from mcap.stream_reader import StreamReader
 from mcap.well_known import MessageEncoding
-from mcap_protobuf.decoder import DecoderFactory
 
 from tsim.record import topics as T
 from tsim.record.packing import (
@@ -156,18 +159,21 @@ class _Malformed(ValueError):
         super().__init__(f"field {field!r}: {what}")
 
 
-# what decoding a message's content raises when it is not what tsim wrote (a forged field, another
-# message type on a tsim topic): reported as RecordingError naming the topic, frame and field
-_MALFORMED = (
-    _Malformed,
-    KeyError,
-    ValueError,
-    TypeError,
-    IndexError,
-    ZeroDivisionError,
-    OverflowError,
-    AttributeError,
-)
+# what decoding a message's content raises when it is not what tsim wrote (a forged field, a
+# missing key, an array of the wrong length): reported as RecordingError naming the topic, frame
+# and field. Not TypeError, AttributeError or ZeroDivisionError: the channel's schema is checked
+# (decode) and every JSON value's type before it is used, so that one of those is a bug in tsim's
+# decoding, and a traceback, not a "malformed recording"
+_MALFORMED = (_Malformed, KeyError, ValueError, IndexError, OverflowError)
+
+
+# the protobuf messages of a recording, by schema name (T.PROTOBUF_SCHEMAS)
+_PROTOBUF_TYPES = {
+    T.POINT_CLOUD_SCHEMA: PointCloud,
+    T.VOXEL_GRID_SCHEMA: VoxelGrid,
+    T.FRAME_TRANSFORMS_SCHEMA: FrameTransforms,
+    T.SCENE_UPDATE_SCHEMA: SceneUpdate,
+}
 
 
 class _Corrupt(Exception):
@@ -393,8 +399,7 @@ class RunReader:
             what = "empty file" if size == 0 else "does not start with the MCAP magic bytes"
             raise RecordingError(self.path, f"not an MCAP file ({what})")
         self._size = size
-        self._decoders: dict[int, Any] = {}
-        self._factory = DecoderFactory()
+        self._checked_channels: set[int] = set()
         self._indexed = False
         self.summary = None
         self._chunks: list[_ChunkRef] = []
@@ -867,27 +872,37 @@ class RunReader:
             yield from out
 
     def decode(self, schema: Schema | None, channel: Channel, message: Message) -> Any:
-        """A message's content: a protobuf object, or a dict for JSON channels. RecordingError
-        (naming the topic and the frame) when it cannot be decoded."""
+        """A message's content: a Foxglove protobuf message, or a dict (or whatever JSON holds) for
+        the JSON topics. RecordingError (naming the topic and the frame) when the channel's schema
+        or encoding is not its topic's (T.TOPIC_SCHEMAS), or the message cannot be decoded. The
+        protobuf topics are decoded as Foxglove's own types, never by the file's descriptors: a
+        forged descriptor cannot hand the reader a message without the fields it reads."""
+        if channel.id not in self._checked_channels:
+            self._check_channel(schema, channel, message.log_time)
+            self._checked_channels.add(channel.id)
         try:
             if channel.message_encoding == MessageEncoding.JSON:
                 return json.loads(message.data)
-            dec = self._decoders.get(channel.id)
-            if dec is None:
-                dec = self._factory.decoder_for(channel.message_encoding, schema)
-                if dec is None:
-                    raise ValueError(f"no decoder for encoding {channel.message_encoding!r}")
-                self._decoders[channel.id] = dec
-            return dec(message.data)
-        except RecordingError:
-            raise
-        except Exception as e:  # noqa: BLE001 - protobuf, JSON and schema errors alike
+            return _PROTOBUF_TYPES[schema.name].FromString(message.data)
+        except Exception as e:  # noqa: BLE001 - protobuf's and JSON's errors alike
             raise RecordingError(
                 self.path,
                 f"{self._frame_label(message.log_time)}, topic "
                 f"{printable(channel.topic)}: the message cannot be decoded "
                 f"({type(e).__name__}: {printable(e)})",
             ) from None
+
+    def _check_channel(self, schema: Schema | None, channel: Channel, ns: int) -> None:
+        want = T.TOPIC_SCHEMAS.get(channel.topic)
+        got = None if schema is None else schema.name
+        encoding = MessageEncoding.Protobuf if want in T.PROTOBUF_SCHEMAS else MessageEncoding.JSON
+        if want is None or got != want or channel.message_encoding != encoding:
+            raise RecordingError(
+                self.path,
+                f"{self._frame_label(ns)}, topic {printable(channel.topic)}: schema "
+                f"{printable(got)!r} in {printable(channel.message_encoding)!r}, expected "
+                + (f"{want!r} in {encoding!r}" if want is not None else "a tsim topic"),
+            )
 
     def malformed(self, ns: int, topic: str, e: Exception) -> RecordingError:
         """The error for a message whose content is not what tsim writes."""
@@ -1196,6 +1211,8 @@ class RunReader:
                     g = index.get((name, kind))
                     if g is None:
                         raise _Malformed("gauges", f"{printable(name)!r} is not a {kind} gauge of the run")
+                    if not isinstance(v, dict):
+                        raise _Malformed(f"gauges.{name}", f"expected an object, found {type(v).__name__}")
                     wet = v["wet"]
                     if not isinstance(wet, bool):
                         raise _Malformed(f"gauges.{name}.wet", f"{wet!r} is not true or false")
@@ -1237,6 +1254,8 @@ class RunReader:
                 for name, v in surfaces.items():
                     if name not in ids:
                         raise _Malformed("surfaces", f"{printable(name)!r} is not in the surface table")
+                    if not isinstance(v, dict):
+                        raise _Malformed(f"surfaces.{name}", f"expected an object, found {type(v).__name__}")
                     for q, key in enumerate(("force", "moment", "contact")):
                         values[q, k, ids[name]] = [_number(v[key], a, MAX_SAMPLE_MAGNITUDE) for a in "xyz"]
             except _MALFORMED as e:
@@ -1537,8 +1556,10 @@ def _colour(grid) -> ColourField | None:
     if not grid.data:
         return None
     nx, ny = grid.column_count, grid.row_count
+    if nx == 0 or ny == 0:
+        raise _Malformed("column_count", f"{nx} x {ny} voxels a slice, with {len(grid.data)} bytes of data")
     if grid.cell_stride != 4 or grid.row_stride != 4 * nx or grid.slice_stride != 4 * nx * ny:
-        raise ValueError("colour field: expected tightly packed float32 voxels")
+        raise _Malformed("cell_stride", "expected tightly packed float32 voxels")
     nz = len(grid.data) // grid.slice_stride
     values = np.frombuffer(grid.data, dtype="<f4").reshape(nz, ny, nx).transpose(2, 1, 0)
     p = grid.pose.position
@@ -1558,8 +1579,15 @@ def _bodies(transforms, velocities: dict) -> BodyStates:
         [[tf.rotation.x, tf.rotation.y, tf.rotation.z, tf.rotation.w] for tf in transforms.transforms],
         dtype=float,
     ).reshape(-1, 4)
-    row = {n: i for i, n in enumerate(velocities["names"])}
-    v = np.array(velocities["velocity"], dtype=float).reshape(-1, 3)
-    w = np.array(velocities["angular_velocity"], dtype=float).reshape(-1, 3)
+    if not isinstance(velocities, dict):
+        raise _Malformed("(message)", f"expected a JSON object, found {type(velocities).__name__}")
+    names_v = velocities["names"]
+    if not isinstance(names_v, list) or not all(isinstance(n, str) for n in names_v):
+        raise _Malformed("names", "expected an array of body names")
+    row = {n: i for i, n in enumerate(names_v)}
+    v = _float_rows(velocities["velocity"], 3, "velocity")
+    w = _float_rows(velocities["angular_velocity"], 3, "angular_velocity")
+    if not len(v) == len(w) == len(names_v):
+        raise _Malformed("velocity", f"{len(v)} and {len(w)} vectors for {len(names_v)} bodies")
     idx = [row[n] for n in names]
     return BodyStates(names, pos, quat, v[idx].reshape(-1, 3), w[idx].reshape(-1, 3))

@@ -381,6 +381,22 @@ def _gauge_name(rec):
     forge.edit_json(rec.on("/gauges/level")[2], lambda d: d["gauges"].update({"nope": d["gauges"].pop("G1")}))
 
 
+def _stats_schema(rec):  # /stats's channel named as a point cloud: refused by its schema, not decoded
+    ch = next(c for c in rec.channels.values() if c.topic == "/stats")
+    rec.schemas[ch.schema_id].name = "foxglove.PointCloud"
+
+
+def _gauge_not_object(rec):
+    forge.edit_json(rec.on("/gauges/level")[2], lambda d: d["gauges"].update({"G1": [1, 2]}))
+
+
+def _force_not_object(rec):
+    def edit(d):
+        d["surfaces"][next(iter(d["surfaces"]))] = 5
+
+    forge.edit_json(next(m for m in rec.on("/forces") if json.loads(m.data)["surfaces"]), edit)
+
+
 def _chunk_length(rec_path: Path) -> None:
     data = bytearray(rec_path.read_bytes())
     off = forge.chunk_offsets(rec_path)[1]
@@ -407,6 +423,11 @@ MALFORMED = {
     "force_value": (_force_value, ["/forces", "'x'", "'a lot' is not a finite number"]),
     "force_surface": (_force_surface, ["/forces", "'volcano' is not in the surface table"]),
     "gauge_name": (_gauge_name, ["/gauges/level", "'nope' is not a level gauge"]),
+    # a TypeError or AttributeError in decoding is a bug in tsim, not a malformed recording (the
+    # reader does not catch them): each of these is checked before it could raise one
+    "stats_schema": (_stats_schema, ["/stats", "schema 'foxglove.PointCloud'", "expected 'tsim.FrameStats'"]),
+    "gauge_not_object": (_gauge_not_object, ["/gauges/level", "gauges.G1", "expected an object, found list"]),
+    "force_not_object": (_force_not_object, ["/forces", "expected an object, found int"]),
 }
 
 
