@@ -15,6 +15,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal, NoReturn
 
+from tsim.sim.faces import FACE, SIDE_FACES, WALL_FACES
+from tsim.sim.state import GaugeKind
+
 __all__ = [
     "DomainConfig",
     "FluidConfig",
@@ -27,6 +30,7 @@ __all__ = [
     "TerrainConfig",
     "WaterConfig",
     "WavemakerConfig",
+    "check_fits_in_memory",
     "load_scene",
     "parse_scene",
     "scene_to_dict",
@@ -38,7 +42,6 @@ Vec3 = tuple[float, float, float]
 _NAME_RE = re.compile(r"[A-Za-z0-9_.-]+")
 _RESERVED_NAMES = ("walls", "terrain")
 MAX_GRAVITY = 1000.0  # m/s^2, about 100 g: [physics] gravity beyond it is refused
-WALL_FACES = ("x-", "x+", "y-", "y+", "floor")  # the domain's wall faces, in the solver's face order
 PERIODIC_AXES = ("x", "y")  # the axes a domain may be periodic along (never z: gravity's)
 # memory of one fluid particle over a run, bytes: peak RSS per particle measured by
 # benchmarks/step.py at 1M particles was 1588 (solver arrays, neighbour list, contact slots)
@@ -53,7 +56,7 @@ _REQUIRED_HINTS = {
     "mesh": "a mesh file path (relative to the scene file)",
     "dem": "an elevation raster path, GeoTIFF or ESRI ASCII grid (relative to the scene file)",
 }
-INFLOW_FACES = ("x-", "x+", "y-", "y+")  # the faces an [[inflow]] may enter through
+INFLOW_FACES = SIDE_FACES  # the faces an [[inflow]] may enter through
 
 
 # The most [[gauge]] tables a scene may have: a wave basin's experiments carry tens to a few
@@ -329,9 +332,9 @@ class GaugeConfig:
     )
 
     @property
-    def kind(self) -> str:
-        """ "level" for at = [x, y], "point" for at = [x, y, z]."""
-        return "level" if len(self.at) == 2 else "point"
+    def kind(self) -> GaugeKind:
+        """LEVEL for at = [x, y], POINT for at = [x, y, z]."""
+        return GaugeKind.LEVEL if len(self.at) == 2 else GaugeKind.POINT
 
 
 @dataclass(frozen=True)
@@ -410,7 +413,7 @@ class InflowConfig:
 
     @property
     def span(self) -> tuple[float, float] | None:
-        return self.y if self.face.startswith("x") else self.x
+        return self.y if FACE[self.face].axis == 0 else self.x
 
 
 @dataclass(frozen=True)
@@ -1251,7 +1254,7 @@ def _check_inflows(p: _Parser, scene: Scene) -> None:
                 f"expected the water's level bed + depth = {bed + f.depth:g} m under the domain's top "
                 f"({d.max[2]:g} m)",
             )
-        ax = 1 if f.face.startswith("x") else 0
+        ax = FACE[f.face].in_plane[0]  # the horizontal axis along the face
         lo, hi = d.min[ax], d.max[ax]
         span = f.span if f.span is not None else (lo, hi)
         if f.span is not None and (span[0] < lo or span[1] > hi):
@@ -1371,20 +1374,28 @@ def _check_scene(p: _Parser, scene: Scene) -> None:
             f"expected at most {_MAX_PARTICLES} particles, but {volume:.3g} m^3 of water gives "
             f"about {count:.3g} particles; use a spacing >= {fit:.2g} m",
         )
+
+
+# --------------------------------------------------------------------------- public API
+def check_fits_in_memory(scene: Scene) -> None:
+    """SceneError (naming fluid.spacing and the spacing that would fit) if the scene's water holds
+    more particles than this machine's available memory takes. Not part of parsing: a scene is
+    valid or not whatever machine reads it (a sweep's scenes are checked where they are written,
+    and run where the workers are); the solver asks this before it allocates anything."""
+    label = str(scene.source) if scene.source is not None else "<scene>"
+    s = scene.fluid.spacing
+    volume = sum(math.prod(h - lo for lo, h in zip(w.min, w.max, strict=True)) for w in scene.water)
+    count = volume / (s**3 / math.sqrt(2.0))  # an HCP lattice's volume per particle
     available = _available_memory()
     needed = count * _BYTES_PER_PARTICLE
     if available is not None and needed > available:
         fit = _round_up_2sig((volume * math.sqrt(2.0) * _BYTES_PER_PARTICLE / available) ** (1 / 3))
-        p.fail(
-            "fluid.spacing",
-            s,
-            f"expected a spacing whose particles fit in memory: {volume:.3g} m^3 of water gives "
-            f"about {count:.3g} particles needing ~{needed / 2**30:.3g} GiB, but only "
-            f"{available / 2**30:.3g} GiB is available; use a spacing >= {fit:.2g} m",
+        raise SceneError(
+            f"{label}: fluid.spacing = {s!r}: expected a spacing whose particles fit in memory: "
+            f"{volume:.3g} m^3 of water gives about {count:.3g} particles needing "
+            f"~{needed / 2**30:.3g} GiB, but only {available / 2**30:.3g} GiB is available; use a "
+            f"spacing >= {fit:.2g} m"
         )
-
-
-# --------------------------------------------------------------------------- public API
 
 
 def parse_scene(
