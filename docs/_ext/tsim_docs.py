@@ -169,9 +169,12 @@ def _constant_comments(path: Path) -> dict[str, tuple[str, str]]:
         elif "=" in line and line[:1].isupper():
             name = line.split("=", 1)[0].strip()
             comment = ""
-            for tok in tokenize.generate_tokens(io.StringIO(line).readline):
-                if tok.type == tokenize.COMMENT:
-                    comment = tok.string.lstrip("# ")
+            try:
+                for tok in tokenize.generate_tokens(io.StringIO(line).readline):
+                    if tok.type == tokenize.COMMENT:
+                        comment = tok.string.lstrip("# ")
+            except tokenize.TokenError:  # a table's first line (`NAME = {`): its comment is above
+                pass
             out[name] = (section, "; ".join(c for c in (" ".join(above), comment) if c))
             above, in_header = [], False
         else:
@@ -201,12 +204,13 @@ def recording_reference() -> str:
         out += [
             section[:1].upper() + section[1:] + ":",
             "",
-            "| topic | constant | what |",
-            "| --- | --- | --- |",
+            "| topic | constant | schema | what |",
+            "| --- | --- | --- | --- |",
         ]
         for topic in topics:
             name = names[topic]
-            out.append(f"| {_code(topic)} | `record.topics.{name}` | {_cell(comments[name][1])} |")
+            schema = _code(T.TOPIC_SCHEMAS[topic])
+            out.append(f"| {_code(topic)} | `record.topics.{name}` | {schema} | {_cell(comments[name][1])} |")
         out.append("")
     out += ["## Metadata records", "", "| record | constant | what |", "| --- | --- | --- |"]
     for name in sorted(n for n in names.values() if n.startswith("META_")):
