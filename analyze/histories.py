@@ -28,6 +28,7 @@ from tsim.analyze import load_filter
 from tsim.record import topics as T
 from tsim.record.packing import RIGID_CONTACT_FIELDS, to_seconds
 from tsim.record.reader import (
+    MALFORMED_ERRORS,
     RecordedSurface,
     RecordingError,
     RunReader,
@@ -207,7 +208,7 @@ def rigid_contact_log(reader: RunReader, content, ns: int) -> RigidContactLog:
             impulse=col("jx", "jy", "jz"),
         )
         check_bounded({"t": log.t, "x": log.point, "nx": log.normal, "jx": log.impulse})
-    except (ValueError, KeyError, IndexError, OverflowError) as e:  # as the reader's _MALFORMED
+    except MALFORMED_ERRORS as e:
         raise reader.malformed(ns, T.RIGID_CONTACTS, e) from None
     ids = np.array([s.id for s in reader.surfaces], dtype=np.int64)
     check_rigid_ids(log, ids, f"frame at t = {to_seconds(ns):.6g} s", reader.path)

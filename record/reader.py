@@ -164,10 +164,10 @@ class _Malformed(ValueError):
 # and field. Not TypeError, AttributeError or ZeroDivisionError: the channel's schema is checked
 # (decode) and every JSON value's type before it is used, so that one of those is a bug in tsim's
 # decoding, and a traceback, not a "malformed recording"
-_MALFORMED = (_Malformed, KeyError, ValueError, IndexError, OverflowError)
+MALFORMED_ERRORS = (_Malformed, KeyError, ValueError, IndexError, OverflowError)
 
 
-# the protobuf messages of a recording, by schema name (T.PROTOBUF_SCHEMAS)
+# the protobuf messages of a recording, by schema name (the other topics are JSON)
 _PROTOBUF_TYPES = {
     T.POINT_CLOUD_SCHEMA: PointCloud,
     T.VOXEL_GRID_SCHEMA: VoxelGrid,
@@ -895,7 +895,7 @@ class RunReader:
     def _check_channel(self, schema: Schema | None, channel: Channel, ns: int) -> None:
         want = T.TOPIC_SCHEMAS.get(channel.topic)
         got = None if schema is None else schema.name
-        encoding = MessageEncoding.Protobuf if want in T.PROTOBUF_SCHEMAS else MessageEncoding.JSON
+        encoding = MessageEncoding.Protobuf if want in _PROTOBUF_TYPES else MessageEncoding.JSON
         if want is None or got != want or channel.message_encoding != encoding:
             raise RecordingError(
                 self.path,
@@ -936,7 +936,7 @@ class RunReader:
             )
             check_bounded({"t": log.t, "x": log.point, "nx": log.normal, "jx": log.impulse})
             return log
-        except _MALFORMED as e:
+        except MALFORMED_ERRORS as e:
             raise self.malformed(ns, T.CONTACTS, e) from None
 
     def stats_of(self, content, ns: int) -> dict:
@@ -1225,7 +1225,7 @@ class RunReader:
                     else:
                         vel = (_number(u, "x", lim), _number(u, "y", lim), _number(u, "z", lim))
                         rows.append((t, g, math.nan, math.nan, _number(v, "pressure", lim), *vel, wet))
-            except _MALFORMED as e:
+            except MALFORMED_ERRORS as e:
                 raise self.malformed(ns, topic, e) from None
         return GaugeLog.from_rows(rows)
 
@@ -1258,7 +1258,7 @@ class RunReader:
                         raise _Malformed(f"surfaces.{name}", f"expected an object, found {type(v).__name__}")
                     for q, key in enumerate(("force", "moment", "contact")):
                         values[q, k, ids[name]] = [_number(v[key], a, MAX_SAMPLE_MAGNITUDE) for a in "xyz"]
-            except _MALFORMED as e:
+            except MALFORMED_ERRORS as e:
                 raise self.malformed(ns, T.FORCES, e) from None
         order = np.argsort(t, kind="stable")
         return ForceLog(
@@ -1329,7 +1329,7 @@ class RunReader:
             bodies = _bodies(m[T.BODIES], m[T.BODY_VELOCITIES])
             topic = T.WAVEMAKERS
             wavemakers = self._wavemakers(m.get(T.WAVEMAKERS), ns)
-        except _MALFORMED as e:
+        except MALFORMED_ERRORS as e:
             raise self.malformed(ns, topic, e) from None
         gauges, forces = self._gauge_log(list(samples)), self._force_log(list(samples))
         return Frame(

@@ -45,7 +45,6 @@ CHECKPOINT_SCHEMA = "tsim.Checkpoint"
 LEVEL_GAUGES_SCHEMA = "tsim.LevelGauges"
 POINT_GAUGES_SCHEMA = "tsim.PointGauges"
 FORCES_SCHEMA = "tsim.Forces"
-PROTOBUF_SCHEMAS = (POINT_CLOUD_SCHEMA, VOXEL_GRID_SCHEMA, FRAME_TRANSFORMS_SCHEMA, SCENE_UPDATE_SCHEMA)
 
 # the schema of each topic: the reader refuses a channel on a tsim topic with another one (the
 # protobuf ones are decoded as Foxglove's own message types, the rest as JSON)

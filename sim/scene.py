@@ -1363,9 +1363,7 @@ def _check_scene(p: _Parser, scene: Scene) -> None:
                 "a thinner volume holds no particle",
             )
 
-    volume = sum(math.prod(h - lo for lo, h in zip(w.min, w.max, strict=True)) for w in scene.water)
-    cell = s**3 / math.sqrt(2.0)  # volume per particle of an HCP lattice, m^3
-    count = volume / cell if cell > 0 else math.inf
+    volume, count = _water_particles(scene)
     if count > _MAX_PARTICLES:
         fit = _round_up_2sig((volume * math.sqrt(2.0) / _MAX_PARTICLES) ** (1 / 3))
         p.fail(
@@ -1376,7 +1374,17 @@ def _check_scene(p: _Parser, scene: Scene) -> None:
         )
 
 
+def _water_particles(scene: Scene) -> tuple[float, float]:
+    """(the scene's water volume, m^3, and about how many particles fill it on the HCP lattice)."""
+    s = scene.fluid.spacing
+    volume = sum(math.prod(h - lo for lo, h in zip(w.min, w.max, strict=True)) for w in scene.water)
+    cell = s**3 / math.sqrt(2.0)  # volume per particle of an HCP lattice, m^3
+    return volume, volume / cell if cell > 0 else math.inf
+
+
 # --------------------------------------------------------------------------- public API
+
+
 def check_fits_in_memory(scene: Scene) -> None:
     """SceneError (naming fluid.spacing and the spacing that would fit) if the scene's water holds
     more particles than this machine's available memory takes. Not part of parsing: a scene is
@@ -1384,8 +1392,7 @@ def check_fits_in_memory(scene: Scene) -> None:
     and run where the workers are); the solver asks this before it allocates anything."""
     label = str(scene.source) if scene.source is not None else "<scene>"
     s = scene.fluid.spacing
-    volume = sum(math.prod(h - lo for lo, h in zip(w.min, w.max, strict=True)) for w in scene.water)
-    count = volume / (s**3 / math.sqrt(2.0))  # an HCP lattice's volume per particle
+    volume, count = _water_particles(scene)
     available = _available_memory()
     needed = count * _BYTES_PER_PARTICLE
     if available is not None and needed > available:
