@@ -8,8 +8,10 @@ import sys
 # KeyboardInterrupt and is noted too (_interrupt_and_note), for a recording's guard to act on
 # (noted_ctrl_c) if a library dropped the exception. Only the `tsim` command (the console script,
 # `python -m tsim`) installs it: importing tsim.cli from Python changes nothing.
-_CTRL_C = {"hit": False, "old": None}
-if sys.argv and (
+_CTRL_C = getattr(_signal.getsignal(_signal.SIGINT), "tsim_ctrl_c", None)  # tsim/__main__.py's
+if _CTRL_C is not None:
+    pass  # `python -m tsim` has noted Ctrl-C since its first statement, into this table
+elif sys.argv and (
     sys.argv[0].rsplit("/", 1)[-1] == "tsim"
     or sys.argv[0] == "-m"
     or sys.argv[0].endswith("tsim/__main__.py")
@@ -18,10 +20,13 @@ if sys.argv and (
     def _noted(_signum, _frame) -> None:
         _CTRL_C["hit"] = True
 
+    _CTRL_C = {"hit": False, "old": None}
     try:
         _CTRL_C["old"] = _signal.signal(_signal.SIGINT, _noted)
     except ValueError:  # not the main thread
         pass
+else:
+    _CTRL_C = {"hit": False, "old": None}
 
 import signal  # noqa: E402 - after the start-up handler, on purpose
 import threading  # noqa: E402
