@@ -30,6 +30,7 @@ def test_run_writes_the_table_with_its_command(tmp_path: Path, monkeypatch: pyte
     script = str(ROOT / "benchmarks" / "fake.py")
     monkeypatch.setattr(sys, "argv", [script, "--steps", "3", "--markdown", str(out)])
     monkeypatch.setenv("NUMBA_NUM_THREADS", "1")
+    monkeypatch.delenv("OMP_WAIT_POLICY", raising=False)  # the suite's workers run with it set
     seen = {}
 
     def main() -> int:
