@@ -1,5 +1,5 @@
 """tsim compare: two runs' per-surface impulse side by side, their difference on a shared terrain, and
-their hazard maps on one raster (analyze/hazard.py) with the difference."""
+their hazard maps on one raster (analyze/raster.py, analyze/hazard.py) with the difference."""
 
 import csv
 import json
@@ -8,16 +8,21 @@ import sys
 import warnings
 from collections.abc import Iterator
 from contextlib import ExitStack, contextmanager
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import TextIO
+from typing import TYPE_CHECKING, TextIO
 
 import numpy as np
 
+from tsim.analyze.hazard_files import MAPS, draw_bed, draw_cells, draw_structures, map_axes, map_figure
 from tsim.analyze.query import QueryError, connect_read_only, ensure_cache, surface_totals
+from tsim.analyze.raster import HazardError, Raster, check_cell
 from tsim.analyze.report import REPORT, write_compare_report
 from tsim.analyze.summary import AnalysisError, SurfaceTotals
 from tsim.record.reader import RecordingError, RecordingWarning, RunReader, printable
+
+if TYPE_CHECKING:
+    from tsim.analyze.hazard import HazardMaps, StructureHazard
 
 TERRAIN = "terrain"
 MESH_TOLERANCE = 1e-9  # m: the two terrains' bounds must agree to this
@@ -267,8 +272,6 @@ def compare(
     compare.json content (its `hazard`: each run's areas and, per structure, the depth and
     momentum flux at its seaward face; or why there are no hazard maps).
     Raises QueryError / RecordingError for unreadable input, HazardError for a bad hazard_cell."""
-    from tsim.analyze.hazard import check_cell
-
     if hazard_cell is not None:
         hazard_cell = check_cell(hazard_cell)
     err = sys.stderr if err is None else err
@@ -376,12 +379,127 @@ def _heatmaps(path_a: Path, path_b: Path, out_dir: Path, err: TextIO) -> dict:
     return out
 
 
+# ---------------------------------------------------------------------------- the hazard maps of two runs
+@dataclass
+class HazardComparison:
+    """Two runs' hazard maps on one raster; B - A."""
+
+    a: "HazardMaps"
+    b: "HazardMaps"
+    structures_a: list["StructureHazard"] = field(default_factory=list)
+    structures_b: list["StructureHazard"] = field(default_factory=list)
+
+    def difference(self) -> dict[str, np.ndarray]:
+        """B - A per cell: depth, speed, momentum flux, arrival (NaN where a run never got wet)."""
+        return {
+            "difference_max_depth": self.b.max_depth - self.a.max_depth,
+            "difference_max_speed": self.b.max_speed - self.a.max_speed,
+            "difference_max_momentum_flux": self.b.max_momentum_flux - self.a.max_momentum_flux,
+            "difference_arrival_time": self.b.arrival_time - self.a.arrival_time,
+        }
+
+    def summary(self) -> dict:
+        """compare.json's `hazard`: each run's areas and maxima, per structure A, B and the change."""
+        from tsim.analyze.hazard import UNITS
+
+        sa = {s.name: s for s in self.structures_a}
+        sb = {s.name: s for s in self.structures_b}
+        per = {}
+        for name in list(sa) + [n for n in sb if n not in sa]:
+            entry: dict[str, object] = {}
+            for key in ("max_depth", "max_momentum_flux", "drag_force"):
+                va = getattr(sa[name], key) if name in sa else None
+                vb = getattr(sb[name], key) if name in sb else None
+                change = vb - va if va is not None and vb is not None else None
+                entry[key] = {
+                    "a": va,
+                    "b": vb,
+                    "change": change,
+                    "change_percent": 100.0 * change / va if change is not None and va else None,
+                }
+            entry["seaward_face"] = {
+                "a": sa[name].seaward_face if name in sa else None,
+                "b": sb[name].seaward_face if name in sb else None,
+            }
+            per[name] = entry
+        area_a, area_b = self.a.areas(), self.b.areas()
+        return {
+            "written": True,
+            "cell": self.a.raster.cell,
+            "shape": [self.a.raster.nx, self.a.raster.ny],
+            "wet_threshold": {"a": self.a.wet_threshold, "b": self.b.wet_threshold},
+            "area": {k: {"a": area_a[k], "b": area_b[k], "change": area_b[k] - area_a[k]} for k in area_a},
+            "runup": {"a": self.a.runup(), "b": self.b.runup()},
+            "max_depth": {"a": float(self.a.max_depth.max()), "b": float(self.b.max_depth.max())},
+            "max_momentum_flux": {
+                "a": float(self.a.max_momentum_flux.max()),
+                "b": float(self.b.max_momentum_flux.max()),
+            },
+            "structures": per,
+            "units": UNITS,
+        }
+
+
+def compare_rasters(ra: Raster, rb: Raster, cell: float | None = None) -> Raster:
+    """The one raster two runs are compared on: their shared domain at `cell` (m), by default the
+    coarser of their own cells. HazardError when the domains differ."""
+    why = ra.same_domain(rb)
+    if why is not None:
+        raise HazardError(f"hazard maps need the same domain: {why}")
+    if cell is not None:
+        lo, hi = (*ra.origin, ra.floor), (*ra.top, ra.floor)
+        return Raster.for_domain(lo, hi, cell, explicit=True)
+    return ra if ra.cell >= rb.cell else rb
+
+
+def plot_comparison(cmp: HazardComparison, kind: str, path: str | Path, *, labels=("A", "B")) -> Path:
+    """Three panels, top to bottom: A's and B's map of `kind` ("depth" or "momentum_flux") on one
+    colour scale, and B - A in diverging colours centred on zero (red: B more), over A's bed."""
+    from matplotlib.colors import Normalize
+
+    name, label, cmap = MAPS[kind]
+    path = Path(path)
+    a, b = getattr(cmp.a, name), getattr(cmp.b, name)
+    top = max(float(np.max(a, initial=0.0)), float(np.max(b, initial=0.0))) or 1.0
+    diff = b - a
+    either = cmp.a.ever_wet | cmp.b.ever_wet
+    m = float(np.max(np.abs(diff[either]), initial=0.0)) or 1.0
+    fig = map_figure(cmp.a, 3)
+    panels = [
+        (cmp.a, np.ma.masked_where(~cmp.a.ever_wet, a), cmap, Normalize(0, top), f"A: {labels[0]}"),
+        (cmp.b, np.ma.masked_where(~cmp.b.ever_wet, b), cmap, Normalize(0, top), f"B: {labels[1]}"),
+        (cmp.b, np.ma.masked_where(~either, diff), "RdBu_r", Normalize(-m, m), "B - A"),
+    ]
+    for k, (maps, values, cm, norm, title) in enumerate(panels):
+        ax = fig.add_subplot(3, 1, k + 1)
+        draw_bed(ax, maps)
+        im = draw_cells(ax, maps.raster, values, cmap=cm, norm=norm)
+        fig.colorbar(im, ax=ax, label=("B - A: " if k == 2 else "") + label, shrink=0.8)
+        draw_structures(ax, maps, cmp.structures_b if k else cmp.structures_a)
+        map_axes(ax, maps, title)
+    fig.tight_layout()
+    fig.savefig(path)
+    return path
+
+
+def write_comparison(cmp: HazardComparison, out_dir: str | Path, *, labels=("A", "B")) -> dict[str, Path]:
+    """hazard_compare.vti (a_*, b_* and difference_* cell arrays), hazard_depth.png and
+    hazard_momentum_flux.png (A, B and B - A) in out_dir; the paths by key."""
+    from tsim.analyze.hazard import image
+    from tsim.analyze.vtk_export import write_vtk
+
+    out = Path(out_dir)
+    img = image({"a_": cmp.a, "b_": cmp.b}, cmp.difference())
+    files = {"vti": write_vtk(img, out / "hazard_compare.vti")}
+    for kind in ("depth", "momentum_flux"):
+        files[f"{kind}_png"] = plot_comparison(cmp, kind, out / f"hazard_{kind}.png", labels=labels)
+    return files
+
+
 def _hazard_raster(path_a: Path, path_b: Path, err, cell: float | None):
-    """The raster both runs' hazard maps are made on (analyze.hazard.compare_rasters), or why there
+    """The raster both runs' hazard maps are made on (compare_rasters), or why there
     is none (a string: the domains differ, a recording without a readable domain). HazardError for
     a `cell` the shared domain cannot take (the caller's option)."""
-    from tsim.analyze.hazard import HazardError, Raster, compare_rasters
-
     with ExitStack() as stack:
         runs = [stack.enter_context(_open_run(p, err)) for p in (path_a, path_b)]
         try:
@@ -398,7 +516,7 @@ def _hazard(path_a: Path, path_b: Path, out_dir: Path, err: TextIO, raster) -> d
     """Both runs' hazard maps on `raster` and B - A (hazard_compare.vti, hazard_depth.png,
     hazard_momentum_flux.png); compare.json's `hazard`, or why there is none (`raster` is the
     reason, a run has no frame or no readable fluid parameters)."""
-    from tsim.analyze.hazard import HazardAccumulator, HazardComparison, write_comparison
+    from tsim.analyze.hazard import HazardAccumulator
     from tsim.analyze.summary import iter_frames
 
     if isinstance(raster, str):

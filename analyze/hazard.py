@@ -2,18 +2,9 @@
 FEMA P-646 drag estimate for each structure (hazard.vti / .csv / _*.png, hazard_structures.csv).
 
 What an engineer reads off a tsunami run is where the water went, how deep, how fast and how
-hard it pushed: the inundation map. The conventions, in the order they are applied:
+hard it pushed: the inundation map. The conventions, in the order they are applied (the raster
+and the bed first: analyze/raster.py):
 
-* **Raster.** Square cells of side `cell` over the domain's x-y extent, aligned to the domain's min
-  corner (cell (i, j) spans x0 + [i, i + 1] cell, y0 + [j, j + 1] cell), so that a tank whose walls
-  lie on multiples of the cell is tiled by whole cells. The last column and row end at the
-  domain's max, 0.5 to 1.5 cells wide (LAST_CELL_SLACK: no sliver cells); `area` is each cell's
-  own (hazard.vti, an ImageData, draws every cell one cell wide; the PNGs and hazard.csv's
-  centres are true). The cell is the run's LP grid cell (metadata grid.cell, the SPH support radius h, about 2
-  particle spacings) unless given, coarsened if the domain would need more than MAX_CELLS of it.
-* **Bed.** Per cell, the height at the cell's centre of the highest static solid: the terrain's
-  and the structures' triangles (those whose x-y projection holds the centre, z interpolated
-  barycentrically) and the domain floor (domain min z). Bodies move and are not bed.
 * **Depth.** h = the volume m / rho of the particles in the cell's column divided by the cell's
   area: the volume of water per unit area, exact for a full cell and robust to spray (one
   particle adds a fraction of a spacing). Each particle's volume is spread over the cells that its
@@ -52,33 +43,30 @@ hard it pushed: the inundation map. The conventions, in the order they are appli
 Memory: a few arrays of the raster's size; each frame is a few bincounts over its particles.
 """
 
-import csv
 import math
-from collections.abc import Iterable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
-from tsim.analyze.summary import AnalysisError, iter_frames
-from tsim.record.reader import RecordedSurface, RunReader, printable
+from tsim.analyze.raster import (
+    HazardError,
+    Raster,
+    bed_heights,
+    footprints,
+    ground_heights,
+    metadata_number,
+    ring_mask,
+    strip_cells,
+)
+from tsim.analyze.summary import iter_frames
+from tsim.record.reader import RunReader, printable
 from tsim.sim.state import Frame, SurfaceKind
 
-MAX_CELLS = 1_000_000  # raster cells at most (about 100 bytes each in memory, a CSV row each)
 WET_THRESHOLD_SPACINGS = 0.5  # a cell is wet when its depth exceeds this many particle spacings
 RING_CELLS = 3  # cells around a structure's footprint whose flow gives its direction
 DRAG_COEFFICIENT = 2.0  # FEMA P-646: the drag coefficient Cd of rectangular buildings
 BORE_FACTOR = 1.5  # FEMA P-646: the impulsive force of a bore on a flooded site / the drag force
-# triangle x cell-centre tests at most, over every mesh: a honest terrain needs about two per
-# cell and face; a forged mesh of huge overlapping triangles is refused instead of ground through
-MAX_BED_TESTS = 200_000_000
-_BATCH = 2_000_000  # triangle x cell-centre tests per numpy batch
-_TOL = 1e-9  # relative tolerance of the cell-edge and barycentric tests
-# the domain's remainder past the last whole cell joins that cell when under this fraction of a cell,
-# else makes a cell of its own: no sliver cell (4.0 m of 0.0597 m cells is 67.0017 cells: 67 cells,
-# the last 0.1 mm wider, not 68 with a 0.1 mm one, whose tiny area would turn one particle's
-# footprint into metres of depth), every cell 0.5 to 1.5 cells wide
-LAST_CELL_SLACK = 0.5
 UNITS = {
     "cell": "m",
     "bed": "m",
@@ -94,228 +82,6 @@ UNITS = {
     "bore_force": "N",
     "simulated_peak_force": "N",
 }
-
-
-class HazardError(AnalysisError):
-    """The hazard raster cannot be made as asked (a bad cell size, an absurd raster, a recording
-    whose domain or fluid parameters are not numbers, two runs on different domains)."""
-
-
-def check_cell(cell: float, option: str = "--hazard-cell") -> float:
-    """`cell` (m) as a float if it is a positive finite number, else HazardError naming `option`."""
-    try:
-        c = float(cell)
-    except (TypeError, ValueError):
-        raise HazardError(f"{option} {cell!r}: expected a cell size in metres > 0") from None
-    if not 0 < c < math.inf:
-        raise HazardError(f"{option} {cell!r}: expected a finite cell size in metres > 0")
-    return c
-
-
-def _number(md: Mapping, path: str) -> float | None:
-    """The finite number at the dotted `path` of the metadata, or None."""
-    node: object = md
-    for part in path.split("."):
-        node = node.get(part) if isinstance(node, Mapping) else None
-    if isinstance(node, bool) or not isinstance(node, (int, float)) or not math.isfinite(node):
-        return None
-    return float(node)
-
-
-def _vector(md: Mapping, path: str, n: int) -> np.ndarray:
-    node: object = md
-    for part in path.split("."):
-        node = node.get(part) if isinstance(node, Mapping) else None
-    try:
-        v = np.asarray(node, dtype=float)
-    except (TypeError, ValueError):
-        v = np.zeros(0)
-    if v.shape != (n,) or not np.all(np.isfinite(v)):
-        raise HazardError(f"the recording's {path} is {printable(node)}: expected {n} finite numbers")
-    return v
-
-
-# ---------------------------------------------------------------------------- the raster
-@dataclass(frozen=True)
-class Raster:
-    """The horizontal cells: cell (i, j) spans origin + [i, i + 1] x [j, j + 1] cells, the last
-    column and row to the domain's max (edges()); arrays over it are (nx, ny), x first."""
-
-    origin: tuple[float, float]  # the domain's min corner (x, y), m
-    top: tuple[float, float]  # the domain's max corner (x, y), m
-    cell: float  # m
-    nx: int
-    ny: int
-    floor: float  # the domain floor, min z, m
-
-    @property
-    def shape(self) -> tuple[int, int]:
-        return self.nx, self.ny
-
-    @property
-    def n(self) -> int:
-        return self.nx * self.ny
-
-    def edges(self) -> tuple[np.ndarray, np.ndarray]:
-        """(nx + 1,), (ny + 1,): the cells' edges in x and y, one cell apart but the last, which is
-        the domain's max (the last cell is 0.5 to 1.5 cells wide)."""
-        out = []
-        for o, top, n in ((self.origin[0], self.top[0], self.nx), (self.origin[1], self.top[1], self.ny)):
-            e = o + self.cell * np.arange(n + 1)
-            e[-1] = top
-            out.append(e)
-        return out[0], out[1]
-
-    def centres(self) -> tuple[np.ndarray, np.ndarray]:
-        """(nx,), (ny,): the cells' centres in x and y."""
-        ex, ey = self.edges()
-        return 0.5 * (ex[:-1] + ex[1:]), 0.5 * (ey[:-1] + ey[1:])
-
-    def area(self) -> np.ndarray:
-        """(nx, ny) each cell's area, m^2 (the last column's and row's to the domain's max)."""
-        ex, ey = self.edges()
-        return np.outer(np.diff(ex), np.diff(ey))
-
-    @classmethod
-    def for_domain(cls, lo, hi, cell: float, *, explicit: bool, option: str = "--hazard-cell") -> "Raster":
-        """The raster of the box lo..hi (3 numbers each) at `cell`: an explicit cell (the user's)
-        that would need more than MAX_CELLS, or is larger than the domain, is refused; the run's
-        own (explicit=False) is coarsened to fit MAX_CELLS."""
-        lo, hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
-        ext = hi[:2] - lo[:2]
-        if not np.all(ext > 0) or not hi[2] >= lo[2]:
-            raise HazardError(f"the recording's domain {lo.tolist()} .. {hi.tolist()} is not a box")
-        cell = check_cell(cell, option)
-        if explicit and cell > ext.max():
-            raise HazardError(
-                f"{option} {cell:g}: expected at most the domain's horizontal extent, {ext.max():g} m"
-            )
-        dims = np.maximum(1, np.ceil(ext / cell - LAST_CELL_SLACK))
-        if dims.prod() > MAX_CELLS:
-            if explicit:
-                least = math.sqrt(ext.prod() / MAX_CELLS)
-                raise HazardError(
-                    f"{option} {cell:g}: the {ext[0]:g} m x {ext[1]:g} m domain would need "
-                    f"{int(dims[0])} x {int(dims[1])} cells, more than {MAX_CELLS:,}; expected a cell "
-                    f"of at least {least:.3g} m"
-                )
-            while dims.prod() > MAX_CELLS:
-                cell *= 1.25
-                dims = np.maximum(1, np.ceil(ext / cell - LAST_CELL_SLACK))
-        return cls(
-            (float(lo[0]), float(lo[1])),
-            (float(hi[0]), float(hi[1])),
-            float(cell),
-            int(dims[0]),
-            int(dims[1]),
-            float(lo[2]),
-        )
-
-    @classmethod
-    def for_metadata(cls, md: Mapping, cell: float | None = None, option: str = "--hazard-cell") -> "Raster":
-        """The raster over a recording's domain: at `cell` (m), or at its LP grid cell."""
-        lo, hi = _vector(md, "domain.min", 3), _vector(md, "domain.max", 3)
-        if cell is None:
-            grid = _number(md, "grid.cell")
-            if grid is None or not grid > 0:
-                raise HazardError(f"the recording's grid.cell is {printable(md.get('grid'))}: give {option}")
-            return cls.for_domain(lo, hi, grid, explicit=False, option=option)
-        return cls.for_domain(lo, hi, cell, explicit=True, option=option)
-
-    def same_domain(self, other: "Raster", tol: float = 1e-9) -> str | None:
-        """None when the two rasters cover the same domain, else how they differ."""
-        a = np.array([*self.origin, *self.top, self.floor])
-        b = np.array([*other.origin, *other.top, other.floor])
-        if np.max(np.abs(a - b)) <= tol:
-            return None
-        return (
-            f"A's domain is x {a[0]:g}..{a[2]:g}, y {a[1]:g}..{a[3]:g}, floor z {a[4]:g}; "
-            f"B's x {b[0]:g}..{b[2]:g}, y {b[1]:g}..{b[3]:g}, floor z {b[4]:g} (m)"
-        )
-
-
-# ---------------------------------------------------------------------------- the bed
-def rasterize_top(raster: Raster, vertices: np.ndarray, faces: np.ndarray, out: np.ndarray) -> int:
-    """Raise `out` ((nx, ny), m) to the height of the triangles (vertices (V,3), faces (F,3)) at every
-    cell centre their x-y projection holds (edges included; triangles seen edge-on skipped).
-    Returns the centre tests done. HazardError past MAX_BED_TESTS (a forged mesh)."""
-    v = np.asarray(vertices, dtype=float)
-    tri = v[np.asarray(faces, dtype=np.int64)]  # (F,3,3)
-    if tri.size == 0:
-        return 0
-    xc, yc = raster.centres()
-    a0, e1, e2 = tri[:, 0, :2], tri[:, 1, :2] - tri[:, 0, :2], tri[:, 2, :2] - tri[:, 0, :2]
-    det = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
-    lo, hi = tri[:, :, :2].min(axis=1), tri[:, :, :2].max(axis=1)
-    # the centres inside [lo, hi] (edges included, within a hair)
-    tol = _TOL * raster.cell
-    i0 = np.searchsorted(xc, lo[:, 0] - tol, side="left")
-    i1 = np.searchsorted(xc, hi[:, 0] + tol, side="right") - 1
-    j0 = np.searchsorted(yc, lo[:, 1] - tol, side="left")
-    j1 = np.searchsorted(yc, hi[:, 1] + tol, side="right") - 1
-    ni, nj = np.maximum(i1 - i0 + 1, 0), np.maximum(j1 - j0 + 1, 0)
-    flat = np.abs(det) > 1e-12 * np.maximum(np.abs(e1).sum(axis=1) * np.abs(e2).sum(axis=1), 1e-300)
-    count = np.where(flat, ni * nj, 0)
-    total = int(count.sum())
-    if total > MAX_BED_TESTS:
-        raise HazardError(
-            f"a mesh's triangles cover {total:,} cell centres, more than {MAX_BED_TESTS:,}: "
-            "not rasterised (give a larger --hazard-cell)"
-        )
-    flat_out = out.reshape(-1)
-    todo = np.flatnonzero(count)
-    start = 0
-    ends = np.cumsum(count[todo])
-    while start < todo.size:
-        base = ends[start - 1] if start else 0
-        stop = max(int(np.searchsorted(ends, base + _BATCH, side="right")), start + 1)
-        t = todo[start:stop]
-        k = count[t]
-        rep = np.repeat(t, k)
-        local = np.arange(int(k.sum())) - np.repeat(np.cumsum(k) - k, k)
-        ii = i0[rep] + local // nj[rep]
-        jj = j0[rep] + local % nj[rep]
-        px = xc[ii] - a0[rep, 0]
-        py = yc[jj] - a0[rep, 1]
-        d = det[rep]
-        l1 = (px * e2[rep, 1] - py * e2[rep, 0]) / d
-        l2 = (e1[rep, 0] * py - e1[rep, 1] * px) / d
-        inside = (l1 >= -_TOL) & (l2 >= -_TOL) & (l1 + l2 <= 1 + _TOL)
-        z = tri[rep, 0, 2] + l1 * (tri[rep, 1, 2] - tri[rep, 0, 2]) + l2 * (tri[rep, 2, 2] - tri[rep, 0, 2])
-        np.maximum.at(flat_out, (ii * raster.ny + jj)[inside], z[inside])
-        start = stop
-    return total
-
-
-def bed_heights(raster: Raster, meshes: Mapping, surfaces: Iterable[RecordedSurface]) -> np.ndarray:
-    """(nx, ny) the bed (m): the highest of the domain floor, the terrain and the structures at each
-    cell centre (see the module docstring)."""
-    bed = np.full(raster.shape, raster.floor)
-    tests = 0
-    for s in surfaces:
-        m = meshes.get(s.name)
-        if m is None or s.kind not in (SurfaceKind.TERRAIN, SurfaceKind.STRUCTURE):
-            continue
-        tests += rasterize_top(raster, m.vertices, m.faces, bed)
-        if tests > MAX_BED_TESTS:
-            raise HazardError(
-                f"the meshes' triangles cover more than {MAX_BED_TESTS:,} cell centres: not rasterised "
-                "(give a larger --hazard-cell)"
-            )
-    return bed
-
-
-def ground_heights(raster: Raster, meshes: Mapping, surfaces: Iterable[RecordedSurface]) -> np.ndarray | None:
-    """(nx, ny) the ground (m): the terrain's top at each cell centre, the domain floor where the
-    terrain has none; None without a terrain mesh (no ground to run up)."""
-    terrain = [s for s in surfaces if s.kind == SurfaceKind.TERRAIN and meshes.get(s.name) is not None]
-    if not terrain:
-        return None
-    ground = np.full(raster.shape, raster.floor)
-    for s in terrain:
-        m = meshes[s.name]
-        rasterize_top(raster, m.vertices, m.faces, ground)
-    return ground
 
 
 STILL_WATER_TOLERANCE = 1e-9  # m: two volumes' tops this close are one level (written as one number)
@@ -376,19 +142,6 @@ def still_water_level(md: Mapping) -> tuple[float | None, str, str]:
     )
 
 
-def footprints(
-    meshes: Mapping, surfaces: Iterable[RecordedSurface], kind: SurfaceKind = SurfaceKind.STRUCTURE
-) -> dict[str, tuple[float, float, float, float]]:
-    """Per structure (or surface of `kind`) with a mesh: its x-y bounding box (x0, y0, x1, y1), m."""
-    out = {}
-    for s in surfaces:
-        m = meshes.get(s.name)
-        if s.kind == kind and m is not None and len(m.vertices):
-            b = np.asarray(m.bounds, dtype=float)
-            out[s.name] = (float(b[0, 0]), float(b[0, 1]), float(b[1, 0]), float(b[1, 1]))
-    return out
-
-
 # ---------------------------------------------------------------------------- per structure
 @dataclass(frozen=True)
 class StructureHazard:
@@ -424,41 +177,6 @@ class StructureHazard:
             "bore_force": self.bore_force,
             "simulated_peak_force": self.simulated_peak_force,
         }
-
-
-def _span(lo: float, hi: float, edges: np.ndarray, tol: float) -> slice:
-    """The cells whose extent overlaps (lo, hi) by more than `tol`."""
-    a = max(int(np.searchsorted(edges, lo + tol, side="right")) - 1, 0)
-    b = min(int(np.searchsorted(edges, hi - tol, side="left")), edges.size - 1)
-    return slice(a, max(a, b))
-
-
-def strip_cells(raster: Raster, footprint, face: str) -> tuple[slice, slice]:
-    """(x slice, y slice) of the row of cells lying fully outside the footprint's side `face` and
-    overlapping its span (empty slices where the side is at the raster's edge)."""
-    x0, y0, x1, y1 = footprint
-    ex, ey = raster.edges()
-    tol = _TOL * raster.cell
-    normal, along = (ex, ey) if face in ("x-", "x+") else (ey, ex)
-    lo, hi, a, b = (x0, x1, y0, y1) if face in ("x-", "x+") else (y0, y1, x0, x1)
-    if face.endswith("-"):
-        k = int(np.searchsorted(normal, lo + tol, side="right")) - 2  # the last cell ending at or before lo
-    else:
-        k = int(np.searchsorted(normal, hi - tol, side="left"))  # the first cell starting at or after hi
-    row = slice(k, k + 1) if 0 <= k < normal.size - 1 else slice(0, 0)
-    span = _span(a, b, along, tol)
-    return (row, span) if face in ("x-", "x+") else (span, row)
-
-
-def ring_mask(raster: Raster, footprint, cells: int = RING_CELLS) -> np.ndarray:
-    """(nx, ny) bool: the cells whose centres lie outside the footprint and within `cells` cells of
-    it (Chebyshev distance in x-y)."""
-    x0, y0, x1, y1 = footprint
-    xc, yc = raster.centres()
-    dx = np.maximum(np.maximum(x0 - xc, xc - x1), 0.0)
-    dy = np.maximum(np.maximum(y0 - yc, yc - y1), 0.0)
-    dist = np.maximum(dx[:, None], dy[None, :])
-    return (dist > 0) & (dist <= cells * raster.cell)
 
 
 def seaward_face(direction) -> str:
@@ -545,7 +263,7 @@ class HazardMaps:
         out = []
         peaks = peak_forces or {}
         for name, fp in self.footprints.items():
-            ring = ring_mask(self.raster, fp)
+            ring = ring_mask(self.raster, fp, RING_CELLS)
             v = self.flow[ring].sum(axis=0) if ring.any() else np.zeros(2)
             norm = float(np.hypot(*v))
             direction = face = width = depth = flux = fd = fb = None
@@ -742,20 +460,20 @@ class HazardAccumulator:
             source = "shared"  # two runs' one raster (compare_rasters)
         else:
             raster = Raster.for_metadata(md, cell, option)
-            grid = _number(md, "grid.cell")
+            grid = metadata_number(md, "grid.cell")
             source = "option" if cell is not None else "grid" if raster.cell == grid else "coarsened"
         meshes = reader.meshes() if meshes is None else meshes
-        r = _number(md, "derived.r")
-        spacing = 2 * r if r is not None else _number(md, "scene.fluid.spacing")
-        rho0, rho_source = _number(md, "derived.rho0"), "derived.rho0"
+        r = metadata_number(md, "derived.r")
+        spacing = 2 * r if r is not None else metadata_number(md, "scene.fluid.spacing")
+        rho0, rho_source = metadata_number(md, "derived.rho0"), "derived.rho0"
         if rho0 is None:
-            rho0, rho_source = _number(md, "scene.fluid.density"), "scene.fluid.density"
+            rho0, rho_source = metadata_number(md, "scene.fluid.density"), "scene.fluid.density"
         still_water, still_water_source, still_water_basis = still_water_level(md)
         return cls(
             raster,
             spacing=spacing,
             rho0=rho0,
-            mass=_number(md, "derived.mass"),
+            mass=metadata_number(md, "derived.mass"),
             bed=bed_heights(raster, meshes, reader.surfaces),
             structure_footprints=footprints(meshes, reader.surfaces),
             rho_source=rho_source,
@@ -920,363 +638,3 @@ def hazard_maps(
     for f in iter_frames(reader, frames):
         acc.add(f)
     return acc.result()
-
-
-# ---------------------------------------------------------------------------- files
-def image(maps_by_prefix: Mapping[str, HazardMaps], extra: Mapping[str, np.ndarray] | None = None):
-    """pyvista ImageData of the raster (one cell thick in the plane z = floor; every cell one cell
-    wide, the last column and row too) with every map's cell arrays, each name prefixed (prefix ""
-    for a lone run), and `extra` arrays as named."""
-    import pyvista as pv
-
-    first = next(iter(maps_by_prefix.values()))
-    r = first.raster
-    img = pv.ImageData(
-        dimensions=(r.nx + 1, r.ny + 1, 1), spacing=(r.cell, r.cell, 1.0), origin=(*r.origin, r.floor)
-    )
-    arrays: dict[str, np.ndarray] = {}
-    for prefix, maps in maps_by_prefix.items():
-        for name, a in maps.cell_arrays().items():
-            arrays[prefix + name] = a
-    arrays.update(extra or {})
-    for name, a in arrays.items():  # VTK's cell order has x fastest: Fortran order of (nx, ny)
-        img.cell_data[name] = np.ravel(a, order="F")
-    return img
-
-
-def write_csv(maps: HazardMaps, path: str | Path) -> Path:
-    """hazard.csv: one row per cell, x fastest: the centre x, y (m) and the maps; arrival_time empty
-    where the cell was never wet."""
-    path = Path(path)
-    xc, yc = maps.raster.centres()
-    xx, yy = np.meshgrid(xc, yc, indexing="ij")
-    cols = {
-        "x": xx,
-        "y": yy,
-        "bed": maps.bed,
-        "max_depth": maps.max_depth,
-        "max_speed": maps.max_speed,
-        "max_momentum_flux": maps.max_momentum_flux,
-        "arrival_time": maps.arrival_time,
-    }
-    flat = [np.ravel(a, order="F") for a in cols.values()]
-    text = [np.char.mod("%.9g", a) for a in flat]
-    arrival = text[-1]
-    arrival[np.isnan(flat[-1])] = ""
-    wet = np.ravel(maps.ever_wet, order="F").astype(np.int64).astype(str)
-    init = np.ravel(maps.initially_wet, order="F").astype(np.int64).astype(str)
-    with open(path, "w", newline="") as f:
-        f.write(",".join([*cols, "ever_wet", "initially_wet"]) + "\n")
-        rows = np.stack([*text, wet, init], axis=1)
-        f.writelines(",".join(row) + "\n" for row in rows)
-    return path
-
-
-STRUCTURE_COLUMNS = (
-    "structure",
-    "x0",
-    "y0",
-    "x1",
-    "y1",
-    "flow_x",
-    "flow_y",
-    "seaward_face",
-    "width",
-    "strip_cells",
-    "max_depth",
-    "max_momentum_flux",
-    "rho",
-    "drag_coefficient",
-    "drag_force",
-    "bore_force",
-    "simulated_peak_force",
-)
-
-
-def write_structures_csv(structures: list[StructureHazard], path: str | Path) -> Path:
-    """hazard_structures.csv: a row per structure (STRUCTURE_COLUMNS; m, m^3/s^2, kg/m^3, N), an empty
-    cell where a value is undefined (never wet around it; no simulated peak force given)."""
-    path = Path(path)
-    with open(path, "w", newline="") as f:
-        w = csv.writer(f, lineterminator="\n")
-        w.writerow(STRUCTURE_COLUMNS)
-        for s in structures:
-            d = s.flow_direction or (None, None)
-            row = [
-                s.name,
-                *s.footprint,
-                *d,
-                s.seaward_face,
-                s.width,
-                s.strip_cells,
-                s.max_depth,
-                s.max_momentum_flux,
-                s.rho,
-                s.drag_coefficient,
-                s.drag_force,
-                s.bore_force,
-                s.simulated_peak_force,
-            ]
-            w.writerow(["" if v is None else repr(v) if isinstance(v, float) else v for v in row])
-    return path
-
-
-# what each map shows: (field, colour bar label, colour map)
-MAPS = {
-    "depth": ("max_depth", "max flow depth h (m)", "Blues"),
-    "speed": ("max_speed", "max depth-averaged speed u (m/s)", "viridis"),
-    "momentum_flux": ("max_momentum_flux", "max momentum flux h u^2 (m^3/s^2)", "inferno_r"),
-    "arrival": ("arrival_time", "arrival time (s)", "plasma"),
-}
-
-
-def _extent(r: Raster) -> tuple[float, float, float, float]:
-    ex, ey = r.edges()
-    return float(ex[0]), float(ex[-1]), float(ey[0]), float(ey[-1])
-
-
-def _cells(ax, r: Raster, values: np.ndarray, **kw):
-    """Per-cell values (nx, ny; masked cells left clear) on `ax` at the cells' true edges."""
-    ex, ey = r.edges()
-    return ax.pcolormesh(ex, ey, values.T, shading="flat", **kw)
-
-
-def draw_bed(ax, maps: HazardMaps) -> None:
-    """The bed on `ax` as a shaded greyscale relief (light from the north-west), x right, y up."""
-    from matplotlib import cm
-    from matplotlib.colors import LightSource
-
-    bed = maps.bed.T
-    span = float(np.ptp(bed))
-    if span > 0:
-        rgb = LightSource(azdeg=315, altdeg=45).shade(
-            bed, cmap=cm.gray, blend_mode="soft", vert_exag=1.0, dx=maps.raster.cell, dy=maps.raster.cell
-        )
-    else:
-        rgb = np.full((*bed.shape, 3), 0.8)
-    ax.imshow(rgb, origin="lower", extent=_extent(maps.raster), interpolation="nearest", alpha=0.9)
-
-
-def draw_structures(ax, maps: HazardMaps, structures: list[StructureHazard] | None = None) -> None:
-    """Each structure's footprint outlined and named; its seaward face (when known) in magenta, a
-    colour none of the maps' colour scales uses."""
-    from matplotlib.patches import Rectangle
-
-    for name, (x0, y0, x1, y1) in maps.footprints.items():
-        ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, edgecolor="black", linewidth=0.8))
-        ax.text(0.5 * (x0 + x1), 0.5 * (y0 + y1), printable(name), fontsize=5, ha="center", va="center")
-    for s in structures or ():
-        if s.seaward_face is None:
-            continue
-        x0, y0, x1, y1 = s.footprint
-        x = {"x-": (x0, x0), "x+": (x1, x1)}.get(s.seaward_face, (x0, x1))
-        y = {"y-": (y0, y0), "y+": (y1, y1)}.get(s.seaward_face, (y0, y1))
-        ax.plot(x, y, color="magenta", linewidth=2.0)
-
-
-def _map_axes(ax, maps: HazardMaps, title: str) -> None:
-    ax.set_xlim(*_extent(maps.raster)[:2])
-    ax.set_ylim(*_extent(maps.raster)[2:])
-    ax.set_aspect("equal")
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
-    ax.set_title(title, fontsize=9)
-
-
-def _figure(maps: HazardMaps, panels: int):
-    """A bare Figure (no pyplot: no GUI backend started) for `panels` maps stacked, 9 inches wide."""
-    from matplotlib.figure import Figure
-
-    x0, x1, y0, y1 = _extent(maps.raster)
-    aspect = min(max((y1 - y0) / (x1 - x0), 0.1), 2.0)
-    panel = 7.0 * aspect + 1.0  # inches: the map (7 wide beside its colour bar) and its labels
-    return Figure(figsize=(9.0, min(panels * panel, 18.0)), dpi=130)
-
-
-def plot_map(
-    maps: HazardMaps,
-    kind: str,
-    path: str | Path,
-    *,
-    title: str = "",
-    structures: list[StructureHazard] | None = None,
-) -> Path:
-    """One of MAPS over the shaded bed: dry cells (never wet) left clear, structures outlined and
-    (but on the arrival map) their seaward faces marked (`structures`, default maps.structures())."""
-    name, label, cmap = MAPS[kind]
-    path = Path(path)
-    values = np.ma.masked_where(~maps.ever_wet | np.isnan(getattr(maps, name)), getattr(maps, name))
-    fig = _figure(maps, 1)
-    ax = fig.add_subplot()
-    draw_bed(ax, maps)
-    if values.count():
-        im = _cells(ax, maps.raster, values, cmap=cmap)
-        fig.colorbar(im, ax=ax, label=label, shrink=0.8)
-    else:
-        ax.text(0.5, 0.5, "never wet", transform=ax.transAxes, ha="center")
-    if kind != "arrival":
-        structures = maps.structures() if structures is None else structures
-    draw_structures(ax, maps, structures if kind != "arrival" else None)
-    _map_axes(ax, maps, title or label)
-    fig.tight_layout()
-    fig.savefig(path)
-    return path
-
-
-def write_runup_csv(maps: HazardMaps, path: str | Path) -> Path:
-    """runup.csv: the water's edge on the ground per analysed frame (t s, elevation m, runup m
-    above still water, x and y m of its cell); runup empty without a still-water level."""
-    path = Path(path)
-    with path.open("w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["t", "elevation", "runup", "x", "y"])
-        for t, z, x, y in maps.shoreline:
-            runup = repr(z - maps.still_water) if maps.still_water is not None else ""
-            w.writerow([repr(t), repr(z), runup, repr(x), repr(y)])
-    return path
-
-
-def write_hazard(
-    maps: HazardMaps,
-    out_dir: str | Path,
-    *,
-    title: str = "",
-    peak_forces: Mapping[str, float] | None = None,
-) -> dict[str, Path]:
-    """hazard.vti, hazard.csv, hazard_structures.csv and hazard_<map>.png for each of MAPS, in out_dir.
-    Returns the paths by key: "hazard_vti", "hazard_csv", "hazard_structures_csv", "hazard_<map>_png"."""
-    from tsim.analyze.vtk_export import write_vtk
-
-    out = Path(out_dir)
-    structures = maps.structures(peak_forces)
-    files = {
-        "hazard_vti": write_vtk(image({"": maps}), out / "hazard.vti"),
-        "hazard_csv": write_csv(maps, out / "hazard.csv"),
-        "hazard_structures_csv": write_structures_csv(structures, out / "hazard_structures.csv"),
-    }
-    if maps.shoreline:
-        files["runup_csv"] = write_runup_csv(maps, out / "runup.csv")
-    span = f"t = {maps.start_time:.4g} .. {maps.end_time:.4g} s" if maps.frames else ""
-    for kind, (_, label, _) in MAPS.items():
-        files[f"hazard_{kind}_png"] = plot_map(
-            maps,
-            kind,
-            out / f"hazard_{kind}.png",
-            title=f"{title}: {label}, {span}".strip(": ,"),
-            structures=structures,
-        )
-    return files
-
-
-# ---------------------------------------------------------------------------- two runs
-@dataclass
-class HazardComparison:
-    """Two runs' hazard maps on one raster; B - A."""
-
-    a: HazardMaps
-    b: HazardMaps
-    structures_a: list[StructureHazard] = field(default_factory=list)
-    structures_b: list[StructureHazard] = field(default_factory=list)
-
-    def difference(self) -> dict[str, np.ndarray]:
-        """B - A per cell: depth, speed, momentum flux, arrival (NaN where a run never got wet)."""
-        return {
-            "difference_max_depth": self.b.max_depth - self.a.max_depth,
-            "difference_max_speed": self.b.max_speed - self.a.max_speed,
-            "difference_max_momentum_flux": self.b.max_momentum_flux - self.a.max_momentum_flux,
-            "difference_arrival_time": self.b.arrival_time - self.a.arrival_time,
-        }
-
-    def summary(self) -> dict:
-        """compare.json's `hazard`: each run's areas and maxima, per structure A, B and the change."""
-        sa = {s.name: s for s in self.structures_a}
-        sb = {s.name: s for s in self.structures_b}
-        per = {}
-        for name in list(sa) + [n for n in sb if n not in sa]:
-            entry: dict[str, object] = {}
-            for key in ("max_depth", "max_momentum_flux", "drag_force"):
-                va = getattr(sa[name], key) if name in sa else None
-                vb = getattr(sb[name], key) if name in sb else None
-                change = vb - va if va is not None and vb is not None else None
-                entry[key] = {
-                    "a": va,
-                    "b": vb,
-                    "change": change,
-                    "change_percent": 100.0 * change / va if change is not None and va else None,
-                }
-            entry["seaward_face"] = {
-                "a": sa[name].seaward_face if name in sa else None,
-                "b": sb[name].seaward_face if name in sb else None,
-            }
-            per[name] = entry
-        area_a, area_b = self.a.areas(), self.b.areas()
-        return {
-            "written": True,
-            "cell": self.a.raster.cell,
-            "shape": [self.a.raster.nx, self.a.raster.ny],
-            "wet_threshold": {"a": self.a.wet_threshold, "b": self.b.wet_threshold},
-            "area": {k: {"a": area_a[k], "b": area_b[k], "change": area_b[k] - area_a[k]} for k in area_a},
-            "runup": {"a": self.a.runup(), "b": self.b.runup()},
-            "max_depth": {"a": float(self.a.max_depth.max()), "b": float(self.b.max_depth.max())},
-            "max_momentum_flux": {
-                "a": float(self.a.max_momentum_flux.max()),
-                "b": float(self.b.max_momentum_flux.max()),
-            },
-            "structures": per,
-            "units": UNITS,
-        }
-
-
-def compare_rasters(ra: Raster, rb: Raster, cell: float | None = None) -> Raster:
-    """The one raster two runs are compared on: their shared domain at `cell` (m), by default the
-    coarser of their own cells. HazardError when the domains differ."""
-    why = ra.same_domain(rb)
-    if why is not None:
-        raise HazardError(f"hazard maps need the same domain: {why}")
-    if cell is not None:
-        lo, hi = (*ra.origin, ra.floor), (*ra.top, ra.floor)
-        return Raster.for_domain(lo, hi, cell, explicit=True)
-    return ra if ra.cell >= rb.cell else rb
-
-
-def plot_comparison(cmp: HazardComparison, kind: str, path: str | Path, *, labels=("A", "B")) -> Path:
-    """Three panels, top to bottom: A's and B's map of `kind` ("depth" or "momentum_flux") on one
-    colour scale, and B - A in diverging colours centred on zero (red: B more), over A's bed."""
-    from matplotlib.colors import Normalize
-
-    name, label, cmap = MAPS[kind]
-    path = Path(path)
-    a, b = getattr(cmp.a, name), getattr(cmp.b, name)
-    top = max(float(np.max(a, initial=0.0)), float(np.max(b, initial=0.0))) or 1.0
-    diff = b - a
-    either = cmp.a.ever_wet | cmp.b.ever_wet
-    m = float(np.max(np.abs(diff[either]), initial=0.0)) or 1.0
-    fig = _figure(cmp.a, 3)
-    panels = [
-        (cmp.a, np.ma.masked_where(~cmp.a.ever_wet, a), cmap, Normalize(0, top), f"A: {labels[0]}"),
-        (cmp.b, np.ma.masked_where(~cmp.b.ever_wet, b), cmap, Normalize(0, top), f"B: {labels[1]}"),
-        (cmp.b, np.ma.masked_where(~either, diff), "RdBu_r", Normalize(-m, m), "B - A"),
-    ]
-    for k, (maps, values, cm, norm, title) in enumerate(panels):
-        ax = fig.add_subplot(3, 1, k + 1)
-        draw_bed(ax, maps)
-        im = _cells(ax, maps.raster, values, cmap=cm, norm=norm)
-        fig.colorbar(im, ax=ax, label=("B - A: " if k == 2 else "") + label, shrink=0.8)
-        draw_structures(ax, maps, cmp.structures_b if k else cmp.structures_a)
-        _map_axes(ax, maps, title)
-    fig.tight_layout()
-    fig.savefig(path)
-    return path
-
-
-def write_comparison(cmp: HazardComparison, out_dir: str | Path, *, labels=("A", "B")) -> dict[str, Path]:
-    """hazard_compare.vti (a_*, b_* and difference_* cell arrays), hazard_depth.png and
-    hazard_momentum_flux.png (A, B and B - A) in out_dir; the paths by key."""
-    from tsim.analyze.vtk_export import write_vtk
-
-    out = Path(out_dir)
-    img = image({"a_": cmp.a, "b_": cmp.b}, cmp.difference())
-    files = {"vti": write_vtk(img, out / "hazard_compare.vti")}
-    for kind in ("depth", "momentum_flux"):
-        files[f"{kind}_png"] = plot_comparison(cmp, kind, out / f"hazard_{kind}.png", labels=labels)
-    return files

@@ -14,7 +14,8 @@ from tsim.analyze import vtk_export
 from tsim.analyze.contacts_table import COLUMNS, ContactRows, create_table
 from tsim.analyze.figure import FramePicker, render_overview
 from tsim.analyze.froude import prototype_summary
-from tsim.analyze.hazard import HazardAccumulator, HazardMaps, write_hazard
+from tsim.analyze.hazard import HazardAccumulator, HazardMaps
+from tsim.analyze.hazard_files import write_hazard
 from tsim.analyze.heatmap import (
     HeatmapAccumulator,
     HeatmapData,

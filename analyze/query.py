@@ -19,7 +19,7 @@ import tempfile
 import threading
 import time
 import warnings
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TextIO
@@ -851,59 +851,30 @@ def run_cli(
     timeout: float | None = None,
     max_record_size: int | None = None,
     strict: bool = False,
+    interrupted: Callable[[], bool] = lambda: False,
 ) -> int:
-    """`tsim query`: 0, 2 with the problem on `err`, 130 on Ctrl-C (DuckDB stopped too)."""
+    """`tsim query`: 0, 2 with the problem on `err`, 130 on Ctrl-C (DuckDB stopped too).
+    `interrupted`: whether a Ctrl-C has come, asked of the command line's own Ctrl-C policy
+    (tsim.cli), which notes every SIGINT: a Ctrl-C inside a DuckDB call of the binding's own
+    surfaces as a DuckDB error, not a KeyboardInterrupt, and is told from one by it."""
     out = sys.stdout if out is None else out
     err = sys.stderr if err is None else err
     cache = dict(cache_dir=cache_dir, rebuild=rebuild, max_record_size=max_record_size, strict=strict)
-    with _SigintSeen() as sigint:
-        try:
-            return _run_cli(mcap, sql, fmt, out=out, err=err, timeout=timeout, cache=cache)
-        except (QueryError, duckdb.Error, RuntimeError):
-            if not sigint.seen:
-                raise
-        # Ctrl-C inside a DuckDB call of the binding's own (opening the cache, say) surfaces as
-        # a DuckDB error ("interrupted", "connection is busy"), or, in executemany() while the
-        # cache is built, as a plain RuntimeError ("Query interrupted"): the interrupt all the same
-        print("tsim: interrupted", file=err)
-        return 130
+    try:
+        return _run_cli(
+            mcap, sql, fmt, out=out, err=err, timeout=timeout, cache=cache, interrupted=interrupted
+        )
+    except (QueryError, duckdb.Error, RuntimeError):
+        if not interrupted():
+            raise
+    # Ctrl-C inside a DuckDB call of the binding's own (opening the cache, say) surfaces as
+    # a DuckDB error ("interrupted", "connection is busy"), or, in executemany() while the
+    # cache is built, as a plain RuntimeError ("Query interrupted"): the interrupt all the same
+    print("tsim: interrupted", file=err)
+    return 130
 
 
-def _seen_sigint() -> bool:
-    import signal
-
-    h = signal.getsignal(signal.SIGINT)
-    return isinstance(getattr(h, "__self__", None), _SigintSeen) and h.__self__.seen
-
-
-class _SigintSeen:
-    """Notes whether SIGINT came (still raising KeyboardInterrupt as usual)."""
-
-    def __init__(self) -> None:
-        self.seen = False
-        self.old = None
-
-    def _handler(self, signum, frame) -> None:
-        self.seen = True
-        raise KeyboardInterrupt
-
-    def __enter__(self) -> "_SigintSeen":
-        import signal
-
-        if threading.current_thread() is threading.main_thread():
-            self.old = signal.signal(signal.SIGINT, self._handler)
-            if self.old is signal.SIG_IGN:
-                signal.signal(signal.SIGINT, signal.SIG_IGN)
-        return self
-
-    def __exit__(self, *exc) -> None:
-        import signal
-
-        if self.old is not None:
-            signal.signal(signal.SIGINT, self.old)
-
-
-def _run_cli(mcap, sql, fmt, *, out, err, timeout, cache: dict) -> int:
+def _run_cli(mcap, sql, fmt, *, out, err, timeout, cache: dict, interrupted: Callable[[], bool]) -> int:
     """run_cli's work; `cache`: ensure_cache's options."""
     try:
         # a recording, or a `tsim sweep` folder: every run's tables with a `run` column
@@ -922,12 +893,12 @@ def _run_cli(mcap, sql, fmt, *, out, err, timeout, cache: dict) -> int:
                 if columns:
                     (write_csv if fmt == "csv" else write_json)(columns, rows, out)
     except QueryError as e:
-        if _seen_sigint():
+        if interrupted():
             raise
         print(f"tsim: error: query: {printable(e)}", file=err)
         return 2
     except duckdb.Error as e:  # opening the cache
-        if _seen_sigint():
+        if interrupted():
             raise
         print(f"tsim: error: query: {printable(_message(e))}", file=err)
         return 2

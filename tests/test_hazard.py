@@ -19,8 +19,9 @@ import trimesh
 from scenes import box_table, scene_tables
 
 from tsim.analyze import compare as C
-from tsim.analyze.hazard import DRAG_COEFFICIENT, HazardError, Raster, hazard_maps
+from tsim.analyze.hazard import DRAG_COEFFICIENT, hazard_maps
 from tsim.analyze.pipeline import analyze
+from tsim.analyze.raster import HazardError, Raster
 from tsim.cli import EXIT_BAD_INPUT, main
 from tsim.record.mcap_writer import RunWriter
 from tsim.record.reader import RunReader
@@ -289,7 +290,7 @@ def test_uniform_current_gives_its_momentum_flux_and_the_fema_drag(current_run, 
 
 
 def test_structures_csv_leaves_the_peak_empty_without_one(current_run, tmp_path) -> None:
-    from tsim.analyze.hazard import write_structures_csv
+    from tsim.analyze.hazard_files import write_structures_csv
 
     with RunReader(current_run) as r:
         maps = hazard_maps(r)
@@ -345,7 +346,7 @@ def test_raster_refuses_what_it_cannot_be() -> None:
 
 
 def test_bed_is_the_highest_solid_at_each_cell_centre() -> None:
-    from tsim.analyze.hazard import bed_heights
+    from tsim.analyze.raster import bed_heights
     from tsim.record.reader import RecordedSurface
     from tsim.sim.state import SurfaceKind
 

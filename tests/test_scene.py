@@ -10,9 +10,8 @@ from pathlib import Path
 import pytest
 from scenes import write_scene
 
-from tsim.sim import scene as scene_mod
+from tsim.sim.faces import WALL_FACES
 from tsim.sim.scene import (
-    WALL_FACES,
     DomainConfig,
     FluidConfig,
     RunConfig,
@@ -24,6 +23,7 @@ from tsim.sim.scene import (
     scene_to_dict,
     with_overrides,
 )
+from tsim.sim.scene import memory as scene_memory
 
 MINIMAL = """
 [run]
@@ -220,7 +220,7 @@ def test_memory_check(tmp_path: Path, monkeypatch, capsys) -> None:
     from tsim.cli import EXIT_BAD_INPUT, main
     from tsim.sim.solver import Simulation
 
-    monkeypatch.setattr(scene_mod, "_available_memory", lambda: 10**6)
+    monkeypatch.setattr(scene_memory, "_available_memory", lambda: 10**6)
     path = write_scene(tmp_path, MINIMAL)
     scene = load_scene(path)
     want = rf"^{re.escape(str(path.resolve()))}: fluid\.spacing = 0\.02: .*memory.*spacing >= "

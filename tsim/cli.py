@@ -81,71 +81,17 @@ def _take_over_early_handler() -> None:
 _take_over_early_handler()
 
 import argparse  # noqa: E402 - after the start-up handler, on purpose
+import functools  # noqa: E402
 import os  # noqa: E402
-import time  # noqa: E402
 import warnings  # noqa: E402
 from collections.abc import Sequence  # noqa: E402
 from typing import Literal  # noqa: E402
 
-from tsim import __version__  # noqa: E402
+from tsim import __version__, commands  # noqa: E402
+
+# the exit codes are tsim.cli's API too (tests and scripts import them from here)
+from tsim.output import EXIT_BAD_INPUT, EXIT_BLOWUP, error, interrupted  # noqa: E402, F401
 from tsim.record.modes import RERUN_MODES, RerunMode  # noqa: E402
-
-EXIT_BAD_INPUT = 2  # the scene (or another input) is wrong: the message says where
-EXIT_BLOWUP = 3  # the run became numerically unstable
-
-
-def _simulate(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
-
-    from tsim.sim.scene import SceneError, load_scene, with_overrides
-    from tsim.sim.solver import Simulation, SimulationBlowup
-
-    try:
-        scene = with_overrides(load_scene(args.scene), duration=args.duration)
-        sim = Simulation(scene, threads=args.threads)
-    except SceneError as e:
-        print(f"tsim: error: {e}", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    p = sim.params
-    total = sim.n_frames if args.frames is None else min(sim.n_frames, args.frames)
-    print(
-        f"tsim {__version__}: {scene.run.name}: {sim.state.n} particles, h = {p.h:.4g} m, "
-        f"dt = {sim.dt:.3g} s ({sim.steps_per_frame} steps/frame), c0 = {p.c0:.3g} m/s, "
-        f"{total} frames",
-        file=sys.stderr,
-    )
-    t0 = time.perf_counter()
-    last = None
-    try:
-        with sim, tqdm(total=total, unit="frame", disable=args.quiet, file=sys.stderr) as bar:
-            # the statistics alone: no fluid copy, colour field or contact records per frame
-            for frame in sim.frames(max_frames=total, outputs=()):
-                s = frame.stats
-                bar.set_postfix_str(
-                    f"t={s.t:.3f}s n={s.particles} lost={s.lost}"
-                    + (f" entered={s.entered}" if s.entered else "")
-                    + f" dt={s.dt:.2e}s vmax={s.max_speed:.3g}m/s",
-                    refresh=False,
-                )
-                bar.update(1)
-                last = frame
-            impulse = sim.surface_impulse
-    except SimulationBlowup as e:
-        print(f"tsim: error: {e}", file=sys.stderr)
-        return EXIT_BLOWUP
-    except KeyboardInterrupt:
-        print("tsim: interrupted", file=sys.stderr)
-        return 130
-    wall = time.perf_counter() - t0
-    steps = last.stats.steps if last else 0
-    print(
-        f"{scene.run.name}: {total} frames, t = {last.time if last else 0:.4g} s, {steps} steps in "
-        f"{wall:.1f} s wall, {last.stats.particles if last else 0} particles "
-        f"({last.stats.lost if last else 0} lost"
-        + (f", {last.stats.entered} entered)" if last and last.stats.entered else ")")
-    )
-    _print_impulses(sim.surface_names, impulse)
-    return 0
 
 
 class _ParagraphFormatter(argparse.HelpFormatter):
@@ -155,12 +101,6 @@ class _ParagraphFormatter(argparse.HelpFormatter):
         return "\n\n".join(
             super(_ParagraphFormatter, self)._fill_text(p, width, indent) for p in text.split("\n\n")
         )
-
-
-def _error(what: str, code: int = EXIT_BAD_INPUT) -> int:
-    """Say `tsim: error: what` on stderr; the exit code `code`."""
-    print(f"tsim: error: {what}", file=sys.stderr)
-    return code
 
 
 def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
@@ -195,377 +135,6 @@ def _unraisable_after_ctrl_c(info) -> None:
     printed. They are the interrupt's own (raised inside a __del__) or its wake: an object whose
     disposal the KeyboardInterrupt cut short fails again in its __del__ (llvmlite's ObjectRef:
     "no attribute '_as_parameter_'", measured 1.5 s into `tsim record` while numba compiled)."""
-
-
-def _interrupted() -> int:
-    """Say so on stderr; the shell's exit code for SIGINT."""
-    print("tsim: interrupted", file=sys.stderr)
-    return 130
-
-
-def _print_impulses(names, impulse) -> None:
-    import numpy as np
-
-    print("impulse on each surface since t = 0 (N s):")
-    for name, j in zip(names, impulse, strict=True):
-        print(f"  {name:<16} |J| = {np.linalg.norm(j):10.4g}   J = [{j[0]:.4g}, {j[1]:.4g}, {j[2]:.4g}]")
-
-
-def _record(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
-    from tsim.record.recorder import ResumeError, record
-    from tsim.sim.scene import SceneError, load_scene, with_overrides
-
-    if args.resume is not None:
-        for flag, value in (("--duration", args.duration), ("--frames", args.frames), ("-o", args.output)):
-            if value is not None:
-                return _error(f"{flag} does not go with --resume: the recorded run goes on as it was")
-    elif args.scene is None:
-        return _error("expected SCENE.toml (or --resume RUN.mcap)")
-    elif args.force:
-        return _error("--force goes with --resume")
-    why = _rerun_unavailable(args.rerun)
-    if why:
-        return _error(f"--rerun {args.rerun}: {why}")
-    if args.resume is not None:
-        return _resume(args, Path(args.resume))
-    try:
-        scene = with_overrides(load_scene(args.scene), duration=args.duration)
-    except SceneError as e:
-        return _error(str(e))
-    out = Path(args.output) if args.output else Path("runs") / f"{scene.run.name}.mcap"
-    if out.exists() and out.is_dir():
-        return _error(f"-o {out}: is a directory, expected an .mcap file path")
-    if not args.quiet:
-        print(
-            f"tsim {__version__}: recording {scene.run.name} to {out}"
-            + (f" and {out.with_suffix('.rrd')}" if args.rerun == RerunMode.SAVE else "")
-            + (f" (Rerun: {args.rerun})" if RerunMode(args.rerun).streams else ""),
-            file=sys.stderr,
-        )
-    try:
-        result = record(
-            scene,
-            out=out,
-            rerun=args.rerun,
-            frames=args.frames,
-            threads=args.threads,
-            progress=not args.quiet,
-            overwrite=args.overwrite,
-            noted_interrupt=noted_ctrl_c,
-        )
-    except (SceneError, ResumeError) as e:
-        return _error(str(e))
-    except KeyboardInterrupt:  # before the recording started: nothing was written
-        return _interrupted()
-    except RuntimeError as e:
-        from tsim.record.rerun_log import ServeError
-
-        if not isinstance(e, ServeError):
-            raise
-        return _error(f"--rerun serve: {e}")
-    except OSError as e:
-        return _error(f"cannot write {out}: {e}")
-    return _record_ended(result, scene.run.name)
-
-
-def _resume(args: argparse.Namespace, mcap) -> int:
-    """tsim record --resume RUN.mcap [SCENE.toml]."""
-    from tsim.record.reader import RecordingError
-    from tsim.record.recorder import ResumeError, resume
-    from tsim.sim.scene import SceneError
-
-    if not args.quiet:
-        print(f"tsim {__version__}: resuming {mcap}", file=sys.stderr)
-    try:
-        result = resume(
-            mcap,
-            rerun=args.rerun,
-            scene_file=args.scene,
-            force=args.force,
-            threads=args.threads,
-            progress=not args.quiet,
-            noted_interrupt=noted_ctrl_c,
-        )
-    except (SceneError, ResumeError, RecordingError) as e:
-        return _error(str(e))
-    except KeyboardInterrupt:  # before the run went on: the recording is as it was
-        return _interrupted()
-    except OSError as e:
-        return _error(f"cannot write {mcap}: {e}")
-    if result is None:
-        print(f"tsim: {mcap} is complete: nothing to resume", file=sys.stderr)
-        return 0
-    return _record_ended(result, mcap.stem)
-
-
-def _record_ended(result, name: str) -> int:
-    """Say how a recording ended; its exit code."""
-    files = f"{result.mcap_path}" + (f", {result.rrd_path}" if result.rrd_path else "")
-    if result.status in ("blowup", "disk_full"):
-        print(f"tsim: error: {result.message}", file=sys.stderr)
-        print(f"tsim: kept the {result.frames} frames before it in {files}", file=sys.stderr)
-        return EXIT_BLOWUP if result.status == "blowup" else EXIT_BAD_INPUT
-    if result.status == "interrupted":
-        print(
-            f"tsim: {result.message}: {result.frames} frames (t = {result.sim_time:.4g} s) kept in {files}",
-            file=sys.stderr,
-        )
-        return result.exit_code
-    last = result.last_frame
-    print(
-        f"{name}: {result.frames} frames, t = {result.sim_time:.4g} s, "
-        f"{last.stats.steps if last else 0} steps in {result.wall_time:.1f} s wall -> {files}"
-    )
-    _print_impulses(result.surface_names, result.surface_impulse)
-    return 0
-
-
-def _rerun_unavailable(mode: str) -> str | None:
-    """Why Rerun cannot be used in `mode` here ('spawn': no display for its viewer; 'serve': one
-    of its ports is taken), checked before anything runs; None when it can, and for 'save', 'off'."""
-    if not RerunMode(mode).streams:
-        return None  # rerun is not imported: a run with --rerun off never loads it
-    from tsim.record import rerun_log
-
-    check, error = {
-        RerunMode.SPAWN: (rerun_log.check_can_spawn, rerun_log.NoDisplayError),
-        RerunMode.SERVE: (rerun_log.check_can_serve, rerun_log.ServeError),
-    }[mode]
-    try:
-        check()
-    except error as e:
-        return str(e)
-    return None
-
-
-def _view(args: argparse.Namespace) -> int:
-    from tsim.record.reader import RecordingWarning
-
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RecordingWarning)  # printed from run.warnings instead
-        return _view_run(args)
-
-
-def _view_run(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
-    from tqdm import tqdm
-
-    from tsim.record.reader import RecordingError, RunReader, printable
-
-    rrd = Path(args.save) if args.save else None
-    if rrd is not None:
-        why = _unwritable_file(rrd)
-        if why:
-            return _error(f"--save {printable(rrd)}: {why}")
-    try:
-        run = RunReader(args.run, max_record_size=args.max_record_size, strict=args.strict)
-    except RecordingError as e:
-        return _error(printable(e))
-    for w in run.warnings:
-        print(f"tsim: warning: {printable(run.path)}: {printable(w)}", file=sys.stderr)
-    seen = len(run.warnings)
-    with run:
-        from tsim.record.rerun_log import RerunLogger, open_stream
-
-        why = None if rrd is not None else _rerun_unavailable(RerunMode.SPAWN)
-        if why:
-            return _error(why)
-        try:
-            meshes = run.meshes()
-            if rrd is not None:
-                rrd.parent.mkdir(parents=True, exist_ok=True)
-        except RecordingError as e:
-            return _error(printable(e))
-        except OSError as e:
-            return _error(f"--save {printable(rrd)}: {e.strerror or e}")
-        sink = open_stream(
-            RerunMode.SAVE if rrd is not None else RerunMode.SPAWN, name=run.run_name, rrd_path=rrd
-        )
-        logger = RerunLogger(sink, metadata=run.metadata, meshes=meshes)
-        try:
-            with tqdm(total=run.frame_count, unit="frame", disable=args.quiet, file=sys.stderr) as bar:
-                for frame in run.frames():
-                    logger.log_frame(frame)
-                    bar.update(1)
-            run.check_chunks()  # the chunks no frame needed (/scene): their CRC, once
-        except KeyboardInterrupt:
-            return _interrupted()
-        except RecordingError as e:
-            return _error(printable(e))
-        finally:
-            logger.close()
-            for w in run.warnings[seen:]:
-                print(f"tsim: warning: {printable(run.path)}: {printable(w)}", file=sys.stderr)
-    if rrd is not None:
-        print(f"{printable(run.path)}: {run.frame_count} frames -> {printable(rrd)}")
-    return 0
-
-
-def _unwritable_file(path) -> str | None:
-    """Why a file cannot be written at `path` (without writing it), or None."""
-    if path.is_dir():
-        return "is a directory, expected a file path"
-    for parent in path.parents:
-        if parent.exists():
-            if not parent.is_dir():
-                return f"{parent} is a file, not a folder"
-            return None
-    return None
-
-
-def _query(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
-    from tsim.analyze.query import run_cli
-
-    fmt = "csv" if args.csv else "json" if args.json else "text"
-    return run_cli(
-        args.run,
-        args.sql,
-        fmt,
-        rebuild=args.rebuild,
-        cache_dir=Path(args.cache_dir) if args.cache_dir else None,
-        timeout=args.timeout,
-        max_record_size=args.max_record_size,
-        strict=args.strict,
-    )
-
-
-def _compare(args: argparse.Namespace) -> int:
-    from tsim.analyze.compare import run_cli
-
-    return run_cli(
-        args.a,
-        args.b,
-        args.output,
-        max_record_size=args.max_record_size,
-        strict=args.strict,
-        hazard_cell=args.hazard_cell,
-    )
-
-
-def _analyze(args: argparse.Namespace) -> int:
-    from tsim.analyze.pipeline import AnalysisError, analyze
-    from tsim.analyze.summary import parse_frames
-    from tsim.record.reader import RecordingError, RecordingWarning, printable
-
-    try:
-        frames = parse_frames(args.frame_range)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RecordingWarning)  # printed from result.warnings instead
-            result = analyze(
-                args.run,
-                out_dir=args.output,
-                frames=frames,
-                render=not args.no_render,
-                progress=not args.quiet,
-                figure_frame=args.figure_frame,
-                max_record_size=args.max_record_size,
-                strict=args.strict,
-                hazard_cell=args.hazard_cell,
-                surface=args.surface,
-            )
-    except (RecordingError, AnalysisError) as e:
-        return _error(printable(e))
-    except KeyboardInterrupt:
-        return _interrupted()
-    except OSError as e:
-        return _error(f"cannot write the analysis: {e}")
-    for w in result.warnings:
-        print(f"tsim: warning: {printable(args.run)}: {printable(w)}", file=sys.stderr)
-    s = result.summary
-    a = s["analysed"]
-    print(
-        f"{printable(s['name'])}: {a['frames']} of {s['frames']} frames analysed "
-        f"(frames {a['first_frame']}.."
-        f"{a['last_frame']}, t = {a['start_time']:.4g} .. {a['end_time']:.4g} s) in "
-        f"{result.seconds['total']:.1f} s -> {printable(result.out_dir)}"
-    )
-    fh = s.get("force_history") or {}
-    head = "impulse on each surface (N s), peak frame-mean force (N)"
-    if fh.get("recorded"):
-        head += f"; peak of the force history ({fh['resolution']}): |fluid + contact|, the fluid's alone"
-    print(head + ":")
-    for name, v in s["surfaces"].items():
-        peak = _g(v["peak_force"], "10.4g") + (
-            f" at t = {v['peak_force_time']:.4g} s" if v["peak_force_time"] is not None else ""
-        )
-        h = v.get("force_history") or {}
-        if h.get("peak_force_time") is not None:
-            peak += (
-                f"   history {_g(h['peak_force'], '10.4g')} at t = {h['peak_force_time']:.4g} s"
-                f" (fluid {_g(h['peak_fluid_force'])})"
-            )
-        print(
-            f"  {printable(name):<16} |J| = {_g(v['impulse_magnitude'], '10.4g')}   peak {peak}   "
-            f"{v['records']} records"
-        )
-    _print_hazard(s["hazard"])
-    print(f"report: {printable(result.files['report'])}")
-    proto = s.get("prototype")
-    if proto:
-        n = proto["scale"]
-        peaks = [
-            (name, v["force_history"]["peak_force"])
-            for name, v in proto["surfaces"].items()
-            if (v.get("force_history") or {}).get("peak_force")
-        ]
-        name, peak = max(peaks, key=lambda x: x[1]) if peaks else ("-", 0.0)
-        print(
-            f"prototype (the scene is a 1:{n:g} model; Froude: forces x {n**3:.4g}, impulses x "
-            f"{n**3.5:.4g}, times x {n**0.5:.4g}): {proto['duration']:.4g} s, largest peak force "
-            f"{peak:.4g} N on {printable(name)}; summary.json's `prototype` has the rest"
-        )
-    return 0
-
-
-def _g(x, fmt: str = ".4g") -> str:
-    """A number of summary.json as printed; None (a value that was not finite) as 'n/a'."""
-    if isinstance(x, (int, float)):
-        return format(x, fmt)
-    return format("n/a", ">" + fmt.split(".")[0])
-
-
-def _print_hazard(h: dict) -> None:
-    """The hazard maps' headline numbers (summary.json's `hazard`)."""
-    from tsim.record.reader import printable
-
-    a = h["area"]
-    print(
-        f"hazard maps ({h['shape'][0]} x {h['shape'][1]} cells of {h['cell']:.4g} m, wet above "
-        f"{h['wet_threshold']:.3g} m): inundated {a['inundated']:.4g} m^2 (dry at the first frame), "
-        f"wet at the first frame {a['initially_wet']:.4g} m^2; max depth {h['max_depth']['value']:.4g} m, "
-        f"max speed {h['max_speed']['value']:.4g} m/s, "
-        f"max h u^2 {h['max_momentum_flux']['value']:.4g} m^3/s^2"
-    )
-    r = h.get("runup")
-    if r:
-        top = (
-            " (the highest ground there is: the water went over it all)"
-            if r["reached_highest_ground"]
-            else ""
-        )
-        basis = r.get("still_water_basis", "none")
-        level = f"{r['still_water']:.4g} m, {basis}: {r['still_water_source']}"
-        print(
-            f"runup: the water's edge reached {r['max_runup']:+.4g} m above still water "
-            f"({level}) at x = {r['x']:.4g} m, y = {r['y']:.4g} m, t = {r['time']:.4g} s{top}"
-        )
-    rows = [(n, s) for n, s in h["structures"].items() if s["drag_force"] is not None]
-    if rows:
-        print(
-            f"FEMA P-646 drag F_d = 1/2 rho Cd B (h u^2)max at each structure's seaward face "
-            f"(rho = {h['rho']:g} kg/m^3, Cd = {h['drag_coefficient']:g}):"
-        )
-        for name, s in rows:
-            print(
-                f"  {printable(name):<16} face {s['seaward_face']}  B = {s['width']:.4g} m  "
-                f"h = {s['max_depth']:.4g} m  h u^2 = {s['max_momentum_flux']:.4g} m^3/s^2  "
-                f"F_d = {s['drag_force']:.4g} N  bore 1.5 F_d = {s['bore_force']:.4g} N"
-            )
 
 
 def _size(text: str) -> int:
@@ -651,7 +220,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = _command(
         sub,
         "simulate",
-        _simulate,
+        commands.simulate,
         reads="scene",
         help="run a scene and print the impulse each surface took",
         description="Run SCENE.toml to the end (or --duration / --frames) with a progress bar and "
@@ -664,7 +233,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = _command(
         sub,
         "record",
-        _record,
+        functools.partial(commands.record_command, noted_interrupt=noted_ctrl_c),
         reads=None,
         help="run a scene and record every frame to MCAP (and Rerun)",
         description="Run SCENE.toml (to the end, or --duration / --frames) and record every output "
@@ -721,7 +290,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = _command(
         sub,
         "view",
-        _view,
+        commands.view,
         reads="run",
         help="show a recorded run (MCAP) in Rerun",
         description="Rebuild the Rerun recording of RUN.mcap (written by `tsim record`) from the "
@@ -740,7 +309,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = _command(
         sub,
         "analyze",
-        _analyze,
+        commands.analyze_command,
         reads="run",
         help="analyse a recorded run (MCAP): VTK, impulse heatmap, overview picture, histogram, force "
         "history, gauges, hazard maps, runup, summary, report.html",
@@ -810,7 +379,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = _command(
         sub,
         "query",
-        _query,
+        functools.partial(commands.query, interrupted=ctrl_c_seen),
         reads="run",
         help="answer an SQL question about a recorded run (DuckDB, read-only)",
         description="Run one DuckDB SQL query over RUN.mcap and print the result. Tables:\n\n"
@@ -866,7 +435,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = _command(
         sub,
         "compare",
-        _compare,
+        commands.compare,
         reads=None,
         help="compare two runs' impulse per surface, side-by-side heatmaps, terrain difference, hazard "
         "maps, report.html",
@@ -893,7 +462,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = _command(
         sub,
         "sweep",
-        _sweep,
+        commands.sweep,
         reads=None,
         help="run a study of many cases of a scene on Dask (a local cluster, or a real one)",
         description="Run every case of SWEEP.toml (a base scene and the keys that vary, as a [grid] "
@@ -926,69 +495,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--surface", action="append", help="with --report: only these surfaces (repeatable)")
     _add_quiet(p)
     return parser
-
-
-def _sweep(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
-    from tsim.sim.scene import SceneError
-    from tsim.sweep import SweepError, load_sweep, report, run_sweep
-
-    if args.report is not None:
-        out = Path(args.report)
-        try:
-            png = report(out, args.figure, args.parameter, args.surface)
-        except SweepError as e:
-            return _error(str(e))
-        print(png)
-        return 0
-    if args.sweep is None:
-        return _error("expected SWEEP.toml (or --report DIR)")
-    if args.threads_per_run < 1 or (args.workers is not None and args.workers < 1):
-        return _error("--workers and --threads-per-run: expected integers >= 1")
-    if args.scheduler is not None and args.workers is not None:
-        return _error("--workers sizes the local cluster: it does not go with --scheduler")
-    if args.max_cases is not None and args.max_cases < 1:
-        return _error(f"--max-cases {args.max_cases}: expected an integer >= 1")
-    try:
-        sweep = load_sweep(args.sweep, **({"max_cases": args.max_cases} if args.max_cases else {}))
-    except (SweepError, SceneError) as e:
-        return _error(str(e))
-    out = Path(args.output) if args.output else Path("runs") / Path(args.sweep).stem
-    if not args.quiet:
-        where = args.scheduler or f"a local cluster ({args.workers or 'cores / T'} workers)"
-        print(
-            f"tsim {__version__}: sweep {args.sweep}: {len(sweep.cases)} cases on {where} -> {out}",
-            file=sys.stderr,
-        )
-    try:
-        table, results = run_sweep(
-            sweep,
-            out,
-            scheduler=args.scheduler,
-            workers=args.workers,
-            threads_per_run=args.threads_per_run,
-            progress=not args.quiet,
-        )
-    except SweepError as e:
-        return _error(str(e))
-    except KeyboardInterrupt as e:
-        table = getattr(e, "table", None)  # tsim.sweep.SweepInterrupted: the table was written
-        where = f"their table in {table}" if table is not None else f"no table written to {out}"
-        print(f"tsim: interrupted: the finished cases are kept, {where}", file=sys.stderr)
-        return 130
-    except OSError as e:
-        return _error(f"cannot reach the scheduler or write {out}: {e}")
-    bad = {n: r for n, r in results.items() if r["status"] != "complete"}
-    for c in sweep.cases:
-        r = results.get(c.name, {})
-        how = r.get("status", "not run") + ("" if r.get("ran", True) else " (recorded before: not run again)")
-        print(f"{c.name}: {how}" + (f" ({r['message']})" if r.get("message") else ""))
-    print(
-        f"{len(sweep.cases) - len(bad)} of {len(sweep.cases)} cases done -> "
-        f"{out}/sweep.parquet, {out}/sweep.csv"
-    )
-    return 1 if bad else 0
 
 
 # what each command imports, loaded during start-up while Ctrl-C is only noted (see _StartupSigint)
@@ -1036,6 +542,12 @@ def _check_args(args: argparse.Namespace) -> str | None:
     return None
 
 
+def ctrl_c_seen() -> bool:
+    """Whether a Ctrl-C was noted since the last noted_ctrl_c() (the note stays): tsim query asks,
+    to tell a DuckDB call stopped by Ctrl-C from one that failed."""
+    return _CTRL_C["hit"]
+
+
 def noted_ctrl_c() -> bool:
     """Whether a Ctrl-C was noted since the last call (and forget it): the recorder's signal guard
     asks when it takes over, so that a Ctrl-C whose KeyboardInterrupt a library dropped stops the run."""
@@ -1059,15 +571,15 @@ def main(argv: Sequence[str] | None = None) -> int:
             signal.signal(signal.SIGINT, _interrupt_and_note)
     try:
         if interrupted:
-            return _interrupted()
+            return interrupted()
         why = _check_args(args)
         if why:
-            return _error(why)
+            return error(why)
         rc = args.func(args)
         # a Ctrl-C that a library dropped and nothing acted on since: the command was interrupted
-        return _interrupted() if _CTRL_C["hit"] else rc
+        return interrupted() if _CTRL_C["hit"] else rc
     except KeyboardInterrupt:  # wherever it lands: no traceback, the shell's code for SIGINT
-        return _interrupted()
+        return interrupted()
     except BrokenPipeError:
         # the reader of our output went away (`tsim query ... | head`): stop quietly, as Unix
         # tools do, and keep Python from complaining while it flushes stdout at exit
@@ -1078,7 +590,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         from tsim.record.reader import RecordingError, printable
 
         if isinstance(e, RecordingError):  # a bad recording wherever it is found: exit 2
-            return _error(printable(e))
+            return error(printable(e))
         raise
     finally:  # main called from Python (a test, a notebook): leave SIGINT as Python's own
         if signal.getsignal(signal.SIGINT) is _interrupt_and_note:
