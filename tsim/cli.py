@@ -138,7 +138,7 @@ def _unraisable_after_ctrl_c(info) -> None:
 
 
 def _size(text: str) -> int:
-    from tsim.record.reader import parse_size
+    from tsim.record.container import parse_size
 
     try:
         return parse_size(text)
