@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, TextIO
 
 import numpy as np
 
-from tsim.analyze.hazard_files import MAPS, draw_bed, draw_cells, draw_structures, map_axes, map_figure
+from tsim.analyze.hazard_files import MAPS, draw_bed, draw_cells, draw_structures, image, map_axes, map_figure
 from tsim.analyze.query import QueryError, connect_read_only, ensure_cache, surface_totals
 from tsim.analyze.raster import HazardError, Raster, check_cell
 from tsim.analyze.report import REPORT, write_compare_report
@@ -485,7 +485,6 @@ def plot_comparison(cmp: HazardComparison, kind: str, path: str | Path, *, label
 def write_comparison(cmp: HazardComparison, out_dir: str | Path, *, labels=("A", "B")) -> dict[str, Path]:
     """hazard_compare.vti (a_*, b_* and difference_* cell arrays), hazard_depth.png and
     hazard_momentum_flux.png (A, B and B - A) in out_dir; the paths by key."""
-    from tsim.analyze.hazard import image
     from tsim.analyze.vtk_export import write_vtk
 
     out = Path(out_dir)

@@ -38,6 +38,7 @@ from tsim.record.container import (
     _FRAME_TOPICS,
     McapFile,
     RecordingError,
+    RecordingWarning,
     _Corrupt,
     printable,
 )
@@ -69,6 +70,17 @@ from tsim.sim.state import (
     SurfaceKind,
     WavemakerStates,
 )
+
+__all__ = [  # what tsim's other modules import from the reader (the container's errors included)
+    "MALFORMED_ERRORS",
+    "RecordedSurface",
+    "RecordingError",
+    "RecordingWarning",
+    "RunReader",
+    "check_bounded",
+    "packed_points",
+    "printable",
+]
 
 _SAMPLE_TOPICS = frozenset(T.SAMPLE_TOPICS)
 

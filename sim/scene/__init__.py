@@ -11,6 +11,8 @@ from tsim.sim.scene.parse import load_scene, parse_scene
 from tsim.sim.scene.schema import (
     INFLOW_FACES,
     MAX_GAUGES,
+    MAX_GRAVITY,
+    MAX_SOLITARY_RATIO,
     DomainConfig,
     FluidConfig,
     GaugeConfig,
@@ -29,6 +31,8 @@ from tsim.sim.scene.write import scene_to_dict, to_toml, with_overrides
 __all__ = [
     "INFLOW_FACES",
     "MAX_GAUGES",
+    "MAX_GRAVITY",
+    "MAX_SOLITARY_RATIO",
     "SCHEMA",
     "DomainConfig",
     "FluidConfig",
