@@ -379,7 +379,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = _command(
         sub,
         "query",
-        functools.partial(commands.query, interrupted=ctrl_c_seen),
+        functools.partial(commands.query, ctrl_c_seen=ctrl_c_seen),
         reads="run",
         help="answer an SQL question about a recorded run (DuckDB, read-only)",
         description="Run one DuckDB SQL query over RUN.mcap and print the result. Tables:\n\n"
@@ -565,12 +565,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         _STARTUP.hit = True
     finally:
-        interrupted = _STARTUP.release() or _CTRL_C["hit"]
+        hit_at_start = _STARTUP.release() or _CTRL_C["hit"]
         _CTRL_C["hit"] = False
         if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
             signal.signal(signal.SIGINT, _interrupt_and_note)
     try:
-        if interrupted:
+        if hit_at_start:
             return interrupted()
         why = _check_args(args)
         if why:

@@ -259,8 +259,8 @@ def _unwritable_file(path) -> str | None:
     return None
 
 
-def query(args: argparse.Namespace, interrupted: Callable[[], bool]) -> int:
-    """tsim query; `interrupted`: whether the command line has noted a Ctrl-C (tsim.cli.ctrl_c_seen)."""
+def query(args: argparse.Namespace, ctrl_c_seen: Callable[[], bool]) -> int:
+    """tsim query; `ctrl_c_seen`: whether the command line has noted a Ctrl-C (tsim.cli.ctrl_c_seen)."""
     from pathlib import Path
 
     from tsim.analyze.query import run_cli
@@ -275,7 +275,7 @@ def query(args: argparse.Namespace, interrupted: Callable[[], bool]) -> int:
         timeout=args.timeout,
         max_record_size=args.max_record_size,
         strict=args.strict,
-        interrupted=interrupted,
+        interrupted=ctrl_c_seen,
     )
 
 
