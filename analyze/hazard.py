@@ -55,8 +55,8 @@ from tsim.analyze.raster import (
     bed_heights,
     footprints,
     ground_heights,
-    metadata_number,
     ring_mask,
+    scene_number,
     strip_cells,
 )
 from tsim.analyze.summary import iter_frames
@@ -91,7 +91,7 @@ def _finite(x: object) -> bool:
     return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
 
 
-def still_water_level(md: Mapping) -> tuple[float | None, str, str]:
+def still_water_level(scene: Mapping) -> tuple[float | None, str, str]:
     """The still-water level (m) runup is measured above, where it came from and how sure it is:
     (level, source, basis), basis one of
 
@@ -104,8 +104,8 @@ def still_water_level(md: Mapping) -> tuple[float | None, str, str]:
       moving block: the lowest moving top, which is the wave's, not the sea's);
     - "none": no [[water]] volume (an inflow's scene without one), level None.
 
-    A volume at rest is one of zero initial velocity: a moving block's top is the wave's crest."""
-    scene = md.get("scene") or {}
+    A volume at rest is one of zero initial velocity: a moving block's top is the wave's crest.
+    `scene`: the recording's scene tables (metadata.scene), untrusted in their shape."""
     v = (scene.get("terrain") or {}).get("still_water")
     if _finite(v):
         return float(v), "terrain.still_water", "declared"
@@ -460,20 +460,19 @@ class HazardAccumulator:
             source = "shared"  # two runs' one raster (compare_rasters)
         else:
             raster = Raster.for_metadata(md, cell, option)
-            grid = metadata_number(md, "grid.cell")
-            source = "option" if cell is not None else "grid" if raster.cell == grid else "coarsened"
+            source = "option" if cell is not None else "grid" if raster.cell == md.grid.cell else "coarsened"
         meshes = reader.meshes() if meshes is None else meshes
-        r = metadata_number(md, "derived.r")
-        spacing = 2 * r if r is not None else metadata_number(md, "scene.fluid.spacing")
-        rho0, rho_source = metadata_number(md, "derived.rho0"), "derived.rho0"
+        r = md.derived.get("r")  # the derived parameters are finite numbers (RunMetadata), if there
+        spacing = 2 * r if r is not None else scene_number(md.scene, "fluid.spacing")
+        rho0, rho_source = md.derived.get("rho0"), "derived.rho0"
         if rho0 is None:
-            rho0, rho_source = metadata_number(md, "scene.fluid.density"), "scene.fluid.density"
-        still_water, still_water_source, still_water_basis = still_water_level(md)
+            rho0, rho_source = scene_number(md.scene, "fluid.density"), "scene.fluid.density"
+        still_water, still_water_source, still_water_basis = still_water_level(md.scene)
         return cls(
             raster,
             spacing=spacing,
             rho0=rho0,
-            mass=metadata_number(md, "derived.mass"),
+            mass=md.derived.get("mass"),
             bed=bed_heights(raster, meshes, reader.surfaces),
             structure_footprints=footprints(meshes, reader.surfaces),
             rho_source=rho_source,

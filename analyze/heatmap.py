@@ -145,13 +145,8 @@ class HeatmapAccumulator:
         meshes = reader.meshes() if meshes is None else meshes
         md = reader.metadata
         walls = None
-        if any(s.kind == SurfaceKind.WALLS for s in reader.surfaces) and md.get("domain"):
-            walls = WallTiles(
-                md["domain"]["min"],
-                md["domain"]["max"],
-                md["grid"]["cell"],
-                tuple(md["domain"].get("wall_faces", WALL_FACES)),
-            )
+        if any(s.kind == SurfaceKind.WALLS for s in reader.surfaces):
+            walls = WallTiles(md.domain.min, md.domain.max, md.grid.cell, md.domain.wall_faces)
         return cls(reader.surfaces, {n: len(m.faces) for n, m in meshes.items()}, walls)
 
     def add(self, contacts: ContactLog) -> None:

@@ -26,6 +26,7 @@ import numpy as np
 
 from tsim.analyze import load_filter
 from tsim.record import topics as T
+from tsim.record.metadata import Instrument
 from tsim.record.packing import RIGID_CONTACT_FIELDS, to_seconds
 from tsim.record.reader import (
     MALFORMED_ERRORS,
@@ -336,18 +337,8 @@ class CsvRows:
 # ---------------------------------------------------------------------------- peaks and the check
 def force_metadata(reader: RunReader) -> tuple[bool, float | None]:
     """(whether the recording has a force history, its rate: samples per second, None: every
-    step) from metadata `forces`; RecordingError when it is there but malformed."""
-    md = reader.metadata.get("forces")
-    if md is None:
-        return False, None
-    rate = md.get("rate") if isinstance(md, dict) else md
-    if rate is not None and (
-        isinstance(rate, bool) or not isinstance(rate, (int, float)) or not (math.isfinite(rate) and rate > 0)
-    ):
-        raise RecordingError(
-            reader.path, f"metadata 'forces': rate {printable(rate)!r}: expected a number > 0 or null"
-        )
-    return True, None if rate is None else float(rate)
+    step) from metadata `forces` (checked by the reader: RunMetadata)."""
+    return True, reader.metadata.forces.rate
 
 
 class ForcePeaks:
@@ -595,9 +586,7 @@ def pressure_cutoff(reader: RunReader) -> float | None:
     """The pressure gauges' filter cut-off (Hz, analyze/load_filter.py): v_max / (2 h) from the
     recording's derived parameters; None when they are missing or not finite positive numbers
     (the gauges' peaks are then reported raw only)."""
-    derived = reader.metadata.get("derived")
-    if not isinstance(derived, dict):
-        return None
+    derived = reader.metadata.derived  # finite numbers (RunMetadata), if there
     h, v = derived.get("h"), derived.get("v_max")
     for x in (h, v):
         if isinstance(x, bool) or not isinstance(x, (int, float)) or not (math.isfinite(x) and x > 0):
@@ -633,7 +622,7 @@ class LoadTables:
         self,
         out: str | Path,
         surfaces: Sequence[RecordedSurface],
-        gauges: Sequence[Mapping],
+        gauges: Sequence[Instrument],
         rate: float | None,
         cutoffs: Mapping[int, float] | None = None,
         pressure_cutoff: float | None = None,
@@ -641,10 +630,10 @@ class LoadTables:
         self.out = Path(out)
         self.cutoffs = dict(cutoffs or {})  # surface id -> the load filter's cut-off, Hz
         self.pressure_cutoff = pressure_cutoff  # the pressure gauges' cut-off, Hz (None: raw only)
-        self.gauge_sensors = [g.get("kind") == GaugeKind.POINT and bool(g.get("sensor")) for g in gauges]
+        self.gauge_sensors = [g.kind == GaugeKind.POINT and bool(g.description.get("sensor")) for g in gauges]
         self.surfaces = tuple(surfaces)
-        self.gauge_names = [str(g["name"]) for g in gauges]
-        self.gauge_kinds = [str(g["kind"]) for g in gauges]
+        self.gauge_names = [g.name for g in gauges]
+        self.gauge_kinds = [g.kind for g in gauges]
         self.rate = rate
         names, _ = surface_lookups(surfaces)
         self.forces = CsvRows(

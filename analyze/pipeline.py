@@ -215,7 +215,7 @@ def analyze(
         t0 = time.perf_counter()
         hazard = HazardAccumulator.for_reader(reader, meshes, cell=hazard_cell)  # HazardError: no file yet
         peaks = ForcePeaks.for_reader(reader, meshes)  # RecordingError (bad metadata): no file yet
-        gauges = list(reader.metadata.get("gauges") or []) if reader.gauge_names else []  # checked
+        gauges = reader.metadata.gauges
         seconds["hazard_bed"] = time.perf_counter() - t0
         frame_iter = iter_frames(reader, frames)
         t0 = time.perf_counter()
@@ -325,8 +325,7 @@ def analyze(
             except Exception as e:  # noqa: BLE001 - no OpenGL here must not cost the other outputs
                 warnings.append(f"heatmap.png not rendered: {type(e).__name__}: {e}")
             try:
-                md = reader.metadata
-                domain = (md["domain"]["min"], md["domain"]["max"]) if md.get("domain") else None
+                domain = (reader.metadata.domain.min, reader.metadata.domain.max)
                 png = render_overview(
                     out / "overview.png",
                     picker=picker,
@@ -359,9 +358,9 @@ def analyze(
             **maps.summary(peak_forces),
             "files": {k: p.name for k, p in hazard_files.items()},
         }
-        scale = (reader.metadata.get("scene", {}).get("run") or {}).get("model_scale")
-        if isinstance(scale, (int, float)) and not isinstance(scale, bool) and scale > 0:
-            summary["prototype"] = prototype_summary(summary, float(scale))
+        scale = reader.metadata.model_scale
+        if scale is not None:
+            summary["prototype"] = prototype_summary(summary, scale)
         summary, not_finite = json_safe(summary)
         if not_finite:
             what = f"summary.json: {len(not_finite)} values are not finite numbers, written as null: "
@@ -374,7 +373,7 @@ def analyze(
             summary,
             files_out,
             recording=reader.path,
-            metadata=reader.metadata,
+            scene=reader.metadata.scene,
             # not in summary.json, which a resumed run's analysis must reproduce to the bit
             wall_time=summ.last.stats.wall_time,
         )

@@ -359,8 +359,7 @@ def _fill(con: duckdb.DuckDBPyConnection, run: RunReader) -> tuple[int, int]:
     rows.flush()
     rigid_rows.flush()
     # the samples between frames: a second pass, over their topics alone
-    gauge_meta = list(run.metadata.get("gauges") or []) if run.gauge_names else []
-    gauge_kinds = [g["kind"] for g in gauge_meta]
+    gauge_kinds = [g.kind for g in run.metadata.gauges]
     lookups = {"surface": names, "kind": kinds}
     force_rows = TableRows(con, "forces", FORCES_SCHEMA, lookups, batch_rows=BATCH_ROWS)
     gauge_rows = TableRows(

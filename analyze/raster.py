@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from tsim.analyze.summary import AnalysisError
-from tsim.record.reader import RecordedSurface, printable
+from tsim.record.metadata import RecordedSurface, RunMetadata
 from tsim.sim.state import SurfaceKind
 
 MAX_CELLS = 1_000_000  # raster cells at most (about 100 bytes each in memory, a CSV row each)
@@ -56,27 +56,14 @@ def check_cell(cell: float, option: str = "--hazard-cell") -> float:
     return c
 
 
-def metadata_number(md: Mapping, path: str) -> float | None:
-    """The finite number at the dotted `path` of the metadata, or None."""
-    node: object = md
+def scene_number(scene: Mapping, path: str) -> float | None:
+    """The finite number at the dotted `path` of a recording's scene tables, or None."""
+    node: object = scene
     for part in path.split("."):
         node = node.get(part) if isinstance(node, Mapping) else None
     if isinstance(node, bool) or not isinstance(node, (int, float)) or not math.isfinite(node):
         return None
     return float(node)
-
-
-def metadata_vector(md: Mapping, path: str, n: int) -> np.ndarray:
-    node: object = md
-    for part in path.split("."):
-        node = node.get(part) if isinstance(node, Mapping) else None
-    try:
-        v = np.asarray(node, dtype=float)
-    except (TypeError, ValueError):
-        v = np.zeros(0)
-    if v.shape != (n,) or not np.all(np.isfinite(v)):
-        raise HazardError(f"the recording's {path} is {printable(node)}: expected {n} finite numbers")
-    return v
 
 
 # ---------------------------------------------------------------------------- the raster
@@ -156,14 +143,13 @@ class Raster:
         )
 
     @classmethod
-    def for_metadata(cls, md: Mapping, cell: float | None = None, option: str = "--hazard-cell") -> "Raster":
+    def for_metadata(
+        cls, md: RunMetadata, cell: float | None = None, option: str = "--hazard-cell"
+    ) -> "Raster":
         """The raster over a recording's domain: at `cell` (m), or at its LP grid cell."""
-        lo, hi = metadata_vector(md, "domain.min", 3), metadata_vector(md, "domain.max", 3)
+        lo, hi = md.domain.min, md.domain.max
         if cell is None:
-            grid = metadata_number(md, "grid.cell")
-            if grid is None or not grid > 0:
-                raise HazardError(f"the recording's grid.cell is {printable(md.get('grid'))}: give {option}")
-            return cls.for_domain(lo, hi, grid, explicit=False, option=option)
+            return cls.for_domain(lo, hi, md.grid.cell, explicit=False, option=option)
         return cls.for_domain(lo, hi, cell, explicit=True, option=option)
 
     def same_domain(self, other: "Raster", tol: float = 1e-9) -> str | None:

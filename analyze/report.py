@@ -101,9 +101,9 @@ def _is_number(x) -> bool:
     return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
 
 
-def _scene_sentence(md: Mapping, summary: Mapping) -> str:
-    """The scene in one sentence, from the recording's metadata (the resolved scene)."""
-    scene = _table(md.get("scene"))  # the recording's: any shape a forged file gives it
+def _scene_sentence(scene: Mapping, summary: Mapping) -> str:
+    """The scene in one sentence, from the recording's resolved scene (its metadata's tables)."""
+    scene = _table(scene)  # the recording's: any shape a forged file gives its tables
     domain = _table(scene.get("domain"))
     lo, hi = domain.get("min"), domain.get("max")
     spacing = _table(scene.get("fluid")).get("spacing")
@@ -174,13 +174,13 @@ def write_run_report(
     files: Mapping[str, Path],
     *,
     recording: str | Path,
-    metadata: Mapping,
+    scene: Mapping,
     wall_time: float | None = None,
 ) -> Path:
     """Write out_dir/report.html for one analysed run: `summary` is summary.json's content,
     `files` AnalysisResult.files (what the analysis wrote, by key), `recording` the MCAP file,
-    `metadata` its RunReader.metadata, `wall_time` the recording's wall-clock seconds at the last
-    analysed frame (its /stats; None: not shown). Returns the page's path."""
+    `scene` its resolved scene (RunReader.metadata.scene), `wall_time` the recording's wall-clock
+    seconds at the last analysed frame (its /stats; None: not shown). Returns the page's path."""
     out = Path(out_dir)
     hazard = summary.get("hazard") or {}
     hfiles = {k: out / v for k, v in (hazard.get("files") or {}).items()}
@@ -194,13 +194,13 @@ def write_run_report(
         {"title": t, "image": image_uri(files.get(k))}
         for k, t in (("gauges_level_png", "free-surface level"), ("gauges_pressure_png", "pressure"))
     ]
-    scene = _table(metadata.get("scene"))
+    tables = _table(scene)
     context = {
         "title": f"{summary['name']}: tsim run report",
         "summary": summary,
-        "scene_sentence": _scene_sentence(metadata, summary),
+        "scene_sentence": _scene_sentence(scene, summary),
         "wall_time": wall_time,
-        "gauge_count": len(g) if isinstance(g := scene.get("gauge"), list) else 0,
+        "gauge_count": len(g) if isinstance(g := tables.get("gauge"), list) else 0,
         "pictures": pictures,
         "maps": maps,
         "hazard": hazard,

@@ -190,14 +190,14 @@ class SummaryAccumulator:
         for s in self.surface_impulse.surfaces:
             surfaces[s.name]["force_history"] = self.peaks.surface_dict(s)
         return {
-            "name": md["scene"]["run"]["name"],
+            "name": md.run_name,
             "file": str(reader.path),
             "tsim_version": reader.info.get("version"),
             "status": (reader.result or {}).get("status", "unfinished"),
             "frames": reader.frame_count,  # complete frames in the file
             "duration": (times[-1] - times[0]) if times else 0.0,  # s, first to last complete frame
             "frame_interval": self.frame_interval,
-            "initial_particles": int(md["particles"]),
+            "initial_particles": md.particles,
             "particles_lost": last.stats.lost if last else 0,  # by the last analysed frame
             "particles_entered": last.stats.entered if last else 0,  # through the inflows, by then
             "particles": last.stats.particles if last else 0,  # alive in the last analysed frame
@@ -253,7 +253,7 @@ def json_safe(obj, where: str = "") -> tuple[object, list[str]]:
 
 def frame_interval(reader: RunReader) -> float:
     """Simulated seconds between output frames (the recorded run's)."""
-    return float(reader.metadata["time"]["frame_interval"])
+    return reader.metadata.time.frame_interval
 
 
 def summarize(reader: RunReader, frames: slice | None = None) -> dict:

@@ -75,7 +75,7 @@ def main() -> int:
             assert result.status == "complete", result.message
             print(f"recorded {result.frames} frames in {time.perf_counter() - t0:.1f} s (process wall)")
         with RunReader(mcap) as r:
-            frames, n0 = r.frame_count, r.metadata["particles"]
+            frames, n0 = r.frame_count, r.metadata.particles
             last = r.frame(-1).stats
             grid = r.frame(0).colour.values.shape
         record_wall = last.wall_time

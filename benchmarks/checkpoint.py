@@ -22,6 +22,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))  # step.py, when run fr
 from step import dam_break  # noqa: E402
 
 from tsim.record.mcap_writer import RunWriter  # noqa: E402
+from tsim.record.metadata import RunMetadata  # noqa: E402
 from tsim.sim.solver import Simulation  # noqa: E402
 
 
@@ -38,7 +39,7 @@ def main() -> int:
     scene = dataclasses.replace(scene, run=dataclasses.replace(scene.run, fps=args.fps))
     take = write_cp = write_plain = 0.0
     with tempfile.TemporaryDirectory() as tmp, Simulation(scene, threads=args.threads) as sim:
-        meta, meshes = sim.metadata(), sim.surface_meshes()
+        meta, meshes = RunMetadata.of(sim.metadata()), sim.surface_meshes()
         with_cp = RunWriter(Path(tmp) / "with.mcap", metadata=meta, meshes=meshes)
         plain = RunWriter(Path(tmp) / "plain.mcap", metadata=meta, meshes=meshes)
         measured = 0

@@ -37,8 +37,8 @@ def main() -> int:
         res = record(scene, out=out, rerun=a.rerun, threads=a.threads, progress=False)
         wall = time.perf_counter() - t0
         with RunReader(out) as r:
-            steps = res.frames * int(r.metadata["time"]["steps_per_frame"])
-            particles = int(r.metadata["particles"])
+            steps = res.frames * r.metadata.time.steps_per_frame
+            particles = r.metadata.particles
     if res.status != "complete":
         print(f"the run ended {res.status}: {res.message}", file=sys.stderr)
         return 1

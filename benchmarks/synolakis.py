@@ -46,7 +46,7 @@ def main() -> None:
     ap.add_argument("-o", "--out", type=Path, default=None, help="the picture (PNG)")
     a = ap.parse_args()
     with RunReader(a.mcap) as r:
-        scene = r.metadata["scene"]
+        scene = r.metadata.scene
         (wm,) = scene["wavemaker"]
         d, H = float(wm["depth"]), float(wm["height"])
         spacing = float(scene["fluid"]["spacing"])
@@ -68,7 +68,7 @@ def main() -> None:
             times.append(f.time)
             if best is None or tips[-1] > best[0]:
                 best = (tips[-1], f.time, f.fluid.x.copy())
-        particles = r.metadata["particles"]
+        particles = r.metadata.particles
     law = runup_law(H / d, cot_beta)
     tip_r = max(tips)
     print(f"depth={d:g}")

@@ -26,7 +26,6 @@ import math
 import os
 import sys
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 from foxglove_schemas_protobuf.Color_pb2 import Color
@@ -51,6 +50,7 @@ from mcap_protobuf.schema import build_file_descriptor_set
 
 from tsim import __version__
 from tsim.record import topics as T
+from tsim.record.metadata import RunMetadata
 from tsim.record.packing import (
     CHECKPOINT_FLUID_FIELDS,
     COLOUR_FIELD,
@@ -246,19 +246,14 @@ def _color(rgba) -> Color:
     return Color(r=r, g=g, b=b, a=a)
 
 
-def _json_map(values: dict[str, Any]) -> dict[str, str]:
-    """A dict as an mcap metadata map: every value JSON-encoded (exact for floats)."""
-    return {str(k): json.dumps(v) for k, v in values.items()}
-
-
 class RunWriter:
     """Writes one run as an MCAP file; a context manager that always finishes the file.
 
-        with RunWriter(path, metadata=sim.metadata(), meshes=sim.surface_meshes()) as w:
+        with RunWriter(path, metadata=RunMetadata.of(sim.metadata()), meshes=sim.surface_meshes()) as w:
             for frame in sim.frames():
                 w.write_frame(frame)
 
-    `metadata` is Simulation.metadata(), `meshes` Simulation.surface_meshes(). Each
+    `metadata` is the run's RunMetadata, `meshes` Simulation.surface_meshes(). Each
     write_frame() ends in a finished chunk flushed to the OS (see the module docstring).
     `exclusive`: create `path` as a new file (FileExistsError if anything is there, a link
     included), as a resume's temporary file beside the recording is made.
@@ -268,7 +263,7 @@ class RunWriter:
         self,
         path: str | Path,
         *,
-        metadata: dict,
+        metadata: RunMetadata,
         meshes: dict,
         compression: str = "zstd",
         fsync: bool = False,
@@ -276,8 +271,8 @@ class RunWriter:
     ) -> None:
         self.path = Path(path)
         self.frames_written = 0
-        self._gauge_names = [(g["name"], g["kind"]) for g in metadata.get("gauges", [])]
-        self._surface_names = [s["name"] for s in metadata["surfaces"]]
+        self._gauge_names = [(g.name, g.kind) for g in metadata.gauges]
+        self._surface_names = [s.name for s in metadata.surfaces]
         self._fsync = fsync
         self._closed = False
         if exclusive:  # a new file, never one there already nor what a link there points at
@@ -307,23 +302,10 @@ class RunWriter:
             raise
 
     # ------------------------------------------------------------------ set-up
-    def _write_metadata(self, metadata: dict) -> None:
-        md = dict(metadata)
+    def _write_metadata(self, metadata: RunMetadata) -> None:
         self._writer.add_metadata(T.META_TSIM, {"version": __version__, "format": T.FORMAT})
-        self._writer.add_metadata(T.META_SCENE, _json_map(md.pop("scene")))
-        self._writer.add_metadata(T.META_DERIVED, _json_map(md.pop("derived")))
-        surfaces = md.pop("surfaces")
-        self._writer.add_metadata(
-            T.META_SURFACES,
-            {str(s["id"]): json.dumps({"name": s["name"], "kind": s["kind"]}) for s in surfaces},
-        )
-        source = md.pop("source", None)  # the recorder's: what the scene file was
-        resumes = md.pop("resumes", None)  # the recorder's: the resumed runs this file continues
-        self._writer.add_metadata(T.META_RUN, _json_map(md))
-        if source is not None:
-            self._writer.add_metadata(T.META_SOURCE, {k: str(v) for k, v in source.items()})
-        if resumes:
-            self._writer.add_metadata(T.META_RESUMES, {"resumes": json.dumps(resumes)})
+        for name, record in metadata.to_records():
+            self._writer.add_metadata(name, record)
 
     def _add_mesh(self, name: str, mesh) -> None:
         from trimesh.exchange.ply import export_ply
@@ -373,22 +355,22 @@ class RunWriter:
             for topic, (sid, enc) in schemas.items()
         }
 
-    def _write_scene(self, metadata: dict, meshes: dict) -> None:
+    def _write_scene(self, metadata: RunMetadata, meshes: dict) -> None:
         stamp = _timestamp(0)
         entities = []
-        for s in metadata["surfaces"]:
-            name, kind = s["name"], s["kind"]
+        for s in metadata.surfaces:
+            name, kind = s.name, s.kind.name.lower()
             ent = SceneEntity(
                 timestamp=stamp,
                 frame_id=T.WORLD_FRAME,
                 id=name,
                 metadata=[
-                    KeyValuePair(key="surface", value=str(s["id"])),
+                    KeyValuePair(key="surface", value=str(s.id)),
                     KeyValuePair(key="kind", value=kind),
                 ],
             )
             if kind == "walls":
-                ent.lines.append(_box_lines(metadata["domain"]["min"], metadata["domain"]["max"]))
+                ent.lines.append(_box_lines(metadata.domain.min, metadata.domain.max))
             elif name in meshes:
                 if kind == "body":  # bodies' meshes are in their body frame, which /bodies moves
                     ent.frame_id = T.body_frame(name)

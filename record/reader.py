@@ -15,7 +15,6 @@ import json
 import math
 import struct
 from collections.abc import Iterable, Iterator
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -42,6 +41,7 @@ from tsim.record.container import (
     _Corrupt,
     printable,
 )
+from tsim.record.metadata import RecordedSurface, RunMetadata
 from tsim.record.packing import (
     CHECKPOINT_FLUID_FIELDS,
     CONTACT_FIELDS,
@@ -67,7 +67,6 @@ from tsim.sim.state import (
     GaugeKind,
     GaugeLog,
     RigidContactLog,
-    SurfaceKind,
     WavemakerStates,
 )
 
@@ -83,16 +82,6 @@ __all__ = [  # what tsim's other modules import from the reader (the container's
 ]
 
 _SAMPLE_TOPICS = frozenset(T.SAMPLE_TOPICS)
-
-
-@dataclass(frozen=True)
-class RecordedSurface:
-    """A named surface of the recorded run, as the metadata's surface table gives it (the solver's
-    sim.world.Surface, read back without importing the solver)."""
-
-    id: int
-    name: str
-    kind: SurfaceKind
 
 
 class _Malformed(ValueError):
@@ -165,7 +154,6 @@ _FLUID_FIELDS = tuple(name for name, _ in FLUID_FIELDS if name != "m")
 _CONTACT_FIELDS = tuple(name for name, _ in CONTACT_FIELDS if name != "j")
 _RIGID_FIELDS = tuple(name for name, _ in RIGID_CONTACT_FIELDS if name != "j")
 _STATS_FIELDS = {f.name: f.kind for f in STATS_FIELDS}
-MAX_SURFACES = 1 << 16  # surface ids index arrays: a forged id of 10^12 must not allocate them
 # The largest magnitude a force history or gauge sample may hold (a force in N, a moment in N m,
 # a pressure in Pa, a level in m, a speed in m/s): far beyond any run (a tsunami's load on a
 # whole pier is ~1e9 N), and far enough below float64's 1.8e308 that the sums of 10^6 samples
@@ -230,7 +218,7 @@ class RunReader(McapFile):
     """Reads a recording written by record.mcap_writer.RunWriter.
 
         with RunReader("runs/dambreak.mcap") as run:
-            run.metadata         # == Simulation.metadata() of the recorded run
+            run.metadata         # RunMetadata (record/metadata.py): what the run was
             for frame in run.frames(start=0.1, end=0.2):   # simulated seconds, [start, end)
                 ...
 
@@ -265,10 +253,10 @@ class RunReader(McapFile):
                 f"tsim recording format {printable(self.info.get('format'))!r}: this tsim reads {T.FORMAT!r}",
             )
         try:
-            self.metadata = self._decode_metadata()
-            self.surfaces = self._decode_surfaces()
-        except (KeyError, ValueError, TypeError, AttributeError) as e:
+            self.metadata = RunMetadata.from_records(self._records)
+        except ValueError as e:
             raise RecordingError(self.path, f"bad tsim metadata: {printable(e)}") from None
+        self.surfaces = self.metadata.surfaces
         self._surface_ids = np.array(sorted(s.id for s in self.surfaces), dtype=np.int64)
         # how the run ended (status, message, frames); None when the writer never finished
         self.result = dict(self._records[T.META_RESULT]) if T.META_RESULT in self._records else None
@@ -277,50 +265,7 @@ class RunReader(McapFile):
     @property
     def run_name(self) -> str:
         """The recorded run's name as the file gives it (untrusted: see analyze.pipeline.safe_name)."""
-        return self.metadata["scene"]["run"]["name"]
-
-    def _decode_metadata(self) -> dict:
-        r = self._records
-        out: dict[str, Any] = {
-            "scene": {k: json.loads(v) for k, v in r[T.META_SCENE].items()},
-            "derived": {k: json.loads(v) for k, v in r[T.META_DERIVED].items()},
-            "surfaces": [
-                {"id": int(k), **json.loads(v)}
-                for k, v in sorted(r[T.META_SURFACES].items(), key=lambda kv: int(kv[0]))
-            ],
-        }
-        out.update({k: json.loads(v) for k, v in r[T.META_RUN].items()})
-        if T.META_SOURCE in r:
-            out["source"] = {k: str(v) for k, v in r[T.META_SOURCE].items()}
-        resumes = json.loads(r.get(T.META_RESUMES, {}).get("resumes", "[]"))
-        if not isinstance(resumes, list) or not all(isinstance(x, dict) for x in resumes):
-            raise ValueError(f"resumes: {printable(resumes)} is not a list of records")
-        out["resumes"] = resumes  # the resumed runs this recording continues, oldest first
-        name = out["scene"]["run"]["name"]
-        if not isinstance(name, str):
-            raise ValueError(f"scene.run.name: {name!r} is not a string")
-        fi = out["time"]["frame_interval"]
-        if isinstance(fi, bool) or not isinstance(fi, (int, float)) or not 0 < fi < float("inf"):
-            raise ValueError(f"time.frame_interval: {fi!r} is not a positive number of seconds")
-        return out
-
-    def _decode_surfaces(self) -> tuple[RecordedSurface, ...]:
-        out = []
-        kinds = ", ".join(k.name.lower() for k in SurfaceKind)
-        for s in self.metadata["surfaces"]:
-            sid, name, kind = s["id"], s["name"], s["kind"]
-            if not 0 <= sid < MAX_SURFACES:
-                raise ValueError(f"surface id {sid}: expected 0 .. {MAX_SURFACES - 1}")
-            if not isinstance(name, str) or not isinstance(kind, str):
-                raise ValueError(f"surface {sid}: name and kind must be strings")
-            try:
-                k = SurfaceKind[kind.upper()]
-            except KeyError:
-                raise ValueError(
-                    f"surface {sid} ({name!r}): unknown kind {kind!r} (expected one of {kinds})"
-                ) from None
-            out.append(RecordedSurface(sid, name, k))
-        return tuple(out)
+        return self.metadata.run_name
 
     # ------------------------------------------------------------------ messages
 
@@ -636,20 +581,11 @@ class RunReader(McapFile):
     @property
     def gauge_names(self) -> tuple[str, ...]:
         """The scene's gauges in order (GaugeLog.gauge indexes them)."""
-        return tuple(g["name"] for g in self._gauge_meta())
-
-    def _gauge_meta(self) -> list[dict]:
-        gauges = self.metadata.get("gauges") or []
-        if not isinstance(gauges, list) or not all(
-            isinstance(g, dict) and isinstance(g.get("name"), str) and g.get("kind") in tuple(GaugeKind)
-            for g in gauges
-        ):
-            raise RecordingError(self.path, "metadata 'gauges': expected a list of {name, kind, ...}")
-        return gauges
+        return tuple(g.name for g in self.metadata.gauges)
 
     def _gauge_log(self, samples: list[tuple[str, int, Any]]) -> GaugeLog:
         """The /gauges/level and /gauges/point messages of a frame as its GaugeLog."""
-        index = {(g["name"], g["kind"]): i for i, g in enumerate(self._gauge_meta())}
+        index = {(g.name, g.kind): i for i, g in enumerate(self.metadata.gauges)}
         rows = []
         for topic, ns, content in samples:
             if topic not in (T.GAUGES_LEVEL, T.GAUGES_POINT):
@@ -814,12 +750,7 @@ class RunReader(McapFile):
     def wavemaker_names(self) -> tuple[str, ...]:
         """The run's wavemakers in order (metadata run.wavemakers; () for none, or a recording
         older than them)."""
-        wms = self.metadata.get("wavemakers") or []
-        if not isinstance(wms, list) or not all(
-            isinstance(w, dict) and isinstance(w.get("name"), str) for w in wms
-        ):
-            raise RecordingError(self.path, "metadata 'wavemakers': expected a list of {name, kind, ...}")
-        return tuple(w["name"] for w in wms)
+        return tuple(w.name for w in self.metadata.wavemakers)
 
     def _wavemakers(self, transforms, ns: int) -> WavemakerStates | None:
         """A frame's /wavemakers message as the paddles' displacements, in the run's order (a

@@ -35,6 +35,7 @@ import numpy as np
 from tqdm import tqdm
 
 from tsim.record.mcap_writer import RunWriter
+from tsim.record.metadata import RunMetadata
 from tsim.record.modes import RERUN_MODES, RerunMode
 from tsim.record.packing import to_ns
 from tsim.sim.scene import Scene, load_scene
@@ -496,17 +497,15 @@ def _resume(
         meta, result = reader.metadata, reader.result
         if result is not None and result.get("status") == "complete":
             return None
-        recorded_digest = meta.get("source", {}).get("scene_sha256", "")
-        file = scene_file if scene_file is not None else meta.get("scene_file")
+        recorded_digest = (meta.source or {}).get("scene_sha256", "")
+        file = scene_file if scene_file is not None else meta.scene_file
         if file is not None and not isinstance(file, (str, os.PathLike)):
             raise ResumeError(
                 f"{mcap}: its metadata run.scene_file = {printable(json.dumps(file))[:80]}: expected "
                 "the path of the scene file (a string): name the scene after --resume"
             )
-        earlier = meta.get("resumes", [])
-        if not isinstance(earlier, list) or not all(isinstance(r, dict) for r in earlier):
-            raise ResumeError(f"{mcap}: its metadata run.resumes: expected a list of objects")
-        recorded = meta["scene"]
+        earlier = list(meta.resumes)
+        recorded = meta.scene
         if recorded.get("fluid", {}).get("coupling") == "bullet":
             raise ResumeError(
                 f"{mcap}: fluid.coupling = 'bullet' cannot be resumed (its fluid lives in Bullet's "
@@ -568,8 +567,8 @@ def _resume(
             return reader.checkpoint(frame.time) if to_ns(frame.time) in with_cp else None
 
         source = {"scene_sha256": recorded_digest}
-        if "inputs_sha256" in meta.get("source", {}):
-            source["inputs_sha256"] = meta["source"]["inputs_sha256"]
+        if "inputs_sha256" in (meta.source or {}):
+            source["inputs_sha256"] = meta.source["inputs_sha256"]
         return _run(
             sim,
             scene,
@@ -654,8 +653,8 @@ def _run(
         try:
             with guard.hold():  # a half-made file or stream is worse than a finished empty one
                 out.parent.mkdir(parents=True, exist_ok=True)
-                metadata, meshes = sim.metadata(), sim.surface_meshes()
-                metadata = {**metadata, "source": source, "resumes": resumes}
+                metadata = RunMetadata.of(sim.metadata(), source=source, resumes=resumes)
+                meshes = sim.surface_meshes()
                 if rerun != RerunMode.OFF:  # first: a stream that cannot be opened costs no recording
                     from tsim.record.rerun_log import RerunLogger, open_stream
 

@@ -23,9 +23,10 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from tsim.record.metadata import RunMetadata
 from tsim.record.modes import RerunMode
 from tsim.record.packing import ENERGY_STATS
-from tsim.sim.state import GaugeKind
+from tsim.sim.state import GaugeKind, SurfaceKind
 
 if TYPE_CHECKING:
     import trimesh
@@ -320,17 +321,17 @@ GAUGE_SERIES = {
 }
 
 
-def _structures(metadata: dict) -> list[str]:
+def _structures(metadata: RunMetadata) -> list[str]:
     """The names of the run's static structures (surfaces of kind "structure"), in surface order."""
-    return [str(s["name"]) for s in metadata["surfaces"] if s.get("kind") == "structure"]
+    return [s.name for s in metadata.surfaces if s.kind == SurfaceKind.STRUCTURE]
 
 
-def _has_bodies(metadata: dict) -> bool:
+def _has_bodies(metadata: RunMetadata) -> bool:
     """Whether the run has dynamic bodies, whose contacts load the surfaces (plots/contact_force)."""
-    return any(s.get("kind") == "body" for s in metadata["surfaces"])
+    return any(s.kind == SurfaceKind.BODY for s in metadata.surfaces)
 
 
-def blueprint(metadata: dict) -> rrb.Blueprint:
+def blueprint(metadata: RunMetadata) -> rrb.Blueprint:
     """The layout a recording opens with: the scene beside the run's plots (impulse per surface,
     kinetic energy, the energy budget, max speed, particles) and, where the scene has them, what it
     measured: the force history of each structure (the water's, and the bodies' contacts: debris
@@ -354,7 +355,7 @@ def blueprint(metadata: dict) -> rrb.Blueprint:
         measured.append(
             rrb.TimeSeriesView(origin="/plots", contents=forces, name="force on the structures (N)")
         )
-    gauges = [(str(g["name"]), str(g["kind"])) for g in metadata.get("gauges", [])]
+    gauges = [(g.name, g.kind) for g in metadata.gauges]
     for kind, key, title in (
         (GaugeKind.LEVEL, "level", "gauges: water level (m)"),
         (GaugeKind.POINT, "pressure", "gauges: pressure (Pa)"),
@@ -399,27 +400,27 @@ def _box_edges(lo: np.ndarray, hi: np.ndarray) -> list[np.ndarray]:
 class RerunLogger:
     """Logs one run to a stream: the static scene on construction, then log_frame() per frame."""
 
-    def __init__(self, sink: RerunSink, *, metadata: dict, meshes: dict[str, trimesh.Trimesh]) -> None:
+    def __init__(self, sink: RerunSink, *, metadata: RunMetadata, meshes: dict[str, trimesh.Trimesh]) -> None:
         self.sink = sink
         self.stream = sink.stream
-        d = metadata["derived"]
+        d = metadata.derived
         self.r = float(d["r"])
         self.v_max = float(d["v_max"])
         # contact arrows on one fixed scale for the whole run: a full-speed impact (dynamic pressure
         # rho0 v_max^2) on one h x h cell for one frame interval is drawn h long
-        interval = float(metadata.get("time", {}).get("frame_interval", 1.0))
+        interval = float(metadata.time.frame_interval)
         self.h = float(d["h"])
         self.j_ref = max(float(d["rho0"]) * self.v_max**2 * self.h**2 * interval, 1e-30)
-        self.surfaces = {int(s["id"]): str(s["name"]) for s in metadata["surfaces"]}
+        self.surfaces = {s.id: s.name for s in metadata.surfaces}
         self._impulse_paths = {i: _path("plots", "impulse", n) for i, n in self.surfaces.items()}
         self._body_paths: dict[str, str] = {}
-        self._gauges = [(str(g["name"]), str(g["kind"])) for g in metadata.get("gauges", [])]
+        self._gauges = [(g.name, g.kind) for g in metadata.gauges]
         self._log_static(metadata, meshes)
 
-    def _log_static(self, metadata: dict, meshes: dict[str, trimesh.Trimesh]) -> None:
+    def _log_static(self, metadata: RunMetadata, meshes: dict[str, trimesh.Trimesh]) -> None:
         s = self.stream
         s.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-        kinds = {str(x["name"]): str(x["kind"]) for x in metadata["surfaces"]}
+        kinds = {x.name: x.kind.name.lower() for x in metadata.surfaces}
         for name, mesh in meshes.items():
             kind = kinds.get(name, "structure")
             if kind == "terrain":
@@ -434,10 +435,10 @@ class RerunLogger:
                 s.log(_path("world", "wavemakers", name), _mesh3d(mesh, WAVEMAKER_COLOUR), static=True)
             else:
                 s.log(_path("world", "structures", name), _mesh3d(mesh, STRUCTURE_COLOUR), static=True)
-        dom = metadata["domain"]
-        lo, hi = np.asarray(dom["min"], float), np.asarray(dom["max"], float)
+        dom = metadata.domain
+        lo, hi = np.asarray(dom.min, float), np.asarray(dom.max, float)
         # the domain is drawn either way; "walls" only when it is closed (sides and floor reflect)
-        path = "world/walls" if dom.get("walls", False) else "world/domain"
+        path = "world/walls" if dom.walls else "world/domain"
         s.log(path, rr.LineStrips3D(_box_edges(lo, hi), colors=WALL_COLOUR, radii=0.5 * self.r), static=True)
         # contact class id = surface id: the selection panel names the surface of every arrow
         s.log(

@@ -153,7 +153,7 @@ def test_free_surface_of_a_sphere_has_its_area() -> None:
 def test_free_surface_of_a_recorded_frame(mcap) -> None:
     with RunReader(mcap) as r:
         f = r.frame(0)
-        lo, hi = np.array(r.metadata["domain"]["min"]), np.array(r.metadata["domain"]["max"])
+        lo, hi = np.array(r.metadata.domain.min), np.array(r.metadata.domain.max)
     s = free_surface(f.colour)
     assert s.n_cells > 0
     b = np.asarray(s.bounds).reshape(3, 2)
@@ -405,8 +405,8 @@ def test_summary_agrees_with_the_raw_messages(mcap, analysed) -> None:
     summary = json.loads(analysed.files["summary"].read_text())
     assert summary == json.loads(json.dumps(analysed.summary))
     with RunReader(mcap) as r:
-        interval = r.metadata["time"]["frame_interval"]
-        initial = r.metadata["particles"]
+        interval = r.metadata.time.frame_interval
+        initial = r.metadata.particles
     assert summary["name"] == "ana" and summary["frames"] == FRAMES
     assert summary["analysed"]["frames"] == FRAMES and summary["analysed"]["range"] == ":"
     assert summary["duration"] == pytest.approx(raw[-1][0] - raw[0][0], abs=1e-9)
@@ -616,8 +616,8 @@ def test_gauges_csv_and_the_plots(mcap, analysed) -> None:
 def test_the_gauges_peaks_raw_and_filtered(mcap, analysed) -> None:
     rows = _csv_rows(analysed.files["gauges_csv"])
     with RunReader(mcap) as r:
-        derived = r.metadata["derived"]
-        sensor = r.metadata["gauges"][1]["sensor"]
+        derived = r.metadata.derived
+        sensor = r.metadata.gauges[1].description["sensor"]
     assert sensor is not None  # P1 is on the wall's face: a pressure sensor
     g = analysed.summary["gauges"]
     level = _floats([r for r in rows if r["gauge"] == "G1"], "t", "level")

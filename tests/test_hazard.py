@@ -24,6 +24,7 @@ from tsim.analyze.pipeline import analyze
 from tsim.analyze.raster import HazardError, Raster
 from tsim.cli import EXIT_BAD_INPUT, main
 from tsim.record.mcap_writer import RunWriter
+from tsim.record.metadata import RunMetadata
 from tsim.record.reader import RunReader
 from tsim.record.recorder import record
 from tsim.sim.scene import parse_scene
@@ -194,14 +195,25 @@ def _current(path: Path, speeds=CUR_SPEEDS, name: str = "current") -> Path:
             {"id": 0, "name": "walls", "kind": "walls"},
             {"id": 1, "name": "block", "kind": "structure"},
         ],
-        "domain": {"min": [0.0, 0.0, 0.0], "max": [1.0, 0.6, 0.4], "walls": True, "wall_faces": ["floor"]},
+        "domain": {
+            "min": [0.0, 0.0, 0.0],
+            "max": [1.0, 0.6, 0.4],
+            "walls": True,
+            "wall_faces": ["floor"],
+            "periodic": [],
+        },
         "grid": {"origin": [-CUR_CELL] * 3, "cell": CUR_CELL, "dims": [19, 12, 9]},
         "time": {"dt": 1e-3, "steps_per_frame": 50, "frame_interval": 0.05, "frames": len(speeds)},
         "particles": n,
+        "scene_file": None,
+        "gauges": [],
+        "wavemakers": [],
+        "inflows": [],
+        "forces": {"rate": None, "reference": {}},
     }
     meshes = {"block": trimesh.creation.box(bounds=np.array([lo, hi]))}
     z3 = np.zeros((0, 3))
-    with RunWriter(path, metadata=metadata, meshes=meshes) as w:
+    with RunWriter(path, metadata=RunMetadata.of(metadata), meshes=meshes) as w:
         for k, u in enumerate(speeds):
             v = np.zeros((n, 3))
             v[:, 0] = u

@@ -249,7 +249,7 @@ def test_an_honest_checkpoint_still_resumes(full, tmp_path) -> None:
     assert main([*RESUME, str(path), *QUIET]) == 0
     with RunReader(path) as r:
         assert r.result["status"] == "complete" and r.frame_count == FRAMES
-        assert r.metadata["resumes"][0]["from_frame"] == 4
+        assert r.metadata.resumes[0]["from_frame"] == 4
 
 
 # ------------------------------------------------------------------ 5. one writer at a time

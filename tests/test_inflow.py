@@ -206,8 +206,8 @@ def recorded(tmp_path_factory) -> tuple[Path, Path]:
 def test_a_recorded_inflow_counts_what_entered(recorded) -> None:
     _, out = recorded
     with RunReader(out) as r:
-        n0 = r.metadata["particles"]
-        (desc,) = r.metadata["inflows"]
+        n0 = r.metadata.particles
+        (desc,) = r.metadata.inflows
         assert desc["face"] == "x+" and desc["span"] == [0.05, 0.15] and desc["rows"] == 3
         frames = list(r.frames())
         assert frames[-1].stats.entered > 0 and frames[0].stats.entered == 0

@@ -84,7 +84,7 @@ def raw(runs) -> dict[str, dict]:
         with RunReader(path) as run:
             frames = list(run.frames())
             ids = {s.name: s.id for s in run.surfaces}
-            interval = float(run.metadata["time"]["frame_interval"])
+            interval = float(run.metadata.time.frame_interval)
         cat = {
             k: np.concatenate([getattr(f.contacts, k) for f in frames])
             for k in ("t", "point", "impulse", "surface", "face", "count")

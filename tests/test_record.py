@@ -47,7 +47,7 @@ class _Capture(RunWriter):
     """RunWriter that keeps what it was given, for comparison with what the reader returns."""
 
     written: list = []
-    metadata: dict = {}
+    metadata = None  # the RunMetadata the recorder gave it
     meshes: dict = {}
 
     def __init__(self, path, *, metadata, meshes, **kw):
@@ -221,7 +221,7 @@ def test_contact_impulses_sum_to_the_simulators(run) -> None:
 def test_metadata_and_meshes_come_back(run) -> None:
     result, _, metadata, meshes = run
     with RunReader(result.mcap_path) as r:
-        assert r.metadata == json.loads(json.dumps(metadata))
+        assert r.metadata == metadata  # every field, read back as it was written
         assert r.info["format"] == T.FORMAT
         assert [(s.id, s.name, s.kind.name) for s in r.surfaces] == [
             (0, "walls", "WALLS"),
@@ -280,7 +280,7 @@ def test_truncated_file_gives_every_complete_frame(run, tmp_path: Path) -> None:
     with r:
         assert not r.indexed and r.warnings
         got = list(r.frames())
-        assert r.metadata == json.loads(json.dumps(metadata))
+        assert r.metadata == metadata  # every field, read back as it was written
         assert r.result is None  # the writer never finished
         assert len(r.meshes()) == 2
     n = len(got)

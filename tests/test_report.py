@@ -351,7 +351,7 @@ def test_names_from_the_recording_are_escaped(analysed, tmp_path: Path) -> None:
     summary = json.loads(json.dumps(analysed.summary))
     summary["name"] = evil
     summary["surfaces"] = {evil if k == "wall" else k: v for k, v in summary["surfaces"].items()}
-    page = write_run_report(tmp_path, summary, {}, recording=tmp_path / "x.mcap", metadata={})
+    page = write_run_report(tmp_path, summary, {}, recording=tmp_path / "x.mcap", scene={})
     html = page.read_text(encoding="utf-8")
     assert evil not in html and "&lt;img src=x onerror=&#34;alert(1)&#34;&gt;" in html
     assert "<img" not in html  # no picture file given: none embedded, none broken

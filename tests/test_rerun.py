@@ -15,6 +15,7 @@ import pytest
 import rerun as rr
 from scenes import box_table, scene_tables
 
+from tsim.record.metadata import RunMetadata
 from tsim.record.rerun_log import RerunLogger, open_stream, turbo
 from tsim.sim.scene import parse_scene
 from tsim.sim.solver import Simulation
@@ -51,7 +52,7 @@ def strict():
 @pytest.fixture(scope="module")
 def run():
     with Simulation(_scene()) as sim:
-        metadata, meshes = sim.metadata(), sim.surface_meshes()
+        metadata, meshes = RunMetadata.of(sim.metadata()), sim.surface_meshes()
         frames = list(sim.frames())
     assert len(frames) == NFRAMES
     return metadata, meshes, frames
@@ -89,7 +90,7 @@ def test_rrd_holds_scene_frames_and_timelines(rrd, run) -> None:
         "/world/terrain" if "terrain" in chunks else "/world/structures/pier",
         "/world/walls",
     } <= static
-    names = {s["name"] for s in metadata["surfaces"]}
+    names = {s.name for s in metadata.surfaces}
     temporal = {
         "/world/fluid",
         "/world/contacts",
@@ -115,10 +116,10 @@ def test_rrd_holds_scene_frames_and_timelines(rrd, run) -> None:
     assert len(rb.column("Fluid:density")[0]) == len(rb.column("Fluid:pressure")[0]) == n
 
     # the impulse plot is the magnitude of each surface's net impulse of the frame, on both timelines
-    walls = [s["id"] for s in metadata["surfaces"] if s["name"] == "walls"][0]
+    walls = [s.id for s in metadata.surfaces if s.name == "walls"][0]
     rb = next(c for c in chunks["/plots/impulse/walls"] if not c.is_static).to_record_batch()
     got = np.array([v[0] for v in rb.column("Scalars:scalars").to_pylist()])
-    want = [np.linalg.norm(f.contacts.total_by_surface(len(metadata["surfaces"]))[walls]) for f in frames]
+    want = [np.linalg.norm(f.contacts.total_by_surface(len(metadata.surfaces))[walls]) for f in frames]
     np.testing.assert_allclose(got, want, rtol=1e-12)
     assert rb.column("frame").to_pylist() == [f.index for f in frames]
     sim_ns = rb.column("sim_time").cast("int64").to_pylist()
@@ -199,7 +200,7 @@ def test_gauges_and_forces_are_plots_at_their_sample_times(rrd, run) -> None:
         v = np.concatenate([[x[0] for x in rb.column("Scalars:scalars").to_pylist()] for rb in rbs])
         return t, v
 
-    names = [g["name"] for g in metadata["gauges"]]
+    names = [g.name for g in metadata.gauges]
     for name, key, field in (("G1", "depth", "depth"), ("P1", "pressure", "pressure")):
         i = names.index(name)
         want_t = np.concatenate([f.gauges.t[f.gauges.gauge == i] for f in frames])
@@ -207,7 +208,7 @@ def test_gauges_and_forces_are_plots_at_their_sample_times(rrd, run) -> None:
         t, v = series(f"/plots/gauges/{name}/{key}")
         np.testing.assert_allclose(t, want_t, atol=1e-9)
         np.testing.assert_allclose(v, want_v, rtol=1e-12)
-    walls = [s["id"] for s in metadata["surfaces"] if s["name"] == "walls"][0]
+    walls = [s.id for s in metadata.surfaces if s.name == "walls"][0]
     t, v = series("/plots/force/walls")
     want = np.concatenate([np.linalg.norm(f.forces.force[:, walls], axis=1) for f in frames])
     assert len(t) == sum(f.forces.n for f in frames) > len(frames)
@@ -273,7 +274,7 @@ def test_a_scene_without_structures_or_gauges_gets_no_such_views(strict, tmp_pat
         water=[((0, 0, 0), (0.2, 0.2, 0.15))],
     )
     with Simulation(parse_scene(tables)) as sim:
-        metadata, meshes = sim.metadata(), sim.surface_meshes()
+        metadata, meshes = RunMetadata.of(sim.metadata()), sim.surface_meshes()
     path = tmp_path / "bare.rrd"
     RerunLogger(open_stream("save", name="bare", rrd_path=path), metadata=metadata, meshes=meshes).close()
     views = _views(path)

@@ -118,7 +118,7 @@ def test_a_killed_run_resumed_is_the_unbroken_run(unbroken, tmp_path: Path) -> N
     _only_the_resumes_differ(full, out)
     with RunReader(out) as r:
         assert r.result["status"] == "complete" and r.frame_count == FRAMES
-        (resumed,) = r.metadata["resumes"]
+        (resumed,) = r.metadata.resumes
         # from frame 12 or 16 as a rule; a loaded machine's poll (it reads the whole file) can see
         # the 14th frame late, and the kill land after frame 20: any checkpoint goes on to the bit
         assert resumed["forced"] is False and resumed["from_frame"] in range(12, FRAMES - 1, 4)
@@ -141,7 +141,7 @@ def test_a_run_resumed_twice_and_stopped_by_sigint(unbroken, tmp_path: Path) -> 
     _tsim("record", "--resume", str(out), "--rerun", "off", "-q", "--threads", "1")
     _only_the_resumes_differ(full, out)
     with RunReader(out) as r:
-        assert len(r.metadata["resumes"]) in (1, 2)  # 1 if the second run finished before the kill
+        assert len(r.metadata.resumes) in (1, 2)  # 1 if the second run finished before the kill
 
 
 def test_resuming_a_complete_run_has_nothing_to_do(unbroken, capsys) -> None:
@@ -162,7 +162,7 @@ def test_resuming_with_another_scene_is_refused_unless_forced(unbroken, tmp_path
     assert "changed since the recording" in p.stderr and "--force" in p.stderr and "Traceback" not in p.stderr
     _tsim("record", "--resume", str(out), str(changed), "--force", "--rerun", "off", "-q", "--threads", "1")
     with RunReader(out) as r:
-        assert r.result["status"] == "complete" and r.metadata["resumes"][0]["forced"] is True
+        assert r.result["status"] == "complete" and r.metadata.resumes[0]["forced"] is True
 
 
 def test_record_does_not_overwrite_an_unfinished_recording(unbroken, tmp_path: Path) -> None:
@@ -201,9 +201,9 @@ def test_a_killed_periodic_run_resumed_is_the_unbroken_run(tmp_path: Path) -> No
     _only_the_resumes_differ(full, out)
     with RunReader(out) as r:
         assert r.result["status"] == "complete" and r.frame_count == 31
-        assert r.metadata["domain"]["periodic"] == ["y"]
+        assert r.metadata.domain.periodic == ("y",)
         # 8 or 12 as a rule; later where a loaded machine's poll saw the 10th frame late
-        assert r.metadata["resumes"][0]["from_frame"] in range(8, 30, 4)
+        assert r.metadata.resumes[0]["from_frame"] in range(8, 30, 4)
 
 
 def test_the_bullet_coupling_is_refused_clearly(tmp_path: Path) -> None:
@@ -276,7 +276,7 @@ def test_a_wavemaker_run_resumed_is_the_unbroken_run(tmp_path: Path) -> None:
     _tsim("record", "--resume", str(out), "--rerun", "off", "-q", "--threads", "1")
     _only_the_resumes_differ(full, out)
     with RunReader(out) as r:
-        assert r.frame_count == 21 and r.metadata["resumes"][0]["from_frame"] >= 8
+        assert r.frame_count == 21 and r.metadata.resumes[0]["from_frame"] >= 8
         assert r.frame(20).wavemakers.position[0, 0] > 0.0  # the paddle moved
 
 
@@ -301,7 +301,7 @@ def test_resuming_with_a_changed_input_file_is_refused_unless_forced(tmp_path: P
     assert "wavemaker[0].motion changed" in p.stderr and "--force" in p.stderr, p.stderr
     _tsim("record", "--resume", str(out), "--force", "--rerun", "off", "-q", "--threads", "1")
     with RunReader(out) as r:
-        assert r.result["status"] == "complete" and r.metadata["resumes"][-1]["forced"] is True
+        assert r.result["status"] == "complete" and r.metadata.resumes[-1]["forced"] is True
 
 
 # ------------------------------------------------------------------ Bullet's state outside its snapshot
@@ -364,7 +364,7 @@ def test_two_bodies_killed_and_resumed_are_the_unbroken_run(tmp_path: Path) -> N
     _tsim("record", "--resume", str(out), "--rerun", "off", "-q", "--threads", "1")
     _only_the_resumes_differ(full, out)
     with RunReader(out) as r:
-        assert r.frame_count == FRAMES and r.metadata["resumes"][0]["from_frame"] == 25
+        assert r.frame_count == FRAMES and r.metadata.resumes[0]["from_frame"] == 25
 
 
 def test_a_rebuilt_bullet_world_is_the_same_whatever_came_before() -> None:

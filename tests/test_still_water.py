@@ -60,7 +60,8 @@ def _tables(folder: Path, water: list, still_water: float | None = None) -> dict
 
 
 def _md(water: list, **terrain) -> dict:
-    return {"scene": {"water": water, **({"terrain": terrain} if terrain else {})}}
+    """A scene's tables (a recording's metadata.scene) with these [[water]] volumes and [terrain]."""
+    return {"water": water, **({"terrain": terrain} if terrain else {})}
 
 
 SEA = {"min": [0, 0, 0], "max": [1, 1, 0.12], "velocity": [0.0, 0.0, 0.0]}
@@ -101,7 +102,7 @@ def test_no_water_at_rest_is_a_guess_the_waves_top() -> None:
 
 
 def test_no_water_no_level() -> None:
-    assert still_water_level({"scene": {}}) == (None, "none", "none")
+    assert still_water_level({}) == (None, "none", "none")
     # a recording's scene is not trusted: a non-number declared level is not used
     assert still_water_level(_md([SEA], still_water="high"))[2] == "inferred"
 

@@ -91,7 +91,7 @@ def test_a_sweep_is_its_cases_recorded_one_by_one(local, tmp_path: Path) -> None
     # the force history's peak is never below the frame mean's (a frame's mean of its samples)
     assert all(r[8] >= r[7] * (1 - 1e-12) for r in rows if r[7] is not None and r[7] == r[7])
     with RunReader(out / "case002.mcap") as r:
-        (b,) = [s for s in r.metadata["scene"]["structure"] if s["name"] == "block"]
+        (b,) = [s for s in r.metadata.scene["structure"] if s["name"] == "block"]
         assert b["max"] == HEIGHTS[2]
 
 

@@ -182,7 +182,8 @@ def test_the_paddle_is_recorded_with_its_pose_per_frame(tmp_path: Path) -> None:
     with RunReader(tmp_path / "run.mcap") as r:
         assert r.wavemaker_names == ("paddle",)
         assert {s.name: s.kind for s in r.surfaces}["paddle"] == SurfaceKind.WAVEMAKER
-        (md,) = r.metadata["wavemakers"]
+        (wm,) = r.metadata.wavemakers
+        md = wm.description
         assert md["motion"].endswith("paddle.csv") and md["x0"] == 0.05
         mesh = r.meshes()["paddle"]  # the paddle at rest, world coordinates
         assert mesh.bounds[1, 0] == pytest.approx(0.05)

@@ -284,8 +284,8 @@ def check_layout(sweep: Sweep, out: Path) -> None:
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore", RecordingWarning)
                     with RunReader(mcap) as r:
-                        scene_file = r.metadata.get("scene_file")
-                        digest = r.metadata.get("source", {}).get("scene_sha256")
+                        scene_file = r.metadata.scene_file
+                        digest = (r.metadata.source or {}).get("scene_sha256")
             except (RecordingError, OSError, ValueError, KeyError, TypeError, AttributeError):
                 raise SweepError(
                     f"{where}: {mcap} exists and is not a readable tsim recording (left alone)"
@@ -342,7 +342,7 @@ def _recorded_digest(mcap: Path) -> str | None:
 
     try:
         with RunReader(mcap) as r:
-            return r.metadata.get("source", {}).get("scene_sha256")
+            return (r.metadata.source or {}).get("scene_sha256")
     except (RecordingError, OSError):
         return None
 
@@ -421,7 +421,7 @@ def _on_disk(case: Case, folder: Path, since: float) -> dict:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RecordingWarning)
             with RunReader(mcap) as r:
-                digest = r.metadata.get("source", {}).get("scene_sha256")
+                digest = (r.metadata.source or {}).get("scene_sha256")
                 result = r.result
     except (RecordingError, OSError, ValueError, KeyError, TypeError, AttributeError) as e:
         return _failed(f"not run ({stopped}; {mcap} is unreadable: {e})")
