@@ -527,7 +527,7 @@ def _resume(
                     )
                 # the recorded run's duration (tsim record --duration overrides the file's)
                 scene = with_overrides(scene, duration=float(recorded["run"]["duration"]))
-            changed = _changed_inputs(meta.get("source", {}).get("inputs_sha256"), scene)
+            changed = _changed_inputs((meta.source or {}).get("inputs_sha256"), scene)
             if changed and not force:
                 files = f"file{'s' if len(changed) > 1 else ''} of {', '.join(changed)}"
                 raise ResumeError(
