@@ -706,13 +706,7 @@ def _run(
                     last = frame
                     if not swapped and writer.frames_written >= replaces:
                         swap()  # every frame the recording had is in the new file
-                s = frame.stats
-                bar.set_postfix_str(
-                    f"t={s.t:.4g}s n={s.particles} lost={s.lost}"
-                    + (f" entered={s.entered}" if s.entered else "")
-                    + f" vmax={s.max_speed:.3g}m/s",
-                    refresh=False,
-                )
+                bar.set_postfix_str(frame.stats.progress(), refresh=False)
                 bar.update(1)
         except SimulationBlowup as e:
             status, message = "blowup", str(e)

@@ -367,15 +367,19 @@ class Simulation:
         t_prev = self.time
         self.time += dt
         self.step_count += 1
+        # 8. the impulse log (the frame's contacts) and the force history, from the step's records
         self._contacts.add(self.time, keys, vec, rigid, keep="contacts" in outputs)
         if forces:
             self._loads.add(self.time, keys, vec, rigid, com)
+        # 9. the checks: particles out of the domain removed, a NaN or a runaway particle stops the run
         if st.n:
             self._check_particles()
         lap("checks")
+        # 10. the inflows' new particles, in layers at their faces
         if self.world.inflows:
             self._enter(t_prev, dt)
             lap("inflow")
+        # 11. the gauges due in this step, sampled at its end
         if len(self._gauges) and "gauges" in outputs:
             due = self._gauges.due(t_prev, self.time)
             if due.any():

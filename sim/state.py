@@ -208,6 +208,14 @@ class FrameStats:
     work_diffusion: float = 0.0  # delta-SPH density diffusion
     work_shifting: float = 0.0  # particle shifting (its change of the potential energy)
 
+    def progress(self) -> str:
+        """The statistics a progress bar shows beside a frame (tsim record, tsim simulate)."""
+        return (
+            f"t={self.t:.4g}s n={self.particles} lost={self.lost}"
+            + (f" entered={self.entered}" if self.entered else "")
+            + f" dt={self.dt:.2e}s vmax={self.max_speed:.3g}m/s"
+        )
+
 
 @dataclass(frozen=True)
 class Frame:

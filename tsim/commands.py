@@ -46,13 +46,7 @@ def simulate(args: argparse.Namespace) -> int:
         with sim, tqdm(total=total, unit="frame", disable=args.quiet, file=sys.stderr) as bar:
             # the statistics alone: no fluid copy, colour field or contact records per frame
             for frame in sim.frames(max_frames=total, outputs=()):
-                s = frame.stats
-                bar.set_postfix_str(
-                    f"t={s.t:.3f}s n={s.particles} lost={s.lost}"
-                    + (f" entered={s.entered}" if s.entered else "")
-                    + f" dt={s.dt:.2e}s vmax={s.max_speed:.3g}m/s",
-                    refresh=False,
-                )
+                bar.set_postfix_str(frame.stats.progress(), refresh=False)
                 bar.update(1)
                 last = frame
             impulse = sim.surface_impulse
