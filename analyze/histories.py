@@ -335,12 +335,6 @@ class CsvRows:
 
 
 # ---------------------------------------------------------------------------- peaks and the check
-def force_metadata(reader: RunReader) -> tuple[bool, float | None]:
-    """(whether the recording has a force history, its rate: samples per second, None: every
-    step) from metadata `forces` (checked by the reader: RunMetadata)."""
-    return True, reader.metadata.forces.rate
-
-
 class ForcePeaks:
     """Streams frames' force histories into per-surface peaks, and checks on every frame that
     the history integrates to the frame's impulse log (the fluid force to /contacts, the contact
@@ -384,8 +378,8 @@ class ForcePeaks:
 
     @classmethod
     def for_reader(cls, reader: RunReader, meshes: Mapping | None = None) -> "ForcePeaks":
-        recorded, rate = force_metadata(reader)
-        return cls(reader.surfaces, rate, recorded, reader.path, cutoffs=load_cutoffs(reader, meshes))
+        rate = reader.metadata.forces.rate  # checked by the reader (RunMetadata)
+        return cls(reader.surfaces, rate, True, reader.path, cutoffs=load_cutoffs(reader, meshes))
 
     def add(self, frame: Frame) -> None:
         """One frame's force history and its impulse logs."""
@@ -588,9 +582,8 @@ def pressure_cutoff(reader: RunReader) -> float | None:
     (the gauges' peaks are then reported raw only)."""
     derived = reader.metadata.derived  # finite numbers (RunMetadata), if there
     h, v = derived.get("h"), derived.get("v_max")
-    for x in (h, v):
-        if isinstance(x, bool) or not isinstance(x, (int, float)) or not (math.isfinite(x) and x > 0):
-            return None
+    if h is None or v is None or not (h > 0 and v > 0):
+        return None
     fc = load_filter.pressure_cutoff_hz(float(h), float(v))
     return fc if math.isfinite(fc) else None
 

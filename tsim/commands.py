@@ -166,13 +166,13 @@ def _rerun_unavailable(mode: str) -> str | None:
         return None  # rerun is not imported: a run with --rerun off never loads it
     from tsim.record import rerun_log
 
-    check, error = {
+    check, unavailable = {
         RerunMode.SPAWN: (rerun_log.check_can_spawn, rerun_log.NoDisplayError),
         RerunMode.SERVE: (rerun_log.check_can_serve, rerun_log.ServeError),
     }[mode]
     try:
         check()
-    except error as e:
+    except unavailable as e:
         return str(e)
     return None
 
