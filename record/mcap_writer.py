@@ -319,41 +319,42 @@ class RunWriter:
         )
 
     def _register_channels(self) -> dict[str, int]:
+        """A channel for every topic of T.TOPIC_SCHEMAS, with the schema it names: each schema
+        registered once, Foxglove's protobuf messages by their descriptors, tsim's own as the
+        JSON Schemas above."""
         w = self._writer
-
-        def proto(cls) -> int:
-            return w.register_schema(
-                name=cls.DESCRIPTOR.full_name,
-                encoding=SchemaEncoding.Protobuf,
-                data=build_file_descriptor_set(cls).SerializeToString(),
+        foxglove = (PointCloud, SceneUpdate, VoxelGrid, FrameTransforms)
+        protobuf = {cls.DESCRIPTOR.full_name: cls for cls in foxglove}
+        json_schemas = {
+            s["title"]: s
+            for s in (
+                BODY_VELOCITIES_JSON_SCHEMA,
+                STATS_JSON_SCHEMA,
+                CHECKPOINT_JSON_SCHEMA,
+                LEVEL_GAUGES_JSON_SCHEMA,
+                POINT_GAUGES_JSON_SCHEMA,
+                FORCES_JSON_SCHEMA,
             )
-
-        def jsonschema(schema: dict) -> int:
-            return w.register_schema(
-                name=schema["title"], encoding=SchemaEncoding.JSONSchema, data=json.dumps(schema).encode()
-            )
-
-        cloud = proto(PointCloud)
-        schemas = {
-            T.SCENE: (proto(SceneUpdate), MessageEncoding.Protobuf),
-            T.FLUID: (cloud, MessageEncoding.Protobuf),
-            T.CONTACTS: (cloud, MessageEncoding.Protobuf),
-            T.RIGID_CONTACTS: (cloud, MessageEncoding.Protobuf),
-            T.COLOUR_FIELD: (proto(VoxelGrid), MessageEncoding.Protobuf),
-            T.BODIES: (proto(FrameTransforms), MessageEncoding.Protobuf),
-            T.WAVEMAKERS: (proto(FrameTransforms), MessageEncoding.Protobuf),
-            T.BODY_VELOCITIES: (jsonschema(BODY_VELOCITIES_JSON_SCHEMA), MessageEncoding.JSON),
-            T.STATS: (jsonschema(STATS_JSON_SCHEMA), MessageEncoding.JSON),
-            T.CHECKPOINT_FLUID: (cloud, MessageEncoding.Protobuf),
-            T.CHECKPOINT: (jsonschema(CHECKPOINT_JSON_SCHEMA), MessageEncoding.JSON),
-            T.GAUGES_LEVEL: (jsonschema(LEVEL_GAUGES_JSON_SCHEMA), MessageEncoding.JSON),
-            T.GAUGES_POINT: (jsonschema(POINT_GAUGES_JSON_SCHEMA), MessageEncoding.JSON),
-            T.FORCES: (jsonschema(FORCES_JSON_SCHEMA), MessageEncoding.JSON),
         }
-        return {
-            topic: w.register_channel(topic=topic, message_encoding=enc, schema_id=sid)
-            for topic, (sid, enc) in schemas.items()
-        }
+        schema_ids: dict[str, tuple[int, str]] = {}
+
+        def schema(name: str) -> tuple[int, str]:
+            if name not in schema_ids:
+                if name in protobuf:
+                    data = build_file_descriptor_set(protobuf[name]).SerializeToString()
+                    sid = w.register_schema(name=name, encoding=SchemaEncoding.Protobuf, data=data)
+                    schema_ids[name] = (sid, MessageEncoding.Protobuf)
+                else:
+                    data = json.dumps(json_schemas[name]).encode()
+                    sid = w.register_schema(name=name, encoding=SchemaEncoding.JSONSchema, data=data)
+                    schema_ids[name] = (sid, MessageEncoding.JSON)
+            return schema_ids[name]
+
+        channels = {}
+        for topic, name in T.TOPIC_SCHEMAS.items():
+            sid, enc = schema(name)
+            channels[topic] = w.register_channel(topic=topic, message_encoding=enc, schema_id=sid)
+        return channels
 
     def _write_scene(self, metadata: RunMetadata, meshes: dict) -> None:
         stamp = _timestamp(0)

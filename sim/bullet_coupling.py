@@ -5,11 +5,11 @@ from numba import njit
 
 from tsim.sim.coupling import StepContacts
 from tsim.sim.faces import WALL_FACES
+from tsim.sim.particles import ParticleStore
 from tsim.sim.rigid import RigidContacts, RigidWorld, contact_points, pybullet
 from tsim.sim.scene import SceneError
 from tsim.sim.sph.boundary import ContactSlots, MeshSolids, mesh_query
 from tsim.sim.sph.grid import LPGrid
-from tsim.sim.state import FluidState
 from tsim.sim.world import SolidPoses, World
 
 # pybullet costs about 40 us per sphere and step here (a second per step at 27k spheres): above
@@ -63,7 +63,7 @@ class BulletSpheres:
     def __init__(self, world: World, rigid: RigidWorld, poses: SolidPoses) -> None:
         self.world, self.rigid, self.poses = world, rigid, poses
 
-    def start(self, st: FluidState) -> None:
+    def start(self, st: ParticleStore) -> None:
         """Every particle a sphere of radius r and mass m (section 3.2), in id order."""
         n, w, pb = st.n, self.world, pybullet()
         if n > MAX_BULLET_PARTICLES:
@@ -124,7 +124,7 @@ class BulletSpheres:
     # ------------------------------------------------------------------ the time step
     def advance(
         self,
-        st: FluidState,
+        st: ParticleStore,
         a: np.ndarray,
         lp: LPGrid,
         slots: ContactSlots,
@@ -224,13 +224,7 @@ class BulletSpheres:
             np.asarray(imp).reshape(-1, 3),
         )
 
-    def add(self, count: int) -> None:
-        """Never called: an inflow with coupling = "bullet" is refused by the scene."""
-        raise NotImplementedError(
-            "fluid.coupling = 'bullet' takes no inflow (its spheres would need creating)"
-        )
-
-    def remove(self, keep: np.ndarray, gone: np.ndarray) -> None:
+    def removed(self, gone: np.ndarray) -> None:
         """A particle removed from the run is removed from Bullet too."""
         pb = pybullet()
         for u in self._uid[gone].tolist():

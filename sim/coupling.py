@@ -17,12 +17,13 @@ import numpy as np
 
 from tsim.sim.energy import EnergyBudget, implied_energy, potential_energy
 from tsim.sim.fill import PAIR_RELAXATION
+from tsim.sim.particles import ParticleStore
 from tsim.sim.rigid import RigidContacts, RigidWorld
 from tsim.sim.sph.boundary import ContactSlots, compact_contacts, count_contacts, empty_slots, project_solids
 from tsim.sim.sph.constraints import add_rows, project_pairs, velocity_from_positions
 from tsim.sim.sph.forces import predict
 from tsim.sim.sph.grid import LPGrid
-from tsim.sim.state import FluidState
+from tsim.sim.sph.rows import Rows
 from tsim.sim.world import SolidPoses, World
 
 
@@ -49,12 +50,13 @@ class Coupling(Protocol):
     touching_lattice: bool
     initial_shifting: bool
 
-    def start(self, st: FluidState) -> None:
-        """The fluid at t = 0 (in id order) is set: take it over."""
+    def start(self, st: ParticleStore) -> None:
+        """The fluid at t = 0 (in id order) is set: take it over (a work group of the store's, if
+        the coupling needs per-particle arrays of its own)."""
 
     def advance(
         self,
-        st: FluidState,
+        st: ParticleStore,
         a: np.ndarray,
         lp: LPGrid,
         slots: ContactSlots,
@@ -68,11 +70,8 @@ class Coupling(Protocol):
         shifting) goes to energy (sim.energy), where the coupling measures it; `shift` (N,3),
         the particle shifting's displacement, moves the positions alone after the velocities."""
 
-    def remove(self, keep: np.ndarray, gone: np.ndarray) -> None:
-        """Particles left the run: keep (N,) the mask of the rows kept, gone their ids."""
-
-    def add(self, count: int) -> None:
-        """`count` particles entered the run (an inflow): appended to the state's rows."""
+    def removed(self, gone: np.ndarray) -> None:
+        """Particles left the run (the store has dropped their rows): gone, their ids."""
 
 
 class ConstraintCoupling:
@@ -89,19 +88,14 @@ class ConstraintCoupling:
         self.world, self.rigid, self.poses = world, rigid, poses
         self.wall_terms = bool(world.walls.closed.any())  # whether any wall is closed
         self.mesh_terms = True  # the mesh solids' kernel terms act too (sim.sph.mesh_terms)
-        self._xp = self._corr = self._jscale = np.zeros(0)
+        self._rows: _ConstraintRows | None = None
 
-    def start(self, st: FluidState) -> None:
-        n = st.n
-        self._xp = np.zeros((n, 3))
-        self._corr = np.zeros((n, 3))
-        self._jscale = np.zeros(n)
-        self._zeros = np.zeros(n)
-        self._scratch = empty_slots(n)
+    def start(self, st: ParticleStore) -> None:
+        self._rows = st.rows(_ConstraintRows)
 
     def advance(
         self,
-        st: FluidState,
+        st: ParticleStore,
         a: np.ndarray,
         lp: LPGrid,
         slots: ContactSlots,
@@ -110,41 +104,37 @@ class ConstraintCoupling:
         energy: EnergyBudget,
         shift: np.ndarray | None = None,
     ) -> StepContacts:
-        w, p = self.world, self.world.params
-        predict(st.x, st.v, a, dt, self._xp)
+        w, p, r = self.world, self.world.params, self._rows
+        predict(st.x, st.v, a, dt, r.xp)
         lap("forces")
         # sphere non-penetration between particles, then against every solid; the energy of the
         # predicted motion before and after each (sim.energy: what the projections did to it)
         g = w.scene.gravity
         inv_dt = 1.0 / dt
-        e0 = implied_energy(st.x, self._xp, st.m, inv_dt, g[0], g[1], g[2])
-        jscale = np.multiply(st.m, 1.0 / dt, out=self._jscale)
+        e0 = implied_energy(st.x, r.xp, st.m, inv_dt, g[0], g[1], g[2])
+        jscale = np.multiply(st.m, 1.0 / dt, out=r.jscale)
         # the safety net acts on the pairs the step brings closer ("wendland"), or on every pair
         # closer than its distance (the paper's)
         x0 = st.x if p.contact_approaching else st.x[:0]
         for _ in range(w.scene.fluid.iterations):
-            project_pairs(
-                self._xp, lp.nbr, lp.count, lp.images, p.contact_distance, PAIR_RELAXATION, self._corr, x0
-            )
-            add_rows(self._xp, self._corr)
-            e1 = implied_energy(st.x, self._xp, st.m, inv_dt, g[0], g[1], g[2])
-            project_solids(self._xp, w.walls, w.solids, self.poses.poses, p.wall_distance, jscale, slots)
-            e2 = implied_energy(st.x, self._xp, st.m, inv_dt, g[0], g[1], g[2])
+            project_pairs(r.xp, lp.nbr, lp.count, lp.images, p.contact_distance, PAIR_RELAXATION, r.corr, x0)
+            add_rows(r.xp, r.corr)
+            e1 = implied_energy(st.x, r.xp, st.m, inv_dt, g[0], g[1], g[2])
+            project_solids(r.xp, w.walls, w.solids, self.poses.poses, p.wall_distance, jscale, slots)
+            e2 = implied_energy(st.x, r.xp, st.m, inv_dt, g[0], g[1], g[2])
             energy.pairs += e1 - e0
             energy.solids += e2 - e1
             e0 = e2
-        velocity_from_positions(st.x, self._xp, 1.0 / dt, st.v)
-        st.x, self._xp = self._xp, st.x
+        velocity_from_positions(st.x, r.xp, 1.0 / dt, st.v)
+        st.x, r.xp = r.xp, st.x
         if shift is not None:
             # particle shifting: the positions alone, after the velocities are set, and kept off
             # the solids without an impulse (no momentum is exchanged)
             pe0 = potential_energy(st.x, st.m, g[0], g[1], g[2])
             add_rows(st.x, shift)
-            self._scratch.count[:] = 0
-            project_solids(
-                st.x, w.walls, w.solids, self.poses.poses, p.wall_distance, self._zeros, self._scratch
-            )
-            self._scratch.count[:] = 0
+            r.scratch.count[:] = 0
+            project_solids(st.x, w.walls, w.solids, self.poses.poses, p.wall_distance, r.zeros, r.scratch)
+            r.scratch.count[:] = 0
             energy.shifting += potential_energy(st.x, st.m, g[0], g[1], g[2]) - pe0
         lap("constraints")
         m = count_contacts(slots)
@@ -175,14 +165,20 @@ class ConstraintCoupling:
         self.poses.update()
         return rc
 
-    def remove(self, keep: np.ndarray, gone: np.ndarray) -> None:
-        n = int(keep.sum())
-        self._xp, self._corr, self._jscale = self._xp[:n], self._corr[:n], self._jscale[:n]
-        self._zeros = self._zeros[:n]
-        self._scratch = type(self._scratch)(*(s[:n] for s in self._scratch))
+    def removed(self, gone: np.ndarray) -> None:
+        pass  # its arrays are the store's work group: the store cut them
 
-    def add(self, count: int) -> None:
-        # scratch of the step (predicted positions, corrections, impulse scales): rewritten before use
-        n = self._xp.shape[0] + count
-        self._xp, self._corr, self._jscale = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n)
-        self._zeros, self._scratch = np.zeros(n), empty_slots(n)
+
+class _ConstraintRows(Rows):
+    """The constraint coupling's per-particle arrays (a work group of the particle store)."""
+
+    ROWS = ("xp", "corr", "jscale", "zeros", "scratch")
+
+    def __init__(self, n: int) -> None:
+        # written before they are read each step: the predicted positions (which trade places
+        # with the store's x), the pair corrections, the impulse scales m / dt
+        self.xp = np.zeros((n, 3))
+        self.corr = np.zeros((n, 3))
+        self.jscale = np.zeros(n)
+        self.zeros = np.zeros(n)  # no impulse scale: the shifting's projection moves, logs nothing
+        self.scratch = empty_slots(n)  # the slots of that projection, emptied before and after

@@ -7,6 +7,7 @@ import math
 import numpy as np
 
 from tsim.sim.params import RELAX_CONTACT_FRACTION, Derived
+from tsim.sim.particles import ParticleStore
 from tsim.sim.scene import Scene, SceneError
 from tsim.sim.sph.boundary import Poses, Walls, empty_slots, project_solids, wall_concentration
 from tsim.sim.sph.constraints import add_rows, project_pairs
@@ -15,7 +16,6 @@ from tsim.sim.sph.forces import Kernel, concentration, shift_particles
 from tsim.sim.sph.grid import LPGrid, wrap_positions
 from tsim.sim.sph.lattice import hcp_fill, hcp_points
 from tsim.sim.sph.mesh_terms import empty_near, mesh_concentration, near_solids
-from tsim.sim.state import FluidState
 from tsim.sim.world import World
 
 # Relaxation of the Jacobi pair projection: < 1 so that summed corrections do not overshoot.
@@ -38,7 +38,9 @@ def hydrostatic_density(depth: np.ndarray, scene: Scene, p: Derived) -> np.ndarr
     return p.rho0 * (1.0 + load / p.stiffness) ** (1.0 / scene.fluid.gamma)
 
 
-def fill(world: World, poses: Poses, *, touching: bool) -> tuple[FluidState, tuple[float, ...], np.ndarray]:
+def fill(
+    world: World, poses: Poses, *, touching: bool
+) -> tuple[ParticleStore, tuple[float, ...], np.ndarray]:
     """The particles of every [[water]] volume, in id order: (state, kg of water per volume, the
     top of the resting column above each particle, -inf for a volume in the air).
 
@@ -57,7 +59,7 @@ def fill(world: World, poses: Poses, *, touching: bool) -> tuple[FluidState, tup
     # no volume (a scene whose water all enters through an [[inflow]]): no particle yet
     x = np.ascontiguousarray(np.concatenate(xs)) if xs else np.zeros((0, 3))
     n = x.shape[0]
-    state = FluidState(
+    state = ParticleStore(
         x=x,
         v=np.ascontiguousarray(np.concatenate(vs)) if vs else np.zeros((0, 3)),
         rho=np.full(n, world.params.rho0),
@@ -168,21 +170,21 @@ def _inside_mesh(mesh, pts: np.ndarray) -> np.ndarray:
 def relax(
     world: World,
     poses: Poses,
-    st: FluidState,
+    st: ParticleStore,
     lp: LPGrid,
     *,
     shifting: bool,
     wall_terms: bool,
     mesh_active: np.ndarray | None = None,
     terms_walls: Walls | None = None,
-) -> np.ndarray:
+) -> None:
     """Before t = 0, the positions alone (no velocity, no impulse): with `shifting`, the fitted
     lattice is relaxed by particle shifting, walls included, to an even concentration (the
     lattice's row offsets leave cells a third of a pitch from a face, which the SPH sums read as
     a dent), so that the first step finds the water at rest in balance rather than kicks it;
-    then the pair and solid constraints are projected until none is violated. Leaves the state
-    in id order and returns each particle's concentration (zeros without shifting), which the
-    first step's wall terms read. Along a periodic axis the sums reach across the seam (the
+    then the pair and solid constraints are projected until none is violated. Leaves the store
+    in id order with each particle's concentration in st.conc (zeros without shifting), which
+    the first step's wall terms read. Along a periodic axis the sums reach across the seam (the
     neighbour list's images) and the particles pushed across it are wrapped at each rebuild.
     mesh_active (S,) bool: the mesh solids whose kernel terms act (sim.sph.mesh_terms): their
     share of the concentration is in the shifting too, and the particles within h of them shift
@@ -192,9 +194,8 @@ def relax(
     p, sph = world.params, world.constants
     kw = world.walls if terms_walls is None else terms_walls
     n = st.n
-    conc = np.zeros(n)
     if n == 0:
-        return conc
+        return
     grad_conc = np.zeros((n, 3))
     corr = np.zeros((n, 3))
     slots = empty_slots(n)
@@ -212,12 +213,12 @@ def relax(
         if it % 10 == 0:
             if periodic:  # those pushed across a periodic face come back in (the list's images are fixed)
                 wrap_positions(st.x, world.lo, world.period)
-            conc = lp.sort(st, conc)
+            lp.sort()
             lp.build(st.x, p.h)
         if shifting and it < INITIAL_SHIFT_PASSES:
-            concentration(st.x, st.m, st.rho, lp.nbr, lp.count, lp.images, sph, conc, grad_conc)
+            concentration(st.x, st.m, st.rho, lp.nbr, lp.count, lp.images, sph, st.conc, grad_conc)
             if wall_terms:
-                wall_concentration(st.x, kw, p.h, conc, grad_conc)
+                wall_concentration(st.x, kw, p.h, st.conc, grad_conc)
             near_wall = world.near_closed_wall(st.x, p.h, kw)
             if mesh_active is not None:
                 if near.count.shape[0] != st.n:
@@ -225,12 +226,12 @@ def relax(
                 g = world.scene.gravity
                 ms = world.solids_in_reach
                 near_solids(st.x, kw, ms, poses, mesh_active, p.h, g, zeros[:0], near)
-                mesh_concentration(near, world.walls.table, p.h, conc, grad_conc)
+                mesh_concentration(near, world.walls.table, p.h, st.conc, grad_conc)
                 near_wall |= near.count > 0
             # only the particles within h of a closed wall or a mesh (the dent is there): the free
             # surfaces stay where the volume put them
             grad_conc[~near_wall] = 0.0
-            shift_particles(st.x, conc, grad_conc, INITIAL_SHIFTING * p.h * p.h, SHIFT_LIMIT * 2.0 * p.r)
+            shift_particles(st.x, st.conc, grad_conc, INITIAL_SHIFTING * p.h * p.h, SHIFT_LIMIT * 2.0 * p.r)
         moved = project_pairs(st.x, lp.nbr, lp.count, lp.images, relax_d, PAIR_RELAXATION, corr, st.x[:0])
         add_rows(st.x, corr)
         project_solids(st.x, world.walls, world.solids, poses, p.wall_distance, zeros, slots)
@@ -239,17 +240,14 @@ def relax(
     if periodic:
         wrap_positions(st.x, world.lo, world.period)
     if shifting:  # the fluid's own concentration, which the first step's wall terms read
-        conc = lp.sort(st, conc)
+        lp.sort()
         lp.build(st.x, p.h)
-        concentration(st.x, st.m, st.rho, lp.nbr, lp.count, lp.images, sph, conc, grad_conc)
+        concentration(st.x, st.m, st.rho, lp.nbr, lp.count, lp.images, sph, st.conc, grad_conc)
     # back in id order, as the set-up left them (the Bullet coupling maps ids to spheres)
-    order = np.argsort(st.ids, kind="stable")
-    for name in ("x", "v", "rho", "p", "m", "ids"):
-        setattr(st, name, np.ascontiguousarray(getattr(st, name)[order]))
-    return np.ascontiguousarray(conc[order])
+    st.in_id_order()
 
 
-def initial_density(world: World, st: FluidState, tops: np.ndarray) -> None:
+def initial_density(world: World, st: ParticleStore, tops: np.ndarray) -> None:
     """ "wendland": the continuity density starts hydrostatic (each volume's own column above each
     particle, tops by particle id), so that water at rest starts at rest; the summation density
     of "paper" needs none."""

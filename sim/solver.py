@@ -25,6 +25,7 @@ from tsim.sim.energy import EnergyBudget, elastic_rate, fluid_energy, power
 from tsim.sim.faces import WALL_FACES
 from tsim.sim.force_history import ForceHistory, reference_points
 from tsim.sim.gauges import GaugeSampler, solid_face, solid_top
+from tsim.sim.particles import ParticleStore
 from tsim.sim.scene import Scene, SceneError, check_fits_in_memory, scene_to_dict
 from tsim.sim.sph.boundary import (
     empty_slots,
@@ -49,7 +50,7 @@ from tsim.sim.sph.forces import (
     shift_displacement,
     wendland_accelerations,
 )
-from tsim.sim.sph.grid import LPGrid, grown_rows, wrapped
+from tsim.sim.sph.grid import LPGrid, wrapped
 from tsim.sim.sph.mesh_terms import (
     empty_near,
     mesh_concentration,
@@ -58,11 +59,11 @@ from tsim.sim.sph.mesh_terms import (
     mesh_pressure_force,
     near_solids,
 )
+from tsim.sim.sph.rows import Rows
 from tsim.sim.state import (
     BodyStates,
     Checkpoint,
     ColourField,
-    FluidState,
     Frame,
     FrameStats,
     SurfaceKind,
@@ -120,11 +121,11 @@ def _scan(
     return (v2.max() if n else 0.0), flagged
 
 
-class _SPHBuffers:
-    """The per-particle arrays the density and force passes write, reused every step."""
+class _SPHBuffers(Rows):
+    """The per-particle arrays the density and force passes write, reused every step (a work
+    group of the particle store, which sizes them)."""
 
-    # the per-particle rows that grow() appends zeros to and keep() cuts (conc aside: its own fill)
-    _ROWS = (
+    ROWS = (
         "a",
         "drho",
         "drho_wall",
@@ -138,13 +139,15 @@ class _SPHBuffers:
         "drho_diffusion",
         "rho_old",
         "p_old",
+        "wall_conc",
+        "slots",
+        "near",
     )
 
     def __init__(self, n: int) -> None:
         self.a = np.zeros((n, 3))  # accelerations
         self.drho = np.zeros(n)  # continuity density rate
         self.drho_wall = np.zeros(n)  # the walls' share of it
-        self.conc = np.zeros(n)  # concentration (the wall terms read the last step's)
         self.wall_norm = np.zeros((n, 6))  # the walls' and meshes' share of the correction matrix
         self.corr = np.zeros((n, 6))  # the kernel gradient correction matrix L
         self.grad_conc = np.zeros((n, 3))  # the shifting's concentration gradient
@@ -154,31 +157,12 @@ class _SPHBuffers:
         self.drho_diffusion = np.zeros(n)  # the density diffusion's share of drho
         self.rho_old = np.zeros(n)  # the density and pressure at the step's start
         self.p_old = np.zeros(n)
+        self.wall_conc = np.zeros(n)  # the solids' share of the concentration (the shifting does not read it)
         self.flag = np.zeros(n, dtype=np.int8)  # ParticleFlag
         self.slots = empty_slots(n)  # the step's contact records, per particle
         self.near = empty_near(n)  # the mesh solids near each particle this step (mesh terms)
-        self.gate_conc = self.conc  # the concentration the solid terms' gate reads (+ meshes')
-
-    def grow(self, count: int) -> None:
-        """`count` rows more: zeros (the next passes write them; the slots empty), with room to
-        grow (sim.sph.grid.grown_rows), and a concentration of 1 (a particle in water: what the
-        next step's wall terms read before its density pass finds its own)."""
-        n = self.a.shape[0] + count
-        for name in self._ROWS:
-            setattr(self, name, grown_rows(getattr(self, name), n))
-        self.conc = np.concatenate([self.conc, np.ones(count)])
-        self.slots = type(self.slots)(*(grown_rows(s, n) for s in self.slots))
-        self.near = type(self.near)(*(grown_rows(s, n) for s in self.near))
-
-    def keep(self, keep: np.ndarray) -> None:
-        """Only the rows of `keep`: the concentration carried over, the rest resized."""
-        n = int(keep.sum())
-        conc = self.conc[keep]
-        for name in (*self._ROWS, "conc"):
-            setattr(self, name, getattr(self, name)[:n])
-        self.conc[:] = conc
-        self.slots = type(self.slots)(*(s[:n] for s in self.slots))
-        self.near = type(self.near)(*(s[:n] for s in self.near))
+        # the concentration the solid terms' gate reads (the store's conc, + the meshes' share)
+        self.gate_conc = np.zeros(0)
 
 
 class _PhaseClock:
@@ -242,8 +226,8 @@ class Simulation:
         # inflows' particles weigh the nominal mass): what a checkpoint's masses are checked against
         self._fill_mass = np.zeros(self.state.n)
         self._fill_mass[self.state.ids] = self.state.m
-        self.lp = LPGrid(w.grid, self.state.n, max(64, int(1.5 * self.scene.fluid.neighbours) + 16))
-        self._buf = _SPHBuffers(self.state.n)
+        self.lp = LPGrid(w.grid, self.state, max(64, int(1.5 * self.scene.fluid.neighbours) + 16))
+        self._buf = self.state.rows(_SPHBuffers)
         # the walls' kernel terms (sim.sph.boundary.wall_table) are those of Wendland C2
         self._wall_terms = w.kernel == Kernel.WENDLAND and self.coupling.wall_terms
         shifting = w.kernel == Kernel.WENDLAND and self.coupling.initial_shifting
@@ -262,7 +246,7 @@ class Simulation:
         # the walls whose kernel terms act: a floor under the terrain leaves them to its mesh's
         self._terms_walls = w.terms_walls(self._mesh_terms)
         self._solid_motion = tuple(np.zeros((len(w.solid_bounds), 3)) for _ in range(3))  # v, omega, centre
-        self._buf.conc = fill.relax(
+        fill.relax(
             w,
             self._solid_poses.poses,
             self.state,
@@ -289,7 +273,6 @@ class Simulation:
         self._inflow_layers = [0] * len(w.inflows)
         self._contacts = ContactAccumulator(tuple(s.name for s in w.surfaces))
         self._energy = EnergyBudget()  # the work of each mechanism on the fluid (sim.energy)
-        self._scratch_conc = np.zeros(0)
         self._clock = _PhaseClock()
         self._gauges = GaugeSampler(
             self.scene.gauges,
@@ -329,7 +312,7 @@ class Simulation:
         zone = None
         if st.n:
             # 1. LP grid and neighbour list (shared by the density, force and constraint passes)
-            self._buf.conc = self.lp.sort(st, self._buf.conc)
+            self.lp.sort()
             lap("sort")
             self.lp.build(st.x, h)
             lap("neighbours")
@@ -399,7 +382,7 @@ class Simulation:
         h = w.params.h
         kw = self._terms_walls
         wall_normalisation(st.x, kw if wall_terms else w.no_walls, h, b.wall_norm)
-        b.gate_conc = b.conc  # the last step's concentration, before the pass overwrites it
+        b.gate_conc = st.conc  # the last step's concentration, before the pass overwrites it
         if self._mesh_terms:
             near_solids(
                 st.x,
@@ -409,11 +392,11 @@ class Simulation:
                 self._mesh_active,
                 h,
                 self.scene.gravity,
-                b.conc,
+                st.conc,
                 b.near,
             )
             mesh_normalisation(b.near, b.wall_norm)
-            b.gate_conc = b.conc + b.near.share
+            b.gate_conc = st.conc + b.near.share
         if wall_terms:
             wall_density_rate(st.x, st.v, st.rho, kw, h, b.gate_conc, b.drho_wall, b.slots)
         elif self._mesh_terms:
@@ -423,7 +406,7 @@ class Simulation:
         lp = self.lp
         # fmt: off
         density_rate(
-            st.x, st.v, st.m, st.rho, lp.nbr, lp.count, lp.images, sph, b.wall_norm, b.drho, b.corr, b.conc,
+            st.x, st.v, st.m, st.rho, lp.nbr, lp.count, lp.images, sph, b.wall_norm, b.drho, b.corr, st.conc,
             b.grad_conc, b.lam, b.drho_diffusion,
         )
         # fmt: on
@@ -444,9 +427,9 @@ class Simulation:
         st, b, w = self.state, self._buf, self.world
         h, spacing = w.params.h, self.scene.fluid.spacing
         if self._wall_terms:
-            wall_concentration(st.x, self._terms_walls, h, self._shift_scratch(st.n), b.grad_conc)
+            wall_concentration(st.x, self._terms_walls, h, b.wall_conc, b.grad_conc)
         if self._mesh_terms:
-            mesh_concentration(b.near, w.walls.table, h, self._shift_scratch(st.n), b.grad_conc)
+            mesh_concentration(b.near, w.walls.table, h, b.wall_conc, b.grad_conc)
         coefficient = self.scene.fluid.shifting_coefficient * h * w.params.v_max * dt
         # fmt: off
         shift_displacement(
@@ -467,12 +450,6 @@ class Simulation:
             v[k:], omega[k:] = self.rigid.velocities()
             centre[k:] = self._solid_poses.poses.pos[k:]
         return v, omega, centre
-
-    def _shift_scratch(self, n: int) -> np.ndarray:
-        """A scratch (n,) array for the walls' concentration, which the shifting does not read."""
-        if self._scratch_conc.shape[0] != n:
-            self._scratch_conc = np.zeros(n)
-        return self._scratch_conc
 
     def _forces(self, sph: SPHConstants, dt: float, *, wall_terms: bool) -> None:
         """Every particle's acceleration, by the scene's formulation; with wall_terms, the closed
@@ -562,16 +539,8 @@ class Simulation:
         x, v = np.concatenate(xs), np.concatenate(vs)
         k = x.shape[0]
         rho, p = self._hydrostatic(np.concatenate(depth))
-        st = self.state
-        st.x = np.ascontiguousarray(np.concatenate([st.x, x]))
-        st.v = np.ascontiguousarray(np.concatenate([st.v, v]))
-        st.rho = np.concatenate([st.rho, rho])
-        st.p = np.concatenate([st.p, p])
-        st.ids = np.concatenate([st.ids, np.arange(self.next_id, self.next_id + k, dtype=np.int64)])
-        st.m = np.concatenate([st.m, np.full(k, w.params.mass)])
-        self._buf.grow(k)
-        self.lp.grow(st.n)
-        self.coupling.add(k)
+        ids = np.arange(self.next_id, self.next_id + k, dtype=np.int64)
+        self.state.append(x, v, rho, p, ids, np.full(k, w.params.mass))
         self.next_id += k
         self.entered += k
 
@@ -591,15 +560,8 @@ class Simulation:
                 )
                 raise SimulationBlowup(msg)
             keep = b.flag[: st.n] == ParticleFlag.OK
-            gone = np.sort(st.ids[~keep])
             self.lost += int(st.n - keep.sum())
-            for name in ("x", "v"):
-                setattr(st, name, np.ascontiguousarray(getattr(st, name)[keep]))
-            for name in ("rho", "p", "ids", "m"):
-                setattr(st, name, getattr(st, name)[keep].copy())
-            b.keep(keep)
-            self.lp.shrink(st.n)
-            self.coupling.remove(keep, gone)
+            self.coupling.removed(st.keep(keep))
         if vmax2 > p.runaway_speed**2:
             msg = (
                 f"numerical blow-up at t = {self.time:.6g} s (step {self.step_count}): a "
@@ -657,7 +619,7 @@ class Simulation:
             # for its present positions (the colour field needs it, and the statistics' sums
             # then run in one order whatever is asked for; the next step's sort finds them in
             # order, so the run does not depend on it either)
-            self._buf.conc = self.lp.sort(st, self._buf.conc)
+            self.lp.sort()
         speed2 = (st.v**2).sum(axis=1) if st.n else np.zeros(1)
         _, potential, elastic = self.fluid_energy()
         work = self._energy
@@ -699,7 +661,7 @@ class Simulation:
         return Frame(
             index=self.frame_index,
             time=self.time,
-            fluid=self._fluid_copy() if "fluid" in outputs else None,
+            fluid=self.state.fluid() if "fluid" in outputs else None,
             contacts=contacts,
             rigid_contacts=rigid,
             colour=self._colour() if "colour" in outputs else None,
@@ -708,13 +670,6 @@ class Simulation:
             gauges=gauges,
             forces=forces,
             wavemakers=self._wavemakers() if "bodies" in outputs and self.world.wavemakers else None,
-        )
-
-    def _fluid_copy(self) -> FluidState:
-        st = self.state
-        order = np.argsort(st.ids, kind="stable")
-        return FluidState(
-            x=st.x[order], v=st.v[order], rho=st.rho[order], p=st.p[order], ids=st.ids[order], m=st.m[order]
         )
 
     def _colour(self) -> ColourField | None:
@@ -779,7 +734,7 @@ class Simulation:
             p=st.p.copy(),
             m=st.m.copy(),
             ids=st.ids.copy(),
-            conc=self._buf.conc.copy(),
+            conc=st.conc.copy(),
             surface_impulse=self._contacts.total.copy(),
             bodies=self.rigid.base_states(),
             bullet=self.rigid.snapshot(),
@@ -940,18 +895,18 @@ class Simulation:
             raise ValueError(
                 f"its next particle id {next_id} is not above its particles' ({int(np.max(cp.ids))})"
             )
-        f64 = np.float64
-        self.state = FluidState(
-            x=np.ascontiguousarray(cp.x, dtype=f64),
-            v=np.ascontiguousarray(cp.v, dtype=f64),
-            rho=np.array(cp.rho, dtype=f64),
-            p=np.array(cp.p, dtype=f64),
-            ids=np.array(cp.ids, dtype=np.int64),
-            m=np.array(cp.m, dtype=f64),
+        # a new store: every work group made again at the checkpoint's rows
+        self.state = ParticleStore(
+            x=cp.x,
+            v=cp.v,
+            rho=np.array(cp.rho),
+            p=np.array(cp.p),
+            ids=np.array(cp.ids),
+            m=np.array(cp.m),
+            conc=np.array(cp.conc),
         )
-        self.lp = LPGrid(self.world.grid, n, self.lp.capacity)
-        self._buf = _SPHBuffers(n)
-        self._buf.conc = np.array(cp.conc, dtype=f64)
+        self.lp = LPGrid(self.world.grid, self.state, self.lp.capacity)
+        self._buf = self.state.rows(_SPHBuffers)
         self.coupling.start(self.state)
         self._bullet_from(cp)
         self._contacts = ContactAccumulator(self.surface_names)

@@ -14,7 +14,7 @@ from tsim.record.reader import RecordingError, RecordingWarning, RunReader
 from tsim.sim.inflow import ROW_PITCH, Inflow, InflowSeries
 from tsim.sim.scene import SceneError, load_scene, parse_scene, scene_to_dict
 from tsim.sim.solver import Simulation
-from tsim.sim.sph.grid import grown_rows
+from tsim.sim.sph.rows import grown_rows
 
 SPACING = 0.01
 OPEN_X = ["y-", "y+", "floor"]  # walls: the x- face (the inflow) and x+ (the outfall) open

@@ -9,6 +9,7 @@ import pytest
 from scenes import box_table, scene_tables
 
 from tsim.cases.tank import settle, tank_scene
+from tsim.sim.particles import ParticleStore
 from tsim.sim.scene import SceneError, parse_scene, scene_to_dict
 from tsim.sim.solver import Simulation
 from tsim.sim.sph.grid import GridSpec, LPGrid, brute_force_neighbours, image_of
@@ -66,13 +67,13 @@ def test_the_recording_says_which_axes_are_periodic() -> None:
 
 
 # ------------------------------------------------------------------ the neighbour list
-def _sorted_grid(x: np.ndarray, lo, hi, h: float, periodic) -> tuple[LPGrid, FluidState]:
+def _sorted_grid(x: np.ndarray, lo, hi, h: float, periodic) -> tuple[LPGrid, ParticleStore]:
     n = len(x)
-    st = FluidState(
+    st = ParticleStore(
         x=x.copy(), v=np.zeros((n, 3)), rho=np.ones(n), p=np.zeros(n), ids=np.arange(n), m=np.ones(n)
     )
-    lp = LPGrid(GridSpec.covering(lo, hi, h, periodic=periodic), n, capacity=64)
-    lp.sort(st, np.zeros(n))
+    lp = LPGrid(GridSpec.covering(lo, hi, h, periodic=periodic), st, capacity=64)
+    lp.sort()
     lp.build(st.x, h)
     return lp, st
 
@@ -237,9 +238,10 @@ def test_the_colour_field_has_no_seam() -> None:
 
     h, lo, hi = 0.05, (0.0, 0.0, 0.0), (0.3, 0.2, 0.15)
     fields = []
-    for st in (_cloud(2, lo, hi, 3000), _shifted(_cloud(2, lo, hi, 3000), 0.1, 0.0, 0.2)):
-        lp = LPGrid(GridSpec.covering(lo, hi, h, periodic=(False, True, False)), st.n, capacity=64)
-        lp.sort(st, np.zeros(st.n))
+    for water in (_cloud(2, lo, hi, 3000), _shifted(_cloud(2, lo, hi, 3000), 0.1, 0.0, 0.2)):
+        st = ParticleStore(water.x, water.v, water.rho, water.p, water.ids, water.m)
+        lp = LPGrid(GridSpec.covering(lo, hi, h, periodic=(False, True, False)), st, capacity=64)
+        lp.sort()
         g = lp.spec
         out = np.zeros(tuple(g.inner + 1))
         colour_field(st.x, st.rho, st.m, lp.cell_start, g.dims, g.origin, g.cell, g.period, h,
@@ -276,7 +278,7 @@ def tanks():
         core = (x[:, 0] > h) & (x[:, 0] < 0.6 - h) & (x[:, 2] > h) & (x[:, 2] < 0.4 - 2 * h)
         band = core & ((x[:, 1] < h) | (x[:, 1] > 0.6 - h))
         bulk = core & ~band
-        rho, conc = sim.state.rho, sim._buf.conc  # the frame sorted them as the state
+        rho, conc = sim.state.rho, sim.state.conc  # the frame sorted them as the state
         c = f.colour.values  # nodes y = 0, 0.07, ... 0.63 (y = 0.63 is y = 0.03 again)
         g = f.gauges
         depth = [np.mean(g.depth[g.gauge == k]) for k in (0, 1)]

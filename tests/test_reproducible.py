@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 from same_recording import differences
 
+from tsim.sim.particles import ParticleStore
 from tsim.sim.scene import parse_scene
 from tsim.sim.solver import Simulation
 from tsim.sim.sph.grid import GridSpec, LPGrid, brute_force_neighbours
-from tsim.sim.state import FluidState
 
 # walls, a fixed block and a floating box: every kind of contact record and Bullet's bodies
 SCENE = {
@@ -58,9 +58,9 @@ def test_the_neighbour_list_regrows_to_the_same_list() -> None:
     rng = np.random.default_rng(3)
     n, h = 400, 0.1
     x = rng.uniform(0.0, 0.3, size=(n, 3))
-    st = FluidState(x=x, v=np.zeros((n, 3)), rho=np.ones(n), p=np.zeros(n), ids=np.arange(n), m=np.ones(n))
-    lp = LPGrid(GridSpec.covering([0, 0, 0], [0.3, 0.3, 0.3], h), n, capacity=4)
-    lp.sort(st, np.zeros(n))
+    st = ParticleStore(x=x, v=np.zeros((n, 3)), rho=np.ones(n), p=np.zeros(n), ids=np.arange(n), m=np.ones(n))
+    lp = LPGrid(GridSpec.covering([0, 0, 0], [0.3, 0.3, 0.3], h), st, capacity=4)
+    lp.sort()
     lp.build(st.x, h)
     assert lp.capacity > int(lp.count.max()) > 4
     got = [set(lp.nbr[i, : lp.count[i]].tolist()) for i in range(n)]

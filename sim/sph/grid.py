@@ -25,6 +25,8 @@ import numpy as np
 from numba import njit, prange, types
 from numba.extending import overload
 
+from tsim.sim.sph.rows import Rows
+
 # a periodic grid's neighbour entry: the particle's index in its low IMAGE_BITS bits, the image
 # code (0..8, image_shifts) above them; int32 entries, so a periodic run holds < 2^27 particles.
 # (A branch on the entry, j < n or not, halved the pair loops' speed: measured 3.9 -> 8.4 ms for
@@ -362,54 +364,35 @@ def brute_force_neighbours(x: np.ndarray, h: float, period=None) -> list[set[int
 
 class LPGrid:
     """The LP grid's state in a run: every particle's cell, the cells' slices of the sorted
-    particle arrays (cell_start), the neighbour list within h (nbr, count), and the buffers the
-    re-sort gathers into. One instance a run; the arrays are reused from step to step."""
+    particle rows (cell_start) and the neighbour list within h (nbr, count). One instance a run;
+    its per-particle arrays are a work group of the particle store (sim.particles), which sizes
+    them, and are reused from step to step."""
 
-    def __init__(self, spec: GridSpec, n: int, capacity: int) -> None:
+    def __init__(self, spec: GridSpec, store, capacity: int) -> None:
         self.spec = spec
-        self.cell = np.zeros(n, dtype=np.int64)  # before the sort, by particle
-        self.cell_sorted = np.zeros(n, dtype=np.int64)  # after it: the cell of row i
-        self.order = np.zeros(n, dtype=np.int64)
+        self.store = store
+        self._rows = store.rows(_GridRows, capacity)
         self.cell_start = np.zeros(spec.ncells + 1, dtype=np.int64)
-        self.nbr = np.zeros((n, capacity), dtype=np.int32)  # the last column is build_neighbours' scratch
-        self.count = np.zeros(n, dtype=np.int32)
-        self._rows = np.zeros((n, 3))
-        self._ids = np.zeros(n, dtype=np.int64)
-        self._values = np.zeros(n)
-        self._carry = np.zeros(n)
         # the shift of each image code of the neighbour list (image_shifts); None: no periodic axis
         self.images = image_shifts(spec.period) if spec.periodic else None
-        if spec.periodic and n > IMAGE_MASK:
-            raise ValueError(f"{n} particles: a periodic run holds at most {IMAGE_MASK} (IMAGE_BITS)")
+        if spec.periodic and store.n > IMAGE_MASK:
+            raise ValueError(f"{store.n} particles: a periodic run holds at most {IMAGE_MASK} (IMAGE_BITS)")
 
-    def sort(self, st, carried: np.ndarray) -> np.ndarray:
-        """1. Bin the particles, counting-sort them by cell and re-store the fluid state `st`
-        (x, v, ids, rho, p, m) cell by cell; `carried` (N,), a per-particle value the caller keeps
-        from step to step, is re-stored the same way and returned."""
-        g = self.spec
-        bin_particles(st.x, g.origin, g.cell, g.dims, self.cell)
-        counting_sort(self.cell, self.cell_start, self.order)
-        for name in ("x", "v"):
-            gather_rows(getattr(st, name), self.order, self._rows)
-            self._rows, sorted_rows = getattr(st, name), self._rows
-            setattr(st, name, sorted_rows)
-        gather(st.ids, self.order, self._ids)
-        st.ids, self._ids = self._ids, st.ids
-        for name in ("rho", "p", "m"):
-            gather(getattr(st, name), self.order, self._values)
-            self._values, sorted_values = getattr(st, name), self._values
-            setattr(st, name, sorted_values)
-        gather(carried, self.order, self._carry)
-        self._carry, out = carried, self._carry
-        gather(self.cell, self.order, self.cell_sorted)
-        return out
+    def sort(self) -> None:
+        """1. Bin the particles and counting-sort them by cell: the store re-stores its rows cell
+        by cell (sim.particles.ParticleStore.reorder)."""
+        g, r, st = self.spec, self._rows, self.store
+        bin_particles(st.x, g.origin, g.cell, g.dims, r.cell)
+        counting_sort(r.cell, self.cell_start, r.order)
+        st.reorder(r.order)
+        gather(r.cell, r.order, r.cell_sorted)
 
     def build(self, x: np.ndarray, h: float) -> None:
         """The neighbour list of the sorted particles; grown (and rebuilt) when a particle has
         as many neighbours as it has columns."""
         most = self._build(x, h)
         if most >= self.nbr.shape[1]:
-            self.nbr = np.zeros((x.shape[0], int(most * 1.25) + 8), dtype=np.int32)
+            self._rows.nbr = np.zeros((x.shape[0], int(most * 1.25) + 8), dtype=np.int32)
             self._build(x, h)
 
     def _build(self, x: np.ndarray, h: float) -> int:
@@ -427,18 +410,34 @@ class LPGrid:
         """Neighbour columns a particle has (one of them build_neighbours' scratch)."""
         return int(self.nbr.shape[1])
 
-    def grow(self, n: int) -> None:
-        """After particles are added: arrays of n rows (their contents are the next sort's and
-        build's to write); those only the grid holds with room to grow (grown_rows)."""
-        for name in ("cell", "cell_sorted", "order", "nbr", "count"):
-            setattr(self, name, grown_rows(getattr(self, name), n))
-        # these trade places with the state's arrays every sort: exactly n rows, as those are
-        for name in ("_rows", "_ids", "_values", "_carry"):
-            a = getattr(self, name)
-            setattr(self, name, np.zeros((n, *a.shape[1:]), dtype=a.dtype))
+    @property
+    def nbr(self) -> np.ndarray:
+        """(N, capacity) int32: row i's neighbours (with their image codes on a periodic grid)."""
+        return self._rows.nbr
 
-    def shrink(self, n: int) -> None:
-        """After particles are removed: the arrays become views of their first n rows (leading
-        rows of C-contiguous arrays stay contiguous), so a steady outflow costs no reallocation."""
-        for name in ("cell", "cell_sorted", "order", "nbr", "count", "_rows", "_ids", "_values", "_carry"):
-            setattr(self, name, getattr(self, name)[:n])
+    @nbr.setter
+    def nbr(self, nbr: np.ndarray) -> None:
+        self._rows.nbr = nbr
+
+    @property
+    def count(self) -> np.ndarray:
+        """(N,) int32: how many of nbr's columns are row i's."""
+        return self._rows.count
+
+    @property
+    def cell_sorted(self) -> np.ndarray:
+        """(N,) int64: the cell of row i after the sort."""
+        return self._rows.cell_sorted
+
+
+class _GridRows(Rows):
+    """The LP grid's per-particle arrays."""
+
+    ROWS = ("cell", "cell_sorted", "order", "nbr", "count")
+
+    def __init__(self, n: int, capacity: int) -> None:
+        self.cell = np.zeros(n, dtype=np.int64)  # before the sort, by particle
+        self.cell_sorted = np.zeros(n, dtype=np.int64)  # after it: the cell of row i
+        self.order = np.zeros(n, dtype=np.int64)
+        self.nbr = np.zeros((n, capacity), dtype=np.int32)  # the last column is build_neighbours' scratch
+        self.count = np.zeros(n, dtype=np.int32)
