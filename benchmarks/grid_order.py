@@ -99,7 +99,7 @@ def main() -> int:
     gather_rows(x0, order, xr)
     cr = cells[order]
     mr = sim.state.m[order]
-    args_nb = (xr, cr, start, g.dims, h, nbr, cnt)
+    args_nb = (xr, cr, start, g.origin, g.cell, g.dims, h, nbr, cnt)
     args_rho = (xr, mr, nbr, cnt, None, k, rho, p)  # no periodic images
     results["row-major, 9 runs (tsim)"] = (
         best_of(lambda: build_neighbours(*args_nb)),

@@ -2,6 +2,7 @@
 run and aggregated per frame by (surface, face, LP cell) for the frame's ContactLog."""
 
 import numpy as np
+from numba import njit
 
 from tsim.sim.rigid import RigidContacts
 from tsim.sim.state import ContactLog, RigidContactLog
@@ -14,13 +15,16 @@ class ContactAccumulator:
     vec (M,9) = impulse on the solid (N s), contact point, outward normal, and the bodies' own
     contacts (RigidContacts). The run's per-surface totals are always kept; the per-frame records
     only when the step says to keep them (a consumer that reads only the statistics does not pay
-    for them).
+    for them). A kept step's records are summed at once into the frame's table, one row per
+    (surface, face, cell) (`_accumulate`): a frame holds some 5,000 keys on the coastline sample,
+    not the half million records of its 48 steps.
     """
 
     def __init__(self, surface_names: tuple[str, ...]) -> None:
         self._ids = {name: i for i, name in enumerate(surface_names)}
         self.total = np.zeros((len(surface_names), 3))  # (S,3) impulse since the start, N s
-        self._fluid: list[tuple[np.ndarray, np.ndarray, float]] = []
+        self._table = _KeyTable(64)
+        self._last: tuple[np.ndarray, np.ndarray, float] | None = None
         self._rigid: list[tuple[float, RigidContacts]] = []
 
     def add(
@@ -29,46 +33,46 @@ class ContactAccumulator:
         """The records of the step that ended at time t; `keep`: for the next frame too (else the
         totals alone)."""
         if keys.shape[0]:
-            np.add.at(self.total, keys[:, 0], vec[:, :3])
             if keep:
-                self._fluid.append((keys, vec, t))
+                self._table.reserve(keys.shape[0])
+                tb = self._table
+                tb.used = _accumulate(keys, vec, t, self.total, tb.keys, tb.sums, tb.counts, tb.used)
+                self._last = (keys, vec, t)
+            else:
+                _add_totals(keys, vec, self.total)
         if rigid is not None and len(rigid.body_a) and keep:
             self._rigid.append((t, rigid))
 
     @property
     def last_step(self) -> tuple[np.ndarray, np.ndarray, float] | None:
-        """The newest step's fluid-solid records (keys, vec, t), None if it had none."""
-        return self._fluid[-1] if self._fluid else None
+        """The newest kept step's fluid-solid records (keys, vec, t) since the last frame, None if
+        none had any."""
+        return self._last
 
     def frame(self) -> ContactLog:
-        """The records since the last call, aggregated by (surface, face, cell): impulses summed,
-        times, points and normals impulse-weighted means (normals renormalised)."""
-        if not self._fluid:
+        """The records since the last call, aggregated by (surface, face, cell) in that
+        (lexicographic) order: impulses summed, times, points and normals impulse-weighted means
+        (normals renormalised)."""
+        self._last = None
+        tb = self._table
+        if tb.used == 0:
             return ContactLog.empty()
-        keys = np.concatenate([k for k, _, _ in self._fluid])
-        vec = np.concatenate([v for _, v, _ in self._fluid])
-        tt = np.concatenate([np.full(k.shape[0], t) for k, _, t in self._fluid])
-        self._fluid = []
-        uniq, inv = _unique_rows(keys)
-        m = uniq.shape[0]
-        w = np.linalg.norm(vec[:, :3], axis=1) + 1e-300
-        wsum = np.bincount(inv, weights=w, minlength=m)
-
-        def wmean(col: np.ndarray) -> np.ndarray:
-            return np.bincount(inv, weights=w * col, minlength=m) / wsum
-
-        imp = np.stack([np.bincount(inv, weights=vec[:, d], minlength=m) for d in range(3)], 1)
-        pt = np.stack([wmean(vec[:, 3 + d]) for d in range(3)], 1)
-        nr = np.stack([wmean(vec[:, 6 + d]) for d in range(3)], 1)
+        rows = np.flatnonzero(tb.counts > 0)
+        k = tb.keys[rows]
+        rows = rows[np.lexsort((k[:, 2], k[:, 1], k[:, 0]))]
+        key, sums, count = tb.keys[rows], tb.sums[rows], tb.counts[rows]
+        tb.clear(rows)
+        wsum = sums[:, _W]
+        nr = sums[:, _WN : _WN + 3] / wsum[:, None]
         nr /= np.maximum(np.linalg.norm(nr, axis=1, keepdims=True), 1e-300)
         return ContactLog(
-            t=wmean(tt),
-            point=pt,
+            t=sums[:, _WT] / wsum,
+            point=sums[:, _WP : _WP + 3] / wsum[:, None],
             normal=nr,
-            impulse=imp,
-            surface=uniq[:, 0].astype(np.int32),
-            face=uniq[:, 1].astype(np.int32),
-            count=np.bincount(inv, minlength=m).astype(np.int32),
+            impulse=np.ascontiguousarray(sums[:, _IMP : _IMP + 3]),
+            surface=key[:, 0].astype(np.int32),
+            face=key[:, 1].astype(np.int32),
+            count=count.astype(np.int32),
         )
 
     def rigid_frame(self) -> RigidContactLog:
@@ -95,30 +99,101 @@ class ContactAccumulator:
 
     def discard(self) -> None:
         """Drop the records since the last frame (a frame that does not report them)."""
-        self._fluid = []
+        self._table.clear(np.flatnonzero(self._table.counts > 0))
+        self._last = None
         self._rigid = []
 
 
-def _unique_rows(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """np.unique(keys, axis=0, return_inverse=True) for integer rows (surface, face, cell), the
-    same rows in the same (lexicographic) order and the same inverse, by one int64 per row: each
-    column less its minimum, in mixed radix, which keeps the rows' order. A frame's records are
-    some 10^5-10^6 rows, and sorting them as rows (numpy's void view) took about a second a frame
-    on the coastline sample, 40% of its recording; one int64 sorts ten times faster. Rows whose
-    radix product would not fit in 63 bits fall back to the rows' sort."""
-    if keys.shape[0] == 0:
-        return keys[:0], np.zeros(0, dtype=np.int64)
-    lo = keys.min(axis=0).astype(np.int64)
-    span = keys.max(axis=0).astype(np.int64) - lo + 1
-    if float(span[0]) * float(span[1]) * float(span[2]) >= 2.0**62:
-        uniq, inv = np.unique(keys, axis=0, return_inverse=True)
-        return uniq, inv.ravel()
-    k = keys.astype(np.int64) - lo
-    packed = (k[:, 0] * span[1] + k[:, 1]) * span[2] + k[:, 2]
-    order, inv = np.unique(packed, return_inverse=True)
-    uniq = np.empty((order.shape[0], keys.shape[1]), dtype=keys.dtype)
-    uniq[:, 2] = order % span[2] + lo[2]
-    rest = order // span[2]
-    uniq[:, 1] = rest % span[1] + lo[1]
-    uniq[:, 0] = rest // span[1] + lo[0]
-    return uniq, inv.ravel()
+# the columns of a key's sums: the impulse, the weight w = |impulse| (+1e-300, so that a zero
+# impulse still weighs), and w times the point, the normal and the step's time
+_IMP, _W, _WP, _WN, _WT = 0, 3, 4, 7, 10
+_SUMS = 11
+
+
+class _KeyTable:
+    """An open-addressing hash table of the frame's (surface, face, cell) keys and their sums
+    (linear probing; a slot is free while its count is 0), kept at most half full."""
+
+    def __init__(self, capacity: int) -> None:
+        self.keys = np.zeros((capacity, 3), dtype=np.int64)
+        self.sums = np.zeros((capacity, _SUMS))
+        self.counts = np.zeros(capacity, dtype=np.int64)
+        self.used = 0
+
+    def reserve(self, m: int) -> None:
+        """Room for m more keys at most half full (a larger table, the keys re-hashed)."""
+        need = 2 * (self.used + m)
+        if need <= self.counts.shape[0]:
+            return
+        capacity = self.counts.shape[0]
+        while capacity < need:
+            capacity *= 2
+        old = (self.keys, self.sums, self.counts)
+        self.__init__(capacity)
+        self.used = _rehash(*old, self.keys, self.sums, self.counts)
+
+    def clear(self, rows: np.ndarray) -> None:
+        self.sums[rows] = 0.0
+        self.counts[rows] = 0
+        self.used = 0
+
+
+@njit(cache=True, inline="always")
+def _slot(keys, counts, s, f, c) -> int:
+    """The slot of key (s, f, c): where it is, or the free one where it goes."""
+    mask = counts.shape[0] - 1
+    h = (s * 1000003 + f) * 999983 + c
+    k = (h ^ (h >> 29)) & mask
+    while counts[k] != 0 and not (keys[k, 0] == s and keys[k, 1] == f and keys[k, 2] == c):
+        k = (k + 1) & mask
+    return k
+
+
+@njit(cache=True)
+def _accumulate(keys, vec, t, total, tkeys, sums, counts, used) -> int:
+    """One step's records into the run's totals and the frame's table, record by record in their
+    order: every key's sums are added in the order np.bincount over the frame's records would
+    add them, so the frame's log is that of aggregating the records at the frame, to the bit.
+    Returns the keys the table holds."""
+    for i in range(keys.shape[0]):
+        s, f, c = keys[i, 0], keys[i, 1], keys[i, 2]
+        for d in range(3):
+            total[s, d] += vec[i, d]
+        k = _slot(tkeys, counts, s, f, c)
+        if counts[k] == 0:
+            tkeys[k, 0] = s
+            tkeys[k, 1] = f
+            tkeys[k, 2] = c
+            used += 1
+        w = np.sqrt(vec[i, 0] * vec[i, 0] + vec[i, 1] * vec[i, 1] + vec[i, 2] * vec[i, 2]) + 1e-300
+        for d in range(3):
+            sums[k, _IMP + d] += vec[i, d]
+        sums[k, _W] += w
+        for d in range(3):
+            sums[k, _WP + d] += w * vec[i, 3 + d]
+        for d in range(3):
+            sums[k, _WN + d] += w * vec[i, 6 + d]
+        sums[k, _WT] += w * t
+        counts[k] += 1
+    return used
+
+
+@njit(cache=True)
+def _add_totals(keys, vec, total) -> None:
+    """The run's per-surface totals alone (a step whose records no frame keeps), in record order."""
+    for i in range(keys.shape[0]):
+        for d in range(3):
+            total[keys[i, 0], d] += vec[i, d]
+
+
+@njit(cache=True)
+def _rehash(keys, sums, counts, new_keys, new_sums, new_counts) -> int:
+    used = 0
+    for r in range(counts.shape[0]):
+        if counts[r] != 0:
+            k = _slot(new_keys, new_counts, keys[r, 0], keys[r, 1], keys[r, 2])
+            new_keys[k] = keys[r]
+            new_sums[k] = sums[r]
+            new_counts[k] = counts[r]
+            used += 1
+    return used

@@ -55,13 +55,9 @@ def test_support_radius_gives_fifty_neighbours_on_lattice() -> None:
     assert 45 <= cont <= 55
 
 
-@pytest.mark.parametrize("seed", [0, 1])
-def test_neighbour_list_equals_brute_force(seed: int) -> None:
-    rng = np.random.default_rng(seed)
-    h = 0.05
-    x = rng.uniform(0.0, 0.4, size=(1500, 3))
-    x[:100] = x[100:200] + rng.normal(scale=1e-3, size=(100, 3))  # clustered pairs
-    spec = GridSpec.covering((0, 0, 0), (0.4, 0.4, 0.4), h)
+def _neighbours(x: np.ndarray, spec: GridSpec, h: float, columns: int):
+    """x binned, counting-sorted and gathered as the LP grid does it, and its neighbour list:
+    (sorted positions, their cells, the cells' starts, nbr, count, the largest count)."""
     cell = np.zeros(len(x), dtype=np.int64)
     bin_particles(x, spec.origin, spec.cell, spec.dims, cell)
     start = np.zeros(spec.ncells + 1, dtype=np.int64)
@@ -69,26 +65,71 @@ def test_neighbour_list_equals_brute_force(seed: int) -> None:
     counting_sort(cell, start, order)
     xs = np.zeros_like(x)
     gather_rows(x, order, xs)
-    cs = cell[order]
-    assert np.all(np.diff(cs) >= 0)  # sorted by cell, each cell contiguous
-    nbr = np.zeros((len(x), 128), dtype=np.int32)
+    nbr = np.zeros((len(x), columns), dtype=np.int32)
     cnt = np.zeros(len(x), dtype=np.int32)
-    most = build_neighbours(xs, cs, start, spec.dims, h, nbr, cnt)
+    most = build_neighbours(xs, cell[order], start, spec.origin, spec.cell, spec.dims, h, nbr, cnt)
+    return xs, cell[order], start, nbr, cnt, most
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_neighbour_list_equals_brute_force(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    h = 0.05
+    x = rng.uniform(0.0, 0.4, size=(1500, 3))
+    x[:100] = x[100:200] + rng.normal(scale=1e-3, size=(100, 3))  # clustered pairs
+    spec = GridSpec.covering((0, 0, 0), (0.4, 0.4, 0.4), h)
+    xs, cs, _, nbr, cnt, most = _neighbours(x, spec, h, 128)
+    assert np.all(np.diff(cs) >= 0)  # sorted by cell, each cell contiguous
     assert most < 128
     ref = brute_force_neighbours(xs, h)
     for i in range(len(x)):
         assert set(nbr[i, : cnt[i]].tolist()) == ref[i]
+        # in ascending order: the cells' runs come in memory order, as a scan of all 27 cells
+        # gives them (the cells out of reach are skipped, the order is not touched)
+        assert np.all(np.diff(nbr[i, : cnt[i]]) > 0)
+
+
+def test_the_cells_out_of_reach_hide_no_neighbour() -> None:
+    # the scan skips the neighbour cells whose box is h or more away: particles on the cells'
+    # faces and corners (their gaps 0 or a whole cell, up to round-off) and particles outside
+    # the grid, clamped into its interior cells, must still find every neighbour
+    rng = np.random.default_rng(5)
+    h = 0.05
+    spec = GridSpec.covering((0, 0, 0), (0.3, 0.3, 0.3), h)
+    # random points with one or two coordinates snapped onto a cell face (to round-off); their
+    # distances stay generic, so no pair sits at h where the two scans' round-off could differ
+    on_faces = rng.uniform(0.0, 0.3, size=(600, 3))
+    snap = rng.random(on_faces.shape) < 0.5
+    faces = spec.origin + h * rng.integers(1, 8, size=on_faces.shape)
+    faces += rng.choice([0.0, 1e-15, -1e-15, 1e-12], size=on_faces.shape)
+    on_faces[snap] = faces[snap]
+    outside = rng.uniform(-0.1, 0.4, size=(600, 3))  # some beyond the box on every side
+    x = np.concatenate([on_faces, outside, rng.uniform(0.0, 0.3, size=(600, 3))])
+    xs, cs, start, nbr, cnt, _ = _neighbours(x, spec, h, 256)
+    # the grid's clamping makes a particle outside it a neighbour only of those its cell's runs
+    # reach (as before the skipping): compare with the full scan of the same 27 cells
+    full = _full_scan(xs, cs, start, spec.dims, h)
+    for i in range(len(x)):
+        assert nbr[i, : cnt[i]].tolist() == full[i]
+
+
+def _full_scan(x, cell, start, dims, h) -> list[list[int]]:
+    """Every j != i within h in the 27 cells around i's, in the scan's order (no cell skipped)."""
+    nx, nxy = dims[0], dims[0] * dims[1]
+    out = []
+    for i in range(len(x)):
+        c, row = cell[i], []
+        for dz in (-1, 0, 1):
+            for dy in (-1, 0, 1):
+                base = c + dy * nx + dz * nxy
+                for j in range(start[base - 1], start[base + 2]):
+                    if j != i and ((x[i] - x[j]) ** 2).sum() < h * h:
+                        row.append(j)
+        out.append(row)
+    return out
 
 
 def test_neighbour_overflow_is_reported() -> None:
     x = np.random.default_rng(3).uniform(0, 0.01, size=(200, 3))
     spec = GridSpec.covering((0, 0, 0), (0.1, 0.1, 0.1), 0.05)
-    cell = np.zeros(len(x), dtype=np.int64)
-    bin_particles(x, spec.origin, spec.cell, spec.dims, cell)
-    start = np.zeros(spec.ncells + 1, dtype=np.int64)
-    order = np.zeros(len(x), dtype=np.int64)
-    counting_sort(cell, start, order)
-    xs = x[order]
-    nbr = np.zeros((len(x), 16), dtype=np.int32)
-    cnt = np.zeros(len(x), dtype=np.int32)
-    assert build_neighbours(xs, cell[order], start, spec.dims, 0.05, nbr, cnt) == 199
+    assert _neighbours(x, spec, 0.05, 16)[5] == 199

@@ -181,11 +181,19 @@ def gather(src: np.ndarray, order: np.ndarray, dst: np.ndarray) -> None:
         dst[k] = src[order[k]]
 
 
+# a neighbour cell is scanned when its box may hold a point within h: its gap to the particle
+# squared below h^2 (1 + REACH_SLACK), a margin far above the gaps' round-off (a few ulps of a
+# cell) and far below any pair it could add (a candidate that far is never within h)
+REACH_SLACK = 1e-9
+
+
 @njit(cache=True, parallel=True, fastmath=True)
 def build_neighbours(
     x: np.ndarray,
     cell: np.ndarray,
     cell_start: np.ndarray,
+    origin: np.ndarray,
+    cell_size: float,
     dims: np.ndarray,
     h: float,
     nbr: np.ndarray,
@@ -198,8 +206,13 @@ def build_neighbours(
     scratch slot); returns the largest count, so the caller grows K while it is >= K.
     The candidate loop is branch-free (the index is always written, the count advances only
     for a neighbour): the distance test is unpredictable, about one candidate in six passes.
+    Of the 27 cells around a particle's, those whose box lies h or more from it are not
+    scanned (a particle in the middle of its cell reaches 21 of them on average: a quarter of
+    the candidates fewer); the run of three cells along x is cut at its ends, so the list is the
+    same, in the same order, as the whole scan's.
     """
     h2 = h * h
+    reach = h2 * (1.0 + REACH_SLACK)
     nx = dims[0]
     nxy = dims[0] * dims[1]
     last = nbr.shape[1] - 1
@@ -208,11 +221,25 @@ def build_neighbours(
     for i in prange(n):
         xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
         c = cell[i]
+        # the particle's gaps to its cell's faces, below (-) and above (+), along each axis
+        # (0 where it lies beyond the face: a particle clamped into an interior cell)
+        fx = origin[0] + (c % nx) * cell_size
+        fy = origin[1] + ((c // nx) % dims[1]) * cell_size
+        fz = origin[2] + (c // nxy) * cell_size
+        gx_lo, gx_hi = max(xi - fx, 0.0) ** 2, max(fx + cell_size - xi, 0.0) ** 2
+        gy_lo, gy_hi = max(yi - fy, 0.0) ** 2, max(fy + cell_size - yi, 0.0) ** 2
+        gz_lo, gz_hi = max(zi - fz, 0.0) ** 2, max(fz + cell_size - zi, 0.0) ** 2
         cnt = 0
         for dz in range(-1, 2):
+            gz = gz_lo if dz < 0 else (gz_hi if dz > 0 else 0.0)
             for dy in range(-1, 2):
+                gyz = gz + (gy_lo if dy < 0 else (gy_hi if dy > 0 else 0.0))
+                if gyz >= reach:
+                    continue
                 base = c + dy * nx + dz * nxy
-                for j in range(cell_start[base - 1], cell_start[base + 2]):
+                first = cell_start[base - 1] if gyz + gx_lo < reach else cell_start[base]
+                end = cell_start[base + 2] if gyz + gx_hi < reach else cell_start[base + 1]
+                for j in range(first, end):
                     ddx = xi - x[j, 0]
                     ddy = yi - x[j, 1]
                     ddz = zi - x[j, 2]
@@ -222,30 +249,6 @@ def build_neighbours(
         nbr_count[i] = cnt
         most[i] = cnt
     return most.max() if n > 0 else 0
-
-
-def grown_rows(a: np.ndarray, n: int) -> np.ndarray:
-    """`a` with n >= len(a) rows, its rows kept and the new ones zero. A view of the leading rows of
-    a larger array (what shrink leaves, or an earlier growth's room) grows into that array; else a
-    new one is made with room for a quarter more, so that a steady inflow reallocates now and then,
-    not every layer."""
-    m = a.shape[0]
-    base = a.base
-    if (
-        isinstance(base, np.ndarray)
-        and base.shape[0] >= n
-        and base.shape[1:] == a.shape[1:]
-        and base.dtype == a.dtype
-        and base.flags.c_contiguous
-        and a.flags.c_contiguous
-        and base.ctypes.data == a.ctypes.data
-    ):
-        out = base[:n]
-    else:
-        out = np.empty((n + n // 4 + 64, *a.shape[1:]), dtype=a.dtype)[:n]
-        out[:m] = a
-    out[m:] = 0
-    return out
 
 
 @njit(cache=True, inline="always", fastmath=True)
@@ -398,7 +401,11 @@ class LPGrid:
     def _build(self, x: np.ndarray, h: float) -> int:
         g = self.spec
         if not g.periodic:
-            return build_neighbours(x, self.cell_sorted, self.cell_start, g.dims, h, self.nbr, self.count)
+            # fmt: off
+            return build_neighbours(
+                x, self.cell_sorted, self.cell_start, g.origin, g.cell, g.dims, h, self.nbr, self.count
+            )
+            # fmt: on
         # fmt: off
         return build_neighbours_periodic(
             x, self.cell_sorted, self.cell_start, g.dims, g.origin, g.cell, g.period, h, self.nbr, self.count
