@@ -115,10 +115,16 @@ class _KeyTable:
     (linear probing; a slot is free while its count is 0), kept at most half full."""
 
     def __init__(self, capacity: int) -> None:
-        self.keys = np.zeros((capacity, 3), dtype=np.int64)
-        self.sums = np.zeros((capacity, _SUMS))
-        self.counts = np.zeros(capacity, dtype=np.int64)
+        self.keys, self.sums, self.counts = self._empty(capacity)
         self.used = 0
+
+    @staticmethod
+    def _empty(capacity: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return (
+            np.zeros((capacity, 3), dtype=np.int64),
+            np.zeros((capacity, _SUMS)),
+            np.zeros(capacity, dtype=np.int64),
+        )
 
     def reserve(self, m: int) -> None:
         """Room for m more keys at most half full (a larger table, the keys re-hashed)."""
@@ -129,7 +135,7 @@ class _KeyTable:
         while capacity < need:
             capacity *= 2
         old = (self.keys, self.sums, self.counts)
-        self.__init__(capacity)
+        self.keys, self.sums, self.counts = self._empty(capacity)
         self.used = _rehash(*old, self.keys, self.sums, self.counts)
 
     def clear(self, rows: np.ndarray) -> None:
