@@ -108,8 +108,8 @@ class ParticleStore:
         water: what the next step's wall terms read before its density pass finds its own); every
         work group grows with them."""
         k = x.shape[0]
-        self.x = np.ascontiguousarray(np.concatenate([self.x, x]))
-        self.v = np.ascontiguousarray(np.concatenate([self.v, v]))
+        self.x = np.concatenate([self.x, x])
+        self.v = np.concatenate([self.v, v])
         self.rho = np.concatenate([self.rho, rho])
         self.p = np.concatenate([self.p, p])
         self.ids = np.concatenate([self.ids, ids.astype(np.int64)])
@@ -124,10 +124,8 @@ class ParticleStore:
     def keep(self, keep: np.ndarray) -> np.ndarray:
         """Only the rows of the mask `keep`; returns the ids of the others, sorted."""
         gone = np.sort(self.ids[~keep])
-        for name in ("x", "v"):
-            setattr(self, name, np.ascontiguousarray(getattr(self, name)[keep]))
-        for name in ("rho", "p", "ids", "m", "conc"):
-            setattr(self, name, getattr(self, name)[keep].copy())
+        for name in CARRIED:  # a boolean mask's rows are a new C-contiguous array already
+            setattr(self, name, getattr(self, name)[keep])
         n = self.n
         self._spare_rows, self._spare_ids = self._spare_rows[:n], self._spare_ids[:n]
         self._spare_values = self._spare_values[:n]
