@@ -15,7 +15,7 @@ from tsim.sim.sph.eos import EOS, EOS_NAMES, apply_eos
 from tsim.sim.sph.forces import Kernel, concentration, shift_particles
 from tsim.sim.sph.grid import LPGrid, wrap_positions
 from tsim.sim.sph.lattice import hcp_fill, hcp_points
-from tsim.sim.sph.mesh_terms import empty_near, mesh_concentration, near_solids
+from tsim.sim.sph.mesh_terms import MeshCells, empty_near, mesh_concentration, near_solids
 from tsim.sim.world import World
 
 # Relaxation of the Jacobi pair projection: < 1 so that summed corrections do not overshoot.
@@ -177,6 +177,7 @@ def relax(
     wall_terms: bool,
     mesh_active: np.ndarray | None = None,
     terms_walls: Walls | None = None,
+    mesh_cells: MeshCells | None = None,
 ) -> None:
     """Before t = 0, the positions alone (no velocity, no impulse): with `shifting`, the fitted
     lattice is relaxed by particle shifting, walls included, to an even concentration (the
@@ -190,7 +191,9 @@ def relax(
     share of the concentration is in the shifting too, and the particles within h of them shift
     as those near a wall do (the fill drops the lattice's points nearer a mesh than r, which
     leaves a gap of up to a pitch that the mesh terms would otherwise hold). terms_walls: the
-    walls whose kernel terms act (World.terms_walls; default every closed wall)."""
+    walls whose kernel terms act (World.terms_walls; default every closed wall); mesh_cells: how
+    the mesh terms are found cell by cell (sim.sph.mesh_terms.build_mesh_cells; None: face by
+    face)."""
     p, sph = world.params, world.constants
     kw = world.walls if terms_walls is None else terms_walls
     n = st.n
@@ -225,7 +228,7 @@ def relax(
                     near = empty_near(st.n)
                 g = world.scene.gravity
                 ms = world.solids_in_reach
-                near_solids(st.x, kw, ms, poses, mesh_active, p.h, g, zeros[:0], near)
+                near_solids(st.x, kw, ms, poses, mesh_active, p.h, g, zeros[:0], near, mesh_cells)
                 mesh_concentration(near, world.walls.table, p.h, st.conc, grad_conc)
                 near_wall |= near.count > 0
             # only the particles within h of a closed wall or a mesh (the dent is there): the free

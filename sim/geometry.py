@@ -200,6 +200,9 @@ class SolidSurface:
     face_normals: np.ndarray  # (F,3) float64, unit, outward
     edge_normals: np.ndarray  # (F,3,3) float64, edge k of face f: v_k -> v_(k+1)%3
     inner_edges: np.ndarray  # (F,3) bool: edge k of face f lies inside a plane of coplanar faces
+    # (F,3) bool: edge k of face f joins two faces that turn by less than SMOOTH_EDGE_ANGLE (the
+    # inner edges among them): a gently curved surface, as a terrain's
+    smooth_edges: np.ndarray
     vertex_normals: np.ndarray  # (V,3) float64, angle-weighted pseudo-normals
     grid_origin: np.ndarray  # (3,) float64, lower corner of the bucket grid, local frame
     grid_cell: float  # bucket cell edge, m
@@ -262,12 +265,19 @@ def _fill_buckets(ilo, ihi, nx, ny, ncells):  # pragma: no cover - compiled
 # two faces sharing an edge are coplanar when their normals' dot product is above this: an angle
 # of 1.4e-5 rad, below which the mesh terms' error of joining them (h * angle) is under 1e-6 h
 COPLANAR_DOT = 1.0 - 1e-10
+# two faces sharing an edge join smoothly when their normals turn by less than this, rad: the
+# mesh terms' map holds what such edges add (sim.sph.mesh_terms.build_mesh_cells); sharper
+# edges, a building's, are integrated face by face
+SMOOTH_EDGE_ANGLE = 0.2
 
 
-def _inner_edges(edges: np.ndarray, inverse: np.ndarray, face_normals: np.ndarray) -> np.ndarray:
-    """(F,3) bool: the edges that join two coplanar faces and no other, traversed in opposite
-    directions (a consistently oriented pair). Inside a plane of such faces the mesh kernel
-    terms need only the plane's outline (sim.sph.mesh_terms.face_piece)."""
+def _inner_edges(
+    edges: np.ndarray, inverse: np.ndarray, face_normals: np.ndarray, min_dot: float = COPLANAR_DOT
+) -> np.ndarray:
+    """(F,3) bool: the edges that join two faces and no other whose normals' dot product is above
+    min_dot (by default: coplanar faces), traversed in opposite directions (a consistently
+    oriented pair). Inside a plane of such coplanar faces the mesh kernel terms need only the
+    plane's outline (sim.sph.mesh_terms.face_piece)."""
     nf = face_normals.shape[0]
     count = np.bincount(inverse, minlength=int(inverse.max()) + 1)
     inner = np.zeros(3 * nf, dtype=bool)
@@ -276,7 +286,7 @@ def _inner_edges(edges: np.ndarray, inverse: np.ndarray, face_normals: np.ndarra
     a, b = order[0::2], order[1::2]  # the two half-edges of each such edge
     opposite = (edges[a, 0] == edges[b, 1]) & (edges[a, 1] == edges[b, 0])
     dot = np.einsum("ij,ij->i", face_normals[a // 3], face_normals[b // 3])
-    ok = opposite & (dot > COPLANAR_DOT)
+    ok = opposite & (dot > min_dot)
     inner[a[ok]] = True
     inner[b[ok]] = True
     return inner.reshape(nf, 3)
@@ -351,6 +361,7 @@ def prepare_surface(
     own = np.broadcast_to(face_normals[:, None, :], (nf, 3, 3))
     edge_normals = np.where((edge_norm > 1e-12)[..., None], edge_normals, own)
     inner_edges = _inner_edges(edges, inverse, face_normals)
+    smooth_edges = _inner_edges(edges, inverse, face_normals, np.cos(SMOOTH_EDGE_ANGLE)) | inner_edges
 
     # Vertex pseudo-normals weighted by the incident angles (Baerentzen & Aanaes 2005, eq. 4).
     vertex_sum = np.zeros_like(vertices)
@@ -403,6 +414,7 @@ def prepare_surface(
         face_normals=face_normals,
         edge_normals=np.ascontiguousarray(edge_normals),
         inner_edges=inner_edges,
+        smooth_edges=smooth_edges,
         vertex_normals=vertex_normals,
         grid_origin=origin,
         grid_dims=dims,

@@ -52,6 +52,7 @@ from tsim.sim.sph.forces import (
 )
 from tsim.sim.sph.grid import LPGrid, wrapped
 from tsim.sim.sph.mesh_terms import (
+    build_mesh_cells,
     empty_near,
     mesh_concentration,
     mesh_density_rate,
@@ -245,6 +246,20 @@ class Simulation:
         )
         # the walls whose kernel terms act: a floor under the terrain leaves them to its mesh's
         self._terms_walls = w.terms_walls(self._mesh_terms)
+        # how each bucket cell finds its particles' mesh terms: one plane's in closed form, a
+        # static solid's gentle curvature from its map, face by face elsewhere
+        self._mesh_cells = (
+            build_mesh_cells(
+                w.solids_in_reach,
+                self._terms_walls,
+                self._solid_poses.poses,
+                self._mesh_active,
+                w.params.h,
+                self.scene.gravity,
+            )
+            if self._mesh_terms
+            else None
+        )
         self._solid_motion = tuple(np.zeros((len(w.solid_bounds), 3)) for _ in range(3))  # v, omega, centre
         fill.relax(
             w,
@@ -255,6 +270,7 @@ class Simulation:
             wall_terms=self._wall_terms,
             mesh_active=self._mesh_active if self._mesh_terms else None,
             terms_walls=self._terms_walls,
+            mesh_cells=self._mesh_cells,
         )
         fill.initial_density(w, self.state, tops)
         self.coupling.start(self.state)
@@ -394,6 +410,7 @@ class Simulation:
                 self.scene.gravity,
                 st.conc,
                 b.near,
+                self._mesh_cells,
             )
             mesh_normalisation(b.near, b.wall_norm)
             b.gate_conc = st.conc + b.near.share

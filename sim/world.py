@@ -560,6 +560,7 @@ def concat_surfaces(surfaces: list, ids: list[int]) -> MeshSolids:
             cell_tris=np.zeros(0, dtype=np.int64),
             surface=np.zeros(0, dtype=np.int32),
             einner=np.zeros((0, 3), dtype=np.bool_),
+            esmooth=np.zeros((0, 3), dtype=np.bool_),
             fsphere=np.zeros((0, 4)),
         )
     tri, fn, en, vn, fb = [], [], [], [], [0]
@@ -599,5 +600,6 @@ def concat_surfaces(surfaces: list, ids: list[int]) -> MeshSolids:
         cell_tris=np.ascontiguousarray(np.concatenate(ct), dtype=np.int64),
         surface=np.array(ids, dtype=np.int32),
         einner=np.ascontiguousarray(np.concatenate([s.inner_edges for s in surfaces]), dtype=np.bool_),
+        esmooth=np.ascontiguousarray(np.concatenate([s.smooth_edges for s in surfaces]), dtype=np.bool_),
         fsphere=np.ascontiguousarray(np.column_stack([centre, radius * (1.0 + 1e-9)]), dtype=f64),
     )

@@ -9,7 +9,17 @@ from tsim.cases.structures import measure, scene
 from tsim.sim.geometry import prepare_surface
 from tsim.sim.sph.boundary import wall_table
 from tsim.sim.sph.kernels import wendland_constants
-from tsim.sim.sph.mesh_terms import face_integral, face_piece
+from tsim.sim.sph.mesh_terms import (
+    CELL_FACES,
+    CELL_MAP,
+    CELL_PLANE,
+    MAP_TOLERANCE,
+    build_mesh_cells,
+    empty_near,
+    face_integral,
+    face_piece,
+    near_solids,
+)
 
 H = 0.06  # a support radius, m
 C_W, _ = wendland_constants(H)
@@ -110,6 +120,111 @@ def test_a_boxs_faces_give_the_gradient_integrated_over_its_volume() -> None:
     volume = (dw / np.maximum(r, 1e-12))[..., None] * s
     volume = volume.sum(axis=(0, 1, 2)) * (0.1 / 400) ** 3
     assert surface == pytest.approx(volume, rel=1e-3)  # the grid's error, measured ~1e-5
+
+
+def _solids(meshes, h: float = H, gap: float = 0.001):
+    """The mesh solids of `meshes` at rest where they are, bucketed as the terms' reach asks
+    (sim.world's solids_in_reach), and the walls' gap and table (no wall closed)."""
+    from tsim.sim.sph.boundary import Poses, Walls
+    from tsim.sim.world import concat_surfaces
+
+    prepared = [prepare_surface(f"s{k}", m, margin=h + gap, cell_margins=1.0) for k, m in enumerate(meshes)]
+    ms = concat_surfaces(prepared, list(range(len(meshes))))
+    k = len(meshes)
+    lo = np.min([m.bounds[0] for m in meshes], axis=0) - 1.0
+    hi = np.max([m.bounds[1] for m in meshes], axis=0) + 1.0
+    aabb = np.stack([np.stack([m.bounds[0] - h - gap, m.bounds[1] + h + gap]) for m in meshes])
+    poses = Poses(rot=np.repeat(np.eye(3)[None], k, axis=0), pos=np.zeros((k, 3)), aabb=aabb)
+    walls = Walls(lo=lo, hi=hi, surface=-1, closed=np.zeros(5, dtype=np.bool_), gap=gap, table=wall_table(h))
+    return ms, poses, walls
+
+
+def _terms(points, ms, poses, walls, cells, h: float = H):
+    near = empty_near(points.shape[0])
+    active = np.ones(ms.surface.shape[0], dtype=np.bool_)
+    near_solids(points, walls, ms, poses, active, h, np.array([0.0, 0.0, -9.81]), np.zeros(0), near, cells)
+    return near
+
+
+def _heightfield(n: int = 40, size: float = 1.0, bump: float = 0.03, crease: float = 0.8) -> trimesh.Trimesh:
+    """A gently curved open terrain facing up, z = 0.1 + bump sin(pi x / size) cos(pi y / size),
+    on an n x n grid (neighbouring faces turn by ~0.01 rad), with a 1:3 slope from x = crease
+    (a crease turning by 0.32 rad)."""
+    g = np.linspace(0.0, size, n + 1)
+    x, y = np.meshgrid(g, g, indexing="ij")
+    verts = np.column_stack([x.ravel(), y.ravel(), _height(x.ravel(), y.ravel(), size, bump, crease)])
+    faces = []
+    for i in range(n):
+        for j in range(n):
+            a, b = i * (n + 1) + j, (i + 1) * (n + 1) + j
+            faces += [(a, b, b + 1), (a, b + 1, a + 1)]
+    return trimesh.Trimesh(verts, np.array(faces), process=False)
+
+
+def _height(x, y, size: float = 1.0, bump: float = 0.03, crease: float = 0.8):
+    bumps = bump * np.sin(np.pi * x / size) * np.cos(np.pi * y / size)
+    return 0.1 + bumps + np.maximum(x - crease, 0.0) / 3.0
+
+
+def _cell_kinds_at(points, ms, cells):
+    """The kind of the bucket cell each point (in the first solid's grid) is in."""
+    o, cs, d = ms.grid_origin[0], ms.grid_cell[0], ms.grid_dims[0]
+    ix, iy, iz = np.floor((points - o) / cs).astype(np.int64).T
+    return cells.kind[ix + d[0] * (iy + d[1] * iz)]
+
+
+def test_a_planes_cells_give_its_terms_in_closed_form_as_its_faces_do() -> None:
+    # A box subdivided twice: the cells in front of a side, away from its edges, see one plane
+    # whose outline is out of reach; there the closed form must be the faces' sum to round-off,
+    # and the cells at the edges and corners stay face by face.
+    box = trimesh.creation.box(extents=[0.4, 0.4, 0.3]).subdivide().subdivide()
+    ms, poses, walls = _solids([box])
+    cells = build_mesh_cells(ms, walls, poses, np.ones(1, dtype=np.bool_), H, (0.0, 0.0, -9.81))
+    kinds = np.bincount(cells.kind, minlength=3)
+    assert kinds[CELL_PLANE] > 0 and kinds[CELL_FACES] > 0
+    assert kinds[CELL_MAP] == 0  # a box's edges are sharp: nothing to map
+    rng = np.random.default_rng(11)
+    p = np.concatenate([rng.uniform(-0.25, 0.25, (4000, 2)), rng.uniform(-0.2, 0.2, (4000, 1))], axis=1)
+    exact = _terms(p, ms, poses, walls, None)
+    fast = _terms(p, ms, poses, walls, cells)
+    assert np.array_equal(exact.count, fast.count) and exact.count.sum() > 1000
+    on = exact.count > 0
+    # the same integrals in another order: round-off of the largest term, ~1e-15 of it
+    for name in ("avec", "hydro", "tmat"):
+        a, b = getattr(exact, name)[on, 0], getattr(fast, name)[on, 0]
+        assert np.abs(a - b).max() < 1e-12 * np.abs(a).max(), name
+    assert np.array_equal(exact.face, fast.face) and np.array_equal(exact.share, fast.share)
+
+
+def test_a_curved_terrains_map_is_within_its_tolerance_of_the_faces() -> None:
+    # A gently curved terrain and a 1:3 slope joining it along a crease: the curved cells are
+    # mapped (a plane per cell and what the curvature adds, interpolated), the crease's and the
+    # open edges' are not (sharp). At random points in front of the ground the map must be within
+    # its tolerance of the faces one by one: checked at build time at the sub-cubes' centres,
+    # here anywhere, so twice it, on the scale of A(0). Measured on 57% of the points in mapped
+    # cells: 2.7e-3 at most, 1.4e-4 median; without what the map adds to the plane (a mutant)
+    # 1.7e-2 and 8.2e-4, with another cell's plane 0.96 and 3.9e-2.
+    from tsim.sim.sph.mesh_terms import _p_wendland
+
+    ms, poses, walls = _solids([_heightfield()])
+    cells = build_mesh_cells(ms, walls, poses, np.ones(1, dtype=np.bool_), H, (0.0, 0.0, -9.81))
+    rng = np.random.default_rng(5)
+    xy = rng.uniform(0.1, 0.9, (8000, 2))
+    p = np.column_stack([xy, _height(xy[:, 0], xy[:, 1]) + rng.uniform(0.005, H, 8000)])
+    exact = _terms(p, ms, poses, walls, None)
+    fast = _terms(p, ms, poses, walls, cells)
+    assert np.array_equal(exact.count, fast.count) and exact.count.all()
+    kind = _cell_kinds_at(p, ms, cells)
+    mapped = kind == CELL_MAP
+    assert mapped.mean() > 0.4 and (kind == CELL_FACES).any()  # the crease's cells
+    assert not mapped[np.abs(p[:, 0] - 0.8) < H].any()
+    a0 = 2.0 * np.pi * (_p_wendland(H, H, C_W) - _p_wendland(0.0, H, C_W))
+    err = np.linalg.norm(exact.avec[:, 0] - fast.avec[:, 0], axis=1) / a0
+    assert err[mapped].max() < 2.0 * MAP_TOLERANCE, err[mapped].max()
+    assert np.median(err[mapped]) < 0.2 * MAP_TOLERANCE
+    assert err[~mapped].max() < 1e-12  # face by face, or one plane's closed form
+    t0 = float(walls.table[0, 2])
+    assert np.abs(exact.tmat[:, 0] - fast.tmat[:, 0]).max() < 2.0 * MAP_TOLERANCE * t0
 
 
 @pytest.mark.validation

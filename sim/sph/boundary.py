@@ -71,6 +71,7 @@ class MeshSolids(NamedTuple):
     cell_tris: np.ndarray  # (M,) int64 global face ids
     surface: np.ndarray  # (S,) int32 surface-table id of each solid
     einner: np.ndarray  # (F,3) bool: edge k of face f inside a plane of coplanar faces
+    esmooth: np.ndarray  # (F,3) bool: edge k of face f joins a face turned by little (geometry.smooth_edges)
     fsphere: np.ndarray  # (F,4) a sphere around each face: centre (own frame), radius, m
 
 

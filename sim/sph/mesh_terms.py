@@ -33,6 +33,13 @@ particle is in front of). The concentration's share, which gates the terms as at
 (WALL_CONTACT_LOW to WALL_CONTACT_HIGH), is the half-space behind the closest point's tangent
 plane (C(d)). The particles' terms are found once a step (near_solids), after the neighbour list
 is built: the positions and the poses are those of the density and force passes.
+
+How a particle's terms are found depends on its bucket cell, sorted once (build_mesh_cells,
+MeshCells): where the faces within reach are one plane whose outline is out of reach, the plane's
+terms in closed form (_plane_terms: the faces' sum to round-off); where they are a static solid's
+gently curved surface, one plane per cell and what the curvature adds, interpolated from a brick
+of nodes over the cell that is kept only where it meets the faces within MAP_TOLERANCE (a volume
+map, Bender et al. 2019); elsewhere, a building's edges and corners, face by face (_face_terms).
 """
 
 from typing import NamedTuple
@@ -40,6 +47,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit, prange
 
+from tsim.sim.geometry import COPLANAR_DOT
 from tsim.sim.sph.boundary import (
     N_WALL_FACES,
     WALL_CONTACT_HIGH,
@@ -263,6 +271,487 @@ def _reach_query(tri, fnormal, enormal, vnormal, fsphere, cell_start, cell_tris,
     return True, bqx, bqy, bqz, nx, ny, nz, bd, bf, outside
 
 
+@njit(cache=True, fastmath=True, inline="always")
+def _face_terms(
+    tri,
+    fnormal,
+    einner,
+    fsphere,
+    cell_start,
+    cell_tris,
+    c,
+    rot,
+    lx,
+    ly,
+    lz,
+    gap,
+    h,
+    c_w,
+    table,
+    gx,
+    gy,
+    gz,
+    behind,
+):
+    """The terms of the faces of bucket c within h of the local point (lx, ly, lz), the integral
+    of W over each (face_piece), in the solid's frame turned into the world's by rot: A (3), the
+    hydrostatic part (3) and the normalisation matrix (6, xx yy zz xy xz yz). A face's share of
+    the last two is taken where the point is in front of it (behind = 0); a map's nodes take it
+    up to `behind` behind it too, continued as at contact, so that the map varies smoothly where
+    the particles are (in front)."""
+    ax = ay = az = 0.0
+    hx = hy = hz = 0.0
+    txx = tyy = tzz = txy = txz = tyz = 0.0
+    for kk in range(cell_start[c], cell_start[c + 1]):
+        f = cell_tris[kk]
+        sp = fsphere[f]
+        if (lx - sp[0]) ** 2 + (ly - sp[1]) ** 2 + (lz - sp[2]) ** 2 >= (h + gap + sp[3]) ** 2:
+            continue
+        tf = tri[f]
+        fnx, fny, fnz = fnormal[f, 0], fnormal[f, 1], fnormal[f, 2]
+        # the face's plane moved the walls' gap towards the water
+        df = (lx - tf[0, 0]) * fnx + (ly - tf[0, 1]) * fny + (lz - tf[0, 2]) * fnz - gap
+        if abs(df) >= h:
+            continue
+        cx, cy, cz, _ = closest_point_triangle(lx, ly, lz, tf)
+        if (lx - cx) ** 2 + (ly - cy) ** 2 + (lz - cz) ** 2 >= (h + gap) ** 2:
+            continue
+        # the particle moved back by the gap: at df from the face's own plane; the face's
+        # piece of its plane's integral (the faces of one plane sum to it)
+        integral = face_piece(
+            lx - gap * fnx, ly - gap * fny, lz - gap * fnz, tf, fnx, fny, fnz, df, h, c_w, einner[f]
+        )
+        if integral == 0.0:
+            continue
+        # world normal
+        wnx = rot[0, 0] * fnx + rot[0, 1] * fny + rot[0, 2] * fnz
+        wny = rot[1, 0] * fnx + rot[1, 1] * fny + rot[1, 2] * fnz
+        wnz = rot[2, 0] * fnx + rot[2, 1] * fny + rot[2, 2] * fnz
+        ax += integral * wnx
+        ay += integral * wny
+        az += integral * wnz
+        if df > -behind:  # in front of the face: its share of the plane's T_n
+            aw, _, tn, _, _ = _wall_lookup(table, df, h)
+            if aw > 0.0:
+                tf_ = tn * integral / aw
+                gn = gx * wnx + gy * wny + gz * wnz
+                hx += tf_ * gn * wnx
+                hy += tf_ * gn * wny
+                hz += tf_ * gn * wnz
+                txx += tf_ * wnx * wnx
+                tyy += tf_ * wny * wny
+                tzz += tf_ * wnz * wnz
+                txy += tf_ * wnx * wny
+                txz += tf_ * wnx * wnz
+                tyz += tf_ * wny * wnz
+    return ax, ay, az, hx, hy, hz, txx, tyy, tzz, txy, txz, tyz
+
+
+# how a bucket cell's particles find a solid's terms (MeshCells.kind)
+CELL_FACES = 0  # face by face (_face_terms): a building's edges and corners within reach
+CELL_PLANE = 1  # one plane, its outline out of reach: the plane's terms (_plane_terms), exact
+CELL_MAP = 2  # a static solid's gently curved surface (smooth edges only): a plane's terms and the map's
+# a mapped cell's nodes along each edge (its edge is h + gap): trilinear between nodes 1/4 of it
+# apart (measured on the coastline's curved seabed, against the faces one by one: below 1e-3 of the
+# largest A for 99% of the particles; docs/loads.md)
+MAP_NODES = 4
+MAP_TERMS = 12  # A (3), the hydrostatic part (3), the normalisation matrix (6)
+# a cell is mapped when its map is within this of the faces' terms at the centres of its
+# sub-cubes, on the scale of a plane's terms at contact (A(0), T_n(0) and T_n(0) |g|)
+MAP_TOLERANCE = 3e-3
+
+
+class MeshCells(NamedTuple):
+    """How each bucket cell of the solids' in-reach grid (MeshSolids.cell_start's cells) finds its
+    particles' terms, and the map of the cells that interpolate them.
+
+    A static solid's terms depend on a particle's position alone. Where its faces within reach of
+    a cell are one plane whose outline lies out of reach, they are the plane's, in closed form.
+    Where they are a gently curved surface (a terrain), they are those of one plane (the cell's)
+    plus what the curvature adds, which varies slowly: that part is found once at a brick of
+    nodes over the cell and interpolated (a volume map, after Bender et al. 2019). Elsewhere (a
+    building's edges and corners) each face is integrated, every step."""
+
+    kind: np.ndarray  # (cells,) int8: CELL_FACES, CELL_PLANE or CELL_MAP
+    brick: np.ndarray  # (cells,) int32: a CELL_MAP cell's brick in values, -1 for the others
+    values: np.ndarray  # (B, (MAP_NODES+1)^3, MAP_TERMS): the terms less the plane's at the nodes
+    plane: np.ndarray  # (B, 4): each brick's plane (_fixed_plane_terms): unit normal, offset
+
+
+def faces_only(ncells: int) -> MeshCells:
+    """Every cell integrated face by face (the reference the others are tested against)."""
+    return MeshCells(
+        kind=np.zeros(ncells, dtype=np.int8),
+        brick=np.full(ncells, -1, dtype=np.int32),
+        values=np.zeros((0, (MAP_NODES + 1) ** 3, MAP_TERMS)),
+        plane=np.zeros((0, 4)),
+    )
+
+
+def build_mesh_cells(
+    ms: MeshSolids, walls: Walls, poses: Poses, static: np.ndarray, h: float, gravity
+) -> MeshCells:
+    """Each cell's kind, and the bricks of the mapped cells of the solids of `static` (S,) bool,
+    at their poses now (a static solid never moves; a moving one gets no map)."""
+    from tsim.sim.sph.kernels import wendland_constants
+
+    reach = h + walls.gap
+    kind = _cell_kinds(
+        ms.cell_base,
+        ms.grid_origin,
+        ms.grid_cell,
+        ms.grid_dims,
+        ms.cell_start,
+        ms.cell_tris,
+        ms.tri,
+        ms.fnormal,
+        ms.fsphere,
+        ms.einner,
+        ms.esmooth,
+        np.asarray(static, dtype=np.bool_),
+        reach,
+    )
+    mapped = np.flatnonzero(kind == CELL_MAP)
+    values = np.zeros((mapped.shape[0], (MAP_NODES + 1) ** 3, MAP_TERMS))
+    error = np.zeros(mapped.shape[0])
+    planes = np.zeros((mapped.shape[0], 4))
+    c_w, _ = wendland_constants(h)
+    # the scales the map's error is measured on: A, T_n and T_n |g| of a plane touching the water
+    a0 = 2.0 * np.pi * (_p_wendland(h, h, c_w) - _p_wendland(0.0, h, c_w))
+    t0 = float(walls.table[0, 2])
+    scale = np.array([a0, t0 * max(float(np.linalg.norm(gravity)), 1e-300), t0])
+    # fmt: off
+    _build_bricks(
+        mapped, ms.cell_base, ms.grid_origin, ms.grid_cell, ms.grid_dims, ms.tri, ms.fnormal, ms.enormal,
+        ms.vnormal, ms.einner, ms.fsphere, ms.cell_start, ms.cell_tris, poses.rot, walls.gap, h, c_w,
+        walls.table, float(gravity[0]), float(gravity[1]), float(gravity[2]), scale, values, planes, error,
+    )
+    # fmt: on
+    # a cell whose map misses the faces' terms by more than MAP_TOLERANCE is integrated face by face
+    good = error <= MAP_TOLERANCE
+    kind[mapped[~good]] = CELL_FACES
+    brick = np.full(kind.shape[0], -1, dtype=np.int32)
+    brick[mapped[good]] = np.arange(int(good.sum()), dtype=np.int32)
+    return MeshCells(
+        kind=kind,
+        brick=brick,
+        values=np.ascontiguousarray(values[good]),
+        plane=np.ascontiguousarray(planes[good]),
+    )
+
+
+@njit(cache=True, inline="always")
+def _cell_of(cell_base, grid_dims, c):
+    """The solid of the global cell c, and the cell's (ix, iy, iz) in its grid."""
+    s = 0
+    while cell_base[s + 1] <= c:
+        s += 1
+    k = c - cell_base[s]
+    nx, ny = grid_dims[s, 0], grid_dims[s, 1]
+    return s, k % nx, (k // nx) % ny, k // (nx * ny)
+
+
+@njit(cache=True, inline="always")
+def _box_gap2(lo, cell, px, py, pz):
+    """The squared distance from the point p to the box [lo, lo + cell]^3."""
+    g = 0.0
+    for ax, v in enumerate((px, py, pz)):
+        u = max(lo[ax] - v, 0.0, v - lo[ax] - cell)
+        g += u * u
+    return g
+
+
+@njit(cache=True, parallel=True)
+def _cell_kinds(
+    cell_base,
+    grid_origin,
+    grid_cell,
+    grid_dims,
+    cell_start,
+    cell_tris,
+    tri,
+    fnormal,
+    fsphere,
+    einner,
+    esmooth,
+    static,
+    reach,
+):
+    n = cell_start.shape[0] - 1
+    kind = np.zeros(n, dtype=np.int8)
+    for c in prange(n):
+        s, ix, iy, iz = _cell_of(cell_base, grid_dims, c)
+        cs = grid_cell[s]
+        lo = (grid_origin[s, 0] + ix * cs, grid_origin[s, 1] + iy * cs, grid_origin[s, 2] + iz * cs)
+        first = -1
+        plane = True  # one plane of the faces within reach, no edge of its outline within reach
+        smooth = True  # no edge within reach but smooth ones
+        for k in range(cell_start[c], cell_start[c + 1]):
+            f = cell_tris[k]
+            sp = fsphere[f]
+            if _box_gap2(lo, cs, sp[0], sp[1], sp[2]) >= (reach + sp[3]) ** 2:
+                continue  # no point of the cell is within reach of the face
+            if first < 0:
+                first = f
+            else:
+                dot = (
+                    fnormal[f, 0] * fnormal[first, 0]
+                    + fnormal[f, 1] * fnormal[first, 1]
+                    + fnormal[f, 2] * fnormal[first, 2]
+                )
+                off = (
+                    (tri[f, 0, 0] - tri[first, 0, 0]) * fnormal[first, 0]
+                    + (tri[f, 0, 1] - tri[first, 0, 1]) * fnormal[first, 1]
+                    + (tri[f, 0, 2] - tri[first, 0, 2]) * fnormal[first, 2]
+                )
+                if dot <= COPLANAR_DOT or abs(off) > 1e-9 * reach:
+                    plane = False
+            for e in range(3):
+                if einner[f, e]:
+                    continue
+                # the edge within reach of the cell (its bounding sphere's, conservatively)
+                a0, a1 = tri[f, e], tri[f, (e + 1) % 3]
+                mx, my, mz = 0.5 * (a0[0] + a1[0]), 0.5 * (a0[1] + a1[1]), 0.5 * (a0[2] + a1[2])
+                half = 0.5 * np.sqrt((a1[0] - a0[0]) ** 2 + (a1[1] - a0[1]) ** 2 + (a1[2] - a0[2]) ** 2)
+                if _box_gap2(lo, cs, mx, my, mz) >= (reach + half) ** 2:
+                    continue
+                plane = False
+                if not esmooth[f, e]:
+                    smooth = False
+        if first < 0 or plane:
+            kind[c] = CELL_PLANE  # (no face within reach: the query finds none, nothing to do)
+        elif smooth and static[s]:
+            kind[c] = CELL_MAP
+    return kind
+
+
+@njit(cache=True, parallel=True, fastmath=True)
+def _build_bricks(
+    mapped,
+    cell_base,
+    grid_origin,
+    grid_cell,
+    grid_dims,
+    tri,
+    fnormal,
+    enormal,
+    vnormal,
+    einner,
+    fsphere,
+    cell_start,
+    cell_tris,
+    prot,
+    gap,
+    h,
+    c_w,
+    table,
+    gx,
+    gy,
+    gz,
+    scale,
+    values,
+    planes,
+    error,
+):
+    m1 = MAP_NODES + 1
+    for b in prange(mapped.shape[0]):
+        c = mapped[b]
+        s, ix, iy, iz = _cell_of(cell_base, grid_dims, c)
+        cs = grid_cell[s]
+        step = cs / MAP_NODES
+        # the cell's plane: that of the face nearest its centre
+        mx = grid_origin[s, 0] + (ix + 0.5) * cs
+        my = grid_origin[s, 1] + (iy + 0.5) * cs
+        mz = grid_origin[s, 2] + (iz + 0.5) * cs
+        found, _, _, _, _, _, _, _, f0, _ = _reach_query(
+            tri, fnormal, enormal, vnormal, fsphere, cell_start, cell_tris, c, mx, my, mz, h + gap + cs
+        )
+        pn = planes[b]
+        if found:
+            pn[0], pn[1], pn[2] = fnormal[f0, 0], fnormal[f0, 1], fnormal[f0, 2]
+            pn[3] = pn[0] * tri[f0, 0, 0] + pn[1] * tri[f0, 0, 1] + pn[2] * tri[f0, 0, 2]
+        else:  # no face near: a plane out of reach
+            pn[2] = 1.0
+            pn[3] = mz + 4.0 * (h + gap + cs)
+        for node in range(m1 * m1 * m1):
+            lx = grid_origin[s, 0] + ix * cs + (node % m1) * step
+            ly = grid_origin[s, 1] + iy * cs + ((node // m1) % m1) * step
+            lz = grid_origin[s, 2] + iz * cs + (node // (m1 * m1)) * step
+            # fmt: off
+            rest = _curvature_at(
+                tri, fnormal, einner, fsphere, cell_start, cell_tris, c, prot[s], pn, lx, ly, lz, gap, h, c_w,
+                table, gx, gy, gz, cs,
+            )
+            # fmt: on
+            for t in range(MAP_TERMS):
+                values[b, node, t] = rest[t]
+        # the map against the faces at the centres of the brick's MAP_NODES^3 sub-cubes, where
+        # trilinear interpolation is farthest from its nodes: the largest error on each group's
+        # scale (A, the hydrostatic part, the matrix)
+        worst = 0.0
+        for sub in range(MAP_NODES**3):
+            fx = ((sub % MAP_NODES) + 0.5) / MAP_NODES
+            fy = (((sub // MAP_NODES) % MAP_NODES) + 0.5) / MAP_NODES
+            fz = ((sub // (MAP_NODES * MAP_NODES)) + 0.5) / MAP_NODES
+            lx = grid_origin[s, 0] + (ix + fx) * cs
+            ly = grid_origin[s, 1] + (iy + fy) * cs
+            lz = grid_origin[s, 2] + (iz + fz) * cs
+            found, _, _, _, _, _, _, dist, _, outside = _reach_query(
+                tri, fnormal, enormal, vnormal, fsphere, cell_start, cell_tris, c, lx, ly, lz, h + gap
+            )
+            if not found or not outside or dist - gap >= h:
+                continue  # where no particle takes the solid's terms (near_solids)
+            # fmt: off
+            rest = _curvature_at(
+                tri, fnormal, einner, fsphere, cell_start, cell_tris, c, prot[s], pn, lx, ly, lz, gap, h, c_w,
+                table, gx, gy, gz, 0.0,
+            )
+            # fmt: on
+            r = _brick_terms(values, b, fx, fy, fz)
+            for t in range(MAP_TERMS):
+                g = 0 if t < 3 else (1 if t < 6 else 2)
+                worst = max(worst, abs(r[t] - rest[t]) / scale[g])
+        error[b] = worst
+
+
+@njit(cache=True, fastmath=True)
+def _curvature_at(
+    tri,
+    fnormal,
+    einner,
+    fsphere,
+    cell_start,
+    cell_tris,
+    c,
+    rot,
+    pn,
+    lx,
+    ly,
+    lz,
+    gap,
+    h,
+    c_w,
+    table,
+    gx,
+    gy,
+    gz,
+    behind,
+):
+    """What a mapped cell's map holds at the local point (lx, ly, lz): the faces' terms less its
+    plane pn's (_face_terms, _fixed_plane_terms, the T-terms taken up to `behind` behind each
+    plane). One function for the nodes and the check, so that numba compiles the faces' loop once."""
+    # fmt: off
+    terms = _face_terms(
+        tri, fnormal, einner, fsphere, cell_start, cell_tris, c, rot, lx, ly, lz, gap, h, c_w, table, gx, gy,
+        gz, behind,
+    )
+    # fmt: on
+    plane = _fixed_plane_terms(pn, lx, ly, lz, rot, gap, h, c_w, table, gx, gy, gz, behind)
+    return (
+        terms[0] - plane[0],
+        terms[1] - plane[1],
+        terms[2] - plane[2],
+        terms[3] - plane[3],
+        terms[4] - plane[4],
+        terms[5] - plane[5],
+        terms[6] - plane[6],
+        terms[7] - plane[7],
+        terms[8] - plane[8],
+        terms[9] - plane[9],
+        terms[10] - plane[10],
+        terms[11] - plane[11],
+    )
+
+
+@njit(cache=True, fastmath=True, inline="always")
+def _brick_terms(values, b, fx, fy, fz):
+    """A mapped cell's interpolated terms at (fx, fy, fz) in [0, 1]^3 across it, trilinear between
+    the nodes of its brick b."""
+    m = MAP_NODES
+    ux = min(max(fx, 0.0), 1.0) * m
+    uy = min(max(fy, 0.0), 1.0) * m
+    uz = min(max(fz, 0.0), 1.0) * m
+    ix = min(int(ux), m - 1)
+    iy = min(int(uy), m - 1)
+    iz = min(int(uz), m - 1)
+    wx, wy, wz = ux - ix, uy - iy, uz - iz
+    m1 = m + 1
+    r0 = ix + m1 * (iy + m1 * iz)
+    t0 = t1 = t2 = t3 = t4 = t5 = t6 = t7 = t8 = t9 = t10 = t11 = 0.0
+    for corner in range(8):
+        dx = corner & 1
+        dy = (corner >> 1) & 1
+        dz = corner >> 2
+        w = (wx if dx else 1.0 - wx) * (wy if dy else 1.0 - wy) * (wz if dz else 1.0 - wz)
+        v = values[b, r0 + dx + m1 * (dy + m1 * dz)]
+        t0 += w * v[0]
+        t1 += w * v[1]
+        t2 += w * v[2]
+        t3 += w * v[3]
+        t4 += w * v[4]
+        t5 += w * v[5]
+        t6 += w * v[6]
+        t7 += w * v[7]
+        t8 += w * v[8]
+        t9 += w * v[9]
+        t10 += w * v[10]
+        t11 += w * v[11]
+    return t0, t1, t2, t3, t4, t5, t6, t7, t8, t9, t10, t11
+
+
+@njit(cache=True, fastmath=True, inline="always")
+def _plane_terms(qx, qy, qz, nx, ny, nz, dist, outside, lx, ly, lz, rot, gap, h, c_w, table, gx, gy, gz):
+    """The terms a point (lx, ly, lz) takes from one plane through its closest point q on the
+    solid (_reach_query's, at dist, outside or not), facing it: along the direction from q to the
+    point (the pseudo-normal n where the point is on the surface). A CELL_PLANE cell's terms: the
+    faces' sum there, in closed form."""
+    # the signed distance to the plane moved the walls' gap towards the water (_face_terms' df)
+    df = dist - gap if outside else -dist - gap
+    if dist > 1e-6 * h:
+        inv = (1.0 if outside else -1.0) / dist
+        nx, ny, nz = (lx - qx) * inv, (ly - qy) * inv, (lz - qz) * inv
+    return _plane_at(df, nx, ny, nz, rot, h, c_w, table, gx, gy, gz, 0.0)
+
+
+@njit(cache=True, fastmath=True, inline="always")
+def _fixed_plane_terms(pn, lx, ly, lz, rot, gap, h, c_w, table, gx, gy, gz, behind):
+    """The terms of the plane pn (4,: unit normal, local frame, and offset n . a of a point a on it)
+    at the local point (lx, ly, lz), as a face of it with the foot inside would give them: a
+    mapped cell's base, the same plane at every point of the cell, so that what the map holds
+    varies smoothly across it (a closest point's plane would turn abruptly at a concave fold)."""
+    df = pn[0] * lx + pn[1] * ly + pn[2] * lz - pn[3] - gap
+    return _plane_at(df, pn[0], pn[1], pn[2], rot, h, c_w, table, gx, gy, gz, behind)
+
+
+@njit(cache=True, fastmath=True, inline="always")
+def _plane_at(df, nx, ny, nz, rot, h, c_w, table, gx, gy, gz, behind):
+    """A plane's terms at signed distance df (less the walls' gap) from it, its unit normal n in
+    the solid's frame turned into the world's by rot: A(|df|) n, and where the point stands in
+    front of it (df > -behind) the hydrostatic part and the matrix, T_n n n^T, as _face_terms sums
+    them over the plane's faces."""
+    ad = abs(df)
+    if ad >= h:
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    wnx = rot[0, 0] * nx + rot[0, 1] * ny + rot[0, 2] * nz
+    wny = rot[1, 0] * nx + rot[1, 1] * ny + rot[1, 2] * nz
+    wnz = rot[2, 0] * nx + rot[2, 1] * ny + rot[2, 2] * nz
+    a = 2.0 * np.pi * (_p_wendland(h, h, c_w) - _p_wendland(ad, h, c_w))
+    ax, ay, az = a * wnx, a * wny, a * wnz
+    if df <= -behind:
+        return ax, ay, az, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    aw, _, tn, _, _ = _wall_lookup(table, df, h)
+    if aw <= 0.0:
+        return ax, ay, az, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    t = tn * a / aw
+    gn = t * (gx * wnx + gy * wny + gz * wnz)
+    # fmt: off
+    return (
+        ax, ay, az, gn * wnx, gn * wny, gn * wnz, t * wnx * wnx, t * wny * wny, t * wnz * wnz, t * wnx * wny,
+        t * wnx * wnz, t * wny * wnz,
+    )
+    # fmt: on
+
+
 def near_solids(
     x: np.ndarray,
     walls: Walls,
@@ -273,19 +762,24 @@ def near_solids(
     gravity,
     fluid_conc: np.ndarray,
     near: NearSolids,
+    cells: MeshCells | None = None,
 ) -> None:
     """Fill `near`: every particle's terms of the active mesh solids (active (S,) bool) within h
     in front of walls.gap: the closest point, the face integrals, the solids' share of its
-    concentration and the gate (from its last concentration fluid_conc and the walls' share)."""
+    concentration and the gate (from its last concentration fluid_conc and the walls' share).
+    cells (build_mesh_cells) says how each bucket cell's particles find their terms; None: face by
+    face everywhere."""
     from tsim.sim.sph.kernels import wendland_constants
 
     c_w, _ = wendland_constants(h)
+    kc = faces_only(ms.cell_start.shape[0] - 1) if cells is None else cells
     # fmt: off
     _near_solids(
         x, walls.lo, walls.hi, walls.closed, walls.period, walls.table, walls.gap, ms.tri, ms.fnormal,
         ms.enormal, ms.vnormal, ms.face_base, ms.grid_origin, ms.grid_cell, ms.grid_dims, ms.cell_base,
         ms.cell_start, ms.cell_tris, ms.einner, ms.fsphere, poses.rot, poses.pos, poses.aabb, active, h,
-        c_w, float(gravity[0]), float(gravity[1]), float(gravity[2]), fluid_conc, *near,
+        c_w, float(gravity[0]), float(gravity[1]), float(gravity[2]), fluid_conc, kc.kind, kc.brick,
+        kc.values, kc.plane, *near,
     )
     # fmt: on
 
@@ -322,6 +816,10 @@ def _near_solids(
     gy,
     gz,
     fluid_conc,
+    cell_kind,
+    cell_brick,
+    cell_values,
+    cell_plane,
     n_count,
     n_solid,
     n_face,
@@ -399,52 +897,37 @@ def _near_solids(
             n_point[i, k, 0] = rot[0, 0] * qx + rot[0, 1] * qy + rot[0, 2] * qz + t[0]
             n_point[i, k, 1] = rot[1, 0] * qx + rot[1, 1] * qy + rot[1, 2] * qz + t[1]
             n_point[i, k, 2] = rot[2, 0] * qx + rot[2, 1] * qy + rot[2, 2] * qz + t[2]
-            # the faces within h: the integral of W over each, in the solid's frame
-            ax = ay = az = 0.0
-            hx = hy = hz = 0.0
-            txx = tyy = tzz = txy = txz = tyz = 0.0
-            for kk in range(cell_start[c], cell_start[c + 1]):
-                f = cell_tris[kk]
-                sp = fsphere[f]
-                if (lx - sp[0]) ** 2 + (ly - sp[1]) ** 2 + (lz - sp[2]) ** 2 >= (h + gap + sp[3]) ** 2:
-                    continue
-                tf = tri[f]
-                fnx, fny, fnz = fnormal[f, 0], fnormal[f, 1], fnormal[f, 2]
-                # the face's plane moved the walls' gap towards the water
-                df = (lx - tf[0, 0]) * fnx + (ly - tf[0, 1]) * fny + (lz - tf[0, 2]) * fnz - gap
-                if abs(df) >= h:
-                    continue
-                cx, cy, cz, _ = closest_point_triangle(lx, ly, lz, tf)
-                if (lx - cx) ** 2 + (ly - cy) ** 2 + (lz - cz) ** 2 >= (h + gap) ** 2:
-                    continue
-                # the particle moved back by the gap: at df from the face's own plane; the face's
-                # piece of its plane's integral (the faces of one plane sum to it)
-                integral = face_piece(
-                    lx - gap * fnx, ly - gap * fny, lz - gap * fnz, tf, fnx, fny, fnz, df, h, c_w, einner[f]
+            kind = cell_kind[c]
+            if kind == CELL_FACES:
+                # fmt: off
+                ax, ay, az, hx, hy, hz, txx, tyy, tzz, txy, txz, tyz = _face_terms(
+                    tri, fnormal, einner, fsphere, cell_start, cell_tris, c, rot, lx, ly, lz, gap, h, c_w,
+                    table, gx, gy, gz, 0.0,
                 )
-                if integral == 0.0:
-                    continue
-                # world normal
-                wnx = rot[0, 0] * fnx + rot[0, 1] * fny + rot[0, 2] * fnz
-                wny = rot[1, 0] * fnx + rot[1, 1] * fny + rot[1, 2] * fnz
-                wnz = rot[2, 0] * fnx + rot[2, 1] * fny + rot[2, 2] * fnz
-                ax += integral * wnx
-                ay += integral * wny
-                az += integral * wnz
-                if df > 0.0:  # in front of the face: its share of the plane's T_n
-                    aw, _, tn, _, _ = _wall_lookup(table, df, h)
-                    if aw > 0.0:
-                        tf_ = tn * integral / aw
-                        gn = gx * wnx + gy * wny + gz * wnz
-                        hx += tf_ * gn * wnx
-                        hy += tf_ * gn * wny
-                        hz += tf_ * gn * wnz
-                        txx += tf_ * wnx * wnx
-                        tyy += tf_ * wny * wny
-                        tzz += tf_ * wnz * wnz
-                        txy += tf_ * wnx * wny
-                        txz += tf_ * wnx * wnz
-                        tyz += tf_ * wny * wnz
+                # fmt: on
+            elif kind == CELL_PLANE:
+                # one plane, its outline out of reach: its terms through the closest point
+                # fmt: off
+                ax, ay, az, hx, hy, hz, txx, tyy, tzz, txy, txz, tyz = _plane_terms(
+                    qx, qy, qz, nx, ny, nz, dist, outside, lx, ly, lz, rot, gap, h, c_w, table, gx, gy, gz
+                )
+                # fmt: on
+            else:
+                # a gently curved surface: the cell's plane's terms, and what the curvature adds
+                # interpolated across the cell from its brick
+                bk = cell_brick[c]
+                # fmt: off
+                ax, ay, az, hx, hy, hz, txx, tyy, tzz, txy, txz, tyz = _fixed_plane_terms(
+                    cell_plane[bk], lx, ly, lz, rot, gap, h, c_w, table, gx, gy, gz, 0.0
+                )
+                r = _brick_terms(
+                    cell_values, bk, (lx - o[0]) / cell - ix, (ly - o[1]) / cell - iy, (lz - o[2]) / cell - iz
+                )
+                # fmt: on
+                ax, ay, az = ax + r[0], ay + r[1], az + r[2]
+                hx, hy, hz = hx + r[3], hy + r[4], hz + r[5]
+                txx, tyy, tzz = txx + r[6], tyy + r[7], tzz + r[8]
+                txy, txz, tyz = txy + r[9], txz + r[10], tyz + r[11]
             n_avec[i, k, 0] = ax
             n_avec[i, k, 1] = ay
             n_avec[i, k, 2] = az
