@@ -208,3 +208,31 @@ def test_periodic_script_times_every_pass_both_ways() -> None:
         "1",
     )
     assert float(out.strip().splitlines()[-1].split("=", 1)[1]) > 0.0  # per_pair_ratio
+
+
+def test_mesh_cells_script_counts_every_cell_and_pair(tmp_path: Path) -> None:
+    # the steep beach's first steps with the mesh terms: the script's plumbing, not its figures
+    out = subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "benchmarks" / "mesh_cells.py"),
+            str(ROOT / "samples" / "solitary_steep_beach.toml"),
+            "--at",
+            "0.002",
+            "--threads",
+            "1",
+            "--repeat",
+            "1",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        cwd=tmp_path,
+    )
+    assert out.returncode == 0, out.stderr
+    fig = dict(kv.split("=", 1) for line in out.stdout.splitlines() for kv in line.split())
+    near = int(fig["near"])
+    pairs = sum(int(fig[f"pairs_{k}"]) for k in ("faces", "plane", "map"))
+    assert near > 0 and near <= pairs <= 3 * near  # a particle takes up to MAX_NEAR solids
+    assert sum(int(fig[f"cells_{k}"]) for k in ("faces", "plane", "map")) > 0
+    assert float(fig["near_solids_faces_ms"]) > 0 and float(fig["near_solids_cells_ms"]) > 0
