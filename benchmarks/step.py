@@ -27,9 +27,10 @@ from tsim.sim.scene import parse_scene
 from tsim.sim.solver import Simulation
 
 
-def dam_break(particles: int, kernel: str = "wendland", periodic: bool = False):
+def dam_break(particles: int, kernel: str = "wendland", periodic: bool = False, skin: float | None = None):
     """A 3D dam break (column 1 x 1 x 2 in units of a, tank 4a long) holding ~`particles`; with
-    `periodic`, the tank's y sides are periodic instead of walls (the same particles)."""
+    `periodic`, the tank's y sides are periodic instead of walls (the same particles); `skin`:
+    [fluid] neighbour_skin (None: the default)."""
     # HCP holds sqrt(2)/spacing^3 particles per m^3; the column is a x a x 2a with a = 0.5 m
     a = 0.5
     volume = 2 * a**3
@@ -37,10 +38,13 @@ def dam_break(particles: int, kernel: str = "wendland", periodic: bool = False):
     domain = {"min": [0, 0, 0], "max": [4 * a, a, 3 * a]}
     if periodic:
         domain["periodic"] = ["y"]
+    fluid = {"spacing": spacing, "kernel": kernel}
+    if skin is not None:
+        fluid["neighbour_skin"] = skin
     return parse_scene(
         {
             "run": {"name": "bench", "duration": 10.0, "fps": 1000},
-            "fluid": {"spacing": spacing, "kernel": kernel},
+            "fluid": fluid,
             "domain": domain,
             "water": [{"min": [0, 0, 0], "max": [a, a, 2 * a]}],
         }
@@ -77,12 +81,13 @@ def main() -> int:
         help="the SPH formulation ([fluid] kernel)",
     )
     ap.add_argument("--periodic", action="store_true", help="the tank's y sides periodic ([domain] periodic)")
+    ap.add_argument("--skin", type=float, default=None, help="[fluid] neighbour_skin (default: the scene's)")
     ap.add_argument("--reference", default=None, help="a bare WCSPH step script, run before and after")
     ap.add_argument("--reference-args", default=REFERENCE_ARGS, help="its arguments")
     args = ap.parse_args()
     before = reference_rate(args.reference, args.reference_args, args.threads) if args.reference else None
     rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    sim = Simulation(dam_break(args.particles, args.kernel, args.periodic), threads=args.threads)
+    sim = Simulation(dam_break(args.particles, args.kernel, args.periodic, args.skin), threads=args.threads)
     n = sim.state.n
     print(
         f"particles={n} h={sim.params.h:.4g} dt={sim.dt:.3g} threads={args.threads or 'all'} "
@@ -91,16 +96,20 @@ def main() -> int:
     for _ in range(args.warmup):
         sim.step()
     sim.phase_seconds.clear()
+    builds = -sim.lp.rebuilds
     t0 = time.perf_counter()
     for _ in range(args.steps):
         sim.step()
     wall = time.perf_counter() - t0
+    builds += sim.lp.rebuilds
     rss1 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     total = sum(sim.phase_seconds.values())
     print(
         f"simulated t={sim.time:.4f} s after {sim.step_count} steps; front at "
         f"x={sim.state.x[:, 0].max():.3f} m; lost={sim.lost}; "
-        f"neighbours per particle {float(sim.lp.count.mean()):.1f}"
+        f"listed per particle {float(sim.lp.count.mean()):.1f} "
+        f"(within h + {sim.lp.listed_skin / sim.params.h:.2f} h); "
+        f"{sim.lp.rebuilds} list builds in {sim.step_count} steps, {builds} of them in the timed {args.steps}"
     )
     print("phase          ms/step   share")
     for name, sec in sim.phase_seconds.items():

@@ -5,9 +5,9 @@ A run's particles are rows. What a particle carries from step to step is the sto
 columns (`CARRIED`): its position, velocity, density, pressure, id, mass, and the concentration
 that the next step's wall terms read. Three things change the rows, and only the store does them:
 
-- `reorder(order)`: the LP grid re-stores them cell by cell at every step's start
-  (sim.sph.grid.LPGrid.sort); the columns are gathered into spare buffers that then trade
-  places with them, so a step allocates nothing;
+- `reorder(order)`: the LP grid re-stores them cell by cell at a step's start when it builds
+  its neighbour list, and at every frame (sim.sph.grid.LPGrid.sort); the columns are gathered
+  into spare buffers that then trade places with them, so a step allocates nothing;
 - `append(...)`: an inflow's new layer (sim.inflow), rows at the end;
 - `keep(mask)`: the particles that left through an open face, filtered out.
 
@@ -65,6 +65,9 @@ class ParticleStore:
                 raise ValueError(f"particle store: {name} has {a.shape[0]} rows, x has {n}")
         self._groups: list[Rows] = []
         self._spares(n)
+        # counts the changes of the rows (reorder, append, keep): a row index is the same
+        # particle's only while it stands (the LP grid's Verlet list, LPGrid.refresh)
+        self.generation = 0
 
     def _spares(self, n: int) -> None:
         # the reorder's buffers, one per kind of column: each gather fills one, which then trades
@@ -86,6 +89,7 @@ class ParticleStore:
     # ------------------------------------------------------------------ the three changes
     def reorder(self, order: np.ndarray) -> None:
         """Row i becomes the particle of row order[i] (a permutation), in every carried column."""
+        self.generation += 1
         for name in ("x", "v"):
             gather_rows(getattr(self, name), order, self._spare_rows)
             self._spare_rows, sorted_rows = getattr(self, name), self._spare_rows
@@ -108,6 +112,7 @@ class ParticleStore:
         water: what the next step's wall terms read before its density pass finds its own); every
         work group grows with them."""
         k = x.shape[0]
+        self.generation += 1
         self.x = np.concatenate([self.x, x])
         self.v = np.concatenate([self.v, v])
         self.rho = np.concatenate([self.rho, rho])
@@ -124,6 +129,7 @@ class ParticleStore:
     def keep(self, keep: np.ndarray) -> np.ndarray:
         """Only the rows of the mask `keep`; returns the ids of the others, sorted."""
         gone = np.sort(self.ids[~keep])
+        self.generation += 1
         for name in CARRIED:  # a boolean mask's rows are a new C-contiguous array already
             setattr(self, name, getattr(self, name)[keep])
         n = self.n

@@ -227,7 +227,8 @@ class Simulation:
         # inflows' particles weigh the nominal mass): what a checkpoint's masses are checked against
         self._fill_mass = np.zeros(self.state.n)
         self._fill_mass[self.state.ids] = self.state.m
-        self.lp = LPGrid(w.grid, self.state, max(64, int(1.5 * self.scene.fluid.neighbours) + 16))
+        columns = max(64, int(1.5 * self.scene.fluid.neighbours) + 16)
+        self.lp = LPGrid(w.grid, self.state, columns, self._skin())
         self._buf = self.state.rows(_SPHBuffers)
         # the walls' kernel terms (sim.sph.boundary.wall_table) are those of Wendland C2
         self._wall_terms = w.kernel == Kernel.WENDLAND and self.coupling.wall_terms
@@ -327,10 +328,10 @@ class Simulation:
         st, h, dt, lap = self.state, self.world.params.h, self.dt, self._clock.start()
         zone = None
         if st.n:
-            # 1. LP grid and neighbour list (shared by the density, force and constraint passes)
-            self.lp.sort()
-            lap("sort")
-            self.lp.build(st.x, h)
+            # 1. LP grid and neighbour list (shared by the density, force and constraint passes):
+            # the last step's if it still holds every pair within h (a Verlet list), else the
+            # rows re-sorted and the list rebuilt within h + skin
+            self.lp.refresh(h, dt, lap)
             lap("neighbours")
             # 2.-3. density and EOS; the inflows' buffer zones hydrostatic
             self._density(self._sph, dt, wall_terms=self._wall_terms)
@@ -456,6 +457,16 @@ class Simulation:
         for ax, lower, plane in w.closed_faces():
             near = (st.x[:, ax] - plane if lower else plane - st.x[:, ax]) < SHIFT_WALL_BAND * spacing
             b.shift[near, ax] = 0.0
+
+    def _skin(self) -> float:
+        """The neighbour list's skin, m: [fluid] neighbour_skin h, and with periodic axes no more
+        than half the shortest period less h (a pair is then within h + skin through one image
+        at most)."""
+        h, period = self.world.params.h, self.world.grid.period
+        skin = self.scene.fluid.neighbour_skin * h
+        if (period > 0.0).any():
+            skin = min(skin, max(0.5 * float(period[period > 0.0].min()) - h, 0.0))
+        return skin
 
     def _motion(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Every mesh solid's linear velocity, angular velocity and the point the first is of
@@ -922,7 +933,7 @@ class Simulation:
             m=np.array(cp.m),
             conc=np.array(cp.conc),
         )
-        self.lp = LPGrid(self.world.grid, self.state, self.lp.capacity)
+        self.lp = LPGrid(self.world.grid, self.state, self.lp.capacity, self.lp.skin)
         self._buf = self.state.rows(_SPHBuffers)
         self.coupling.start(self.state)
         self._bullet_from(cp)

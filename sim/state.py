@@ -30,7 +30,8 @@ class SurfaceKind(IntEnum):
 @dataclass
 class FluidState:
     """The fluid of a frame (a copy, in id order) or of a recording. The run's own particles are
-    sim.particles.ParticleStore's, sorted by LP-grid cell (the order changes every step)."""
+    sim.particles.ParticleStore's, sorted by LP-grid cell (the order changes whenever the
+    neighbour list is rebuilt)."""
 
     x: np.ndarray  # (N,3) float64 positions, m
     v: np.ndarray  # (N,3) float64 velocities, m/s

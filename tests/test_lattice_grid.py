@@ -56,8 +56,9 @@ def test_support_radius_gives_fifty_neighbours_on_lattice() -> None:
 
 
 def _neighbours(x: np.ndarray, spec: GridSpec, h: float, columns: int):
-    """x binned, counting-sorted and gathered as the LP grid does it, and its neighbour list:
-    (sorted positions, their cells, the cells' starts, nbr, count, the largest count)."""
+    """x binned, counting-sorted and gathered as the LP grid does it, and its neighbour list
+    within h (a radius of up to two cells): (sorted positions, their cells, the cells' starts,
+    nbr, count, the largest count)."""
     cell = np.zeros(len(x), dtype=np.int64)
     bin_particles(x, spec.origin, spec.cell, spec.dims, cell)
     start = np.zeros(spec.ncells + 1, dtype=np.int64)
@@ -71,17 +72,18 @@ def _neighbours(x: np.ndarray, spec: GridSpec, h: float, columns: int):
     return xs, cell[order], start, nbr, cnt, most
 
 
-@pytest.mark.parametrize("seed", [0, 1])
-def test_neighbour_list_equals_brute_force(seed: int) -> None:
+@pytest.mark.parametrize(("seed", "radius"), [(0, 1.0), (1, 1.0), (2, 1.1), (3, 1.5), (4, 2.0)])
+def test_neighbour_list_equals_brute_force(seed: int, radius: float) -> None:
+    # radius (in cells of h): h, or h plus a Verlet list's skin, up to two cells
     rng = np.random.default_rng(seed)
     h = 0.05
     x = rng.uniform(0.0, 0.4, size=(1500, 3))
     x[:100] = x[100:200] + rng.normal(scale=1e-3, size=(100, 3))  # clustered pairs
     spec = GridSpec.covering((0, 0, 0), (0.4, 0.4, 0.4), h)
-    xs, cs, _, nbr, cnt, most = _neighbours(x, spec, h, 128)
+    xs, cs, _, nbr, cnt, most = _neighbours(x, spec, radius * h, 512)
     assert np.all(np.diff(cs) >= 0)  # sorted by cell, each cell contiguous
-    assert most < 128
-    ref = brute_force_neighbours(xs, h)
+    assert most < 512
+    ref = brute_force_neighbours(xs, radius * h)
     for i in range(len(x)):
         assert set(nbr[i, : cnt[i]].tolist()) == ref[i]
         # in ascending order: the cells' runs come in memory order, as a scan of all 27 cells
@@ -89,10 +91,11 @@ def test_neighbour_list_equals_brute_force(seed: int) -> None:
         assert np.all(np.diff(nbr[i, : cnt[i]]) > 0)
 
 
-def test_the_cells_out_of_reach_hide_no_neighbour() -> None:
-    # the scan skips the neighbour cells whose box is h or more away: particles on the cells'
-    # faces and corners (their gaps 0 or a whole cell, up to round-off) and particles outside
-    # the grid, clamped into its interior cells, must still find every neighbour
+@pytest.mark.parametrize("radius", [1.0, 1.1, 2.0])
+def test_the_cells_out_of_reach_hide_no_neighbour(radius: float) -> None:
+    # the scan skips the neighbour cells whose box is the radius or more away: particles on the
+    # cells' faces and corners (their gaps 0 or a whole cell, up to round-off) and particles
+    # outside the grid, clamped into its interior cells, must still find every neighbour
     rng = np.random.default_rng(5)
     h = 0.05
     spec = GridSpec.covering((0, 0, 0), (0.3, 0.3, 0.3), h)
@@ -105,25 +108,27 @@ def test_the_cells_out_of_reach_hide_no_neighbour() -> None:
     on_faces[snap] = faces[snap]
     outside = rng.uniform(-0.1, 0.4, size=(600, 3))  # some beyond the box on every side
     x = np.concatenate([on_faces, outside, rng.uniform(0.0, 0.3, size=(600, 3))])
-    xs, cs, start, nbr, cnt, _ = _neighbours(x, spec, h, 256)
+    xs, cs, start, nbr, cnt, _ = _neighbours(x, spec, radius * h, 1024)
     # the grid's clamping makes a particle outside it a neighbour only of those its cell's runs
-    # reach (as before the skipping): compare with the full scan of the same 27 cells
-    full = _full_scan(xs, cs, start, spec.dims, h)
+    # reach (as before the skipping): compare with the full scan of the same 27 (125) cells
+    full = _full_scan(xs, cs, start, spec.dims, radius * h, 1 if radius <= 1.0 else 2)
     for i in range(len(x)):
         assert nbr[i, : cnt[i]].tolist() == full[i]
 
 
-def _full_scan(x, cell, start, dims, h) -> list[list[int]]:
-    """Every j != i within h in the 27 cells around i's, in the scan's order (no cell skipped)."""
-    nx, nxy = dims[0], dims[0] * dims[1]
+def _full_scan(x, cell, start, dims, r, k=1) -> list[list[int]]:
+    """Every j != i within r in the (2k+1)^3 cells around i's, in the scan's order (no cell
+    skipped; the cells past the padded grid left out)."""
+    nx, ny, nz = (int(d) for d in dims)
     out = []
     for i in range(len(x)):
         c, row = cell[i], []
-        for dz in (-1, 0, 1):
-            for dy in (-1, 0, 1):
-                base = c + dy * nx + dz * nxy
-                for j in range(start[base - 1], start[base + 2]):
-                    if j != i and ((x[i] - x[j]) ** 2).sum() < h * h:
+        cx, cy, cz = c % nx, (c // nx) % ny, c // (nx * ny)
+        for iz in range(max(cz - k, 0), min(cz + k, nz - 1) + 1):
+            for iy in range(max(cy - k, 0), min(cy + k, ny - 1) + 1):
+                base = nx * (iy + ny * iz)
+                for j in range(start[base + max(cx - k, 0)], start[base + min(cx + k, nx - 1) + 1]):
+                    if j != i and ((x[i] - x[j]) ** 2).sum() < r * r:
                         row.append(j)
         out.append(row)
     return out

@@ -67,14 +67,15 @@ def test_the_recording_says_which_axes_are_periodic() -> None:
 
 
 # ------------------------------------------------------------------ the neighbour list
-def _sorted_grid(x: np.ndarray, lo, hi, h: float, periodic) -> tuple[LPGrid, ParticleStore]:
+def _sorted_grid(x: np.ndarray, lo, hi, h: float, periodic, radius=None) -> tuple[LPGrid, ParticleStore]:
+    """The LP grid of cells h over x and its list within radius (default h)."""
     n = len(x)
     st = ParticleStore(
         x=x.copy(), v=np.zeros((n, 3)), rho=np.ones(n), p=np.zeros(n), ids=np.arange(n), m=np.ones(n)
     )
-    lp = LPGrid(GridSpec.covering(lo, hi, h, periodic=periodic), st, capacity=64)
+    lp = LPGrid(GridSpec.covering(lo, hi, h, periodic=periodic), st, capacity=256)
     lp.sort()
-    lp.build(st.x, h)
+    lp.build(st.x, h if radius is None else radius)
     return lp, st
 
 
@@ -83,20 +84,25 @@ def _entries(lp: LPGrid, i: int) -> list[tuple[int, float, float]]:
 
 
 @pytest.mark.parametrize(
-    ("hi", "periodic"),
+    ("hi", "periodic", "radius"),
     [
-        ((0.31, 0.23, 0.2), (False, True, False)),  # y periodic, 4.6 h: the last cell is a part one
-        ((0.31, 0.23, 0.2), (True, True, False)),  # both: the corner images too
-        ((0.1001, 0.3, 0.2), (True, False, False)),  # x at just over 2 h, the shortest allowed
+        ((0.31, 0.23, 0.2), (False, True, False), 1.0),  # y periodic, 4.6 h: the last cell is a part one
+        ((0.31, 0.23, 0.2), (True, True, False), 1.0),  # both: the corner images too
+        ((0.1001, 0.3, 0.2), (True, False, False), 1.0),  # x at just over 2 h, the shortest allowed
+        # a Verlet list's radius h + skin, past one cell: up to half the shortest period (2.3 h)
+        ((0.31, 0.23, 0.2), (False, True, False), 1.1),
+        ((0.31, 0.23, 0.2), (True, True, False), 1.5),
+        ((0.31, 0.23, 0.2), (True, True, False), 2.0),
     ],
 )
-def test_the_neighbour_list_reaches_across_the_seam(hi, periodic) -> None:
+def test_the_neighbour_list_reaches_across_the_seam(hi, periodic, radius) -> None:
     # every particle's list is the brute force's nearest-image set, and each entry's shift puts
-    # the neighbour at its nearest image (the distance is the true one, within h)
+    # the neighbour at its nearest image (the distance is the true one, within the radius)
     rng = np.random.default_rng(7)
     h, lo = 0.05, (0.0, 0.0, 0.0)
     x = rng.uniform(lo, hi, size=(1200, 3))
-    lp, st = _sorted_grid(x, lo, hi, h, periodic)
+    lp, st = _sorted_grid(x, lo, hi, h, periodic, radius * h)
+    h = radius * h
     period = lp.spec.period
     ref = brute_force_neighbours(st.x, h, period)
     for i in range(st.n):

@@ -267,6 +267,14 @@ BAD = {
         _sub("spacing = 0.02", "spacing = 0.02\ncourant = 1.5"),
         ["fluid.courant", "<= 1"],
     ),
+    "neighbour_skin > 1": (
+        _sub("spacing = 0.02", "spacing = 0.02\nneighbour_skin = 1.5"),
+        ["fluid.neighbour_skin", "<= 1"],
+    ),
+    "neighbour_skin negative": (
+        _sub("spacing = 0.02", "spacing = 0.02\nneighbour_skin = -0.1"),
+        ["fluid.neighbour_skin", ">= 0"],
+    ),
     "mesh_terms not bool": (
         _sub("spacing = 0.02", 'spacing = 0.02\nmesh_terms = "yes"'),
         ["fluid.mesh_terms", "boolean"],

@@ -430,6 +430,7 @@ SCHEMA: dict[str, TableSchema] = {
             "viscosity": Number(ge=0.0),
             "artificial_viscosity": Number(ge=0.0),
             "neighbours": Integer(10, 200),
+            "neighbour_skin": Number(ge=0.0, le=1.0),
             "sound_speed": _POSITIVE,
             "courant": Number(gt=0.0, le=1.0),
             "iterations": Integer(1, 50),

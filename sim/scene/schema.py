@@ -116,6 +116,15 @@ class FluidConfig:
         'wave keeps its height, the manual\'s "Waves that travel"; 0.02 "paper", as it was built with)',
     )
     neighbours: int = _key(50, unit="-", doc="target neighbour count that fixes h")
+    neighbour_skin: float = _key(
+        0.1,
+        unit="-",
+        doc="the neighbour list's skin as a fraction of h: the list holds the pairs within h (1 + "
+        "skin) and is kept from step to step until two particles may have come within h unseen "
+        "(a Verlet list; sim.sph.grid.LPGrid.refresh). 0 rebuilds it every step within h. The "
+        "same pairs either way; only the sums' order differs. With periodic axes at most "
+        "half the shortest period less h",
+    )
     sound_speed: float | None = _key(None, unit="m/s", doc="numerical speed of sound c0", none="10 * v_max")
     courant: float = _key(0.5, unit="-", doc="Courant number C of eq. (6)")
     iterations: int = _key(2, unit="-", doc="constraint projection iterations per step")

@@ -1,5 +1,6 @@
 """The LP grid (paper Fig. 1): cells of size h, a locality-preserving cell order, each cell's
-particles stored contiguously and re-sorted in place every step, and the neighbour list built on it.
+particles stored contiguously and re-sorted in place whenever the neighbour list is built on it
+(every step, or every few where a Verlet list's skin pays: LPGrid.refresh).
 
 Cell order: plain row-major (x fastest), on a grid padded by one empty cell on every side. With
 this order the three cells (ix-1, ix, ix+1) of a row are consecutive, so a particle's 27
@@ -15,10 +16,12 @@ is no shift), so that every pair loop reads the plain index and the shift with `
 takes x_ij = x_i - x_j - shift: no particle is copied, and the pair (i, j) and
 (j, i) see opposite shifts, so their terms stay antisymmetric. The shift is fixed when the list
 is built: the positions may run past a periodic face during the step (the solver wraps them at
-its end) and the pair still sees the right image. The period must be at least 2 h, so that a
+its end) and the pair still sees the right image; a wrapped particle has moved by a period, so
+a kept list is rebuilt at the next step. The period must be at least 2 h, so that a
 pair is within h through one image at most (never a particle's own image).
 """
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -181,10 +184,40 @@ def gather(src: np.ndarray, order: np.ndarray, dst: np.ndarray) -> None:
         dst[k] = src[order[k]]
 
 
+# a Verlet list's build takes its skin only if the two fastest particles would need this many
+# steps or more to close it (else the list is rebuilt every step, within h). The pairs between h
+# and h + skin cost the density, force and constraint passes almost what a pair within h does (a
+# branch to skip them measured twice as slow: the kernels' own cut-off compiles branch-free), so
+# a skin kept for fewer steps costs more in those passes than the builds it saves. Measured on
+# benchmarks/step.py's dam break (rebuilt every 5-7 steps with a skin of 0.1 h: the step 1.2-1.3
+# times faster) and on the coastline sample (its bulk moves 0.05 h a step: a skin of 0.1 h was
+# rebuilt at 95% of the steps, and the recording took 1.08-1.19 times longer).
+VERLET_MIN_STEPS = 4
+
 # a neighbour cell is scanned when its box may hold a point within h: its gap to the particle
 # squared below h^2 (1 + REACH_SLACK), a margin far above the gaps' round-off (a few ulps of a
 # cell) and far below any pair it could add (a candidate that far is never within h)
 REACH_SLACK = 1e-9
+
+
+@njit(cache=True, inline="always")
+def _axis_gaps(xi: float, f: float, cell_size: float):
+    """A particle's gaps at coordinate xi to the lower and upper faces of its cell [f, f + cell)
+    along one axis (0 where it lies beyond the face: a particle clamped into an interior cell)."""
+    return max(xi - f, 0.0), max(f + cell_size - xi, 0.0)
+
+
+@njit(cache=True, inline="always")
+def _gap2(d: int, lo: float, hi: float, cell_size: float) -> float:
+    """The squared gap along one axis from a particle to the cell d cells away from its own
+    (lo, hi: its gaps to its own cell's faces; 0 for d = 0)."""
+    if d < 0:
+        g = lo + (-d - 1) * cell_size
+    elif d > 0:
+        g = hi + (d - 1) * cell_size
+    else:
+        return 0.0
+    return g * g
 
 
 @njit(cache=True, parallel=True, fastmath=True)
@@ -195,57 +228,69 @@ def build_neighbours(
     origin: np.ndarray,
     cell_size: float,
     dims: np.ndarray,
-    h: float,
+    radius: float,
     nbr: np.ndarray,
     nbr_count: np.ndarray,
 ) -> int:
-    """Neighbour list of every particle (all j != i with |x_i - x_j| < h) from the sorted arrays.
+    """Neighbour list of every particle (all j != i with |x_i - x_j| < radius) from the sorted
+    arrays: radius = h, or h plus a Verlet list's skin (LPGrid.refresh), at most two cells.
 
     nbr is (N, K): a particle with K or more neighbours still has its count recorded in
     nbr_count but only the first K-1 are reliable (column K-1 is the branch-free loop's
     scratch slot); returns the largest count, so the caller grows K while it is >= K.
     The candidate loop is branch-free (the index is always written, the count advances only
     for a neighbour): the distance test is unpredictable, about one candidate in six passes.
-    Of the 27 cells around a particle's, those whose box lies h or more from it are not
-    scanned (a particle in the middle of its cell reaches 21 of them on average: a quarter of
-    the candidates fewer); the run of three cells along x is cut at its ends, so the list is the
-    same, in the same order, as the whole scan's.
+    Of the cells around a particle's (27 for radius <= cell_size, 125 up to two cells), those
+    whose box lies radius or more from it are not scanned (for radius = cell_size a particle in
+    the middle of its cell reaches 21 of 27 on average: a quarter of the candidates fewer); the
+    run of cells along x is cut at its ends, and clipped to the padded grid (the cells past it
+    hold nobody). The list runs cell by cell in the cells' order (z, then y, then x), each cell's
+    particles in their rows' order.
     """
-    h2 = h * h
-    reach = h2 * (1.0 + REACH_SLACK)
-    nx = dims[0]
-    nxy = dims[0] * dims[1]
+    r2max = radius * radius
+    reach = r2max * (1.0 + REACH_SLACK)
+    nx, ny, nz = dims[0], dims[1], dims[2]
+    nxy = nx * ny
+    k = 1 if radius <= cell_size else 2
     last = nbr.shape[1] - 1
     n = x.shape[0]
     most = np.zeros(n, dtype=np.int32)
     for i in prange(n):
         xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
         c = cell[i]
-        # the particle's gaps to its cell's faces, below (-) and above (+), along each axis
-        # (0 where it lies beyond the face: a particle clamped into an interior cell)
-        fx = origin[0] + (c % nx) * cell_size
-        fy = origin[1] + ((c // nx) % dims[1]) * cell_size
-        fz = origin[2] + (c // nxy) * cell_size
-        gx_lo, gx_hi = max(xi - fx, 0.0) ** 2, max(fx + cell_size - xi, 0.0) ** 2
-        gy_lo, gy_hi = max(yi - fy, 0.0) ** 2, max(fy + cell_size - yi, 0.0) ** 2
-        gz_lo, gz_hi = max(zi - fz, 0.0) ** 2, max(fz + cell_size - zi, 0.0) ** 2
+        cx, cy, cz = c % nx, (c // nx) % ny, c // nxy
+        gx_lo, gx_hi = _axis_gaps(xi, origin[0] + cx * cell_size, cell_size)
+        gy_lo, gy_hi = _axis_gaps(yi, origin[1] + cy * cell_size, cell_size)
+        gz_lo, gz_hi = _axis_gaps(zi, origin[2] + cz * cell_size, cell_size)
+        # the run along x: from the lowest to the highest cell within reach of the particle's row
+        x_lo, x_hi = 0, 0
+        for d in range(1, k + 1):
+            if cx - d >= 0 and _gap2(-d, gx_lo, gx_hi, cell_size) < reach:
+                x_lo = -d
+            if cx + d < nx and _gap2(d, gx_lo, gx_hi, cell_size) < reach:
+                x_hi = d
         cnt = 0
-        for dz in range(-1, 2):
-            gz = gz_lo if dz < 0 else (gz_hi if dz > 0 else 0.0)
-            for dy in range(-1, 2):
-                gyz = gz + (gy_lo if dy < 0 else (gy_hi if dy > 0 else 0.0))
+        for dz in range(max(-k, -cz), min(k, nz - 1 - cz) + 1):
+            gz = _gap2(dz, gz_lo, gz_hi, cell_size)
+            if gz >= reach:
+                continue
+            for dy in range(max(-k, -cy), min(k, ny - 1 - cy) + 1):
+                gyz = gz + _gap2(dy, gy_lo, gy_hi, cell_size)
                 if gyz >= reach:
                     continue
                 base = c + dy * nx + dz * nxy
-                first = cell_start[base - 1] if gyz + gx_lo < reach else cell_start[base]
-                end = cell_start[base + 2] if gyz + gx_hi < reach else cell_start[base + 1]
-                for j in range(first, end):
+                lo, hi = x_lo, x_hi
+                while lo < 0 and gyz + _gap2(lo, gx_lo, gx_hi, cell_size) >= reach:
+                    lo += 1
+                while hi > 0 and gyz + _gap2(hi, gx_lo, gx_hi, cell_size) >= reach:
+                    hi -= 1
+                for j in range(cell_start[base + lo], cell_start[base + hi + 1]):
                     ddx = xi - x[j, 0]
                     ddy = yi - x[j, 1]
                     ddz = zi - x[j, 2]
                     r2 = ddx * ddx + ddy * ddy + ddz * ddz
                     nbr[i, min(cnt, last)] = j
-                    cnt += (r2 < h2) & (j != i)
+                    cnt += (r2 < r2max) & (j != i)
         nbr_count[i] = cnt
         most[i] = cnt
     return most.max() if n > 0 else 0
@@ -274,17 +319,20 @@ def build_neighbours_periodic(
     origin: np.ndarray,
     cell_size: float,
     period: np.ndarray,
-    h: float,
+    radius: float,
     nbr: np.ndarray,
     nbr_count: np.ndarray,
 ) -> int:
-    """build_neighbours on a grid with periodic axes (period (3,), 0 along the others): the 9
-    runs of the particle's own cells, and along a periodic axis, for a particle within h of a
-    face, the runs of the cells within h of the opposite face, their particles seen as images
-    (entries j | code << IMAGE_BITS, image_shifts). Positions in [lo, hi] along the periodic axes."""
-    h2 = h * h
-    nx, ny = dims[0], dims[1]
+    """build_neighbours on a grid with periodic axes (period (3,), 0 along the others): the runs
+    of the particle's own cells (27 of them for radius <= cell_size, up to 125 within two
+    cells, clipped to the grid), and along a periodic axis, for a particle within radius of a
+    face, the runs of the cells within radius of the opposite face, their particles seen as
+    images (entries j | code << IMAGE_BITS, image_shifts). Positions in [lo, hi] along the
+    periodic axes when the list is built; radius at most half the shortest period."""
+    r2max = radius * radius
+    nx, ny, nz = dims[0], dims[1], dims[2]
     nxy = nx * ny
+    k = 1 if radius <= cell_size else 2
     last = nbr.shape[1] - 1
     n = x.shape[0]
     inv = 1.0 / cell_size
@@ -296,36 +344,39 @@ def build_neighbours_periodic(
         cx = c % nx
         cy = (c // nx) % ny
         cz = c // nxy
-        ax1, bx1, sx1 = image_run(xi, lx, origin[0] + cell_size, origin[0], inv, nx - 2, h)
-        ay1, by1, sy1 = image_run(yi, ly, origin[1] + cell_size, origin[1], inv, ny - 2, h)
+        z0, z1 = max(cz - k, 0), min(cz + k, nz - 1)
+        y0, y1 = max(cy - k, 0), min(cy + k, ny - 1)
+        x0, x1 = max(cx - k, 0), min(cx + k, nx - 1)
+        ax1, bx1, sx1 = image_run(xi, lx, origin[0] + cell_size, origin[0], inv, nx - 2, radius)
+        ay1, by1, sy1 = image_run(yi, ly, origin[1] + cell_size, origin[1], inv, ny - 2, radius)
         cnt = 0
-        # the particle's own 27 cells (build_neighbours' 9 runs), then the images' cells
-        for dz in range(-1, 2):
-            for dy in range(-1, 2):
-                base = c + dy * nx + dz * nxy
-                a, b = cell_start[base - 1], cell_start[base + 2]
-                cnt = _scan_run(i, xi, yi, zi, x, a, b, 0.0, 0.0, 0, h2, nbr, cnt, last)
+        # the particle's own cells (build_neighbours' runs, uncut), then the images' cells
+        for iz in range(z0, z1 + 1):
+            for iy in range(y0, y1 + 1):
+                row = nx * (iy + ny * iz)
+                a, b = cell_start[row + x0], cell_start[row + x1 + 1]
+                cnt = _scan_run(i, xi, yi, zi, x, a, b, 0.0, 0.0, 0, r2max, nbr, cnt, last)
         if sy1 != 0:  # across the y seam: the rows ay1..by1, x runs as the particle's
             oy, ey = sy1 * ly, image_code(0, sy1) << IMAGE_BITS
-            for dz in range(-1, 2):
+            for iz in range(z0, z1 + 1):
                 for iy in range(ay1, by1 + 1):
-                    row = nx * (iy + ny * (cz + dz))
-                    a, b = cell_start[row + cx - 1], cell_start[row + cx + 2]
-                    cnt = _scan_run(i, xi, yi, zi, x, a, b, 0.0, oy, ey, h2, nbr, cnt, last)
+                    row = nx * (iy + ny * iz)
+                    a, b = cell_start[row + x0], cell_start[row + x1 + 1]
+                    cnt = _scan_run(i, xi, yi, zi, x, a, b, 0.0, oy, ey, r2max, nbr, cnt, last)
         if sx1 != 0:  # across the x seam: the cells ax1..bx1 of the particle's rows
             ox, ex = sx1 * lx, image_code(sx1, 0) << IMAGE_BITS
-            for dz in range(-1, 2):
-                for dy in range(-1, 2):
-                    row = nx * (cy + dy + ny * (cz + dz))
+            for iz in range(z0, z1 + 1):
+                for iy in range(y0, y1 + 1):
+                    row = nx * (iy + ny * iz)
                     a, b = cell_start[row + ax1], cell_start[row + bx1 + 1]
-                    cnt = _scan_run(i, xi, yi, zi, x, a, b, ox, 0.0, ex, h2, nbr, cnt, last)
+                    cnt = _scan_run(i, xi, yi, zi, x, a, b, ox, 0.0, ex, r2max, nbr, cnt, last)
         if sx1 != 0 and sy1 != 0:  # across both: the corner's cells
             ox, oy, exy = sx1 * lx, sy1 * ly, image_code(sx1, sy1) << IMAGE_BITS
-            for dz in range(-1, 2):
+            for iz in range(z0, z1 + 1):
                 for iy in range(ay1, by1 + 1):
-                    row = nx * (iy + ny * (cz + dz))
+                    row = nx * (iy + ny * iz)
                     a, b = cell_start[row + ax1], cell_start[row + bx1 + 1]
-                    cnt = _scan_run(i, xi, yi, zi, x, a, b, ox, oy, exy, h2, nbr, cnt, last)
+                    cnt = _scan_run(i, xi, yi, zi, x, a, b, ox, oy, exy, r2max, nbr, cnt, last)
         nbr_count[i] = cnt
         most[i] = cnt
     return most.max() if n > 0 else 0
@@ -352,6 +403,41 @@ def wrapped(v: float, lo: float, period: float) -> float:
     return max(w, lo)
 
 
+@njit(cache=True)
+def two_fastest(v: np.ndarray) -> float:
+    """The sum of the two largest speeds of v (N,3) (0 for none)."""
+    s1 = 0.0
+    s2 = 0.0
+    for i in range(v.shape[0]):
+        s = v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1] + v[i, 2] * v[i, 2]
+        if s > s2:
+            if s > s1:
+                s1, s2 = s, s1
+            else:
+                s2 = s
+    return np.sqrt(s1) + np.sqrt(s2)
+
+
+@njit(cache=True)
+def moved_past(x: np.ndarray, x_listed: np.ndarray, skin: float) -> bool:
+    """Whether the two largest displacements from x_listed to x sum to skin or more: then a pair
+    more than h + skin apart at the list's build may be within h now (its distance shrank by at
+    most the sum of its two displacements)."""
+    d1 = 0.0
+    d2 = 0.0
+    for i in range(x.shape[0]):
+        dx = x[i, 0] - x_listed[i, 0]
+        dy = x[i, 1] - x_listed[i, 1]
+        dz = x[i, 2] - x_listed[i, 2]
+        d = dx * dx + dy * dy + dz * dz
+        if d > d2:
+            if d > d1:
+                d1, d2 = d, d1
+            else:
+                d2 = d
+    return np.sqrt(d1) + np.sqrt(d2) >= skin
+
+
 def brute_force_neighbours(x: np.ndarray, h: float, period=None) -> list[set[int]]:
     """Reference O(N^2) neighbour sets (tests only); with period (3,), by the nearest image along
     the axes whose period is > 0."""
@@ -367,48 +453,96 @@ def brute_force_neighbours(x: np.ndarray, h: float, period=None) -> list[set[int
 
 class LPGrid:
     """The LP grid's state in a run: every particle's cell, the cells' slices of the sorted
-    particle rows (cell_start) and the neighbour list within h (nbr, count). One instance a run;
-    its per-particle arrays are a work group of the particle store (sim.particles), which sizes
-    them, and are reused from step to step."""
+    particle rows (cell_start) and the neighbour list (nbr, count). One instance a run; its
+    per-particle arrays are a work group of the particle store (sim.particles), which sizes
+    them, and are reused from step to step.
 
-    def __init__(self, spec: GridSpec, store, capacity: int) -> None:
+    The step's list may be a Verlet list (`refresh`): built within h + skin, it is kept from
+    step to step while no two particles can have come within h of each other unseen, that is
+    while the two largest displacements since the build sum to less than the skin; then the
+    rows are re-sorted and the list rebuilt. Every pair within h is in it (with others, up to h
+    + skin apart, whose kernel terms are zero), so the sums are the same pairs' as a list rebuilt
+    every step, in the order of the last build. A skin pays only where the list is kept for a few
+    steps: each build takes the skin (up to `skin`) only if the two fastest particles would take
+    VERLET_MIN_STEPS steps or more to close it, and none otherwise (the list rebuilt every step
+    within h, as with skin = 0).
+    """
+
+    def __init__(self, spec: GridSpec, store, capacity: int, skin: float = 0.0) -> None:
         self.spec = spec
         self.store = store
+        self.skin = float(skin)  # the largest skin a build may take, m
+        if not 0.0 <= self.skin <= spec.cell:
+            raise ValueError(f"LP grid: a skin of {self.skin:.6g} m, expected 0 to {spec.cell:.6g} m")
         self._rows = store.rows(_GridRows, capacity)
         self.cell_start = np.zeros(spec.ncells + 1, dtype=np.int64)
         # the shift of each image code of the neighbour list (image_shifts); None: no periodic axis
         self.images = image_shifts(spec.period) if spec.periodic else None
         if spec.periodic and store.n > IMAGE_MASK:
             raise ValueError(f"{store.n} particles: a periodic run holds at most {IMAGE_MASK} (IMAGE_BITS)")
+        # the store's generation (ParticleStore.generation) the step's list was built for; -1:
+        # none (the rows were re-sorted, or nothing was built yet)
+        self._listed = -1
+        self.listed_skin = 0.0  # the skin of the list in hand, m
+        self.rebuilds = 0  # the step's lists built in the run (refresh)
 
     def sort(self) -> None:
         """1. Bin the particles and counting-sort them by cell: the store re-stores its rows cell
-        by cell (sim.particles.ParticleStore.reorder)."""
+        by cell (sim.particles.ParticleStore.reorder). The step's list is then the rows' no longer."""
         g, r, st = self.spec, self._rows, self.store
         bin_particles(st.x, g.origin, g.cell, g.dims, r.cell)
         counting_sort(r.cell, self.cell_start, r.order)
         st.reorder(r.order)
         gather(r.cell, r.order, r.cell_sorted)
+        self._listed = -1
 
-    def build(self, x: np.ndarray, h: float) -> None:
-        """The neighbour list of the sorted particles; grown (and rebuilt) when a particle has
-        as many neighbours as it has columns."""
-        most = self._build(x, h)
+    def build(self, x: np.ndarray, radius: float) -> None:
+        """The neighbour list of the sorted particles within radius (h, or h + skin); grown (and
+        rebuilt) when a particle has as many neighbours as it has columns. It is not the step's
+        list (refresh's) until refresh says so: a list built here is rebuilt at the next step."""
+        self._listed = -1
+        most = self._build(x, radius)
         if most >= self.nbr.shape[1]:
             self._rows.nbr = np.zeros((x.shape[0], int(most * 1.25) + 8), dtype=np.int32)
-            self._build(x, h)
+            self._build(x, radius)
 
-    def _build(self, x: np.ndarray, h: float) -> int:
+    def refresh(self, h: float, dt: float, lap=None) -> bool:
+        """The step's neighbour list (of every pair within h) for the store's present positions:
+        the last one if it still holds them all, else the rows re-sorted and a list built within
+        h + skin (the skin VERLET_MIN_STEPS steps of the two fastest particles at dt need, if
+        `skin` allows it, else none). Between builds the rows keep the last build's order and
+        cell_sorted is each row's present cell (the contacts' key). Returns whether it rebuilt;
+        lap (a phase clock's, or None) is called with "sort" after the sort."""
+        st, r, g = self.store, self._rows, self.spec
+        skin = self.listed_skin
+        if skin > 0.0 and self._listed == st.generation and not moved_past(st.x, r.x_listed, skin):
+            bin_particles(st.x, g.origin, g.cell, g.dims, r.cell_sorted)
+            return False
+        self.sort()
+        if lap is not None:
+            lap("sort")
+        need = VERLET_MIN_STEPS * dt * two_fastest(st.v) if self.skin > 0.0 else math.inf
+        skin = self.skin if need <= self.skin else 0.0
+        self.build(st.x, h + skin)
+        if skin > 0.0:
+            r.x_listed[:] = st.x
+        self.listed_skin = skin
+        self._listed = st.generation
+        self.rebuilds += 1
+        return True
+
+    def _build(self, x: np.ndarray, radius: float) -> int:
         g = self.spec
         if not g.periodic:
             # fmt: off
             return build_neighbours(
-                x, self.cell_sorted, self.cell_start, g.origin, g.cell, g.dims, h, self.nbr, self.count
+                x, self.cell_sorted, self.cell_start, g.origin, g.cell, g.dims, radius, self.nbr, self.count
             )
             # fmt: on
         # fmt: off
         return build_neighbours_periodic(
-            x, self.cell_sorted, self.cell_start, g.dims, g.origin, g.cell, g.period, h, self.nbr, self.count
+            x, self.cell_sorted, self.cell_start, g.dims, g.origin, g.cell, g.period, radius, self.nbr,
+            self.count,
         )
         # fmt: on
 
@@ -440,7 +574,7 @@ class LPGrid:
 class _GridRows(Rows):
     """The LP grid's per-particle arrays."""
 
-    ROWS = ("cell", "cell_sorted", "order", "nbr", "count")
+    ROWS = ("cell", "cell_sorted", "order", "nbr", "count", "x_listed")
 
     def __init__(self, n: int, capacity: int) -> None:
         self.cell = np.zeros(n, dtype=np.int64)  # before the sort, by particle
@@ -448,3 +582,4 @@ class _GridRows(Rows):
         self.order = np.zeros(n, dtype=np.int64)
         self.nbr = np.zeros((n, capacity), dtype=np.int32)  # the last column is build_neighbours' scratch
         self.count = np.zeros(n, dtype=np.int32)
+        self.x_listed = np.zeros((n, 3))  # the positions at the Verlet list's build (LPGrid.refresh)
