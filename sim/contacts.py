@@ -198,8 +198,12 @@ def _rehash(keys, sums, counts, new_keys, new_sums, new_counts) -> int:
     for r in range(counts.shape[0]):
         if counts[r] != 0:
             k = _slot(new_keys, new_counts, keys[r, 0], keys[r, 1], keys[r, 2])
-            new_keys[k] = keys[r]
-            new_sums[k] = sums[r]
+            # element by element: a row assignment compiles numba's broadcasting and its error
+            # messages' string formatting, 5 s of a newcomer's first run
+            for d in range(3):
+                new_keys[k, d] = keys[r, d]
+            for d in range(sums.shape[1]):
+                new_sums[k, d] = sums[r, d]
             new_counts[k] = counts[r]
             used += 1
     return used

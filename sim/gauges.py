@@ -132,6 +132,21 @@ def _nearest(d: float, period: float) -> float:
 
 
 @njit(cache=True)
+def _sort_by_height(idx, x) -> None:
+    """idx sorted in place by x[idx, 2], ties in their order (a stable sort: np.argsort's
+    "mergesort" order). By insertion: a gauge's column holds tens of particles, and numba's
+    mergesort took 3 s of a newcomer's first run to compile."""
+    for a in range(1, idx.shape[0]):
+        i = idx[a]
+        z = x[i, 2]
+        b = a - 1
+        while b >= 0 and x[idx[b], 2] > z:
+            idx[b + 1] = idx[b]
+            b -= 1
+        idx[b + 1] = i
+
+
+@njit(cache=True)
 def _level_sums(x, v, m, rho, xy, z_min, h, c2, gap, period, out):
     """out[g] = the sums of V W2, V W2 vx, V W2 vy, V W2 z of level gauge g over its water column:
     the particles within h of its vertical line, above z_min[g], from the lowest (which must lie
@@ -157,10 +172,10 @@ def _level_sums(x, v, m, rho, xy, z_min, h, c2, gap, period, out):
             if dx * dx + dy * dy < h2 and x[i, 2] >= z_min[g]:
                 idx[count] = i
                 count += 1
-        order = np.argsort(x[idx, 2], kind="mergesort")
+        _sort_by_height(idx, x)
         below = z_min[g]
         for k in range(count):
-            i = idx[order[k]]
+            i = idx[k]
             if x[i, 2] - below > gap:
                 break  # air: what lies above is not the column standing on the bed
             below = x[i, 2]

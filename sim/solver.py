@@ -116,10 +116,12 @@ def _scan(
         out_flag[i] = f
         v2[i] = s
     flagged = 0
+    fastest = 0.0  # v2's largest by a plain loop (numba's ndarray.max compiles in half a second)
     for i in range(n):
         if out_flag[i] != ParticleFlag.OK:
             flagged += 1
-    return (v2.max() if n else 0.0), flagged
+        fastest = max(fastest, v2[i])
+    return fastest, flagged
 
 
 class _SPHBuffers(Rows):

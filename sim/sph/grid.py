@@ -293,7 +293,11 @@ def build_neighbours(
                     cnt += (r2 < r2max) & (j != i)
         nbr_count[i] = cnt
         most[i] = cnt
-    return most.max() if n > 0 else 0
+    # the largest count by a plain loop (numba's ndarray.max compiles in half a second a type)
+    largest = 0
+    for i in range(n):
+        largest = max(largest, most[i])
+    return largest
 
 
 @njit(cache=True, inline="always", fastmath=True)
@@ -379,7 +383,11 @@ def build_neighbours_periodic(
                     cnt = _scan_run(i, xi, yi, zi, x, a, b, ox, oy, exy, r2max, nbr, cnt, last)
         nbr_count[i] = cnt
         most[i] = cnt
-    return most.max() if n > 0 else 0
+    # the largest count by a plain loop (numba's ndarray.max compiles in half a second a type)
+    largest = 0
+    for i in range(n):
+        largest = max(largest, most[i])
+    return largest
 
 
 @njit(cache=True, parallel=True)
