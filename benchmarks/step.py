@@ -3,9 +3,12 @@
     python benchmarks/step.py --particles 100000 --threads 2
     python benchmarks/step.py --particles 20000 --threads 1 --periodic   # the tank's y sides periodic
     python benchmarks/step.py --particles 100000 --threads 2 --reference ../shared/bench/numba_ref_sph.py
+    python benchmarks/step.py --particles 100000 --threads 2 --skin 0   # the list rebuilt every step
 
 The flow is first developed for --warmup steps (it must leave its initial lattice: a disordered
-flow is slower), then --steps steps are timed; then `particle_steps_per_s=<number>`.
+flow is slower), then --steps steps are timed; then `particle_steps_per_s=<number>`. The summary
+line says how many times the neighbour list was built (it is kept between builds where the flow
+is slow enough: sim.sph.grid.LPGrid.refresh).
 With `--reference SCRIPT` (a bare numba WCSPH step, such as the project's shared
 numba_ref_sph.py, which prints `pst/s=<rate>`), that script runs before and after tsim in the
 same sitting, on the same threads, with --reference-args, and the lines after it are its two
