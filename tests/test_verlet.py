@@ -130,7 +130,7 @@ def test_the_list_is_rebuilt_when_the_rows_change_or_two_particles_may_meet() ->
     assert not lp.refresh(h, 1e-3)
     # between builds each row's cell is its present one (the contacts' key), its rows unmoved
     i = 11
-    c = GridSpec.covering((0, 0, 0), (0.3, 0.3, 0.3), h)
+    c = lp.spec
     st.x[i] = st.x[i] + [0.3 * skin, 0.0, 0.0]
     ids = st.ids.copy()
     assert not lp.refresh(h, 1e-3)

@@ -201,6 +201,16 @@ REACH_SLACK = 1e-9
 
 
 @njit(cache=True, inline="always")
+def _largest(counts: np.ndarray) -> int:
+    """The largest of the builds' counts (0 for none), by a plain loop: numba's ndarray.max
+    compiles in half a second for each type it meets."""
+    largest = 0
+    for i in range(counts.shape[0]):
+        largest = max(largest, counts[i])
+    return largest
+
+
+@njit(cache=True, inline="always")
 def _axis_gaps(xi: float, f: float, cell_size: float):
     """A particle's gaps at coordinate xi to the lower and upper faces of its cell [f, f + cell)
     along one axis (0 where it lies beyond the face: a particle clamped into an interior cell)."""
@@ -293,11 +303,7 @@ def build_neighbours(
                     cnt += (r2 < r2max) & (j != i)
         nbr_count[i] = cnt
         most[i] = cnt
-    # the largest count by a plain loop (numba's ndarray.max compiles in half a second a type)
-    largest = 0
-    for i in range(n):
-        largest = max(largest, most[i])
-    return largest
+    return _largest(most)
 
 
 @njit(cache=True, inline="always", fastmath=True)
@@ -383,11 +389,7 @@ def build_neighbours_periodic(
                     cnt = _scan_run(i, xi, yi, zi, x, a, b, ox, oy, exy, r2max, nbr, cnt, last)
         nbr_count[i] = cnt
         most[i] = cnt
-    # the largest count by a plain loop (numba's ndarray.max compiles in half a second a type)
-    largest = 0
-    for i in range(n):
-        largest = max(largest, most[i])
-    return largest
+    return _largest(most)
 
 
 @njit(cache=True, parallel=True)
@@ -411,18 +413,23 @@ def wrapped(v: float, lo: float, period: float) -> float:
     return max(w, lo)
 
 
+@njit(cache=True, inline="always")
+def _top_two(s: float, s1: float, s2: float):
+    """The two largest (s1 >= s2) of s1, s2 and s."""
+    if s > s1:
+        return s, s1
+    if s > s2:
+        return s1, s
+    return s1, s2
+
+
 @njit(cache=True)
 def two_fastest(v: np.ndarray) -> float:
     """The sum of the two largest speeds of v (N,3) (0 for none)."""
     s1 = 0.0
     s2 = 0.0
     for i in range(v.shape[0]):
-        s = v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1] + v[i, 2] * v[i, 2]
-        if s > s2:
-            if s > s1:
-                s1, s2 = s, s1
-            else:
-                s2 = s
+        s1, s2 = _top_two(v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1] + v[i, 2] * v[i, 2], s1, s2)
     return np.sqrt(s1) + np.sqrt(s2)
 
 
@@ -437,12 +444,7 @@ def moved_past(x: np.ndarray, x_listed: np.ndarray, skin: float) -> bool:
         dx = x[i, 0] - x_listed[i, 0]
         dy = x[i, 1] - x_listed[i, 1]
         dz = x[i, 2] - x_listed[i, 2]
-        d = dx * dx + dy * dy + dz * dz
-        if d > d2:
-            if d > d1:
-                d1, d2 = d, d1
-            else:
-                d2 = d
+        d1, d2 = _top_two(dx * dx + dy * dy + dz * dz, d1, d2)
     return np.sqrt(d1) + np.sqrt(d2) >= skin
 
 
