@@ -50,6 +50,10 @@ SOLIDS = {
     ),
 }
 
+# a unit vector turned by a rotation matrix, computed two ways: 1e-16 apart (four units of the last
+# place, 4.4e-16, bounds it with room)
+NORMAL_ROUNDOFF = 4.0 * np.finfo(np.float64).eps
+
 # their ids in the surface table (in the solver the walls are 0 and the terrain 1 when present)
 SURFACE_IDS = [2, 5]
 
@@ -217,7 +221,10 @@ def test_project_solids_pushes_world_points_to_the_posed_reference(posed) -> Non
         expect_x.append((c + MARGIN * n) @ rot.T + pos)
         expect_q.append(c @ rot.T + pos)
         expect_n.append(n @ rot.T)
-        tol_n.append(np.where(outside, TOL / d, 0.0))
+        # outside, the direction to the point carries the point's error over its distance; inside,
+        # the pseudo-normal is exact but for its rotation into the world, a few units in the last
+        # place of a unit vector (numba's fused multiply-adds against numpy's matmul)
+        tol_n.append(np.where(outside, TOL / d, NORMAL_ROUNDOFF))
         face.append(np.where(in_face, ref.face, -1))
     xp = np.ascontiguousarray(np.concatenate(world))
     x0 = xp.copy()

@@ -230,21 +230,22 @@ def test_a_curved_terrains_map_is_within_its_tolerance_of_the_faces() -> None:
 @pytest.mark.validation
 def test_still_water_loads_the_structures_faces_hydrostatically() -> None:
     # 0.8 x 0.6 m tank, H = 0.3 m, spacing 0.03 (6,888 particles): a 0.12 m column through the
-    # surface and a 0.15 m block under it. Opposite faces are averaged: the settled window
-    # (0.6-1.2 s) is about half the tank's first seiche (1.1 s), which loads one face of a pair
-    # as it unloads the other. Measured: the column's pairs 1.001 and 1.012, the block's top
-    # 1.026 (at spacing 0.02: 0.989, 0.996, 0.998); without the mesh terms 0.98, 0.995 and
-    # 0.876 (0.956, 0.959, 0.888). The column is 4 spacings wide and the block's top 5 below
-    # the surface, whose settling ripples the window's means by 1-2%: 3% and 4%, which the
-    # top without the terms misses three times over.
+    # surface and a 0.15 m block under it, averaged over 0.6-1.2 s. Each face on its own: a
+    # contact at a structure's edge goes to the face the particle stands more in front of
+    # (boundary._closer); when it went to the face listed first, one face of each pair took both
+    # its edges and read 1.02-1.03 against the other's 0.95 at any spacing, in any window (0.6-2.8
+    # s, two seiches, gave the same). Measured: the column's faces 1.020, 1.016, 1.026 and 1.024,
+    # the block's top 1.042 (at spacing 0.02, the benchmark: 1.000, 0.993, 1.003, 1.006
+    # and 1.017); without the mesh terms the faces read 0.96 and the top 0.89 at 0.02. The column
+    # is 4 spacings wide and the top 5 below the surface: the readings come down with the spacing,
+    # and 3% and 5% hold them at this one with room for the run's chaos (0.5%), which the top
+    # without the terms misses twice over.
     fig = measure(scene(spacing=0.03), threads=None)
     assert abs(fig.mass_error) < 0.005
     assert fig.level == pytest.approx(0.3, rel=0.01)
-    x_pair = 0.5 * (fig.column_faces[0] + fig.column_faces[1])
-    y_pair = 0.5 * (fig.column_faces[2] + fig.column_faces[3])
-    assert x_pair == pytest.approx(1.0, abs=0.03), fig
-    assert y_pair == pytest.approx(1.0, abs=0.03), fig
-    assert fig.block_top == pytest.approx(1.0, abs=0.04), fig
+    for face in fig.column_faces:
+        assert face == pytest.approx(1.0, abs=0.03), fig
+    assert fig.block_top == pytest.approx(1.0, abs=0.05), fig
 
 
 @pytest.mark.validation

@@ -20,6 +20,12 @@ from tsim.sim.sph.grid import wrapped
 # (the impulse is kept, only its face attribution is shared).
 MAX_SLOTS = 3
 
+# Two faces whose closest points lie as far from a point within this (relative, of the squared
+# distance) share the point's closest feature, an edge or a corner: the query then gives the point
+# to the face it stands more in front of (_closer). 1e-9 is far above the distances' round-off
+# (1e-13 of a distance of a spacing) and far below any real difference between two faces.
+FACE_TIE = 1e-9
+
 # Regions of a triangle returned by the closest-point query.
 FACE, VERT_A, VERT_B, VERT_C, EDGE_AB, EDGE_BC, EDGE_CA = range(7)
 
@@ -130,30 +136,32 @@ def _add_slot(count, key, imp, pt, nrm, i, surf, face, j, q, n) -> None:
 
 
 @njit(cache=True, inline="always")
-def closest_point_triangle(px, py, pz, t):
-    """Closest point of triangle t (3,3) to p and the feature region it lies on (Ericson 5.1.5)."""
-    ax, ay, az = t[0, 0], t[0, 1], t[0, 2]
-    abx, aby, abz = t[1, 0] - ax, t[1, 1] - ay, t[1, 2] - az
-    acx, acy, acz = t[2, 0] - ax, t[2, 1] - ay, t[2, 2] - az
+def closest_point_face(px, py, pz, tri, f):
+    """Closest point of face f of tri (F,3,3) to p and the feature region it lies on (Ericson
+    5.1.5). The corners are read in place: a view tri[f] made in a loop costs its reference
+    count every time (1.6 times the solids' kernel, measured)."""
+    ax, ay, az = tri[f, 0, 0], tri[f, 0, 1], tri[f, 0, 2]
+    abx, aby, abz = tri[f, 1, 0] - ax, tri[f, 1, 1] - ay, tri[f, 1, 2] - az
+    acx, acy, acz = tri[f, 2, 0] - ax, tri[f, 2, 1] - ay, tri[f, 2, 2] - az
     apx, apy, apz = px - ax, py - ay, pz - az
     d1 = abx * apx + aby * apy + abz * apz
     d2 = acx * apx + acy * apy + acz * apz
     if d1 <= 0.0 and d2 <= 0.0:
         return ax, ay, az, VERT_A
-    bpx, bpy, bpz = px - t[1, 0], py - t[1, 1], pz - t[1, 2]
+    bpx, bpy, bpz = px - tri[f, 1, 0], py - tri[f, 1, 1], pz - tri[f, 1, 2]
     d3 = abx * bpx + aby * bpy + abz * bpz
     d4 = acx * bpx + acy * bpy + acz * bpz
     if d3 >= 0.0 and d4 <= d3:
-        return t[1, 0], t[1, 1], t[1, 2], VERT_B
+        return tri[f, 1, 0], tri[f, 1, 1], tri[f, 1, 2], VERT_B
     vc = d1 * d4 - d3 * d2
     if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
         w = d1 / (d1 - d3)
         return ax + w * abx, ay + w * aby, az + w * abz, EDGE_AB
-    cpx, cpy, cpz = px - t[2, 0], py - t[2, 1], pz - t[2, 2]
+    cpx, cpy, cpz = px - tri[f, 2, 0], py - tri[f, 2, 1], pz - tri[f, 2, 2]
     d5 = abx * cpx + aby * cpy + abz * cpz
     d6 = acx * cpx + acy * cpy + acz * cpz
     if d6 >= 0.0 and d5 <= d6:
-        return t[2, 0], t[2, 1], t[2, 2], VERT_C
+        return tri[f, 2, 0], tri[f, 2, 1], tri[f, 2, 2], VERT_C
     vb = d5 * d2 - d1 * d6
     if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
         w = d2 / (d2 - d6)
@@ -161,12 +169,31 @@ def closest_point_triangle(px, py, pz, t):
     va = d3 * d6 - d5 * d4
     if va <= 0.0 and (d4 - d3) >= 0.0 and (d5 - d6) >= 0.0:
         w = (d4 - d3) / ((d4 - d3) + (d5 - d6))
-        bx, by, bz = t[1, 0], t[1, 1], t[1, 2]
-        return bx + w * (t[2, 0] - bx), by + w * (t[2, 1] - by), bz + w * (t[2, 2] - bz), EDGE_BC
+        bx, by, bz = tri[f, 1, 0], tri[f, 1, 1], tri[f, 1, 2]
+        cx, cy, cz = tri[f, 2, 0], tri[f, 2, 1], tri[f, 2, 2]
+        return bx + w * (cx - bx), by + w * (cy - by), bz + w * (cz - bz), EDGE_BC
     denom = 1.0 / (va + vb + vc)
     v = vb * denom
     w = vc * denom
     return (ax + abx * v + acx * w, ay + aby * v + acy * w, az + abz * v + acz * w, FACE)
+
+
+@njit(cache=True, inline="always")
+def _closer(d2, best, dx, dy, dz, bx, by, bz, fnormal, f, bf) -> bool:
+    """Whether face f, whose closest point lies d2 (squared) from the point and d = (dx, dy, dz)
+    from it, is to replace the best face bf so far (best, b: the same of bf). A face nearer by more
+    than round-off (FACE_TIE, relative) replaces it. Where the two are as near (the point's closest
+    point is their shared edge or corner), the face the point stands more in front of, d . n_f,
+    takes it: so that a contact at a structure's edge goes to the face on its side of the edge's
+    bisector, not to the face listed first (which took both edges of a box's face from the face
+    opposite it: 1.023 and 0.949 of hydrostatic on a still column's x faces)."""
+    if d2 < best * (1.0 - FACE_TIE):
+        return True
+    if bf < 0 or d2 > best * (1.0 + FACE_TIE):
+        return False
+    front = dx * fnormal[f, 0] + dy * fnormal[f, 1] + dz * fnormal[f, 2]
+    front_best = bx * fnormal[bf, 0] + by * fnormal[bf, 1] + bz * fnormal[bf, 2]
+    return front > front_best
 
 
 @njit(cache=True, inline="always")
@@ -213,15 +240,15 @@ def _mesh_query(
     py,
     pz,
 ):
-    o = grid_origin[s]
+    # (the rows read in place, not as views: see closest_point_face)
     cell = grid_cell[s]
-    dims = grid_dims[s]
-    ix = int(np.floor((px - o[0]) / cell))
-    iy = int(np.floor((py - o[1]) / cell))
-    iz = int(np.floor((pz - o[2]) / cell))
-    if ix < 0 or iy < 0 or iz < 0 or ix >= dims[0] or iy >= dims[1] or iz >= dims[2]:
+    ix = int(np.floor((px - grid_origin[s, 0]) / cell))
+    iy = int(np.floor((py - grid_origin[s, 1]) / cell))
+    iz = int(np.floor((pz - grid_origin[s, 2]) / cell))
+    gx, gy = grid_dims[s, 0], grid_dims[s, 1]
+    if ix < 0 or iy < 0 or iz < 0 or ix >= gx or iy >= gy or iz >= grid_dims[s, 2]:
         return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1, True
-    c = cell_base[s] + ix + dims[0] * (iy + dims[1] * iz)
+    c = cell_base[s] + ix + gx * (iy + gy * iz)
     best = np.inf
     bf = -1
     br = 0
@@ -230,9 +257,9 @@ def _mesh_query(
     bqz = 0.0
     for k in range(cell_start[c], cell_start[c + 1]):
         f = cell_tris[k]
-        qx, qy, qz, region = closest_point_triangle(px, py, pz, tri[f])
+        qx, qy, qz, region = closest_point_face(px, py, pz, tri, f)
         d2 = (px - qx) ** 2 + (py - qy) ** 2 + (pz - qz) ** 2
-        if d2 < best:
+        if _closer(d2, best, px - qx, py - qy, pz - qz, px - bqx, py - bqy, pz - bqz, fnormal, f, bf):
             best = d2
             bf = f
             br = region
@@ -374,23 +401,20 @@ def _project_solids(
         px += ox
         py += oy
         for s in range(nsol):
-            bb = paabb[s]
             if (
-                px < bb[0, 0]
-                or py < bb[0, 1]
-                or pz < bb[0, 2]
-                or px > bb[1, 0]
-                or py > bb[1, 1]
-                or pz > bb[1, 2]
+                px < paabb[s, 0, 0]
+                or py < paabb[s, 0, 1]
+                or pz < paabb[s, 0, 2]
+                or px > paabb[s, 1, 0]
+                or py > paabb[s, 1, 1]
+                or pz > paabb[s, 1, 2]
             ):
                 continue
-            rot = prot[s]
-            t = ppos[s]
             # world -> local: R^T (p - t)
-            wx, wy, wz = px - t[0], py - t[1], pz - t[2]
-            lx = rot[0, 0] * wx + rot[1, 0] * wy + rot[2, 0] * wz
-            ly = rot[0, 1] * wx + rot[1, 1] * wy + rot[2, 1] * wz
-            lz = rot[0, 2] * wx + rot[1, 2] * wy + rot[2, 2] * wz
+            wx, wy, wz = px - ppos[s, 0], py - ppos[s, 1], pz - ppos[s, 2]
+            lx = prot[s, 0, 0] * wx + prot[s, 1, 0] * wy + prot[s, 2, 0] * wz
+            ly = prot[s, 0, 1] * wx + prot[s, 1, 1] * wy + prot[s, 2, 1] * wz
+            lz = prot[s, 0, 2] * wx + prot[s, 1, 2] * wy + prot[s, 2, 2] * wz
             # the mesh table's arrays one by one (numba's parallel backend copies arrays in tuples)
             # fmt: off
             found, qx, qy, qz, nx, ny, nz, dist, face, outside = _mesh_query(
@@ -412,15 +436,15 @@ def _project_solids(
                 tx, ty, tz = qx + r * nx, qy + r * ny, qz + r * nz
             dlx, dly, dlz = tx - lx, ty - ly, tz - lz
             # local -> world
-            dx = rot[0, 0] * dlx + rot[0, 1] * dly + rot[0, 2] * dlz
-            dy = rot[1, 0] * dlx + rot[1, 1] * dly + rot[1, 2] * dlz
-            dz = rot[2, 0] * dlx + rot[2, 1] * dly + rot[2, 2] * dlz
-            wnx = rot[0, 0] * nx + rot[0, 1] * ny + rot[0, 2] * nz
-            wny = rot[1, 0] * nx + rot[1, 1] * ny + rot[1, 2] * nz
-            wnz = rot[2, 0] * nx + rot[2, 1] * ny + rot[2, 2] * nz
-            wqx = rot[0, 0] * qx + rot[0, 1] * qy + rot[0, 2] * qz + t[0]
-            wqy = rot[1, 0] * qx + rot[1, 1] * qy + rot[1, 2] * qz + t[1]
-            wqz = rot[2, 0] * qx + rot[2, 1] * qy + rot[2, 2] * qz + t[2]
+            dx = prot[s, 0, 0] * dlx + prot[s, 0, 1] * dly + prot[s, 0, 2] * dlz
+            dy = prot[s, 1, 0] * dlx + prot[s, 1, 1] * dly + prot[s, 1, 2] * dlz
+            dz = prot[s, 2, 0] * dlx + prot[s, 2, 1] * dly + prot[s, 2, 2] * dlz
+            wnx = prot[s, 0, 0] * nx + prot[s, 0, 1] * ny + prot[s, 0, 2] * nz
+            wny = prot[s, 1, 0] * nx + prot[s, 1, 1] * ny + prot[s, 1, 2] * nz
+            wnz = prot[s, 2, 0] * nx + prot[s, 2, 1] * ny + prot[s, 2, 2] * nz
+            wqx = prot[s, 0, 0] * qx + prot[s, 0, 1] * qy + prot[s, 0, 2] * qz + ppos[s, 0]
+            wqy = prot[s, 1, 0] * qx + prot[s, 1, 1] * qy + prot[s, 1, 2] * qz + ppos[s, 1]
+            wqz = prot[s, 2, 0] * qx + prot[s, 2, 1] * qy + prot[s, 2, 2] * qz + ppos[s, 2]
             px += dx
             py += dy
             pz += dz

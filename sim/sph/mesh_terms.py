@@ -57,11 +57,12 @@ from tsim.sim.sph.boundary import (
     Poses,
     Walls,
     _add_slot,
+    _closer,
     _face_axis,
     _is_lower,
     _pseudo_normal,
     _wall_lookup,
-    closest_point_triangle,
+    closest_point_face,
 )
 from tsim.sim.sph.grid import wrapped
 
@@ -256,9 +257,9 @@ def _reach_query(tri, fnormal, enormal, vnormal, fsphere, cell_start, cell_tris,
         dc2 = (px - sp[0]) ** 2 + (py - sp[1]) ** 2 + (pz - sp[2]) ** 2
         if dc2 >= (bd + sp[3]) ** 2:
             continue
-        qx, qy, qz, region = closest_point_triangle(px, py, pz, tri[f])
+        qx, qy, qz, region = closest_point_face(px, py, pz, tri, f)
         d2 = (px - qx) ** 2 + (py - qy) ** 2 + (pz - qz) ** 2
-        if d2 < best:
+        if _closer(d2, best, px - qx, py - qy, pz - qz, px - bqx, py - bqy, pz - bqz, fnormal, f, bf):
             best = d2
             bd = np.sqrt(d2)
             bf = f
@@ -313,7 +314,7 @@ def _face_terms(
         df = (lx - tf[0, 0]) * fnx + (ly - tf[0, 1]) * fny + (lz - tf[0, 2]) * fnz - gap
         if abs(df) >= h:
             continue
-        cx, cy, cz, _ = closest_point_triangle(lx, ly, lz, tf)
+        cx, cy, cz, _ = closest_point_face(lx, ly, lz, tri, f)
         if (lx - cx) ** 2 + (ly - cy) ** 2 + (lz - cz) ** 2 >= (h + gap) ** 2:
             continue
         # the particle moved back by the gap: at df from the face's own plane; the face's
