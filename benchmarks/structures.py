@@ -4,6 +4,12 @@ rho g (H - h) A, the mass against rho V and the level, with the mesh kernel term
 mesh_terms) and without, side by side. Prints `on.name=value` / `off.name=value` lines:
 
     python benchmarks/structures.py --spacing 0.02 --threads 2
+    python benchmarks/structures.py --spacing 0.02 --threads 2 --duration 2.8   # two seiches
+
+The loads are averaged from --settled-after (s) to the run's end, --duration (s). The default
+window, 0.6-1.2 s, is about half the tank's first seiche (1.1 s along x, 0.9 s along y), which
+loads one face of a pair as it unloads the other; 0.6-2.8 s holds two of each, so that every face
+reads its own load.
 """
 
 import argparse
@@ -20,13 +26,16 @@ def main() -> None:
     ap.add_argument("--spacing", type=float, default=0.02)
     ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--fluid", action="append", default=[], metavar="KEY=VALUE", help="a [fluid] key")
+    ap.add_argument("--duration", type=float, default=1.2, help="simulated seconds")
+    ap.add_argument("--settled-after", type=float, default=0.6, help="the loads' window starts here, s")
     a = ap.parse_args()
     fluid = {}
     for kv in a.fluid:
         k, v = kv.split("=", 1)
         fluid[k] = float(v) if v.replace(".", "", 1).replace("-", "", 1).isdigit() else v
     for name, on in (("on", True), ("off", False)):
-        fig = measure(scene(spacing=a.spacing, fluid={**fluid, "mesh_terms": on}), threads=a.threads)
+        sc = scene(spacing=a.spacing, duration=a.duration, fluid={**fluid, "mesh_terms": on})
+        fig = measure(sc, settled_after=a.settled_after, threads=a.threads)
         for k, v in dataclasses.asdict(fig).items():
             if isinstance(v, tuple):
                 v = ",".join(f"{x:.4f}" for x in v)
