@@ -7,9 +7,8 @@ mesh_terms) and without, side by side. Prints `on.name=value` / `off.name=value`
     python benchmarks/structures.py --spacing 0.02 --threads 2 --duration 2.8   # two seiches
 
 The loads are averaged from --settled-after (s) to the run's end, --duration (s). The default
-window, 0.6-1.2 s, is about half the tank's first seiche (1.1 s along x, 0.9 s along y), which
-loads one face of a pair as it unloads the other; 0.6-2.8 s holds two of each, so that every face
-reads its own load.
+window, 0.6-1.2 s, is about half the tank's first seiche (1.1 s along x, 0.9 s along y); 0.6-2.8 s
+holds about two of each (on main at 4daf1e8 it moved no face's reading by more than 0.4%).
 """
 
 import argparse
